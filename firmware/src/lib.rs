@@ -1,0 +1,23 @@
+//! eigenorbit's control core: everything the target runs, `#![no_std]`, no heap, no I/O.
+//!
+//! The layers, bottom to top:
+//!
+//! - [`model`]: the planar N-link chain (mass matrix, gravity, Coriolis, energy, friction,
+//!   forward dynamics). Generic over the scalar, so the `f32` target, the `f64` host solvers
+//!   and the `f64` plant share one definition.
+//! - [`table`]: the orbit-table format that is flashed: a header with CRC and a postcard payload
+//!   of uniform-in-time samples of one periodic orbit, checked once on decode.
+//! - [`wire`]: the fixed-size messages of the software-in-the-loop setup (sensor frames,
+//!   commands, telemetry).
+//!
+//! Higher layers (phase tracker, controller, flash store) build on these.
+#![no_std]
+#![forbid(unsafe_code)]
+#![warn(missing_docs)]
+
+pub mod model;
+pub mod table;
+pub mod wire;
+
+pub use model::{Fingerprint, Link, Model, ModelError};
+pub use table::{OrbitKind, OrbitTable, Sample, TableError};

@@ -1,0 +1,698 @@
+//! The one rigid-body model of a planar N-link pendulum chain: mass matrix, gravity, Coriolis,
+//! energy, friction, forward dynamics and its Jacobian, kinematics, and the model fingerprint.
+//!
+//! Generic over the scalar `T` (`f32` on the target, `f64` on host and plant) and the number of
+//! links `N`. Every other crate computes dynamics through this module; there is no second copy.
+//!
+//! # Conventions
+//! `q[0]` is the absolute angle of link 1 from the downward vertical, `q[i]` (i > 0) the angle of
+//! link i+1 relative to link i, counter-clockwise positive; `q = 0` hangs at rest and has U = 0.
+//!
+//! # How it is computed
+//! Internally the chain is written in absolute link angles θ = S q (S lower-triangular ones).
+//! There the mass matrix has the closed form `M_θ[a][b] = μ_ab cos(θ_a − θ_b) + I_a δ_ab` with
+//! constant coefficients μ, the Coriolis vector is `c_a = Σ_b μ_ab sin(θ_a − θ_b) θ̇_b²` and the
+//! potential is `U = g Σ_a β_a (1 − cos θ_a)`. Joint-space quantities follow from
+//! `M = Sᵀ M_θ S`, `h = Sᵀ c`, `G = Sᵀ ∇_θ U`; products with `S` and `Sᵀ` are prefix and suffix
+//! sums, so every quantity costs O(N²).
+
+use nalgebra::{Cholesky, RealField, SMatrix, SVector};
+
+/// Joint-space vector of `N` scalars.
+pub type Vector<T, const N: usize> = SVector<T, N>;
+/// `N × N` joint-space matrix.
+pub type Matrix<T, const N: usize> = SMatrix<T, N, N>;
+
+/// Speed (rad/s) below which Coulomb friction is smoothed by `tanh(q̇ / v)`.
+pub const DEFAULT_COULOMB_SMOOTHING: f64 = 0.01;
+
+/// One link of the chain, from its joint outward. SI units.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Link<T> {
+    /// Mass, kg.
+    pub mass: T,
+    /// Length from this joint to the next joint, m.
+    pub length: T,
+    /// Distance from the joint to the centre of mass along the link, m.
+    pub com: T,
+    /// Moment of inertia about the centre of mass, kg·m².
+    pub inertia: T,
+    /// Viscous joint friction, N·m·s/rad.
+    pub viscous: T,
+    /// Coulomb joint friction, N·m.
+    pub coulomb: T,
+    /// Extra static (Stribeck) friction at zero speed, N·m, decaying with speed.
+    pub stribeck: T,
+    /// Speed scale of the Stribeck decay, rad/s (must be > 0).
+    pub stribeck_velocity: T,
+    /// Motor torque limit, N·m (`+∞` when unlimited).
+    pub torque_limit: T,
+}
+
+impl<T: RealField + Copy> Link<T> {
+    /// A frictionless, unlimited link with the given geometry.
+    pub fn new(mass: T, length: T, com: T, inertia: T) -> Self {
+        Self {
+            mass,
+            length,
+            com,
+            inertia,
+            viscous: T::zero(),
+            coulomb: T::zero(),
+            stribeck: T::zero(),
+            stribeck_velocity: nalgebra::convert(0.1),
+            torque_limit: nalgebra::convert(f64::INFINITY),
+        }
+    }
+
+    /// A point mass at the end of a massless rod.
+    pub fn point_mass(mass: T, length: T) -> Self {
+        Self::new(mass, length, length, T::zero())
+    }
+
+    /// A uniform rod: centre of mass at half length, inertia m·l²/12.
+    pub fn uniform_rod(mass: T, length: T) -> Self {
+        let half: T = nalgebra::convert(0.5);
+        let twelfth: T = nalgebra::convert(1.0 / 12.0);
+        Self::new(mass, length, length * half, mass * length * length * twelfth)
+    }
+
+    /// Converts the scalar type (e.g. the host's `f64` model to the target's `f32`).
+    pub fn cast<U: RealField + Copy>(&self) -> Link<U> {
+        let c = |x: T| -> U { nalgebra::convert(to_f64(x)) };
+        Link {
+            mass: c(self.mass),
+            length: c(self.length),
+            com: c(self.com),
+            inertia: c(self.inertia),
+            viscous: c(self.viscous),
+            coulomb: c(self.coulomb),
+            stribeck: c(self.stribeck),
+            stribeck_velocity: c(self.stribeck_velocity),
+            torque_limit: c(self.torque_limit),
+        }
+    }
+}
+
+/// A 64-bit fingerprint of the conservative model parameters an orbit was computed for.
+///
+/// It covers gravity, N and each link's mass, length, centre of mass and inertia, each rounded to
+/// `f32` and hashed as little-endian bytes with FNV-1a 64, so the `f32` target and the `f64` host
+/// agree. Friction and torque limits are excluded: they do not change the orbits.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord)]
+pub struct Fingerprint(pub u64);
+
+impl core::fmt::Display for Fingerprint {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        write!(f, "{:016x}", self.0)
+    }
+}
+
+/// FNV-1a 64-bit over a byte stream.
+#[derive(Clone, Copy, Debug)]
+struct Fnv1a(u64);
+
+impl Fnv1a {
+    const OFFSET: u64 = 0xcbf2_9ce4_8422_2325;
+    const PRIME: u64 = 0x0000_0100_0000_01b3;
+    fn write(&mut self, bytes: &[u8]) {
+        for &b in bytes {
+            self.0 ^= u64::from(b);
+            self.0 = self.0.wrapping_mul(Self::PRIME);
+        }
+    }
+    fn write_f32(&mut self, x: f32) {
+        // -0.0 and 0.0 describe the same model.
+        let x = if x == 0.0 { 0.0 } else { x };
+        self.write(&x.to_le_bytes());
+    }
+}
+
+/// Errors from [`Model::new`]: the offending link (0-based) and parameter are named.
+#[derive(Clone, Copy, Debug, PartialEq)]
+#[non_exhaustive]
+pub enum ModelError {
+    /// A parameter is NaN or infinite (torque limit may be +∞).
+    NonFinite {
+        /// Link index, or `None` for gravity.
+        link: Option<usize>,
+        /// Parameter name as in the model file.
+        field: &'static str,
+    },
+    /// A parameter that must be positive (mass, length, gravity, stribeck_velocity) is not.
+    NotPositive {
+        /// Link index, or `None` for gravity.
+        link: Option<usize>,
+        /// Parameter name as in the model file.
+        field: &'static str,
+    },
+    /// A parameter that must be non-negative (com, inertia, friction) is negative.
+    Negative {
+        /// Link index.
+        link: Option<usize>,
+        /// Parameter name as in the model file.
+        field: &'static str,
+    },
+    /// The chain has no links.
+    Empty,
+}
+
+impl core::fmt::Display for ModelError {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        let at = |f: &mut core::fmt::Formatter<'_>, link: &Option<usize>| match link {
+            Some(i) => write!(f, "link {}", i + 1),
+            None => write!(f, "model"),
+        };
+        match self {
+            ModelError::NonFinite { link, field } => {
+                at(f, link)?;
+                write!(f, ": `{field}` must be a finite number")
+            }
+            ModelError::NotPositive { link, field } => {
+                at(f, link)?;
+                write!(f, ": `{field}` must be > 0")
+            }
+            ModelError::Negative { link, field } => {
+                at(f, link)?;
+                write!(f, ": `{field}` must be >= 0")
+            }
+            ModelError::Empty => write!(f, "the model has no links"),
+        }
+    }
+}
+
+impl core::error::Error for ModelError {}
+
+/// A planar serial chain of `N` revolute links in gravity. Construct with [`Model::new`], which
+/// validates the parameters and precomputes the constant coefficients.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Model<T, const N: usize> {
+    gravity: T,
+    links: [Link<T>; N],
+    /// μ_ab: coefficient of cos(θ_a − θ_b) in the absolute-angle mass matrix.
+    mu: Matrix<T, N>,
+    /// β_a: first mass moment of everything outboard of joint a, about joint a along link a.
+    beta: Vector<T, N>,
+    /// Coulomb smoothing speed, rad/s.
+    coulomb_smoothing: T,
+}
+
+/// The pieces of the dynamics at one state, for callers that need more than q̈.
+#[derive(Clone, Copy, Debug)]
+pub struct DynamicsJacobian<T, const N: usize> {
+    /// Joint accelerations q̈.
+    pub qdd: Vector<T, N>,
+    /// ∂q̈/∂q.
+    pub d_q: Matrix<T, N>,
+    /// ∂q̈/∂q̇.
+    pub d_qd: Matrix<T, N>,
+}
+
+impl<T: RealField + Copy, const N: usize> Model<T, N> {
+    /// Validates the parameters and builds the model.
+    pub fn new(gravity: T, links: [Link<T>; N]) -> Result<Self, ModelError> {
+        if N == 0 {
+            return Err(ModelError::Empty);
+        }
+        let finite = |x: T| x.is_finite();
+        if !finite(gravity) {
+            return Err(ModelError::NonFinite {
+                link: None,
+                field: "gravity",
+            });
+        }
+        if gravity <= T::zero() {
+            return Err(ModelError::NotPositive {
+                link: None,
+                field: "gravity",
+            });
+        }
+        for (i, l) in links.iter().enumerate() {
+            let link = Some(i);
+            let fields: [(&'static str, T, bool); 8] = [
+                ("mass", l.mass, true),
+                ("length", l.length, true),
+                ("com", l.com, false),
+                ("inertia", l.inertia, false),
+                ("viscous", l.viscous, false),
+                ("coulomb", l.coulomb, false),
+                ("stribeck", l.stribeck, false),
+                ("stribeck_velocity", l.stribeck_velocity, true),
+            ];
+            for (field, v, positive) in fields {
+                if !finite(v) {
+                    return Err(ModelError::NonFinite { link, field });
+                }
+                if positive && v <= T::zero() {
+                    return Err(ModelError::NotPositive { link, field });
+                }
+                if !positive && v < T::zero() {
+                    return Err(ModelError::Negative { link, field });
+                }
+            }
+            if l.torque_limit != l.torque_limit {
+                return Err(ModelError::NonFinite {
+                    link,
+                    field: "torque_limit",
+                });
+            }
+            if l.torque_limit < T::zero() {
+                return Err(ModelError::Negative {
+                    link,
+                    field: "torque_limit",
+                });
+            }
+        }
+        // L[i][a]: lever of link a in the position of the centre of mass of link i.
+        let lever = |i: usize, a: usize| -> T {
+            if a < i {
+                links[a].length
+            } else if a == i {
+                links[a].com
+            } else {
+                T::zero()
+            }
+        };
+        let mut mu = Matrix::<T, N>::zeros();
+        let mut beta = Vector::<T, N>::zeros();
+        for a in 0..N {
+            for i in a..N {
+                beta[a] += links[i].mass * lever(i, a);
+            }
+            for b in 0..N {
+                let start = if a > b { a } else { b };
+                for i in start..N {
+                    mu[(a, b)] += links[i].mass * lever(i, a) * lever(i, b);
+                }
+            }
+        }
+        Ok(Self {
+            gravity,
+            links,
+            mu,
+            beta,
+            coulomb_smoothing: nalgebra::convert(DEFAULT_COULOMB_SMOOTHING),
+        })
+    }
+
+    /// Gravity, m/s².
+    pub fn gravity(&self) -> T {
+        self.gravity
+    }
+
+    /// The links, base first.
+    pub fn links(&self) -> &[Link<T>; N] {
+        &self.links
+    }
+
+    /// Converts the scalar type; the fingerprint is unchanged. Fails only where a parameter
+    /// does not fit the narrower type (e.g. overflows `f32`).
+    pub fn cast<U: RealField + Copy>(&self) -> Result<Model<U, N>, ModelError> {
+        let links = core::array::from_fn(|i| self.links[i].cast::<U>());
+        let mut m = Model::new(nalgebra::convert(to_f64(self.gravity)), links)?;
+        m.coulomb_smoothing = nalgebra::convert(to_f64(self.coulomb_smoothing));
+        Ok(m)
+    }
+
+    /// The same model with other friction parameters (e.g. the controller's estimate).
+    pub fn with_friction(mut self, viscous: [T; N], coulomb: [T; N]) -> Self {
+        for i in 0..N {
+            self.links[i].viscous = viscous[i];
+            self.links[i].coulomb = coulomb[i];
+        }
+        self
+    }
+
+    /// Speed scale (rad/s) of the smooth Coulomb friction `tanh(q̇/v)`.
+    pub fn coulomb_smoothing(&self) -> T {
+        self.coulomb_smoothing
+    }
+
+    /// Sets the Coulomb smoothing speed (clamped to a positive minimum).
+    pub fn set_coulomb_smoothing(&mut self, v: T) {
+        let min: T = nalgebra::convert(1e-6);
+        self.coulomb_smoothing = if v > min { v } else { min };
+    }
+
+    /// The model fingerprint (see [`Fingerprint`]).
+    pub fn fingerprint(&self) -> Fingerprint {
+        let mut h = Fnv1a(Fnv1a::OFFSET);
+        h.write(b"eigenorbit-model-v1");
+        h.write(&(N as u32).to_le_bytes());
+        h.write_f32(to_f32(self.gravity));
+        for l in &self.links {
+            for v in [l.mass, l.length, l.com, l.inertia] {
+                h.write_f32(to_f32(v));
+            }
+        }
+        Fingerprint(h.0)
+    }
+
+    /// Absolute link angles θ = S q (prefix sums).
+    pub fn absolute_angles(q: &Vector<T, N>) -> Vector<T, N> {
+        let mut th = *q;
+        for i in 1..N {
+            th[i] = th[i - 1] + q[i];
+        }
+        th
+    }
+
+    /// Sᵀ v: suffix sums, maps absolute-angle forces to joint torques.
+    fn st_mul(v: &Vector<T, N>) -> Vector<T, N> {
+        let mut out = *v;
+        for i in (0..N.saturating_sub(1)).rev() {
+            out[i] = out[i + 1] + v[i];
+        }
+        out
+    }
+
+    /// Sᵀ A S for a matrix in absolute coordinates.
+    fn st_a_s(a: &Matrix<T, N>) -> Matrix<T, N> {
+        // Sᵀ A S [j][k] = Σ_{a≥j} Σ_{b≥k} A[a][b]: a 2-D suffix sum.
+        let mut out = *a;
+        for r in (0..N).rev() {
+            for c in (0..N).rev() {
+                let mut v = a[(r, c)];
+                if r + 1 < N {
+                    v += out[(r + 1, c)];
+                }
+                if c + 1 < N {
+                    v += out[(r, c + 1)];
+                }
+                if r + 1 < N && c + 1 < N {
+                    v -= out[(r + 1, c + 1)];
+                }
+                out[(r, c)] = v;
+            }
+        }
+        out
+    }
+
+    /// Mass matrix in absolute angles.
+    fn mass_matrix_abs(&self, th: &Vector<T, N>) -> Matrix<T, N> {
+        let mut m = Matrix::<T, N>::zeros();
+        for a in 0..N {
+            m[(a, a)] = self.mu[(a, a)] + self.links[a].inertia;
+            for b in (a + 1)..N {
+                let v = self.mu[(a, b)] * (th[a] - th[b]).cos();
+                m[(a, b)] = v;
+                m[(b, a)] = v;
+            }
+        }
+        m
+    }
+
+    /// Joint-space mass matrix M(q), symmetric positive definite.
+    pub fn mass_matrix(&self, q: &Vector<T, N>) -> Matrix<T, N> {
+        Self::st_a_s(&self.mass_matrix_abs(&Self::absolute_angles(q)))
+    }
+
+    /// ∂M/∂q_k, the derivative of the joint-space mass matrix by joint k.
+    pub fn mass_matrix_partial(&self, q: &Vector<T, N>, k: usize) -> Matrix<T, N> {
+        let th = Self::absolute_angles(q);
+        // θ_c depends on q_k for every c ≥ k; ∂M_θ[a][b]/∂θ_c = −μ_ab sin(θ_a−θ_b)(δ_ac − δ_bc).
+        let ind = |c: usize| if c >= k { T::one() } else { T::zero() };
+        let mut d = Matrix::<T, N>::zeros();
+        for a in 0..N {
+            for b in 0..N {
+                if a != b {
+                    d[(a, b)] = -self.mu[(a, b)] * (th[a] - th[b]).sin() * (ind(a) - ind(b));
+                }
+            }
+        }
+        Self::st_a_s(&d)
+    }
+
+    /// Coriolis and centrifugal torques h(q, q̇) = C(q, q̇) q̇.
+    pub fn coriolis(&self, q: &Vector<T, N>, qd: &Vector<T, N>) -> Vector<T, N> {
+        let th = Self::absolute_angles(q);
+        let thd = Self::absolute_angles(qd);
+        Self::st_mul(&self.coriolis_abs(&th, &thd))
+    }
+
+    fn coriolis_abs(&self, th: &Vector<T, N>, thd: &Vector<T, N>) -> Vector<T, N> {
+        let mut c = Vector::<T, N>::zeros();
+        for a in 0..N {
+            for b in 0..N {
+                if a != b {
+                    c[a] += self.mu[(a, b)] * (th[a] - th[b]).sin() * thd[b] * thd[b];
+                }
+            }
+        }
+        c
+    }
+
+    fn gravity_abs(&self, th: &Vector<T, N>) -> Vector<T, N> {
+        Vector::<T, N>::from_fn(|a, _| self.gravity * self.beta[a] * th[a].sin())
+    }
+
+    /// Gravity torques G(q) = ∇U(q).
+    pub fn gravity_torque(&self, q: &Vector<T, N>) -> Vector<T, N> {
+        Self::st_mul(&self.gravity_abs(&Self::absolute_angles(q)))
+    }
+
+    /// Hessian of the potential, ∂²U/∂q².
+    pub fn potential_hessian(&self, q: &Vector<T, N>) -> Matrix<T, N> {
+        let th = Self::absolute_angles(q);
+        let h = Matrix::<T, N>::from_fn(|a, b| {
+            if a == b {
+                self.gravity * self.beta[a] * th[a].cos()
+            } else {
+                T::zero()
+            }
+        });
+        Self::st_a_s(&h)
+    }
+
+    /// Potential energy U(q), zero at q = 0.
+    pub fn potential_energy(&self, q: &Vector<T, N>) -> T {
+        let th = Self::absolute_angles(q);
+        let mut u = T::zero();
+        for a in 0..N {
+            u += self.beta[a] * (T::one() - th[a].cos());
+        }
+        u * self.gravity
+    }
+
+    /// The largest potential energy, reached with every link pointing up.
+    pub fn potential_max(&self) -> T {
+        let two: T = nalgebra::convert(2.0);
+        two * self.gravity * self.beta.sum()
+    }
+
+    /// Kinetic energy ½ q̇ᵀ M(q) q̇.
+    pub fn kinetic_energy(&self, q: &Vector<T, N>, qd: &Vector<T, N>) -> T {
+        let half: T = nalgebra::convert(0.5);
+        half * qd.dot(&(self.mass_matrix(q) * qd))
+    }
+
+    /// Total energy T + U.
+    pub fn energy(&self, q: &Vector<T, N>, qd: &Vector<T, N>) -> T {
+        self.kinetic_energy(q, qd) + self.potential_energy(q)
+    }
+
+    /// Joint friction torques (they oppose motion): viscous, plus Coulomb and Stribeck
+    /// smoothed through zero speed by `tanh(q̇ / coulomb_smoothing)`.
+    pub fn friction_torque(&self, qd: &Vector<T, N>) -> Vector<T, N> {
+        Vector::<T, N>::from_fn(|i, _| self.friction_one(i, qd[i]).0)
+    }
+
+    /// Friction of joint i and its derivative by the joint speed.
+    fn friction_one(&self, i: usize, v: T) -> (T, T) {
+        let l = &self.links[i];
+        let x = v / self.coulomb_smoothing;
+        let s = x.tanh();
+        let ds = (T::one() - s * s) / self.coulomb_smoothing;
+        let y = v / l.stribeck_velocity;
+        let e = (-(y * y)).exp();
+        let de = -(y + y) / l.stribeck_velocity * e;
+        let amp = l.coulomb + l.stribeck * e;
+        let damp = l.stribeck * de;
+        (l.viscous * v + amp * s, l.viscous + damp * s + amp * ds)
+    }
+
+    /// Power dissipated by friction, `friction(q̇)ᵀ q̇ ≥ 0`.
+    pub fn friction_power(&self, qd: &Vector<T, N>) -> T {
+        self.friction_torque(qd).dot(qd)
+    }
+
+    /// Cholesky factor of M(q). `None` only for non-finite input.
+    pub fn mass_cholesky(&self, q: &Vector<T, N>) -> Option<Cholesky<T, nalgebra::Const<N>>> {
+        Cholesky::new(self.mass_matrix(q))
+    }
+
+    /// Forward dynamics q̈ = M⁻¹(τ − C q̇ − G − friction). `None` for non-finite input.
+    pub fn forward_dynamics(
+        &self,
+        q: &Vector<T, N>,
+        qd: &Vector<T, N>,
+        tau: &Vector<T, N>,
+    ) -> Option<Vector<T, N>> {
+        let rhs = tau - self.coriolis(q, qd) - self.gravity_torque(q) - self.friction_torque(qd);
+        let chol = self.mass_cholesky(q)?;
+        Some(chol.solve(&rhs))
+    }
+
+    /// Inverse dynamics τ = M q̈ + C q̇ + G + friction (e.g. for computed-torque feedforward).
+    pub fn inverse_dynamics(
+        &self,
+        q: &Vector<T, N>,
+        qd: &Vector<T, N>,
+        qdd: &Vector<T, N>,
+    ) -> Vector<T, N> {
+        self.mass_matrix(q) * qdd
+            + self.coriolis(q, qd)
+            + self.gravity_torque(q)
+            + self.friction_torque(qd)
+    }
+
+    /// q̈ and its Jacobians ∂q̈/∂q and ∂q̈/∂q̇ (for the variational equations), analytically.
+    pub fn dynamics_jacobian(
+        &self,
+        q: &Vector<T, N>,
+        qd: &Vector<T, N>,
+        tau: &Vector<T, N>,
+    ) -> Option<DynamicsJacobian<T, N>> {
+        let th = Self::absolute_angles(q);
+        let thd = Self::absolute_angles(qd);
+        let m_abs = self.mass_matrix_abs(&th);
+        let m = Self::st_a_s(&m_abs);
+        let chol = Cholesky::new(m)?;
+        let fr: Vector<T, N> = Vector::<T, N>::from_fn(|i, _| self.friction_one(i, qd[i]).0);
+        let rhs = tau
+            - Self::st_mul(&self.coriolis_abs(&th, &thd))
+            - Self::st_mul(&self.gravity_abs(&th))
+            - fr;
+        let qdd = chol.solve(&rhs);
+        let thdd = Self::absolute_angles(&qdd);
+        // Derivatives in absolute coordinates of r(θ, θ̇) = M_θ θ̈ + c + ∇U (θ̈ held fixed):
+        // A[a][c] = ∂r_a/∂θ_c, B[a][b] = ∂r_a/∂θ̇_b.
+        let mut a_th = Matrix::<T, N>::zeros();
+        let mut b_thd = Matrix::<T, N>::zeros();
+        for a in 0..N {
+            let mut diag = self.gravity * self.beta[a] * th[a].cos();
+            for b in 0..N {
+                if a == b {
+                    continue;
+                }
+                let s = (th[a] - th[b]).sin();
+                let c = (th[a] - th[b]).cos();
+                let mu = self.mu[(a, b)];
+                // From M_θ[a][b] θ̈_b = μ cos(θa−θb) θ̈_b and c_a = μ sin(θa−θb) θ̇_b².
+                let d = -mu * s * thdd[b] + mu * c * thd[b] * thd[b];
+                diag += d;
+                a_th[(a, b)] -= d;
+                let two: T = nalgebra::convert(2.0);
+                b_thd[(a, b)] = two * mu * s * thd[b];
+            }
+            a_th[(a, a)] += diag;
+        }
+        // Joint space: ∂(Sᵀ r)/∂q = Sᵀ A S; friction adds its diagonal derivative in q̇.
+        let mut dr_dq = Self::st_a_s(&a_th);
+        let mut dr_dqd = Self::st_a_s(&b_thd);
+        for i in 0..N {
+            dr_dqd[(i, i)] += self.friction_one(i, qd[i]).1;
+        }
+        dr_dq = -chol.solve(&dr_dq);
+        dr_dqd = -chol.solve(&dr_dqd);
+        Some(DynamicsJacobian {
+            qdd,
+            d_q: dr_dq,
+            d_qd: dr_dqd,
+        })
+    }
+
+    /// One classical Runge–Kutta (RK4) step of length `h` with the torque held constant.
+    ///
+    /// The fixed-step integrator for everyone who steps the dynamics at a fixed rate: the plant
+    /// (several sub-steps per control tick) and the controller's one-tick state prediction.
+    /// `None` for non-finite input.
+    pub fn rk4_step(
+        &self,
+        q: &Vector<T, N>,
+        qd: &Vector<T, N>,
+        tau: &Vector<T, N>,
+        h: T,
+    ) -> Option<(Vector<T, N>, Vector<T, N>)> {
+        let half: T = nalgebra::convert(0.5);
+        let sixth: T = nalgebra::convert(1.0 / 6.0);
+        let two: T = nalgebra::convert(2.0);
+        let a1 = self.forward_dynamics(q, qd, tau)?;
+        let v1 = *qd;
+        let q2 = q + v1 * (h * half);
+        let v2 = qd + a1 * (h * half);
+        let a2 = self.forward_dynamics(&q2, &v2, tau)?;
+        let q3 = q + v2 * (h * half);
+        let v3 = qd + a2 * (h * half);
+        let a3 = self.forward_dynamics(&q3, &v3, tau)?;
+        let q4 = q + v3 * h;
+        let v4 = qd + a3 * h;
+        let a4 = self.forward_dynamics(&q4, &v4, tau)?;
+        let qn = q + (v1 + v2 * two + v3 * two + v4) * (h * sixth);
+        let vn = qd + (a1 + a2 * two + a3 * two + a4) * (h * sixth);
+        Some((qn, vn))
+    }
+
+    /// Joint positions in the plane (x right, y up; base at the origin): the end of each link.
+    pub fn joint_positions(&self, q: &Vector<T, N>) -> [[T; 2]; N] {
+        let th = Self::absolute_angles(q);
+        let mut out = [[T::zero(); 2]; N];
+        let (mut x, mut y) = (T::zero(), T::zero());
+        for i in 0..N {
+            x += self.links[i].length * th[i].sin();
+            y -= self.links[i].length * th[i].cos();
+            out[i] = [x, y];
+        }
+        out
+    }
+
+    /// Centre-of-mass positions of the links in the plane.
+    pub fn com_positions(&self, q: &Vector<T, N>) -> [[T; 2]; N] {
+        let th = Self::absolute_angles(q);
+        let mut out = [[T::zero(); 2]; N];
+        let (mut x, mut y) = (T::zero(), T::zero());
+        for i in 0..N {
+            out[i] = [
+                x + self.links[i].com * th[i].sin(),
+                y - self.links[i].com * th[i].cos(),
+            ];
+            x += self.links[i].length * th[i].sin();
+            y -= self.links[i].length * th[i].cos();
+        }
+        out
+    }
+}
+
+fn to_f64<T: RealField + Copy>(x: T) -> f64 {
+    nalgebra::try_convert::<T, f64>(x).unwrap_or(f64::NAN)
+}
+
+fn to_f32<T: RealField + Copy>(x: T) -> f32 {
+    to_f64(x) as f32
+}
+
+#[cold]
+fn unreachable_model<T, const N: usize>() -> Model<T, N> {
+    // Only reached if a preset's constant parameters were invalid, which the tests rule out.
+    panic!("built-in preset parameters are invalid")
+}
+
+/// The built-in preset of two unit point masses on unit massless rods, g = 9.81.
+///
+/// Presets are defined in `f64` and converted, so the `f32` and `f64` presets round to the same
+/// parameters and share one fingerprint.
+pub fn point_mass_preset<T: RealField + Copy>() -> Model<T, 2> {
+    Model::<f64, 2>::new(9.81, [Link::point_mass(1.0, 1.0), Link::point_mass(1.0, 1.0)])
+        .and_then(|m| m.cast())
+        .unwrap_or_else(|_| unreachable_model())
+}
+
+/// The built-in preset of two uniform rods, m = (1.0, 0.8) kg, l = (0.5, 0.4) m, g = 9.81.
+pub fn rods_preset<T: RealField + Copy>() -> Model<T, 2> {
+    Model::<f64, 2>::new(
+        9.81,
+        [Link::uniform_rod(1.0, 0.5), Link::uniform_rod(0.8, 0.4)],
+    )
+    .and_then(|m| m.cast())
+    .unwrap_or_else(|_| unreachable_model())
+}

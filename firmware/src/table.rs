@@ -1,0 +1,550 @@
+//! The orbit-table format v1: the file that is flashed. A 16-byte header (magic, version, N,
+//! payload length, CRC-32) and a postcard payload; `docs/orbit-table.md` is the specification.
+//!
+//! A table is checked once, by [`OrbitTable::from_bytes`] or [`OrbitTable::new`]; every
+//! accessor of a checked table is infallible and cannot panic.
+
+use core::fmt;
+use core::marker::PhantomData;
+
+use serde::de::{self, Deserializer, SeqAccess, Visitor};
+use serde::ser::{SerializeTuple, Serializer};
+use serde::{Deserialize, Serialize};
+
+use crate::model::Fingerprint;
+
+/// The four bytes every table starts with.
+pub const MAGIC: [u8; 4] = *b"EORB";
+/// The format version this crate reads and writes.
+pub const VERSION: u16 = 1;
+/// Length of the fixed header in bytes.
+pub const HEADER_LEN: usize = 16;
+/// Most samples a table may hold.
+pub const MAX_SAMPLES: usize = 1024;
+/// Fewest samples a table may hold (the seam check needs resolution).
+pub const MIN_SAMPLES: usize = 16;
+/// Most Floquet multipliers a table may hold.
+pub const MAX_MULTIPLIERS: usize = 16;
+/// Seam tolerance on position, rad (see [`TableError::NotClosed`]).
+pub const CLOSURE_TOL_POSITION: f32 = 2e-3;
+/// Seam tolerance on velocity, as a fraction of the largest joint speed of the orbit (plus 1e-3).
+pub const CLOSURE_TOL_VELOCITY: f32 = 0.05;
+
+/// CRC-32 used for the payload (ISO-HDLC, the zlib/PNG polynomial).
+pub const CRC: crc::Crc<u32> = crc::Crc::<u32>::new(&crc::CRC_32_ISO_HDLC);
+
+/// The three classes of periodic orbits.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
+pub enum OrbitKind {
+    /// Swings between two rest points (a nonlinear normal mode). Class is zero.
+    Brake,
+    /// A closed loop that wraps no joint. Class is zero.
+    Disk,
+    /// Joint i makes `class[i]` net turns per period; the class is non-zero.
+    Toroidal,
+}
+
+impl fmt::Display for OrbitKind {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(match self {
+            OrbitKind::Brake => "brake",
+            OrbitKind::Disk => "disk",
+            OrbitKind::Toroidal => "toroidal",
+        })
+    }
+}
+
+/// One sample of the orbit at time `k·T/S`: joint angles (unwrapped for toroidal orbits),
+/// velocities and accelerations, SI units.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Sample<const N: usize> {
+    /// Joint angles q, rad.
+    #[serde(with = "fixed_array")]
+    pub q: [f32; N],
+    /// Joint velocities q̇, rad/s.
+    #[serde(with = "fixed_array")]
+    pub qd: [f32; N],
+    /// Joint accelerations q̈, rad/s².
+    #[serde(with = "fixed_array")]
+    pub qdd: [f32; N],
+}
+
+/// A checked orbit table for a chain of `N` links.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct OrbitTable<const N: usize> {
+    kind: OrbitKind,
+    #[serde(with = "fixed_array")]
+    class: [i16; N],
+    energy: f64,
+    period: f64,
+    fingerprint: u64,
+    floquet: heapless::Vec<[f32; 2], MAX_MULTIPLIERS>,
+    samples: heapless::Vec<Sample<N>, MAX_SAMPLES>,
+}
+
+/// Which value of a table is not finite.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[non_exhaustive]
+pub enum TableField {
+    /// The orbit energy.
+    Energy,
+    /// The period.
+    Period,
+    /// A Floquet multiplier (index).
+    Multiplier(usize),
+    /// A sample (index).
+    Sample(usize),
+}
+
+/// Why a table was rejected. Every check of [`OrbitTable::from_bytes`] has its own variant.
+#[derive(Clone, Copy, Debug, PartialEq)]
+#[non_exhaustive]
+pub enum TableError {
+    /// Fewer bytes than the header.
+    TooShort {
+        /// Bytes given.
+        len: usize,
+    },
+    /// The first four bytes are not `EORB`.
+    BadMagic,
+    /// A format version this decoder does not read.
+    UnsupportedVersion(u16),
+    /// The table is for a chain with another number of links.
+    LinkCountMismatch {
+        /// N in the header.
+        table: u8,
+        /// N of the decoder.
+        expected: u8,
+    },
+    /// The reserved header byte is not zero.
+    ReservedNotZero,
+    /// The header's payload length disagrees with the bytes given (truncated or trailing bytes).
+    LengthMismatch {
+        /// Length in the header.
+        header: u32,
+        /// Bytes present after the header.
+        actual: usize,
+    },
+    /// The payload is longer than any valid table of this N.
+    PayloadTooLarge {
+        /// Length in the header.
+        len: u32,
+    },
+    /// The payload's CRC-32 is not the one in the header.
+    CrcMismatch {
+        /// CRC in the header.
+        stored: u32,
+        /// CRC of the payload.
+        computed: u32,
+    },
+    /// The payload does not decode (postcard), or has bytes left over.
+    Malformed,
+    /// Sample count outside `MIN_SAMPLES..=MAX_SAMPLES`.
+    SampleCount {
+        /// Samples present.
+        count: usize,
+    },
+    /// Too many Floquet multipliers.
+    TooManyMultipliers,
+    /// A value is NaN or infinite.
+    NonFinite(TableField),
+    /// Period ≤ 0.
+    BadPeriod,
+    /// Energy < 0 (the energy zero is the hanging rest, so E ≥ 0).
+    BadEnergy,
+    /// Class does not fit the kind (brake/disk need α = 0, toroidal α ≠ 0).
+    BadClass,
+    /// The last sample does not lead back to the first (plus 2π·α) over one sample step.
+    NotClosed {
+        /// Position defect at the seam, rad.
+        position: f32,
+        /// Velocity defect at the seam, rad/s.
+        velocity: f32,
+    },
+    /// The table was computed for another model.
+    FingerprintMismatch {
+        /// Fingerprint in the table.
+        table: Fingerprint,
+        /// Fingerprint of the model it is checked against.
+        expected: Fingerprint,
+    },
+    /// The output buffer of [`OrbitTable::encode`] is too small.
+    BufferTooSmall {
+        /// Bytes needed at most.
+        needed: usize,
+    },
+}
+
+impl fmt::Display for TableError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            TableError::TooShort { len } => {
+                write!(f, "{len} bytes is shorter than the {HEADER_LEN}-byte header")
+            }
+            TableError::BadMagic => write!(f, "not an orbit table (magic is not EORB)"),
+            TableError::UnsupportedVersion(v) => {
+                write!(f, "format version {v} is not supported (this reads {VERSION})")
+            }
+            TableError::LinkCountMismatch { table, expected } => {
+                write!(f, "table is for {table} links, expected {expected}")
+            }
+            TableError::ReservedNotZero => write!(f, "reserved header byte is not zero"),
+            TableError::LengthMismatch { header, actual } => write!(
+                f,
+                "header says {header} payload bytes but {actual} follow (truncated or trailing data)"
+            ),
+            TableError::PayloadTooLarge { len } => {
+                write!(f, "payload length {len} exceeds the largest valid table")
+            }
+            TableError::CrcMismatch { stored, computed } => write!(
+                f,
+                "CRC mismatch: header {stored:08x}, payload {computed:08x} (corrupt table)"
+            ),
+            TableError::Malformed => write!(f, "payload does not decode"),
+            TableError::SampleCount { count } => write!(
+                f,
+                "{count} samples is outside {MIN_SAMPLES}..={MAX_SAMPLES}"
+            ),
+            TableError::TooManyMultipliers => {
+                write!(f, "more than {MAX_MULTIPLIERS} Floquet multipliers")
+            }
+            TableError::NonFinite(field) => write!(f, "non-finite value in {field:?}"),
+            TableError::BadPeriod => write!(f, "period must be > 0"),
+            TableError::BadEnergy => write!(f, "energy must be >= 0"),
+            TableError::BadClass => write!(f, "class does not fit the orbit kind"),
+            TableError::NotClosed { position, velocity } => write!(
+                f,
+                "orbit does not close: seam defect {position:.3e} rad, {velocity:.3e} rad/s"
+            ),
+            TableError::FingerprintMismatch { table, expected } => write!(
+                f,
+                "table is for model {table}, this model is {expected}"
+            ),
+            TableError::BufferTooSmall { needed } => {
+                write!(f, "output buffer too small, need {needed} bytes")
+            }
+        }
+    }
+}
+
+impl core::error::Error for TableError {}
+
+/// The parsed fixed header of a table.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Header {
+    /// Format version.
+    pub version: u16,
+    /// Number of links.
+    pub n_links: u8,
+    /// Payload length in bytes.
+    pub payload_len: u32,
+    /// CRC-32 of the payload.
+    pub crc: u32,
+}
+
+impl Header {
+    /// Parses the header fields without checking them against anything but the magic.
+    pub fn parse(bytes: &[u8]) -> Result<Header, TableError> {
+        if bytes.len() < HEADER_LEN {
+            return Err(TableError::TooShort { len: bytes.len() });
+        }
+        if bytes[0..4] != MAGIC {
+            return Err(TableError::BadMagic);
+        }
+        let u32_at = |i: usize| u32::from_le_bytes([bytes[i], bytes[i + 1], bytes[i + 2], bytes[i + 3]]);
+        if bytes[7] != 0 {
+            return Err(TableError::ReservedNotZero);
+        }
+        Ok(Header {
+            version: u16::from_le_bytes([bytes[4], bytes[5]]),
+            n_links: bytes[6],
+            payload_len: u32_at(8),
+            crc: u32_at(12),
+        })
+    }
+
+    fn write(&self, out: &mut [u8]) {
+        out[0..4].copy_from_slice(&MAGIC);
+        out[4..6].copy_from_slice(&self.version.to_le_bytes());
+        out[6] = self.n_links;
+        out[7] = 0;
+        out[8..12].copy_from_slice(&self.payload_len.to_le_bytes());
+        out[12..16].copy_from_slice(&self.crc.to_le_bytes());
+    }
+}
+
+impl<const N: usize> OrbitTable<N> {
+    /// Upper bound of the payload length of any valid table with N links.
+    pub const MAX_PAYLOAD_LEN: usize = 64 + 10 * N + MAX_MULTIPLIERS * 8 + 3 + MAX_SAMPLES * 12 * N;
+    /// Upper bound of the encoded length (header + payload).
+    pub const MAX_ENCODED_LEN: usize = HEADER_LEN + Self::MAX_PAYLOAD_LEN;
+
+    /// Builds and checks a table from its parts (as the host's table writer does).
+    pub fn new(
+        kind: OrbitKind,
+        class: [i16; N],
+        energy: f64,
+        period: f64,
+        fingerprint: Fingerprint,
+        floquet: &[[f32; 2]],
+        samples: &[Sample<N>],
+    ) -> Result<Self, TableError> {
+        if samples.len() < MIN_SAMPLES || samples.len() > MAX_SAMPLES {
+            return Err(TableError::SampleCount {
+                count: samples.len(),
+            });
+        }
+        let floquet = heapless::Vec::from_slice(floquet).map_err(|_| TableError::TooManyMultipliers)?;
+        let samples = heapless::Vec::from_slice(samples).map_err(|_| TableError::SampleCount {
+            count: samples.len(),
+        })?;
+        let t = OrbitTable {
+            kind,
+            class,
+            energy,
+            period,
+            fingerprint: fingerprint.0,
+            floquet,
+            samples,
+        };
+        t.check()?;
+        Ok(t)
+    }
+
+    /// Decodes and checks a table: header, length, CRC, payload, values, closure.
+    /// The model fingerprint is checked by [`OrbitTable::from_bytes_for`].
+    pub fn from_bytes(bytes: &[u8]) -> Result<Self, TableError> {
+        let h = Header::parse(bytes)?;
+        if h.version != VERSION {
+            return Err(TableError::UnsupportedVersion(h.version));
+        }
+        if usize::from(h.n_links) != N {
+            return Err(TableError::LinkCountMismatch {
+                table: h.n_links,
+                expected: N as u8,
+            });
+        }
+        if h.payload_len as usize > Self::MAX_PAYLOAD_LEN {
+            return Err(TableError::PayloadTooLarge { len: h.payload_len });
+        }
+        let payload = &bytes[HEADER_LEN..];
+        if payload.len() != h.payload_len as usize {
+            return Err(TableError::LengthMismatch {
+                header: h.payload_len,
+                actual: payload.len(),
+            });
+        }
+        let computed = CRC.checksum(payload);
+        if computed != h.crc {
+            return Err(TableError::CrcMismatch {
+                stored: h.crc,
+                computed,
+            });
+        }
+        let (t, rest): (Self, _) =
+            postcard::take_from_bytes(payload).map_err(|_| TableError::Malformed)?;
+        if !rest.is_empty() {
+            return Err(TableError::Malformed);
+        }
+        t.check()?;
+        Ok(t)
+    }
+
+    /// [`OrbitTable::from_bytes`], then the table's model fingerprint against `expected`.
+    pub fn from_bytes_for(bytes: &[u8], expected: Fingerprint) -> Result<Self, TableError> {
+        let t = Self::from_bytes(bytes)?;
+        t.check_fingerprint(expected)?;
+        Ok(t)
+    }
+
+    /// Checks that the table was computed for the model with fingerprint `expected`.
+    pub fn check_fingerprint(&self, expected: Fingerprint) -> Result<(), TableError> {
+        if self.fingerprint != expected.0 {
+            return Err(TableError::FingerprintMismatch {
+                table: Fingerprint(self.fingerprint),
+                expected,
+            });
+        }
+        Ok(())
+    }
+
+    /// Encodes into `out`; returns the number of bytes written.
+    pub fn encode(&self, out: &mut [u8]) -> Result<usize, TableError> {
+        let needed = Self::MAX_ENCODED_LEN;
+        if out.len() < HEADER_LEN {
+            return Err(TableError::BufferTooSmall { needed });
+        }
+        let (head, body) = out.split_at_mut(HEADER_LEN);
+        let used = postcard::to_slice(self, body)
+            .map_err(|_| TableError::BufferTooSmall { needed })?
+            .len();
+        let header = Header {
+            version: VERSION,
+            n_links: N as u8,
+            payload_len: used as u32,
+            crc: CRC.checksum(&body[..used]),
+        };
+        header.write(head);
+        Ok(HEADER_LEN + used)
+    }
+
+    fn check(&self) -> Result<(), TableError> {
+        let s = self.samples.len();
+        if !(MIN_SAMPLES..=MAX_SAMPLES).contains(&s) {
+            return Err(TableError::SampleCount { count: s });
+        }
+        if !self.energy.is_finite() {
+            return Err(TableError::NonFinite(TableField::Energy));
+        }
+        if !self.period.is_finite() {
+            return Err(TableError::NonFinite(TableField::Period));
+        }
+        if self.period <= 0.0 {
+            return Err(TableError::BadPeriod);
+        }
+        if self.energy < 0.0 {
+            return Err(TableError::BadEnergy);
+        }
+        for (i, m) in self.floquet.iter().enumerate() {
+            if !m[0].is_finite() || !m[1].is_finite() {
+                return Err(TableError::NonFinite(TableField::Multiplier(i)));
+            }
+        }
+        let mut vmax = 0.0f32;
+        for (i, x) in self.samples.iter().enumerate() {
+            let all = x.q.iter().chain(x.qd.iter()).chain(x.qdd.iter());
+            if all.clone().any(|v| !v.is_finite()) {
+                return Err(TableError::NonFinite(TableField::Sample(i)));
+            }
+            for v in x.qd {
+                vmax = vmax.max(libm::fabsf(v));
+            }
+        }
+        let zero_class = self.class.iter().all(|&a| a == 0);
+        match self.kind {
+            OrbitKind::Brake | OrbitKind::Disk if !zero_class => return Err(TableError::BadClass),
+            OrbitKind::Toroidal if zero_class => return Err(TableError::BadClass),
+            _ => {}
+        }
+        // Seam: from the last sample, one step dt leads to the first sample shifted by 2π·α.
+        // Hermite relations keep the check accurate to O(dt⁵) in position and O(dt³) in velocity.
+        let dt = (self.period / s as f64) as f32;
+        let (last, first) = (&self.samples[s - 1], &self.samples[0]);
+        let (mut dp, mut dv) = (0.0f32, 0.0f32);
+        for i in 0..N {
+            let shift = core::f32::consts::TAU * f32::from(self.class[i]);
+            let pos = (first.q[i] + shift - last.q[i])
+                - dt * 0.5 * (last.qd[i] + first.qd[i])
+                - dt * dt / 12.0 * (last.qdd[i] - first.qdd[i]);
+            let vel = (first.qd[i] - last.qd[i]) - dt * 0.5 * (last.qdd[i] + first.qdd[i]);
+            dp = dp.max(libm::fabsf(pos));
+            dv = dv.max(libm::fabsf(vel));
+        }
+        if !(dp <= CLOSURE_TOL_POSITION && dv <= CLOSURE_TOL_VELOCITY * vmax + 1e-3) {
+            return Err(TableError::NotClosed {
+                position: dp,
+                velocity: dv,
+            });
+        }
+        Ok(())
+    }
+
+    /// Orbit kind.
+    pub fn kind(&self) -> OrbitKind {
+        self.kind
+    }
+    /// Homology class α (net turns of each joint per period).
+    pub fn class(&self) -> [i16; N] {
+        self.class
+    }
+    /// Total energy E (U = 0 at rest), J.
+    pub fn energy(&self) -> f64 {
+        self.energy
+    }
+    /// Period T, s.
+    pub fn period(&self) -> f64 {
+        self.period
+    }
+    /// Fingerprint of the model the orbit was computed for.
+    pub fn fingerprint(&self) -> Fingerprint {
+        Fingerprint(self.fingerprint)
+    }
+    /// Non-trivial Floquet multipliers as (re, im).
+    pub fn floquet(&self) -> &[[f32; 2]] {
+        &self.floquet
+    }
+    /// The samples, uniform in time: sample k is at t = k·T/S.
+    pub fn samples(&self) -> &[Sample<N>] {
+        &self.samples
+    }
+    /// Number of samples S (always within `MIN_SAMPLES..=MAX_SAMPLES`).
+    pub fn len(&self) -> usize {
+        self.samples.len()
+    }
+    /// Always false for a checked table; present for API symmetry with slices.
+    pub fn is_empty(&self) -> bool {
+        self.samples.is_empty()
+    }
+    /// Sample k modulo S; never panics. For toroidal orbits the angles of sample k + S are
+    /// those of sample k plus 2π·α, which [`OrbitTable::sample_unwrapped`] applies.
+    pub fn sample(&self, k: usize) -> &Sample<N> {
+        &self.samples[k % self.samples.len()]
+    }
+    /// Sample k of the unwrapped orbit: the table sample k mod S with angles shifted by
+    /// 2π·α per completed period (k may be any integer).
+    pub fn sample_unwrapped(&self, k: i64) -> Sample<N> {
+        let s = self.samples.len() as i64;
+        let (turns, idx) = (k.div_euclid(s), k.rem_euclid(s) as usize);
+        let mut out = self.samples[idx];
+        for i in 0..N {
+            out.q[i] += core::f32::consts::TAU * f32::from(self.class[i]) * turns as f32;
+        }
+        out
+    }
+    /// Time step between samples, T/S, s.
+    pub fn dt(&self) -> f64 {
+        self.period / self.samples.len() as f64
+    }
+}
+
+/// serde for `[T; N]` with generic N, as a fixed-length tuple (postcard: elements back to back).
+mod fixed_array {
+    use super::*;
+
+    pub fn serialize<S: Serializer, T: Serialize, const N: usize>(
+        a: &[T; N],
+        s: S,
+    ) -> Result<S::Ok, S::Error> {
+        let mut t = s.serialize_tuple(N)?;
+        for x in a {
+            t.serialize_element(x)?;
+        }
+        t.end()
+    }
+
+    pub fn deserialize<'de, D, T, const N: usize>(d: D) -> Result<[T; N], D::Error>
+    where
+        D: Deserializer<'de>,
+        T: Deserialize<'de> + Copy + Default,
+    {
+        struct ArrayVisitor<T, const N: usize>(PhantomData<T>);
+        impl<'de, T: Deserialize<'de> + Copy + Default, const N: usize> Visitor<'de>
+            for ArrayVisitor<T, N>
+        {
+            type Value = [T; N];
+            fn expecting(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+                write!(f, "an array of {N} elements")
+            }
+            fn visit_seq<A: SeqAccess<'de>>(self, mut seq: A) -> Result<[T; N], A::Error> {
+                let mut out = [T::default(); N];
+                for (i, slot) in out.iter_mut().enumerate() {
+                    *slot = seq
+                        .next_element()?
+                        .ok_or_else(|| de::Error::invalid_length(i, &self))?;
+                }
+                Ok(out)
+            }
+        }
+        d.deserialize_tuple(N, ArrayVisitor::<T, N>(PhantomData))
+    }
+}

@@ -1,0 +1,400 @@
+//! The orbit-table format against its specification (docs/orbit-table.md): golden bytes from an
+//! independent encoder written from the spec, round trips, and one test per rejection.
+
+use eigenorbit_firmware::model::{Fingerprint, point_mass_preset};
+use eigenorbit_firmware::table::{
+    CRC, HEADER_LEN, MAX_MULTIPLIERS, OrbitKind, OrbitTable, Sample, TableError, TableField,
+};
+
+/// The spec's example orbit: a small linear-mode ellipse, S samples, period 2 s.
+fn ellipse(s: usize, amp: [f32; 2]) -> Vec<Sample<2>> {
+    let w = core::f64::consts::PI; // period 2 s
+    (0..s)
+        .map(|k| {
+            let t = 2.0 * k as f64 / s as f64;
+            let (sn, cs) = ((w * t).sin(), (w * t).cos());
+            let f = |a: f32, x: f64| (a as f64 * x) as f32;
+            Sample {
+                q: [f(amp[0], cs), f(amp[1], cs)],
+                qd: [f(amp[0], -w * sn), f(amp[1], -w * sn)],
+                qdd: [f(amp[0], -w * w * cs), f(amp[1], -w * w * cs)],
+            }
+        })
+        .collect()
+}
+
+struct Parts {
+    kind: u8,
+    class: [i16; 2],
+    energy: f64,
+    period: f64,
+    fingerprint: u64,
+    floquet: Vec<[f32; 2]>,
+    samples: Vec<Sample<2>>,
+}
+
+fn example() -> Parts {
+    Parts {
+        kind: 0,
+        class: [0, 0],
+        energy: 0.25,
+        period: 2.0,
+        fingerprint: point_mass_preset::<f64>().fingerprint().0,
+        floquet: vec![[0.5, 0.75], [0.5, -0.75]],
+        samples: ellipse(16, [0.1, 0.05]),
+    }
+}
+
+fn varint(mut v: u64, out: &mut Vec<u8>) {
+    loop {
+        let b = (v & 0x7f) as u8;
+        v >>= 7;
+        if v == 0 {
+            out.push(b);
+            return;
+        }
+        out.push(b | 0x80);
+    }
+}
+
+/// Encoder written from docs/orbit-table.md, independent of serde and postcard.
+fn spec_payload(p: &Parts) -> Vec<u8> {
+    let mut out = vec![p.kind];
+    for a in p.class {
+        varint(((a << 1) ^ (a >> 15)) as u16 as u64, &mut out); // zigzag
+    }
+    out.extend(p.energy.to_le_bytes());
+    out.extend(p.period.to_le_bytes());
+    varint(p.fingerprint, &mut out);
+    varint(p.floquet.len() as u64, &mut out);
+    for m in &p.floquet {
+        out.extend(m[0].to_le_bytes());
+        out.extend(m[1].to_le_bytes());
+    }
+    varint(p.samples.len() as u64, &mut out);
+    for s in &p.samples {
+        for v in s.q.iter().chain(&s.qd).chain(&s.qdd) {
+            out.extend(v.to_le_bytes());
+        }
+    }
+    out
+}
+
+fn with_header(payload: &[u8], n_links: u8) -> Vec<u8> {
+    let mut out = b"EORB".to_vec();
+    out.extend(1u16.to_le_bytes());
+    out.push(n_links);
+    out.push(0);
+    out.extend((payload.len() as u32).to_le_bytes());
+    out.extend(CRC.checksum(payload).to_le_bytes());
+    out.extend(payload);
+    out
+}
+
+fn build(p: &Parts) -> Result<OrbitTable<2>, TableError> {
+    let kind = match p.kind {
+        0 => OrbitKind::Brake,
+        1 => OrbitKind::Disk,
+        _ => OrbitKind::Toroidal,
+    };
+    OrbitTable::new(
+        kind,
+        p.class,
+        p.energy,
+        p.period,
+        Fingerprint(p.fingerprint),
+        &p.floquet,
+        &p.samples,
+    )
+}
+
+fn encode(t: &OrbitTable<2>) -> Vec<u8> {
+    let mut buf = vec![0u8; OrbitTable::<2>::MAX_ENCODED_LEN];
+    let n = t.encode(&mut buf).unwrap();
+    buf.truncate(n);
+    buf
+}
+
+#[test]
+fn encoding_matches_the_spec_byte_for_byte() {
+    let p = example();
+    let bytes = encode(&build(&p).unwrap());
+    assert_eq!(bytes, with_header(&spec_payload(&p), 2));
+}
+
+/// The worked example of docs/orbit-table.md: header and the payload up to the first sample.
+/// The bytes were computed independently from the spec (Python struct + zlib.crc32).
+#[test]
+fn golden_bytes_of_the_worked_example() {
+    let bytes = encode(&build(&example()).unwrap());
+    #[rustfmt::skip]
+    let golden_head: [u8; 16] = [
+        b'E', b'O', b'R', b'B', // magic
+        0x01, 0x00,             // version 1
+        0x02,                   // N = 2
+        0x00,                   // reserved
+        0xae, 0x01, 0x00, 0x00, // payload length 430
+        0x2e, 0xdd, 0x8e, 0x12, // CRC-32 of the payload (0x128edd2e)
+    ];
+    #[rustfmt::skip]
+    let golden_payload_start: [u8; 50] = [
+        0x00,                                           // kind: brake
+        0x00, 0x00,                                     // class (0, 0), zigzag varints
+        0x00, 0x00, 0x00, 0x00, 0x00, 0x00, 0xd0, 0x3f, // energy 0.25 (f64 LE)
+        0x00, 0x00, 0x00, 0x00, 0x00, 0x00, 0x00, 0x40, // period 2.0 (f64 LE)
+        0x84, 0xcd, 0xc4, 0xe2, 0xb8, 0xb9, 0xe8, 0x8c, 0x2e, // fingerprint 2e19a1cb8c512684, varint
+        0x02,                                           // 2 multipliers
+        0x00, 0x00, 0x00, 0x3f, 0x00, 0x00, 0x40, 0x3f, // 0.5 + 0.75i
+        0x00, 0x00, 0x00, 0x3f, 0x00, 0x00, 0x40, 0xbf, // 0.5 − 0.75i
+        0x10,                                           // 16 samples
+        0xcd, 0xcc, 0xcc, 0x3d,                         // sample 0: q1 = 0.1f32
+    ];
+    assert_eq!(&bytes[..16], &golden_head);
+    assert_eq!(&bytes[16..16 + 50], &golden_payload_start);
+    assert_eq!(bytes.len(), 16 + 430);
+}
+
+#[test]
+fn round_trip_keeps_every_field() {
+    let p = example();
+    let t = build(&p).unwrap();
+    let back = OrbitTable::<2>::from_bytes(&encode(&t)).unwrap();
+    assert_eq!(back, t);
+    assert_eq!(back.kind(), OrbitKind::Brake);
+    assert_eq!(back.energy(), 0.25);
+    assert_eq!(back.period(), 2.0);
+    assert_eq!(back.len(), 16);
+    assert_eq!(back.floquet(), &p.floquet[..]);
+    assert_eq!(back.samples(), &p.samples[..]);
+    assert_eq!(back.sample(16 + 3), &p.samples[3]);
+    assert!((back.dt() - 0.125).abs() < 1e-15);
+    // Full-size tables too.
+    let big = Parts {
+        samples: ellipse(1024, [1.0, -0.7]),
+        ..example()
+    };
+    let t = build(&big).unwrap();
+    assert_eq!(OrbitTable::<2>::from_bytes(&encode(&t)).unwrap(), t);
+}
+
+#[test]
+fn toroidal_tables_unwrap_by_the_class() {
+    // q1 turns once per period at constant speed, q2 stays: class (1, 0).
+    let s = 32;
+    let samples: Vec<Sample<2>> = (0..s)
+        .map(|k| Sample {
+            q: [core::f32::consts::TAU * k as f32 / s as f32, 0.0],
+            qd: [core::f32::consts::TAU, 0.0],
+            qdd: [0.0, 0.0],
+        })
+        .collect();
+    let t = OrbitTable::new(
+        OrbitKind::Toroidal,
+        [1, 0],
+        50.0,
+        1.0,
+        Fingerprint(1),
+        &[],
+        &samples,
+    )
+    .unwrap();
+    let back = OrbitTable::<2>::from_bytes(&encode(&t)).unwrap();
+    assert_eq!(back.class(), [1, 0]);
+    let next = back.sample_unwrapped(s as i64 + 1);
+    assert!((next.q[0] - (core::f32::consts::TAU + samples[1].q[0])).abs() < 1e-5);
+    let prev = back.sample_unwrapped(-1);
+    assert!((prev.q[0] - (samples[s - 1].q[0] - core::f32::consts::TAU)).abs() < 1e-5);
+    // The same samples with class (0, 0) do not close.
+    let err = OrbitTable::new(
+        OrbitKind::Toroidal,
+        [0, 0],
+        50.0,
+        1.0,
+        Fingerprint(1),
+        &[],
+        &samples,
+    );
+    assert_eq!(err.unwrap_err(), TableError::BadClass);
+}
+
+#[test]
+fn every_single_byte_corruption_is_rejected() {
+    let bytes = encode(&build(&example()).unwrap());
+    let mut accepted = Vec::new();
+    for i in 0..bytes.len() {
+        for flip in [0x01u8, 0x10, 0x80, 0xff] {
+            let mut b = bytes.clone();
+            b[i] ^= flip;
+            if OrbitTable::<2>::from_bytes(&b).is_ok() {
+                accepted.push((i, flip));
+            }
+        }
+    }
+    assert!(accepted.is_empty(), "accepted corruptions: {accepted:?}");
+}
+
+fn header_error(mutate: impl Fn(&mut Vec<u8>)) -> TableError {
+    let mut b = encode(&build(&example()).unwrap());
+    mutate(&mut b);
+    OrbitTable::<2>::from_bytes(&b).unwrap_err()
+}
+
+#[test]
+fn header_errors_are_distinct() {
+    assert_eq!(
+        header_error(|b| b.truncate(10)),
+        TableError::TooShort { len: 10 }
+    );
+    assert_eq!(header_error(|b| b[0] = b'X'), TableError::BadMagic);
+    assert_eq!(
+        header_error(|b| b[4] = 2),
+        TableError::UnsupportedVersion(2)
+    );
+    assert_eq!(
+        header_error(|b| b[6] = 3),
+        TableError::LinkCountMismatch {
+            table: 3,
+            expected: 2
+        }
+    );
+    assert_eq!(header_error(|b| b[7] = 1), TableError::ReservedNotZero);
+    assert_eq!(
+        header_error(|b| b.push(0)),
+        TableError::LengthMismatch {
+            header: 430,
+            actual: 431
+        }
+    );
+    assert_eq!(
+        header_error(|b| {
+            b.pop();
+        }),
+        TableError::LengthMismatch {
+            header: 430,
+            actual: 429
+        }
+    );
+    assert_eq!(
+        header_error(|b| b[8..12].copy_from_slice(&u32::MAX.to_le_bytes())),
+        TableError::PayloadTooLarge { len: u32::MAX }
+    );
+    assert!(matches!(
+        header_error(|b| b[30] ^= 4),
+        TableError::CrcMismatch { .. }
+    ));
+    // A table of another N is refused before its payload is looked at.
+    let b = encode(&build(&example()).unwrap());
+    assert_eq!(
+        OrbitTable::<3>::from_bytes(&b).unwrap_err(),
+        TableError::LinkCountMismatch {
+            table: 2,
+            expected: 3
+        }
+    );
+}
+
+/// Payload errors: payloads from the spec encoder, wrapped with a correct header and CRC, so
+/// the check behind the CRC is what rejects them.
+fn payload_error(p: &Parts) -> TableError {
+    OrbitTable::<2>::from_bytes(&with_header(&spec_payload(p), 2)).unwrap_err()
+}
+
+#[test]
+fn payload_errors_are_distinct() {
+    // Garbage behind a valid CRC.
+    assert_eq!(
+        OrbitTable::<2>::from_bytes(&with_header(&[0xff; 40], 2)).unwrap_err(),
+        TableError::Malformed
+    );
+    // Trailing byte inside the payload.
+    let mut extra = spec_payload(&example());
+    extra.push(0);
+    assert_eq!(
+        OrbitTable::<2>::from_bytes(&with_header(&extra, 2)).unwrap_err(),
+        TableError::Malformed
+    );
+    let few = Parts {
+        samples: ellipse(8, [0.1, 0.05]),
+        ..example()
+    };
+    assert_eq!(payload_error(&few), TableError::SampleCount { count: 8 });
+    let mut nan = example();
+    nan.samples[5].qd[1] = f32::NAN;
+    assert_eq!(
+        payload_error(&nan),
+        TableError::NonFinite(TableField::Sample(5))
+    );
+    let mut inf_e = example();
+    inf_e.energy = f64::INFINITY;
+    assert_eq!(payload_error(&inf_e), TableError::NonFinite(TableField::Energy));
+    let mut nan_t = example();
+    nan_t.period = f64::NAN;
+    assert_eq!(payload_error(&nan_t), TableError::NonFinite(TableField::Period));
+    let mut nan_m = example();
+    nan_m.floquet[1][0] = f32::INFINITY;
+    assert_eq!(
+        payload_error(&nan_m),
+        TableError::NonFinite(TableField::Multiplier(1))
+    );
+    let mut neg_t = example();
+    neg_t.period = -2.0;
+    assert_eq!(payload_error(&neg_t), TableError::BadPeriod);
+    let mut neg_e = example();
+    neg_e.energy = -1.0;
+    assert_eq!(payload_error(&neg_e), TableError::BadEnergy);
+    let mut class = example();
+    class.class = [1, 0];
+    assert_eq!(payload_error(&class), TableError::BadClass);
+    let mut open = example();
+    open.samples[15].q[0] += 0.05;
+    assert!(matches!(payload_error(&open), TableError::NotClosed { .. }));
+    let mut open_v = example();
+    open_v.samples[0].qd[1] += 0.2;
+    assert!(matches!(payload_error(&open_v), TableError::NotClosed { .. }));
+    // A wrong period is an orbit that does not close either.
+    let mut wrong_t = example();
+    wrong_t.period = 2.2;
+    assert!(matches!(payload_error(&wrong_t), TableError::NotClosed { .. }));
+}
+
+#[test]
+fn constructor_errors_and_fingerprint() {
+    let mut many = example();
+    many.floquet = vec![[1.0, 0.0]; MAX_MULTIPLIERS + 1];
+    assert_eq!(build(&many).unwrap_err(), TableError::TooManyMultipliers);
+    let huge = Parts {
+        samples: ellipse(1025, [0.1, 0.05]),
+        ..example()
+    };
+    assert_eq!(build(&huge).unwrap_err(), TableError::SampleCount { count: 1025 });
+    let t = build(&example()).unwrap();
+    let bytes = encode(&t);
+    let pm = point_mass_preset::<f32>().fingerprint();
+    assert!(OrbitTable::<2>::from_bytes_for(&bytes, pm).is_ok());
+    let other = Fingerprint(pm.0 ^ 1);
+    assert_eq!(
+        OrbitTable::<2>::from_bytes_for(&bytes, other).unwrap_err(),
+        TableError::FingerprintMismatch {
+            table: pm,
+            expected: other
+        }
+    );
+    let mut small = [0u8; 100];
+    assert!(matches!(
+        t.encode(&mut small),
+        Err(TableError::BufferTooSmall { .. })
+    ));
+    let mut tiny = [0u8; 4];
+    assert!(matches!(
+        t.encode(&mut tiny),
+        Err(TableError::BufferTooSmall { .. })
+    ));
+}
+
+#[test]
+fn header_len_constant_matches_layout() {
+    assert_eq!(HEADER_LEN, 16);
+    let bytes = encode(&build(&example()).unwrap());
+    let len = u32::from_le_bytes(bytes[8..12].try_into().unwrap()) as usize;
+    assert_eq!(len + HEADER_LEN, bytes.len());
+}

@@ -1,0 +1,146 @@
+//! The command line: argument parsing and output formatting of every `eigenorbit` subcommand.
+//! Each subcommand is a variant of [`Command`] and a `run_*` function; results go to stdout
+//! (text, or one JSON object with `--json`), errors to stderr with a non-zero exit code.
+
+use std::process::ExitCode;
+
+use anyhow::Result;
+use clap::{Args, Parser, Subcommand};
+use serde_json::json;
+
+use crate::model_file::{self, AnyModel};
+use crate::modes::linear_modes;
+use crate::with_model;
+
+/// Periodic orbits of a robot's own dynamics: compute, tabulate, flash, stabilise.
+#[derive(Debug, Parser)]
+#[command(name = "eigenorbit", version, about, long_about = None)]
+pub struct Cli {
+    /// What to do.
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+/// The subcommands.
+#[derive(Debug, Subcommand)]
+pub enum Command {
+    /// Inspect a robot model.
+    #[command(subcommand)]
+    Model(ModelCommand),
+    /// Linear normal modes at the hanging rest q = 0.
+    Modes(ModelArgs),
+}
+
+/// `eigenorbit model ...`
+#[derive(Debug, Subcommand)]
+pub enum ModelCommand {
+    /// Print the model's parameters, U_max and fingerprint.
+    Show(ModelShowArgs),
+}
+
+/// Selects a model and the output format.
+#[derive(Debug, Args)]
+pub struct ModelArgs {
+    /// A model file (TOML) or a preset: `point-mass`, `rods`.
+    #[arg(long, short, default_value = "point-mass")]
+    pub model: String,
+    /// Print one JSON object instead of text.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// Arguments of `model show`.
+#[derive(Debug, Args)]
+pub struct ModelShowArgs {
+    #[command(flatten)]
+    pub model: ModelArgs,
+    /// Print the model as a model file (TOML).
+    #[arg(long, conflicts_with = "json")]
+    pub toml: bool,
+}
+
+/// Parses the command line, runs it and maps errors to a message on stderr and exit code 1
+/// (clap's own usage errors exit with 2).
+pub fn main() -> ExitCode {
+    let cli = Cli::parse();
+    match run(cli) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
+}
+
+/// Runs a parsed command.
+pub fn run(cli: Cli) -> Result<()> {
+    match cli.command {
+        Command::Model(ModelCommand::Show(a)) => run_model_show(&a),
+        Command::Modes(a) => run_modes(&a),
+    }
+}
+
+/// Loads the model named by `--model`.
+pub fn load_model(args: &ModelArgs) -> Result<AnyModel> {
+    Ok(model_file::load(&args.model)?)
+}
+
+fn run_model_show(a: &ModelShowArgs) -> Result<()> {
+    let model = load_model(&a.model)?;
+    with_model!(&model, m => {
+        if a.toml {
+            print!("{}", model_file::to_toml(m));
+            return Ok(());
+        }
+        let links: Vec<_> = m.links().iter().map(|l| json!({
+            "mass": l.mass, "length": l.length, "com": l.com, "inertia": l.inertia,
+            "viscous": l.viscous, "coulomb": l.coulomb, "stribeck": l.stribeck,
+            "stribeck_velocity": l.stribeck_velocity,
+            "torque_limit": if l.torque_limit.is_finite() { json!(l.torque_limit) } else { json!(null) },
+        })).collect();
+        if a.model.json {
+            let v = json!({
+                "model": a.model.model,
+                "n_links": links.len(),
+                "gravity": m.gravity(),
+                "links": links,
+                "potential_max": m.potential_max(),
+                "fingerprint": m.fingerprint().to_string(),
+            });
+            println!("{}", serde_json::to_string_pretty(&v)?);
+        } else {
+            println!("model        {}", a.model.model);
+            println!("links        {}", links.len());
+            println!("gravity      {} m/s²", m.gravity());
+            println!("U_max        {:.6} J (all links up)", m.potential_max());
+            println!("fingerprint  {}", m.fingerprint());
+            println!();
+            println!("link  mass/kg  length/m  com/m    inertia/kg·m²  viscous  coulomb  torque_limit/N·m");
+            for (i, l) in m.links().iter().enumerate() {
+                let lim = if l.torque_limit.is_finite() { format!("{}", l.torque_limit) } else { "none".into() };
+                println!("{:<5} {:<8} {:<9} {:<8} {:<14.6} {:<8} {:<8} {}",
+                    i + 1, l.mass, l.length, l.com, l.inertia, l.viscous, l.coulomb, lim);
+            }
+        }
+        Ok(())
+    })
+}
+
+fn run_modes(a: &ModelArgs) -> Result<()> {
+    let model = load_model(a)?;
+    let modes = with_model!(&model, m => linear_modes(m)?);
+    if a.json {
+        println!("{}", serde_json::to_string_pretty(&json!({ "model": a.model, "modes": modes }))?);
+    } else {
+        println!("linear normal modes of `{}` at q = 0 (K v = ω² M(0) v)", a.model);
+        println!("mode  ω²/(rad/s)²      ω/(rad/s)     f/Hz        T/s         shape (max component = 1)");
+        for m in &modes {
+            let shape: Vec<String> = m.shape.iter().map(|x| format!("{x:+.6}")).collect();
+            println!(
+                "{:<5} {:<16.12} {:<13.9} {:<11.7} {:<11.7} [{}]",
+                m.index, m.omega_squared, m.omega, m.frequency_hz, m.period, shape.join(", ")
+            );
+        }
+    }
+    Ok(())
+}

@@ -1,0 +1,1 @@
+//! Software-in-the-loop simulator: the plant and the virtual target that stand in for the hardware.

@@ -1,0 +1,1 @@
+//! Helpers for eigenorbit's end-to-end tests: locating the built binaries, unique instance names.
