@@ -10,11 +10,14 @@
 //! - [`wire`]: the fixed-size messages of the software-in-the-loop setup (sensor frames,
 //!   commands, telemetry).
 //!
-//! Higher layers (phase tracker, controller, flash store) build on these.
+//! - [`control`]: the fixed-rate controller, one pure `step` per sensor frame.
+//!
+//! Higher layers (phase tracker, flash store) build on these.
 #![no_std]
 #![forbid(unsafe_code)]
 #![warn(missing_docs)]
 
+pub mod control;
 pub mod model;
 pub mod table;
 pub mod wire;

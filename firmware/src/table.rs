@@ -25,9 +25,11 @@ pub const MAX_SAMPLES: usize = 1024;
 pub const MIN_SAMPLES: usize = 16;
 /// Most Floquet multipliers a table may hold.
 pub const MAX_MULTIPLIERS: usize = 16;
-/// Seam tolerance on position, rad (see [`TableError::NotClosed`]).
-pub const CLOSURE_TOL_POSITION: f32 = 2e-3;
-/// Seam tolerance on velocity, as a fraction of the largest joint speed of the orbit (plus 1e-3).
+/// Seam tolerance on position: this fraction of the largest step between two samples, plus 1e-4 rad
+/// (see [`TableError::NotClosed`]).
+pub const CLOSURE_TOL_POSITION: f32 = 0.02;
+/// Seam tolerance on velocity: this fraction of the largest velocity step between two samples,
+/// plus 1e-3 rad/s.
 pub const CLOSURE_TOL_VELOCITY: f32 = 0.05;
 
 /// CRC-32 used for the payload (ISO-HDLC, the zlib/PNG polynomial).
@@ -410,14 +412,18 @@ impl<const N: usize> OrbitTable<N> {
                 return Err(TableError::NonFinite(TableField::Multiplier(i)));
             }
         }
-        let mut vmax = 0.0f32;
         for (i, x) in self.samples.iter().enumerate() {
-            let all = x.q.iter().chain(x.qd.iter()).chain(x.qdd.iter());
-            if all.clone().any(|v| !v.is_finite()) {
+            let mut all = x.q.iter().chain(x.qd.iter()).chain(x.qdd.iter());
+            if all.any(|v| !v.is_finite()) {
                 return Err(TableError::NonFinite(TableField::Sample(i)));
             }
-            for v in x.qd {
-                vmax = vmax.max(libm::fabsf(v));
+        }
+        // Largest step between consecutive samples: the scale the seam is judged against.
+        let (mut step_q, mut step_v) = (0.0f32, 0.0f32);
+        for w in self.samples.windows(2) {
+            for i in 0..N {
+                step_q = step_q.max(libm::fabsf(w[1].q[i] - w[0].q[i]));
+                step_v = step_v.max(libm::fabsf(w[1].qd[i] - w[0].qd[i]));
             }
         }
         let zero_class = self.class.iter().all(|&a| a == 0);
@@ -440,7 +446,9 @@ impl<const N: usize> OrbitTable<N> {
             dp = dp.max(libm::fabsf(pos));
             dv = dv.max(libm::fabsf(vel));
         }
-        if !(dp <= CLOSURE_TOL_POSITION && dv <= CLOSURE_TOL_VELOCITY * vmax + 1e-3) {
+        let tol_p = CLOSURE_TOL_POSITION * step_q + 1e-4;
+        let tol_v = CLOSURE_TOL_VELOCITY * step_v + 1e-3;
+        if !(dp <= tol_p && dv <= tol_v) {
             return Err(TableError::NotClosed {
                 position: dp,
                 velocity: dv,

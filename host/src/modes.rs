@@ -45,7 +45,8 @@ pub fn linear_modes<const N: usize>(model: &Model<f64, N>) -> Result<Vec<LinearM
     // A = L⁻¹ K L⁻ᵀ is symmetric with the same eigenvalues; v = L⁻ᵀ w.
     let a: Matrix<f64, N> = l_inv * k * l_inv.transpose();
     let a = (a + a.transpose()) * 0.5;
-    let eig = a.symmetric_eigen();
+    // Dynamic storage: nalgebra's symmetric eigensolver is not generic over const dimensions.
+    let eig = nalgebra::DMatrix::from_fn(N, N, |i, j| a[(i, j)]).symmetric_eigen();
     let mut order: Vec<usize> = (0..N).collect();
     order.sort_by(|&i, &j| eig.eigenvalues[i].total_cmp(&eig.eigenvalues[j]));
     let modes = order
@@ -53,7 +54,8 @@ pub fn linear_modes<const N: usize>(model: &Model<f64, N>) -> Result<Vec<LinearM
         .enumerate()
         .map(|(rank, &i)| {
             let w2 = eig.eigenvalues[i];
-            let v: Vector<f64, N> = l_inv.transpose() * eig.eigenvectors.column(i);
+            let w = Vector::<f64, N>::from_fn(|r, _| eig.eigenvectors[(r, i)]);
+            let v: Vector<f64, N> = l_inv.transpose() * w;
             let vm = v / v.dot(&(m * v)).sqrt();
             let (imax, _) = v
                 .iter()
