@@ -1,14 +1,72 @@
 //! The fixed-rate orbit controller: one pure `step` per sensor frame, time in, command out.
+//! It keeps the chain on a flashed periodic orbit of its own dynamics and injects only the
+//! energy friction takes out.
 //!
-//! This file fixes the controller's interface (used by the SIL target and the evaluation); the
-//! orbit-stabilising law itself (observer, phase tracker, energy regulation, transverse pull,
-//! friction adaptation, mode machine) is specified in ARCHITECTURE.md §6.
+//! # The law
+//! Every tick, from the observer's state estimate x̂ = (q̂, q̇̂) ([`crate::observer`]), its energy
+//! `E = ½ q̇̂ᵀ M(q̂) q̇̂ + U(q̂)` and the phase tracker's orbit point x*(s) ([`crate::tracker`]):
+//!
+//! ```text
+//! τ = ŝ·τ̂_f(q̇̂)                      friction compensation (the controller's model, scaled)
+//!   + k_E (E* − E) q̇̂                 energy regulation along the motion
+//!   − M(q̂) (K_p e_q⊥ + K_d e_q̇⊥)     weak transverse pull toward the orbit
+//! ```
+//!
+//! with `e = (wrap(q̂ − q*), q̇̂ − q̇*)` and `e⊥ = e − λ f`, `f = (q̇*, q̈*)` the orbit's flow at
+//! that point and `λ = ⟨e, f⟩ / ⟨f, f⟩` in the tracker's metric, so the pull never pushes along
+//! the orbit (that would fight the phase). On the orbit at E* the last two terms vanish and the
+//! torque is exactly the friction estimate: that is what "minimal" means here. The sum is
+//! saturated per joint to `min(max_torque, torque_limit)`. The friction estimate is smooth
+//! through q̇ = 0 (the model's `tanh` Coulomb term) and can be faded near turning points
+//! (`friction_fade_speed`, off by default: with the observer it is not needed).
+//!
+//! | parameter | symbol | unit | default |
+//! |---|---|---|---|
+//! | `energy_gain` | k_E | N·m/(J·rad/s) = s/rad | 2.0 |
+//! | `transverse_stiffness` | K_p | 1/s² | 4.0 |
+//! | `transverse_damping` | K_d | 1/s | 3.0 |
+//! | `max_torque` | | N·m | 10.0 |
+//!
+//! k_E sets how fast an energy error decays (`dE/dt ≈ −k_E |q̇|² (E − E*)`) and the steady
+//! offset a friction error leaves (≈ error / k_E); larger costs effort on every estimation error.
+//!
+//! # Friction adaptation
+//! The controller's friction coefficients are never exactly right. Over each period T of the
+//! orbit (in Track) it books the work of its own torque `W = Σ τᵀ Δq̂`, the work the nominal
+//! friction model would dissipate `D = Σ τ̂_f(q̇̂)ᵀ Δq̂` and the energy change ΔE. Energy balance
+//! `ΔE = W − s·D` gives the measured scale `s_m = (W − ΔE)/D`; the estimate moves a fraction
+//! `adapt_rate` toward it, bounded to `[scale_min, scale_max]` (windows whose `s_m` is outside
+//! that range, e.g. a push, are discarded). One scale multiplies viscous and Coulomb terms
+//! alike: along one periodic orbit every period sees the same velocity profile, so their separate
+//! contributions are collinear and only their combination along the orbit is observable.
+//! `adapt_rate = 0` turns adaptation off.
+//!
+//! # Modes
+//! `Idle` (zero torque) → `Acquire` → `Track`, and `Safe` from anywhere; every transition is
+//! counted and its [`Reason`] reported in telemetry.
+//! - **Acquire** pumps energy from rest or from wherever the chain is: the same law with the
+//!   energy term bounded to `acquire_torque` and the transverse pull toward the orbit scaled by
+//!   `a = √(E/E*)` (for brake and disk orbits: near rest the orbit shrinks like a linear mode, so
+//!   the pull shapes the growing swing into the orbit's mode). At rest a small seed velocity
+//!   along the orbit's fastest direction starts the swing. With E at E* the acquire law equals
+//!   the track law, so locking is bumpless.
+//! - **Lock**: `lock_ticks` consecutive ticks with distance < `lock_distance` and
+//!   `|E − E*| < lock_energy·E*`. **Lost**: `lost_ticks` ticks with distance > `lost_distance`
+//!   (back to Acquire).
+//! - **Safe** is bounded damping to rest, `τ = −safe_damping·q̇̂` saturated, entered on NaN/Inf
+//!   (input or estimate), watchdog (no frame for `watchdog_ns`), a deviation (distance beyond
+//!   `deviation_distance` in Track, speed beyond `max_speed`, energy beyond
+//!   `max_energy_ratio·E* + 1 J`) or no valid table. Only [`Controller::start`] leaves it.
 //!
 //! Parameters ([`ControllerConfig`]) are kept apart from state, so gains can be reloaded and the
-//! state reset without touching the configuration.
+//! state reset without touching the configuration. Work per tick is bounded: one RK4 step, one
+//! mass matrix, a tracking window of `2·window+1` samples, or a global search of at most
+//! [`crate::tracker::GLOBAL_POINTS`] + 2·stride + 1 samples.
 
-use crate::model::{Model, Vector};
-use crate::table::OrbitTable;
+use crate::model::{Matrix, Model, Vector};
+use crate::observer::{Observer, ObserverConfig};
+use crate::table::{OrbitKind, OrbitTable, TableError};
+use crate::tracker::{PhaseEstimate, Tracker, TrackerConfig};
 use crate::wire::{Command, MAX_LINKS, Mode, SensorFrame, Telemetry};
 
 /// Why the controller changed mode; reported in [`Telemetry::reason`].
@@ -37,6 +95,32 @@ pub enum Reason {
     Stopped = 8,
     /// A new table was switched in.
     TableSwitched = 9,
+    /// A joint speed exceeded `max_speed`.
+    Overspeed = 10,
+    /// The energy exceeded the safety bound.
+    Overenergy = 11,
+}
+
+impl Reason {
+    /// Decodes a reason code; unknown codes are `None`.
+    pub fn from_u32(v: u32) -> Option<Reason> {
+        use Reason::*;
+        Some(match v {
+            0 => None,
+            1 => Started,
+            2 => Locked,
+            3 => LostLock,
+            4 => NonFinite,
+            5 => Watchdog,
+            6 => Deviation,
+            7 => NoTable,
+            8 => Stopped,
+            9 => TableSwitched,
+            10 => Overspeed,
+            11 => Overenergy,
+            _ => return Option::None,
+        })
+    }
 }
 
 /// Controller parameters. Units in the field docs.
@@ -48,6 +132,50 @@ pub struct ControllerConfig {
     pub watchdog_ns: u64,
     /// Damping in the safe state, N·m·s/rad (bounded by the torque limits).
     pub safe_damping: f32,
+    /// Velocity observer.
+    pub observer: ObserverConfig,
+    /// Phase tracker.
+    pub tracker: TrackerConfig,
+    /// Energy gain k_E, N·m per (J·rad/s).
+    pub energy_gain: f32,
+    /// Transverse stiffness K_p, 1/s² (multiplied by M(q)).
+    pub transverse_stiffness: f32,
+    /// Transverse damping K_d, 1/s (multiplied by M(q)).
+    pub transverse_damping: f32,
+    /// Torque bound of every joint, N·m (the model's `torque_limit` applies too).
+    pub max_torque: f32,
+    /// Friction compensation fades to zero below this joint speed, rad/s (0: no fade).
+    pub friction_fade_speed: f32,
+    /// Energy gain while acquiring, N·m per (J·rad/s).
+    pub acquire_gain: f32,
+    /// Bound on the norm of the energy-pumping torque while acquiring, N·m.
+    pub acquire_torque: f32,
+    /// Seed speed that starts the swing from rest, rad/s.
+    pub seed_speed: f32,
+    /// Smallest amplitude scale a of the acquisition reference (dimensionless).
+    pub acquire_min_scale: f32,
+    /// Lock when the distance is below this, rad ...
+    pub lock_distance: f32,
+    /// ... and the relative energy error below this (fraction of E*) ...
+    pub lock_energy: f32,
+    /// ... for this many consecutive ticks.
+    pub lock_ticks: u32,
+    /// Lose the lock when the distance exceeds this, rad ...
+    pub lost_distance: f32,
+    /// ... for this many consecutive ticks.
+    pub lost_ticks: u32,
+    /// In Track, a distance beyond this (rad) is a fault (Safe).
+    pub deviation_distance: f32,
+    /// A joint speed beyond this (rad/s) is a fault (Safe).
+    pub max_speed: f32,
+    /// An energy beyond `max_energy_ratio·E* + 1 J` is a fault (Safe).
+    pub max_energy_ratio: f32,
+    /// Friction adaptation rate per period, in [0, 1] (0: off).
+    pub adapt_rate: f32,
+    /// Lower bound of the friction scale.
+    pub scale_min: f32,
+    /// Upper bound of the friction scale.
+    pub scale_max: f32,
 }
 
 impl Default for ControllerConfig {
@@ -56,38 +184,122 @@ impl Default for ControllerConfig {
             period_ns: 1_000_000,
             watchdog_ns: 20_000_000,
             safe_damping: 0.5,
+            observer: ObserverConfig::default(),
+            tracker: TrackerConfig::default(),
+            energy_gain: 2.0,
+            transverse_stiffness: 4.0,
+            transverse_damping: 3.0,
+            max_torque: 10.0,
+            friction_fade_speed: 0.0,
+            acquire_gain: 2.0,
+            acquire_torque: 2.0,
+            seed_speed: 0.3,
+            acquire_min_scale: 0.1,
+            lock_distance: 0.05,
+            lock_energy: 0.05,
+            lock_ticks: 100,
+            lost_distance: 0.25,
+            lost_ticks: 50,
+            deviation_distance: 1.5,
+            max_speed: 30.0,
+            max_energy_ratio: 2.5,
+            adapt_rate: 0.3,
+            scale_min: 0.2,
+            scale_max: 5.0,
         }
     }
+}
+
+/// The three terms of the law at one tick, N·m (before saturation).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct LawTerms<const N: usize> {
+    /// Friction compensation ŝ·τ̂_f(q̇̂) (faded if configured).
+    pub friction: Vector<f32, N>,
+    /// Energy regulation (or bounded pumping while acquiring).
+    pub energy: Vector<f32, N>,
+    /// Transverse pull, flow component removed.
+    pub transverse: Vector<f32, N>,
+}
+
+impl<const N: usize> LawTerms<N> {
+    /// The sum of the terms.
+    pub fn total(&self) -> Vector<f32, N> {
+        self.friction + self.energy + self.transverse
+    }
+}
+
+/// Energy books of the running adaptation window.
+#[derive(Clone, Copy, Debug, Default)]
+struct AdaptWindow {
+    ticks: u32,
+    work: f32,
+    friction_work: f32,
+    energy_start: f32,
 }
 
 /// The controller for a chain of `N` links: configuration, model estimate, active table, state.
 #[derive(Clone, Debug)]
 pub struct Controller<const N: usize> {
     config: ControllerConfig,
+    /// The controller's model, friction estimate included.
     model: Model<f32, N>,
+    /// The same model without friction: the observer's predictor.
+    model_free: Model<f32, N>,
     table: Option<OrbitTable<N>>,
+    /// Unit direction of the orbit's fastest velocity (acquisition seed).
+    seed_dir: Vector<f32, N>,
     mode: Mode,
     reason: Reason,
     transitions: u32,
     last_time_ns: Option<u64>,
+    observer: Observer<N>,
+    tracker: Tracker<N>,
+    /// Last commanded torque, N·m (held by the plant over the tick).
+    last_tau: Vector<f32, N>,
+    /// Nominal (unscaled, unfaded) friction estimate of the last tick, N·m.
+    last_fric_nominal: Vector<f32, N>,
     last_q: Vector<f32, N>,
-    qd: Vector<f32, N>,
+    friction_scale: f32,
+    adapt: AdaptWindow,
+    lock_count: u32,
+    lost_count: u32,
+    last_phase: Option<PhaseEstimate<N>>,
+    last_energy: f32,
 }
 
 impl<const N: usize> Controller<N> {
     /// A controller in `Idle` with no table. `model` is the controller's estimate of the robot,
     /// friction included.
     pub fn new(model: Model<f32, N>, config: ControllerConfig) -> Self {
+        let mut free = model.with_friction([0.0; N], [0.0; N]);
+        let mut links = *free.links();
+        for l in links.iter_mut() {
+            l.stribeck = 0.0;
+        }
+        if let Ok(m) = Model::new(model.gravity(), links) {
+            free = m;
+        }
         Self {
             config,
             model,
+            model_free: free,
             table: None,
+            seed_dir: Vector::zeros(),
             mode: Mode::Idle,
             reason: Reason::None,
             transitions: 0,
             last_time_ns: None,
+            observer: Observer::new(config.observer),
+            tracker: Tracker::new(config.tracker),
+            last_tau: Vector::zeros(),
+            last_fric_nominal: Vector::zeros(),
             last_q: Vector::zeros(),
-            qd: Vector::zeros(),
+            friction_scale: 1.0,
+            adapt: AdaptWindow::default(),
+            lock_count: 0,
+            lost_count: 0,
+            last_phase: None,
+            last_energy: 0.0,
         }
     }
 
@@ -96,9 +308,37 @@ impl<const N: usize> Controller<N> {
         &self.config
     }
 
+    /// Replaces the parameters (gains reload); the state is kept.
+    pub fn set_config(&mut self, config: ControllerConfig) {
+        self.config = config;
+        self.observer = {
+            let mut o = Observer::new(config.observer);
+            if self.observer.is_initialised() {
+                o = self.observer;
+            }
+            o
+        };
+        self.tracker = Tracker::new(config.tracker);
+    }
+
+    /// The controller's model (its friction estimate at scale 1).
+    pub fn model(&self) -> &Model<f32, N> {
+        &self.model
+    }
+
     /// Current mode.
     pub fn mode(&self) -> Mode {
         self.mode
+    }
+
+    /// Reason of the last transition.
+    pub fn reason(&self) -> Reason {
+        self.reason
+    }
+
+    /// Number of mode transitions so far.
+    pub fn transitions(&self) -> u32 {
+        self.transitions
     }
 
     /// The active table, if any.
@@ -106,18 +346,93 @@ impl<const N: usize> Controller<N> {
         self.table.as_ref()
     }
 
+    /// Current friction scale ŝ (1 = the model's coefficients).
+    pub fn friction_scale(&self) -> f32 {
+        self.friction_scale
+    }
+
+    /// Sets the friction scale (clamped to the configured bounds), e.g. a stored calibration.
+    pub fn set_friction_scale(&mut self, s: f32) {
+        if s.is_finite() {
+            self.friction_scale = s.clamp(self.config.scale_min, self.config.scale_max);
+        }
+    }
+
+    /// The observer's estimate (q̂ rad, q̇̂ rad/s).
+    pub fn estimate(&self) -> (Vector<f32, N>, Vector<f32, N>) {
+        let e = self.observer.estimate();
+        (e.q, e.qd)
+    }
+
+    /// The last phase estimate, if the last tick tracked.
+    pub fn phase(&self) -> Option<&PhaseEstimate<N>> {
+        self.last_phase.as_ref()
+    }
+
     /// Installs a checked table (the caller checked it against this model's fingerprint).
+    /// While acquiring or tracking, the controller re-acquires on the new table.
     pub fn load_table(&mut self, table: OrbitTable<N>) {
+        // Fastest point of the orbit: the seed direction that starts a swing from rest.
+        let mut best = (0usize, -1.0f32);
+        for (k, p) in table.samples().iter().enumerate() {
+            let v2: f32 = p.qd.iter().map(|v| v * v).sum();
+            if v2 > best.1 {
+                best = (k, v2);
+            }
+        }
+        let p = table.sample(best.0);
+        let norm = libm::sqrtf(best.1.max(0.0));
+        self.seed_dir = Vector::from_fn(|i, _| if norm > 0.0 { p.qd[i] / norm } else { 0.0 });
         self.table = Some(table);
+        self.tracker.reset();
+        self.reset_windows();
+        if matches!(self.mode, Mode::Acquire | Mode::Track) {
+            self.mode = Mode::Idle; // force a reported transition into Acquire
+            self.transition(Mode::Acquire, Reason::TableSwitched);
+        }
+    }
+
+    /// [`Controller::load_table`] after checking the table's model fingerprint against this
+    /// controller's model; a mismatching table is refused and the old one kept.
+    pub fn try_load_table(&mut self, table: OrbitTable<N>) -> Result<(), TableError> {
+        table.check_fingerprint(self.model.fingerprint())?;
+        self.load_table(table);
+        Ok(())
+    }
+
+    /// Drops the active table (e.g. it failed validation); a running controller goes to Safe.
+    pub fn clear_table(&mut self) {
+        self.table = None;
+        if matches!(self.mode, Mode::Acquire | Mode::Track) {
+            self.transition(Mode::Safe, Reason::NoTable);
+        }
     }
 
     /// Starts orbit acquisition (from Idle or Safe). Without a table it goes to Safe.
     pub fn start(&mut self) {
         if self.table.is_some() {
-            self.transition(Mode::Acquire, Reason::Started);
+            if matches!(self.mode, Mode::Idle | Mode::Safe) {
+                self.tracker.reset();
+                self.reset_windows();
+                self.transition(Mode::Acquire, Reason::Started);
+            }
         } else {
             self.transition(Mode::Safe, Reason::NoTable);
         }
+    }
+
+    /// Stops on request: bounded damping to rest (Safe, reason `Stopped`).
+    pub fn stop(&mut self) {
+        self.transition(Mode::Safe, Reason::Stopped);
+    }
+
+    fn reset_windows(&mut self) {
+        self.adapt = AdaptWindow {
+            energy_start: self.last_energy,
+            ..AdaptWindow::default()
+        };
+        self.lock_count = 0;
+        self.lost_count = 0;
     }
 
     fn transition(&mut self, mode: Mode, reason: Reason) {
@@ -125,15 +440,108 @@ impl<const N: usize> Controller<N> {
             self.mode = mode;
             self.reason = reason;
             self.transitions = self.transitions.wrapping_add(1);
+            self.lock_count = 0;
+            self.lost_count = 0;
+            self.adapt = AdaptWindow {
+                energy_start: self.last_energy,
+                ..AdaptWindow::default()
+            };
         }
+    }
+
+    fn active(&self) -> bool {
+        matches!(self.mode, Mode::Acquire | Mode::Track)
     }
 
     /// Called by the board when no sensor frame arrived by `now_ns`: the watchdog.
     pub fn check_watchdog(&mut self, now_ns: u64) {
-        if let Some(t) = self.last_time_ns {
-            if now_ns.saturating_sub(t) > self.config.watchdog_ns {
-                self.transition(Mode::Safe, Reason::Watchdog);
+        if let Some(t) = self.last_time_ns
+            && now_ns.saturating_sub(t) > self.config.watchdog_ns
+            && self.active()
+        {
+            self.transition(Mode::Safe, Reason::Watchdog);
+        }
+    }
+
+    /// Per-joint torque bound, N·m.
+    fn limit(&self, i: usize) -> f32 {
+        let l = self.model.links()[i].torque_limit;
+        let m = self.config.max_torque;
+        if l < m { l } else { m }
+    }
+
+    /// The law's three terms at an estimated state. `scale` is the acquisition amplitude a
+    /// (1 in Track), `acquiring` bounds the energy term and adds the seed.
+    ///
+    /// `qd` is q̇̂ (rad/s), `mass` is M(q̂), `energy` is E (J), `friction_nominal` is the
+    /// model's friction torque τ̂_f(q̇̂) at scale 1 (N·m).
+    #[allow(clippy::too_many_arguments)]
+    pub fn law(
+        &self,
+        qd: &Vector<f32, N>,
+        mass: &Matrix<f32, N>,
+        energy: f32,
+        friction_nominal: &Vector<f32, N>,
+        phase: Option<&PhaseEstimate<N>>,
+        scale: f32,
+        acquiring: bool,
+    ) -> LawTerms<N> {
+        let cfg = &self.config;
+        let mut friction = *friction_nominal;
+        if cfg.friction_fade_speed > 0.0 {
+            let vf2 = cfg.friction_fade_speed * cfg.friction_fade_speed;
+            for i in 0..N {
+                let v2 = qd[i] * qd[i];
+                friction[i] *= v2 / (v2 + vf2);
             }
+        }
+        friction *= self.friction_scale;
+        let e_star = self.table.as_ref().map_or(energy, |t| t.energy() as f32);
+        let de = e_star - energy;
+        let energy_term = if acquiring {
+            let mut v = *qd;
+            let speed = v.norm();
+            if cfg.seed_speed > speed {
+                let sign = if v.dot(&self.seed_dir) < 0.0 {
+                    -1.0
+                } else {
+                    1.0
+                };
+                v += self.seed_dir * (sign * (cfg.seed_speed - speed));
+            }
+            let mut t = v * (cfg.acquire_gain * de);
+            let n = t.norm();
+            if n > cfg.acquire_torque && n > 0.0 {
+                t *= cfg.acquire_torque / n;
+            }
+            t
+        } else {
+            qd * (cfg.energy_gain * de)
+        };
+        let mut transverse = Vector::zeros();
+        if let (Some(p), Some(t)) = (phase, self.table.as_ref()) {
+            let c = self.tracker.velocity_scale(t);
+            let c2 = c * c;
+            // Error to the (scaled) reference, and the flow there.
+            let eq = p.e_q * scale;
+            let ev = p.e_qd * scale;
+            let fq = p.qd_ref;
+            let fv = p.qdd_ref;
+            let ff = fq.dot(&fq) + c2 * fv.dot(&fv);
+            let lambda = if ff > 0.0 {
+                (eq.dot(&fq) + c2 * ev.dot(&fv)) / ff
+            } else {
+                0.0
+            };
+            let eq_t = eq - fq * lambda;
+            let ev_t = ev - fv * lambda;
+            transverse =
+                -(mass * (eq_t * cfg.transverse_stiffness + ev_t * cfg.transverse_damping));
+        }
+        LawTerms {
+            friction,
+            energy: energy_term,
+            transverse,
         }
     }
 
@@ -144,41 +552,168 @@ impl<const N: usize> Controller<N> {
         for i in 0..N {
             q[i] = frame.angle(i);
         }
+        self.step_angles(frame.tick, frame.time_ns, &q)
+    }
+
+    /// [`Controller::step`] from joint angles (rad) instead of encoder counts: for boards with
+    /// other sensors, and for tests that inject faults.
+    pub fn step_angles(
+        &mut self,
+        tick: u64,
+        time_ns: u64,
+        q_meas: &Vector<f32, N>,
+    ) -> (Command, Telemetry) {
         let dt = match self.last_time_ns {
-            Some(t) if frame.time_ns > t => (frame.time_ns - t) as f32 * 1e-9,
-            _ => 0.0,
+            Some(t) if time_ns > t => {
+                if time_ns - t > self.config.watchdog_ns && self.active() {
+                    self.transition(Mode::Safe, Reason::Watchdog);
+                }
+                (time_ns - t) as f32 * 1e-9
+            }
+            Some(_) => 0.0,
+            None => self.config.period_ns as f32 * 1e-9,
         };
-        if dt > 0.0 {
-            self.qd = (q - self.last_q) / dt;
-        }
-        self.last_q = q;
-        self.last_time_ns = Some(frame.time_ns);
-        if q.iter().chain(self.qd.iter()).any(|v| !v.is_finite()) {
+        self.last_time_ns = Some(time_ns);
+        // The torque the plant applied over the last tick, minus the friction we believe in.
+        let tau_net = self.last_tau - self.last_fric_nominal * self.friction_scale;
+        let ok = self
+            .observer
+            .update(&self.model_free, q_meas, &tau_net, dt)
+            .is_ok();
+        let est = *self.observer.estimate();
+        let (q, qd) = (est.q, est.qd);
+        let finite = ok && q.iter().chain(qd.iter()).all(|v| v.is_finite());
+        if !finite {
             self.transition(Mode::Safe, Reason::NonFinite);
         }
+        let mass = self.model.mass_matrix(&q);
+        let energy = if finite {
+            0.5 * qd.dot(&(mass * qd)) + self.model.potential_energy(&q)
+        } else {
+            0.0
+        };
+        let e_star = self.table.as_ref().map(|t| t.energy() as f32);
+
+        // Energy books of the adaptation window (the last torque acted over Δq̂).
+        if finite && self.mode == Mode::Track {
+            let dq = q - self.last_q;
+            self.adapt.work += self.last_tau.dot(&dq);
+            self.adapt.friction_work += self.last_fric_nominal.dot(&dq);
+            self.adapt.ticks += 1;
+        }
+        self.last_q = q;
+        self.last_energy = energy;
+
+        if self.active() && self.table.is_none() {
+            self.transition(Mode::Safe, Reason::NoTable);
+        }
+        if self.active() {
+            let e_star = e_star.unwrap_or(0.0);
+            if qd.amax() > self.config.max_speed {
+                self.transition(Mode::Safe, Reason::Overspeed);
+            } else if energy > self.config.max_energy_ratio * e_star + 1.0 {
+                self.transition(Mode::Safe, Reason::Overenergy);
+            }
+        }
+
+        let mut phase = None;
+        let mut scale = 1.0f32;
         let mut tau = Vector::<f32, N>::zeros();
-        if self.mode == Mode::Safe {
-            tau = -self.qd * self.config.safe_damping;
+        let fric_nominal = if finite {
+            self.model.friction_torque(&qd)
+        } else {
+            Vector::zeros()
+        };
+        if let (true, Some(table)) = (self.active(), self.table.as_ref()) {
+            let e_star = table.energy() as f32;
+            let acquiring = self.mode == Mode::Acquire;
+            if acquiring && table.kind() != OrbitKind::Toroidal && e_star > 0.0 {
+                scale = libm::sqrtf((energy / e_star).max(0.0))
+                    .clamp(self.config.acquire_min_scale, 1.0);
+            }
+            let p = if scale < 1.0 {
+                self.tracker.update(table, &(q / scale), &(qd / scale), dt)
+            } else {
+                self.tracker.update(table, &q, &qd, dt)
+            };
+            let distance = p.distance * scale;
+            let rel_e = if e_star > 0.0 {
+                libm::fabsf(energy - e_star) / e_star
+            } else {
+                libm::fabsf(energy - e_star)
+            };
+            phase = Some(p);
+            match self.mode {
+                Mode::Acquire => {
+                    if distance < self.config.lock_distance && rel_e < self.config.lock_energy {
+                        self.lock_count += 1;
+                        if self.lock_count >= self.config.lock_ticks {
+                            self.transition(Mode::Track, Reason::Locked);
+                        }
+                    } else {
+                        self.lock_count = 0;
+                    }
+                }
+                Mode::Track => {
+                    if distance > self.config.deviation_distance {
+                        self.transition(Mode::Safe, Reason::Deviation);
+                    } else if distance > self.config.lost_distance {
+                        self.lost_count += 1;
+                        if self.lost_count >= self.config.lost_ticks {
+                            self.transition(Mode::Acquire, Reason::LostLock);
+                        }
+                    } else {
+                        self.lost_count = 0;
+                    }
+                }
+                _ => {}
+            }
+            if self.active() {
+                tau = self
+                    .law(
+                        &qd,
+                        &mass,
+                        energy,
+                        &fric_nominal,
+                        phase.as_ref(),
+                        scale,
+                        self.mode == Mode::Acquire,
+                    )
+                    .total();
+            }
+        }
+        if self.mode == Mode::Safe && finite {
+            tau = -qd * self.config.safe_damping;
         }
         for i in 0..N {
-            let lim = self.model.links()[i].torque_limit;
+            let lim = self.limit(i);
             tau[i] = tau[i].clamp(-lim, lim);
             if !tau[i].is_finite() {
                 tau[i] = 0.0;
             }
         }
+
+        // Close the adaptation window once per period.
+        if self.mode == Mode::Track {
+            self.close_adapt_window(energy);
+        }
+
+        self.last_tau = tau;
+        self.last_fric_nominal = fric_nominal;
+        self.last_phase = phase;
+
         let mut cmd = Command {
-            tick: frame.tick,
+            tick,
             mode: self.mode as u32,
             ..Command::default()
         };
         let mut tel = Telemetry {
-            tick: frame.tick,
+            tick,
             mode: self.mode as u32,
             reason: self.reason as u32,
             transitions: self.transitions,
-            energy: self.model.energy(&q, &self.qd),
-            friction_scale: 1.0,
+            energy,
+            friction_scale: self.friction_scale,
             ..Telemetry::default()
         };
         if let Some(t) = &self.table {
@@ -186,12 +721,43 @@ impl<const N: usize> Controller<N> {
             tel.period = t.period() as f32;
             tel.energy_target = t.energy() as f32;
         }
+        if let Some(p) = &phase {
+            tel.phase = p.phase;
+            tel.distance = p.distance * scale;
+        }
         for i in 0..N.min(MAX_LINKS) {
             cmd.torque[i] = tau[i];
             tel.torque[i] = tau[i];
             tel.q[i] = q[i];
-            tel.qd[i] = self.qd[i];
+            tel.qd[i] = qd[i];
         }
         (cmd, tel)
+    }
+
+    fn close_adapt_window(&mut self, energy: f32) {
+        let Some(t) = self.table.as_ref() else {
+            return;
+        };
+        let period_s = t.period() as f32;
+        let tick_s = self.config.period_ns as f32 * 1e-9;
+        let n = libm::roundf(period_s / tick_s).max(1.0) as u32;
+        if self.adapt.ticks < n {
+            return;
+        }
+        let w = self.adapt;
+        self.adapt = AdaptWindow {
+            energy_start: energy,
+            ..AdaptWindow::default()
+        };
+        let rate = self.config.adapt_rate;
+        if rate.is_nan() || rate <= 0.0 || w.friction_work.is_nan() || w.friction_work <= 1e-6 {
+            return;
+        }
+        let measured = (w.work - (energy - w.energy_start)) / w.friction_work;
+        if !(measured >= self.config.scale_min && measured <= self.config.scale_max) {
+            return;
+        }
+        let s = self.friction_scale + rate.min(1.0) * (measured - self.friction_scale);
+        self.friction_scale = s.clamp(self.config.scale_min, self.config.scale_max);
     }
 }

@@ -10,16 +10,21 @@
 //! - [`wire`]: the fixed-size messages of the software-in-the-loop setup (sensor frames,
 //!   commands, telemetry).
 //!
-//! - [`control`]: the fixed-rate controller, one pure `step` per sensor frame.
+//! - [`observer`]: velocity estimation from quantised angles (model-based predictor–corrector).
+//! - [`tracker`]: the phase on the flashed orbit nearest to the estimated state.
+//! - [`control`]: the fixed-rate controller, one pure `step` per sensor frame: friction
+//!   compensation, energy regulation, transverse pull, friction adaptation, mode machine.
 //!
-//! Higher layers (phase tracker, flash store) build on these.
+//! Higher layers (flash store) build on these.
 #![no_std]
 #![forbid(unsafe_code)]
 #![warn(missing_docs)]
 
 pub mod control;
 pub mod model;
+pub mod observer;
 pub mod table;
+pub mod tracker;
 pub mod wire;
 
 pub use model::{Fingerprint, Link, Model, ModelError};

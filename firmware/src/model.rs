@@ -74,7 +74,12 @@ impl<T: RealField + Copy> Link<T> {
     pub fn uniform_rod(mass: T, length: T) -> Self {
         let half: T = nalgebra::convert(0.5);
         let twelfth: T = nalgebra::convert(1.0 / 12.0);
-        Self::new(mass, length, length * half, mass * length * length * twelfth)
+        Self::new(
+            mass,
+            length,
+            length * half,
+            mass * length * length * twelfth,
+        )
     }
 
     /// Converts the scalar type (e.g. the host's `f64` model to the target's `f32`).
@@ -500,6 +505,11 @@ impl<T: RealField + Copy, const N: usize> Model<T, N> {
     /// Friction of joint i and its derivative by the joint speed.
     fn friction_one(&self, i: usize, v: T) -> (T, T) {
         let l = &self.links[i];
+        // Fast path with the same result: without Coulomb and Stribeck terms friction is viscous.
+        // It keeps the frictionless prediction of the controller's observer free of tanh/exp.
+        if l.coulomb == T::zero() && l.stribeck == T::zero() {
+            return (l.viscous * v, l.viscous);
+        }
         let x = v / self.coulomb_smoothing;
         let s = x.tanh();
         let ds = (T::one() - s * s) / self.coulomb_smoothing;
@@ -682,9 +692,12 @@ fn unreachable_model<T, const N: usize>() -> Model<T, N> {
 /// Presets are defined in `f64` and converted, so the `f32` and `f64` presets round to the same
 /// parameters and share one fingerprint.
 pub fn point_mass_preset<T: RealField + Copy>() -> Model<T, 2> {
-    Model::<f64, 2>::new(9.81, [Link::point_mass(1.0, 1.0), Link::point_mass(1.0, 1.0)])
-        .and_then(|m| m.cast())
-        .unwrap_or_else(|_| unreachable_model())
+    Model::<f64, 2>::new(
+        9.81,
+        [Link::point_mass(1.0, 1.0), Link::point_mass(1.0, 1.0)],
+    )
+    .and_then(|m| m.cast())
+    .unwrap_or_else(|_| unreachable_model())
 }
 
 /// The built-in preset of two uniform rods, m = (1.0, 0.8) kg, l = (0.5, 0.4) m, g = 9.81.

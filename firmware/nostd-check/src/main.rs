@@ -7,8 +7,10 @@
 #![no_std]
 #![no_main]
 
+use eigenorbit_firmware::control::{Controller, ControllerConfig};
 use eigenorbit_firmware::model::{Vector, point_mass_preset};
 use eigenorbit_firmware::table::{OrbitKind, OrbitTable, Sample};
+use eigenorbit_firmware::wire::{Mode, SensorFrame};
 
 /// The checks; returns the process exit code (0 = all passed).
 fn run() -> i32 {
@@ -40,7 +42,8 @@ fn run() -> i32 {
     });
     let fp = model.fingerprint();
     let period = f64::from(core::f32::consts::TAU / w);
-    let Ok(table) = OrbitTable::new(OrbitKind::Brake, [0, 0], 0.2, period, fp, &[], &samples) else {
+    let Ok(table) = OrbitTable::new(OrbitKind::Brake, [0, 0], 0.2, period, fp, &[], &samples)
+    else {
         return 4;
     };
     let mut buf = [0u8; OrbitTable::<2>::MAX_ENCODED_LEN];
@@ -54,6 +57,22 @@ fn run() -> i32 {
     buf[20] ^= 0x01;
     if OrbitTable::<2>::from_bytes(&buf[..n]).is_ok() {
         return 7;
+    }
+    // Controller: one step of the full law (observer, tracker, mode machine) in f32.
+    let mut ctl = Controller::new(model, ControllerConfig::default());
+    ctl.load_table(table);
+    ctl.start();
+    let frame = SensorFrame {
+        tick: 0,
+        time_ns: 0,
+        encoder_counts: [100, 50, 0, 0],
+        counts_per_rev: 4096,
+        n_links: 2,
+        ..SensorFrame::default()
+    };
+    let (cmd, tel) = ctl.step(&frame);
+    if ctl.mode() != Mode::Acquire || !cmd.torque.iter().all(|t| t.is_finite()) || tel.tick != 0 {
+        return 8;
     }
     0
 }

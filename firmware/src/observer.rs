@@ -1,0 +1,226 @@
+//! Joint velocity estimation from quantised encoder angles: a model-based predictor–corrector
+//! observer (rigid-body prediction over one tick, α–β correction from the measured angles).
+//!
+//! # Which filter, and why
+//! The orbit controller injects exactly the energy friction removes, so its torque is a product
+//! of small terms with the velocity (`τ̂_f(q̇)`, `k_E (E* − E) q̇`). With 4096-count encoders at
+//! 1 kHz one count is 1.53 mrad, so a finite difference has 1.5 rad/s of quantisation noise per
+//! tick; any low-pass that removes it (tens of ms of lag) shifts the velocity against the
+//! position and the energy estimate, and the controller then spends torque fighting its own
+//! estimation error. A prototype measured effort ratios ρ ≈ 5–12 with low-passed differences
+//! against ρ ≈ 1.000 with this observer (ARCHITECTURE.md §6).
+//!
+//! The observer knows the dynamics: it predicts the state one tick ahead with the shared
+//! rigid-body model ([`Model::rk4_step`], the one fixed-step integrator) under the torque that
+//! was actually applied (commanded torque minus the controller's friction estimate), and
+//! corrects the prediction with the innovation `r = q_meas − q_pred`:
+//!
+//! ```text
+//! q̂ ← q_pred + α r,    q̇̂ ← q̇_pred + (β / Δt) r
+//! ```
+//!
+//! The gains place both poles of the (per-joint, double-integrator) error dynamics at
+//! `p = exp(−ω_o Δt)`: `α = 1 − p²`, `β = (1 − p)²` (characteristic polynomial
+//! `z² − (2 − α − β) z + (1 − α)`). The bandwidth `ω_o` (rad/s, default 40) trades quantisation
+//! noise (∝ ω_o^{3/2}) against the reaction to unmodelled forces (a push, a friction error), which
+//! the prediction does not contain and which the correction absorbs within ≈ 4/ω_o. Because the
+//! prediction follows the real motion, the estimate has no lag along the orbit.
+//!
+//! The prediction model is frictionless; friction enters through the input torque, so the
+//! observer always uses the controller's current (adapted) friction estimate and the four
+//! stages of RK4 need no friction evaluation.
+
+use crate::model::{Model, Vector};
+
+/// Observer parameters.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ObserverConfig {
+    /// Error-dynamics bandwidth ω_o, rad/s (both poles at `exp(−ω_o Δt)`).
+    pub bandwidth: f32,
+    /// An innovation larger than this (rad, any joint) means the estimate lost the measurement
+    /// (a sensor jump, a restart): the observer re-initialises at the measured angles.
+    pub reset_innovation: f32,
+}
+
+impl Default for ObserverConfig {
+    fn default() -> Self {
+        Self {
+            bandwidth: 40.0,
+            reset_innovation: 0.5,
+        }
+    }
+}
+
+/// Why an observer update failed.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[non_exhaustive]
+pub enum ObserverError {
+    /// A measured angle or the prediction was NaN or infinite; the state was reset.
+    NonFinite,
+}
+
+/// The estimated state: angles (rad) and velocities (rad/s).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Estimate<const N: usize> {
+    /// Estimated joint angles q̂, rad (continuous, multi-turn like the encoders).
+    pub q: Vector<f32, N>,
+    /// Estimated joint velocities q̇̂, rad/s.
+    pub qd: Vector<f32, N>,
+}
+
+/// The observer's state and cached gains.
+#[derive(Clone, Copy, Debug)]
+pub struct Observer<const N: usize> {
+    config: ObserverConfig,
+    est: Estimate<N>,
+    initialised: bool,
+    /// Δt (s) the cached gains were computed for.
+    gain_dt: f32,
+    alpha: f32,
+    beta_over_dt: f32,
+}
+
+impl<const N: usize> Observer<N> {
+    /// An uninitialised observer: the first measurement sets q̂ and q̇̂ = 0.
+    pub fn new(config: ObserverConfig) -> Self {
+        Self {
+            config,
+            est: Estimate {
+                q: Vector::zeros(),
+                qd: Vector::zeros(),
+            },
+            initialised: false,
+            gain_dt: 0.0,
+            alpha: 1.0,
+            beta_over_dt: 0.0,
+        }
+    }
+
+    /// Forgets the state; the next measurement re-initialises it (velocity zero).
+    pub fn reset(&mut self) {
+        self.initialised = false;
+        self.est.q = Vector::zeros();
+        self.est.qd = Vector::zeros();
+    }
+
+    /// Whether a measurement has initialised the estimate.
+    pub fn is_initialised(&self) -> bool {
+        self.initialised
+    }
+
+    /// The current estimate.
+    pub fn estimate(&self) -> &Estimate<N> {
+        &self.est
+    }
+
+    /// Correction gains (α, β) for a tick of `dt` seconds.
+    pub fn gains(&self, dt: f32) -> (f32, f32) {
+        let p = libm::expf(-self.config.bandwidth * dt);
+        (1.0 - p * p, (1.0 - p) * (1.0 - p))
+    }
+
+    /// One tick: predict over `dt` (s) with the frictionless `model` under `tau_net` (N·m:
+    /// commanded torque minus the friction estimate, held over the tick), then correct with the
+    /// measured angles `q_meas` (rad). `dt ≤ 0` skips the prediction (a repeated frame).
+    pub fn update(
+        &mut self,
+        model: &Model<f32, N>,
+        q_meas: &Vector<f32, N>,
+        tau_net: &Vector<f32, N>,
+        dt: f32,
+    ) -> Result<&Estimate<N>, ObserverError> {
+        if q_meas.iter().any(|v| !v.is_finite()) {
+            self.reset();
+            return Err(ObserverError::NonFinite);
+        }
+        if !self.initialised {
+            self.est.q = *q_meas;
+            self.est.qd = Vector::zeros();
+            self.initialised = true;
+            return Ok(&self.est);
+        }
+        if dt.is_nan() || dt <= 0.0 {
+            return Ok(&self.est);
+        }
+        if dt != self.gain_dt {
+            let (a, b) = self.gains(dt);
+            self.alpha = a;
+            self.beta_over_dt = b / dt;
+            self.gain_dt = dt;
+        }
+        let Some((qp, vp)) = model.rk4_step(&self.est.q, &self.est.qd, tau_net, dt) else {
+            self.reset();
+            return Err(ObserverError::NonFinite);
+        };
+        let r = q_meas - qp;
+        if r.iter()
+            .any(|v| v.is_nan() || libm::fabsf(*v) > self.config.reset_innovation)
+        {
+            // Lost (or a non-finite prediction): restart from the measurement.
+            let finite = vp.iter().all(|v| v.is_finite());
+            self.est.q = *q_meas;
+            self.est.qd = if finite { vp } else { Vector::zeros() };
+            if !finite {
+                return Err(ObserverError::NonFinite);
+            }
+            return Ok(&self.est);
+        }
+        self.est.q = qp + r * self.alpha;
+        self.est.qd = vp + r * self.beta_over_dt;
+        Ok(&self.est)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::model::point_mass_preset;
+
+    #[test]
+    fn gains_place_double_pole() {
+        let o = Observer::<2>::new(ObserverConfig::default());
+        let dt = 1e-3;
+        let (a, b) = o.gains(dt);
+        let p = libm::expf(-40.0 * dt);
+        // z² − (2 − α − β) z + (1 − α) has the double root p.
+        assert!(((2.0 - a - b) - 2.0 * p).abs() < 1e-6);
+        assert!(((1.0 - a) - p * p).abs() < 1e-6);
+    }
+
+    #[test]
+    fn tracks_free_swing_from_quantised_angles() {
+        // Free swing of the frictionless model; measurement quantised to 4096 counts/rev.
+        let m = point_mass_preset::<f32>();
+        let mut o = Observer::<2>::new(ObserverConfig::default());
+        let (mut q, mut qd) = (Vector::<f32, 2>::new(0.4, 0.3), Vector::<f32, 2>::zeros());
+        let quant = core::f32::consts::TAU / 4096.0;
+        let zero = Vector::<f32, 2>::zeros();
+        let mut worst = 0.0f32;
+        for k in 0..2000 {
+            let qm = q.map(|v| libm::roundf(v / quant) * quant);
+            o.update(&m, &qm, &zero, 1e-3).unwrap();
+            if k > 300 {
+                worst = worst.max((o.estimate().qd - qd).amax());
+            }
+            let (a, b) = m.rk4_step(&q, &qd, &zero, 1e-3).unwrap();
+            q = a;
+            qd = b;
+        }
+        // Finite differences would be off by a full count per tick (1.5 rad/s).
+        assert!(worst < 0.05, "velocity error {worst} rad/s");
+    }
+
+    #[test]
+    fn non_finite_measurement_resets() {
+        let m = point_mass_preset::<f32>();
+        let mut o = Observer::<2>::new(ObserverConfig::default());
+        let zero = Vector::<f32, 2>::zeros();
+        o.update(&m, &Vector::<f32, 2>::new(0.1, 0.0), &zero, 1e-3)
+            .unwrap();
+        assert_eq!(
+            o.update(&m, &Vector::<f32, 2>::new(f32::NAN, 0.0), &zero, 1e-3),
+            Err(ObserverError::NonFinite)
+        );
+        assert!(!o.is_initialised());
+    }
+}

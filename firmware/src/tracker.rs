@@ -1,0 +1,311 @@
+//! Phase tracking: where on the flashed orbit the measured state is, as a fractional sample
+//! position, with bounded work per tick.
+//!
+//! # Metric
+//! The distance of a state x = (q, q̇) to the orbit point x*(k) is
+//!
+//! ```text
+//! d² = Σ_i wrap(q_i − q*_i)² + c² (q̇_i − q̇*_i)²      (rad²)
+//! ```
+//!
+//! with angle differences wrapped to (−π, π] (so toroidal orbits, which store unwrapped angles,
+//! and multi-turn encoder readings compare modulo 2π) and the velocity scaled by `c = T/2π` (s),
+//! which makes a velocity error count like the angle error of the same harmonic motion. Using
+//! (q, q̇) rather than q alone is what separates the two branches of a brake orbit, which trace
+//! the same path with opposite velocities: the velocity sign picks the branch.
+//!
+//! # Search
+//! A tracking tick searches a window of `±window` samples around the predicted position
+//! `s + S·Δt/T`. When the best distance in the window exceeds `reacquire_distance` (after a
+//! push, a restart or a table switch) a global search runs: a coarse pass over every
+//! `stride`-th sample (at most [`GLOBAL_POINTS`] points, `stride = ⌈S / GLOBAL_POINTS⌉`) and a
+//! window of `±stride` around its best point. Both are bounded by the table size (≤ 1024).
+//!
+//! # Interpolation
+//! Around the best sample k the state is projected onto the two segments [k−1, k] and [k, k+1]
+//! (linear in (q, q̇), in the same metric); the better projection gives the fractional position
+//! and the reference point x*(s), q̈*(s) interpolated alike. On a table point the phase is
+//! exactly that point's.
+
+use crate::model::Vector;
+use crate::table::OrbitTable;
+
+/// Coarse points of a global search (bounds the re-acquisition cost independently of S).
+pub const GLOBAL_POINTS: usize = 128;
+
+/// Tracker parameters.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct TrackerConfig {
+    /// Half-width of the tracking window, samples.
+    pub window: u16,
+    /// Weighted distance (rad) above which a tick searches the whole table.
+    pub reacquire_distance: f32,
+    /// Velocity scale `c` of the metric, s; `0` means `T/2π` of the active table.
+    pub velocity_scale: f32,
+}
+
+impl Default for TrackerConfig {
+    fn default() -> Self {
+        Self {
+            window: 6,
+            reacquire_distance: 0.05,
+            velocity_scale: 0.0,
+        }
+    }
+}
+
+/// Where the state is on the orbit, and the orbit point there.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct PhaseEstimate<const N: usize> {
+    /// Fractional sample position s ∈ [0, S).
+    pub position: f32,
+    /// Phase s/S ∈ [0, 1).
+    pub phase: f32,
+    /// Weighted distance of the state to the orbit point at s, rad.
+    pub distance: f32,
+    /// Orbit angles at s, rad, in the table's (unwrapped) coordinates.
+    pub q_ref: Vector<f32, N>,
+    /// Orbit velocities at s, rad/s.
+    pub qd_ref: Vector<f32, N>,
+    /// Orbit accelerations at s, rad/s².
+    pub qdd_ref: Vector<f32, N>,
+    /// Angle error `wrap(q − q_ref)`, rad.
+    pub e_q: Vector<f32, N>,
+    /// Velocity error `q̇ − q̇_ref`, rad/s.
+    pub e_qd: Vector<f32, N>,
+    /// Whether this tick ran the global search.
+    pub global: bool,
+}
+
+/// Wraps an angle difference to (−π, π].
+#[inline]
+pub fn wrap_angle(d: f32) -> f32 {
+    use core::f32::consts::{PI, TAU};
+    if d > PI || d <= -PI {
+        let w = d - TAU * libm::floorf(d / TAU + 0.5);
+        if w <= -PI { w + TAU } else { w }
+    } else {
+        d
+    }
+}
+
+/// The tracker's state: the last position, and whether it is valid.
+#[derive(Clone, Copy, Debug)]
+pub struct Tracker<const N: usize> {
+    config: TrackerConfig,
+    position: f32,
+    valid: bool,
+}
+
+impl<const N: usize> Tracker<N> {
+    /// A tracker with no position yet (the first update searches globally).
+    pub fn new(config: TrackerConfig) -> Self {
+        Self {
+            config,
+            position: 0.0,
+            valid: false,
+        }
+    }
+
+    /// Configuration in use.
+    pub fn config(&self) -> &TrackerConfig {
+        &self.config
+    }
+
+    /// Forgets the position: the next update searches globally.
+    pub fn reset(&mut self) {
+        self.valid = false;
+    }
+
+    /// The velocity scale c (s) of the metric for `table`.
+    pub fn velocity_scale(&self, table: &OrbitTable<N>) -> f32 {
+        if self.config.velocity_scale > 0.0 {
+            self.config.velocity_scale
+        } else {
+            table.period() as f32 / core::f32::consts::TAU
+        }
+    }
+
+    /// One tick: advance the predicted position by `dt` seconds, search around it (globally if
+    /// needed) and remember the result.
+    pub fn update(
+        &mut self,
+        table: &OrbitTable<N>,
+        q: &Vector<f32, N>,
+        qd: &Vector<f32, N>,
+        dt: f32,
+    ) -> PhaseEstimate<N> {
+        let s = table.len();
+        let c = self.velocity_scale(table);
+        let c2 = c * c;
+        let mut global = !self.valid;
+        let mut best = (0usize, f32::INFINITY);
+        if self.valid {
+            let pred = self.position + dt * s as f32 / table.period() as f32;
+            let centre = libm::floorf(pred + 0.5) as i64;
+            best = search(table, q, qd, c2, centre, i64::from(self.config.window), 1);
+            let limit = self.config.reacquire_distance * self.config.reacquire_distance;
+            if best.1.is_nan() || best.1 > limit {
+                global = true;
+            }
+        }
+        if global {
+            let stride = s.div_ceil(GLOBAL_POINTS).max(1);
+            let coarse = search(table, q, qd, c2, 0, 0, stride);
+            let fine = search(table, q, qd, c2, coarse.0 as i64, stride as i64, 1);
+            if fine.1 < best.1 {
+                best = fine;
+            }
+        }
+        let est = refine(table, q, qd, c2, best.0, global);
+        self.position = est.position;
+        self.valid = est.distance.is_finite();
+        est
+    }
+
+    /// The nearest orbit point over the whole table (no state used or changed).
+    pub fn locate(
+        &self,
+        table: &OrbitTable<N>,
+        q: &Vector<f32, N>,
+        qd: &Vector<f32, N>,
+    ) -> PhaseEstimate<N> {
+        let c = self.velocity_scale(table);
+        let stride = table.len().div_ceil(GLOBAL_POINTS).max(1);
+        let coarse = search(table, q, qd, c * c, 0, 0, stride);
+        let fine = search(table, q, qd, c * c, coarse.0 as i64, stride as i64, 1);
+        refine(table, q, qd, c * c, fine.0, true)
+    }
+}
+
+/// Squared metric distance of (q, q̇) to sample k.
+#[inline]
+fn dist2<const N: usize>(
+    table: &OrbitTable<N>,
+    q: &Vector<f32, N>,
+    qd: &Vector<f32, N>,
+    c2: f32,
+    k: usize,
+) -> f32 {
+    let p = table.sample(k);
+    let mut d = 0.0;
+    for i in 0..N {
+        let a = wrap_angle(q[i] - p.q[i]);
+        let b = qd[i] - p.qd[i];
+        d += a * a + c2 * b * b;
+    }
+    d
+}
+
+/// Best sample among `centre + j·step`, j = −half..=half when `step == 1`, or every `step`-th
+/// sample of the table when `half == 0`. Returns (index mod S, squared distance).
+fn search<const N: usize>(
+    table: &OrbitTable<N>,
+    q: &Vector<f32, N>,
+    qd: &Vector<f32, N>,
+    c2: f32,
+    centre: i64,
+    half: i64,
+    step: usize,
+) -> (usize, f32) {
+    let s = table.len() as i64;
+    let mut best = (0usize, f32::INFINITY);
+    if half == 0 {
+        let mut k = 0usize;
+        while k < table.len() {
+            let d = dist2(table, q, qd, c2, k);
+            if d < best.1 {
+                best = (k, d);
+            }
+            k += step;
+        }
+    } else {
+        let half = half.min(s / 2);
+        for j in -half..=half {
+            let k = (centre + j).rem_euclid(s) as usize;
+            let d = dist2(table, q, qd, c2, k);
+            if d < best.1 {
+                best = (k, d);
+            }
+        }
+    }
+    best
+}
+
+/// Projects the state onto the segments next to sample `k` and interpolates the reference.
+fn refine<const N: usize>(
+    table: &OrbitTable<N>,
+    q: &Vector<f32, N>,
+    qd: &Vector<f32, N>,
+    c2: f32,
+    k: usize,
+    global: bool,
+) -> PhaseEstimate<N> {
+    let s = table.len();
+    // Segment [a, a+1] with a = k−1 or k; u ∈ [0, 1] along it.
+    let project = |a: usize| -> (f32, f32) {
+        let p0 = table.sample(a);
+        let p1 = table.sample(a + 1);
+        let (mut xb, mut bb) = (0.0f32, 0.0f32);
+        for i in 0..N {
+            let xq = wrap_angle(q[i] - p0.q[i]);
+            let bq = wrap_angle(p1.q[i] - p0.q[i]);
+            let xv = qd[i] - p0.qd[i];
+            let bv = p1.qd[i] - p0.qd[i];
+            xb += xq * bq + c2 * xv * bv;
+            bb += bq * bq + c2 * bv * bv;
+        }
+        let u = if bb > 0.0 {
+            (xb / bb).clamp(0.0, 1.0)
+        } else {
+            0.0
+        };
+        let mut d = 0.0;
+        for i in 0..N {
+            let eq = wrap_angle(q[i] - p0.q[i]) - u * wrap_angle(p1.q[i] - p0.q[i]);
+            let ev = qd[i] - p0.qd[i] - u * (p1.qd[i] - p0.qd[i]);
+            d += eq * eq + c2 * ev * ev;
+        }
+        (u, d)
+    };
+    let prev = (k + s - 1) % s;
+    let (u0, d0) = project(prev);
+    let (u1, d1) = project(k);
+    let (a, u, d2) = if d1 <= d0 {
+        (k, u1, d1)
+    } else {
+        (prev, u0, d0)
+    };
+    let p0 = table.sample(a);
+    let p1 = table.sample(a + 1);
+    let mut est = PhaseEstimate {
+        position: 0.0,
+        phase: 0.0,
+        distance: libm::sqrtf(d2),
+        q_ref: Vector::zeros(),
+        qd_ref: Vector::zeros(),
+        qdd_ref: Vector::zeros(),
+        e_q: Vector::zeros(),
+        e_qd: Vector::zeros(),
+        global,
+    };
+    for i in 0..N {
+        let dq = wrap_angle(p1.q[i] - p0.q[i]);
+        est.q_ref[i] = p0.q[i] + u * dq;
+        est.qd_ref[i] = p0.qd[i] + u * (p1.qd[i] - p0.qd[i]);
+        est.qdd_ref[i] = p0.qdd[i] + u * (p1.qdd[i] - p0.qdd[i]);
+        est.e_q[i] = wrap_angle(q[i] - est.q_ref[i]);
+        est.e_qd[i] = qd[i] - est.qd_ref[i];
+    }
+    let mut pos = a as f32 + u;
+    if pos >= s as f32 {
+        pos -= s as f32;
+    }
+    est.position = pos;
+    est.phase = pos / s as f32;
+    if est.phase >= 1.0 {
+        est.phase = 0.0;
+        est.position = 0.0;
+    }
+    est
+}

@@ -1,0 +1,303 @@
+//! The controller's law and mode machine on synthetic tables: the friction-only torque on the
+//! orbit, the transverse pull's flow removal, saturation, and every way into Safe.
+
+use core::f32::consts::TAU;
+
+use eigenorbit_firmware::control::{Controller, ControllerConfig, Reason};
+use eigenorbit_firmware::model::{Link, Model, Vector, point_mass_preset};
+use eigenorbit_firmware::table::{OrbitKind, OrbitTable, Sample};
+use eigenorbit_firmware::tracker::{Tracker, TrackerConfig};
+use eigenorbit_firmware::wire::{Mode, SensorFrame};
+
+const PERIOD: f64 = 2.0;
+
+fn ellipse_at(t: f64) -> Sample<2> {
+    let amp = [0.3f64, 0.12];
+    let w = TAU as f64 / PERIOD;
+    let (s, c) = ((w * t).sin(), (w * t).cos());
+    Sample {
+        q: [(amp[0] * c) as f32, (amp[1] * c) as f32],
+        qd: [(-amp[0] * w * s) as f32, (-amp[1] * w * s) as f32],
+        qdd: [(-amp[0] * w * w * c) as f32, (-amp[1] * w * w * c) as f32],
+    }
+}
+
+fn model() -> Model<f32, 2> {
+    let m = point_mass_preset::<f32>();
+    m.with_friction([0.05, 0.05], [0.02, 0.02])
+}
+
+fn table(m: &Model<f32, 2>) -> OrbitTable<2> {
+    let s = 256;
+    let samples: Vec<_> = (0..s)
+        .map(|k| ellipse_at(PERIOD * k as f64 / s as f64))
+        .collect();
+    OrbitTable::new(
+        OrbitKind::Brake,
+        [0, 0],
+        1.0,
+        PERIOD,
+        m.fingerprint(),
+        &[],
+        &samples,
+    )
+    .unwrap()
+}
+
+fn v(a: [f32; 2]) -> Vector<f32, 2> {
+    Vector::<f32, 2>::new(a[0], a[1])
+}
+
+fn frame(tick: u64, q: [f32; 2]) -> SensorFrame {
+    let cpr = 1u32 << 20;
+    let c = |x: f32| (x / TAU * cpr as f32).round() as i32;
+    SensorFrame {
+        tick,
+        time_ns: tick * 1_000_000,
+        encoder_counts: [c(q[0]), c(q[1]), 0, 0],
+        counts_per_rev: cpr,
+        n_links: 2,
+        ..SensorFrame::default()
+    }
+}
+
+#[test]
+fn on_the_orbit_at_target_energy_only_friction_compensation_acts() {
+    let m = model();
+    let mut c = Controller::new(m, ControllerConfig::default());
+    let t = table(&m);
+    c.load_table(t.clone());
+    let tr = Tracker::<2>::new(TrackerConfig::default());
+    for k in [0usize, 17, 64, 100, 200] {
+        let x = t.sample(k);
+        let (q, qd) = (v(x.q), v(x.qd));
+        let phase = tr.locate(&t, &q, &qd);
+        let mass = m.mass_matrix(&q);
+        let fric = m.friction_torque(&qd);
+        let terms = c.law(
+            &qd,
+            &mass,
+            t.energy() as f32,
+            &fric,
+            Some(&phase),
+            1.0,
+            false,
+        );
+        assert_eq!(terms.energy, Vector::<f32, 2>::zeros(), "k {k}");
+        assert!(
+            terms.transverse.amax() < 1e-5,
+            "k {k}: transverse {:?}",
+            terms.transverse
+        );
+        assert!((terms.total() - fric).amax() < 1e-5, "k {k}");
+    }
+}
+
+#[test]
+fn transverse_pull_has_no_component_along_the_flow() {
+    let m = model();
+    let cfg = ControllerConfig::default();
+    let mut c = Controller::new(m, cfg);
+    let t = table(&m);
+    c.load_table(t.clone());
+    let tr = Tracker::<2>::new(TrackerConfig::default());
+    let cv = tr.velocity_scale(&t);
+    let z = Vector::<f32, 2>::zeros();
+    for k in [10usize, 40, 70, 130] {
+        let x = t.sample(k);
+        let mut p = tr.locate(&t, &v(x.q), &v(x.qd));
+        let mass = m.mass_matrix(&v(x.q));
+        // An error exactly along the flow f = (q̇*, q̈*): no pull at all.
+        let eps = 0.01;
+        p.e_q = v(x.qd) * eps;
+        p.e_qd = v(x.qdd) * eps;
+        let along = c
+            .law(&v(x.qd), &mass, 1.0, &z, Some(&p), 1.0, false)
+            .transverse;
+        assert!(along.amax() < 1e-6, "k {k}: along {along:?}");
+        // An error orthogonal to f in the tracker's metric: the full PD pull.
+        let (fq, fv) = (v(x.qd), v(x.qdd));
+        let eq = Vector::<f32, 2>::new(0.01, -0.02);
+        let lam = eq.dot(&fq) / (fq.dot(&fq) + cv * cv * fv.dot(&fv));
+        p.e_q = eq - fq * lam;
+        p.e_qd = -fv * lam;
+        let across = c
+            .law(&v(x.qd), &mass, 1.0, &z, Some(&p), 1.0, false)
+            .transverse;
+        let want = -(mass * (p.e_q * cfg.transverse_stiffness + p.e_qd * cfg.transverse_damping));
+        assert!(
+            (across - want).amax() < 1e-5 * want.amax().max(1.0),
+            "k {k}: {across:?} vs {want:?}"
+        );
+        assert!(across.amax() > 0.01);
+    }
+}
+
+#[test]
+fn start_without_table_goes_safe() {
+    let mut c = Controller::new(model(), ControllerConfig::default());
+    c.start();
+    assert_eq!(c.mode(), Mode::Safe);
+    assert_eq!(c.reason(), Reason::NoTable);
+}
+
+fn running() -> Controller<2> {
+    let m = model();
+    let mut c = Controller::new(m, ControllerConfig::default());
+    c.load_table(table(&m));
+    c.start();
+    assert_eq!((c.mode(), c.reason()), (Mode::Acquire, Reason::Started));
+    c
+}
+
+#[test]
+fn nan_input_goes_safe_with_bounded_damping() {
+    let mut c = running();
+    for k in 0..50 {
+        let x = ellipse_at(k as f64 * 1e-3);
+        c.step(&frame(k, x.q));
+    }
+    let (cmd, tel) = c.step_angles(50, 50_000_000, &Vector::<f32, 2>::new(f32::NAN, 0.0));
+    assert_eq!(c.mode(), Mode::Safe);
+    assert_eq!(Reason::from_u32(tel.reason), Some(Reason::NonFinite));
+    assert_eq!(cmd.mode, Mode::Safe as u32);
+    assert!(cmd.torque.iter().all(|t| t.is_finite()));
+    // Stays safe with good data; damping opposes the motion and is bounded.
+    let mut moving = 0;
+    for k in 51..200u64 {
+        let x = ellipse_at(k as f64 * 1e-3);
+        let (cmd, _) = c.step(&frame(k, x.q));
+        assert_eq!(c.mode(), Mode::Safe);
+        let (_, qd) = c.estimate();
+        let p = cmd.torque[0] * qd[0] + cmd.torque[1] * qd[1];
+        assert!(p <= 1e-6, "safe torque must not inject energy: {p}");
+        assert!(cmd.torque.iter().all(|t| t.abs() <= c.config().max_torque));
+        if qd.norm() > 0.1 {
+            moving += 1;
+        }
+    }
+    assert!(moving > 50);
+}
+
+#[test]
+fn watchdog_goes_safe() {
+    let mut c = running();
+    let x = ellipse_at(0.0);
+    c.step(&frame(0, x.q));
+    c.check_watchdog(10_000_000);
+    assert_eq!(c.mode(), Mode::Acquire, "within the timeout");
+    c.check_watchdog(25_000_000);
+    assert_eq!((c.mode(), c.reason()), (Mode::Safe, Reason::Watchdog));
+    let (_, tel) = c.step(&frame(30, x.q));
+    assert_eq!(Reason::from_u32(tel.reason), Some(Reason::Watchdog));
+    assert_eq!(tel.transitions, 2);
+}
+
+#[test]
+fn late_frame_trips_the_watchdog_too() {
+    let mut c = running();
+    let x = ellipse_at(0.0);
+    c.step(&frame(0, x.q));
+    c.step(&frame(100, x.q)); // 100 ms gap, board never called check_watchdog
+    assert_eq!((c.mode(), c.reason()), (Mode::Safe, Reason::Watchdog));
+}
+
+#[test]
+fn excessive_deviation_in_track_goes_safe() {
+    let m = model();
+    // Lock on energy alone is not possible on a synthetic ellipse (its energy varies), so the
+    // lock energy band is opened wide for this test of the deviation bound.
+    let cfg = ControllerConfig {
+        lock_energy: 100.0,
+        lock_ticks: 20,
+        max_energy_ratio: 100.0,
+        ..ControllerConfig::default()
+    };
+    let mut c = Controller::new(m, cfg);
+    c.load_table(table(&m));
+    c.start();
+    let mut k = 0u64;
+    while c.mode() != Mode::Track && k < 2000 {
+        let x = ellipse_at(k as f64 * 1e-3);
+        c.step(&frame(k, x.q));
+        k += 1;
+    }
+    assert_eq!(
+        (c.mode(), c.reason()),
+        (Mode::Track, Reason::Locked),
+        "after {k} ticks"
+    );
+    // The arm is found far from the orbit (a collision, a slipped encoder).
+    let (_, tel) = c.step(&frame(k, [2.5, -2.0]));
+    assert_eq!(c.mode(), Mode::Safe);
+    assert_eq!(Reason::from_u32(tel.reason), Some(Reason::Deviation));
+}
+
+#[test]
+fn overspeed_goes_safe() {
+    let mut c = running();
+    // Angles advancing at 50 rad/s: faster than max_speed.
+    for k in 0..400u64 {
+        let a = 50.0 * k as f32 * 1e-3;
+        c.step(&frame(k, [a, 0.0]));
+        if c.mode() == Mode::Safe {
+            break;
+        }
+    }
+    assert_eq!(c.mode(), Mode::Safe);
+    assert!(matches!(c.reason(), Reason::Overspeed | Reason::Overenergy));
+}
+
+#[test]
+fn clearing_the_table_while_running_goes_safe() {
+    let mut c = running();
+    c.clear_table();
+    assert_eq!((c.mode(), c.reason()), (Mode::Safe, Reason::NoTable));
+}
+
+#[test]
+fn mismatching_table_is_refused() {
+    let m = model();
+    let mut c = Controller::new(m, ControllerConfig::default());
+    let other = Model::<f32, 2>::new(
+        9.81,
+        [Link::point_mass(2.0, 1.0), Link::point_mass(1.0, 1.0)],
+    )
+    .unwrap();
+    assert!(c.try_load_table(table(&other)).is_err());
+    assert!(c.table().is_none());
+    assert!(c.try_load_table(table(&m)).is_ok());
+}
+
+#[test]
+fn torque_is_saturated() {
+    let m = model();
+    let cfg = ControllerConfig {
+        max_torque: 0.05,
+        ..ControllerConfig::default()
+    };
+    let mut c = Controller::new(m, cfg);
+    c.load_table(table(&m));
+    c.start();
+    for k in 0..300u64 {
+        let (cmd, _) = c.step(&frame(k, [0.0, 0.0]));
+        assert!(
+            cmd.torque.iter().all(|t| t.abs() <= 0.05 + 1e-7),
+            "{:?}",
+            cmd.torque
+        );
+    }
+}
+
+#[test]
+fn idle_commands_zero_torque() {
+    let m = model();
+    let mut c = Controller::new(m, ControllerConfig::default());
+    c.load_table(table(&m));
+    for k in 0..10u64 {
+        let x = ellipse_at(k as f64 * 1e-3);
+        let (cmd, tel) = c.step(&frame(k, x.q));
+        assert_eq!(cmd.torque, [0.0; 4]);
+        assert_eq!(tel.mode, Mode::Idle as u32);
+    }
+}
