@@ -130,10 +130,10 @@ impl<const N: usize> Controller<N> {
 
     /// Called by the board when no sensor frame arrived by `now_ns`: the watchdog.
     pub fn check_watchdog(&mut self, now_ns: u64) {
-        if let Some(t) = self.last_time_ns {
-            if now_ns.saturating_sub(t) > self.config.watchdog_ns {
-                self.transition(Mode::Safe, Reason::Watchdog);
-            }
+        if let Some(t) = self.last_time_ns
+            && now_ns.saturating_sub(t) > self.config.watchdog_ns
+        {
+            self.transition(Mode::Safe, Reason::Watchdog);
         }
     }
 

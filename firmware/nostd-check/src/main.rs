@@ -3,9 +3,13 @@
 //! the firmware's dependency graph pulls in `std`, linking fails with a duplicate `panic_impl`
 //! lang item (or missing libc symbols). Build it on its own:
 //! `cargo build -p eigenorbit-nostd-check --profile nostd`, then run the binary: it exits 0
-//! when every call returned what it should.
-#![no_std]
-#![no_main]
+//! when every call returned what it should. (Outside the `nostd` profile, `cfg(feature = "freestanding")` is
+//! off and this builds as a normal program with the same checks; see build.rs.)
+#![cfg_attr(feature = "freestanding", no_std)]
+#![cfg_attr(feature = "freestanding", no_main)]
+
+#[cfg(feature = "leak-std")]
+use postcard as _;
 
 use eigenorbit_firmware::model::{Vector, point_mass_preset};
 use eigenorbit_firmware::table::{OrbitKind, OrbitTable, Sample};
@@ -40,7 +44,8 @@ fn run() -> i32 {
     });
     let fp = model.fingerprint();
     let period = f64::from(core::f32::consts::TAU / w);
-    let Ok(table) = OrbitTable::new(OrbitKind::Brake, [0, 0], 0.2, period, fp, &[], &samples) else {
+    let Ok(table) = OrbitTable::new(OrbitKind::Brake, [0, 0], 0.2, period, fp, &[], &samples)
+    else {
         return 4;
     };
     let mut buf = [0u8; OrbitTable::<2>::MAX_ENCODED_LEN];
@@ -58,12 +63,18 @@ fn run() -> i32 {
     0
 }
 
+#[cfg(not(feature = "freestanding"))]
+fn main() {
+    std::process::exit(run());
+}
+
+#[cfg(feature = "freestanding")]
 #[panic_handler]
 fn panic(_: &core::panic::PanicInfo<'_>) -> ! {
     exit(101)
 }
 
-#[cfg(all(target_arch = "x86_64", target_os = "linux"))]
+#[cfg(feature = "freestanding")]
 mod rt {
     //! The minimum a freestanding binary needs: an entry point, an exit, and the memory
     //! routines and personality symbol that the prebuilt `core` refers to.
@@ -144,11 +155,5 @@ mod rt {
     pub extern "C" fn rust_eh_personality() {}
 }
 
-#[cfg(all(target_arch = "x86_64", target_os = "linux"))]
+#[cfg(feature = "freestanding")]
 use rt::exit;
-
-#[cfg(not(all(target_arch = "x86_64", target_os = "linux")))]
-fn exit(_code: i32) -> ! {
-    // Other targets: this crate only proves no_std on x86-64 Linux hosts.
-    loop {}
-}
