@@ -255,7 +255,7 @@ impl<T: RealField + Copy, const N: usize> Model<T, N> {
                     return Err(ModelError::Negative { link, field });
                 }
             }
-            if l.torque_limit != l.torque_limit {
+            if !(l.torque_limit >= T::zero() || l.torque_limit < T::zero()) {
                 return Err(ModelError::NonFinite {
                     link,
                     field: "torque_limit",
