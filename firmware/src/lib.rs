@@ -11,12 +11,15 @@
 //!   commands, telemetry).
 //!
 //! - [`control`]: the fixed-rate controller, one pure `step` per sensor frame.
+//! - [`board`]: the hardware as the firmware sees it (sensors, actuators, clock) and the
+//!   control-loop body over it.
 //!
 //! Higher layers (phase tracker, flash store) build on these.
 #![no_std]
 #![forbid(unsafe_code)]
 #![warn(missing_docs)]
 
+pub mod board;
 pub mod control;
 pub mod model;
 pub mod table;

@@ -614,6 +614,24 @@ impl<T: RealField + Copy, const N: usize> Model<T, N> {
         tau: &Vector<T, N>,
         h: T,
     ) -> Option<(Vector<T, N>, Vector<T, N>)> {
+        self.rk4_step_with(q, qd, tau, h, |_, _| {})
+    }
+
+    /// [`Model::rk4_step`] that also reports each stage to `stage(weight, q̇_stage)`, with the
+    /// RK4 quadrature weights `h/6, h/3, h/3, h/6`.
+    ///
+    /// Why: a quantity with rate `f(q̇)` (friction dissipation `∫ P_f(q̇) dt`, absolute motor power)
+    /// integrated as `Σ weight · f(q̇_stage)` is the RK4 solution of the augmented system, so energy
+    /// books kept this way balance to the integrator's own precision. (Motor work with the torque
+    /// held needs no callback: its RK4 integral is exactly `τᵀ (q_next − q)`.)
+    pub fn rk4_step_with(
+        &self,
+        q: &Vector<T, N>,
+        qd: &Vector<T, N>,
+        tau: &Vector<T, N>,
+        h: T,
+        mut stage: impl FnMut(T, &Vector<T, N>),
+    ) -> Option<(Vector<T, N>, Vector<T, N>)> {
         let half: T = nalgebra::convert(0.5);
         let sixth: T = nalgebra::convert(1.0 / 6.0);
         let two: T = nalgebra::convert(2.0);
@@ -628,8 +646,13 @@ impl<T: RealField + Copy, const N: usize> Model<T, N> {
         let q4 = q + v3 * h;
         let v4 = qd + a3 * h;
         let a4 = self.forward_dynamics(&q4, &v4, tau)?;
-        let qn = q + (v1 + v2 * two + v3 * two + v4) * (h * sixth);
-        let vn = qd + (a1 + a2 * two + a3 * two + a4) * (h * sixth);
+        let w = h * sixth;
+        stage(w, &v1);
+        stage(w * two, &v2);
+        stage(w * two, &v3);
+        stage(w, &v4);
+        let qn = q + (v1 + v2 * two + v3 * two + v4) * w;
+        let vn = qd + (a1 + a2 * two + a3 * two + a4) * w;
         Some((qn, vn))
     }
 

@@ -1,1 +1,7 @@
 //! Software-in-the-loop simulator: the plant and the virtual target that stand in for the hardware.
+//!
+//! - [`plant`]: the true physics, in-process: step with a torque, read sensor frames and books.
+//! - [`rng`]: the seeded noise generator the plant uses.
+
+pub mod plant;
+pub mod rng;
