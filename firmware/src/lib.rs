@@ -14,12 +14,15 @@
 //! - [`tracker`]: the phase on the flashed orbit nearest to the estimated state.
 //! - [`control`]: the fixed-rate controller, one pure `step` per sensor frame: friction
 //!   compensation, energy regulation, transverse pull, friction adaptation, mode machine.
+//! - [`board`]: the hardware as the firmware sees it (sensors, actuators, clock) and the
+//!   control-loop body over it.
 //!
 //! Higher layers (flash store) build on these.
 #![no_std]
 #![forbid(unsafe_code)]
 #![warn(missing_docs)]
 
+pub mod board;
 pub mod control;
 pub mod model;
 pub mod observer;
