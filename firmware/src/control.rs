@@ -154,6 +154,8 @@ pub struct ControllerConfig {
     pub seed_speed: f32,
     /// Smallest amplitude scale a of the acquisition reference (dimensionless).
     pub acquire_min_scale: f32,
+    /// Fraction of the transverse gains used while acquiring (dimensionless).
+    pub acquire_transverse: f32,
     /// Lock when the distance is below this, rad ...
     pub lock_distance: f32,
     /// ... and the relative energy error below this (fraction of E*) ...
@@ -195,6 +197,7 @@ impl Default for ControllerConfig {
             acquire_torque: 2.0,
             seed_speed: 0.3,
             acquire_min_scale: 0.1,
+            acquire_transverse: 1.0,
             lock_distance: 0.05,
             lock_energy: 0.05,
             lock_ticks: 100,
@@ -499,16 +502,12 @@ impl<const N: usize> Controller<N> {
         let e_star = self.table.as_ref().map_or(energy, |t| t.energy() as f32);
         let de = e_star - energy;
         let energy_term = if acquiring {
-            let mut v = *qd;
-            let speed = v.norm();
-            if cfg.seed_speed > speed {
-                let sign = if v.dot(&self.seed_dir) < 0.0 {
-                    -1.0
-                } else {
-                    1.0
-                };
-                v += self.seed_dir * (sign * (cfg.seed_speed - speed));
-            }
+            // Pump along the orbit's fastest direction d only: τ = k (E* − E) d (dᵀ q̇), power
+            // k (E* − E)(dᵀ q̇)², so the swing grows in the orbit's mode and not in the others.
+            let along = qd.dot(&self.seed_dir);
+            let speed = libm::fabsf(along);
+            let sign = if along < 0.0 { -1.0 } else { 1.0 };
+            let v = self.seed_dir * (sign * speed.max(cfg.seed_speed));
             let mut t = v * (cfg.acquire_gain * de);
             let n = t.norm();
             if n > cfg.acquire_torque && n > 0.0 {
@@ -523,8 +522,13 @@ impl<const N: usize> Controller<N> {
             let c = self.tracker.velocity_scale(t);
             let c2 = c * c;
             // Error to the (scaled) reference, and the flow there.
-            let eq = p.e_q * scale;
-            let ev = p.e_qd * scale;
+            let gain = if acquiring {
+                cfg.acquire_transverse
+            } else {
+                1.0
+            };
+            let eq = p.e_q * (scale * gain);
+            let ev = p.e_qd * (scale * gain);
             let fq = p.qd_ref;
             let fv = p.qdd_ref;
             let ff = fq.dot(&fq) + c2 * fv.dot(&fv);

@@ -29,6 +29,8 @@ pub enum Command {
     Model(ModelCommand),
     /// Linear normal modes at the hanging rest q = 0.
     Modes(ModelArgs),
+    /// Closed-loop evaluation: orbit controller vs computed-torque baselines.
+    Eval(crate::eval_cli::EvalArgs),
 }
 
 /// `eigenorbit model ...`
@@ -77,6 +79,7 @@ pub fn run(cli: Cli) -> Result<()> {
     match cli.command {
         Command::Model(ModelCommand::Show(a)) => run_model_show(&a),
         Command::Modes(a) => run_modes(&a),
+        Command::Eval(a) => crate::eval_cli::run_eval(&a),
     }
 }
 

@@ -3,5 +3,7 @@
 //! the dynamics come from the one shared model in `eigenorbit_firmware::model`.
 
 pub mod cli;
+pub mod eval;
+pub mod eval_cli;
 pub mod model_file;
 pub mod modes;

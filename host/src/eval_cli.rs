@@ -1,0 +1,87 @@
+//! `eigenorbit eval`: arguments and output of the closed-loop evaluation ([`crate::eval`]).
+
+use anyhow::Result;
+use clap::Args;
+use serde_json::json;
+
+use crate::eval::{Metrics, Scenario, run_scenario, scenario};
+
+/// Arguments of `eval`.
+#[derive(Debug, Args)]
+pub struct EvalArgs {
+    /// Run only this scenario (default: the whole matrix).
+    #[arg(long)]
+    pub scenario: Option<String>,
+    /// List the scenarios and exit.
+    #[arg(long)]
+    pub list: bool,
+    /// Print one JSON object `{ "results": [ ... ] }` instead of a table.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// Runs `eval`.
+pub fn run_eval(a: &EvalArgs) -> Result<()> {
+    if a.list {
+        for s in Scenario::matrix() {
+            println!(
+                "{:<26} mode {}  E* {} J  friction estimate {}x truth  {} counts  noise {} rad  adapt {}",
+                s.name,
+                s.mode,
+                s.energy,
+                s.friction_estimate,
+                s.counts_per_rev,
+                s.noise_std_rad,
+                s.adapt
+            );
+        }
+        return Ok(());
+    }
+    let scenarios = match &a.scenario {
+        Some(n) => vec![scenario(n)?],
+        None => Scenario::matrix(),
+    };
+    let mut results: Vec<Metrics> = Vec::new();
+    if !a.json {
+        println!(
+            "{:<26} {:<25} {:>10} {:>9} {:>8} {:>9} {:>7} {:>8} {:>6}",
+            "scenario",
+            "controller",
+            "transv/rad",
+            "dE/E*",
+            "rho",
+            "tau_rms",
+            "lock/s",
+            "recov/s",
+            "s_f"
+        );
+    }
+    for s in &scenarios {
+        let rows = run_scenario(s)?;
+        if !a.json {
+            for r in &rows {
+                let opt = |v: Option<f64>| v.map_or("-".to_string(), |x| format!("{x:.2}"));
+                println!(
+                    "{:<26} {:<25} {:>10.2e} {:>9.2e} {:>8.4} {:>9.4} {:>7} {:>8} {:>6.3}",
+                    r.scenario,
+                    r.controller,
+                    r.transverse_rms,
+                    r.energy_error_rel,
+                    r.effort_ratio,
+                    r.torque_rms,
+                    opt(r.lock_time_s),
+                    opt(r.recovery_time_s),
+                    r.friction_scale
+                );
+            }
+        }
+        results.extend(rows);
+    }
+    if a.json {
+        println!(
+            "{}",
+            serde_json::to_string_pretty(&json!({ "results": results }))?
+        );
+    }
+    Ok(())
+}
