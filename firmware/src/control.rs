@@ -178,6 +178,8 @@ pub struct ControllerConfig {
     pub scale_min: f32,
     /// Upper bound of the friction scale.
     pub scale_max: f32,
+    /// Add half a count to the encoder angles (they report the last edge passed, i.e. floor).
+    pub encoder_half_count: bool,
 }
 
 impl Default for ControllerConfig {
@@ -209,6 +211,7 @@ impl Default for ControllerConfig {
             adapt_rate: 0.3,
             scale_min: 0.2,
             scale_max: 5.0,
+            encoder_half_count: true,
         }
     }
 }
@@ -553,8 +556,16 @@ impl<const N: usize> Controller<N> {
     /// no allocation.
     pub fn step(&mut self, frame: &SensorFrame) -> (Command, Telemetry) {
         let mut q = Vector::<f32, N>::zeros();
+        // An incremental encoder reports the last edge passed: the angle lies in [c, c + 1)
+        // counts, so its centre is half a count up (without this the energy estimate carries a
+        // bias of ∇U·½ count, ≈ 0.3 % of E* at 4096 counts).
+        let half = if self.config.encoder_half_count && frame.counts_per_rev > 0 {
+            core::f32::consts::PI / frame.counts_per_rev as f32
+        } else {
+            0.0
+        };
         for i in 0..N {
-            q[i] = frame.angle(i);
+            q[i] = frame.angle(i) + half;
         }
         self.step_angles(frame.tick, frame.time_ns, &q)
     }

@@ -513,11 +513,14 @@ impl<T: RealField + Copy, const N: usize> Model<T, N> {
         let x = v / self.coulomb_smoothing;
         let s = x.tanh();
         let ds = (T::one() - s * s) / self.coulomb_smoothing;
-        let y = v / l.stribeck_velocity;
-        let e = (-(y * y)).exp();
-        let de = -(y + y) / l.stribeck_velocity * e;
-        let amp = l.coulomb + l.stribeck * e;
-        let damp = l.stribeck * de;
+        let (amp, damp) = if l.stribeck == T::zero() {
+            (l.coulomb, T::zero())
+        } else {
+            let y = v / l.stribeck_velocity;
+            let e = (-(y * y)).exp();
+            let de = -(y + y) / l.stribeck_velocity * e;
+            (l.coulomb + l.stribeck * e, l.stribeck * de)
+        };
         (l.viscous * v + amp * s, l.viscous + damp * s + amp * ds)
     }
 

@@ -47,7 +47,7 @@ pub struct TrackerConfig {
 impl Default for TrackerConfig {
     fn default() -> Self {
         Self {
-            window: 6,
+            window: 3,
             reacquire_distance: 0.05,
             velocity_scale: 0.0,
         }
@@ -187,7 +187,7 @@ fn dist2<const N: usize>(
     c2: f32,
     k: usize,
 ) -> f32 {
-    let p = table.sample(k);
+    let p = &table.samples()[k];
     let mut d = 0.0;
     for i in 0..N {
         let a = wrap_angle(q[i] - p.q[i]);
@@ -221,11 +221,16 @@ fn search<const N: usize>(
         }
     } else {
         let half = half.min(s / 2);
-        for j in -half..=half {
-            let k = (centre + j).rem_euclid(s) as usize;
+        let n = table.len();
+        let mut k = (centre - half).rem_euclid(s) as usize;
+        for _ in 0..(2 * half + 1) {
             let d = dist2(table, q, qd, c2, k);
             if d < best.1 {
                 best = (k, d);
+            }
+            k += 1;
+            if k == n {
+                k = 0;
             }
         }
     }

@@ -1,36 +1,162 @@
-//! Closed loop in-process: the firmware controller on the sim's plant with a real brake orbit.
+//! Closed loop in-process: the firmware controller on the sim's plant (true friction, 4096-count
+//! encoders, lockstep, no transport) with a real brake orbit of the point-mass preset.
 
-use eigenorbit_firmware::control::{Controller, ControllerConfig};
+use eigenorbit_firmware::control::{Controller, ControllerConfig, Reason};
 use eigenorbit_firmware::model::point_mass_preset;
-use eigenorbit_host::eval::{Scenario, brake_orbit, estimate_model, run_trace};
+use eigenorbit_firmware::table::OrbitTable;
+use eigenorbit_firmware::wire::Mode;
+use eigenorbit_host::eval::{Scenario, brake_orbit, estimate_model, metrics, run_trace};
+use eigenorbit_sim::plant::Impulse;
 
+fn orbit() -> OrbitTable<2> {
+    brake_orbit(&point_mass_preset::<f64>(), 1, 5.0, 512).expect("brake orbit")
+}
+
+/// The target: true friction 2× the estimate. Locks from rest, converges (transverse
+/// RMS ≤ 0.01 rad, energy error ≤ 1 %, ρ ≤ 1.05), adapts the friction scale toward 2 and
+/// recovers from a push.
 #[test]
-#[ignore]
-fn debug_trace() {
-    let mut s = Scenario::base("dbg");
-    s.start_on_orbit = std::env::var("ON").is_ok();
-    let table = brake_orbit(&point_mass_preset::<f64>(), 1, 5.0, 1024).unwrap();
-    println!("T = {} s, q0 = {:?}", table.period(), table.sample(0).q);
-    let at: f32 = std::env::var("AT")
-        .ok()
-        .and_then(|v| v.parse().ok())
-        .unwrap_or(0.0);
+fn locks_from_rest_converges_adapts_and_recovers_with_true_friction_twice_the_estimate() {
+    let mut s = Scenario::base("target");
+    s.friction_estimate = 0.5;
+    s.duration_s = 45.0;
+    s.steady = (25.0, 35.0);
+    s.push = Impulse {
+        start_s: 35.0,
+        duration_s: 0.1,
+        torque: vec![5.0, 0.0],
+    };
+    let table = orbit();
+    let mut c = Controller::new(estimate_model(0.5).unwrap(), ControllerConfig::default());
+    c.load_table(table.clone());
+    let tr = run_trace(&s, &table, &mut c, s.duration_s).unwrap();
+    let m = metrics(&s, "eigenorbit", &table, &tr);
+    println!("{m:?}");
+    let lock = m.lock_time_s.expect("locks from rest");
+    assert!(lock < 15.0, "lock time {lock} s");
+    assert!(
+        m.transverse_rms <= 0.01,
+        "transverse RMS {}",
+        m.transverse_rms
+    );
+    assert!(
+        m.energy_error_rel <= 0.01,
+        "energy error {}",
+        m.energy_error_rel
+    );
+    assert!(
+        m.effort_ratio <= 1.05 && m.effort_ratio > 0.9,
+        "rho {}",
+        m.effort_ratio
+    );
+    assert!(
+        (m.friction_scale - 2.0).abs() < 0.1,
+        "friction scale {}",
+        m.friction_scale
+    );
+    let rec = m.recovery_time_s.expect("recovers from the push");
+    assert!(rec < 5.0, "recovery {rec} s");
+    assert_eq!(c.mode(), Mode::Track);
+}
+
+/// Adaptation from the other side: the estimate is twice the truth, the scale goes to 0.5.
+#[test]
+fn friction_adaptation_converges_from_twice_the_true_coefficients() {
+    let mut s = Scenario::base("adapt-2x");
+    s.friction_estimate = 2.0;
+    s.duration_s = 35.0;
+    s.steady = (25.0, 35.0);
+    s.push = Impulse {
+        start_s: 100.0,
+        duration_s: 0.1,
+        torque: vec![0.0, 0.0],
+    };
+    let table = orbit();
+    let mut c = Controller::new(estimate_model(2.0).unwrap(), ControllerConfig::default());
+    c.load_table(table.clone());
+    let tr = run_trace(&s, &table, &mut c, s.duration_s).unwrap();
+    let m = metrics(&s, "eigenorbit", &table, &tr);
+    println!("{m:?}");
+    assert!(
+        (m.friction_scale - 0.5).abs() < 0.025,
+        "friction scale {}",
+        m.friction_scale
+    );
+    assert!(
+        m.energy_error_rel <= 0.01,
+        "energy error {}",
+        m.energy_error_rel
+    );
+    assert!(m.effort_ratio <= 1.05, "rho {}", m.effort_ratio);
+}
+
+/// Started on the orbit with the exact friction estimate, the controller's torque is the
+/// friction compensation: the energy and transverse terms stay small.
+#[test]
+fn on_the_orbit_with_exact_friction_the_torque_is_the_friction_estimate() {
+    let mut s = Scenario::base("on-orbit");
+    s.start_on_orbit = true;
+    s.duration_s = 6.0;
+    s.steady = (2.0, 6.0);
+    s.push = Impulse {
+        start_s: 100.0,
+        duration_s: 0.1,
+        torque: vec![0.0, 0.0],
+    };
+    let table = orbit();
+    let est = estimate_model(1.0).unwrap();
     let cfg = ControllerConfig {
-        acquire_transverse: at,
+        adapt_rate: 0.0,
         ..ControllerConfig::default()
     };
-    let mut c = Controller::new(estimate_model(0.5).unwrap(), cfg);
+    let mut c = Controller::new(est, cfg);
     c.load_table(table.clone());
-    let tr = run_trace(&s, &table, &mut c, 20.0).unwrap();
-    for i in (0..tr.t.len()).step_by(
-        std::env::var("STEP")
-            .ok()
-            .and_then(|v| v.parse().ok())
-            .unwrap_or(250),
-    ) {
-        println!(
-            "t {:6.2} mode {} E {:7.3} tr {:8.4} tau {:7.3} s {:.3}",
-            tr.t[i], tr.mode[i], tr.energy[i], tr.transverse[i], tr.torque[i], tr.friction_scale[i]
-        );
-    }
+    let tr = run_trace(&s, &table, &mut c, s.duration_s).unwrap();
+    let m = metrics(&s, "eigenorbit", &table, &tr);
+    println!("{m:?}");
+    assert_eq!(c.mode(), Mode::Track);
+    // ρ = 1 means every joule the motors put in went to friction.
+    assert!(
+        (m.effort_ratio - 1.0).abs() < 0.03,
+        "rho {}",
+        m.effort_ratio
+    );
+    assert!(
+        m.transverse_rms < 0.005 && m.energy_error_rel < 0.005,
+        "{m:?}"
+    );
+}
+
+/// A push far beyond the safety bounds ends in Safe, which then damps the swing.
+#[test]
+fn excessive_push_goes_safe_and_damps() {
+    let mut s = Scenario::base("big-push");
+    s.start_on_orbit = true;
+    s.duration_s = 8.0;
+    s.steady = (0.0, 1.0);
+    s.push = Impulse {
+        start_s: 2.0,
+        duration_s: 0.3,
+        torque: vec![40.0, -40.0],
+    };
+    let table = orbit();
+    let mut c = Controller::new(estimate_model(1.0).unwrap(), ControllerConfig::default());
+    c.load_table(table.clone());
+    let tr = run_trace(&s, &table, &mut c, s.duration_s).unwrap();
+    assert_eq!(c.mode(), Mode::Safe);
+    assert!(
+        matches!(
+            c.reason(),
+            Reason::Deviation | Reason::Overspeed | Reason::Overenergy
+        ),
+        "{:?}",
+        c.reason()
+    );
+    let i_push = tr.t.iter().position(|&t| t > 2.4).unwrap();
+    let e_end = *tr.energy.last().unwrap();
+    assert!(
+        e_end < tr.energy[i_push],
+        "safe must damp: {} -> {e_end}",
+        tr.energy[i_push]
+    );
 }

@@ -215,7 +215,13 @@ impl<const N: usize> LoopController for ComputedTorque<N> {
     }
 
     fn step(&mut self, frame: &SensorFrame) -> (Command, Telemetry) {
-        let q_meas = Vector::<f32, N>::from_fn(|i, _| frame.angle(i));
+        // Same sensor handling as the orbit controller: the encoder floors, so add half a count.
+        let half = if frame.counts_per_rev > 0 {
+            core::f32::consts::PI / frame.counts_per_rev as f32
+        } else {
+            0.0
+        };
+        let q_meas = Vector::<f32, N>::from_fn(|i, _| frame.angle(i) + half);
         let dt = match self.last_ns {
             Some(t) if frame.time_ns > t => (frame.time_ns - t) as f32 * 1e-9,
             _ => 0.0,
