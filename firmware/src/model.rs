@@ -505,6 +505,11 @@ impl<T: RealField + Copy, const N: usize> Model<T, N> {
     /// Friction of joint i and its derivative by the joint speed.
     fn friction_one(&self, i: usize, v: T) -> (T, T) {
         let l = &self.links[i];
+        // Fast path with the same result: without Coulomb and Stribeck terms friction is viscous.
+        // It keeps the frictionless prediction of the controller's observer free of tanh/exp.
+        if l.coulomb == T::zero() && l.stribeck == T::zero() {
+            return (l.viscous * v, l.viscous);
+        }
         let x = v / self.coulomb_smoothing;
         let s = x.tanh();
         let ds = (T::one() - s * s) / self.coulomb_smoothing;

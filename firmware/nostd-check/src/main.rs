@@ -11,8 +11,10 @@
 #[cfg(feature = "leak-std")]
 use postcard as _;
 
+use eigenorbit_firmware::control::{Controller, ControllerConfig};
 use eigenorbit_firmware::model::{Vector, point_mass_preset};
 use eigenorbit_firmware::table::{OrbitKind, OrbitTable, Sample};
+use eigenorbit_firmware::wire::{Mode, SensorFrame};
 
 /// The checks; returns the process exit code (0 = all passed).
 fn run() -> i32 {
@@ -59,6 +61,22 @@ fn run() -> i32 {
     buf[20] ^= 0x01;
     if OrbitTable::<2>::from_bytes(&buf[..n]).is_ok() {
         return 7;
+    }
+    // Controller: one step of the full law (observer, tracker, mode machine) in f32.
+    let mut ctl = Controller::new(model, ControllerConfig::default());
+    ctl.load_table(table);
+    ctl.start();
+    let frame = SensorFrame {
+        tick: 0,
+        time_ns: 0,
+        encoder_counts: [100, 50, 0, 0],
+        counts_per_rev: 4096,
+        n_links: 2,
+        ..SensorFrame::default()
+    };
+    let (cmd, tel) = ctl.step(&frame);
+    if ctl.mode() != Mode::Acquire || !cmd.torque.iter().all(|t| t.is_finite()) || tel.tick != 0 {
+        return 8;
     }
     0
 }
