@@ -29,6 +29,21 @@ pub enum Command {
     Model(ModelCommand),
     /// Linear normal modes at the hanging rest q = 0.
     Modes(ModelArgs),
+    /// Software-in-the-loop simulator: plant, virtual target, runner.
+    #[command(subcommand)]
+    Sim(eigenorbit_sim::cli::SimCommand),
+    /// The end-to-end demo: brake orbit → table → SIL run → figures and plots.
+    Demo(crate::demo::DemoArgs),
+    /// Plots and summaries.
+    #[command(subcommand)]
+    Plot(PlotCommand),
+}
+
+/// `eigenorbit plot ...`
+#[derive(Debug, Subcommand)]
+pub enum PlotCommand {
+    /// Summary and PNG plots of a SIL run log.
+    Run(crate::demo::PlotRunArgs),
 }
 
 /// `eigenorbit model ...`
@@ -77,6 +92,9 @@ pub fn run(cli: Cli) -> Result<()> {
     match cli.command {
         Command::Model(ModelCommand::Show(a)) => run_model_show(&a),
         Command::Modes(a) => run_modes(&a),
+        Command::Sim(c) => eigenorbit_sim::cli::run(c),
+        Command::Demo(a) => crate::demo::run_demo(&a),
+        Command::Plot(PlotCommand::Run(a)) => crate::demo::run_plot_run(&a),
     }
 }
 

@@ -3,5 +3,9 @@
 //! the dynamics come from the one shared model in `eigenorbit_firmware::model`.
 
 pub mod cli;
-pub mod model_file;
+pub mod demo;
+/// Model files and presets live in `eigenorbit-sim` (the plant and the target parse them too);
+/// re-exported so host code keeps using `crate::model_file`.
+pub use eigenorbit_sim::{model_file, with_model};
 pub mod modes;
+pub mod plot;

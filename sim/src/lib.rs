@@ -1,7 +1,24 @@
 //! Software-in-the-loop simulator: the plant and the virtual target that stand in for the hardware.
 //!
 //! - [`plant`]: the true physics, in-process: step with a torque, read sensor frames and books.
+//! - [`model_file`]: model files (TOML) and presets, shared with the host tool.
+//! - [`payload`]: the iceoryx2 marker on the firmware's wire messages.
+//! - [`transport`]: iceoryx2 services, endpoints, wait strategies, cleanup.
+//! - [`plant_node`]: the plant process loop (lockstep / real time, faults, log).
+//! - [`runlog`]: the per-tick run log (CSV) and its reader.
+//! - [`target`]: the virtual target (controller on a simulated board).
+//! - [`runner`]: starts both processes, waits, stops, cleans up.
+//! - [`cli`]: the `eigenorbit sim …` subcommands; [`pingpong`]: the raw transport baseline.
 //! - [`rng`]: the seeded noise generator the plant uses.
 
+pub mod cli;
+pub mod model_file;
+pub mod payload;
+pub mod pingpong;
 pub mod plant;
+pub mod plant_node;
 pub mod rng;
+pub mod runlog;
+pub mod runner;
+pub mod target;
+pub mod transport;

@@ -1,0 +1,376 @@
+//! `eigenorbit demo`: the end-to-end demonstration. Computes a brake orbit of the point-mass
+//! preset, writes its table, runs the SIL (plant and virtual target as two processes, lockstep,
+//! plant friction and 4096-count encoders) with the controller starting from rest, and reports
+//! transverse RMS, energy error, effort ratio and deadline misses, with PNG plots.
+//!
+//! The orbit comes from [`brake_orbit_table`]. Until the engine's brake-orbit solver lands on
+//! main, that is a small stop-gap shooting on the symmetric brake condition (from rest at q0 on
+//! the level set U(q0) = E, the orbit passes q = 0 at T/4), marked as such below.
+
+use std::path::PathBuf;
+
+use anyhow::{Context, Result, bail};
+use clap::Args;
+use eigenorbit_firmware::model::{Model, Vector, point_mass_preset};
+use eigenorbit_firmware::table::{OrbitKind, OrbitTable, Sample};
+use eigenorbit_sim::cli::{PlantOpts, RunArgs, TargetOpts};
+use eigenorbit_sim::plant_node::Clock;
+use eigenorbit_sim::runlog::RunLog;
+use eigenorbit_sim::transport::Wait;
+use serde_json::json;
+
+use crate::model_file;
+use crate::modes::linear_modes;
+use crate::plot;
+
+/// `eigenorbit demo`
+#[derive(Debug, Args)]
+pub struct DemoArgs {
+    /// Simulated time, s.
+    #[arg(long, default_value_t = 20.0)]
+    pub seconds: f64,
+    /// Orbit energy E*, J (potential zero at hanging rest).
+    #[arg(long, default_value_t = 5.0)]
+    pub energy: f64,
+    /// Output directory (table, models, log, plots).
+    #[arg(long, default_value = "eigenorbit-demo")]
+    pub out: PathBuf,
+    /// Wait strategy: block, spin, hybrid[:µs].
+    #[arg(long, default_value = "block")]
+    pub wait: Wait,
+    /// Print one JSON object.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// The plant's "true" robot in the demo: the point-mass preset with joint friction
+/// (viscous, Coulomb, Stribeck) and 5 N·m motors.
+const PLANT_MODEL: &str = "gravity = 9.81
+[[link]]
+mass = 1.0
+length = 1.0
+com = 1.0
+inertia = 0.0
+viscous = 0.02
+coulomb = 0.01
+stribeck = 0.005
+stribeck_velocity = 0.1
+torque_limit = 5.0
+
+[[link]]
+mass = 1.0
+length = 1.0
+com = 1.0
+inertia = 0.0
+viscous = 0.015
+coulomb = 0.008
+stribeck = 0.004
+stribeck_velocity = 0.1
+torque_limit = 5.0
+";
+
+/// The controller's estimate: same geometry, nominal friction (no Stribeck term), same limits.
+const CONTROLLER_MODEL: &str = "gravity = 9.81
+[[link]]
+mass = 1.0
+length = 1.0
+com = 1.0
+inertia = 0.0
+viscous = 0.02
+coulomb = 0.01
+torque_limit = 5.0
+
+[[link]]
+mass = 1.0
+length = 1.0
+com = 1.0
+inertia = 0.0
+viscous = 0.015
+coulomb = 0.008
+torque_limit = 5.0
+";
+
+/// Samples per orbit table.
+const SAMPLES: usize = 512;
+
+/// Integrates from rest at `q0` (frictionless, zero torque) until q1 first changes sign;
+/// returns the crossing time and q2 there (linear interpolation).
+fn first_crossing(m: &Model<f64, 2>, q0: Vector<f64, 2>, h: f64) -> Option<(f64, f64)> {
+    let mut q = q0;
+    let mut qd = Vector::<f64, 2>::zeros();
+    let zero = Vector::<f64, 2>::zeros();
+    let s0 = q0[0].signum();
+    let mut t = 0.0;
+    for _ in 0..2_000_000 {
+        let (qn, vn) = m.rk4_step(&q, &qd, &zero, h)?;
+        if qn[0].signum() != s0 {
+            let a = q[0] / (q[0] - qn[0]);
+            return Some((t + a * h, q[1] + a * (qn[1] - q[1])));
+        }
+        q = qn;
+        qd = vn;
+        t += h;
+    }
+    None
+}
+
+/// The point on the ray `dir` from q = 0 where U = E (bisection).
+fn on_level_set(m: &Model<f64, 2>, dir: [f64; 2], e: f64) -> Option<Vector<f64, 2>> {
+    let at = |r: f64| Vector::<f64, 2>::new(r * dir[0], r * dir[1]);
+    let rmax = std::f64::consts::PI / dir[0].abs().max(dir[1].abs());
+    if m.potential_energy(&at(rmax)) < e {
+        return None;
+    }
+    let (mut lo, mut hi) = (0.0, rmax);
+    for _ in 0..80 {
+        let mid = 0.5 * (lo + hi);
+        if m.potential_energy(&at(mid)) < e {
+            lo = mid;
+        } else {
+            hi = mid;
+        }
+    }
+    Some(at(0.5 * (lo + hi)))
+}
+
+/// A brake orbit of the in-phase family at energy `e`, as a checked table.
+///
+/// STOP-GAP until the engine's brake-orbit solver is merged: a secant search over the start
+/// direction φ on the level set U(q0(φ)) = E for the symmetric brake condition q2 = 0 when q1 = 0.
+pub fn brake_orbit_table(m: &Model<f64, 2>, e: f64) -> Result<OrbitTable<2>> {
+    if !(e.is_finite() && e > 0.0 && e < m.potential_max()) {
+        bail!("orbit energy must be in (0, U_max = {:.3}) J", m.potential_max());
+    }
+    let modes = linear_modes(m).context("linear modes")?;
+    let shape = &modes[0].shape;
+    let h = 1e-4;
+    let residual = |phi: f64| -> Option<(f64, Vector<f64, 2>, f64)> {
+        let q0 = on_level_set(m, [phi.cos(), phi.sin()], e)?;
+        let (tc, q2) = first_crossing(m, q0, h)?;
+        Some((q2, q0, tc))
+    };
+    let mut a = shape[1].atan2(shape[0]);
+    let mut b = a + 0.02;
+    let mut ra = residual(a).context("no crossing from the mode direction")?.0;
+    let mut rb = residual(b).context("no crossing")?.0;
+    for _ in 0..60 {
+        if (rb - ra).abs() < 1e-300 {
+            break;
+        }
+        let c = b - rb * (b - a) / (rb - ra);
+        a = b;
+        ra = rb;
+        b = c;
+        rb = residual(b).context("shooting diverged")?.0;
+        if rb.abs() < 1e-11 {
+            break;
+        }
+    }
+    let (res, q0, tc) = residual(b).context("shooting diverged")?;
+    if res.abs() > 1e-8 {
+        bail!("brake-orbit shooting did not converge (residual {res:.2e} rad)");
+    }
+    let period = 4.0 * tc;
+    // Sample one period uniformly in time with 16 RK4 steps per sample.
+    let sub = 16;
+    let hs = period / (SAMPLES * sub) as f64;
+    let zero = Vector::<f64, 2>::zeros();
+    let (mut q, mut qd) = (q0, zero);
+    let mut samples = Vec::with_capacity(SAMPLES);
+    for _ in 0..SAMPLES {
+        let qdd = m.forward_dynamics(&q, &qd, &zero).context("dynamics")?;
+        samples.push(Sample {
+            q: [q[0] as f32, q[1] as f32],
+            qd: [qd[0] as f32, qd[1] as f32],
+            qdd: [qdd[0] as f32, qdd[1] as f32],
+        });
+        for _ in 0..sub {
+            (q, qd) = m.rk4_step(&q, &qd, &zero, hs).context("dynamics")?;
+        }
+    }
+    OrbitTable::new(
+        OrbitKind::Brake,
+        [0, 0],
+        e,
+        period,
+        m.fingerprint(),
+        &[],
+        &samples,
+    )
+    .map_err(|e| anyhow::anyhow!("orbit table rejected: {e:?}"))
+}
+
+/// Runs the demo.
+pub fn run_demo(a: &DemoArgs) -> Result<()> {
+    std::fs::create_dir_all(&a.out).with_context(|| format!("create {}", a.out.display()))?;
+    let conservative: Model<f64, 2> = point_mass_preset();
+    let table = brake_orbit_table(&conservative, a.energy)?;
+    let table_path = a.out.join("orbit.eorb");
+    let mut buf = vec![0u8; OrbitTable::<2>::MAX_ENCODED_LEN];
+    let len = table
+        .encode(&mut buf)
+        .map_err(|e| anyhow::anyhow!("encode table: {e:?}"))?;
+    std::fs::write(&table_path, &buf[..len])
+        .with_context(|| format!("write {}", table_path.display()))?;
+    let plant_path = a.out.join("plant.toml");
+    let ctrl_path = a.out.join("controller.toml");
+    std::fs::write(&plant_path, PLANT_MODEL)?;
+    std::fs::write(&ctrl_path, CONTROLLER_MODEL)?;
+    // Both files must parse (they are user-visible examples too).
+    model_file::load(&plant_path.display().to_string())?;
+    model_file::load(&ctrl_path.display().to_string())?;
+    let log_path = a.out.join("run.csv");
+    let run = RunArgs {
+        instance: None,
+        plant: PlantOpts {
+            plant_model: plant_path.display().to_string(),
+            seconds: a.seconds,
+            clock: Clock::Lockstep,
+            wait: a.wait,
+            rate: 1000,
+            substeps: 10,
+            counts: 4096,
+            noise: 0.0,
+            seed: 1,
+            delay: false,
+            impulses: Vec::new(),
+            q0: String::new(),
+            qd0: String::new(),
+            timeout_ticks: 2,
+            lockstep_timeout_ms: 250,
+            log: Some(log_path.clone()),
+        },
+        target: TargetOpts {
+            model: ctrl_path.display().to_string(),
+            table: Some(table_path.clone()),
+            no_start: false,
+            watchdog_ms: 20,
+            grace_ms: 250,
+        },
+        summary: Some(a.out.join("run.json")),
+        exe: None,
+        timeout_s: None,
+        json: false,
+    };
+    let s = eigenorbit_sim::cli::cmd_run(&run)?;
+    let log = RunLog::read_csv(&log_path)?;
+    // Judge the second half: the first half is acquisition from rest.
+    let window = 0.5 * a.seconds;
+    let f = plot::figures(&log, Some(&table), window);
+    let plots = plot::plots(&log, Some(&table), &a.out)?;
+    let p = &s.plant;
+    let v = json!({
+        "ticks": p.ticks,
+        "deadline_misses": p.deadline_misses,
+        "transverse_rms": f.transverse_rms,
+        "energy_error_rel": f.energy_error_rel,
+        "effort_ratio": f.effort_ratio,
+        "torque_rms": f.torque_rms,
+        "motor_work": p.motor_work,
+        "motor_work_abs": p.motor_work_abs,
+        "friction_dissipation": p.friction_dissipation,
+        "energy_start": p.energy_start,
+        "energy_end": p.energy_end,
+        "energy_target": table.energy(),
+        "orbit_period": table.period(),
+        "balance_residual": p.balance_residual,
+        "ticks_per_second": p.ticks_per_second,
+        "latency_us": p.latency_us,
+        "window_start": window,
+        "final_mode": s.target.mode,
+        "mode_events": s.target.mode_events,
+        "log": log_path.display().to_string(),
+        "table": table_path.display().to_string(),
+        "plots": plots.iter().map(|p| p.display().to_string()).collect::<Vec<_>>(),
+        "shm_left": s.shm_left,
+    });
+    if a.json {
+        println!("{}", serde_json::to_string_pretty(&v)?);
+    } else {
+        println!(
+            "brake orbit  E* = {:.3} J  T = {:.4} s  ({} samples) → {}",
+            table.energy(),
+            table.period(),
+            table.len(),
+            table_path.display()
+        );
+        println!(
+            "SIL lockstep {} ticks in {:.2} s wall ({:.0} ticks/s), deadline misses {}",
+            p.ticks, p.wall_seconds, p.ticks_per_second, p.deadline_misses
+        );
+        println!("final controller mode {}", s.target.mode);
+        println!("over t ≥ {window:.1} s:");
+        println!("  transverse RMS   {:.4} rad", f.transverse_rms);
+        println!("  energy error     {:.4} (relative RMS)", f.energy_error_rel);
+        println!("  effort ratio     {:.4}", f.effort_ratio);
+        println!(
+            "energy {:.4} → {:.4} J, motor work {:.4} J, friction {:.4} J, book residual {:.2e} J",
+            p.energy_start, p.energy_end, p.motor_work, p.friction_dissipation, p.balance_residual
+        );
+        println!("log {}", log_path.display());
+        for pl in &plots {
+            println!("plot {}", pl.display());
+        }
+    }
+    Ok(())
+}
+
+/// `eigenorbit plot run LOG`
+#[derive(Debug, Args)]
+pub struct PlotRunArgs {
+    /// The run log (CSV).
+    pub log: PathBuf,
+    /// Orbit table to judge tracking against.
+    #[arg(long)]
+    pub table: Option<PathBuf>,
+    /// Start of the evaluation window, s.
+    #[arg(long, default_value_t = 0.0)]
+    pub window: f64,
+    /// Directory for the PNGs (default: next to the log).
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Print JSON.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// Summary and plots of any run log.
+pub fn run_plot_run(a: &PlotRunArgs) -> Result<()> {
+    let log = RunLog::read_csv(&a.log)?;
+    let table = match &a.table {
+        Some(p) => {
+            let bytes = std::fs::read(p).with_context(|| format!("read {}", p.display()))?;
+            Some(
+                OrbitTable::<2>::from_bytes(&bytes)
+                    .map_err(|e| anyhow::anyhow!("table {}: {e:?}", p.display()))?,
+            )
+        }
+        None => None,
+    };
+    if log.n != 2 && table.is_some() {
+        bail!("tracking figures are implemented for 2-link logs");
+    }
+    let f = plot::figures(&log, table.as_ref(), a.window);
+    let dir = a.out.clone().unwrap_or_else(|| {
+        a.log
+            .parent()
+            .map(PathBuf::from)
+            .unwrap_or_else(|| PathBuf::from("."))
+    });
+    let plots = if log.n >= 2 {
+        plot::plots(&log, table.as_ref(), &dir)?
+    } else {
+        Vec::new()
+    };
+    if a.json {
+        let mut v = serde_json::to_value(&f)?;
+        v["plots"] = json!(plots.iter().map(|p| p.display().to_string()).collect::<Vec<_>>());
+        println!("{}", serde_json::to_string_pretty(&v)?);
+    } else {
+        println!("{}", serde_json::to_string_pretty(&f)?);
+        for p in &plots {
+            println!("plot {}", p.display());
+        }
+    }
+    Ok(())
+}

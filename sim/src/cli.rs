@@ -1,0 +1,477 @@
+//! The `eigenorbit sim …` subcommands: `plant` and `target` (the two SIL processes), `run` (both,
+//! via the runner), `cleanup` (remove an instance's shared memory) and `pingpong` (the raw
+//! iceoryx2 round-trip benchmark). The host's CLI embeds [`SimCommand`] as its `sim` subcommand.
+
+use std::path::PathBuf;
+use std::time::Duration;
+
+use anyhow::{Context, Result, bail};
+use clap::{Args, Subcommand};
+use eigenorbit_firmware::control::ControllerConfig;
+use eigenorbit_firmware::model::Model;
+
+use crate::model_file::{self, AnyModel};
+use crate::plant::{Impulse, Plant, PlantConfig};
+use crate::plant_node::{Clock, PlantRunConfig, run_plant};
+use crate::runner::{self, RunConfig, RunSummary};
+use crate::target::{TableSource, TargetRunConfig, make_controller, run_target};
+use crate::transport::{self, Instance, PlantEndpoint, TargetEndpoint, Wait};
+
+/// `eigenorbit sim …`
+#[derive(Debug, Subcommand)]
+pub enum SimCommand {
+    /// The plant process (true physics), one end of a SIL run.
+    Plant(PlantArgs),
+    /// The virtual-target process (firmware controller), the other end.
+    Target(TargetArgs),
+    /// Start target and plant as two processes, run, stop, write log and summary.
+    Run(RunArgs),
+    /// Remove what an instance left in shared memory (after a crash or SIGKILL).
+    Cleanup(CleanupArgs),
+    /// Raw iceoryx2 two-process ping-pong (the baseline of the lockstep benchmark).
+    Pingpong(PingpongArgs),
+}
+
+/// Physics and clock options of the plant (shared by `sim plant` and `sim run`).
+#[derive(Debug, Clone, Args)]
+pub struct PlantOpts {
+    /// The plant's true model: a model file or preset (its friction and torque limits are used).
+    #[arg(long = "plant-model", default_value = "point-mass")]
+    pub plant_model: String,
+    /// Simulated time to run, s.
+    #[arg(long, default_value_t = 2.0)]
+    pub seconds: f64,
+    /// `lockstep` or `realtime`.
+    #[arg(long, default_value = "lockstep")]
+    pub clock: Clock,
+    /// Wait strategy: block, spin, hybrid[:µs].
+    #[arg(long, default_value = "block")]
+    pub wait: Wait,
+    /// Control rate, Hz.
+    #[arg(long, default_value_t = 1000)]
+    pub rate: u32,
+    /// RK4 sub-steps per control tick.
+    #[arg(long, default_value_t = 10)]
+    pub substeps: u32,
+    /// Encoder counts per revolution.
+    #[arg(long, default_value_t = 4096)]
+    pub counts: u32,
+    /// Angle noise before quantisation (standard deviation), rad.
+    #[arg(long, default_value_t = 0.0)]
+    pub noise: f64,
+    /// Noise seed.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Apply each command one tick late.
+    #[arg(long)]
+    pub delay: bool,
+    /// A push: `START_S:DURATION_S:TAU1[,TAU2…]` (repeatable).
+    #[arg(long = "impulse")]
+    pub impulses: Vec<String>,
+    /// Initial angles, rad, comma separated.
+    #[arg(long, default_value = "")]
+    pub q0: String,
+    /// Initial velocities, rad/s, comma separated.
+    #[arg(long, default_value = "")]
+    pub qd0: String,
+    /// Ticks without a command before zero torque.
+    #[arg(long, default_value_t = 2)]
+    pub timeout_ticks: u32,
+    /// Lockstep: wall time to wait for one command, ms.
+    #[arg(long, default_value_t = 250)]
+    pub lockstep_timeout_ms: u64,
+    /// Run log (CSV).
+    #[arg(long)]
+    pub log: Option<PathBuf>,
+}
+
+impl PlantOpts {
+    /// These options as command-line arguments (for the runner to pass on).
+    pub fn to_args(&self) -> Vec<String> {
+        let mut a = vec![
+            "--plant-model".into(),
+            self.plant_model.clone(),
+            "--seconds".into(),
+            self.seconds.to_string(),
+            "--clock".into(),
+            self.clock.to_string(),
+            "--wait".into(),
+            self.wait.to_string(),
+            "--rate".into(),
+            self.rate.to_string(),
+            "--substeps".into(),
+            self.substeps.to_string(),
+            "--counts".into(),
+            self.counts.to_string(),
+            "--noise".into(),
+            self.noise.to_string(),
+            "--seed".into(),
+            self.seed.to_string(),
+            "--q0".into(),
+            self.q0.clone(),
+            "--qd0".into(),
+            self.qd0.clone(),
+            "--timeout-ticks".into(),
+            self.timeout_ticks.to_string(),
+            "--lockstep-timeout-ms".into(),
+            self.lockstep_timeout_ms.to_string(),
+        ];
+        if self.delay {
+            a.push("--delay".into());
+        }
+        for i in &self.impulses {
+            a.push(format!("--impulse={i}"));
+        }
+        if let Some(l) = &self.log {
+            a.push("--log".into());
+            a.push(l.display().to_string());
+        }
+        a
+    }
+
+    /// Control ticks for `seconds`.
+    pub fn ticks(&self) -> Result<u64> {
+        if !(self.seconds.is_finite() && self.seconds > 0.0) || self.rate == 0 {
+            bail!("--seconds must be > 0 and --rate ≥ 1");
+        }
+        Ok((self.seconds * f64::from(self.rate)).round() as u64)
+    }
+
+    fn plant_config(&self) -> Result<PlantConfig> {
+        let impulses = self
+            .impulses
+            .iter()
+            .map(|s| parse_impulse(s))
+            .collect::<Result<Vec<_>>>()?;
+        Ok(PlantConfig {
+            control_period_ns: 1_000_000_000 / u64::from(self.rate.max(1)),
+            substeps: self.substeps,
+            counts_per_rev: self.counts,
+            noise_std_rad: self.noise,
+            seed: self.seed,
+            actuation_delay: self.delay,
+            impulses,
+            q0: parse_list(&self.q0).context("--q0")?,
+            qd0: parse_list(&self.qd0).context("--qd0")?,
+        })
+    }
+}
+
+fn parse_list(s: &str) -> Result<Vec<f64>> {
+    s.split(',')
+        .map(str::trim)
+        .filter(|x| !x.is_empty())
+        .map(|x| x.parse::<f64>().with_context(|| format!("`{x}` is not a number")))
+        .collect()
+}
+
+fn parse_impulse(s: &str) -> Result<Impulse> {
+    let parts: Vec<&str> = s.split(':').collect();
+    let [start, dur, tau] = parts.as_slice() else {
+        bail!("--impulse `{s}`: expected START_S:DURATION_S:TAU1[,TAU2…]");
+    };
+    Ok(Impulse {
+        start_s: start.parse().with_context(|| format!("--impulse start `{start}`"))?,
+        duration_s: dur.parse().with_context(|| format!("--impulse duration `{dur}`"))?,
+        torque: parse_list(tau).context("--impulse torques")?,
+    })
+}
+
+/// `sim plant`
+#[derive(Debug, Args)]
+pub struct PlantArgs {
+    /// Run instance (unique per run).
+    #[arg(long)]
+    pub instance: String,
+    #[command(flatten)]
+    pub opts: PlantOpts,
+    /// Write the plant's JSON summary here (else stdout).
+    #[arg(long)]
+    pub summary: Option<PathBuf>,
+    /// Wait this long for a target, s.
+    #[arg(long, default_value_t = 20.0)]
+    pub connect_timeout_s: f64,
+}
+
+/// Controller-side options (shared by `sim target` and `sim run`).
+#[derive(Debug, Clone, Args)]
+pub struct TargetOpts {
+    /// The controller's model estimate: model file or preset.
+    #[arg(long = "model", default_value = "point-mass")]
+    pub model: String,
+    /// Orbit table file (`.eorb`); none: the controller idles.
+    #[arg(long)]
+    pub table: Option<PathBuf>,
+    /// Load the table but do not start acquisition.
+    #[arg(long)]
+    pub no_start: bool,
+    /// Controller watchdog, ms.
+    #[arg(long, default_value_t = 20)]
+    pub watchdog_ms: u64,
+    /// Lockstep: plant silence tolerated before the board clock runs on, ms (real time: 0).
+    #[arg(long, default_value_t = 250)]
+    pub grace_ms: u64,
+}
+
+impl TargetOpts {
+    /// These options as command-line arguments.
+    pub fn to_args(&self) -> Vec<String> {
+        let mut a = vec![
+            "--model".into(),
+            self.model.clone(),
+            "--watchdog-ms".into(),
+            self.watchdog_ms.to_string(),
+            "--grace-ms".into(),
+            self.grace_ms.to_string(),
+        ];
+        if let Some(t) = &self.table {
+            a.push("--table".into());
+            a.push(t.display().to_string());
+        }
+        if self.no_start {
+            a.push("--no-start".into());
+        }
+        a
+    }
+}
+
+/// `sim target`
+#[derive(Debug, Args)]
+pub struct TargetArgs {
+    /// Run instance.
+    #[arg(long)]
+    pub instance: String,
+    #[command(flatten)]
+    pub opts: TargetOpts,
+    /// `lockstep` or `realtime` (sets the watchdog grace).
+    #[arg(long, default_value = "lockstep")]
+    pub clock: Clock,
+    /// Wait strategy: block, spin, hybrid[:µs].
+    #[arg(long, default_value = "block")]
+    pub wait: Wait,
+    /// Keep running after the plant's shutdown frame (for restart tests).
+    #[arg(long)]
+    pub stay: bool,
+    /// Exit with an error after this long without frames, s.
+    #[arg(long, default_value_t = 60.0)]
+    pub max_idle_s: f64,
+    /// Write the target's JSON summary here.
+    #[arg(long)]
+    pub summary: Option<PathBuf>,
+}
+
+/// `sim run`
+#[derive(Debug, Args)]
+pub struct RunArgs {
+    /// Run instance (default: a fresh unique name).
+    #[arg(long)]
+    pub instance: Option<String>,
+    #[command(flatten)]
+    pub plant: PlantOpts,
+    #[command(flatten)]
+    pub target: TargetOpts,
+    /// Write the run's JSON summary here.
+    #[arg(long)]
+    pub summary: Option<PathBuf>,
+    /// The executable to spawn for both processes (default: this one).
+    #[arg(long)]
+    pub exe: Option<PathBuf>,
+    /// Hard timeout of the whole run, s (default: 60 + 3 × seconds).
+    #[arg(long)]
+    pub timeout_s: Option<f64>,
+    /// Print the summary as JSON.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// `sim cleanup`
+#[derive(Debug, Args)]
+pub struct CleanupArgs {
+    /// Run instance.
+    #[arg(long)]
+    pub instance: String,
+}
+
+/// `sim pingpong`
+#[derive(Debug, Args)]
+pub struct PingpongArgs {
+    /// Round trips to measure (after 10 % warm-up).
+    #[arg(long, default_value_t = 100_000)]
+    pub n: u64,
+    /// Wait strategy: block, spin, hybrid[:µs].
+    #[arg(long, default_value = "block")]
+    pub wait: Wait,
+    /// Internal: run as the echoing peer of this instance.
+    #[arg(long, hide = true)]
+    pub peer: Option<String>,
+    /// The executable to spawn as the peer (default: this one).
+    #[arg(long)]
+    pub exe: Option<PathBuf>,
+    /// Print JSON.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// Runs a `sim` subcommand.
+pub fn run(cmd: SimCommand) -> Result<()> {
+    transport::quiet_logs();
+    match cmd {
+        SimCommand::Plant(a) => cmd_plant(&a),
+        SimCommand::Target(a) => cmd_target(&a),
+        SimCommand::Run(a) => {
+            let s = cmd_run(&a)?;
+            print_run(&s, a.json)
+        }
+        SimCommand::Cleanup(a) => {
+            let c = transport::cleanup(&Instance::new(&a.instance)?)?;
+            println!("{}", serde_json::to_string(&c)?);
+            Ok(())
+        }
+        SimCommand::Pingpong(a) => crate::pingpong::cmd(&a),
+    }
+}
+
+fn cmd_plant(a: &PlantArgs) -> Result<()> {
+    let inst = Instance::new(&a.instance)?;
+    let model = model_file::load(&a.opts.plant_model)?;
+    let pc = a.opts.plant_config()?;
+    let rc = PlantRunConfig {
+        clock: a.opts.clock,
+        wait: a.opts.wait,
+        ticks: a.opts.ticks()?,
+        timeout_ticks: a.opts.timeout_ticks,
+        lockstep_timeout: Duration::from_millis(a.opts.lockstep_timeout_ms),
+        connect_timeout: Duration::from_secs_f64(a.connect_timeout_s.max(0.0)),
+        log: a.opts.log.clone(),
+    };
+    let ep = PlantEndpoint::new(&inst, a.opts.wait)?;
+    let summary = match model {
+        AnyModel::N2(m) => run_plant(Plant::new(m, pc)?, &ep, inst.as_str(), &rc)?,
+        AnyModel::N3(m) => run_plant(Plant::new(m, pc)?, &ep, inst.as_str(), &rc)?,
+    };
+    let text = serde_json::to_string_pretty(&summary)?;
+    match &a.summary {
+        Some(p) => std::fs::write(p, text).with_context(|| format!("write {}", p.display()))?,
+        None => println!("{text}"),
+    }
+    Ok(())
+}
+
+fn target_for<const N: usize>(
+    m: Model<f64, N>,
+    a: &TargetArgs,
+    ep: &TargetEndpoint,
+) -> Result<crate::target::TargetSummary> {
+    let model: Model<f32, N> = m.cast()?;
+    let table = match &a.opts.table {
+        Some(p) => TableSource::File(p.clone()),
+        None => TableSource::None,
+    };
+    let cc = ControllerConfig {
+        watchdog_ns: a.opts.watchdog_ms.saturating_mul(1_000_000),
+        ..ControllerConfig::default()
+    };
+    let ctrl = make_controller(model, cc, &table)?;
+    let tc = TargetRunConfig {
+        lockstep_grace: match a.clock {
+            Clock::Lockstep => Duration::from_millis(a.opts.grace_ms),
+            Clock::Realtime => Duration::ZERO,
+        },
+        exit_on_shutdown: !a.stay,
+        max_idle: Some(Duration::from_secs_f64(a.max_idle_s.max(0.0))),
+        start: !a.opts.no_start,
+        ..TargetRunConfig::default()
+    };
+    println!("READY");
+    let mut out = std::io::stdout();
+    Ok(run_target(ep, ctrl, &tc, &mut out)?)
+}
+
+fn cmd_target(a: &TargetArgs) -> Result<()> {
+    let inst = Instance::new(&a.instance)?;
+    let model = model_file::load(&a.opts.model)?;
+    let ep = TargetEndpoint::new(&inst, a.wait)?;
+    let s = match model {
+        AnyModel::N2(m) => target_for(m, a, &ep)?,
+        AnyModel::N3(m) => target_for(m, a, &ep)?,
+    };
+    let text = serde_json::to_string_pretty(&s)?;
+    match &a.summary {
+        Some(p) => std::fs::write(p, text).with_context(|| format!("write {}", p.display()))?,
+        None => println!("{text}"),
+    }
+    Ok(())
+}
+
+/// Runs `sim run` and returns the summary (also used by the host's demo).
+pub fn cmd_run(a: &RunArgs) -> Result<RunSummary> {
+    let instance = match &a.instance {
+        Some(i) => Instance::new(i)?,
+        None => Instance::unique("run"),
+    };
+    a.plant.ticks()?;
+    let exe = match &a.exe {
+        Some(e) => e.clone(),
+        None => std::env::current_exe().context("locate the eigenorbit executable")?,
+    };
+    let mut target_args = a.target.to_args();
+    target_args.extend(["--clock".into(), a.plant.clock.to_string()]);
+    target_args.extend(["--wait".into(), a.plant.wait.to_string()]);
+    let timeout = a.timeout_s.unwrap_or(60.0 + 3.0 * a.plant.seconds);
+    let work_dir = a
+        .summary
+        .as_ref()
+        .and_then(|p| p.parent().map(PathBuf::from))
+        .filter(|p| !p.as_os_str().is_empty())
+        .unwrap_or_else(std::env::temp_dir);
+    let cfg = RunConfig {
+        exe,
+        instance,
+        plant_args: a.plant.to_args(),
+        target_args,
+        work_dir,
+        timeout: Duration::from_secs_f64(timeout.max(1.0)),
+    };
+    let s = runner::run(&cfg)?;
+    if let Some(p) = &a.summary {
+        std::fs::write(p, serde_json::to_string_pretty(&s)?)
+            .with_context(|| format!("write {}", p.display()))?;
+    }
+    Ok(s)
+}
+
+fn print_run(s: &RunSummary, json: bool) -> Result<()> {
+    if json {
+        println!("{}", serde_json::to_string_pretty(s)?);
+        return Ok(());
+    }
+    let p = &s.plant;
+    println!(
+        "instance {}  clock {}  wait {}  ticks {}  sim {:.3} s  wall {:.3} s  ({:.0} ticks/s)",
+        p.instance, p.clock, p.wait, p.ticks, p.sim_seconds, p.wall_seconds, p.ticks_per_second
+    );
+    println!(
+        "deadline misses {}  timeout ticks {}  late {}  latency µs p50 {:.1} p99 {:.1} p99.9 {:.1} max {:.1}",
+        p.deadline_misses,
+        p.command_timeout_ticks,
+        p.late_commands,
+        p.latency_us.p50,
+        p.latency_us.p99,
+        p.latency_us.p999,
+        p.latency_us.max
+    );
+    println!(
+        "energy {:.6} → {:.6} J  motor work {:.6} J  friction {:.6} J  residual {:.3e} J",
+        p.energy_start, p.energy_end, p.motor_work, p.friction_dissipation, p.balance_residual
+    );
+    println!(
+        "target: {} frames, final mode {}, shm left {}",
+        s.target.frames,
+        s.target.mode,
+        s.shm_left.len()
+    );
+    if let Some(l) = &p.log {
+        println!("log {l}");
+    }
+    Ok(())
+}

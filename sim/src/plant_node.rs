@@ -1,0 +1,464 @@
+//! The plant process: runs a [`Plant`] against a target over the transport, in lockstep or in
+//! real time, handles a silent target, and writes the run log and a JSON summary.
+//!
+//! # Lockstep
+//! Publish frame k, wait for the command answering tick k, integrate to k+1: deterministic and
+//! as fast as the two processes can hand over. The frame is re-sent every [`RESEND`] while
+//! waiting (the target answers a repeated frame from its cache without stepping again), so a
+//! frame lost before the target subscribed cannot stall the run.
+//!
+//! # Real time
+//! Tick k starts at the absolute deadline `t_start + k·period` (no drift): publish frame k, wait
+//! for its command until the next deadline, integrate with it; a command that is not there by
+//! then is a deadline miss and the last command is held (zero-order hold).
+//!
+//! # Silent target
+//! After `timeout_ticks` consecutive ticks without a command the plant applies zero torque,
+//! sets `status::COMMAND_TIMEOUT` in its frames, records an event (with the target node's
+//! liveness), removes a dead target's stale resources so it can be restarted, and from then on
+//! ticks at the control period in wall time until commands return.
+
+use std::path::PathBuf;
+use std::time::{Duration, Instant};
+
+use eigenorbit_firmware::wire::{MAX_LINKS, status};
+use serde::{Deserialize, Serialize};
+
+use crate::plant::{Books, Plant, PlantError};
+use crate::runlog::{Row, RunLog, percentile};
+use crate::transport::{PeerState, PlantEndpoint, TransportError, Wait};
+
+/// Re-send period of an unanswered frame in lockstep.
+pub const RESEND: Duration = Duration::from_millis(20);
+
+/// How the plant's clock runs.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Clock {
+    /// Wait for every command: deterministic.
+    #[default]
+    Lockstep,
+    /// Tick on the wall clock at the control rate.
+    Realtime,
+}
+
+impl std::str::FromStr for Clock {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s {
+            "lockstep" => Ok(Clock::Lockstep),
+            "realtime" | "real-time" => Ok(Clock::Realtime),
+            _ => Err(format!("clock must be lockstep or realtime, not `{s}`")),
+        }
+    }
+}
+
+impl std::fmt::Display for Clock {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            Clock::Lockstep => "lockstep",
+            Clock::Realtime => "realtime",
+        })
+    }
+}
+
+/// How the plant process runs (the physics is in [`crate::plant::PlantConfig`]).
+#[derive(Clone, Debug)]
+pub struct PlantRunConfig {
+    /// Lockstep or real time.
+    pub clock: Clock,
+    /// Wait strategy for commands.
+    pub wait: Wait,
+    /// Control ticks to run.
+    pub ticks: u64,
+    /// Consecutive ticks without a command before the plant applies zero torque.
+    pub timeout_ticks: u32,
+    /// Lockstep: how long (wall) to wait for one command before the tick counts as missed.
+    pub lockstep_timeout: Duration,
+    /// How long to wait for a target at start.
+    pub connect_timeout: Duration,
+    /// Where to write the CSV run log (none: no log).
+    pub log: Option<PathBuf>,
+}
+
+impl Default for PlantRunConfig {
+    fn default() -> Self {
+        Self {
+            clock: Clock::Lockstep,
+            wait: Wait::Block,
+            ticks: 1000,
+            timeout_ticks: 2,
+            lockstep_timeout: Duration::from_millis(250),
+            connect_timeout: Duration::from_secs(20),
+            log: None,
+        }
+    }
+}
+
+/// Something that happened during a run.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Event {
+    /// Tick at which it happened.
+    pub tick: u64,
+    /// What happened.
+    pub what: String,
+}
+
+/// JSON has no NaN: serde_json writes it as `null`; read `null` back as NaN.
+fn f64_or_nan<'de, D: serde::Deserializer<'de>>(d: D) -> Result<f64, D::Error> {
+    Ok(Option::<f64>::deserialize(d)?.unwrap_or(f64::NAN))
+}
+
+/// Latency statistics, µs.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct Latency {
+    /// Samples.
+    pub count: u64,
+    /// Median.
+    #[serde(deserialize_with = "f64_or_nan")]
+    pub p50: f64,
+    /// 99th percentile.
+    #[serde(deserialize_with = "f64_or_nan")]
+    pub p99: f64,
+    /// 99.9th percentile.
+    #[serde(deserialize_with = "f64_or_nan")]
+    pub p999: f64,
+    /// Maximum.
+    #[serde(deserialize_with = "f64_or_nan")]
+    pub max: f64,
+    /// Mean.
+    #[serde(deserialize_with = "f64_or_nan")]
+    pub mean: f64,
+}
+
+impl Latency {
+    /// Statistics of a set of samples, µs.
+    pub fn of(mut v: Vec<f64>) -> Self {
+        v.sort_by(f64::total_cmp);
+        let n = v.len();
+        Self {
+            count: n as u64,
+            p50: percentile(&v, 0.5).unwrap_or(f64::NAN),
+            p99: percentile(&v, 0.99).unwrap_or(f64::NAN),
+            p999: percentile(&v, 0.999).unwrap_or(f64::NAN),
+            max: v.last().copied().unwrap_or(f64::NAN),
+            mean: if n > 0 {
+                v.iter().sum::<f64>() / n as f64
+            } else {
+                f64::NAN
+            },
+        }
+    }
+}
+
+/// What the plant process reports at the end of a run.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct PlantSummary {
+    /// Instance name.
+    pub instance: String,
+    /// Lockstep or real time.
+    pub clock: Clock,
+    /// Wait strategy.
+    pub wait: String,
+    /// Links.
+    pub n_links: usize,
+    /// Ticks run.
+    pub ticks: u64,
+    /// Simulated time, s.
+    #[serde(deserialize_with = "f64_or_nan")]
+    pub sim_seconds: f64,
+    /// Ticks whose command did not arrive in time (real time: by the next deadline;
+    /// lockstep: within the lockstep timeout).
+    pub deadline_misses: u64,
+    /// Ticks run with zero torque because the target was silent.
+    pub command_timeout_ticks: u64,
+    /// Commands that arrived for an already finished tick.
+    pub late_commands: u64,
+    /// Frame-sent to command-received latency, µs.
+    pub latency_us: Latency,
+    /// Real time: frame publish time after its deadline, µs.
+    pub publish_jitter_us: Latency,
+    /// Wall time of the tick loop, s.
+    #[serde(deserialize_with = "f64_or_nan")]
+    pub wall_seconds: f64,
+    /// Ticks per wall second.
+    #[serde(deserialize_with = "f64_or_nan")]
+    pub ticks_per_second: f64,
+    /// The energy books at the end.
+    #[serde(deserialize_with = "f64_or_nan")]
+    pub energy_start: f64,
+    /// Total energy at the end, J.
+    #[serde(deserialize_with = "f64_or_nan")]
+    pub energy_end: f64,
+    /// Motor work, J.
+    #[serde(deserialize_with = "f64_or_nan")]
+    pub motor_work: f64,
+    /// ∫|τᵀq̇| dt, J.
+    #[serde(deserialize_with = "f64_or_nan")]
+    pub motor_work_abs: f64,
+    /// Friction dissipation, J.
+    #[serde(deserialize_with = "f64_or_nan")]
+    pub friction_dissipation: f64,
+    /// Disturbance work, J.
+    #[serde(deserialize_with = "f64_or_nan")]
+    pub disturbance_work: f64,
+    /// `E_end − E_start − W − W_d + D`, J.
+    #[serde(deserialize_with = "f64_or_nan")]
+    pub balance_residual: f64,
+    /// Faults and recoveries.
+    pub events: Vec<Event>,
+    /// Run-log path, if written.
+    pub log: Option<String>,
+}
+
+/// Why the plant process stopped with an error.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum PlantRunError {
+    /// The transport failed.
+    #[error(transparent)]
+    Transport(#[from] TransportError),
+    /// The physics failed.
+    #[error(transparent)]
+    Plant(#[from] PlantError),
+    /// The log could not be written.
+    #[error(transparent)]
+    Log(#[from] crate::runlog::LogError),
+}
+
+struct Waited {
+    torque: Option<[f32; MAX_LINKS]>,
+    mode: Option<u32>,
+    late: u64,
+}
+
+/// Receives commands until the one for `tick` arrives or `deadline` passes; in lockstep
+/// re-sends the frame every [`RESEND`].
+fn wait_command(
+    ep: &PlantEndpoint,
+    tick: u64,
+    deadline: Instant,
+    resend: Option<&dyn Fn() -> Result<usize, TransportError>>,
+) -> Result<Waited, TransportError> {
+    let mut late = 0;
+    let mut next_resend = Instant::now() + RESEND;
+    loop {
+        let now = Instant::now();
+        if now >= deadline {
+            return Ok(Waited {
+                torque: None,
+                mode: None,
+                late,
+            });
+        }
+        let until = match resend {
+            Some(_) => deadline.min(next_resend),
+            None => deadline,
+        };
+        match ep.command.recv_timeout(until.saturating_duration_since(now))? {
+            Some(c) if c.tick == tick => {
+                return Ok(Waited {
+                    torque: Some(c.torque),
+                    mode: Some(c.mode),
+                    late,
+                });
+            }
+            Some(_) => late += 1,
+            None => {
+                if let Some(f) = resend {
+                    if Instant::now() >= next_resend {
+                        f()?;
+                        next_resend = Instant::now() + RESEND;
+                    }
+                }
+            }
+        }
+    }
+}
+
+fn sleep_until(deadline: Instant, wait: Wait) {
+    // Sleep to shortly before the deadline, then (spin/hybrid) poll the clock: the kernel's
+    // wake-up is late by tens of µs.
+    let margin = match wait {
+        Wait::Block => Duration::ZERO,
+        _ => Duration::from_micros(150),
+    };
+    let now = Instant::now();
+    if deadline > now + margin {
+        std::thread::sleep(deadline - now - margin);
+    }
+    while Instant::now() < deadline {
+        std::hint::spin_loop();
+    }
+}
+
+/// Runs the plant over the transport until `cfg.ticks` ticks are done; sends a final frame with
+/// `status::SHUTDOWN` so the target can exit. Writes the log if configured.
+pub fn run_plant<const N: usize>(
+    mut plant: Plant<N>,
+    ep: &PlantEndpoint,
+    instance: &str,
+    cfg: &PlantRunConfig,
+) -> Result<PlantSummary, PlantRunError> {
+    ep.wait_for_target(cfg.connect_timeout)?;
+    let period = Duration::from_nanos(plant.config().control_period_ns);
+    let realtime = cfg.clock == Clock::Realtime;
+    let base_status = if realtime { status::REAL_TIME } else { 0 };
+    let mut rows = Vec::with_capacity(if cfg.log.is_some() {
+        cfg.ticks.min(10_000_000) as usize
+    } else {
+        0
+    });
+    let mut lat = Vec::with_capacity(cfg.ticks.min(10_000_000) as usize);
+    let mut jitter = Vec::new();
+    let mut events = Vec::new();
+    let mut hold = [0.0f64; N];
+    let mut last_mode = u32::MAX;
+    let (mut misses, mut consec, mut timeout_ticks, mut late) = (0u64, 0u32, 0u64, 0u64);
+    let mut timed_out = false;
+    let start = Instant::now() + if realtime { Duration::from_millis(5) } else { Duration::ZERO };
+    let mut phase = f64::NAN;
+    for k in 0..cfg.ticks {
+        // Absolute deadline of tick k: no accumulated drift.
+        let deadline_k = start + Duration::from_nanos(plant.time_ns());
+        if realtime {
+            sleep_until(deadline_k, cfg.wait);
+        }
+        let st = base_status | if timed_out { status::COMMAND_TIMEOUT } else { 0 };
+        let frame = plant.sense(st);
+        let t_send = Instant::now();
+        if realtime {
+            jitter.push(t_send.saturating_duration_since(deadline_k).as_secs_f64() * 1e6);
+        }
+        ep.sensors.send(frame)?;
+        let deadline = if realtime {
+            deadline_k + period
+        } else if timed_out {
+            t_send + period
+        } else {
+            t_send + cfg.lockstep_timeout
+        };
+        let resend_fn = || ep.sensors.send(frame);
+        let resend = (!realtime && !timed_out)
+            .then_some(&resend_fn as &dyn Fn() -> Result<usize, TransportError>);
+        let w = wait_command(ep, k, deadline, resend)?;
+        late += w.late;
+        let mut latency = f64::NAN;
+        match w.torque {
+            Some(t) => {
+                latency = t_send.elapsed().as_secs_f64() * 1e6;
+                lat.push(latency);
+                for (h, v) in hold.iter_mut().zip(t) {
+                    *h = f64::from(v);
+                }
+                if timed_out {
+                    events.push(Event {
+                        tick: k,
+                        what: "commands resumed".into(),
+                    });
+                    timed_out = false;
+                }
+                consec = 0;
+                last_mode = w.mode.unwrap_or(u32::MAX);
+            }
+            None => {
+                misses += 1;
+                consec = consec.saturating_add(1);
+                if consec >= cfg.timeout_ticks && !timed_out {
+                    timed_out = true;
+                    let state = ep.target_state();
+                    let cleaned = if state == PeerState::Dead {
+                        ep.cleanup_dead()
+                    } else {
+                        0
+                    };
+                    events.push(Event {
+                        tick: k,
+                        what: format!(
+                            "command timeout after {consec} ticks: zero torque (target {state:?}{})",
+                            if cleaned > 0 {
+                                ", stale resources removed"
+                            } else {
+                                ""
+                            }
+                        ),
+                    });
+                }
+                if timed_out {
+                    hold = [0.0; N];
+                    last_mode = u32::MAX;
+                }
+            }
+        }
+        if timed_out {
+            timeout_ticks += 1;
+        }
+        if let Some(tel) = ep.telemetry.latest()? {
+            if tel.tick == k {
+                phase = f64::from(tel.phase);
+            }
+        }
+        let q = plant.q();
+        let qd = plant.qd();
+        let b: Books = *plant.books();
+        let t = plant.time_ns() as f64 * 1e-9;
+        let applied = plant.step(&hold)?;
+        if cfg.log.is_some() {
+            let mut r = Row {
+                t,
+                phase,
+                mode: last_mode,
+                energy: b.energy,
+                motor_work: b.motor_work,
+                motor_work_abs: b.motor_work_abs,
+                friction_dissipation: b.friction_dissipation,
+                disturbance_work: b.disturbance_work,
+                latency_us: latency,
+                status: frame.status,
+                ..Row::default()
+            };
+            r.q[..N].copy_from_slice(&q);
+            r.qd[..N].copy_from_slice(&qd);
+            r.tau[..N].copy_from_slice(&applied.torque);
+            rows.push(r);
+        }
+        if k % 256 == 255 {
+            ep.check_termination(Duration::ZERO)?;
+        }
+    }
+    let wall = start.elapsed().as_secs_f64();
+    let last = plant.sense(base_status | status::SHUTDOWN);
+    ep.sensors.send(last)?;
+    let b = *plant.books();
+    let log = match &cfg.log {
+        Some(p) => {
+            RunLog { n: N, rows }.write_csv(p)?;
+            Some(p.display().to_string())
+        }
+        None => None,
+    };
+    Ok(PlantSummary {
+        instance: instance.to_string(),
+        clock: cfg.clock,
+        wait: cfg.wait.to_string(),
+        n_links: N,
+        ticks: cfg.ticks,
+        sim_seconds: plant.time_ns() as f64 * 1e-9,
+        deadline_misses: misses,
+        command_timeout_ticks: timeout_ticks,
+        late_commands: late,
+        latency_us: Latency::of(lat),
+        publish_jitter_us: Latency::of(jitter),
+        wall_seconds: wall,
+        ticks_per_second: cfg.ticks as f64 / wall.max(1e-9),
+        energy_start: b.energy_start,
+        energy_end: b.energy,
+        motor_work: b.motor_work,
+        motor_work_abs: b.motor_work_abs,
+        friction_dissipation: b.friction_dissipation,
+        disturbance_work: b.disturbance_work,
+        balance_residual: b.balance_residual(),
+        events,
+        log,
+    })
+}

@@ -1,0 +1,310 @@
+//! The virtual target: the firmware's controller on a simulated board whose sensors, actuators
+//! and clock are the SIL transport. It runs `eigenorbit_firmware::board::service` in a loop,
+//! exactly the control-loop body a real board runs.
+//!
+//! # Clock and watchdog
+//! The board clock is the time of the last sensor frame plus the wall time since it arrived,
+//! less a grace period (`lockstep_grace`, zero in real time). In lockstep the plant's simulated
+//! time may pause (scheduler hiccups, a slow disk), which is not a fault; a plant silent for
+//! longer than the grace is, and the controller's own watchdog then sees its clock run past
+//! `watchdog_ns` and drops to Safe.
+//!
+//! # Tables
+//! [`TableSource`] says where the orbit table comes from. For now a table file; the flash store
+//! (A/B slots in a file-backed image) becomes another variant, with the same checks.
+
+use std::io::Write;
+use std::path::PathBuf;
+use std::time::{Duration, Instant};
+
+use eigenorbit_firmware::board::{Board, Serviced, service};
+use eigenorbit_firmware::control::{Controller, ControllerConfig};
+use eigenorbit_firmware::model::Model;
+use eigenorbit_firmware::table::{OrbitTable, TableError};
+use eigenorbit_firmware::wire::{Command, Mode, SensorFrame, Telemetry, status};
+use serde::{Deserialize, Serialize};
+
+use crate::transport::{TargetEndpoint, TransportError};
+
+/// Where the target's orbit table comes from.
+#[derive(Clone, Debug, PartialEq, Eq)]
+#[non_exhaustive]
+pub enum TableSource {
+    /// No table: the controller stays idle (zero torque) until its watchdog trips.
+    None,
+    /// An encoded table file (`.eorb`).
+    File(PathBuf),
+}
+
+/// Why the target could not start or stopped with an error.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum TargetError {
+    /// The table file could not be read.
+    #[error("cannot read table {path}: {source}")]
+    TableIo {
+        /// The file.
+        path: String,
+        /// The I/O error.
+        source: std::io::Error,
+    },
+    /// The table failed its checks (format, CRC, closure, model fingerprint).
+    #[error("table {path} rejected: {error:?}")]
+    TableRejected {
+        /// The file.
+        path: String,
+        /// The failed check.
+        error: TableError,
+    },
+    /// The transport failed.
+    #[error(transparent)]
+    Transport(#[from] TransportError),
+    /// No plant frame for the configured idle limit.
+    #[error("no sensor frame for {0:?}; giving up")]
+    Idle(Duration),
+}
+
+impl TableSource {
+    /// Loads and checks the table against the controller model's fingerprint.
+    pub fn load<const N: usize>(
+        &self,
+        model: &Model<f32, N>,
+    ) -> Result<Option<OrbitTable<N>>, TargetError> {
+        match self {
+            TableSource::None => Ok(None),
+            TableSource::File(p) => {
+                let path = p.display().to_string();
+                let bytes = std::fs::read(p).map_err(|source| TargetError::TableIo {
+                    path: path.clone(),
+                    source,
+                })?;
+                OrbitTable::from_bytes_for(&bytes, model.fingerprint())
+                    .map(Some)
+                    .map_err(|error| TargetError::TableRejected { path, error })
+            }
+        }
+    }
+}
+
+/// How the target process runs.
+#[derive(Clone, Debug)]
+pub struct TargetRunConfig {
+    /// Grace (wall time) before plant silence counts on the board clock; zero in real time.
+    pub lockstep_grace: Duration,
+    /// How long one `read_sensors` waits before the watchdog is checked.
+    pub poll: Duration,
+    /// Exit after the plant's shutdown frame.
+    pub exit_on_shutdown: bool,
+    /// Exit with an error after this long without any frame (none: wait forever).
+    pub max_idle: Option<Duration>,
+    /// Start the controller (acquisition) once the table is loaded.
+    pub start: bool,
+}
+
+impl Default for TargetRunConfig {
+    fn default() -> Self {
+        Self {
+            lockstep_grace: Duration::from_millis(250),
+            poll: Duration::from_millis(5),
+            exit_on_shutdown: true,
+            max_idle: Some(Duration::from_secs(60)),
+            start: true,
+        }
+    }
+}
+
+/// The simulated board: frames from the transport, commands and telemetry to it.
+#[derive(Debug)]
+pub struct VirtualBoard<'a> {
+    ep: &'a TargetEndpoint,
+    grace: Duration,
+    poll: Duration,
+    last: Option<(SensorFrame, Instant)>,
+    cached_command: Option<Command>,
+    cached_telemetry: Option<Telemetry>,
+    shutdown: bool,
+    repeats: u64,
+}
+
+impl<'a> VirtualBoard<'a> {
+    /// A board over `ep`.
+    pub fn new(ep: &'a TargetEndpoint, cfg: &TargetRunConfig) -> Self {
+        Self {
+            ep,
+            grace: cfg.lockstep_grace,
+            poll: cfg.poll,
+            last: None,
+            cached_command: None,
+            cached_telemetry: None,
+            shutdown: false,
+            repeats: 0,
+        }
+    }
+
+    /// Whether the plant announced its shutdown.
+    pub fn shutdown_seen(&self) -> bool {
+        self.shutdown
+    }
+
+    /// Wall time since the last frame (none yet: `None`).
+    pub fn silence(&self) -> Option<Duration> {
+        self.last.map(|(_, at)| at.elapsed())
+    }
+}
+
+impl Board for VirtualBoard<'_> {
+    type Error = TransportError;
+
+    fn read_sensors(&mut self) -> Result<Option<SensorFrame>, TransportError> {
+        let Some(first) = self.ep.sensors.recv_timeout(self.poll)? else {
+            return Ok(None);
+        };
+        // Answer only the newest frame if several queued up (real time, after a stall).
+        let frame = self.ep.sensors.latest()?.unwrap_or(first);
+        if frame.status & status::SHUTDOWN != 0 {
+            self.shutdown = true;
+            self.last = Some((frame, Instant::now()));
+            return Ok(None);
+        }
+        let repeated = matches!(self.last, Some((l, _)) if l.tick == frame.tick && l.time_ns == frame.time_ns);
+        self.last = Some((frame, Instant::now()));
+        if repeated {
+            // The plant re-sent a frame it got no answer to: answer again without stepping.
+            if let (Some(t), Some(c)) = (self.cached_telemetry, self.cached_command) {
+                if c.tick == frame.tick {
+                    self.repeats += 1;
+                    self.ep.telemetry.send(t)?;
+                    self.ep.command.send(c)?;
+                    return Ok(None);
+                }
+            }
+        }
+        Ok(Some(frame))
+    }
+
+    fn write_command(&mut self, command: &Command) -> Result<(), TransportError> {
+        self.cached_command = Some(*command);
+        self.ep.command.send(*command).map(|_| ())
+    }
+
+    fn write_telemetry(&mut self, telemetry: &Telemetry) -> Result<(), TransportError> {
+        self.cached_telemetry = Some(*telemetry);
+        self.ep.telemetry.send(*telemetry).map(|_| ())
+    }
+
+    fn now_ns(&self) -> u64 {
+        match self.last {
+            None => 0,
+            Some((f, at)) => {
+                let beyond = at.elapsed().saturating_sub(self.grace);
+                f.time_ns
+                    .saturating_add(u64::try_from(beyond.as_nanos()).unwrap_or(u64::MAX))
+            }
+        }
+    }
+}
+
+/// A mode change of the controller, as printed by the target (one JSON line on stdout).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct ModeEvent {
+    /// Frames answered so far.
+    pub frames: u64,
+    /// Tick of the last frame seen.
+    pub tick: u64,
+    /// New mode.
+    pub mode: String,
+}
+
+/// What the target reports when it exits (one JSON line on stdout).
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct TargetSummary {
+    /// Frames answered by a controller step.
+    pub frames: u64,
+    /// Repeated frames answered from the cache.
+    pub repeats: u64,
+    /// Final controller mode.
+    pub mode: String,
+    /// Mode changes seen.
+    pub mode_events: Vec<ModeEvent>,
+    /// Whether a table was loaded.
+    pub table_loaded: bool,
+}
+
+fn mode_name(m: Mode) -> String {
+    format!("{m:?}")
+}
+
+/// Runs the controller over the transport until the plant's shutdown frame (if configured),
+/// a termination request, or the idle limit. Prints a JSON line per mode change to `out`.
+pub fn run_target<const N: usize>(
+    ep: &TargetEndpoint,
+    mut controller: Controller<N>,
+    cfg: &TargetRunConfig,
+    out: &mut dyn Write,
+) -> Result<TargetSummary, TargetError> {
+    let table_loaded = controller.table().is_some();
+    if cfg.start && table_loaded {
+        controller.start();
+    }
+    let mut board = VirtualBoard::new(ep, cfg);
+    let mut summary = TargetSummary {
+        table_loaded,
+        ..TargetSummary::default()
+    };
+    let mut mode = controller.mode();
+    let started = Instant::now();
+    let mut passes = 0u64;
+    loop {
+        let r = service(&mut board, &mut controller)?;
+        if let Serviced::Stepped(_) = r {
+            summary.frames += 1;
+        }
+        if controller.mode() != mode {
+            mode = controller.mode();
+            let ev = ModeEvent {
+                frames: summary.frames,
+                tick: board.last.map(|(f, _)| f.tick).unwrap_or(0),
+                mode: mode_name(mode),
+            };
+            let _ = writeln!(
+                out,
+                "{}",
+                serde_json::to_string(&ev).unwrap_or_default()
+            );
+            let _ = out.flush();
+            summary.mode_events.push(ev);
+        }
+        if board.shutdown_seen() && cfg.exit_on_shutdown {
+            break;
+        }
+        passes += 1;
+        if r == Serviced::Idle || passes % 256 == 0 {
+            if ep.check_termination(Duration::ZERO).is_err() {
+                break;
+            }
+            if let Some(limit) = cfg.max_idle {
+                let silent = board.silence().unwrap_or_else(|| started.elapsed());
+                if silent > limit {
+                    return Err(TargetError::Idle(limit));
+                }
+            }
+        }
+    }
+    summary.repeats = board.repeats;
+    summary.mode = mode_name(controller.mode());
+    Ok(summary)
+}
+
+/// Builds the controller for a model estimate and table source.
+pub fn make_controller<const N: usize>(
+    model: Model<f32, N>,
+    config: ControllerConfig,
+    table: &TableSource,
+) -> Result<Controller<N>, TargetError> {
+    let t = table.load(&model)?;
+    let mut c = Controller::new(model, config);
+    if let Some(t) = t {
+        c.load_table(t);
+    }
+    Ok(c)
+}

@@ -1,0 +1,647 @@
+//! The SIL transport over iceoryx2: per-run isolation, the three services
+//! `eigenorbit/<instance>/{sensors,command,telemetry}` with companion event services for blocking
+//! waits, the plant's and the target's endpoints, wait strategies, and stale-resource cleanup.
+//!
+//! # Isolation
+//! Every run has an [`Instance`] name. It appears in the service names *and* in the iceoryx2
+//! config prefix (`eo_<instance>_`), so two runs never see each other's services, nodes or shared
+//! memory, and the files of one run can be found (and checked gone) by their prefix.
+//!
+//! # Waiting
+//! A subscriber is not waitable, so every data service has an event service of the same name:
+//! the sender notifies after each sample and the receiver waits on its listener. [`Wait::Block`]
+//! (the default) sleeps in the kernel and degrades gracefully when the 2 cores are busy;
+//! [`Wait::Spin`] busy-polls (fastest with free cores, collapses to scheduler quanta without);
+//! [`Wait::Hybrid`] spins for a while, then blocks.
+
+use std::time::{Duration, Instant};
+
+use eigenorbit_firmware::wire::{Command, SensorFrame, Telemetry};
+use iceoryx2::identifiers::UniqueNodeId;
+use iceoryx2::port::listener::Listener;
+use iceoryx2::port::notifier::Notifier;
+use iceoryx2::port::publisher::Publisher;
+use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::prelude::*;
+use iceoryx2::service::port_factory::publish_subscribe::PortFactory as PubSubFactory;
+
+use crate::payload::Wire;
+
+/// Errors of the transport. iceoryx2's own error types are kept as text: they differ per call.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum TransportError {
+    /// An instance name that cannot be used in service and file names.
+    #[error("invalid instance name `{0}`: use 1–48 characters of A–Z a–z 0–9 _ -")]
+    BadInstance(String),
+    /// A wait-strategy name that is not `block`, `spin` or `hybrid[:µs]`.
+    #[error("invalid wait strategy `{0}`: use block, spin or hybrid[:MICROSECONDS]")]
+    BadWait(String),
+    /// An iceoryx2 call failed; `what` names the step.
+    #[error("iceoryx2 {what}: {message}")]
+    Ipc {
+        /// Which step failed.
+        what: &'static str,
+        /// iceoryx2's error, as text.
+        message: String,
+    },
+    /// The peer did not show up in time.
+    #[error("peer did not connect within {0:?}")]
+    ConnectTimeout(Duration),
+    /// SIGTERM or SIGINT was received.
+    #[error("termination requested")]
+    Terminated,
+}
+
+type Result<T> = std::result::Result<T, TransportError>;
+
+fn ipc<E: std::fmt::Debug>(what: &'static str) -> impl FnOnce(E) -> TransportError {
+    move |e| TransportError::Ipc {
+        what,
+        message: format!("{e:?}"),
+    }
+}
+
+/// A validated run-instance name.
+#[derive(Clone, Debug, PartialEq, Eq, Hash)]
+pub struct Instance(String);
+
+impl Instance {
+    /// Checks a name: 1–48 characters of `[A-Za-z0-9_-]`.
+    pub fn new(name: &str) -> Result<Self> {
+        let ok = !name.is_empty()
+            && name.len() <= 48
+            && name
+                .bytes()
+                .all(|b| b.is_ascii_alphanumeric() || b == b'_' || b == b'-');
+        if ok {
+            Ok(Self(name.to_string()))
+        } else {
+            Err(TransportError::BadInstance(name.to_string()))
+        }
+    }
+
+    /// A fresh name unique on this machine: `<stem>-<pid>-<nanoseconds>`.
+    pub fn unique(stem: &str) -> Self {
+        let ns = std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .map(|d| d.as_nanos() % 1_000_000_000_000)
+            .unwrap_or(0);
+        let stem: String = stem
+            .chars()
+            .filter(|c| c.is_ascii_alphanumeric() || *c == '_' || *c == '-')
+            .take(16)
+            .collect();
+        Self(format!("{stem}-{}-{ns}", std::process::id()))
+    }
+
+    /// The name.
+    pub fn as_str(&self) -> &str {
+        &self.0
+    }
+
+    /// The iceoryx2 file prefix of this instance (in `/dev/shm` and the iceoryx2 root).
+    pub fn prefix(&self) -> String {
+        format!("eo_{}_", self.0)
+    }
+
+    /// The iceoryx2 configuration of this instance: compiled-in defaults (no config files are
+    /// read, so runs are reproducible) with the instance prefix.
+    pub fn config(&self) -> Result<Config> {
+        let mut cfg = Config::default();
+        cfg.global.prefix =
+            FileName::new(self.prefix().as_bytes()).map_err(ipc("config prefix"))?;
+        Ok(cfg)
+    }
+
+    fn service(&self, leaf: &str) -> Result<ServiceName> {
+        ServiceName::new(&format!("eigenorbit/{}/{leaf}", self.0)).map_err(ipc("service name"))
+    }
+}
+
+impl std::fmt::Display for Instance {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(&self.0)
+    }
+}
+
+/// How a receiver waits for the next sample.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum Wait {
+    /// Block on the event listener (kernel wake-up, ≈ 25 µs per hop here).
+    #[default]
+    Block,
+    /// Busy-poll the subscriber. Only with free cores.
+    Spin,
+    /// Busy-poll for the given time, then block.
+    Hybrid(Duration),
+}
+
+impl std::str::FromStr for Wait {
+    type Err = TransportError;
+    fn from_str(s: &str) -> Result<Self> {
+        let bad = || TransportError::BadWait(s.to_string());
+        match s {
+            "block" => Ok(Wait::Block),
+            "spin" => Ok(Wait::Spin),
+            "hybrid" => Ok(Wait::Hybrid(Duration::from_micros(50))),
+            _ => {
+                let us = s.strip_prefix("hybrid:").ok_or_else(bad)?;
+                let us: u64 = us.parse().map_err(|_| bad())?;
+                Ok(Wait::Hybrid(Duration::from_micros(us)))
+            }
+        }
+    }
+}
+
+impl std::fmt::Display for Wait {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Wait::Block => f.write_str("block"),
+            Wait::Spin => f.write_str("spin"),
+            Wait::Hybrid(d) => write!(f, "hybrid:{}", d.as_micros()),
+        }
+    }
+}
+
+/// A receiving half: subscriber plus the listener of its companion event service.
+#[derive(Debug)]
+pub struct Rx<T: Copy + std::fmt::Debug + 'static>
+where
+    Wire<T>: ZeroCopySend,
+{
+    sub: Subscriber<ipc::Service, Wire<T>, ()>,
+    listener: Option<Listener<ipc::Service>>,
+    wait: Wait,
+}
+
+impl<T: Copy + std::fmt::Debug + 'static> Rx<T>
+where
+    Wire<T>: ZeroCopySend,
+{
+    /// The next sample if one is there, without waiting.
+    pub fn try_recv(&self) -> Result<Option<T>> {
+        Ok(self.sub.receive().map_err(ipc("receive"))?.map(|s| s.0))
+    }
+
+    /// The newest sample there is, dropping older ones, without waiting.
+    pub fn latest(&self) -> Result<Option<T>> {
+        let mut last = None;
+        while let Some(v) = self.try_recv()? {
+            last = Some(v);
+        }
+        Ok(last)
+    }
+
+    /// Waits up to `timeout` for a sample (check first, then wait, so stale or merged
+    /// wake-ups only cost one more loop).
+    pub fn recv_timeout(&self, timeout: Duration) -> Result<Option<T>> {
+        let t0 = Instant::now();
+        let spin_for = match self.wait {
+            Wait::Spin => timeout,
+            Wait::Hybrid(d) => d.min(timeout),
+            Wait::Block => Duration::ZERO,
+        };
+        if !spin_for.is_zero() {
+            let mut i = 0u32;
+            loop {
+                if let Some(v) = self.try_recv()? {
+                    return Ok(Some(v));
+                }
+                i = i.wrapping_add(1);
+                if i % 64 == 0 && t0.elapsed() >= spin_for {
+                    break;
+                }
+                std::hint::spin_loop();
+            }
+        }
+        loop {
+            if let Some(v) = self.try_recv()? {
+                return Ok(Some(v));
+            }
+            let left = match timeout.checked_sub(t0.elapsed()) {
+                Some(l) if !l.is_zero() => l,
+                _ => return Ok(None),
+            };
+            match &self.listener {
+                Some(l) => {
+                    l.timed_wait(|_| {}, left).map_err(ipc("listener wait"))?;
+                }
+                None => std::thread::sleep(left.min(Duration::from_micros(200))),
+            }
+        }
+    }
+}
+
+/// A sending half: publisher plus (optionally) the notifier of its companion event service.
+#[derive(Debug)]
+pub struct Tx<T: Copy + std::fmt::Debug + 'static>
+where
+    Wire<T>: ZeroCopySend,
+{
+    publisher: Publisher<ipc::Service, Wire<T>, ()>,
+    notifier: Option<Notifier<ipc::Service>>,
+    wait: Wait,
+}
+
+impl<T: Copy + std::fmt::Debug + 'static> Tx<T>
+where
+    Wire<T>: ZeroCopySend,
+{
+    /// Sends one sample (and wakes a blocked receiver). Returns how many subscribers it reached.
+    pub fn send(&self, v: T) -> Result<usize> {
+        let n = self.publisher.send_copy(Wire(v)).map_err(ipc("send"))?;
+        // A pure spinner never blocks, so it needs no wake-up; block and hybrid do.
+        if self.wait != Wait::Spin {
+            if let Some(nt) = &self.notifier {
+                nt.notify().map_err(ipc("notify"))?;
+            }
+        }
+        Ok(n)
+    }
+}
+
+const BUFFER: usize = 4;
+
+fn pubsub<T: Copy + std::fmt::Debug + 'static>(
+    node: &Node<ipc::Service>,
+    name: &ServiceName,
+) -> Result<PubSubFactory<ipc::Service, Wire<T>, ()>>
+where
+    Wire<T>: ZeroCopySend,
+{
+    node.service_builder(name)
+        .publish_subscribe::<Wire<T>>()
+        .subscriber_max_buffer_size(BUFFER)
+        .history_size(0)
+        .max_publishers(2)
+        .max_subscribers(4)
+        .open_or_create()
+        .map_err(ipc("open pubsub service"))
+}
+
+fn make_rx<T: Copy + std::fmt::Debug + 'static>(
+    node: &Node<ipc::Service>,
+    name: &ServiceName,
+    wait: Wait,
+    with_event: bool,
+) -> Result<(Rx<T>, PubSubFactory<ipc::Service, Wire<T>, ()>)>
+where
+    Wire<T>: ZeroCopySend,
+{
+    let ps = pubsub::<T>(node, name)?;
+    let sub = ps
+        .subscriber_builder()
+        .buffer_size(BUFFER)
+        .create()
+        .map_err(ipc("create subscriber"))?;
+    let listener = if with_event {
+        let ev = node
+            .service_builder(name)
+            .event()
+            .open_or_create()
+            .map_err(ipc("open event service"))?;
+        Some(
+            ev.listener_builder()
+                .create()
+                .map_err(ipc("create listener"))?,
+        )
+    } else {
+        None
+    };
+    Ok((
+        Rx {
+            sub,
+            listener,
+            wait,
+        },
+        ps,
+    ))
+}
+
+fn make_tx<T: Copy + std::fmt::Debug + 'static>(
+    node: &Node<ipc::Service>,
+    name: &ServiceName,
+    wait: Wait,
+    with_event: bool,
+) -> Result<(Tx<T>, PubSubFactory<ipc::Service, Wire<T>, ()>)>
+where
+    Wire<T>: ZeroCopySend,
+{
+    let ps = pubsub::<T>(node, name)?;
+    let publisher = ps
+        .publisher_builder()
+        .create()
+        .map_err(ipc("create publisher"))?;
+    let notifier = if with_event {
+        let ev = node
+            .service_builder(name)
+            .event()
+            .open_or_create()
+            .map_err(ipc("open event service"))?;
+        Some(
+            ev.notifier_builder()
+                .create()
+                .map_err(ipc("create notifier"))?,
+        )
+    } else {
+        None
+    };
+    Ok((
+        Tx {
+            publisher,
+            notifier,
+            wait,
+        },
+        ps,
+    ))
+}
+
+fn make_node(instance: &Instance, name: &str) -> Result<(Config, Node<ipc::Service>)> {
+    let cfg = instance.config()?;
+    let node = NodeBuilder::new()
+        .name(&NodeName::new(name).map_err(ipc("node name"))?)
+        .config(&cfg)
+        .create::<ipc::Service>()
+        .map_err(ipc("create node"))?;
+    Ok((cfg, node))
+}
+
+/// Liveness of the peer's node behind a service's publishers.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum PeerState {
+    /// A publisher exists and its node is alive.
+    Alive,
+    /// The publishing node died (e.g. SIGKILL) and was not cleaned up yet.
+    Dead,
+    /// No publisher at all.
+    Absent,
+}
+
+fn peer_state<T: Copy + std::fmt::Debug + 'static>(
+    cfg: &Config,
+    own: &UniqueNodeId,
+    ps: &PubSubFactory<ipc::Service, Wire<T>, ()>,
+) -> PeerState
+where
+    Wire<T>: ZeroCopySend,
+{
+    let mut ids = Vec::new();
+    ps.dynamic_config().list_publishers(|p| {
+        ids.push(p.node_id);
+        CallbackProgression::Continue
+    });
+    let mut state = PeerState::Absent;
+    for id in ids.into_iter().filter(|id| id != own) {
+        match Node::<ipc::Service>::state_of(cfg, id) {
+            Ok(Some(NodeState::Alive(_))) => return PeerState::Alive,
+            Ok(Some(NodeState::Dead(_))) => state = PeerState::Dead,
+            _ => {}
+        }
+    }
+    state
+}
+
+/// The plant's side: publishes sensor frames, receives commands and telemetry.
+#[derive(Debug)]
+pub struct PlantEndpoint {
+    cfg: Config,
+    node: Node<ipc::Service>,
+    /// Sensor frames out.
+    pub sensors: Tx<SensorFrame>,
+    /// Commands in.
+    pub command: Rx<Command>,
+    /// Telemetry in (no event: read after the command of the same tick).
+    pub telemetry: Rx<Telemetry>,
+    sensors_ps: PubSubFactory<ipc::Service, Wire<SensorFrame>, ()>,
+    command_ps: PubSubFactory<ipc::Service, Wire<Command>, ()>,
+}
+
+impl PlantEndpoint {
+    /// Creates the plant's node and ports of `instance`.
+    pub fn new(instance: &Instance, wait: Wait) -> Result<Self> {
+        let (cfg, node) = make_node(instance, "eigenorbit-plant")?;
+        let (sensors, sensors_ps) = make_tx(&node, &instance.service("sensors")?, wait, true)?;
+        let (command, command_ps) = make_rx(&node, &instance.service("command")?, wait, true)?;
+        let (telemetry, _) = make_rx(&node, &instance.service("telemetry")?, wait, false)?;
+        Ok(Self {
+            cfg,
+            node,
+            sensors,
+            command,
+            telemetry,
+            sensors_ps,
+            command_ps,
+        })
+    }
+
+    /// Whether a target is connected: it subscribes to frames and publishes commands.
+    pub fn target_connected(&self) -> bool {
+        // The target creates its frame subscriber and listener before its command publisher,
+        // so a command publisher means the whole target side exists.
+        self.sensors_ps.dynamic_config().number_of_subscribers() >= 1
+            && self.command_ps.dynamic_config().number_of_publishers() >= 1
+    }
+
+    /// Waits until a target is connected, checking for termination requests.
+    pub fn wait_for_target(&self, timeout: Duration) -> Result<()> {
+        let t0 = Instant::now();
+        while !self.target_connected() {
+            if t0.elapsed() > timeout {
+                return Err(TransportError::ConnectTimeout(timeout));
+            }
+            self.check_termination(Duration::from_millis(1))?;
+        }
+        Ok(())
+    }
+
+    /// Liveness of the target behind the command service.
+    pub fn target_state(&self) -> PeerState {
+        peer_state(&self.cfg, self.node.id(), &self.command_ps)
+    }
+
+    /// Removes the resources of dead nodes of this instance (a SIGKILLed target).
+    pub fn cleanup_dead(&self) -> usize {
+        self.node.try_cleanup_dead_nodes().cleanups as usize
+    }
+
+    /// Sleeps `d` (may be zero) and reports SIGTERM/SIGINT as [`TransportError::Terminated`].
+    pub fn check_termination(&self, d: Duration) -> Result<()> {
+        node_wait(&self.node, d)
+    }
+}
+
+fn node_wait(node: &Node<ipc::Service>, d: Duration) -> Result<()> {
+    match node.wait(d) {
+        Ok(()) => Ok(()),
+        Err(_) => Err(TransportError::Terminated),
+    }
+}
+
+/// The target's side: receives sensor frames, publishes commands and telemetry.
+#[derive(Debug)]
+pub struct TargetEndpoint {
+    cfg: Config,
+    node: Node<ipc::Service>,
+    /// Sensor frames in.
+    pub sensors: Rx<SensorFrame>,
+    /// Commands out.
+    pub command: Tx<Command>,
+    /// Telemetry out.
+    pub telemetry: Tx<Telemetry>,
+    sensors_ps: PubSubFactory<ipc::Service, Wire<SensorFrame>, ()>,
+}
+
+impl TargetEndpoint {
+    /// Creates the target's node and ports of `instance`.
+    pub fn new(instance: &Instance, wait: Wait) -> Result<Self> {
+        let (cfg, node) = make_node(instance, "eigenorbit-target")?;
+        let (sensors, sensors_ps) = make_rx(&node, &instance.service("sensors")?, wait, true)?;
+        let (command, _) = make_tx(&node, &instance.service("command")?, wait, true)?;
+        let (telemetry, _) = make_tx(&node, &instance.service("telemetry")?, wait, false)?;
+        Ok(Self {
+            cfg,
+            node,
+            sensors,
+            command,
+            telemetry,
+            sensors_ps,
+        })
+    }
+
+    /// Liveness of the plant behind the sensor service.
+    pub fn plant_state(&self) -> PeerState {
+        peer_state(&self.cfg, self.node.id(), &self.sensors_ps)
+    }
+
+    /// Removes the resources of dead nodes of this instance (a SIGKILLed plant).
+    pub fn cleanup_dead(&self) -> usize {
+        self.node.try_cleanup_dead_nodes().cleanups as usize
+    }
+
+    /// Sleeps `d` (may be zero) and reports SIGTERM/SIGINT as [`TransportError::Terminated`].
+    pub fn check_termination(&self, d: Duration) -> Result<()> {
+        node_wait(&self.node, d)
+    }
+}
+
+/// What [`cleanup`] found and removed.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+pub struct Cleanup {
+    /// Nodes of the instance still alive (nothing is removed while there are any).
+    pub alive: usize,
+    /// Dead nodes whose stale resources were removed.
+    pub dead_removed: usize,
+    /// Whether the instance's node-counter segment in /dev/shm was removed.
+    pub global_removed: bool,
+}
+
+/// Removes everything an instance left behind: the stale resources of dead nodes and, when no
+/// node of the instance is alive, the per-prefix management segment iceoryx2 keeps in /dev/shm
+/// even after a clean shutdown.
+pub fn cleanup(instance: &Instance) -> Result<Cleanup> {
+    let cfg = instance.config()?;
+    let mut out = Cleanup::default();
+    Node::<ipc::Service>::list(&cfg, |state| {
+        match state {
+            NodeState::Alive(_) => out.alive += 1,
+            NodeState::Dead(view) => {
+                if view.try_remove_stale_resources().is_ok() {
+                    out.dead_removed += 1;
+                }
+            }
+            _ => {}
+        }
+        CallbackProgression::Continue
+    })
+    .map_err(ipc("list nodes"))?;
+    if out.alive == 0 {
+        out.global_removed = remove_global_segment(&cfg)?;
+    }
+    Ok(out)
+}
+
+#[allow(unsafe_code)]
+fn remove_global_segment(cfg: &Config) -> Result<bool> {
+    // SAFETY: iceoryx2 requires that no process uses this config's domain. The prefix is private
+    // to the instance and `cleanup` just listed its nodes and found none alive.
+    unsafe { iceoryx2::testing::remove_global_mgmt_segment::<ipc::Service>(cfg) }
+        .map_err(ipc("remove management segment"))
+}
+
+/// Files of an instance in `/dev/shm` (for leak checks).
+pub fn shm_files(instance: &Instance) -> Vec<String> {
+    let prefix = instance.prefix();
+    std::fs::read_dir("/dev/shm")
+        .map(|rd| {
+            rd.filter_map(|e| e.ok())
+                .map(|e| e.file_name().to_string_lossy().into_owned())
+                .filter(|n| n.starts_with(&prefix))
+                .collect()
+        })
+        .unwrap_or_default()
+}
+
+/// Sets iceoryx2's console log level from `IOX2_LOG_LEVEL`, default errors only.
+pub fn quiet_logs() {
+    set_log_level_from_env_or(LogLevel::Error);
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn names_and_waits_parse() {
+        assert!(Instance::new("run-1_a").is_ok());
+        assert!(Instance::new("").is_err());
+        assert!(Instance::new("a/b").is_err());
+        assert!(Instance::new(&"x".repeat(49)).is_err());
+        let u = Instance::unique("t");
+        assert!(Instance::new(u.as_str()).is_ok());
+        assert_eq!("block".parse::<Wait>().unwrap(), Wait::Block);
+        assert_eq!(
+            "hybrid:20".parse::<Wait>().unwrap(),
+            Wait::Hybrid(Duration::from_micros(20))
+        );
+        assert!(matches!(
+            "fast".parse::<Wait>(),
+            Err(TransportError::BadWait(_))
+        ));
+    }
+
+    #[test]
+    fn in_process_round_trip_and_cleanup() {
+        quiet_logs();
+        let inst = Instance::unique("unit");
+        {
+            let target = TargetEndpoint::new(&inst, Wait::Block).unwrap();
+            let plant = PlantEndpoint::new(&inst, Wait::Block).unwrap();
+            plant.wait_for_target(Duration::from_secs(2)).unwrap();
+            let f = SensorFrame {
+                tick: 7,
+                ..SensorFrame::default()
+            };
+            assert_eq!(plant.sensors.send(f).unwrap(), 1);
+            let got = target
+                .sensors
+                .recv_timeout(Duration::from_secs(2))
+                .unwrap();
+            assert_eq!(got, Some(f));
+            target
+                .command
+                .send(Command {
+                    tick: 7,
+                    ..Command::default()
+                })
+                .unwrap();
+            let c = plant.command.recv_timeout(Duration::from_secs(2)).unwrap();
+            assert_eq!(c.map(|c| c.tick), Some(7));
+            assert_eq!(plant.target_state(), PeerState::Alive);
+            assert!(!shm_files(&inst).is_empty());
+        }
+        let c = cleanup(&inst).unwrap();
+        assert_eq!(c.alive, 0);
+        assert!(shm_files(&inst).is_empty(), "{:?}", shm_files(&inst));
+    }
+}
