@@ -19,8 +19,9 @@ pub struct RunFigures {
     pub seconds: f64,
     /// Start of the evaluation window, s.
     pub window_start: f64,
-    /// RMS distance of the actual configuration to the orbit curve over the window, rad
-    /// (NaN without a table).
+    /// RMS distance of the actual state to the orbit curve over the window, in the scaled
+    /// state space (q, q̇·T/2π), rad (NaN without a table). Velocity counts because a brake orbit
+    /// passes q = 0 too: resting there is on the orbit's path but not on the orbit.
     pub transverse_rms: f64,
     /// RMS of (E − E*)/E* over the window (NaN without a table).
     pub energy_error_rel: f64,
@@ -55,15 +56,17 @@ fn wrap(x: f64) -> f64 {
     x - t * (x / t).round()
 }
 
-/// Distance of configuration `q` to the closed polyline through `pts` (angles compared modulo 2π).
-fn distance_to_curve(q: &[f64], pts: &[Vec<f64>]) -> f64 {
+/// Distance of point `q` to the closed polyline through `pts`; the first `wrapped` coordinates
+/// are angles, compared modulo 2π.
+fn distance_to_curve(q: &[f64], pts: &[Vec<f64>], wrapped: usize) -> f64 {
     let n = q.len();
+    let wrap = |i: usize, x: f64| if i < wrapped { wrap(x) } else { x };
     let mut best = f64::INFINITY;
     for k in 0..pts.len() {
         let a = &pts[k];
         let b = &pts[(k + 1) % pts.len()];
         // Work relative to a, with q wrapped near a.
-        let d: Vec<f64> = (0..n).map(|i| wrap(q[i] - a[i])).collect();
+        let d: Vec<f64> = (0..n).map(|i| wrap(i, q[i] - a[i])).collect();
         let s: Vec<f64> = (0..n).map(|i| b[i] - a[i]).collect();
         let ss: f64 = s.iter().map(|x| x * x).sum();
         let t = if ss > 0.0 {
@@ -137,15 +140,27 @@ pub fn figures<const N: usize>(
         / win.len() as f64)
         .sqrt();
     if let Some(t) = table {
+        // Velocities scaled by 1/ω, ω = 2π/T, so both halves of the state are in rad.
+        let w = std::f64::consts::TAU / t.period();
         let pts: Vec<Vec<f64>> = t
             .samples()
             .iter()
-            .map(|s| s.q.iter().map(|&x| f64::from(x)).collect())
+            .map(|s| {
+                s.q.iter()
+                    .map(|&x| f64::from(x))
+                    .chain(s.qd.iter().map(|&v| f64::from(v) / w))
+                    .collect()
+            })
             .collect();
         let e_star = t.energy();
         let (mut d2, mut e2) = (0.0, 0.0);
         for r in &win {
-            d2 += distance_to_curve(&r.q[..n], &pts).powi(2);
+            let x: Vec<f64> = r.q[..n]
+                .iter()
+                .copied()
+                .chain(r.qd[..n].iter().map(|v| v / w))
+                .collect();
+            d2 += distance_to_curve(&x, &pts, n).powi(2);
             e2 += ((r.energy - e_star) / e_star).powi(2);
         }
         f.transverse_rms = (d2 / win.len() as f64).sqrt();
@@ -331,10 +346,11 @@ mod tests {
             vec![1.0, 1.0],
             vec![0.0, 1.0],
         ];
-        assert!((distance_to_curve(&[0.5, -0.25], &pts) - 0.25).abs() < 1e-12);
-        assert!((distance_to_curve(&[0.5, 0.5], &pts) - 0.5).abs() < 1e-12);
+        assert!((distance_to_curve(&[0.5, -0.25], &pts, 2) - 0.25).abs() < 1e-12);
+        assert!((distance_to_curve(&[0.5, 0.5], &pts, 2) - 0.5).abs() < 1e-12);
         // Angles wrap: 2π + 0.5 is 0.5.
         let q = [0.5 + std::f64::consts::TAU, -0.25];
-        assert!((distance_to_curve(&q, &pts) - 0.25).abs() < 1e-9);
+        assert!((distance_to_curve(&q, &pts, 2) - 0.25).abs() < 1e-9);
+        assert!(distance_to_curve(&q, &pts, 0) > 5.0, "unwrapped coordinates stay far");
     }
 }

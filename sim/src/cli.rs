@@ -68,11 +68,11 @@ pub struct PlantOpts {
     /// A push: `START_S:DURATION_S:TAU1[,TAU2…]` (repeatable).
     #[arg(long = "impulse")]
     pub impulses: Vec<String>,
-    /// Initial angles, rad, comma separated.
-    #[arg(long, default_value = "")]
+    /// Initial angles, rad, comma separated (negative first value: `--q0=-0.5,0.1`).
+    #[arg(long, default_value = "", allow_hyphen_values = true)]
     pub q0: String,
     /// Initial velocities, rad/s, comma separated.
-    #[arg(long, default_value = "")]
+    #[arg(long, default_value = "", allow_hyphen_values = true)]
     pub qd0: String,
     /// Ticks without a command before zero torque.
     #[arg(long, default_value_t = 2)]
@@ -107,10 +107,8 @@ impl PlantOpts {
             self.noise.to_string(),
             "--seed".into(),
             self.seed.to_string(),
-            "--q0".into(),
-            self.q0.clone(),
-            "--qd0".into(),
-            self.qd0.clone(),
+            format!("--q0={}", self.q0),
+            format!("--qd0={}", self.qd0),
             "--timeout-ticks".into(),
             self.timeout_ticks.to_string(),
             "--lockstep-timeout-ms".into(),
@@ -199,10 +197,10 @@ pub struct TargetOpts {
     /// The controller's model estimate: model file or preset.
     #[arg(long = "model", default_value = "point-mass")]
     pub model: String,
-    /// Orbit table file (`.eorb`); none: the controller idles.
+    /// Orbit table file (`.eorb`); none: a started controller goes Safe (damping).
     #[arg(long)]
     pub table: Option<PathBuf>,
-    /// Load the table but do not start acquisition.
+    /// Do not start the controller: it idles with zero torque ("no control").
     #[arg(long)]
     pub no_start: bool,
     /// Controller watchdog, ms.

@@ -28,6 +28,9 @@ use crate::plant::{Books, Plant, PlantError};
 use crate::runlog::{Row, RunLog, percentile};
 use crate::transport::{PeerState, PlantEndpoint, TransportError, Wait};
 
+/// Events kept in a summary.
+pub const MAX_EVENTS: usize = 64;
+
 /// Re-send period of an unanswered frame in lockstep.
 pub const RESEND: Duration = Duration::from_millis(20);
 
@@ -205,8 +208,11 @@ pub struct PlantSummary {
     /// `E_end − E_start − W − W_d + D`, J.
     #[serde(deserialize_with = "f64_or_nan")]
     pub balance_residual: f64,
-    /// Faults and recoveries.
+    /// Faults and recoveries (the first [`MAX_EVENTS`]).
     pub events: Vec<Event>,
+    /// Events not kept because of the cap.
+    #[serde(default)]
+    pub events_dropped: u64,
     /// Run-log path, if written.
     pub log: Option<String>,
 }
@@ -276,6 +282,14 @@ fn wait_command(
     }
 }
 
+fn push_event(events: &mut Vec<Event>, dropped: &mut u64, tick: u64, what: String) {
+    if events.len() < MAX_EVENTS {
+        events.push(Event { tick, what });
+    } else {
+        *dropped += 1;
+    }
+}
+
 fn sleep_until(deadline: Instant, wait: Wait) {
     // Sleep to shortly before the deadline, then (spin/hybrid) poll the clock: the kernel's
     // wake-up is late by tens of µs.
@@ -312,6 +326,7 @@ pub fn run_plant<const N: usize>(
     let mut lat = Vec::with_capacity(cfg.ticks.min(10_000_000) as usize);
     let mut jitter = Vec::new();
     let mut events = Vec::new();
+    let mut dropped = 0u64;
     let mut hold = [0.0f64; N];
     let mut last_mode = u32::MAX;
     let (mut misses, mut consec, mut timeout_ticks, mut late) = (0u64, 0u32, 0u64, 0u64);
@@ -352,10 +367,7 @@ pub fn run_plant<const N: usize>(
                     *h = f64::from(v);
                 }
                 if timed_out {
-                    events.push(Event {
-                        tick: k,
-                        what: "commands resumed".into(),
-                    });
+                    push_event(&mut events, &mut dropped, k, "commands resumed".into());
                     timed_out = false;
                 }
                 consec = 0;
@@ -372,9 +384,11 @@ pub fn run_plant<const N: usize>(
                     } else {
                         0
                     };
-                    events.push(Event {
-                        tick: k,
-                        what: format!(
+                    push_event(
+                        &mut events,
+                        &mut dropped,
+                        k,
+                        format!(
                             "command timeout after {consec} ticks: zero torque (target {state:?}{})",
                             if cleaned > 0 {
                                 ", stale resources removed"
@@ -382,7 +396,7 @@ pub fn run_plant<const N: usize>(
                                 ""
                             }
                         ),
-                    });
+                    );
                 }
                 if timed_out {
                     hold = [0.0; N];
@@ -459,6 +473,7 @@ pub fn run_plant<const N: usize>(
         disturbance_work: b.disturbance_work,
         balance_residual: b.balance_residual(),
         events,
+        events_dropped: dropped,
         log,
     })
 }

@@ -97,7 +97,8 @@ pub struct TargetRunConfig {
     pub exit_on_shutdown: bool,
     /// Exit with an error after this long without any frame (none: wait forever).
     pub max_idle: Option<Duration>,
-    /// Start the controller (acquisition) once the table is loaded.
+    /// Start the controller: acquisition with a table, Safe (damping) without one. Off: Idle,
+    /// zero torque until the watchdog trips.
     pub start: bool,
 }
 
@@ -243,7 +244,8 @@ pub fn run_target<const N: usize>(
     out: &mut dyn Write,
 ) -> Result<TargetSummary, TargetError> {
     let table_loaded = controller.table().is_some();
-    if cfg.start && table_loaded {
+    if cfg.start {
+        // Without a table the controller's defined answer is Safe (damping to rest).
         controller.start();
     }
     let mut board = VirtualBoard::new(ep, cfg);

@@ -1,1 +1,111 @@
-//! Helpers for eigenorbit's end-to-end tests: locating the built binaries, unique instance names.
+//! Helpers for eigenorbit's end-to-end tests: unique instance names, scratch directories,
+//! child processes with hard timeouts, and leak checks (processes, shared memory).
+//!
+//! The tests that spawn the real `eigenorbit` binary live in `host/tests/`, because only there
+//! does cargo build the binary for the test and hand its path over (`CARGO_BIN_EXE_eigenorbit`);
+//! a test in another package could only guess `target/<profile>/eigenorbit` and might run a
+//! stale build. They use this crate for everything else.
+
+use std::path::{Path, PathBuf};
+use std::sync::mpsc;
+use std::time::{Duration, Instant};
+
+pub use eigenorbit_sim::runner::{Guard, wait_line};
+pub use eigenorbit_sim::transport::{Instance, cleanup, shm_files};
+
+/// A fresh instance for one test.
+pub fn instance(test: &str) -> Instance {
+    Instance::unique(test)
+}
+
+/// A fresh scratch directory for one test (removed by the test when it passes).
+pub fn scratch(test: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!(
+        "eo-test-{test}-{}-{}",
+        std::process::id(),
+        Instance::unique("d").as_str()
+    ));
+    std::fs::create_dir_all(&d).expect("create scratch dir");
+    d
+}
+
+/// A spawned `eigenorbit` with its stdout lines.
+#[derive(Debug)]
+pub struct Proc {
+    /// The process (killed on drop).
+    pub guard: Guard,
+    /// Its stdout, line by line.
+    pub lines: mpsc::Receiver<String>,
+}
+
+/// Spawns `exe args…`.
+pub fn spawn(exe: &Path, args: &[&str]) -> Proc {
+    let (tx, rx) = mpsc::channel();
+    let args: Vec<String> = args.iter().map(|s| s.to_string()).collect();
+    let guard = Guard::spawn(exe, &args, tx).expect("spawn eigenorbit");
+    Proc { guard, lines: rx }
+}
+
+impl Proc {
+    /// Waits (hard timeout) for exit; panics with stderr if it does not exit or fails.
+    pub fn expect_success(&mut self, timeout: Duration) {
+        let st = self
+            .guard
+            .wait_until(Instant::now() + timeout)
+            .expect("wait");
+        match st {
+            Some(s) if s.success() => {}
+            Some(s) => panic!("process failed ({s}): {}", self.guard.stderr_tail(30)),
+            None => {
+                let tail = self.guard.stderr_tail(30);
+                self.guard.kill();
+                panic!("process did not exit within {timeout:?}: {tail}");
+            }
+        }
+    }
+
+    /// Waits for a stdout line containing `needle` (hard timeout); returns it.
+    pub fn expect_line(&self, needle: &str, timeout: Duration) -> String {
+        let deadline = Instant::now() + timeout;
+        loop {
+            let left = deadline.saturating_duration_since(Instant::now());
+            match self.lines.recv_timeout(left) {
+                Ok(l) if l.contains(needle) => return l,
+                Ok(_) => {}
+                Err(_) => panic!(
+                    "no line containing `{needle}` within {timeout:?}; stderr: {}",
+                    self.guard.stderr_tail(30)
+                ),
+            }
+        }
+    }
+}
+
+/// Processes whose command line mentions `needle` (from /proc).
+pub fn processes_mentioning(needle: &str) -> Vec<u32> {
+    let mut out = Vec::new();
+    let me = std::process::id();
+    if let Ok(rd) = std::fs::read_dir("/proc") {
+        for e in rd.flatten() {
+            let Ok(pid) = e.file_name().to_string_lossy().parse::<u32>() else {
+                continue;
+            };
+            if pid == me {
+                continue;
+            }
+            if let Ok(c) = std::fs::read(e.path().join("cmdline")) {
+                let c = String::from_utf8_lossy(&c).replace('\0', " ");
+                if c.contains(needle) {
+                    out.push(pid);
+                }
+            }
+        }
+    }
+    out
+}
+
+/// Parses a JSON file.
+pub fn json(path: &Path) -> serde_json::Value {
+    let t = std::fs::read_to_string(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    serde_json::from_str(&t).unwrap_or_else(|e| panic!("{}: {e}", path.display()))
+}

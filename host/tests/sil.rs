@@ -1,0 +1,422 @@
+//! End-to-end SIL tests: they spawn the real `eigenorbit` binary (plant and target as separate
+//! processes over iceoryx2), each with its own instance and hard timeouts, and check the run
+//! logs, the summaries, the fault handling and that nothing is left behind.
+
+use std::path::{Path, PathBuf};
+use std::time::Duration;
+
+use eigenorbit_firmware::model::point_mass_preset;
+use eigenorbit_firmware::table::OrbitTable;
+use eigenorbit_firmware::wire::status;
+use eigenorbit_host::demo::brake_orbit_table;
+use eigenorbit_sim::plant::{Plant, PlantConfig};
+use eigenorbit_sim::runlog::RunLog;
+use eigenorbit_tests::{
+    Instance, cleanup, instance, json, processes_mentioning, scratch, shm_files, spawn,
+};
+
+const EXE: &str = env!("CARGO_BIN_EXE_eigenorbit");
+const HARD: Duration = Duration::from_secs(120);
+
+const FRICTION_MODEL: &str = "gravity = 9.81
+[[link]]
+mass = 1.0
+length = 1.0
+com = 1.0
+inertia = 0.0
+viscous = 0.05
+coulomb = 0.02
+stribeck = 0.01
+stribeck_velocity = 0.1
+torque_limit = 5.0
+[[link]]
+mass = 1.0
+length = 1.0
+com = 1.0
+inertia = 0.0
+viscous = 0.03
+coulomb = 0.01
+torque_limit = 5.0
+";
+
+fn exe() -> &'static Path {
+    Path::new(EXE)
+}
+
+/// `sim run` with the given extra arguments; returns the summary JSON.
+fn sim_run(inst: &Instance, dir: &Path, log: &Path, extra: &[&str]) -> serde_json::Value {
+    let summary = dir.join(format!("{}.json", inst.as_str()));
+    let mut args = vec![
+        "sim",
+        "run",
+        "--instance",
+        inst.as_str(),
+        "--timeout-s",
+        "100",
+        "--log",
+        log.to_str().unwrap(),
+        "--summary",
+        summary.to_str().unwrap(),
+    ];
+    args.extend_from_slice(extra);
+    let mut p = spawn(exe(), &args);
+    p.expect_success(HARD);
+    json(&summary)
+}
+
+fn assert_nothing_left(inst: &Instance) {
+    assert!(
+        processes_mentioning(inst.as_str()).is_empty(),
+        "processes of {inst} still running"
+    );
+    assert!(shm_files(inst).is_empty(), "shm left: {:?}", shm_files(inst));
+}
+
+fn write_table(dir: &Path) -> PathBuf {
+    let t = brake_orbit_table(&point_mass_preset(), 5.0).unwrap();
+    let mut buf = vec![0u8; OrbitTable::<2>::MAX_ENCODED_LEN];
+    let n = t.encode(&mut buf).unwrap();
+    let p = dir.join("orbit.eorb");
+    std::fs::write(&p, &buf[..n]).unwrap();
+    p
+}
+
+#[test]
+fn lockstep_run_exchanges_every_tick_and_leaves_nothing_behind() {
+    let dir = scratch("lockstep");
+    let inst = instance("ls");
+    let log = dir.join("run.csv");
+    let s = sim_run(&inst, &dir, &log, &["--seconds", "3", "--q0", "0.5,0.2"]);
+    assert_eq!(s["plant"]["ticks"], 3000);
+    assert_eq!(s["plant"]["deadline_misses"], 0);
+    assert_eq!(s["plant"]["late_commands"], 0);
+    assert_eq!(s["target"]["frames"], 3000, "one controller step per tick");
+    assert_eq!(s["shm_left"].as_array().unwrap().len(), 0);
+    let log = RunLog::read_csv(&log).unwrap();
+    assert_eq!(log.rows.len(), 3000);
+    for (k, r) in log.rows.iter().enumerate() {
+        assert!(r.latency_us.is_finite(), "tick {k} had no command");
+        assert!((r.t - k as f64 * 1e-3).abs() < 1e-12);
+        assert_eq!(r.status & status::COMMAND_TIMEOUT, 0);
+    }
+    assert_nothing_left(&inst);
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+/// The log of an undriven plant must equal the in-process plant with zero torque, bit for bit.
+fn reference_rows(q0: [f64; 2], ticks: usize) -> Vec<[f64; 2]> {
+    let cfg = PlantConfig {
+        q0: q0.to_vec(),
+        ..PlantConfig::default()
+    };
+    let mut p = Plant::new(point_mass_preset(), cfg).unwrap();
+    (0..ticks)
+        .map(|_| {
+            let q = p.q();
+            p.step(&[0.0, 0.0]).unwrap();
+            q
+        })
+        .collect()
+}
+
+#[test]
+fn two_concurrent_runs_do_not_interfere() {
+    let dir = scratch("concurrent");
+    let (ia, ib) = (instance("ca"), instance("cb"));
+    let (la, lb) = (dir.join("a.csv"), dir.join("b.csv"));
+    let run = |inst: &Instance, log: &Path, q0: &str| {
+        let q0 = format!("--q0={q0}");
+        let summary = dir.join(format!("{}.json", inst.as_str()));
+        spawn(
+            exe(),
+            &[
+                "sim",
+                "run",
+                "--instance",
+                inst.as_str(),
+                "--seconds",
+                "2",
+                "--no-start",
+                &q0,
+                "--timeout-s",
+                "100",
+                "--log",
+                log.to_str().unwrap(),
+                "--summary",
+                summary.to_str().unwrap(),
+            ],
+        )
+    };
+    let mut a = run(&ia, &la, "0.3,0.0");
+    let mut b = run(&ib, &lb, "-0.7,0.4");
+    a.expect_success(HARD);
+    b.expect_success(HARD);
+    for (inst, log, q0) in [(&ia, &la, [0.3, 0.0]), (&ib, &lb, [-0.7, 0.4])] {
+        let s = json(&dir.join(format!("{}.json", inst.as_str())));
+        assert_eq!(s["plant"]["late_commands"], 0, "foreign commands seen");
+        assert_eq!(s["target"]["frames"], 2000, "foreign frames answered");
+        let rows = RunLog::read_csv(log).unwrap().rows;
+        let reference = reference_rows(q0, rows.len());
+        for (r, q) in rows.iter().zip(&reference) {
+            assert_eq!([r.q[0], r.q[1]], *q);
+        }
+        assert_nothing_left(inst);
+    }
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+fn without_latency(path: &Path) -> Vec<String> {
+    // Every column but latency_us (wall-clock) must repeat exactly.
+    let text = std::fs::read_to_string(path).unwrap();
+    let mut lines = text.lines();
+    let head: Vec<&str> = lines.next().unwrap().split(',').collect();
+    let lat = head.iter().position(|h| *h == "latency_us").unwrap();
+    lines
+        .map(|l| {
+            let mut v: Vec<&str> = l.split(',').collect();
+            v.remove(lat);
+            v.join(",")
+        })
+        .collect()
+}
+
+#[test]
+fn lockstep_runs_are_deterministic() {
+    let dir = scratch("determinism");
+    let table = write_table(&dir);
+    let model = dir.join("plant.toml");
+    std::fs::write(&model, FRICTION_MODEL).unwrap();
+    let mut logs = Vec::new();
+    for i in 0..2 {
+        let inst = instance(&format!("det{i}"));
+        let log = dir.join(format!("run{i}.csv"));
+        sim_run(
+            &inst,
+            &dir,
+            &log,
+            &[
+                "--seconds",
+                "2",
+                "--plant-model",
+                model.to_str().unwrap(),
+                "--table",
+                table.to_str().unwrap(),
+                "--noise",
+                "0.002",
+                "--seed",
+                "7",
+                "--q0",
+                "0.8,-0.3",
+                "--impulse",
+                "0.5:0.05:0.8,-0.4",
+            ],
+        );
+        logs.push(without_latency(&log));
+        assert_nothing_left(&inst);
+    }
+    assert_eq!(logs[0].len(), 2000);
+    assert_eq!(logs[0], logs[1]);
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn frictionless_undriven_plant_conserves_energy_for_10_s() {
+    let dir = scratch("energy");
+    let inst = instance("en");
+    let log = dir.join("run.csv");
+    let s = sim_run(
+        &inst,
+        &dir,
+        &log,
+        &["--seconds", "10", "--no-start", "--q0", "1.2,-0.6", "--qd0", "0.5,0"],
+    );
+    let rows = RunLog::read_csv(&log).unwrap().rows;
+    assert_eq!(rows.len(), 10_000);
+    let e0 = rows[0].energy;
+    let drift = rows
+        .iter()
+        .map(|r| (r.energy - e0).abs())
+        .fold(0.0, f64::max);
+    // RK4 at h = 0.1 ms: the measured drift is ~1e-12 relative; 1e-9 leaves margin.
+    assert!(drift / e0 < 1e-9, "relative drift {}", drift / e0);
+    assert!(rows.iter().all(|r| r.motor_work == 0.0 && r.friction_dissipation == 0.0));
+    let end = s["plant"]["energy_end"].as_f64().unwrap();
+    assert!((end - e0).abs() / e0 < 1e-9);
+    assert_nothing_left(&inst);
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn friction_without_control_decays_and_books_balance() {
+    let dir = scratch("friction");
+    let inst = instance("fr");
+    let log = dir.join("run.csv");
+    let model = dir.join("plant.toml");
+    std::fs::write(&model, FRICTION_MODEL).unwrap();
+    sim_run(
+        &inst,
+        &dir,
+        &log,
+        &[
+            "--seconds",
+            "5",
+            "--no-start",
+            "--plant-model",
+            model.to_str().unwrap(),
+            "--q0",
+            "1.2,-0.6",
+        ],
+    );
+    let rows = RunLog::read_csv(&log).unwrap().rows;
+    let e0 = rows[0].energy;
+    let last = rows.last().unwrap();
+    assert!(last.energy < 0.9 * e0, "energy {} → {}", e0, last.energy);
+    for w in rows.windows(2) {
+        assert!(w[1].friction_dissipation >= w[0].friction_dissipation);
+    }
+    for r in &rows {
+        assert_eq!(r.motor_work, 0.0);
+        let lhs = e0 - r.energy;
+        let rhs = r.friction_dissipation - r.motor_work;
+        assert!((lhs - rhs).abs() < 1e-9 * e0, "books off by {}", lhs - rhs);
+    }
+    assert_nothing_left(&inst);
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn killed_target_means_zero_torque_and_a_restarted_target_takes_over() {
+    let dir = scratch("killtarget");
+    let inst = instance("kt");
+    let log = dir.join("run.csv");
+    let psum = dir.join("plant.json");
+    let target_args = [
+        "sim",
+        "target",
+        "--instance",
+        inst.as_str(),
+        "--max-idle-s",
+        "30",
+    ];
+    // Started without a table the controller is Safe: it damps, so torque is non-zero.
+    let mut t1 = spawn(exe(), &target_args);
+    t1.expect_line("READY", HARD);
+    let mut plant = spawn(
+        exe(),
+        &[
+            "sim",
+            "plant",
+            "--instance",
+            inst.as_str(),
+            "--seconds",
+            "8",
+            "--q0",
+            "1.0,0.5",
+            "--log",
+            log.to_str().unwrap(),
+            "--summary",
+            psum.to_str().unwrap(),
+        ],
+    );
+    std::thread::sleep(Duration::from_millis(1200));
+    t1.guard.kill(); // SIGKILL
+    std::thread::sleep(Duration::from_millis(800));
+    let mut t2 = spawn(exe(), &target_args);
+    t2.expect_line("READY", HARD);
+    plant.expect_success(HARD);
+    t2.expect_success(HARD);
+    let s = json(&psum);
+    let events: Vec<String> = s["events"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|e| e["what"].as_str().unwrap().to_string())
+        .collect();
+    assert!(
+        events
+            .iter()
+            .any(|e| e.starts_with("command timeout") && e.contains("Dead")),
+        "{events:?}"
+    );
+    assert!(events.iter().any(|e| e == "commands resumed"), "{events:?}");
+    let rows = RunLog::read_csv(&log).unwrap().rows;
+    let timed_out: Vec<_> = rows
+        .iter()
+        .filter(|r| r.status & status::COMMAND_TIMEOUT != 0)
+        .collect();
+    assert!(!timed_out.is_empty(), "no tick flagged COMMAND_TIMEOUT");
+    assert!(timed_out.iter().all(|r| r.tau[0] == 0.0 && r.tau[1] == 0.0));
+    assert!(
+        rows[..1000].iter().any(|r| r.tau[0] != 0.0),
+        "the live target drove the plant"
+    );
+    let after = rows
+        .iter()
+        .rposition(|r| r.status & status::COMMAND_TIMEOUT != 0)
+        .unwrap();
+    assert!(
+        rows[after + 1..].iter().any(|r| r.tau[0] != 0.0),
+        "the restarted target drives again"
+    );
+    let c = cleanup(&inst).unwrap();
+    assert_eq!(c.alive, 0);
+    assert_nothing_left(&inst);
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn killed_plant_puts_the_target_in_safe_and_a_restarted_plant_is_answered() {
+    let dir = scratch("killplant");
+    let inst = instance("kp");
+    let mut target = spawn(
+        exe(),
+        &[
+            "sim",
+            "target",
+            "--instance",
+            inst.as_str(),
+            "--no-start",
+            "--stay",
+            "--max-idle-s",
+            "30",
+        ],
+    );
+    target.expect_line("READY", HARD);
+    let plant_args = |log: &Path, secs: &'static str| -> Vec<String> {
+        [
+            "sim",
+            "plant",
+            "--instance",
+            inst.as_str(),
+            "--seconds",
+            secs,
+            "--q0",
+            "0.5,0.0",
+            "--log",
+            log.to_str().unwrap(),
+        ]
+        .map(String::from)
+        .to_vec()
+    };
+    let a1 = plant_args(&dir.join("p1.csv"), "60");
+    let a1: Vec<&str> = a1.iter().map(String::as_str).collect();
+    let mut p1 = spawn(exe(), &a1);
+    std::thread::sleep(Duration::from_millis(800));
+    p1.guard.kill(); // SIGKILL mid-run
+    let line = target.expect_line("\"mode\":\"Safe\"", Duration::from_secs(20));
+    assert!(line.contains("Safe"));
+    let log2 = dir.join("p2.csv");
+    let a2 = plant_args(&log2, "1");
+    let a2: Vec<&str> = a2.iter().map(String::as_str).collect();
+    let mut p2 = spawn(exe(), &a2);
+    p2.expect_success(HARD);
+    let rows = RunLog::read_csv(&log2).unwrap().rows;
+    let answered: Vec<_> = rows.iter().filter(|r| r.latency_us.is_finite()).collect();
+    assert_eq!(answered.len(), 1000, "lockstep: every tick answered");
+    assert!(answered.iter().all(|r| r.mode == 3), "target answers in Safe");
+    target.guard.kill();
+    let c = cleanup(&inst).unwrap();
+    assert_eq!(c.alive, 0);
+    assert_nothing_left(&inst);
+    std::fs::remove_dir_all(&dir).unwrap();
+}
