@@ -12,12 +12,15 @@
 //!
 //! - [`control`]: the fixed-rate controller, one pure `step` per sensor frame.
 //!
-//! Higher layers (phase tracker, flash store) build on these.
+//! - [`flash`]: the A/B table store on NOR flash and the updater behind the flash protocol.
+//!
+//! Higher layers (phase tracker) build on these.
 #![no_std]
 #![forbid(unsafe_code)]
 #![warn(missing_docs)]
 
 pub mod control;
+pub mod flash;
 pub mod model;
 pub mod table;
 pub mod wire;
