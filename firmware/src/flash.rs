@@ -1297,3 +1297,62 @@ fn read_span<F: Flash>(
     }
     Ok(())
 }
+
+/// The request sequence of a clean update of `image`: begin, the chunks in order, commit;
+/// sequence numbers from `first_seq`. Both the host client and the tests drive updates with it.
+pub fn update_requests(
+    image: &[u8],
+    fingerprint: Fingerprint,
+    first_seq: u32,
+) -> impl Iterator<Item = FlashRequest> + '_ {
+    let begin = FlashRequest::begin(
+        first_seq,
+        image.len() as u32,
+        table::CRC.checksum(image),
+        fingerprint,
+    );
+    let chunks = image.chunks(FLASH_CHUNK).enumerate().filter_map(move |(i, c)| {
+        FlashRequest::chunk(
+            first_seq.wrapping_add(1 + i as u32),
+            (i * FLASH_CHUNK) as u32,
+            c,
+        )
+    });
+    let n = image.len().div_ceil(FLASH_CHUNK) as u32;
+    core::iter::once(begin)
+        .chain(chunks)
+        .chain(core::iter::once(FlashRequest::commit(
+            first_seq.wrapping_add(1 + n),
+        )))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn incremental_crc_matches_the_table_crc() {
+        let data: [u8; 300] = core::array::from_fn(|i| (i * 7 + 3) as u8);
+        let (a, b) = data.split_at(123);
+        let inc = !crc32_update(crc32_update(CRC32_INIT, a), b);
+        assert_eq!(inc, table::CRC.checksum(&data));
+    }
+
+    #[test]
+    fn state_record_round_trips_and_rejects_any_flipped_bit() {
+        let r = StateRecord {
+            seq: 7,
+            slot: 1,
+            len: 1234,
+            crc: 0xDEAD_BEEF,
+            fingerprint: Fingerprint(0x0123_4567_89AB_CDEF),
+        };
+        let b = r.to_bytes();
+        assert_eq!(StateRecord::from_bytes(&b), Some(r));
+        for bit in 0..RECORD_LEN * 8 {
+            let mut c = b;
+            c[bit / 8] ^= 1 << (bit % 8);
+            assert_eq!(StateRecord::from_bytes(&c), None, "bit {bit}");
+        }
+    }
+}

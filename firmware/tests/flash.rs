@@ -1,0 +1,504 @@
+//! The A/B store and updater on a RAM flash: clean updates, the boot rule, every rejection with
+//! its own error (nothing active changes), the wire codes and encodings, journal wrap-around.
+
+use std::collections::HashSet;
+
+use eigenorbit_firmware::flash::{
+    Flash, FlashError, Geometry, RamFlash, SlotState, SlotStore, UpdateError, update_requests,
+};
+use eigenorbit_firmware::model::{Fingerprint, point_mass_preset};
+use eigenorbit_firmware::table::{CRC, OrbitKind, OrbitTable, Sample, TableError, TableField};
+use eigenorbit_firmware::wire::{FLASH_CHUNK, FlashRequest, FlashResponse};
+
+fn fp() -> Fingerprint {
+    point_mass_preset::<f64>().fingerprint()
+}
+
+/// A closed linear-mode ellipse with period `period`, S samples (a valid table for any model).
+fn ellipse(s: usize, amp: [f32; 2], period: f64) -> Vec<Sample<2>> {
+    let w = std::f64::consts::TAU / period;
+    (0..s)
+        .map(|k| {
+            let t = period * k as f64 / s as f64;
+            let (sn, cs) = ((w * t).sin(), (w * t).cos());
+            let f = |a: f32, x: f64| (a as f64 * x) as f32;
+            Sample {
+                q: [f(amp[0], cs), f(amp[1], cs)],
+                qd: [f(amp[0], -w * sn), f(amp[1], -w * sn)],
+                qdd: [f(amp[0], -w * w * cs), f(amp[1], -w * w * cs)],
+            }
+        })
+        .collect()
+}
+
+fn table(period: f64, s: usize, fingerprint: Fingerprint) -> Vec<u8> {
+    let t = OrbitTable::<2>::new(
+        OrbitKind::Brake,
+        [0, 0],
+        0.5,
+        period,
+        fingerprint,
+        &[[0.5, 0.5]],
+        &ellipse(s, [0.2, 0.1], period),
+    )
+    .unwrap();
+    let mut buf = vec![0u8; OrbitTable::<2>::MAX_ENCODED_LEN];
+    let n = t.encode(&mut buf).unwrap();
+    buf.truncate(n);
+    buf
+}
+
+fn table_a() -> Vec<u8> {
+    table(2.0, 64, fp())
+}
+fn table_b() -> Vec<u8> {
+    table(1.5, 200, fp())
+}
+
+type Store<'a> = SlotStore<RamFlash<'a>, Vec<u8>, 2>;
+
+fn geometry() -> Geometry {
+    Geometry::for_table::<2>(1024, 8)
+}
+
+fn store(mem: &mut [u8]) -> Store<'_> {
+    let g = geometry();
+    SlotStore::open(RamFlash::new(mem, g).unwrap(), vec![0; 32 * 1024], fp()).unwrap()
+}
+
+/// Runs a whole update; the first failing response's error, or the commit response.
+fn update(s: &mut Store<'_>, image: &[u8], fingerprint: Fingerprint) -> Result<FlashResponse, UpdateError> {
+    let mut last = None;
+    for req in update_requests(image, fingerprint, 1) {
+        let r = s.handle(&req);
+        assert_eq!(r.seq, req.seq);
+        r.result()?;
+        last = Some(r);
+    }
+    Ok(last.unwrap())
+}
+
+fn period_of(s: &mut Store<'_>) -> Option<f64> {
+    s.active_table().unwrap().map(|t| t.period())
+}
+
+#[test]
+fn clean_updates_alternate_slots_and_survive_reboot() {
+    let mut mem = vec![0xFF; geometry().capacity() as usize];
+    let mut s = store(&mut mem);
+    assert_eq!(s.active_slot(), None, "blank flash boots no table");
+    assert_eq!(period_of(&mut s), None);
+
+    let r = update(&mut s, &table_a(), fp()).unwrap();
+    assert_eq!(r.active_slot(), Some(0));
+    assert_eq!(r.slots[0].slot_state(), SlotState::Valid);
+    assert_eq!(r.slots[0].seq, 1);
+    assert_eq!(r.slots[0].period, 2.0);
+    assert_eq!(r.slots[0].samples, 64);
+    assert!(s.take_committed());
+    assert!(!s.take_committed(), "the commit event is reported once");
+
+    let r = update(&mut s, &table_b(), fp()).unwrap();
+    assert_eq!(r.active_slot(), Some(1));
+    assert_eq!(r.slots[1].seq, 2);
+    assert_eq!(r.slots[0].slot_state(), SlotState::Valid, "the old table stays as fallback");
+    assert_eq!(period_of(&mut s), Some(1.5));
+
+    // Reboot from the same bytes.
+    drop(s);
+    let mut s = store(&mut mem);
+    assert_eq!(s.active_slot(), Some(1));
+    assert_eq!(period_of(&mut s), Some(1.5));
+    // The third update goes to A again (the inactive slot).
+    let r = update(&mut s, &table(3.0, 32, fp()), fp()).unwrap();
+    assert_eq!(r.active_slot(), Some(0));
+    assert_eq!(r.slots[0].seq, 3);
+}
+
+#[test]
+fn slot_bytes_are_the_image_and_the_record_is_the_spec() {
+    let mut mem = vec![0xFF; geometry().capacity() as usize];
+    let mut s = store(&mut mem);
+    let a = table_a();
+    update(&mut s, &a, fp()).unwrap();
+    let layout = *s.layout();
+    drop(s);
+    let slot = layout.slot_addr(0) as usize;
+    assert_eq!(&mem[slot..slot + a.len()], &a[..]);
+    assert!(mem[slot + a.len()..slot + layout.slot_capacity() as usize].iter().all(|&b| b == 0xFF));
+    // docs/flash.md, state record: the first record of journal page 0.
+    let rec = &mem[0..32];
+    assert_eq!(&rec[0..4], b"EOSR");
+    assert_eq!(u32::from_le_bytes(rec[4..8].try_into().unwrap()), 1);
+    assert_eq!(rec[8], 0);
+    assert_eq!(rec[9], 1);
+    assert_eq!(&rec[10..12], &[0, 0]);
+    assert_eq!(u32::from_le_bytes(rec[12..16].try_into().unwrap()), a.len() as u32);
+    assert_eq!(u32::from_le_bytes(rec[16..20].try_into().unwrap()), CRC.checksum(&a));
+    assert_eq!(u64::from_le_bytes(rec[20..28].try_into().unwrap()), fp().0);
+    assert_eq!(u32::from_le_bytes(rec[28..32].try_into().unwrap()), CRC.checksum(&rec[0..28]));
+    assert!(mem[32..1024].iter().all(|&b| b == 0xFF));
+}
+
+// --- Bad tables: payloads written from the spec, as in tests/table.rs -------------------------
+
+fn varint(mut v: u64, out: &mut Vec<u8>) {
+    loop {
+        let b = (v & 0x7f) as u8;
+        v >>= 7;
+        if v == 0 {
+            out.push(b);
+            return;
+        }
+        out.push(b | 0x80);
+    }
+}
+
+struct Parts {
+    kind: u8,
+    class: [i16; 2],
+    energy: f64,
+    period: f64,
+    fingerprint: u64,
+    floquet: Vec<[f32; 2]>,
+    samples: Vec<Sample<2>>,
+}
+
+fn parts() -> Parts {
+    Parts {
+        kind: 0,
+        class: [0, 0],
+        energy: 0.5,
+        period: 2.0,
+        fingerprint: fp().0,
+        floquet: vec![[0.5, 0.5]],
+        samples: ellipse(32, [0.2, 0.1], 2.0),
+    }
+}
+
+fn payload(p: &Parts) -> Vec<u8> {
+    let mut out = vec![p.kind];
+    for a in p.class {
+        varint(((a << 1) ^ (a >> 15)) as u16 as u64, &mut out);
+    }
+    out.extend(p.energy.to_le_bytes());
+    out.extend(p.period.to_le_bytes());
+    varint(p.fingerprint, &mut out);
+    varint(p.floquet.len() as u64, &mut out);
+    for m in &p.floquet {
+        out.extend(m[0].to_le_bytes());
+        out.extend(m[1].to_le_bytes());
+    }
+    varint(p.samples.len() as u64, &mut out);
+    for s in &p.samples {
+        for v in s.q.iter().chain(&s.qd).chain(&s.qdd) {
+            out.extend(v.to_le_bytes());
+        }
+    }
+    out
+}
+
+fn with_header(payload: &[u8], n_links: u8) -> Vec<u8> {
+    let mut out = b"EORB".to_vec();
+    out.extend(1u16.to_le_bytes());
+    out.push(n_links);
+    out.push(0);
+    out.extend((payload.len() as u32).to_le_bytes());
+    out.extend(CRC.checksum(payload).to_le_bytes());
+    out.extend(payload);
+    out
+}
+
+fn good() -> Vec<u8> {
+    with_header(&payload(&parts()), 2)
+}
+
+/// One image per decoder error (every variant `from_bytes` can return).
+fn bad_tables() -> Vec<(&'static str, Vec<u8>, fn(&TableError) -> bool)> {
+    let mut v: Vec<(&'static str, Vec<u8>, fn(&TableError) -> bool)> = Vec::new();
+    v.push(("too short", good()[..10].to_vec(), |e| matches!(e, TableError::TooShort { len: 10 })));
+    let mut b = good();
+    b[0] = b'X';
+    v.push(("bad magic", b, |e| *e == TableError::BadMagic));
+    let mut b = good();
+    b[4] = 2;
+    v.push(("version", b, |e| *e == TableError::UnsupportedVersion(2)));
+    v.push(("link count", with_header(&payload(&parts()), 3), |e| {
+        matches!(e, TableError::LinkCountMismatch { table: 3, expected: 2 })
+    }));
+    let mut b = good();
+    b[7] = 1;
+    v.push(("reserved", b, |e| *e == TableError::ReservedNotZero));
+    let mut b = good();
+    b.push(0);
+    v.push(("length", b, |e| matches!(e, TableError::LengthMismatch { .. })));
+    let mut b = good();
+    b[8..12].copy_from_slice(&u32::MAX.to_le_bytes());
+    v.push(("payload too large", b, |e| matches!(e, TableError::PayloadTooLarge { .. })));
+    let mut b = good();
+    b[40] ^= 0x10;
+    v.push(("payload crc", b, |e| matches!(e, TableError::CrcMismatch { .. })));
+    v.push(("malformed", with_header(&[0xFF; 40], 2), |e| *e == TableError::Malformed));
+    let p = Parts { samples: ellipse(8, [0.2, 0.1], 2.0), ..parts() };
+    v.push(("sample count", with_header(&payload(&p), 2), |e| {
+        *e == TableError::SampleCount { count: 8 }
+    }));
+    // TooManyMultipliers is the constructor's error: the decoder's bounded vector already refuses
+    // a 17th multiplier as Malformed (tests/table.rs covers the constructor).
+    let mut p = parts();
+    p.samples[3].q[0] = f32::NAN;
+    v.push(("non-finite", with_header(&payload(&p), 2), |e| {
+        *e == TableError::NonFinite(TableField::Sample(3))
+    }));
+    let p = Parts { period: -2.0, ..parts() };
+    v.push(("period", with_header(&payload(&p), 2), |e| *e == TableError::BadPeriod));
+    let p = Parts { energy: -1.0, ..parts() };
+    v.push(("energy", with_header(&payload(&p), 2), |e| *e == TableError::BadEnergy));
+    let p = Parts { class: [1, 0], ..parts() };
+    v.push(("class", with_header(&payload(&p), 2), |e| *e == TableError::BadClass));
+    let mut p = parts();
+    p.samples[31].q[0] += 0.1;
+    v.push(("not closed", with_header(&payload(&p), 2), |e| matches!(e, TableError::NotClosed { .. })));
+    // The begin request announces the target's model, the table inside is for another one.
+    let p = Parts { fingerprint: fp().0 ^ 1, ..parts() };
+    v.push(("table fingerprint", with_header(&payload(&p), 2), |e| {
+        matches!(e, TableError::FingerprintMismatch { .. })
+    }));
+    v
+}
+
+fn active_state(s: &mut Store<'_>) -> (Option<usize>, Option<f64>, u32) {
+    let a = s.active_slot();
+    let seq = a.map_or(0, |i| s.slots()[i].seq);
+    (a, period_of(s), seq)
+}
+
+#[test]
+fn every_bad_table_is_rejected_with_its_own_error_and_nothing_active_changes() {
+    let mut mem = vec![0xFF; geometry().capacity() as usize];
+    let mut s = store(&mut mem);
+    update(&mut s, &table_a(), fp()).unwrap();
+    s.take_committed();
+    let before = active_state(&mut s);
+    let mut codes = HashSet::new();
+    for (name, image, want) in bad_tables() {
+        let err = update(&mut s, &image, fp()).unwrap_err();
+        let UpdateError::Table(e) = err else {
+            panic!("{name}: expected a table error, got {err:?}");
+        };
+        assert!(want(&e), "{name}: got {e:?}");
+        assert!(codes.insert(err.code().0), "{name}: code {} not distinct", err.code().0);
+        assert!(!s.take_committed(), "{name}: reported a commit");
+        assert_eq!(active_state(&mut s), before, "{name}: active table changed");
+        // Status says why the written slot is invalid.
+        let st = s.handle(&FlashRequest::status(9));
+        assert_eq!(st.slots[1].slot_state(), SlotState::Invalid, "{name}");
+        assert_eq!(st.slots[1].reason, err.code().0, "{name}");
+        assert_eq!(st.updating, 0, "{name}: the failed update is over");
+    }
+    assert_eq!(codes.len(), 16);
+    // And after a reboot.
+    drop(s);
+    let mut s = store(&mut mem);
+    assert_eq!(active_state(&mut s), before);
+    // A good table still goes in afterwards.
+    update(&mut s, &table_b(), fp()).unwrap();
+    assert_eq!(period_of(&mut s), Some(1.5));
+}
+
+#[test]
+fn every_protocol_error_is_its_own_and_changes_nothing_active() {
+    let mut mem = vec![0xFF; geometry().capacity() as usize];
+    let mut s = store(&mut mem);
+    update(&mut s, &table_a(), fp()).unwrap();
+    let before = active_state(&mut s);
+    let b = table_b();
+    let crc = CRC.checksum(&b);
+    let size = b.len() as u32;
+    let cap = s.layout().slot_capacity();
+    let mut codes = HashSet::new();
+    let mut check = |s: &mut Store<'_>, req: FlashRequest, want: UpdateError| {
+        let r = s.handle(&req);
+        assert_eq!(r.result(), Err(want), "{req:?}");
+        codes.insert(want.code().0);
+        assert_eq!(active_state(s), before);
+    };
+    let chunk = |off: usize, len: usize| FlashRequest::chunk(2, off as u32, &b[off..off + len]).unwrap();
+
+    check(&mut s, chunk(0, FLASH_CHUNK), UpdateError::NotStarted);
+    check(&mut s, FlashRequest::commit(2), UpdateError::NotStarted);
+    check(&mut s, FlashRequest::begin(1, 0, 0, fp()), UpdateError::EmptyImage);
+    check(&mut s, FlashRequest::begin(1, cap + 1, 0, fp()), UpdateError::TooLarge { size: cap + 1, capacity: cap });
+    let other = Fingerprint(fp().0 ^ 0xFF);
+    check(&mut s, FlashRequest::begin(1, size, crc, other), UpdateError::WrongModel { table: other, target: fp() });
+    let mut op = FlashRequest::status(3);
+    op.op = 99;
+    check(&mut s, op, UpdateError::UnknownOp(99));
+
+    assert_eq!(s.handle(&FlashRequest::begin(1, size, crc, fp())).result(), Ok(()));
+    check(&mut s, FlashRequest::begin(1, size, crc, fp()), UpdateError::Busy { received: 0, size });
+    check(&mut s, chunk(FLASH_CHUNK, FLASH_CHUNK), UpdateError::OutOfOrder { expected: 0, offset: FLASH_CHUNK as u32 });
+    check(&mut s, chunk(0, 100), UpdateError::ShortChunk { offset: 0, len: 100 });
+    let mut empty = chunk(0, 10);
+    empty.len = 0;
+    check(&mut s, empty, UpdateError::BadChunkLength { len: 0 });
+    let mut long = chunk(0, 10);
+    long.len = FLASH_CHUNK as u32 + 1;
+    check(&mut s, long, UpdateError::BadChunkLength { len: FLASH_CHUNK as u32 + 1 });
+    let mut beyond = chunk(0, FLASH_CHUNK);
+    beyond.offset = size - 10;
+    check(&mut s, beyond, UpdateError::OutOfRange { offset: size - 10, len: FLASH_CHUNK as u32, size });
+    check(&mut s, FlashRequest::commit(2), UpdateError::Incomplete { received: 0, size });
+    // The rejected requests left the transfer where it was: it still completes.
+    for off in (0..b.len()).step_by(FLASH_CHUNK) {
+        let n = FLASH_CHUNK.min(b.len() - off);
+        assert_eq!(s.handle(&chunk(off, n)).result(), Ok(()));
+    }
+    assert_eq!(s.handle(&FlashRequest::commit(3)).result(), Ok(()));
+    assert_eq!(period_of(&mut s), Some(1.5));
+    let before = active_state(&mut s);
+
+    // A begin CRC that does not match the bytes: the transfer is refused at commit.
+    let mut reqs: Vec<_> = update_requests(&table_a(), fp(), 1).collect();
+    reqs[0].crc ^= 1;
+    let mut last = None;
+    for r in &reqs {
+        last = Some(s.handle(r));
+    }
+    let want = UpdateError::TransferCrc { expected: CRC.checksum(&table_a()) ^ 1, computed: CRC.checksum(&table_a()) };
+    assert_eq!(last.unwrap().result(), Err(want));
+    codes.insert(want.code().0);
+    assert_eq!(active_state(&mut s), before);
+
+    // Abort drops the transfer; the active table stays.
+    assert_eq!(s.handle(&FlashRequest::begin(1, size, crc, fp())).result(), Ok(()));
+    assert_eq!(s.handle(&chunk(0, FLASH_CHUNK)).result(), Ok(()));
+    assert_eq!(s.handle(&FlashRequest::abort(5)).result(), Ok(()));
+    assert_eq!(s.handle(&FlashRequest::status(6)).updating, 0);
+    assert_eq!(active_state(&mut s), before);
+    assert_eq!(codes.len(), 12, "every protocol error has its own code");
+}
+
+#[test]
+fn error_codes_round_trip() {
+    let mut all = vec![
+        UpdateError::UnknownOp(7),
+        UpdateError::BadChunkLength { len: 600 },
+        UpdateError::Busy { received: 5, size: 9 },
+        UpdateError::NotStarted,
+        UpdateError::EmptyImage,
+        UpdateError::TooLarge { size: 1, capacity: 2 },
+        UpdateError::WrongModel { table: Fingerprint(1), target: Fingerprint(u64::MAX) },
+        UpdateError::OutOfOrder { expected: 3, offset: 4 },
+        UpdateError::OutOfRange { offset: 5, len: 512, size: 100 },
+        UpdateError::ShortChunk { offset: 0, len: 3 },
+        UpdateError::Incomplete { received: 1, size: 2 },
+        UpdateError::TransferCrc { expected: 0xFFFF_FFFF, computed: 1 },
+        UpdateError::VerifyFailed { offset: 77 },
+        UpdateError::SequenceExhausted,
+        UpdateError::Geometry,
+        UpdateError::ScratchTooSmall { needed: 9 },
+        UpdateError::BadFrame,
+        UpdateError::Flash(FlashError::OutOfBounds { addr: 1, len: 2 }),
+        UpdateError::Flash(FlashError::Misaligned { addr: 1, len: 2 }),
+        UpdateError::Flash(FlashError::NotErased { addr: 3 }),
+        UpdateError::Flash(FlashError::PowerLost),
+        UpdateError::Flash(FlashError::Io),
+        UpdateError::Table(TableError::BufferTooSmall { needed: 5 }),
+        UpdateError::Table(TableError::TooManyMultipliers),
+        UpdateError::Table(TableError::NonFinite(TableField::Multiplier(2))),
+        UpdateError::Table(TableError::NonFinite(TableField::Energy)),
+        UpdateError::Table(TableError::NotClosed { position: 0.25, velocity: -1.5 }),
+    ];
+    let mut mem = vec![0xFF; geometry().capacity() as usize];
+    let mut s = store(&mut mem);
+    update(&mut s, &table_a(), fp()).unwrap();
+    for (_, img, _) in bad_tables() {
+        if let Err(e) = update(&mut s, &img, fp()) {
+            all.push(e);
+        }
+    }
+    // One code per variant: a code never stands for two different variants.
+    let mut names = std::collections::HashMap::new();
+    for e in &all {
+        let (c, d) = e.code();
+        assert_eq!(UpdateError::from_code(c, d), Some(*e), "{e:?}");
+        let dbg = format!("{e:?}");
+        let name: String = dbg.chars().take_while(|&ch| ch != ' ' && ch != '{').collect();
+        let name = name.trim_end_matches(|ch: char| ch != '(' && !ch.is_alphanumeric()).to_string();
+        let name = if name.starts_with("Table(") || name.starts_with("Flash(") {
+            dbg.split(['(', ' ', '{']).take(2).collect::<Vec<_>>().join("::")
+        } else {
+            name.split('(').next().unwrap().to_string()
+        };
+        let prev = names.insert(c, name.clone());
+        assert!(prev.as_ref().is_none_or(|p| *p == name), "code {c} used by {prev:?} and {name}");
+        assert!(!e.to_string().is_empty());
+    }
+    assert_eq!(names.len(), 40, "{} codes", names.len());
+    assert_eq!(UpdateError::from_code(0, [0; 2]), None);
+    assert_eq!(UpdateError::from_code(999, [0; 2]), Some(UpdateError::UnknownOp(999)));
+}
+
+#[test]
+fn postcard_encoding_of_the_messages_round_trips() {
+    let b = table_a();
+    let mut mem = vec![0xFF; geometry().capacity() as usize];
+    let mut s = store(&mut mem);
+    for req in update_requests(&b, fp(), 40) {
+        let bytes = postcard::to_stdvec(&req).unwrap();
+        let back: FlashRequest = postcard::from_bytes(&bytes).unwrap();
+        assert_eq!(back, req);
+        // Only the used chunk bytes travel.
+        assert!(bytes.len() <= req.len as usize + 40, "{} bytes", bytes.len());
+        let resp = s.handle(&req);
+        let bytes = postcard::to_stdvec(&resp).unwrap();
+        let back: FlashResponse = postcard::from_bytes(&bytes).unwrap();
+        assert_eq!(back, resp);
+    }
+    assert_eq!(period_of(&mut s), Some(2.0));
+}
+
+#[test]
+fn journal_wraps_around_its_two_pages() {
+    // 256-byte pages hold 8 records: 30 commits wrap the journal several times.
+    let g = Geometry::for_table::<2>(256, 8);
+    let mut mem = vec![0xFF; g.capacity() as usize];
+    let periods = [2.0, 1.5, 2.5];
+    for i in 0..30u32 {
+        let mut s: Store<'_> =
+            SlotStore::open(RamFlash::new(&mut mem, g).unwrap(), vec![0; 32 * 1024], fp()).unwrap();
+        let p = periods[i as usize % 3];
+        let r = update(&mut s, &table(p, 32, fp()), fp()).unwrap();
+        assert_eq!(r.slots[r.active_slot().unwrap()].seq, i + 1);
+        drop(s);
+        let mut s: Store<'_> =
+            SlotStore::open(RamFlash::new(&mut mem, g).unwrap(), vec![0; 32 * 1024], fp()).unwrap();
+        assert_eq!(period_of(&mut s), Some(p), "after commit {}", i + 1);
+    }
+}
+
+#[test]
+fn nor_rules_are_enforced() {
+    let g = Geometry { page_size: 64, write_size: 8, pages: 4 };
+    let mut mem = vec![0xFF; 256];
+    let mut f = RamFlash::new(&mut mem, g).unwrap();
+    f.program(8, &[0x0F; 8]).unwrap();
+    // Clearing more bits is allowed, setting one is not.
+    f.program(8, &[0x0E; 8]).unwrap_or_else(|e| panic!("{e}"));
+    assert_eq!(f.program(8, &[0x1F; 8]), Err(FlashError::NotErased { addr: 8 }));
+    assert_eq!(f.program(4, &[0; 8]), Err(FlashError::Misaligned { addr: 4, len: 8 }));
+    assert_eq!(f.program(56, &[0; 16]), Err(FlashError::Misaligned { addr: 56, len: 16 }), "crosses a page");
+    assert_eq!(f.program(256, &[0; 8]), Err(FlashError::OutOfBounds { addr: 256, len: 8 }));
+    f.erase(0).unwrap();
+    let mut back = [0u8; 16];
+    f.read(0, &mut back).unwrap();
+    assert_eq!(back, [0xFF; 16]);
+    assert!(f.erase(4).is_err());
+    assert!(RamFlash::new(&mut [0u8; 10], g).is_none());
+    // Geometry the store cannot use.
+    let mut mem = vec![0xFF; 256];
+    let r: Result<Store<'_>, _> =
+        SlotStore::open(RamFlash::new(&mut mem, g).unwrap(), vec![0; 64], fp());
+    assert_eq!(r.unwrap_err(), UpdateError::Geometry);
+}
