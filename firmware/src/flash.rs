@@ -1311,13 +1311,16 @@ pub fn update_requests(
         table::CRC.checksum(image),
         fingerprint,
     );
-    let chunks = image.chunks(FLASH_CHUNK).enumerate().filter_map(move |(i, c)| {
-        FlashRequest::chunk(
-            first_seq.wrapping_add(1 + i as u32),
-            (i * FLASH_CHUNK) as u32,
-            c,
-        )
-    });
+    let chunks = image
+        .chunks(FLASH_CHUNK)
+        .enumerate()
+        .filter_map(move |(i, c)| {
+            FlashRequest::chunk(
+                first_seq.wrapping_add(1 + i as u32),
+                (i * FLASH_CHUNK) as u32,
+                c,
+            )
+        });
     let n = image.len().div_ceil(FLASH_CHUNK) as u32;
     core::iter::once(begin)
         .chain(chunks)

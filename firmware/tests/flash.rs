@@ -67,7 +67,11 @@ fn store(mem: &mut [u8]) -> Store<'_> {
 }
 
 /// Runs a whole update; the first failing response's error, or the commit response.
-fn update(s: &mut Store<'_>, image: &[u8], fingerprint: Fingerprint) -> Result<FlashResponse, UpdateError> {
+fn update(
+    s: &mut Store<'_>,
+    image: &[u8],
+    fingerprint: Fingerprint,
+) -> Result<FlashResponse, UpdateError> {
     let mut last = None;
     for req in update_requests(image, fingerprint, 1) {
         let r = s.handle(&req);
@@ -101,7 +105,11 @@ fn clean_updates_alternate_slots_and_survive_reboot() {
     let r = update(&mut s, &table_b(), fp()).unwrap();
     assert_eq!(r.active_slot(), Some(1));
     assert_eq!(r.slots[1].seq, 2);
-    assert_eq!(r.slots[0].slot_state(), SlotState::Valid, "the old table stays as fallback");
+    assert_eq!(
+        r.slots[0].slot_state(),
+        SlotState::Valid,
+        "the old table stays as fallback"
+    );
     assert_eq!(period_of(&mut s), Some(1.5));
 
     // Reboot from the same bytes.
@@ -125,7 +133,11 @@ fn slot_bytes_are_the_image_and_the_record_is_the_spec() {
     drop(s);
     let slot = layout.slot_addr(0) as usize;
     assert_eq!(&mem[slot..slot + a.len()], &a[..]);
-    assert!(mem[slot + a.len()..slot + layout.slot_capacity() as usize].iter().all(|&b| b == 0xFF));
+    assert!(
+        mem[slot + a.len()..slot + layout.slot_capacity() as usize]
+            .iter()
+            .all(|&b| b == 0xFF)
+    );
     // docs/flash.md, state record: the first record of journal page 0.
     let rec = &mem[0..32];
     assert_eq!(&rec[0..4], b"EOSR");
@@ -133,10 +145,19 @@ fn slot_bytes_are_the_image_and_the_record_is_the_spec() {
     assert_eq!(rec[8], 0);
     assert_eq!(rec[9], 1);
     assert_eq!(&rec[10..12], &[0, 0]);
-    assert_eq!(u32::from_le_bytes(rec[12..16].try_into().unwrap()), a.len() as u32);
-    assert_eq!(u32::from_le_bytes(rec[16..20].try_into().unwrap()), CRC.checksum(&a));
+    assert_eq!(
+        u32::from_le_bytes(rec[12..16].try_into().unwrap()),
+        a.len() as u32
+    );
+    assert_eq!(
+        u32::from_le_bytes(rec[16..20].try_into().unwrap()),
+        CRC.checksum(&a)
+    );
     assert_eq!(u64::from_le_bytes(rec[20..28].try_into().unwrap()), fp().0);
-    assert_eq!(u32::from_le_bytes(rec[28..32].try_into().unwrap()), CRC.checksum(&rec[0..28]));
+    assert_eq!(
+        u32::from_le_bytes(rec[28..32].try_into().unwrap()),
+        CRC.checksum(&rec[0..28])
+    );
     assert!(mem[32..1024].iter().all(|&b| b == 0xFF));
 }
 
@@ -216,7 +237,9 @@ fn good() -> Vec<u8> {
 /// One image per decoder error (every variant `from_bytes` can return).
 fn bad_tables() -> Vec<(&'static str, Vec<u8>, fn(&TableError) -> bool)> {
     let mut v: Vec<(&'static str, Vec<u8>, fn(&TableError) -> bool)> = Vec::new();
-    v.push(("too short", good()[..10].to_vec(), |e| matches!(e, TableError::TooShort { len: 10 })));
+    v.push(("too short", good()[..10].to_vec(), |e| {
+        matches!(e, TableError::TooShort { len: 10 })
+    }));
     let mut b = good();
     b[0] = b'X';
     v.push(("bad magic", b, |e| *e == TableError::BadMagic));
@@ -224,22 +247,39 @@ fn bad_tables() -> Vec<(&'static str, Vec<u8>, fn(&TableError) -> bool)> {
     b[4] = 2;
     v.push(("version", b, |e| *e == TableError::UnsupportedVersion(2)));
     v.push(("link count", with_header(&payload(&parts()), 3), |e| {
-        matches!(e, TableError::LinkCountMismatch { table: 3, expected: 2 })
+        matches!(
+            e,
+            TableError::LinkCountMismatch {
+                table: 3,
+                expected: 2
+            }
+        )
     }));
     let mut b = good();
     b[7] = 1;
     v.push(("reserved", b, |e| *e == TableError::ReservedNotZero));
     let mut b = good();
     b.push(0);
-    v.push(("length", b, |e| matches!(e, TableError::LengthMismatch { .. })));
+    v.push(("length", b, |e| {
+        matches!(e, TableError::LengthMismatch { .. })
+    }));
     let mut b = good();
     b[8..12].copy_from_slice(&u32::MAX.to_le_bytes());
-    v.push(("payload too large", b, |e| matches!(e, TableError::PayloadTooLarge { .. })));
+    v.push(("payload too large", b, |e| {
+        matches!(e, TableError::PayloadTooLarge { .. })
+    }));
     let mut b = good();
     b[40] ^= 0x10;
-    v.push(("payload crc", b, |e| matches!(e, TableError::CrcMismatch { .. })));
-    v.push(("malformed", with_header(&[0xFF; 40], 2), |e| *e == TableError::Malformed));
-    let p = Parts { samples: ellipse(8, [0.2, 0.1], 2.0), ..parts() };
+    v.push(("payload crc", b, |e| {
+        matches!(e, TableError::CrcMismatch { .. })
+    }));
+    v.push(("malformed", with_header(&[0xFF; 40], 2), |e| {
+        *e == TableError::Malformed
+    }));
+    let p = Parts {
+        samples: ellipse(8, [0.2, 0.1], 2.0),
+        ..parts()
+    };
     v.push(("sample count", with_header(&payload(&p), 2), |e| {
         *e == TableError::SampleCount { count: 8 }
     }));
@@ -250,17 +290,37 @@ fn bad_tables() -> Vec<(&'static str, Vec<u8>, fn(&TableError) -> bool)> {
     v.push(("non-finite", with_header(&payload(&p), 2), |e| {
         *e == TableError::NonFinite(TableField::Sample(3))
     }));
-    let p = Parts { period: -2.0, ..parts() };
-    v.push(("period", with_header(&payload(&p), 2), |e| *e == TableError::BadPeriod));
-    let p = Parts { energy: -1.0, ..parts() };
-    v.push(("energy", with_header(&payload(&p), 2), |e| *e == TableError::BadEnergy));
-    let p = Parts { class: [1, 0], ..parts() };
-    v.push(("class", with_header(&payload(&p), 2), |e| *e == TableError::BadClass));
+    let p = Parts {
+        period: -2.0,
+        ..parts()
+    };
+    v.push(("period", with_header(&payload(&p), 2), |e| {
+        *e == TableError::BadPeriod
+    }));
+    let p = Parts {
+        energy: -1.0,
+        ..parts()
+    };
+    v.push(("energy", with_header(&payload(&p), 2), |e| {
+        *e == TableError::BadEnergy
+    }));
+    let p = Parts {
+        class: [1, 0],
+        ..parts()
+    };
+    v.push(("class", with_header(&payload(&p), 2), |e| {
+        *e == TableError::BadClass
+    }));
     let mut p = parts();
     p.samples[31].q[0] += 0.1;
-    v.push(("not closed", with_header(&payload(&p), 2), |e| matches!(e, TableError::NotClosed { .. })));
+    v.push(("not closed", with_header(&payload(&p), 2), |e| {
+        matches!(e, TableError::NotClosed { .. })
+    }));
     // The begin request announces the target's model, the table inside is for another one.
-    let p = Parts { fingerprint: fp().0 ^ 1, ..parts() };
+    let p = Parts {
+        fingerprint: fp().0 ^ 1,
+        ..parts()
+    };
     v.push(("table fingerprint", with_header(&payload(&p), 2), |e| {
         matches!(e, TableError::FingerprintMismatch { .. })
     }));
@@ -287,7 +347,11 @@ fn every_bad_table_is_rejected_with_its_own_error_and_nothing_active_changes() {
             panic!("{name}: expected a table error, got {err:?}");
         };
         assert!(want(&e), "{name}: got {e:?}");
-        assert!(codes.insert(err.code().0), "{name}: code {} not distinct", err.code().0);
+        assert!(
+            codes.insert(err.code().0),
+            "{name}: code {} not distinct",
+            err.code().0
+        );
         assert!(!s.take_committed(), "{name}: reported a commit");
         assert_eq!(active_state(&mut s), before, "{name}: active table changed");
         // Status says why the written slot is invalid.
@@ -323,32 +387,90 @@ fn every_protocol_error_is_its_own_and_changes_nothing_active() {
         codes.insert(want.code().0);
         assert_eq!(active_state(s), before);
     };
-    let chunk = |off: usize, len: usize| FlashRequest::chunk(2, off as u32, &b[off..off + len]).unwrap();
+    let chunk =
+        |off: usize, len: usize| FlashRequest::chunk(2, off as u32, &b[off..off + len]).unwrap();
 
     check(&mut s, chunk(0, FLASH_CHUNK), UpdateError::NotStarted);
     check(&mut s, FlashRequest::commit(2), UpdateError::NotStarted);
-    check(&mut s, FlashRequest::begin(1, 0, 0, fp()), UpdateError::EmptyImage);
-    check(&mut s, FlashRequest::begin(1, cap + 1, 0, fp()), UpdateError::TooLarge { size: cap + 1, capacity: cap });
+    check(
+        &mut s,
+        FlashRequest::begin(1, 0, 0, fp()),
+        UpdateError::EmptyImage,
+    );
+    check(
+        &mut s,
+        FlashRequest::begin(1, cap + 1, 0, fp()),
+        UpdateError::TooLarge {
+            size: cap + 1,
+            capacity: cap,
+        },
+    );
     let other = Fingerprint(fp().0 ^ 0xFF);
-    check(&mut s, FlashRequest::begin(1, size, crc, other), UpdateError::WrongModel { table: other, target: fp() });
+    check(
+        &mut s,
+        FlashRequest::begin(1, size, crc, other),
+        UpdateError::WrongModel {
+            table: other,
+            target: fp(),
+        },
+    );
     let mut op = FlashRequest::status(3);
     op.op = 99;
     check(&mut s, op, UpdateError::UnknownOp(99));
 
-    assert_eq!(s.handle(&FlashRequest::begin(1, size, crc, fp())).result(), Ok(()));
-    check(&mut s, FlashRequest::begin(1, size, crc, fp()), UpdateError::Busy { received: 0, size });
-    check(&mut s, chunk(FLASH_CHUNK, FLASH_CHUNK), UpdateError::OutOfOrder { expected: 0, offset: FLASH_CHUNK as u32 });
-    check(&mut s, chunk(0, 100), UpdateError::ShortChunk { offset: 0, len: 100 });
+    assert_eq!(
+        s.handle(&FlashRequest::begin(1, size, crc, fp())).result(),
+        Ok(())
+    );
+    check(
+        &mut s,
+        FlashRequest::begin(1, size, crc, fp()),
+        UpdateError::Busy { received: 0, size },
+    );
+    check(
+        &mut s,
+        chunk(FLASH_CHUNK, FLASH_CHUNK),
+        UpdateError::OutOfOrder {
+            expected: 0,
+            offset: FLASH_CHUNK as u32,
+        },
+    );
+    check(
+        &mut s,
+        chunk(0, 100),
+        UpdateError::ShortChunk {
+            offset: 0,
+            len: 100,
+        },
+    );
     let mut empty = chunk(0, 10);
     empty.len = 0;
     check(&mut s, empty, UpdateError::BadChunkLength { len: 0 });
     let mut long = chunk(0, 10);
     long.len = FLASH_CHUNK as u32 + 1;
-    check(&mut s, long, UpdateError::BadChunkLength { len: FLASH_CHUNK as u32 + 1 });
+    check(
+        &mut s,
+        long,
+        UpdateError::BadChunkLength {
+            len: FLASH_CHUNK as u32 + 1,
+        },
+    );
     let mut beyond = chunk(0, FLASH_CHUNK);
     beyond.offset = size - 10;
-    check(&mut s, beyond, UpdateError::OutOfRange { offset: size - 10, len: FLASH_CHUNK as u32, size });
-    check(&mut s, FlashRequest::commit(2), UpdateError::Incomplete { received: 0, size });
+    check(
+        &mut s,
+        beyond,
+        UpdateError::OutOfRange {
+            offset: size - 10,
+            len: FLASH_CHUNK as u32,
+            size,
+        },
+    );
+    check(
+        &mut s,
+        FlashRequest::commit(2),
+        UpdateError::Incomplete { received: 0, size },
+    );
     // The rejected requests left the transfer where it was: it still completes.
     for off in (0..b.len()).step_by(FLASH_CHUNK) {
         let n = FLASH_CHUNK.min(b.len() - off);
@@ -365,13 +487,19 @@ fn every_protocol_error_is_its_own_and_changes_nothing_active() {
     for r in &reqs {
         last = Some(s.handle(r));
     }
-    let want = UpdateError::TransferCrc { expected: CRC.checksum(&table_a()) ^ 1, computed: CRC.checksum(&table_a()) };
+    let want = UpdateError::TransferCrc {
+        expected: CRC.checksum(&table_a()) ^ 1,
+        computed: CRC.checksum(&table_a()),
+    };
     assert_eq!(last.unwrap().result(), Err(want));
     codes.insert(want.code().0);
     assert_eq!(active_state(&mut s), before);
 
     // Abort drops the transfer; the active table stays.
-    assert_eq!(s.handle(&FlashRequest::begin(1, size, crc, fp())).result(), Ok(()));
+    assert_eq!(
+        s.handle(&FlashRequest::begin(1, size, crc, fp())).result(),
+        Ok(())
+    );
     assert_eq!(s.handle(&chunk(0, FLASH_CHUNK)).result(), Ok(()));
     assert_eq!(s.handle(&FlashRequest::abort(5)).result(), Ok(()));
     assert_eq!(s.handle(&FlashRequest::status(6)).updating, 0);
@@ -384,16 +512,38 @@ fn error_codes_round_trip() {
     let mut all = vec![
         UpdateError::UnknownOp(7),
         UpdateError::BadChunkLength { len: 600 },
-        UpdateError::Busy { received: 5, size: 9 },
+        UpdateError::Busy {
+            received: 5,
+            size: 9,
+        },
         UpdateError::NotStarted,
         UpdateError::EmptyImage,
-        UpdateError::TooLarge { size: 1, capacity: 2 },
-        UpdateError::WrongModel { table: Fingerprint(1), target: Fingerprint(u64::MAX) },
-        UpdateError::OutOfOrder { expected: 3, offset: 4 },
-        UpdateError::OutOfRange { offset: 5, len: 512, size: 100 },
+        UpdateError::TooLarge {
+            size: 1,
+            capacity: 2,
+        },
+        UpdateError::WrongModel {
+            table: Fingerprint(1),
+            target: Fingerprint(u64::MAX),
+        },
+        UpdateError::OutOfOrder {
+            expected: 3,
+            offset: 4,
+        },
+        UpdateError::OutOfRange {
+            offset: 5,
+            len: 512,
+            size: 100,
+        },
         UpdateError::ShortChunk { offset: 0, len: 3 },
-        UpdateError::Incomplete { received: 1, size: 2 },
-        UpdateError::TransferCrc { expected: 0xFFFF_FFFF, computed: 1 },
+        UpdateError::Incomplete {
+            received: 1,
+            size: 2,
+        },
+        UpdateError::TransferCrc {
+            expected: 0xFFFF_FFFF,
+            computed: 1,
+        },
         UpdateError::VerifyFailed { offset: 77 },
         UpdateError::SequenceExhausted,
         UpdateError::Geometry,
@@ -408,7 +558,10 @@ fn error_codes_round_trip() {
         UpdateError::Table(TableError::TooManyMultipliers),
         UpdateError::Table(TableError::NonFinite(TableField::Multiplier(2))),
         UpdateError::Table(TableError::NonFinite(TableField::Energy)),
-        UpdateError::Table(TableError::NotClosed { position: 0.25, velocity: -1.5 }),
+        UpdateError::Table(TableError::NotClosed {
+            position: 0.25,
+            velocity: -1.5,
+        }),
     ];
     let mut mem = vec![0xFF; geometry().capacity() as usize];
     let mut s = store(&mut mem);
@@ -424,20 +577,34 @@ fn error_codes_round_trip() {
         let (c, d) = e.code();
         assert_eq!(UpdateError::from_code(c, d), Some(*e), "{e:?}");
         let dbg = format!("{e:?}");
-        let name: String = dbg.chars().take_while(|&ch| ch != ' ' && ch != '{').collect();
-        let name = name.trim_end_matches(|ch: char| ch != '(' && !ch.is_alphanumeric()).to_string();
+        let name: String = dbg
+            .chars()
+            .take_while(|&ch| ch != ' ' && ch != '{')
+            .collect();
+        let name = name
+            .trim_end_matches(|ch: char| ch != '(' && !ch.is_alphanumeric())
+            .to_string();
         let name = if name.starts_with("Table(") || name.starts_with("Flash(") {
-            dbg.split(['(', ' ', '{']).take(2).collect::<Vec<_>>().join("::")
+            dbg.split(['(', ' ', '{'])
+                .take(2)
+                .collect::<Vec<_>>()
+                .join("::")
         } else {
             name.split('(').next().unwrap().to_string()
         };
         let prev = names.insert(c, name.clone());
-        assert!(prev.as_ref().is_none_or(|p| *p == name), "code {c} used by {prev:?} and {name}");
+        assert!(
+            prev.as_ref().is_none_or(|p| *p == name),
+            "code {c} used by {prev:?} and {name}"
+        );
         assert!(!e.to_string().is_empty());
     }
     assert_eq!(names.len(), 40, "{} codes", names.len());
     assert_eq!(UpdateError::from_code(0, [0; 2]), None);
-    assert_eq!(UpdateError::from_code(999, [0; 2]), Some(UpdateError::UnknownOp(999)));
+    assert_eq!(
+        UpdateError::from_code(999, [0; 2]),
+        Some(UpdateError::UnknownOp(999))
+    );
 }
 
 #[test]
@@ -450,7 +617,11 @@ fn postcard_encoding_of_the_messages_round_trips() {
         let back: FlashRequest = postcard::from_bytes(&bytes).unwrap();
         assert_eq!(back, req);
         // Only the used chunk bytes travel.
-        assert!(bytes.len() <= req.len as usize + 40, "{} bytes", bytes.len());
+        assert!(
+            bytes.len() <= req.len as usize + 40,
+            "{} bytes",
+            bytes.len()
+        );
         let resp = s.handle(&req);
         let bytes = postcard::to_stdvec(&resp).unwrap();
         let back: FlashResponse = postcard::from_bytes(&bytes).unwrap();
@@ -466,30 +637,55 @@ fn journal_wraps_around_its_two_pages() {
     let mut mem = vec![0xFF; g.capacity() as usize];
     let periods = [2.0, 1.5, 2.5];
     for i in 0..30u32 {
-        let mut s: Store<'_> =
-            SlotStore::open(RamFlash::new(&mut mem, g).unwrap(), vec![0; 32 * 1024], fp()).unwrap();
+        let mut s: Store<'_> = SlotStore::open(
+            RamFlash::new(&mut mem, g).unwrap(),
+            vec![0; 32 * 1024],
+            fp(),
+        )
+        .unwrap();
         let p = periods[i as usize % 3];
         let r = update(&mut s, &table(p, 32, fp()), fp()).unwrap();
         assert_eq!(r.slots[r.active_slot().unwrap()].seq, i + 1);
         drop(s);
-        let mut s: Store<'_> =
-            SlotStore::open(RamFlash::new(&mut mem, g).unwrap(), vec![0; 32 * 1024], fp()).unwrap();
+        let mut s: Store<'_> = SlotStore::open(
+            RamFlash::new(&mut mem, g).unwrap(),
+            vec![0; 32 * 1024],
+            fp(),
+        )
+        .unwrap();
         assert_eq!(period_of(&mut s), Some(p), "after commit {}", i + 1);
     }
 }
 
 #[test]
 fn nor_rules_are_enforced() {
-    let g = Geometry { page_size: 64, write_size: 8, pages: 4 };
+    let g = Geometry {
+        page_size: 64,
+        write_size: 8,
+        pages: 4,
+    };
     let mut mem = vec![0xFF; 256];
     let mut f = RamFlash::new(&mut mem, g).unwrap();
     f.program(8, &[0x0F; 8]).unwrap();
     // Clearing more bits is allowed, setting one is not.
     f.program(8, &[0x0E; 8]).unwrap_or_else(|e| panic!("{e}"));
-    assert_eq!(f.program(8, &[0x1F; 8]), Err(FlashError::NotErased { addr: 8 }));
-    assert_eq!(f.program(4, &[0; 8]), Err(FlashError::Misaligned { addr: 4, len: 8 }));
-    assert_eq!(f.program(56, &[0; 16]), Err(FlashError::Misaligned { addr: 56, len: 16 }), "crosses a page");
-    assert_eq!(f.program(256, &[0; 8]), Err(FlashError::OutOfBounds { addr: 256, len: 8 }));
+    assert_eq!(
+        f.program(8, &[0x1F; 8]),
+        Err(FlashError::NotErased { addr: 8 })
+    );
+    assert_eq!(
+        f.program(4, &[0; 8]),
+        Err(FlashError::Misaligned { addr: 4, len: 8 })
+    );
+    assert_eq!(
+        f.program(56, &[0; 16]),
+        Err(FlashError::Misaligned { addr: 56, len: 16 }),
+        "crosses a page"
+    );
+    assert_eq!(
+        f.program(256, &[0; 8]),
+        Err(FlashError::OutOfBounds { addr: 256, len: 8 })
+    );
     f.erase(0).unwrap();
     let mut back = [0u8; 16];
     f.read(0, &mut back).unwrap();

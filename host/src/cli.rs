@@ -29,6 +29,8 @@ pub enum Command {
     Model(ModelCommand),
     /// Linear normal modes at the hanging rest q = 0.
     Modes(ModelArgs),
+    /// Flash an orbit table to a target (sil:, file:, serial:), or show its slots (--status).
+    Flash(crate::flash_client::FlashArgs),
 }
 
 /// `eigenorbit model ...`
@@ -77,6 +79,7 @@ pub fn run(cli: Cli) -> Result<()> {
     match cli.command {
         Command::Model(ModelCommand::Show(a)) => run_model_show(&a),
         Command::Modes(a) => run_modes(&a),
+        Command::Flash(a) => crate::flash_client::run(&a),
     }
 }
 

@@ -3,5 +3,6 @@
 //! the dynamics come from the one shared model in `eigenorbit_firmware::model`.
 
 pub mod cli;
+pub mod flash_client;
 pub mod model_file;
 pub mod modes;

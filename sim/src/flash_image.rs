@@ -243,7 +243,8 @@ impl Flash for FileFlash {
         }
         g.check_program(addr, data.len())
             .map_err(|_| FlashError::PowerLost)?;
-        let n = (self.next_rand() % (data.len() as u64 + 1)) as usize;
+        // Strictly partial: at least the last byte is not (fully) programmed.
+        let n = (self.next_rand() % (data.len().max(1) as u64)) as usize;
         let a = addr as usize;
         for i in 0..n {
             self.mem[a + i] &= data[i];

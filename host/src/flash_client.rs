@@ -1,0 +1,486 @@
+//! `eigenorbit flash`: sends an orbit table to a target over `sil:`, `file:` or `serial:` with
+//! the flash protocol (docs/flash.md), shows progress, checks the result, and reports status.
+//!
+//! Every transport runs the same protocol against the same updater (`firmware::flash`): for
+//! `file:` the updater runs here, on the image, so the image ends up byte for byte as a real
+//! target's flash would.
+
+use std::path::{Path, PathBuf};
+use std::time::Duration;
+
+use eigenorbit_firmware::flash::{Layout, SlotStore};
+use eigenorbit_firmware::flash::{SlotState, UpdateError, update_requests};
+use eigenorbit_firmware::model::Fingerprint;
+use eigenorbit_firmware::table::{self, Header, OrbitTable, TableError};
+use eigenorbit_firmware::wire::{FlashRequest, FlashResponse, SlotInfo};
+use eigenorbit_sim::flash_image::FileFlash;
+use eigenorbit_sim::flash_service::{
+    FlashLink, IoxFlashClient, LinkError, LocalLink, SerialFlashClient, target_geometry,
+};
+use iceoryx2::prelude::Config;
+
+/// Where to flash.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub enum Target {
+    /// A running virtual target, by instance name.
+    Sil(String),
+    /// A flash image file (created erased if missing).
+    File(PathBuf),
+    /// A serial device.
+    Serial(String),
+}
+
+impl std::str::FromStr for Target {
+    type Err = FlashClientError;
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        let bad = || FlashClientError::BadTarget(s.to_owned());
+        let (scheme, rest) = s.split_once(':').ok_or_else(bad)?;
+        if rest.is_empty() {
+            return Err(bad());
+        }
+        match scheme {
+            "sil" => Ok(Target::Sil(rest.to_owned())),
+            "file" => Ok(Target::File(PathBuf::from(rest))),
+            "serial" => Ok(Target::Serial(rest.to_owned())),
+            _ => Err(bad()),
+        }
+    }
+}
+
+/// Why flashing failed. Each failure names its step.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum FlashClientError {
+    /// The `--target` argument is not `sil:NAME`, `file:PATH` or `serial:DEV`.
+    #[error("bad target `{0}`: expected sil:<instance>, file:<image> or serial:<device>")]
+    BadTarget(String),
+    /// The table file could not be read.
+    #[error("cannot read {path}: {source}")]
+    Read {
+        /// The file.
+        path: PathBuf,
+        /// OS error.
+        source: std::io::Error,
+    },
+    /// The table file is not a valid table (checked before anything is sent).
+    #[error("{path} is not a valid orbit table: {error}")]
+    NotATable {
+        /// The file.
+        path: PathBuf,
+        /// Why.
+        error: TableError,
+    },
+    /// Tables of this many links are not supported by the targets.
+    #[error("tables with {0} links are not supported (2 or 3)")]
+    UnsupportedLinks(u8),
+    /// The transport failed.
+    #[error(transparent)]
+    Link(#[from] LinkError),
+    /// The target refused a step.
+    #[error("target refused {step}: {error}")]
+    Rejected {
+        /// begin / chunk at offset … / commit / abort.
+        step: String,
+        /// The target's reason.
+        error: UpdateError,
+    },
+    /// After commit the target does not report the table as active.
+    #[error("verification failed: {0}")]
+    Verify(String),
+}
+
+/// Per-request answer timeout.
+pub const TIMEOUT: Duration = Duration::from_secs(5);
+
+/// A table read from disk and checked locally.
+#[derive(Clone, Debug)]
+pub struct Image {
+    /// The file's bytes.
+    pub bytes: Vec<u8>,
+    /// Links N.
+    pub n_links: u8,
+    /// Model fingerprint of the table.
+    pub fingerprint: Fingerprint,
+    /// Period, s.
+    pub period: f64,
+    /// CRC-32 of the bytes.
+    pub crc: u32,
+}
+
+impl Image {
+    /// Reads and checks a table file.
+    pub fn read(path: &Path) -> Result<Image, FlashClientError> {
+        let bytes = std::fs::read(path).map_err(|source| FlashClientError::Read {
+            path: path.to_owned(),
+            source,
+        })?;
+        Self::from_bytes(bytes, path)
+    }
+
+    /// Checks table bytes (`path` only names them in errors).
+    pub fn from_bytes(bytes: Vec<u8>, path: &Path) -> Result<Image, FlashClientError> {
+        let err = |error| FlashClientError::NotATable {
+            path: path.to_owned(),
+            error,
+        };
+        let h = Header::parse(&bytes).map_err(err)?;
+        let (fingerprint, period) = match h.n_links {
+            2 => OrbitTable::<2>::from_bytes(&bytes).map(|t| (t.fingerprint(), t.period())),
+            3 => OrbitTable::<3>::from_bytes(&bytes).map(|t| (t.fingerprint(), t.period())),
+            n => return Err(FlashClientError::UnsupportedLinks(n)),
+        }
+        .map_err(err)?;
+        let crc = table::CRC.checksum(&bytes);
+        Ok(Image {
+            n_links: h.n_links,
+            bytes,
+            fingerprint,
+            period,
+            crc,
+        })
+    }
+}
+
+fn check(step: impl Into<String>, r: FlashResponse) -> Result<FlashResponse, FlashClientError> {
+    r.result().map_err(|error| FlashClientError::Rejected {
+        step: step.into(),
+        error,
+    })?;
+    Ok(r)
+}
+
+/// Flashes `image` over `link`: status, begin, chunks (reporting `progress(sent, total)`),
+/// commit, then checks that the target reports exactly this image as the active slot.
+/// With `force`, an update left in progress on the target is aborted first.
+pub fn flash_over(
+    link: &mut dyn FlashLink,
+    image: &Image,
+    force: bool,
+    mut progress: impl FnMut(usize, usize),
+) -> Result<FlashResponse, FlashClientError> {
+    let st = check("status", link.request(&FlashRequest::status(0))?)?;
+    if st.updating != 0 {
+        if !force {
+            return Err(FlashClientError::Rejected {
+                step: "begin".into(),
+                error: UpdateError::Busy {
+                    received: st.received,
+                    size: st.size,
+                },
+            });
+        }
+        check("abort", link.request(&FlashRequest::abort(0))?)?;
+    }
+    let total = image.bytes.len();
+    let mut last = st;
+    for req in update_requests(&image.bytes, image.fingerprint, 1) {
+        let step = match req.op {
+            1 => "begin".to_string(),
+            2 => format!("chunk at offset {}", req.offset),
+            _ => "commit".to_string(),
+        };
+        let r = link.request(&req);
+        let r = match r
+            .map_err(FlashClientError::from)
+            .and_then(|r| check(step, r))
+        {
+            Ok(r) => r,
+            Err(e) => {
+                // Leave the target clean for the next try; its active table is untouched anyway.
+                if req.op == 2 {
+                    let _ = link.request(&FlashRequest::abort(0));
+                }
+                return Err(e);
+            }
+        };
+        if req.op == 2 {
+            progress(req.offset as usize + req.len as usize, total);
+        }
+        last = r;
+    }
+    verify(&last, image)?;
+    Ok(last)
+}
+
+/// The commit answer must show the image as the valid, active slot.
+fn verify(r: &FlashResponse, image: &Image) -> Result<(), FlashClientError> {
+    let Some(a) = r.active_slot() else {
+        return Err(FlashClientError::Verify(
+            "target reports no active slot".into(),
+        ));
+    };
+    let s = &r.slots[a];
+    if s.slot_state() != SlotState::Valid
+        || s.crc != image.crc
+        || s.len as usize != image.bytes.len()
+        || s.fingerprint != image.fingerprint.0
+    {
+        return Err(FlashClientError::Verify(format!(
+            "active slot {} holds {} bytes with CRC {:08x}, sent {} bytes with CRC {:08x}",
+            slot_name(a),
+            s.len,
+            s.crc,
+            image.bytes.len(),
+            image.crc
+        )));
+    }
+    Ok(())
+}
+
+/// "A" or "B".
+pub fn slot_name(i: usize) -> &'static str {
+    if i == 0 { "A" } else { "B" }
+}
+
+/// Opens a link to a `sil:` or `serial:` target.
+pub fn connect(target: &Target) -> Result<Box<dyn FlashLink>, FlashClientError> {
+    match target {
+        Target::Sil(inst) => Ok(Box::new(IoxFlashClient::connect(
+            inst,
+            &Config::default(),
+            TIMEOUT,
+        )?)),
+        Target::Serial(dev) => Ok(Box::new(SerialFlashClient::open(dev, TIMEOUT)?)),
+        Target::File(_) => Err(FlashClientError::BadTarget(
+            "file: targets are served in-process".into(),
+        )),
+    }
+}
+
+/// Runs `f` with a link to a `file:` image for tables of `n_links` links, whose target model
+/// has fingerprint `model`.
+pub fn with_file_link<R>(
+    path: &Path,
+    n_links: u8,
+    model: Fingerprint,
+    f: impl FnOnce(&mut dyn FlashLink) -> Result<R, FlashClientError>,
+) -> Result<R, FlashClientError> {
+    fn run<const N: usize, R>(
+        path: &Path,
+        model: Fingerprint,
+        f: impl FnOnce(&mut dyn FlashLink) -> Result<R, FlashClientError>,
+    ) -> Result<R, FlashClientError> {
+        let g = target_geometry::<N>();
+        let flash = FileFlash::open_or_create(path, g).map_err(LinkError::from)?;
+        let layout = Layout::new::<N>(g).map_err(LinkError::Store)?;
+        let mut store: SlotStore<FileFlash, Vec<u8>, N> =
+            SlotStore::open(flash, vec![0; layout.slot_capacity() as usize], model)
+                .map_err(LinkError::Store)?;
+        f(&mut LocalLink(&mut store))
+    }
+    match n_links {
+        2 => run::<2, R>(path, model, f),
+        3 => run::<3, R>(path, model, f),
+        n => Err(FlashClientError::UnsupportedLinks(n)),
+    }
+}
+
+/// Asks for the status.
+pub fn status_over(link: &mut dyn FlashLink) -> Result<FlashResponse, FlashClientError> {
+    check("status", link.request(&FlashRequest::status(0))?)
+}
+
+/// Aborts an update in progress.
+pub fn abort_over(link: &mut dyn FlashLink) -> Result<FlashResponse, FlashClientError> {
+    check("abort", link.request(&FlashRequest::abort(0))?)
+}
+
+fn kind_name(k: u32) -> &'static str {
+    match k {
+        0 => "brake",
+        1 => "disk",
+        _ => "toroidal",
+    }
+}
+
+/// One slot as text.
+pub fn describe_slot(s: &SlotInfo) -> String {
+    match s.slot_state() {
+        SlotState::Empty => "empty".into(),
+        SlotState::Writing => format!("being written ({} bytes announced)", s.len),
+        SlotState::Invalid => {
+            let why = UpdateError::from_code(s.reason, [0; 2])
+                .map(|e| reason_name(&e))
+                .unwrap_or_default();
+            format!("invalid (seq {}, {why})", s.seq)
+        }
+        SlotState::Valid => format!(
+            "valid   seq {}  {} bytes  crc {:08x}  {} orbit  T = {:.6} s  E = {:.6} J  S = {}  model {}",
+            s.seq,
+            s.len,
+            s.crc,
+            kind_name(s.kind),
+            s.period,
+            s.energy,
+            s.samples,
+            Fingerprint(s.fingerprint)
+        ),
+    }
+}
+
+/// The variant name of an error (details are not kept in a slot's reason code).
+fn reason_name(e: &UpdateError) -> String {
+    let d = format!("{e:?}");
+    match e {
+        UpdateError::Table(t) => {
+            let t = format!("{t:?}");
+            format!("table: {}", t.split([' ', '(', '{']).next().unwrap_or(""))
+        }
+        _ => d.split([' ', '(', '{']).next().unwrap_or("").to_string(),
+    }
+}
+
+/// The status as text: both slots, which one boots, any update in progress.
+pub fn format_status(r: &FlashResponse) -> String {
+    let mut out = String::new();
+    for (i, s) in r.slots.iter().enumerate() {
+        let mark = if r.active_slot() == Some(i) { "*" } else { " " };
+        out += &format!("{mark} slot {}  {}\n", slot_name(i), describe_slot(s));
+    }
+    match r.active_slot() {
+        Some(a) => out += &format!("boots slot {}\n", slot_name(a)),
+        None => out += "no valid table: the target stays idle\n",
+    }
+    if r.updating != 0 {
+        out += &format!(
+            "update in progress into slot {}: {} of {} bytes\n",
+            slot_name(r.update_slot as usize),
+            r.received,
+            r.size
+        );
+    }
+    out
+}
+
+/// The status as JSON.
+pub fn status_json(r: &FlashResponse) -> serde_json::Value {
+    let slot = |s: &SlotInfo| {
+        serde_json::json!({
+            "state": format!("{:?}", s.slot_state()).to_lowercase(),
+            "seq": s.seq, "len": s.len, "crc": format!("{:08x}", s.crc),
+            "kind": kind_name(s.kind), "period": s.period, "energy": s.energy,
+            "samples": s.samples, "fingerprint": Fingerprint(s.fingerprint).to_string(),
+            "reason": UpdateError::from_code(s.reason, [0; 2]).map(|e| reason_name(&e)),
+        })
+    };
+    serde_json::json!({
+        "active": r.active_slot().map(slot_name),
+        "slots": { "A": slot(&r.slots[0]), "B": slot(&r.slots[1]) },
+        "updating": r.updating != 0,
+        "received": r.received,
+        "size": r.size,
+    })
+}
+
+/// Arguments of `eigenorbit flash`.
+#[derive(Debug, clap::Args)]
+pub struct FlashArgs {
+    /// The table to flash (`.eorb`); not needed with --status or --abort.
+    #[arg(required_unless_present_any = ["status", "abort"])]
+    pub file: Option<PathBuf>,
+    /// sil:<instance> | file:<image> | serial:<device>
+    #[arg(long, short)]
+    pub target: Target,
+    /// Show both slots instead of flashing.
+    #[arg(long, conflicts_with = "abort")]
+    pub status: bool,
+    /// Abort an update left in progress on the target.
+    #[arg(long)]
+    pub abort: bool,
+    /// Abort an update left in progress before flashing.
+    #[arg(long)]
+    pub force: bool,
+    /// For file: targets, the model the target runs (file or preset), whose fingerprint tables
+    /// must match. sil: and serial: targets know their own model.
+    #[arg(long, short, default_value = "point-mass")]
+    pub model: String,
+    /// Print one JSON object instead of text.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// Links of the store a `file:` image was made for, from its size.
+fn image_links(path: &Path) -> Option<u8> {
+    let len = std::fs::metadata(path).ok()?.len();
+    [2u8, 3].into_iter().find(|&n| {
+        let g = if n == 2 {
+            target_geometry::<2>()
+        } else {
+            target_geometry::<3>()
+        };
+        u64::from(g.capacity()) == len
+    })
+}
+
+/// Runs `eigenorbit flash`.
+pub fn run(a: &FlashArgs) -> anyhow::Result<()> {
+    let image = match &a.file {
+        Some(p) if !a.status && !a.abort => Some(Image::read(p)?),
+        _ => None,
+    };
+    let r = match &a.target {
+        Target::File(path) => {
+            let model = crate::model_file::load(&a.model)?;
+            let fp = crate::with_model!(&model, m => m.fingerprint());
+            let n = match &image {
+                Some(i) => i.n_links,
+                None => image_links(path).ok_or_else(|| {
+                    anyhow::anyhow!(
+                        "{} is not a flash image of this tool (missing, or of unknown size)",
+                        path.display()
+                    )
+                })?,
+            };
+            if usize::from(n) != model.n_links() {
+                anyhow::bail!(
+                    "the table has {n} links but model `{}` has {}",
+                    a.model,
+                    model.n_links()
+                );
+            }
+            with_file_link(path, n, fp, |l| act(a, l, image.as_ref()))?
+        }
+        t => act(a, connect(t)?.as_mut(), image.as_ref())?,
+    };
+    if a.json {
+        println!("{}", serde_json::to_string_pretty(&status_json(&r))?);
+    } else {
+        if let Some(i) = &image {
+            let s = r.active_slot().map_or("?", slot_name);
+            println!(
+                "flashed {} bytes (crc {:08x}, T = {:.6} s) into slot {s}; verified, active",
+                i.bytes.len(),
+                i.crc,
+                i.period
+            );
+        }
+        print!("{}", format_status(&r));
+    }
+    Ok(())
+}
+
+fn act(
+    a: &FlashArgs,
+    link: &mut dyn FlashLink,
+    image: Option<&Image>,
+) -> Result<FlashResponse, FlashClientError> {
+    if a.status {
+        return status_over(link);
+    }
+    if a.abort {
+        return abort_over(link);
+    }
+    let Some(image) = image else {
+        return status_over(link);
+    };
+    let bar = indicatif::ProgressBar::new(image.bytes.len() as u64);
+    bar.set_style(
+        indicatif::ProgressStyle::with_template("{bar:40} {bytes}/{total_bytes} {msg}")
+            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+    );
+    let r = flash_over(link, image, a.force, |sent, _| {
+        bar.set_position(sent as u64)
+    });
+    bar.finish_and_clear();
+    r
+}
