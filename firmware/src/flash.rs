@@ -117,7 +117,7 @@ impl Geometry {
         }
         let w = self.write_size.max(1);
         let page = self.page_size.max(1);
-        if addr % w != 0 || len32 % w != 0 || (len > 0 && addr / page != (end as u32 - 1) / page) {
+        if !addr.is_multiple_of(w) || !len32.is_multiple_of(w) || (len > 0 && addr / page != (end as u32 - 1) / page) {
             return Err(FlashError::Misaligned { addr, len: len32 });
         }
         Ok(())
@@ -707,7 +707,7 @@ impl Layout {
             || !w.is_power_of_two()
             || w as usize > FLASH_CHUNK
             || g.page_size == 0
-            || g.page_size % w != 0
+            || !g.page_size.is_multiple_of(w)
             || (g.page_size as usize) < RECORD_LEN
         {
             return Err(UpdateError::Geometry);
