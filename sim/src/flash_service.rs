@@ -6,8 +6,8 @@
 //! **Switch rule.** A committed table is handed to the controller only between two control
 //! steps (in [`FlashService::poll`], which the target loop calls between ticks), never inside
 //! one. With [`SwitchPolicy::Reacquire`] (the default) it is handed over at the first tick
-//! boundary after the commit: a controller that was tracking goes back to `Acquire` on the new
-//! table, so its energy regulation moves the robot to the new level set within the torque limits
+//! boundary after the commit: a controller that was acquiring or tracking goes back to `Acquire`
+//! on the new table (`Controller::load_table`, reason `TableSwitched`), so its energy regulation moves the robot to the new level set within the torque limits
 //! and the phase tracker re-acquires globally; an idle controller just has the table. With
 //! [`SwitchPolicy::WhenIdle`] the table waits until the controller is `Idle` or `Safe`.
 
@@ -588,11 +588,8 @@ impl<const N: usize> FlashService<N> {
         if self.pending && self.policy.allows(ctl.mode()) {
             self.pending = false;
             if let Some(t) = self.store.active_table().map_err(LinkError::Store)? {
-                let was = ctl.mode();
+                // A running controller re-acquires on the new table (Reason::TableSwitched).
                 ctl.load_table(t);
-                if was == Mode::Track {
-                    ctl.start();
-                }
                 self.switches += 1;
                 report.switched = true;
             }
