@@ -117,7 +117,10 @@ impl Geometry {
         }
         let w = self.write_size.max(1);
         let page = self.page_size.max(1);
-        if !addr.is_multiple_of(w) || !len32.is_multiple_of(w) || (len > 0 && addr / page != (end as u32 - 1) / page) {
+        if !addr.is_multiple_of(w)
+            || !len32.is_multiple_of(w)
+            || (len > 0 && addr / page != (end as u32 - 1) / page)
+        {
             return Err(FlashError::Misaligned { addr, len: len32 });
         }
         Ok(())

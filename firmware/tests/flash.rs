@@ -234,9 +234,12 @@ fn good() -> Vec<u8> {
     with_header(&payload(&parts()), 2)
 }
 
+/// A named bad image and the decoder error it must get.
+type BadTable = (&'static str, Vec<u8>, fn(&TableError) -> bool);
+
 /// One image per decoder error (every variant `from_bytes` can return).
-fn bad_tables() -> Vec<(&'static str, Vec<u8>, fn(&TableError) -> bool)> {
-    let mut v: Vec<(&'static str, Vec<u8>, fn(&TableError) -> bool)> = Vec::new();
+fn bad_tables() -> Vec<BadTable> {
+    let mut v: Vec<BadTable> = Vec::new();
     v.push(("too short", good()[..10].to_vec(), |e| {
         matches!(e, TableError::TooShort { len: 10 })
     }));

@@ -8,7 +8,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
-use eigenorbit_firmware::control::{Controller, ControllerConfig};
+use eigenorbit_firmware::control::{Controller, ControllerConfig, Reason};
 use eigenorbit_firmware::flash::{SlotState, SlotStore, UpdateError};
 use eigenorbit_firmware::model::{Fingerprint, point_mass_preset};
 use eigenorbit_firmware::table::{OrbitKind, OrbitTable, Sample};
@@ -202,10 +202,10 @@ fn wait_for(
 ) -> Telemetry {
     let t0 = Instant::now();
     loop {
-        if let Some(t) = *tel.lock().unwrap() {
-            if f(&t) {
-                return t;
-            }
+        if let Some(t) = *tel.lock().unwrap()
+            && f(&t)
+        {
+            return t;
         }
         assert!(
             t0.elapsed() < Duration::from_secs(20),
@@ -242,6 +242,16 @@ fn sil_round_trip_switches_the_running_controller_to_the_new_table() {
     assert_eq!(r.active_slot(), Some(1));
     let t = wait_for(&tel, "table B", |t| t.period == 1.25);
     assert_eq!(t.table_fingerprint, fp().0);
+    assert_eq!(
+        t.reason,
+        Reason::TableSwitched as u32,
+        "telemetry reports the switch"
+    );
+    assert_eq!(
+        Mode::from_u32(t.mode),
+        Some(Mode::Acquire),
+        "re-acquiring on the new orbit"
+    );
     // A bad table over sil: is refused with its reason and the controller keeps B.
     let mut bad = table_bytes(3.0, 64, fp());
     bad[30] ^= 1; // payload byte: the table's own CRC no longer matches

@@ -127,8 +127,10 @@ impl<const N: usize> Reference<N> {
                 omega,
             } => {
                 let t = t as f32;
-                let q = Vector::from_fn(|i, _| centre[i] + amplitude[i] * (omega * t + phase[i]).cos());
-                let qd = Vector::from_fn(|i, _| -amplitude[i] * omega * (omega * t + phase[i]).sin());
+                let q =
+                    Vector::from_fn(|i, _| centre[i] + amplitude[i] * (omega * t + phase[i]).cos());
+                let qd =
+                    Vector::from_fn(|i, _| -amplitude[i] * omega * (omega * t + phase[i]).sin());
                 let qdd = Vector::from_fn(|i, _| {
                     -amplitude[i] * omega * omega * (omega * t + phase[i]).cos()
                 });
@@ -231,10 +233,15 @@ impl<const N: usize> LoopController for ComputedTorque<N> {
             let (qr, vr, ar) = self.reference.at(t);
             let ff = self.model.inverse_dynamics(&qr, &vr, &ar);
             let m = self.model.mass_matrix(&est.q);
-            let pd = m * ((qr - est.q) * self.config.stiffness + (vr - est.qd) * self.config.damping);
+            let pd =
+                m * ((qr - est.q) * self.config.stiffness + (vr - est.qd) * self.config.damping);
             tau = ff + pd;
         }
-        let lim = |i: usize| self.model.links()[i].torque_limit.min(self.config.max_torque);
+        let lim = |i: usize| {
+            self.model.links()[i]
+                .torque_limit
+                .min(self.config.max_torque)
+        };
         for i in 0..N {
             tau[i] = tau[i].clamp(-lim(i), lim(i));
             if !tau[i].is_finite() {
@@ -243,7 +250,11 @@ impl<const N: usize> LoopController for ComputedTorque<N> {
         }
         self.last_tau = tau;
         self.last_fric = self.model.friction_torque(&est.qd);
-        let mode = if self.started { Mode::Track } else { Mode::Idle };
+        let mode = if self.started {
+            Mode::Track
+        } else {
+            Mode::Idle
+        };
         let mut cmd = Command {
             tick: frame.tick,
             mode: mode as u32,

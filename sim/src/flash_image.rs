@@ -176,15 +176,15 @@ impl FileFlash {
         if !self.powered {
             return Err(FlashError::PowerLost);
         }
-        if let Some(k) = self.faults.power_loss_after {
-            if self.ops >= k {
-                self.powered = false;
-                return if self.faults.torn {
-                    Ok(false)
-                } else {
-                    Err(FlashError::PowerLost)
-                };
-            }
+        if let Some(k) = self.faults.power_loss_after
+            && self.ops >= k
+        {
+            self.powered = false;
+            return if self.faults.torn {
+                Ok(false)
+            } else {
+                Err(FlashError::PowerLost)
+            };
         }
         self.ops += 1;
         Ok(true)

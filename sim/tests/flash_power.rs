@@ -4,7 +4,7 @@
 //! old one, or the new one once committed — never none, never garbage. Also bit flips on read
 //! and in storage.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 use eigenorbit_firmware::flash::{FlashError, Geometry, SlotStore, UpdateError, update_requests};
 use eigenorbit_firmware::model::{Fingerprint, point_mass_preset};
@@ -62,7 +62,7 @@ fn geometry() -> Geometry {
     Geometry::for_table::<2>(256, 8)
 }
 
-fn boot(path: &PathBuf) -> Store {
+fn boot(path: &Path) -> Store {
     let f = FileFlash::open(path, geometry()).unwrap();
     SlotStore::open(f, vec![0; 32 * 1024], fp()).unwrap()
 }
@@ -75,7 +75,7 @@ fn update(s: &mut Store, image: &[u8]) -> Result<(), UpdateError> {
     Ok(())
 }
 
-fn booted_period(path: &PathBuf) -> Option<f64> {
+fn booted_period(path: &Path) -> Option<f64> {
     boot(path).active_table().unwrap().map(|t| t.period())
 }
 
