@@ -15,14 +15,15 @@
 //!   compensation, energy regulation, transverse pull, friction adaptation, mode machine.
 //! - [`board`]: the hardware as the firmware sees it (sensors, actuators, clock) and the
 //!   control-loop body over it.
-//!
-//! Higher layers (flash store) build on these.
+//! - [`flash`]: the A/B table store on NOR flash and the updater behind the flash protocol
+//!   (`docs/flash.md`).
 #![no_std]
 #![forbid(unsafe_code)]
 #![warn(missing_docs)]
 
 pub mod board;
 pub mod control;
+pub mod flash;
 pub mod model;
 pub mod observer;
 pub mod table;
