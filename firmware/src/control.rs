@@ -454,10 +454,13 @@ impl<const N: usize> Controller<N> {
     }
 
     /// Called by the board when no sensor frame arrived by `now_ns`: the watchdog.
+    ///
+    /// It fires in every mode once frames have been seen, Idle included: a target whose sensors
+    /// went silent must not be started into an orbit later without a fresh `start()`.
     pub fn check_watchdog(&mut self, now_ns: u64) {
         if let Some(t) = self.last_time_ns
             && now_ns.saturating_sub(t) > self.config.watchdog_ns
-            && self.active()
+            && self.mode != Mode::Safe
         {
             self.transition(Mode::Safe, Reason::Watchdog);
         }
