@@ -341,3 +341,69 @@ fn cli_flashes_a_file_image_and_shows_status() {
         "{err}"
     );
 }
+
+/// Timing of a largest (S = 1024) table over each transport; opt-in, prints, asserts nothing
+/// about time: `EO_FLASH_BENCH=1 cargo test -p eigenorbit-host --test flash bench -- --nocapture`.
+#[test]
+fn bench_flash_transports() {
+    if std::env::var_os("EO_FLASH_BENCH").is_none() {
+        return;
+    }
+    let dir = Dir::new("bench");
+    let big = image(1.25, 1024);
+    let reps = 5;
+    let t0 = Instant::now();
+    for i in 0..reps {
+        with_file_link(&dir.file(&format!("f{i}.img")), 2, fp(), |l| {
+            flash_over(l, &big, false, |_, _| {})
+        })
+        .unwrap();
+    }
+    let file_ms = t0.elapsed().as_secs_f64() * 1e3 / reps as f64;
+
+    let (mut server, slave_path, _slave) = SerialFlashServer::pty().unwrap();
+    let stop = Arc::new(AtomicBool::new(false));
+    let stop2 = stop.clone();
+    let path2 = dir.file("s.img");
+    let target = std::thread::spawn(move || {
+        let flash = FileFlash::open_or_create(&path2, target_geometry::<2>()).unwrap();
+        let mut store: SlotStore<FileFlash, Vec<u8>, 2> =
+            SlotStore::open(flash, vec![0; 32 * 1024], fp()).unwrap();
+        while !stop2.load(Ordering::Relaxed) {
+            server.serve(|r| store.handle(r), Default::default).unwrap();
+            std::thread::sleep(Duration::from_micros(200));
+        }
+    });
+    let mut client = SerialFlashClient::open(&slave_path, Duration::from_secs(5)).unwrap();
+    let t0 = Instant::now();
+    for _ in 0..reps {
+        flash_over(&mut client, &big, false, |_, _| {}).unwrap();
+    }
+    let serial_ms = t0.elapsed().as_secs_f64() * 1e3 / reps as f64;
+    stop.store(true, Ordering::Relaxed);
+    target.join().unwrap();
+
+    let img = dir.file("sil.img");
+    let instance = format!("flashbench{}", std::process::id());
+    let stop = Arc::new(AtomicBool::new(false));
+    let tel = Arc::new(Mutex::new(None));
+    let h = run_target(instance.clone(), img, stop.clone(), tel.clone());
+    let mut link = IoxFlashClient::connect(
+        &instance,
+        &iceoryx2::prelude::Config::default(),
+        Duration::from_secs(10),
+    )
+    .unwrap();
+    let t0 = Instant::now();
+    for _ in 0..reps {
+        flash_over(&mut link, &big, false, |_, _| {}).unwrap();
+    }
+    let sil_ms = t0.elapsed().as_secs_f64() * 1e3 / reps as f64;
+    stop.store(true, Ordering::Relaxed);
+    h.join().unwrap();
+    println!(
+        "table {} bytes ({} chunks): file {file_ms:.1} ms, serial/pty {serial_ms:.1} ms, sil (1 kHz target loop) {sil_ms:.1} ms per flash",
+        big.bytes.len(),
+        big.bytes.len().div_ceil(512)
+    );
+}

@@ -111,6 +111,7 @@ fn sweep(dir: &Dir, prior: usize, torn: bool) -> u64 {
     drop(s);
     assert_eq!(booted_period(&img), Some(new_t));
     assert!(clean_ops > 20, "{clean_ops} ops");
+    eprintln!("prior {prior}: clean update = {clean_ops} program/erase ops");
 
     for k in 0..=clean_ops {
         std::fs::copy(&base, &img).unwrap();
@@ -153,17 +154,21 @@ fn power_loss_after_every_operation_boots_the_old_or_the_new_table() {
     let dir = Dir::new("plain");
     // 8 records per 256-byte journal page: priors 0..9 put the commit record at every position
     // of a page, including the one that erases the other journal page first.
+    let mut total = 0;
     for prior in 0..9 {
-        sweep(&dir, prior, false);
+        total += sweep(&dir, prior, false) + 1;
     }
+    eprintln!("power-loss sweep: {total} interrupted updates rebooted");
 }
 
 #[test]
 fn torn_writes_at_every_operation_boot_the_old_or_the_new_table() {
     let dir = Dir::new("torn");
+    let mut total = 0;
     for prior in 0..9 {
-        sweep(&dir, prior, true);
+        total += sweep(&dir, prior, true) + 1;
     }
+    eprintln!("torn-write sweep: {total} interrupted updates rebooted");
 }
 
 #[test]
