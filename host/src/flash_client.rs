@@ -17,7 +17,7 @@ use eigenorbit_sim::flash_image::FileFlash;
 use eigenorbit_sim::flash_service::{
     FlashLink, IoxFlashClient, LinkError, LocalLink, SerialFlashClient, target_geometry,
 };
-use iceoryx2::prelude::Config;
+use eigenorbit_sim::transport::Instance;
 
 /// Where to flash.
 #[derive(Clone, Debug, PartialEq, Eq)]
@@ -235,11 +235,13 @@ pub fn slot_name(i: usize) -> &'static str {
 /// Opens a link to a `sil:` or `serial:` target.
 pub fn connect(target: &Target) -> Result<Box<dyn FlashLink>, FlashClientError> {
     match target {
-        Target::Sil(inst) => Ok(Box::new(IoxFlashClient::connect(
-            inst,
-            &Config::default(),
-            TIMEOUT,
-        )?)),
+        Target::Sil(inst) => {
+            // The SIL instance's own iceoryx2 config (its prefix), as the target uses.
+            let cfg = Instance::new(inst)
+                .and_then(|i| i.config())
+                .map_err(|e| LinkError::Iox(e.to_string()))?;
+            Ok(Box::new(IoxFlashClient::connect(inst, &cfg, TIMEOUT)?))
+        }
         Target::Serial(dev) => Ok(Box::new(SerialFlashClient::open(dev, TIMEOUT)?)),
         Target::File(_) => Err(FlashClientError::BadTarget(
             "file: targets are served in-process".into(),

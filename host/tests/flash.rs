@@ -20,6 +20,7 @@ use eigenorbit_sim::flash_image::FileFlash;
 use eigenorbit_sim::flash_service::{
     FlashService, IoxFlashClient, SerialFlashClient, SerialFlashServer, target_geometry,
 };
+use eigenorbit_sim::transport::{Instance, cleanup};
 
 fn fp() -> Fingerprint {
     point_mass_preset::<f64>().fingerprint()
@@ -269,6 +270,8 @@ fn sil_round_trip_switches_the_running_controller_to_the_new_table() {
     assert_eq!(tel.lock().unwrap().unwrap().period, 1.25);
     stop.store(true, Ordering::Relaxed);
     assert_eq!(h.join().unwrap(), 1, "exactly one switch");
+    drop(link);
+    cleanup(&Instance::new(&instance).unwrap()).unwrap();
     // The switch survives a reboot.
     let mut svc = FlashService::<2>::open(&img, fp()).unwrap();
     assert_eq!(svc.boot_table().unwrap().unwrap().period(), 1.25);
@@ -401,9 +404,59 @@ fn bench_flash_transports() {
     let sil_ms = t0.elapsed().as_secs_f64() * 1e3 / reps as f64;
     stop.store(true, Ordering::Relaxed);
     h.join().unwrap();
+    drop(link);
+    cleanup(&Instance::new(&instance).unwrap()).unwrap();
     println!(
         "table {} bytes ({} chunks): file {file_ms:.1} ms, serial/pty {serial_ms:.1} ms, sil (1 kHz target loop) {sil_ms:.1} ms per flash",
         big.bytes.len(),
         big.bytes.len().div_ceil(512)
     );
+}
+
+/// The real virtual target process (`eigenorbit sim target --flash IMG`) serves `sil:` flashing
+/// while it waits for a plant: the CLI flashes it and `--status` over `sil:` shows the new slot.
+#[test]
+fn cli_flashes_a_running_target_process_over_sil() {
+    let dir = Dir::new("proc");
+    let img = dir.file("target.img");
+    let a = dir.file("a.eorb");
+    let b = dir.file("b.eorb");
+    std::fs::write(&a, table_bytes(2.0, 64, fp())).unwrap();
+    std::fs::write(&b, table_bytes(1.25, 400, fp())).unwrap();
+    let file_target = format!("file:{}", img.display());
+    let (ok, _, err) = eigenorbit(&["flash", a.to_str().unwrap(), "--target", &file_target]);
+    assert!(ok, "{err}");
+    let inst = format!("flashproc{}", std::process::id());
+    let mut target = Command::new(env!("CARGO_BIN_EXE_eigenorbit"))
+        .args([
+            "sim",
+            "target",
+            "--instance",
+            &inst,
+            "--max-idle-s",
+            "60",
+            "--flash",
+        ])
+        .arg(&img)
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    let sil = format!("sil:{inst}");
+    // Wait until the target serves (the client waits for a server up to its timeout).
+    let (ok, out, err) = eigenorbit(&["flash", b.to_str().unwrap(), "--target", &sil]);
+    let (ok2, status, err2) = eigenorbit(&["flash", "--status", "--json", "--target", &sil]);
+    let _ = target.kill();
+    let _ = target.wait();
+    let _ = cleanup(&Instance::new(&inst).unwrap());
+    assert!(ok, "{err}");
+    assert!(out.contains("into slot B; verified, active"), "{out}");
+    assert!(ok2, "{err2}");
+    let v: serde_json::Value = serde_json::from_str(&status).unwrap();
+    assert_eq!(v["active"], "B");
+    assert_eq!(v["slots"]["B"]["period"], 1.25);
+    assert_eq!(v["slots"]["A"]["period"], 2.0);
+    // The target wrote its image: after the process is gone, the image boots B.
+    let mut svc = FlashService::<2>::open(&img, fp()).unwrap();
+    assert_eq!(svc.boot_table().unwrap().unwrap().period(), 1.25);
 }

@@ -14,7 +14,7 @@ use crate::model_file::{self, AnyModel};
 use crate::plant::{Impulse, Plant, PlantConfig};
 use crate::plant_node::{Clock, PlantRunConfig, run_plant};
 use crate::runner::{self, RunConfig, RunSummary};
-use crate::target::{TableSource, TargetRunConfig, make_controller, run_target};
+use crate::target::{TableSource, TargetRunConfig, make_controller, run_target_with_flash};
 use crate::transport::{self, Instance, PlantEndpoint, TargetEndpoint, Wait};
 
 /// `eigenorbit sim …`
@@ -256,6 +256,10 @@ pub struct TargetArgs {
     /// Write the target's JSON summary here.
     #[arg(long)]
     pub summary: Option<PathBuf>,
+    /// Flash image (A/B slots, created erased if missing) served on `eigenorbit/<instance>/flash`
+    /// for `eigenorbit flash --target sil:<instance>`; its active table boots unless --table is given.
+    #[arg(long)]
+    pub flash: Option<PathBuf>,
 }
 
 /// `sim run`
@@ -369,7 +373,18 @@ fn target_for<const N: usize>(
         watchdog_ns: a.opts.watchdog_ms.saturating_mul(1_000_000),
         ..ControllerConfig::default()
     };
-    let ctrl = make_controller(model, cc, &table)?;
+    let mut ctrl = make_controller(model, cc, &table)?;
+    let mut flash = match &a.flash {
+        Some(p) => {
+            let mut svc = crate::flash_service::FlashService::<N>::open(p, m.fingerprint())?;
+            svc.serve_iox(&a.instance, &Instance::new(&a.instance)?.config()?)?;
+            if let (Some(t), None) = (svc.boot_table()?, &a.opts.table) {
+                ctrl.load_table(t);
+            }
+            Some(svc)
+        }
+        None => None,
+    };
     let tc = TargetRunConfig {
         lockstep_grace: match a.clock {
             Clock::Lockstep => Duration::from_millis(a.opts.grace_ms),
@@ -382,7 +397,8 @@ fn target_for<const N: usize>(
     };
     println!("READY");
     let mut out = std::io::stdout();
-    Ok(run_target(ep, ctrl, &tc, &mut out)?)
+    let r = run_target_with_flash(ep, ctrl, &tc, &mut out, flash.as_mut());
+    Ok(r?)
 }
 
 fn cmd_target(a: &TargetArgs) -> Result<()> {

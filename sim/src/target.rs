@@ -62,6 +62,9 @@ pub enum TargetError {
     /// No plant frame for the configured idle limit.
     #[error("no sensor frame for {0:?}; giving up")]
     Idle(Duration),
+    /// The flash service failed.
+    #[error("flash: {0}")]
+    Flash(#[from] crate::flash_service::LinkError),
 }
 
 impl TableSource {
@@ -239,9 +242,22 @@ fn mode_name(m: Mode) -> String {
 /// a termination request, or the idle limit. Prints a JSON line per mode change to `out`.
 pub fn run_target<const N: usize>(
     ep: &TargetEndpoint,
+    controller: Controller<N>,
+    cfg: &TargetRunConfig,
+    out: &mut dyn Write,
+) -> Result<TargetSummary, TargetError> {
+    run_target_with_flash(ep, controller, cfg, out, None)
+}
+
+/// [`run_target`] with a flash service polled after every pass of the control loop (between
+/// two control steps), which answers flash requests and hands committed tables to the
+/// controller (switch rule: `crate::flash_service`).
+pub fn run_target_with_flash<const N: usize>(
+    ep: &TargetEndpoint,
     mut controller: Controller<N>,
     cfg: &TargetRunConfig,
     out: &mut dyn Write,
+    mut flash: Option<&mut crate::flash_service::FlashService<N>>,
 ) -> Result<TargetSummary, TargetError> {
     let table_loaded = controller.table().is_some();
     if cfg.start {
@@ -260,6 +276,9 @@ pub fn run_target<const N: usize>(
         let r = service(&mut board, &mut controller)?;
         if let Serviced::Stepped(_) = r {
             summary.frames += 1;
+        }
+        if let Some(f) = flash.as_deref_mut() {
+            f.poll(&mut controller)?;
         }
         if controller.mode() != mode {
             mode = controller.mode();
