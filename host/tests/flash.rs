@@ -20,6 +20,7 @@ use eigenorbit_sim::flash_image::FileFlash;
 use eigenorbit_sim::flash_service::{
     FlashService, IoxFlashClient, SerialFlashClient, SerialFlashServer, target_geometry,
 };
+use eigenorbit_sim::transport::{Instance, cleanup};
 
 fn fp() -> Fingerprint {
     point_mass_preset::<f64>().fingerprint()
@@ -269,6 +270,8 @@ fn sil_round_trip_switches_the_running_controller_to_the_new_table() {
     assert_eq!(tel.lock().unwrap().unwrap().period, 1.25);
     stop.store(true, Ordering::Relaxed);
     assert_eq!(h.join().unwrap(), 1, "exactly one switch");
+    drop(link);
+    cleanup(&Instance::new(&instance).unwrap()).unwrap();
     // The switch survives a reboot.
     let mut svc = FlashService::<2>::open(&img, fp()).unwrap();
     assert_eq!(svc.boot_table().unwrap().unwrap().period(), 1.25);
@@ -340,4 +343,120 @@ fn cli_flashes_a_file_image_and_shows_status() {
         !ok && err.contains("no target answers on eigenorbit/nobody-here-xyz/flash"),
         "{err}"
     );
+}
+
+/// Timing of a largest (S = 1024) table over each transport; opt-in, prints, asserts nothing
+/// about time: `EO_FLASH_BENCH=1 cargo test -p eigenorbit-host --test flash bench -- --nocapture`.
+#[test]
+fn bench_flash_transports() {
+    if std::env::var_os("EO_FLASH_BENCH").is_none() {
+        return;
+    }
+    let dir = Dir::new("bench");
+    let big = image(1.25, 1024);
+    let reps = 5;
+    let t0 = Instant::now();
+    for i in 0..reps {
+        with_file_link(&dir.file(&format!("f{i}.img")), 2, fp(), |l| {
+            flash_over(l, &big, false, |_, _| {})
+        })
+        .unwrap();
+    }
+    let file_ms = t0.elapsed().as_secs_f64() * 1e3 / reps as f64;
+
+    let (mut server, slave_path, _slave) = SerialFlashServer::pty().unwrap();
+    let stop = Arc::new(AtomicBool::new(false));
+    let stop2 = stop.clone();
+    let path2 = dir.file("s.img");
+    let target = std::thread::spawn(move || {
+        let flash = FileFlash::open_or_create(&path2, target_geometry::<2>()).unwrap();
+        let mut store: SlotStore<FileFlash, Vec<u8>, 2> =
+            SlotStore::open(flash, vec![0; 32 * 1024], fp()).unwrap();
+        while !stop2.load(Ordering::Relaxed) {
+            server.serve(|r| store.handle(r), Default::default).unwrap();
+            std::thread::sleep(Duration::from_micros(200));
+        }
+    });
+    let mut client = SerialFlashClient::open(&slave_path, Duration::from_secs(5)).unwrap();
+    let t0 = Instant::now();
+    for _ in 0..reps {
+        flash_over(&mut client, &big, false, |_, _| {}).unwrap();
+    }
+    let serial_ms = t0.elapsed().as_secs_f64() * 1e3 / reps as f64;
+    stop.store(true, Ordering::Relaxed);
+    target.join().unwrap();
+
+    let img = dir.file("sil.img");
+    let instance = format!("flashbench{}", std::process::id());
+    let stop = Arc::new(AtomicBool::new(false));
+    let tel = Arc::new(Mutex::new(None));
+    let h = run_target(instance.clone(), img, stop.clone(), tel.clone());
+    let mut link = IoxFlashClient::connect(
+        &instance,
+        &iceoryx2::prelude::Config::default(),
+        Duration::from_secs(10),
+    )
+    .unwrap();
+    let t0 = Instant::now();
+    for _ in 0..reps {
+        flash_over(&mut link, &big, false, |_, _| {}).unwrap();
+    }
+    let sil_ms = t0.elapsed().as_secs_f64() * 1e3 / reps as f64;
+    stop.store(true, Ordering::Relaxed);
+    h.join().unwrap();
+    drop(link);
+    cleanup(&Instance::new(&instance).unwrap()).unwrap();
+    println!(
+        "table {} bytes ({} chunks): file {file_ms:.1} ms, serial/pty {serial_ms:.1} ms, sil (1 kHz target loop) {sil_ms:.1} ms per flash",
+        big.bytes.len(),
+        big.bytes.len().div_ceil(512)
+    );
+}
+
+/// The real virtual target process (`eigenorbit sim target --flash IMG`) serves `sil:` flashing
+/// while it waits for a plant: the CLI flashes it and `--status` over `sil:` shows the new slot.
+#[test]
+fn cli_flashes_a_running_target_process_over_sil() {
+    let dir = Dir::new("proc");
+    let img = dir.file("target.img");
+    let a = dir.file("a.eorb");
+    let b = dir.file("b.eorb");
+    std::fs::write(&a, table_bytes(2.0, 64, fp())).unwrap();
+    std::fs::write(&b, table_bytes(1.25, 400, fp())).unwrap();
+    let file_target = format!("file:{}", img.display());
+    let (ok, _, err) = eigenorbit(&["flash", a.to_str().unwrap(), "--target", &file_target]);
+    assert!(ok, "{err}");
+    let inst = format!("flashproc{}", std::process::id());
+    let mut target = Command::new(env!("CARGO_BIN_EXE_eigenorbit"))
+        .args([
+            "sim",
+            "target",
+            "--instance",
+            &inst,
+            "--max-idle-s",
+            "60",
+            "--flash",
+        ])
+        .arg(&img)
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    let sil = format!("sil:{inst}");
+    // Wait until the target serves (the client waits for a server up to its timeout).
+    let (ok, out, err) = eigenorbit(&["flash", b.to_str().unwrap(), "--target", &sil]);
+    let (ok2, status, err2) = eigenorbit(&["flash", "--status", "--json", "--target", &sil]);
+    let _ = target.kill();
+    let _ = target.wait();
+    let _ = cleanup(&Instance::new(&inst).unwrap());
+    assert!(ok, "{err}");
+    assert!(out.contains("into slot B; verified, active"), "{out}");
+    assert!(ok2, "{err2}");
+    let v: serde_json::Value = serde_json::from_str(&status).unwrap();
+    assert_eq!(v["active"], "B");
+    assert_eq!(v["slots"]["B"]["period"], 1.25);
+    assert_eq!(v["slots"]["A"]["period"], 2.0);
+    // The target wrote its image: after the process is gone, the image boots B.
+    let mut svc = FlashService::<2>::open(&img, fp()).unwrap();
+    assert_eq!(svc.boot_table().unwrap().unwrap().period(), 1.25);
 }
