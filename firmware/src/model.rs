@@ -500,6 +500,11 @@ impl<T: RealField + Copy, const N: usize> Model<T, N> {
     /// Friction of joint i and its derivative by the joint speed.
     fn friction_one(&self, i: usize, v: T) -> (T, T) {
         let l = &self.links[i];
+        // Fast path for viscous-only (and frictionless) joints: the same value without the
+        // tanh/exp evaluations, which dominate the cost of orbit integrations otherwise.
+        if l.coulomb == T::zero() && l.stribeck == T::zero() {
+            return (l.viscous * v, l.viscous);
+        }
         let x = v / self.coulomb_smoothing;
         let s = x.tanh();
         let ds = (T::one() - s * s) / self.coulomb_smoothing;
@@ -575,8 +580,7 @@ impl<T: RealField + Copy, const N: usize> Model<T, N> {
                 if a == b {
                     continue;
                 }
-                let s = (th[a] - th[b]).sin();
-                let c = (th[a] - th[b]).cos();
+                let (s, c) = (th[a] - th[b]).sin_cos();
                 let mu = self.mu[(a, b)];
                 // From M_θ[a][b] θ̈_b = μ cos(θa−θb) θ̈_b and c_a = μ sin(θa−θb) θ̇_b².
                 let d = -mu * s * thdd[b] + mu * c * thd[b] * thd[b];

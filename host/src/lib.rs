@@ -2,6 +2,11 @@
 //! `eigenorbit` command-line tool. Everything here runs on a workstation with `std` and `f64`;
 //! the dynamics come from the one shared model in `eigenorbit_firmware::model`.
 
+pub mod brake;
 pub mod cli;
+pub mod floquet;
+pub mod integrate;
 pub mod model_file;
 pub mod modes;
+pub mod orbit;
+pub mod periodic;

@@ -1,0 +1,344 @@
+//! The shared result of every orbit solver: [`PeriodicOrbit`], its independent verification,
+//! its JSON form, and its conversion into the flashed orbit table (`.eorb`).
+//!
+//! Solvers (brake, disk, toroidal) fill a `PeriodicOrbit` through [`PeriodicOrbit::verified`],
+//! which re-integrates the orbit over one full period with the state-only integrator, apart from
+//! whatever the solver did, and records the closure residual and energy drift found there.
+
+use std::ops::ControlFlow;
+use std::path::Path;
+
+use eigenorbit_firmware::model::{Model, Vector};
+use eigenorbit_firmware::table::{self, OrbitKind, OrbitTable, Sample, TableError};
+use serde::{Deserialize, Serialize};
+
+use crate::floquet::Floquet;
+use crate::integrate::{self, Dynamics, IntegrateError, Options, Phase, conservative, drive};
+
+/// Default number of table samples.
+pub const DEFAULT_SAMPLES: usize = 512;
+
+/// Integration tolerance of the verification and table sampling (rtol = atol).
+pub const VERIFY_TOL: f64 = 1e-13;
+
+/// A periodic orbit of the conservative chain, with the figures that qualify it.
+#[derive(Clone, Debug, PartialEq)]
+pub struct PeriodicOrbit<const N: usize> {
+    /// Brake, disk or toroidal.
+    pub kind: OrbitKind,
+    /// For brake orbits: the linear mode (1-based, by increasing frequency) the family grew from.
+    pub mode: Option<usize>,
+    /// Homology class α: joint i turns α_i times per period (zero for brake and disk orbits).
+    pub class: [i16; N],
+    /// Total energy E (U = 0 at the hanging rest), J.
+    pub energy: f64,
+    /// Period T, s.
+    pub period: f64,
+    /// State at t = 0 (for brake orbits: at rest at the first turning point).
+    pub initial: Phase<N>,
+    /// Rest points of the orbit, rad (brake orbits: q(0) and q(T/2); empty otherwise).
+    pub turning_points: Vec<Vector<f64, N>>,
+    /// ‖x(T) − x(0) − (2πα, 0)‖₂ from the independent re-integration.
+    pub closure_residual: f64,
+    /// max_t |E(t) − E| / E over the re-integration.
+    pub energy_drift: f64,
+    /// Non-trivial Floquet multipliers and verdict.
+    pub floquet: Floquet,
+    /// Linearly stable (all non-trivial multipliers on the unit circle).
+    pub stable: bool,
+}
+
+/// Figures of one independent full-period re-integration.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Verification<const N: usize> {
+    /// ‖x(T) − x(0) − (2πα, 0)‖₂.
+    pub closure_residual: f64,
+    /// max_t |E(t) − E| / E, sampled at every accepted step.
+    pub energy_drift: f64,
+    /// x(T/2) (a turning point of a brake orbit).
+    pub half: Phase<N>,
+    /// Integrator work.
+    pub stats: integrate::Stats,
+}
+
+/// Re-integrates x₀ over [0, T] (state only, tolerance [`VERIFY_TOL`]) and measures closure and
+/// energy drift against `energy`. `model` is reduced to its conservative part first.
+pub fn verify<const N: usize>(
+    model: &Model<f64, N>,
+    x0: &Phase<N>,
+    period: f64,
+    class: &[i16; N],
+    energy: f64,
+) -> Result<Verification<N>, IntegrateError> {
+    let m = conservative(model);
+    let sys = Dynamics { model: &m };
+    let o = Options::scaled(VERIFY_TOL, state_scale(x0));
+    let scale = energy.abs().max(f64::MIN_POSITIVE);
+    let mut drift: f64 = 0.0;
+    let mut half = *x0;
+    let t_half = 0.5 * period;
+    let end = drive(&sys, 0.0, *x0, period, &o, |s| {
+        drift = drift.max((m.energy(&s.x1.q, &s.x1.qd) - energy).abs() / scale);
+        if s.t0 <= t_half && t_half <= s.t1 {
+            half = s.interpolant()?.eval(t_half);
+        }
+        Ok(ControlFlow::Continue(()))
+    })?;
+    let shift = Vector::<f64, N>::from_fn(|i, _| std::f64::consts::TAU * f64::from(class[i]));
+    let dq = end.x.q - x0.q - shift;
+    let dv = end.x.qd - x0.qd;
+    Ok(Verification {
+        closure_residual: (dq.norm_squared() + dv.norm_squared()).sqrt(),
+        energy_drift: drift,
+        half,
+        stats: end.stats,
+    })
+}
+
+/// The size of a state for the absolute tolerance: its largest component (at least 1e-6, at
+/// most 1), so small-amplitude orbits are integrated to the same relative accuracy.
+pub fn state_scale<const N: usize>(x: &Phase<N>) -> f64 {
+    x.q.amax().max(x.qd.amax()).clamp(1e-6, 1.0)
+}
+
+/// The JSON form of an orbit (`--json` output, `family` files); plain vectors so any N reads it.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct OrbitRecord {
+    /// `brake`, `disk` or `toroidal`.
+    pub kind: String,
+    /// Linear mode a brake family grew from (1-based), if any.
+    pub mode: Option<usize>,
+    /// Homology class α.
+    pub class: Vec<i16>,
+    /// Energy, J.
+    pub energy: f64,
+    /// Period, s.
+    pub period: f64,
+    /// Initial state.
+    pub initial_state: StateRecord,
+    /// Rest points, rad.
+    pub turning_points: Vec<Vec<f64>>,
+    /// Closure residual of the independent re-integration.
+    pub closure_residual: f64,
+    /// Relative energy drift of the independent re-integration.
+    pub energy_drift: f64,
+    /// Non-trivial Floquet multipliers as [re, im], largest modulus first.
+    pub floquet: Vec<[f64; 2]>,
+    /// Linear stability verdict.
+    pub stable: bool,
+    /// Product of all 2N multipliers (det of the monodromy), 1 up to rounding.
+    pub monodromy_determinant: f64,
+    /// The trivial pair as computed (ideally [1, 0], [1, 0]).
+    pub trivial_multipliers: Vec<[f64; 2]>,
+}
+
+/// A state in the JSON form.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct StateRecord {
+    /// Joint angles, rad.
+    pub q: Vec<f64>,
+    /// Joint velocities, rad/s.
+    pub qdot: Vec<f64>,
+}
+
+impl<const N: usize> PeriodicOrbit<N> {
+    /// Builds the orbit record after an independent re-integration ([`verify`]); the turning
+    /// points of a brake orbit are q(0) and the re-integrated q(T/2).
+    #[allow(clippy::too_many_arguments)]
+    pub fn verified(
+        model: &Model<f64, N>,
+        kind: OrbitKind,
+        mode: Option<usize>,
+        class: [i16; N],
+        energy: f64,
+        period: f64,
+        initial: Phase<N>,
+        floquet: Floquet,
+    ) -> Result<Self, IntegrateError> {
+        let v = verify(model, &initial, period, &class, energy)?;
+        let turning_points = if kind == OrbitKind::Brake {
+            vec![initial.q, v.half.q]
+        } else {
+            Vec::new()
+        };
+        Ok(Self {
+            kind,
+            mode,
+            class,
+            energy,
+            period,
+            initial,
+            turning_points,
+            closure_residual: v.closure_residual,
+            energy_drift: v.energy_drift,
+            stable: floquet.stable,
+            floquet,
+        })
+    }
+
+    /// The JSON record.
+    pub fn record(&self) -> OrbitRecord {
+        OrbitRecord {
+            kind: self.kind.to_string(),
+            mode: self.mode,
+            class: self.class.to_vec(),
+            energy: self.energy,
+            period: self.period,
+            initial_state: StateRecord {
+                q: self.initial.q.iter().copied().collect(),
+                qdot: self.initial.qd.iter().copied().collect(),
+            },
+            turning_points: self
+                .turning_points
+                .iter()
+                .map(|q| q.iter().copied().collect())
+                .collect(),
+            closure_residual: self.closure_residual,
+            energy_drift: self.energy_drift,
+            floquet: self.floquet.pairs(),
+            stable: self.stable,
+            monodromy_determinant: self.floquet.determinant,
+            trivial_multipliers: self.floquet.trivial.iter().map(|z| [z.re, z.im]).collect(),
+        }
+    }
+
+    /// The JSON value of [`PeriodicOrbit::record`].
+    pub fn to_json(&self) -> serde_json::Value {
+        serde_json::to_value(self.record()).unwrap_or(serde_json::Value::Null)
+    }
+}
+
+/// Why an orbit could not be tabulated or a table file not be read or written.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum TableWriteError {
+    /// The sample count is outside the table format's range.
+    #[error("samples must be in {min}..={max}, got {got}", min = table::MIN_SAMPLES, max = table::MAX_SAMPLES)]
+    SampleCount {
+        /// Samples requested.
+        got: i64,
+    },
+    /// Re-integrating the orbit failed.
+    #[error("integrating the orbit for sampling failed: {0}")]
+    Integrate(#[from] IntegrateError),
+    /// The accelerations could not be evaluated at a sample.
+    #[error("dynamics not evaluable at sample {0}")]
+    Dynamics(usize),
+    /// The table's own checks rejected it (e.g. it does not close).
+    #[error("table rejected: {0}")]
+    Table(TableError),
+    /// File I/O.
+    #[error("{path}: {source}")]
+    Io {
+        /// The file.
+        path: String,
+        /// The I/O error.
+        source: std::io::Error,
+    },
+}
+
+impl From<TableError> for TableWriteError {
+    fn from(e: TableError) -> Self {
+        TableWriteError::Table(e)
+    }
+}
+
+/// Samples `orbit` uniformly in time, t_k = k·T/S for k = 0..S, into an orbit table: q, q̇ from
+/// the dense output of a fresh integration (tolerance [`VERIFY_TOL`]), q̈ from the model.
+/// Angles are unwrapped (toroidal orbits keep q(T) = q(0) + 2πα).
+pub fn to_table<const N: usize>(
+    model: &Model<f64, N>,
+    orbit: &PeriodicOrbit<N>,
+    samples: usize,
+) -> Result<OrbitTable<N>, TableWriteError> {
+    if !(table::MIN_SAMPLES..=table::MAX_SAMPLES).contains(&samples) {
+        return Err(TableWriteError::SampleCount {
+            got: samples as i64,
+        });
+    }
+    let m = conservative(model);
+    let sys = Dynamics { model: &m };
+    let o = Options::scaled(VERIFY_TOL, state_scale(&orbit.initial));
+    let sol = integrate::integrate_dense(&sys, 0.0, orbit.initial, orbit.period, &o)?;
+    let dt = orbit.period / samples as f64;
+    let mut out = Vec::with_capacity(samples);
+    for k in 0..samples {
+        let x = sol.eval(k as f64 * dt);
+        let qdd = m
+            .forward_dynamics(&x.q, &x.qd, &Vector::zeros())
+            .ok_or(TableWriteError::Dynamics(k))?;
+        out.push(Sample {
+            q: core::array::from_fn(|i| x.q[i] as f32),
+            qd: core::array::from_fn(|i| x.qd[i] as f32),
+            qdd: core::array::from_fn(|i| qdd[i] as f32),
+        });
+    }
+    let floquet: Vec<[f32; 2]> = orbit
+        .floquet
+        .multipliers
+        .iter()
+        .take(table::MAX_MULTIPLIERS)
+        .map(|z| [z.re as f32, z.im as f32])
+        .collect();
+    Ok(OrbitTable::new(
+        orbit.kind,
+        orbit.class,
+        orbit.energy,
+        orbit.period,
+        model.fingerprint(),
+        &floquet,
+        &out,
+    )?)
+}
+
+/// Encodes a table into bytes (header + payload).
+pub fn encode_table<const N: usize>(t: &OrbitTable<N>) -> Result<Vec<u8>, TableError> {
+    let mut buf = vec![0u8; OrbitTable::<N>::MAX_ENCODED_LEN];
+    let n = t.encode(&mut buf)?;
+    buf.truncate(n);
+    Ok(buf)
+}
+
+/// Writes a table to a `.eorb` file.
+pub fn write_table<const N: usize>(path: &Path, t: &OrbitTable<N>) -> Result<(), TableWriteError> {
+    let bytes = encode_table(t)?;
+    std::fs::write(path, bytes).map_err(|source| TableWriteError::Io {
+        path: path.display().to_string(),
+        source,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn sample_count_is_checked_before_work() {
+        let model = eigenorbit_firmware::model::point_mass_preset::<f64>();
+        let orbit = PeriodicOrbit::<2> {
+            kind: OrbitKind::Brake,
+            mode: Some(1),
+            class: [0, 0],
+            energy: 1.0,
+            period: 1.0,
+            initial: Phase::at_rest(Vector::<f64, 2>::new(0.1, 0.0)),
+            turning_points: vec![],
+            closure_residual: 0.0,
+            energy_drift: 0.0,
+            floquet: Floquet {
+                multipliers: vec![],
+                trivial: [nalgebra::Complex::new(1.0, 0.0); 2],
+                determinant: 1.0,
+                max_modulus: 1.0,
+                stable: true,
+            },
+            stable: true,
+        };
+        for s in [0, 15, 1025] {
+            assert!(matches!(
+                to_table(&model, &orbit, s),
+                Err(TableWriteError::SampleCount { .. })
+            ));
+        }
+    }
+}
