@@ -2,11 +2,16 @@
 //! `eigenorbit` command-line tool. Everything here runs on a workstation with `std` and `f64`;
 //! the dynamics come from the one shared model in `eigenorbit_firmware::model`.
 
+pub mod brake;
 pub mod cli;
 pub mod demo;
+pub mod flash_client;
+pub mod floquet;
+pub mod integrate;
 /// Model files and presets live in `eigenorbit-sim` (the plant and the target parse them too);
 /// re-exported so host code keeps using `crate::model_file`.
 pub use eigenorbit_sim::{model_file, with_model};
-pub mod flash_client;
 pub mod modes;
+pub mod orbit;
+pub mod periodic;
 pub mod plot;
