@@ -67,7 +67,7 @@ impl Default for BrakeOptions {
     fn default() -> Self {
         Self {
             tol: 1e-12,
-            integ_tol: 1e-12,
+            integ_tol: 1e-13,
             cont_tol: 1e-7,
             cont_integ_tol: 1e-9,
             max_iter: 12,

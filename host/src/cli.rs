@@ -8,6 +8,7 @@ use anyhow::Result;
 use clap::{Args, Parser, Subcommand};
 use serde_json::json;
 
+use crate::engine_cli;
 use crate::model_file::{self, AnyModel};
 use crate::modes::linear_modes;
 use crate::with_model;
@@ -29,6 +30,17 @@ pub enum Command {
     Model(ModelCommand),
     /// Linear normal modes at the hanging rest q = 0.
     Modes(ModelArgs),
+    /// Compute one periodic orbit and optionally write its table.
+    #[command(subcommand)]
+    Orbit(engine_cli::OrbitCommand),
+    /// Compute a family of orbits over an energy range.
+    #[command(subcommand)]
+    Family(engine_cli::FamilyCommand),
+    /// Check and summarise an orbit table (.eorb).
+    Inspect(engine_cli::InspectArgs),
+    /// Draw orbits and families (PNG and SVG).
+    #[command(subcommand)]
+    Plot(engine_cli::PlotCommand),
 }
 
 /// `eigenorbit model ...`
@@ -77,6 +89,11 @@ pub fn run(cli: Cli) -> Result<()> {
     match cli.command {
         Command::Model(ModelCommand::Show(a)) => run_model_show(&a),
         Command::Modes(a) => run_modes(&a),
+        Command::Orbit(engine_cli::OrbitCommand::Brake(a)) => engine_cli::run_orbit_brake(&a),
+        Command::Family(engine_cli::FamilyCommand::Brake(a)) => engine_cli::run_family_brake(&a),
+        Command::Inspect(a) => engine_cli::run_inspect(&a),
+        Command::Plot(engine_cli::PlotCommand::Orbit(a)) => engine_cli::run_plot_orbit(&a),
+        Command::Plot(engine_cli::PlotCommand::Family(a)) => engine_cli::run_plot_family(&a),
     }
 }
 

@@ -10,3 +10,5 @@ pub mod model_file;
 pub mod modes;
 pub mod orbit;
 pub mod periodic;
+pub mod plot;
+pub mod engine_cli;

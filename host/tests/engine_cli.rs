@@ -1,0 +1,139 @@
+//! The engine subcommands through the real binary: JSON shape, files written, clear errors.
+
+use std::process::Command;
+
+fn eo(args: &[&str]) -> std::process::Output {
+    Command::new(env!("CARGO_BIN_EXE_eigenorbit"))
+        .args(args)
+        .output()
+        .unwrap()
+}
+
+#[test]
+fn orbit_brake_json_has_the_documented_keys_and_writes_a_table() {
+    let dir = std::env::temp_dir().join(format!("eo-cli-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let file = dir.join("m1.eorb");
+    let out = eo(&[
+        "orbit",
+        "brake",
+        "--mode",
+        "1",
+        "--energy",
+        "5",
+        "--samples",
+        "256",
+        "--json",
+        "--out",
+        file.to_str().unwrap(),
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    for k in [
+        "kind",
+        "mode",
+        "class",
+        "energy",
+        "period",
+        "initial_state",
+        "turning_points",
+        "closure_residual",
+        "energy_drift",
+        "floquet",
+        "stable",
+    ] {
+        assert!(v.get(k).is_some(), "missing key {k}");
+    }
+    assert_eq!(v["kind"], "brake");
+    assert_eq!(v["mode"], 1);
+    assert!(v["initial_state"]["q"].is_array() && v["initial_state"]["qdot"].is_array());
+    assert!(v["closure_residual"].as_f64().unwrap() <= 1e-10);
+    assert_eq!(v["floquet"].as_array().unwrap().len(), 2);
+    // inspect reads it back and checks it against the model.
+    let out = eo(&[
+        "inspect",
+        file.to_str().unwrap(),
+        "--model",
+        "point-mass",
+        "--json",
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(v["table"]["samples"], 256);
+    assert_eq!(v["table"]["fingerprint_check"]["ok"], true);
+    // A corrupted file is a clear error.
+    let mut bytes = std::fs::read(&file).unwrap();
+    bytes[40] ^= 0xff;
+    let bad = dir.join("bad.eorb");
+    std::fs::write(&bad, bytes).unwrap();
+    let out = eo(&["inspect", bad.to_str().unwrap()]);
+    assert!(!out.status.success());
+    assert!(
+        String::from_utf8_lossy(&out.stderr).contains("CRC"),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn family_json_is_an_object_with_orbits() {
+    let out = eo(&["family", "brake", "--to", "6", "--steps", "3", "--json"]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(
+        v["orbits"].as_array().unwrap().len(),
+        6,
+        "two modes × three energies"
+    );
+    for c in v["counts"].as_array().unwrap() {
+        assert_eq!(c["distinct"], 2);
+    }
+    // Not a terminal: no progress bar on stderr.
+    assert!(
+        out.stderr.is_empty(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+}
+
+#[test]
+fn bad_requests_fail_with_a_message() {
+    for (args, needle) in [
+        (vec!["orbit", "brake", "--energy", "100"], "U_max"),
+        (
+            vec!["orbit", "brake", "--energy", "1", "--mode", "5"],
+            "unknown mode",
+        ),
+        (
+            vec!["orbit", "brake", "--energy", "1", "--samples", "-3"],
+            "--samples",
+        ),
+        (vec!["orbit", "brake", "--energy", "-1"], "energy"),
+        (
+            vec!["family", "brake", "--to", "5", "--steps", "0"],
+            "--steps",
+        ),
+        (
+            vec!["orbit", "brake", "--model", "nope", "--energy", "1"],
+            "no model file or preset",
+        ),
+    ] {
+        let out = eo(&args);
+        assert_eq!(out.status.code(), Some(1), "{args:?}");
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(err.contains(needle), "{args:?}: {err}");
+    }
+}
