@@ -8,6 +8,7 @@ use anyhow::Result;
 use clap::{Args, Parser, Subcommand};
 use serde_json::json;
 
+use crate::engine_cli;
 use crate::model_file::{self, AnyModel};
 use crate::modes::linear_modes;
 use crate::with_model;
@@ -38,16 +39,17 @@ pub enum Command {
     Demo(crate::demo::DemoArgs),
     /// Flash an orbit table to a target (sil:, file:, serial:), or show its slots (--status).
     Flash(crate::flash_client::FlashArgs),
-    /// Plots and summaries.
+    /// Compute one periodic orbit and optionally write its table.
     #[command(subcommand)]
-    Plot(PlotCommand),
-}
-
-/// `eigenorbit plot ...`
-#[derive(Debug, Subcommand)]
-pub enum PlotCommand {
-    /// Summary and PNG plots of a SIL run log.
-    Run(crate::demo::PlotRunArgs),
+    Orbit(engine_cli::OrbitCommand),
+    /// Compute a family of orbits over an energy range.
+    #[command(subcommand)]
+    Family(engine_cli::FamilyCommand),
+    /// Check and summarise an orbit table (.eorb).
+    Inspect(engine_cli::InspectArgs),
+    /// Plots: orbits and families (PNG and SVG), SIL run logs (PNG and a summary).
+    #[command(subcommand)]
+    Plot(engine_cli::PlotCommand),
 }
 
 /// `eigenorbit model ...`
@@ -99,8 +101,13 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::Eval(a) => crate::eval_cli::run_eval(&a),
         Command::Sim(c) => eigenorbit_sim::cli::run(c),
         Command::Demo(a) => crate::demo::run_demo(&a),
-        Command::Plot(PlotCommand::Run(a)) => crate::demo::run_plot_run(&a),
+        Command::Plot(engine_cli::PlotCommand::Run(a)) => crate::demo::run_plot_run(&a),
         Command::Flash(a) => crate::flash_client::run(&a),
+        Command::Orbit(engine_cli::OrbitCommand::Brake(a)) => engine_cli::run_orbit_brake(&a),
+        Command::Family(engine_cli::FamilyCommand::Brake(a)) => engine_cli::run_family_brake(&a),
+        Command::Inspect(a) => engine_cli::run_inspect(&a),
+        Command::Plot(engine_cli::PlotCommand::Orbit(a)) => engine_cli::run_plot_orbit(&a),
+        Command::Plot(engine_cli::PlotCommand::Family(a)) => engine_cli::run_plot_family(&a),
     }
 }
 

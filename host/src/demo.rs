@@ -21,7 +21,7 @@ use serde_json::json;
 
 use crate::model_file;
 use crate::modes::linear_modes;
-use crate::plot;
+use crate::runplot;
 
 /// `eigenorbit demo`
 #[derive(Debug, Args)]
@@ -261,8 +261,8 @@ pub fn run_demo(a: &DemoArgs) -> Result<()> {
     let log = RunLog::read_csv(&log_path)?;
     // Judge the second half: the first half is acquisition from rest.
     let window = 0.5 * a.seconds;
-    let f = plot::figures(&log, Some(&table), window);
-    let plots = plot::plots(&log, Some(&table), &a.out)?;
+    let f = runplot::figures(&log, Some(&table), window);
+    let plots = runplot::plots(&log, Some(&table), &a.out)?;
     let p = &s.plant;
     let v = json!({
         "ticks": p.ticks,
@@ -358,7 +358,7 @@ pub fn run_plot_run(a: &PlotRunArgs) -> Result<()> {
     if log.n != 2 && table.is_some() {
         bail!("tracking figures are implemented for 2-link logs");
     }
-    let f = plot::figures(&log, table.as_ref(), a.window);
+    let f = runplot::figures(&log, table.as_ref(), a.window);
     let dir = a.out.clone().unwrap_or_else(|| {
         a.log
             .parent()
@@ -366,7 +366,7 @@ pub fn run_plot_run(a: &PlotRunArgs) -> Result<()> {
             .unwrap_or_else(|| PathBuf::from("."))
     });
     let plots = if log.n >= 2 {
-        plot::plots(&log, table.as_ref(), &dir)?
+        runplot::plots(&log, table.as_ref(), &dir)?
     } else {
         Vec::new()
     };

@@ -5,6 +5,7 @@
 pub mod brake;
 pub mod cli;
 pub mod demo;
+pub mod engine_cli;
 pub mod eval;
 pub mod eval_cli;
 pub mod flash_client;
@@ -17,3 +18,4 @@ pub mod modes;
 pub mod orbit;
 pub mod periodic;
 pub mod plot;
+pub mod runplot;

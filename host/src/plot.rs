@@ -1,363 +1,353 @@
-//! Figures and plots of a SIL run log: tracking metrics against an orbit table (transverse RMS,
-//! energy error, effort ratio), the books, and PNG plots (configuration space: orbit vs actual;
-//! energy and torque over time). Used by `eigenorbit demo` and `eigenorbit plot run LOG`.
+//! Figures of orbits and families as PNG and SVG (plotters): configuration space, the chain in
+//! the plane, and a family's period and turning points against energy.
+//!
+//! Every figure is written twice from one drawing routine, `PREFIX-NAME.png` and
+//! `PREFIX-NAME.svg`. Text uses the system's sans-serif font through fontconfig (on Debian:
+//! `fonts-dejavu-core`, `libfontconfig1-dev`, `libfreetype-dev`).
 
 use std::path::{Path, PathBuf};
 
-use anyhow::{Context, Result};
-use eigenorbit_firmware::table::OrbitTable;
-use eigenorbit_sim::runlog::{RunLog, percentile};
+use eigenorbit_firmware::model::{Model, Vector};
+use plotters::coord::Shift;
 use plotters::prelude::*;
-use serde::Serialize;
 
-/// Figures of a run (or of its evaluation window).
-#[derive(Clone, Debug, Default, Serialize)]
-pub struct RunFigures {
-    /// Ticks in the log.
-    pub ticks: usize,
-    /// Simulated time covered, s.
-    pub seconds: f64,
-    /// Start of the evaluation window, s.
-    pub window_start: f64,
-    /// RMS distance of the actual state to the orbit curve over the window, in the scaled
-    /// state space (q, q̇·T/2π), rad (NaN without a table). Velocity counts because a brake orbit
-    /// passes q = 0 too: resting there is on the orbit's path but not on the orbit.
-    pub transverse_rms: f64,
-    /// RMS of (E − E*)/E* over the window (NaN without a table).
-    pub energy_error_rel: f64,
-    /// ∫|τᵀq̇| dt / ∫P_f dt over the window (physical limit 1; NaN if no friction loss).
-    pub effort_ratio: f64,
-    /// RMS motor torque over the window, N·m.
-    pub torque_rms: f64,
-    /// Energy at the first and last row, J.
-    pub energy_start: f64,
-    /// Energy at the last row, J.
-    pub energy_end: f64,
-    /// Motor work over the whole log, J.
-    pub motor_work: f64,
-    /// Friction dissipation over the whole log, J.
-    pub friction_dissipation: f64,
-    /// Largest |E − E(0) − W − W_d + D| on any row, J.
-    pub balance_residual_max: f64,
-    /// Ticks without a command (latency NaN).
-    pub ticks_without_command: usize,
-    /// Command latency, µs.
-    pub latency_p50_us: f64,
-    /// Command latency p99, µs.
-    pub latency_p99_us: f64,
-    /// Command latency p99.9, µs.
-    pub latency_p999_us: f64,
-    /// Command latency max, µs.
-    pub latency_max_us: f64,
+/// Why a figure could not be drawn.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum PlotError {
+    /// The backend (file, font) failed.
+    #[error("drawing {path}: {message}")]
+    Draw {
+        /// The file being drawn.
+        path: String,
+        /// The backend's message.
+        message: String,
+    },
+    /// Nothing to draw.
+    #[error("nothing to plot: {0}")]
+    Empty(&'static str),
 }
 
-fn wrap(x: f64) -> f64 {
-    let t = std::f64::consts::TAU;
-    x - t * (x / t).round()
+/// One sampled orbit for plotting: joint angles per sample, rad.
+#[derive(Clone, Debug, PartialEq)]
+pub struct OrbitCurve {
+    /// Legend label.
+    pub label: String,
+    /// q at each sample, one `Vec` of N angles per sample.
+    pub q: Vec<Vec<f64>>,
 }
 
-/// Distance of point `q` to the closed polyline through `pts`; the first `wrapped` coordinates
-/// are angles, compared modulo 2π.
-fn distance_to_curve(q: &[f64], pts: &[Vec<f64>], wrapped: usize) -> f64 {
-    let n = q.len();
-    let wrap = |i: usize, x: f64| if i < wrapped { wrap(x) } else { x };
-    let mut best = f64::INFINITY;
-    for k in 0..pts.len() {
-        let a = &pts[k];
-        let b = &pts[(k + 1) % pts.len()];
-        // Work relative to a, with q wrapped near a.
-        let d: Vec<f64> = (0..n).map(|i| wrap(i, q[i] - a[i])).collect();
-        let s: Vec<f64> = (0..n).map(|i| b[i] - a[i]).collect();
-        let ss: f64 = s.iter().map(|x| x * x).sum();
-        let t = if ss > 0.0 {
-            (d.iter().zip(&s).map(|(x, y)| x * y).sum::<f64>() / ss).clamp(0.0, 1.0)
-        } else {
-            0.0
+/// One family for plotting.
+#[derive(Clone, Debug, PartialEq)]
+pub struct FamilyCurve {
+    /// Legend label (e.g. "mode 1").
+    pub label: String,
+    /// (energy J, period s, first turning point q₀ rad) per orbit.
+    pub points: Vec<(f64, f64, Vec<f64>)>,
+}
+
+const W: u32 = 900;
+const H: u32 = 700;
+
+type DrawResult<DB> = Result<(), DrawingAreaErrorKind<<DB as DrawingBackend>::ErrorType>>;
+
+/// Draws `f` into `PREFIX-name.png` and `PREFIX-name.svg`; returns both paths.
+/// (One closure per backend type: the drawing code is the same macro expansion in both.)
+fn both<F, G>(prefix: &Path, name: &str, f_png: F, f_svg: G) -> Result<Vec<PathBuf>, PlotError>
+where
+    F: for<'a> Fn(DrawingArea<BitMapBackend<'a>, Shift>) -> DrawResult<BitMapBackend<'a>>,
+    G: for<'a> Fn(DrawingArea<SVGBackend<'a>, Shift>) -> DrawResult<SVGBackend<'a>>,
+{
+    let stem = prefix.display().to_string();
+    let png = PathBuf::from(format!("{stem}-{name}.png"));
+    let svg = PathBuf::from(format!("{stem}-{name}.svg"));
+    let err = |p: &Path, e: String| PlotError::Draw {
+        path: p.display().to_string(),
+        message: e,
+    };
+    {
+        let root = BitMapBackend::new(&png, (W, H)).into_drawing_area();
+        f_png(root).map_err(|e| err(&png, e.to_string()))?;
+    }
+    {
+        let root = SVGBackend::new(&svg, (W, H)).into_drawing_area();
+        f_svg(root).map_err(|e| err(&svg, e.to_string()))?;
+    }
+    Ok(vec![png, svg])
+}
+
+fn range(vals: impl Iterator<Item = f64>) -> (f64, f64) {
+    let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
+    for v in vals {
+        lo = lo.min(v);
+        hi = hi.max(v);
+    }
+    if !lo.is_finite() {
+        return (-1.0, 1.0);
+    }
+    let pad = ((hi - lo) * 0.08).max(1e-9);
+    (lo - pad, hi + pad)
+}
+
+fn color(i: usize) -> RGBColor {
+    let c = Palette99::pick(i).to_rgba();
+    RGBColor(c.0, c.1, c.2)
+}
+
+/// Configuration space: q_{i+1} against q_i for each consecutive joint pair, every orbit.
+pub fn plot_configuration(
+    prefix: &Path,
+    title: &str,
+    orbits: &[OrbitCurve],
+) -> Result<Vec<PathBuf>, PlotError> {
+    if orbits.iter().all(|o| o.q.is_empty()) {
+        return Err(PlotError::Empty("no samples"));
+    }
+    let n = orbits
+        .iter()
+        .map(|o| o.q.first().map_or(0, Vec::len))
+        .max()
+        .unwrap_or(0);
+    if n < 2 {
+        return Err(PlotError::Empty("configuration plots need N >= 2"));
+    }
+    let (xr, yr) = (
+        range(
+            orbits
+                .iter()
+                .flat_map(|o| o.q.iter().flat_map(|q| q[..n - 1].to_vec())),
+        ),
+        range(
+            orbits
+                .iter()
+                .flat_map(|o| o.q.iter().flat_map(|q| q[1..].to_vec())),
+        ),
+    );
+    macro_rules! draw {
+        () => {
+            |root| {
+                root.fill(&WHITE)?;
+                let mut chart = ChartBuilder::on(&root)
+                    .caption(title, ("sans-serif", 24))
+                    .margin(15)
+                    .x_label_area_size(45)
+                    .y_label_area_size(60)
+                    .build_cartesian_2d(xr.0..xr.1, yr.0..yr.1)?;
+                chart
+                    .configure_mesh()
+                    .x_desc("q_i / rad")
+                    .y_desc("q_(i+1) / rad")
+                    .draw()?;
+                let mut c = 0;
+                for o in orbits {
+                    for i in 0..n - 1 {
+                        let col = color(c);
+                        c += 1;
+                        let mut pts: Vec<(f64, f64)> =
+                            o.q.iter().map(|q| (q[i], q[i + 1])).collect();
+                        if let Some(p) = pts.first().copied() {
+                            pts.push(p);
+                        }
+                        let label = if n > 2 {
+                            format!("{} (q{}, q{})", o.label, i + 1, i + 2)
+                        } else {
+                            o.label.clone()
+                        };
+                        chart
+                            .draw_series(LineSeries::new(pts, col.stroke_width(2)))?
+                            .label(label)
+                            .legend(move |(x, y)| {
+                                PathElement::new(vec![(x, y), (x + 20, y)], col.stroke_width(2))
+                            });
+                    }
+                }
+                chart
+                    .configure_series_labels()
+                    .background_style(WHITE.mix(0.8))
+                    .border_style(BLACK)
+                    .draw()?;
+                root.present()?;
+                Ok(())
+            }
         };
-        let dist2: f64 = (0..n).map(|i| (d[i] - t * s[i]).powi(2)).sum();
-        best = best.min(dist2);
     }
-    best.sqrt()
+    both(prefix, "config", draw!(), draw!())
 }
 
-/// Computes the figures of `log` over the window starting at `window_start` s, against the
-/// orbit of `table` if given.
-pub fn figures<const N: usize>(
-    log: &RunLog,
-    table: Option<&OrbitTable<N>>,
-    window_start: f64,
-) -> RunFigures {
-    let rows = &log.rows;
-    let mut f = RunFigures {
-        ticks: rows.len(),
-        window_start,
-        transverse_rms: f64::NAN,
-        energy_error_rel: f64::NAN,
-        effort_ratio: f64::NAN,
-        ..RunFigures::default()
-    };
-    let (Some(first), Some(last)) = (rows.first(), rows.last()) else {
-        return f;
-    };
-    f.seconds = last.t - first.t;
-    f.energy_start = first.energy;
-    f.energy_end = last.energy;
-    f.motor_work = last.motor_work - first.motor_work;
-    f.friction_dissipation = last.friction_dissipation - first.friction_dissipation;
-    f.balance_residual_max = rows
+/// The chain in the plane: the path of every joint over the orbit and the links drawn at
+/// `poses` evenly spaced phases.
+pub fn plot_links<const N: usize>(
+    prefix: &Path,
+    title: &str,
+    model: &Model<f64, N>,
+    orbit: &OrbitCurve,
+    poses: usize,
+) -> Result<Vec<PathBuf>, PlotError> {
+    if orbit.q.is_empty() || orbit.q.iter().any(|q| q.len() != N) {
+        return Err(PlotError::Empty(
+            "samples do not match the model's link count",
+        ));
+    }
+    let pos: Vec<[[f64; 2]; N]> = orbit
+        .q
         .iter()
-        .map(|r| {
-            (r.energy
-                - first.energy
-                - (r.motor_work - first.motor_work)
-                - (r.disturbance_work - first.disturbance_work)
-                + (r.friction_dissipation - first.friction_dissipation))
-                .abs()
-        })
-        .fold(0.0, f64::max);
-    let mut lat: Vec<f64> = rows
-        .iter()
-        .map(|r| r.latency_us)
-        .filter(|x| x.is_finite())
+        .map(|q| model.joint_positions(&Vector::<f64, N>::from_column_slice(q)))
         .collect();
-    f.ticks_without_command = rows.len() - lat.len();
-    lat.sort_by(f64::total_cmp);
-    f.latency_p50_us = percentile(&lat, 0.5).unwrap_or(f64::NAN);
-    f.latency_p99_us = percentile(&lat, 0.99).unwrap_or(f64::NAN);
-    f.latency_p999_us = percentile(&lat, 0.999).unwrap_or(f64::NAN);
-    f.latency_max_us = lat.last().copied().unwrap_or(f64::NAN);
-    let win: Vec<_> = rows.iter().filter(|r| r.t >= window_start).collect();
-    let (Some(w0), Some(w1)) = (win.first(), win.last()) else {
-        return f;
-    };
-    let diss = w1.friction_dissipation - w0.friction_dissipation;
-    if diss > 0.0 {
-        f.effort_ratio = (w1.motor_work_abs - w0.motor_work_abs) / diss;
+    let reach: f64 = model.links().iter().map(|l| l.length).sum::<f64>() * 1.08;
+    macro_rules! draw {
+        () => {
+            |root| {
+                root.fill(&WHITE)?;
+                let mut chart = ChartBuilder::on(&root)
+                    .caption(title, ("sans-serif", 24))
+                    .margin(15)
+                    .x_label_area_size(45)
+                    .y_label_area_size(60)
+                    .build_cartesian_2d(-reach * 1.3..reach * 1.3, -reach..reach)?;
+                chart
+                    .configure_mesh()
+                    .x_desc("x / m")
+                    .y_desc("y / m")
+                    .draw()?;
+                for j in 0..N {
+                    let col = color(j);
+                    let mut pts: Vec<(f64, f64)> = pos.iter().map(|p| (p[j][0], p[j][1])).collect();
+                    if let Some(p) = pts.first().copied() {
+                        pts.push(p);
+                    }
+                    chart
+                        .draw_series(LineSeries::new(pts, col.stroke_width(2)))?
+                        .label(format!("joint {} path", j + 1))
+                        .legend(move |(x, y)| {
+                            PathElement::new(vec![(x, y), (x + 20, y)], col.stroke_width(2))
+                        });
+                }
+                let k = poses.max(1);
+                for s in 0..k {
+                    let p = &pos[s * pos.len() / k];
+                    let mut chain = vec![(0.0, 0.0)];
+                    chain.extend(p.iter().map(|xy| (xy[0], xy[1])));
+                    let shade = BLACK.mix(0.25 + 0.6 * s as f64 / k as f64);
+                    chart.draw_series(LineSeries::new(chain.clone(), shade.stroke_width(2)))?;
+                    chart.draw_series(chain.iter().map(|&c| Circle::new(c, 3, shade.filled())))?;
+                }
+                chart
+                    .configure_series_labels()
+                    .background_style(WHITE.mix(0.8))
+                    .border_style(BLACK)
+                    .draw()?;
+                root.present()?;
+                Ok(())
+            }
+        };
     }
-    let n = log.n;
-    f.torque_rms = (win
-        .iter()
-        .map(|r| r.tau[..n].iter().map(|t| t * t).sum::<f64>())
-        .sum::<f64>()
-        / win.len() as f64)
-        .sqrt();
-    if let Some(t) = table {
-        // Velocities scaled by 1/ω, ω = 2π/T, so both halves of the state are in rad.
-        let w = std::f64::consts::TAU / t.period();
-        let pts: Vec<Vec<f64>> = t
-            .samples()
+    both(prefix, "links", draw!(), draw!())
+}
+
+/// A family's period against energy and its turning point q₀ against energy.
+pub fn plot_family(
+    prefix: &Path,
+    title: &str,
+    families: &[FamilyCurve],
+) -> Result<Vec<PathBuf>, PlotError> {
+    if families.iter().all(|f| f.points.is_empty()) {
+        return Err(PlotError::Empty("no orbits in the family"));
+    }
+    let er = range(families.iter().flat_map(|f| f.points.iter().map(|p| p.0)));
+    let tr = range(families.iter().flat_map(|f| f.points.iter().map(|p| p.1)));
+    let qr = range(
+        families
             .iter()
-            .map(|s| {
-                s.q.iter()
-                    .map(|&x| f64::from(x))
-                    .chain(s.qd.iter().map(|&v| f64::from(v) / w))
-                    .collect()
-            })
-            .collect();
-        let e_star = t.energy();
-        let (mut d2, mut e2) = (0.0, 0.0);
-        for r in &win {
-            let x: Vec<f64> = r.q[..n]
-                .iter()
-                .copied()
-                .chain(r.qd[..n].iter().map(|v| v / w))
-                .collect();
-            d2 += distance_to_curve(&x, &pts, n).powi(2);
-            e2 += ((r.energy - e_star) / e_star).powi(2);
-        }
-        f.transverse_rms = (d2 / win.len() as f64).sqrt();
-        f.energy_error_rel = (e2 / win.len() as f64).sqrt();
-    }
-    f
-}
-
-/// Writes `config.png` (q1–q2 plane: orbit and actual path), `energy.png` and `torque.png` into
-/// `dir`; returns their paths.
-pub fn plots<const N: usize>(
-    log: &RunLog,
-    table: Option<&OrbitTable<N>>,
-    dir: &Path,
-) -> Result<Vec<PathBuf>> {
-    std::fs::create_dir_all(dir).with_context(|| format!("create {}", dir.display()))?;
-    let rows = &log.rows;
-    let mut out = Vec::new();
-    let err = |e: &dyn std::fmt::Display| anyhow::anyhow!("plot: {e}");
-
-    // Configuration space.
-    let p = dir.join("config.png");
-    {
-        let root = BitMapBackend::new(&p, (800, 800)).into_drawing_area();
-        root.fill(&WHITE).map_err(|e| err(&e))?;
-        let mut lim = 0.5f64;
-        for r in rows {
-            lim = lim.max(r.q[0].abs()).max(r.q[1].abs());
-        }
-        if let Some(t) = table {
-            for s in t.samples() {
-                lim = lim
-                    .max(f64::from(s.q[0]).abs())
-                    .max(f64::from(s.q[1]).abs());
+            .flat_map(|f| f.points.iter().flat_map(|p| p.2.clone())),
+    );
+    macro_rules! period {
+        () => {
+            |root| {
+                root.fill(&WHITE)?;
+                let mut chart = ChartBuilder::on(&root)
+                    .caption(format!("{title}: period"), ("sans-serif", 24))
+                    .margin(15)
+                    .x_label_area_size(45)
+                    .y_label_area_size(60)
+                    .build_cartesian_2d(er.0..er.1, tr.0..tr.1)?;
+                chart
+                    .configure_mesh()
+                    .x_desc("E / J")
+                    .y_desc("T / s")
+                    .draw()?;
+                for (i, f) in families.iter().enumerate() {
+                    let col = color(i);
+                    chart
+                        .draw_series(LineSeries::new(
+                            f.points.iter().map(|p| (p.0, p.1)),
+                            col.stroke_width(2),
+                        ))?
+                        .label(f.label.clone())
+                        .legend(move |(x, y)| {
+                            PathElement::new(vec![(x, y), (x + 20, y)], col.stroke_width(2))
+                        });
+                    chart.draw_series(
+                        f.points
+                            .iter()
+                            .map(|p| Circle::new((p.0, p.1), 2, col.filled())),
+                    )?;
+                }
+                chart
+                    .configure_series_labels()
+                    .background_style(WHITE.mix(0.8))
+                    .border_style(BLACK)
+                    .draw()?;
+                root.present()?;
+                Ok(())
             }
-        }
-        let lim = (lim * 1.1).min(4.0);
-        let mut ch = ChartBuilder::on(&root)
-            .caption("configuration space: orbit vs actual", ("sans-serif", 24))
-            .margin(15)
-            .x_label_area_size(40)
-            .y_label_area_size(50)
-            .build_cartesian_2d(-lim..lim, -lim..lim)
-            .map_err(|e| err(&e))?;
-        ch.configure_mesh()
-            .x_desc("q1 / rad")
-            .y_desc("q2 / rad")
-            .draw()
-            .map_err(|e| err(&e))?;
-        let wrap_row = |x: f64| wrap(x);
-        ch.draw_series(LineSeries::new(
-            rows.iter().map(|r| (wrap_row(r.q[0]), wrap_row(r.q[1]))),
-            BLUE.mix(0.5).stroke_width(1),
-        ))
-        .map_err(|e| err(&e))?
-        .label("actual")
-        .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], BLUE));
-        if let Some(t) = table {
-            let mut pts: Vec<(f64, f64)> = t
-                .samples()
-                .iter()
-                .map(|s| (f64::from(s.q[0]), f64::from(s.q[1])))
-                .collect();
-            if let Some(&f) = pts.first() {
-                pts.push(f);
+        };
+    }
+    macro_rules! turning {
+        () => {
+            |root| {
+                root.fill(&WHITE)?;
+                let mut chart = ChartBuilder::on(&root)
+                    .caption(
+                        format!("{title}: turning point q0 (the other is -q0)"),
+                        ("sans-serif", 24),
+                    )
+                    .margin(15)
+                    .x_label_area_size(45)
+                    .y_label_area_size(60)
+                    .build_cartesian_2d(er.0..er.1, qr.0..qr.1)?;
+                chart
+                    .configure_mesh()
+                    .x_desc("E / J")
+                    .y_desc("q0 / rad")
+                    .draw()?;
+                let mut c = 0;
+                for f in families {
+                    let n = f.points.first().map_or(0, |p| p.2.len());
+                    for j in 0..n {
+                        let col = color(c);
+                        c += 1;
+                        chart
+                            .draw_series(LineSeries::new(
+                                f.points.iter().map(|p| (p.0, p.2[j])),
+                                col.stroke_width(2),
+                            ))?
+                            .label(format!("{} q{}", f.label, j + 1))
+                            .legend(move |(x, y)| {
+                                PathElement::new(vec![(x, y), (x + 20, y)], col.stroke_width(2))
+                            });
+                    }
+                }
+                chart
+                    .configure_series_labels()
+                    .background_style(WHITE.mix(0.8))
+                    .border_style(BLACK)
+                    .draw()?;
+                root.present()?;
+                Ok(())
             }
-            ch.draw_series(LineSeries::new(pts, RED.stroke_width(2)))
-                .map_err(|e| err(&e))?
-                .label("orbit")
-                .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], RED));
-        }
-        ch.configure_series_labels()
-            .background_style(WHITE.mix(0.8))
-            .border_style(BLACK)
-            .draw()
-            .map_err(|e| err(&e))?;
-        root.present().map_err(|e| err(&e))?;
+        };
     }
-    out.push(p);
-
-    let t_end = rows.last().map(|r| r.t).unwrap_or(1.0).max(1e-3);
-    // Energy over time.
-    let p = dir.join("energy.png");
-    {
-        let root = BitMapBackend::new(&p, (1000, 500)).into_drawing_area();
-        root.fill(&WHITE).map_err(|e| err(&e))?;
-        let mut lo = f64::INFINITY;
-        let mut hi = f64::NEG_INFINITY;
-        for r in rows {
-            lo = lo.min(r.energy);
-            hi = hi.max(r.energy);
-        }
-        if let Some(t) = table {
-            lo = lo.min(t.energy());
-            hi = hi.max(t.energy());
-        }
-        if !(lo.is_finite() && hi.is_finite()) {
-            lo = 0.0;
-            hi = 1.0;
-        }
-        let pad = ((hi - lo) * 0.05).max(1e-6);
-        let mut ch = ChartBuilder::on(&root)
-            .caption("energy", ("sans-serif", 24))
-            .margin(15)
-            .x_label_area_size(40)
-            .y_label_area_size(60)
-            .build_cartesian_2d(0.0..t_end, (lo - pad)..(hi + pad))
-            .map_err(|e| err(&e))?;
-        ch.configure_mesh()
-            .x_desc("t / s")
-            .y_desc("E / J")
-            .draw()
-            .map_err(|e| err(&e))?;
-        ch.draw_series(LineSeries::new(rows.iter().map(|r| (r.t, r.energy)), &BLUE))
-            .map_err(|e| err(&e))?
-            .label("E (true)")
-            .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], BLUE));
-        if let Some(t) = table {
-            let e = t.energy();
-            ch.draw_series(LineSeries::new([(0.0, e), (t_end, e)], RED.stroke_width(2)))
-                .map_err(|e| err(&e))?
-                .label("E* (orbit)")
-                .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], RED));
-        }
-        ch.configure_series_labels()
-            .background_style(WHITE.mix(0.8))
-            .border_style(BLACK)
-            .draw()
-            .map_err(|e| err(&e))?;
-        root.present().map_err(|e| err(&e))?;
-    }
-    out.push(p);
-
-    // Torque over time.
-    let p = dir.join("torque.png");
-    {
-        let root = BitMapBackend::new(&p, (1000, 500)).into_drawing_area();
-        root.fill(&WHITE).map_err(|e| err(&e))?;
-        let mut m = 1e-3f64;
-        for r in rows {
-            for t in &r.tau[..log.n] {
-                m = m.max(t.abs());
-            }
-        }
-        let mut ch = ChartBuilder::on(&root)
-            .caption("motor torque", ("sans-serif", 24))
-            .margin(15)
-            .x_label_area_size(40)
-            .y_label_area_size(60)
-            .build_cartesian_2d(0.0..t_end, (-1.1 * m)..(1.1 * m))
-            .map_err(|e| err(&e))?;
-        ch.configure_mesh()
-            .x_desc("t / s")
-            .y_desc("τ / N·m")
-            .draw()
-            .map_err(|e| err(&e))?;
-        let colours = [BLUE, RED, GREEN, MAGENTA];
-        for j in 0..log.n {
-            let c = colours[j % colours.len()];
-            ch.draw_series(LineSeries::new(rows.iter().map(|r| (r.t, r.tau[j])), c))
-                .map_err(|e| err(&e))?
-                .label(format!("τ{}", j + 1))
-                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], c));
-        }
-        ch.configure_series_labels()
-            .background_style(WHITE.mix(0.8))
-            .border_style(BLACK)
-            .draw()
-            .map_err(|e| err(&e))?;
-        root.present().map_err(|e| err(&e))?;
-    }
-    out.push(p);
+    let mut out = both(prefix, "period", period!(), period!())?;
+    out.extend(both(prefix, "turning", turning!(), turning!())?);
     Ok(out)
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn distance_to_a_square_curve() {
-        let pts = vec![
-            vec![0.0, 0.0],
-            vec![1.0, 0.0],
-            vec![1.0, 1.0],
-            vec![0.0, 1.0],
-        ];
-        assert!((distance_to_curve(&[0.5, -0.25], &pts, 2) - 0.25).abs() < 1e-12);
-        assert!((distance_to_curve(&[0.5, 0.5], &pts, 2) - 0.5).abs() < 1e-12);
-        // Angles wrap: 2π + 0.5 is 0.5.
-        let q = [0.5 + std::f64::consts::TAU, -0.25];
-        assert!((distance_to_curve(&q, &pts, 2) - 0.25).abs() < 1e-9);
-        assert!(
-            distance_to_curve(&q, &pts, 0) > 5.0,
-            "unwrapped coordinates stay far"
-        );
-    }
 }
