@@ -5,3 +5,5 @@
 pub mod cli;
 pub mod model_file;
 pub mod modes;
+pub mod jacobi;
+pub mod string;
