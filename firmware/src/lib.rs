@@ -9,17 +9,25 @@
 //!   of uniform-in-time samples of one periodic orbit, checked once on decode.
 //! - [`wire`]: the fixed-size messages of the software-in-the-loop setup (sensor frames,
 //!   commands, telemetry).
-//!
-//! - [`control`]: the fixed-rate controller, one pure `step` per sensor frame.
-//!
-//! Higher layers (phase tracker, flash store) build on these.
+//! - [`observer`]: velocity estimation from quantised angles (model-based predictor–corrector).
+//! - [`tracker`]: the phase on the flashed orbit nearest to the estimated state.
+//! - [`control`]: the fixed-rate controller, one pure `step` per sensor frame: friction
+//!   compensation, energy regulation, transverse pull, friction adaptation, mode machine.
+//! - [`board`]: the hardware as the firmware sees it (sensors, actuators, clock) and the
+//!   control-loop body over it.
+//! - [`flash`]: the A/B table store on NOR flash and the updater behind the flash protocol
+//!   (`docs/flash.md`).
 #![no_std]
 #![forbid(unsafe_code)]
 #![warn(missing_docs)]
 
+pub mod board;
 pub mod control;
+pub mod flash;
 pub mod model;
+pub mod observer;
 pub mod table;
+pub mod tracker;
 pub mod wire;
 
 pub use model::{Fingerprint, Link, Model, ModelError};

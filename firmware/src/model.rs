@@ -74,7 +74,12 @@ impl<T: RealField + Copy> Link<T> {
     pub fn uniform_rod(mass: T, length: T) -> Self {
         let half: T = nalgebra::convert(0.5);
         let twelfth: T = nalgebra::convert(1.0 / 12.0);
-        Self::new(mass, length, length * half, mass * length * length * twelfth)
+        Self::new(
+            mass,
+            length,
+            length * half,
+            mass * length * length * twelfth,
+        )
     }
 
     /// Converts the scalar type (e.g. the host's `f64` model to the target's `f32`).
@@ -250,7 +255,7 @@ impl<T: RealField + Copy, const N: usize> Model<T, N> {
                     return Err(ModelError::Negative { link, field });
                 }
             }
-            if l.torque_limit != l.torque_limit {
+            if !(l.torque_limit >= T::zero() || l.torque_limit < T::zero()) {
                 return Err(ModelError::NonFinite {
                     link,
                     field: "torque_limit",
@@ -500,6 +505,11 @@ impl<T: RealField + Copy, const N: usize> Model<T, N> {
     /// Friction of joint i and its derivative by the joint speed.
     fn friction_one(&self, i: usize, v: T) -> (T, T) {
         let l = &self.links[i];
+        // Fast path with the same result: without Coulomb and Stribeck terms friction is viscous.
+        // It keeps the frictionless prediction of the controller's observer free of tanh/exp.
+        if l.coulomb == T::zero() && l.stribeck == T::zero() {
+            return (l.viscous * v, l.viscous);
+        }
         let x = v / self.coulomb_smoothing;
         let s = x.tanh();
         let ds = (T::one() - s * s) / self.coulomb_smoothing;
@@ -614,6 +624,24 @@ impl<T: RealField + Copy, const N: usize> Model<T, N> {
         tau: &Vector<T, N>,
         h: T,
     ) -> Option<(Vector<T, N>, Vector<T, N>)> {
+        self.rk4_step_with(q, qd, tau, h, |_, _| {})
+    }
+
+    /// [`Model::rk4_step`] that also reports each stage to `stage(weight, q̇_stage)`, with the
+    /// RK4 quadrature weights `h/6, h/3, h/3, h/6`.
+    ///
+    /// Why: a quantity with rate `f(q̇)` (friction dissipation `∫ P_f(q̇) dt`, absolute motor power)
+    /// integrated as `Σ weight · f(q̇_stage)` is the RK4 solution of the augmented system, so energy
+    /// books kept this way balance to the integrator's own precision. (Motor work with the torque
+    /// held needs no callback: its RK4 integral is exactly `τᵀ (q_next − q)`.)
+    pub fn rk4_step_with(
+        &self,
+        q: &Vector<T, N>,
+        qd: &Vector<T, N>,
+        tau: &Vector<T, N>,
+        h: T,
+        mut stage: impl FnMut(T, &Vector<T, N>),
+    ) -> Option<(Vector<T, N>, Vector<T, N>)> {
         let half: T = nalgebra::convert(0.5);
         let sixth: T = nalgebra::convert(1.0 / 6.0);
         let two: T = nalgebra::convert(2.0);
@@ -628,8 +656,13 @@ impl<T: RealField + Copy, const N: usize> Model<T, N> {
         let q4 = q + v3 * h;
         let v4 = qd + a3 * h;
         let a4 = self.forward_dynamics(&q4, &v4, tau)?;
-        let qn = q + (v1 + v2 * two + v3 * two + v4) * (h * sixth);
-        let vn = qd + (a1 + a2 * two + a3 * two + a4) * (h * sixth);
+        let w = h * sixth;
+        stage(w, &v1);
+        stage(w * two, &v2);
+        stage(w * two, &v3);
+        stage(w, &v4);
+        let qn = q + (v1 + v2 * two + v3 * two + v4) * w;
+        let vn = qd + (a1 + a2 * two + a3 * two + a4) * w;
         Some((qn, vn))
     }
 
@@ -682,9 +715,12 @@ fn unreachable_model<T, const N: usize>() -> Model<T, N> {
 /// Presets are defined in `f64` and converted, so the `f32` and `f64` presets round to the same
 /// parameters and share one fingerprint.
 pub fn point_mass_preset<T: RealField + Copy>() -> Model<T, 2> {
-    Model::<f64, 2>::new(9.81, [Link::point_mass(1.0, 1.0), Link::point_mass(1.0, 1.0)])
-        .and_then(|m| m.cast())
-        .unwrap_or_else(|_| unreachable_model())
+    Model::<f64, 2>::new(
+        9.81,
+        [Link::point_mass(1.0, 1.0), Link::point_mass(1.0, 1.0)],
+    )
+    .and_then(|m| m.cast())
+    .unwrap_or_else(|_| unreachable_model())
 }
 
 /// The built-in preset of two uniform rods, m = (1.0, 0.8) kg, l = (0.5, 0.4) m, g = 9.81.
