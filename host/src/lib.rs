@@ -12,3 +12,4 @@ pub mod modes;
 pub mod plot;
 pub mod jacobi;
 pub mod string;
+pub mod geodesic;

@@ -1,0 +1,262 @@
+//! Point-to-point geodesics of the Jacobi metric at fixed energy (the paper's first example):
+//! the motion of energy E from q_A that passes through q_B, found as a string with fixed ends.
+//!
+//! A straight string from q_A to q_B is relaxed (semi-implicit descent, then Newton) at K and 2K
+//! intervals; the tangent at q_A (one-sided second-order differences) and the traversal time are
+//! Richardson-extrapolated, and the tangent is scaled to the energy,
+//! q̇_A = sqrt(2(E − U(q_A))/(γ'ᵀMγ'))·γ'. The result is verified by forward simulation with the
+//! shared model's RK4 step: the closest approach to q_B is reported.
+
+use eigenorbit_firmware::model::{Model, Vector};
+
+use crate::jacobi::{JacobiError, JacobiMetric};
+use crate::string::{DiscreteString, RelaxOptions, RelaxRecord, Scheme, StringError, relax};
+
+/// Settings of [`geodesic`].
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct GeodesicOptions {
+    /// Intervals of the finer string (the coarser has half); a power of two ≥ 64.
+    pub intervals: usize,
+    /// Relaxation tolerance (relative geodesic residual).
+    pub tolerance: f64,
+    /// RK4 steps per second of simulated time in the verification.
+    pub steps_per_second: f64,
+}
+
+impl Default for GeodesicOptions {
+    fn default() -> Self {
+        Self {
+            intervals: 1024,
+            tolerance: 1e-10,
+            steps_per_second: 20_000.0,
+        }
+    }
+}
+
+/// Why no geodesic was produced.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum GeodesicError {
+    /// An end point lies outside the allowed region, or the request is malformed.
+    #[error("invalid request: {0}")]
+    InvalidRequest(String),
+    /// The string failed to relax.
+    #[error("relaxation: {0}")]
+    Relax(#[from] StringError),
+    /// The relaxation did not reach the tolerance.
+    #[error("relaxation did not converge at K = {intervals}: residual {residual:.3e}")]
+    NotConverged {
+        /// Intervals of the string.
+        intervals: usize,
+        /// Residual reached.
+        residual: f64,
+    },
+    /// Metric evaluation failed.
+    #[error("metric: {0}")]
+    Metric(#[from] JacobiError),
+    /// The forward simulation failed (non-finite state).
+    #[error("forward simulation failed at t = {0} s")]
+    Simulation(f64),
+}
+
+/// A point-to-point motion at fixed energy.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Geodesic<const N: usize> {
+    /// Start q_A, rad.
+    pub from: Vector<f64, N>,
+    /// End q_B, rad.
+    pub to: Vector<f64, N>,
+    /// Energy E, J.
+    pub energy: f64,
+    /// Initial velocity q̇_A, rad/s.
+    pub velocity: Vector<f64, N>,
+    /// Travel time from q_A to q_B (extrapolated from the strings), s.
+    pub time: f64,
+    /// Jacobi length (= action ∫2T dt), J·s.
+    pub length: f64,
+    /// The relaxed fine string's nodes (for plots).
+    pub path: Vec<Vector<f64, N>>,
+    /// Relaxation history of the first (coarse) relaxation.
+    pub history: Vec<RelaxRecord>,
+    /// Snapshots of the coarse relaxation.
+    pub snapshots: Vec<(usize, Vec<Vector<f64, N>>)>,
+    /// Verification: closest approach of the simulated motion to q_B, rad.
+    pub miss_distance: f64,
+    /// Verification: time of the closest approach, s.
+    pub miss_time: f64,
+    /// Verification: largest energy error along the simulation, J.
+    pub energy_error: f64,
+}
+
+/// Relaxes a fixed-end string q_A → q_B at energy E and verifies the motion by simulation.
+pub fn geodesic<const N: usize>(
+    model: &Model<f64, N>,
+    from: Vector<f64, N>,
+    to: Vector<f64, N>,
+    energy: f64,
+    opts: &GeodesicOptions,
+) -> Result<Geodesic<N>, GeodesicError> {
+    let metric = JacobiMetric::new(model, energy);
+    for (name, q) in [("from", &from), ("to", &to)] {
+        if !q.iter().all(|x| x.is_finite()) {
+            return Err(GeodesicError::InvalidRequest(format!("`{name}` is not finite")));
+        }
+        if metric.conformal_factor(q) <= 0.0 {
+            return Err(GeodesicError::InvalidRequest(format!(
+                "`{name}` has U = {:.4} J ≥ E = {energy} J",
+                model.potential_energy(q)
+            )));
+        }
+    }
+    if (to - from).norm() < 1e-9 {
+        return Err(GeodesicError::InvalidRequest("`from` and `to` coincide".into()));
+    }
+    if opts.intervals < 64 || !opts.intervals.is_power_of_two() {
+        return Err(GeodesicError::InvalidRequest(
+            "intervals must be a power of two ≥ 64".into(),
+        ));
+    }
+    let mut s = DiscreteString::fixed_straight(from, to, 32)?;
+    let coarse = RelaxOptions {
+        tolerance: 1e-4,
+        snapshot_every: Some(2),
+        ..Default::default()
+    };
+    let rep = relax(&mut s, &metric, &coarse)?;
+    if !rep.converged {
+        return Err(GeodesicError::NotConverged {
+            intervals: 32,
+            residual: rep.history.last().map_or(f64::NAN, |h| h.residual),
+        });
+    }
+    let newton = RelaxOptions {
+        scheme: Scheme::Newton { dt: 1.0 },
+        tolerance: opts.tolerance,
+        ..Default::default()
+    };
+    let mut half = s.clone();
+    let mut k = 32;
+    while k < opts.intervals {
+        k *= 2;
+        half = s;
+        s = half.resampled(k)?;
+        let r = relax(&mut s, &metric, &newton)?;
+        if !r.converged {
+            return Err(GeodesicError::NotConverged {
+                intervals: k,
+                residual: r.history.last().map_or(f64::NAN, |h| h.residual),
+            });
+        }
+    }
+    let rich = |h: f64, f: f64| (4.0 * f - h) / 3.0;
+    let tangent = (s.tangent(0) * 4.0 - half.tangent(0)) / 3.0;
+    let velocity = metric.velocity_from_tangent(&from, &tangent)?;
+    let time = rich(half.traversal_time(&metric)?, s.traversal_time(&metric)?);
+    let length = rich(half.jacobi_length(&metric), s.jacobi_length(&metric));
+    let (miss_distance, miss_time, energy_error) =
+        simulate_pass(model, &from, &velocity, &to, time, opts.steps_per_second)?;
+    Ok(Geodesic {
+        from,
+        to,
+        energy,
+        velocity,
+        time,
+        length,
+        path: s.nodes().to_vec(),
+        history: rep.history,
+        snapshots: rep.snapshots,
+        miss_distance,
+        miss_time,
+        energy_error,
+    })
+}
+
+/// Simulates from (q_A, q̇_A) with RK4 for 1.5× the expected time and returns the closest
+/// approach to `target` (distance rad, time s; refined by a cubic Hermite fit between steps)
+/// and the largest energy error (J).
+pub fn simulate_pass<const N: usize>(
+    model: &Model<f64, N>,
+    q0: &Vector<f64, N>,
+    qd0: &Vector<f64, N>,
+    target: &Vector<f64, N>,
+    expected_time: f64,
+    steps_per_second: f64,
+) -> Result<(f64, f64, f64), GeodesicError> {
+    let e0 = model.energy(q0, qd0);
+    let t_end = 1.5 * expected_time;
+    let steps = ((t_end * steps_per_second).ceil() as usize).max(100);
+    let h = t_end / steps as f64;
+    let tau = Vector::<f64, N>::zeros();
+    let (mut q, mut qd) = (*q0, *qd0);
+    let mut best = ((q - target).norm(), 0.0);
+    let mut e_err: f64 = 0.0;
+    for i in 0..steps {
+        let (qn, qdn) = model
+            .rk4_step(&q, &qd, &tau, h)
+            .ok_or(GeodesicError::Simulation(i as f64 * h))?;
+        // Closest approach inside the step on the cubic Hermite interpolant (golden section).
+        let hermite = |t: f64| {
+            let t2 = t * t;
+            let t3 = t2 * t;
+            q * (2.0 * t3 - 3.0 * t2 + 1.0)
+                + qd * (h * (t3 - 2.0 * t2 + t))
+                + qn * (-2.0 * t3 + 3.0 * t2)
+                + qdn * (h * (t3 - t2))
+        };
+        let d_end = (qn - target).norm();
+        if d_end < 10.0 * best.0 || (q - target).norm() < 10.0 * best.0 {
+            let (mut a, mut b) = (0.0, 1.0);
+            let g = 0.618_033_988_749_894_9;
+            for _ in 0..60 {
+                let x1 = b - g * (b - a);
+                let x2 = a + g * (b - a);
+                if (hermite(x1) - target).norm() < (hermite(x2) - target).norm() {
+                    b = x2;
+                } else {
+                    a = x1;
+                }
+            }
+            let t = 0.5 * (a + b);
+            let d = (hermite(t) - target).norm();
+            if d < best.0 {
+                best = (d, (i as f64 + t) * h);
+            }
+        }
+        q = qn;
+        qd = qdn;
+        e_err = e_err.max((model.energy(&q, &qd) - e0).abs());
+    }
+    Ok((best.0, best.1, e_err))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use eigenorbit_firmware::model::point_mass_preset;
+
+    #[test]
+    fn simulated_motion_passes_the_end_point() {
+        let m = point_mass_preset::<f64>();
+        let a = Vector::<f64, 2>::new(-0.5, 0.3);
+        let b = Vector::<f64, 2>::new(1.2, -0.9);
+        let e = 25.0;
+        let g = geodesic(&m, a, b, e, &GeodesicOptions::default()).unwrap();
+        assert!((m.energy(&a, &g.velocity) - e).abs() < 1e-10);
+        assert!(g.miss_distance <= 1e-6, "missed q_B by {:e} rad", g.miss_distance);
+        assert!((g.miss_time - g.time).abs() < 1e-4 * g.time, "{} vs {}", g.miss_time, g.time);
+        // Lengths along the relaxation decrease.
+        for w in g.history.windows(2) {
+            assert!(w[1].length <= w[0].length * (1.0 + 1e-12));
+        }
+    }
+
+    #[test]
+    fn bad_requests_are_errors() {
+        let m = point_mass_preset::<f64>();
+        let up = Vector::<f64, 2>::new(std::f64::consts::PI, 0.0);
+        let z = Vector::<f64, 2>::zeros();
+        let o = GeodesicOptions::default();
+        assert!(matches!(geodesic(&m, z, up, 20.0, &o), Err(GeodesicError::InvalidRequest(_))));
+        assert!(matches!(geodesic(&m, z, z, 20.0, &o), Err(GeodesicError::InvalidRequest(_))));
+    }
+}
