@@ -39,6 +39,8 @@ pub enum Command {
     /// Plots and summaries.
     #[command(subcommand)]
     Plot(PlotCommand),
+    /// The motion of energy E from q_A through q_B (a geodesic of the Jacobi metric).
+    Geodesic(crate::torus_cli::GeodesicArgs),
 }
 
 /// `eigenorbit plot ...`
@@ -98,6 +100,7 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::Demo(a) => crate::demo::run_demo(&a),
         Command::Plot(PlotCommand::Run(a)) => crate::demo::run_plot_run(&a),
         Command::Flash(a) => crate::flash_client::run(&a),
+        Command::Geodesic(a) => crate::torus_cli::run_geodesic(&a),
     }
 }
 

@@ -13,3 +13,4 @@ pub mod plot;
 pub mod jacobi;
 pub mod string;
 pub mod geodesic;
+pub mod torus_cli;
