@@ -99,7 +99,9 @@ pub fn geodesic<const N: usize>(
     let metric = JacobiMetric::new(model, energy);
     for (name, q) in [("from", &from), ("to", &to)] {
         if !q.iter().all(|x| x.is_finite()) {
-            return Err(GeodesicError::InvalidRequest(format!("`{name}` is not finite")));
+            return Err(GeodesicError::InvalidRequest(format!(
+                "`{name}` is not finite"
+            )));
         }
         if metric.conformal_factor(q) <= 0.0 {
             return Err(GeodesicError::InvalidRequest(format!(
@@ -109,7 +111,9 @@ pub fn geodesic<const N: usize>(
         }
     }
     if (to - from).norm() < 1e-9 {
-        return Err(GeodesicError::InvalidRequest("`from` and `to` coincide".into()));
+        return Err(GeodesicError::InvalidRequest(
+            "`from` and `to` coincide".into(),
+        ));
     }
     if opts.intervals < 64 || !opts.intervals.is_power_of_two() {
         return Err(GeodesicError::InvalidRequest(
@@ -242,8 +246,17 @@ mod tests {
         let e = 25.0;
         let g = geodesic(&m, a, b, e, &GeodesicOptions::default()).unwrap();
         assert!((m.energy(&a, &g.velocity) - e).abs() < 1e-10);
-        assert!(g.miss_distance <= 1e-6, "missed q_B by {:e} rad", g.miss_distance);
-        assert!((g.miss_time - g.time).abs() < 1e-4 * g.time, "{} vs {}", g.miss_time, g.time);
+        assert!(
+            g.miss_distance <= 1e-6,
+            "missed q_B by {:e} rad",
+            g.miss_distance
+        );
+        assert!(
+            (g.miss_time - g.time).abs() < 1e-4 * g.time,
+            "{} vs {}",
+            g.miss_time,
+            g.time
+        );
         // Lengths along the relaxation decrease.
         for w in g.history.windows(2) {
             assert!(w[1].length <= w[0].length * (1.0 + 1e-12));
@@ -256,7 +269,13 @@ mod tests {
         let up = Vector::<f64, 2>::new(std::f64::consts::PI, 0.0);
         let z = Vector::<f64, 2>::zeros();
         let o = GeodesicOptions::default();
-        assert!(matches!(geodesic(&m, z, up, 20.0, &o), Err(GeodesicError::InvalidRequest(_))));
-        assert!(matches!(geodesic(&m, z, z, 20.0, &o), Err(GeodesicError::InvalidRequest(_))));
+        assert!(matches!(
+            geodesic(&m, z, up, 20.0, &o),
+            Err(GeodesicError::InvalidRequest(_))
+        ));
+        assert!(matches!(
+            geodesic(&m, z, z, 20.0, &o),
+            Err(GeodesicError::InvalidRequest(_))
+        ));
     }
 }

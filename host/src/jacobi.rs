@@ -200,7 +200,9 @@ mod tests {
         let jm = JacobiMetric::new(model, energy);
         let mut s = seed;
         let mut rnd = || {
-            s = s.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            s = s
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
             ((s >> 11) as f64 / (1u64 << 53) as f64) * 2.0 - 1.0
         };
         for _ in 0..5 {
@@ -247,7 +249,10 @@ mod tests {
             }
             let fast = jm.christoffel_contract(&q, &v).unwrap();
             let err = (fast - contract).abs().max();
-            assert!(err < 1e-10 * (1.0 + contract.abs().max()), "contraction {err:e}");
+            assert!(
+                err < 1e-10 * (1.0 + contract.abs().max()),
+                "contraction {err:e}"
+            );
         }
     }
 
@@ -271,9 +276,7 @@ mod tests {
         let qd = Vector::<f64, 2>::new(1.3, 2.2);
         let e = model.energy(&q, &qd);
         let jm = JacobiMetric::new(&model, e);
-        let qdd = model
-            .forward_dynamics(&q, &qd, &Vector::zeros())
-            .unwrap();
+        let qdd = model.forward_dynamics(&q, &qd, &Vector::zeros()).unwrap();
         let w = jm.conformal_factor(&q);
         let dw_dt = -2.0 * model.gravity_torque(&q).dot(&qd);
         let qp = qd / w;
@@ -291,7 +294,10 @@ mod tests {
             jm.christoffel_contract(&up, &Vector::zeros()),
             Err(JacobiError::Forbidden { .. })
         ));
-        assert!(matches!(jm.christoffel(&up), Err(JacobiError::Forbidden { .. })));
+        assert!(matches!(
+            jm.christoffel(&up),
+            Err(JacobiError::Forbidden { .. })
+        ));
         let nan = Vector::<f64, 2>::new(f64::NAN, 0.0);
         assert_eq!(
             jm.velocity_from_tangent(&nan, &Vector::zeros()),

@@ -8,9 +8,9 @@ pub mod demo;
 /// re-exported so host code keeps using `crate::model_file`.
 pub use eigenorbit_sim::{model_file, with_model};
 pub mod flash_client;
+pub mod geodesic;
+pub mod jacobi;
 pub mod modes;
 pub mod plot;
-pub mod jacobi;
 pub mod string;
-pub mod geodesic;
 pub mod torus_cli;

@@ -108,7 +108,9 @@ impl<const N: usize> DiscreteString<N> {
         k: usize,
     ) -> Result<Self, StringError> {
         let off = class_offset(&class);
-        let nodes = (0..k).map(|i| start + off * (i as f64 / k as f64)).collect();
+        let nodes = (0..k)
+            .map(|i| start + off * (i as f64 / k as f64))
+            .collect();
         Self::closed(nodes, class)
     }
 
@@ -129,7 +131,9 @@ impl<const N: usize> DiscreteString<N> {
         b: Vector<f64, N>,
         k: usize,
     ) -> Result<Self, StringError> {
-        let nodes = (0..=k).map(|i| a + (b - a) * (i as f64 / k as f64)).collect();
+        let nodes = (0..=k)
+            .map(|i| a + (b - a) * (i as f64 / k as f64))
+            .collect();
         Self::fixed(nodes)
     }
 
@@ -298,8 +302,8 @@ impl<const N: usize> DiscreteString<N> {
             };
             out.push(p[seg] + (p[seg + 1] - p[seg]) * f);
         }
-        if let Ends::Fixed = self.ends {
-            if let (Some(first), Some(last)) = (p.first(), p.last()) {
+        if let (Ends::Fixed, Some(first), Some(last)) = (self.ends, p.first(), p.last()) {
+            {
                 out[0] = *first;
                 let n = out.len();
                 out[n - 1] = *last;
@@ -713,10 +717,11 @@ pub fn relax<const N: usize>(
                 }
             }
         }
-        if let Some(every) = opts.redistribute_every {
-            if every > 0 && (it + 1) % every == 0 {
-                trial.redistribute(metric);
-            }
+        if let Some(every) = opts.redistribute_every
+            && every > 0
+            && (it + 1).is_multiple_of(every)
+        {
+            trial.redistribute(metric);
         }
         let velocity: f64 = string
             .nodes
@@ -745,9 +750,7 @@ pub fn relax<const N: usize>(
         // minimisers are not exactly the same — when it lowers the residual.
         let accept = match &trial_res {
             Ok(tr) => {
-                !adaptive
-                    || trial_energy <= energy * (1.0 + 1e-13)
-                    || (*tr < res && res < 1e-2)
+                !adaptive || trial_energy <= energy * (1.0 + 1e-13) || (*tr < res && res < 1e-2)
             }
             Err(_) => false,
         };
@@ -784,10 +787,11 @@ pub fn relax<const N: usize>(
             velocity,
             residual: res,
         });
-        if let Some(every) = opts.snapshot_every {
-            if every > 0 && it % every == 0 {
-                snapshots.push((it, string.nodes.clone()));
-            }
+        if let Some(every) = opts.snapshot_every
+            && every > 0
+            && it.is_multiple_of(every)
+        {
+            snapshots.push((it, string.nodes.clone()));
         }
         if newton {
             dt = (dt * 4.0).min(1e12);
@@ -806,6 +810,118 @@ pub fn relax<const N: usize>(
         rejected,
         snapshots,
     })
+}
+
+/// Solves (μ I − J) δ = F for the linearly implicit / Newton step, J = ∂F/∂γ block tridiagonal
+/// with blocks ∂F_k/∂γ_{k∓1} = I/h² ∓ B_k/(2h), ∂F_k/∂γ_k = −2I/h² + A_k, where
+/// A_k = ∂Γ(q)(v, v)/∂q (central differences) and B_k = 2Γ(q)(v, ·) (exact, by polarisation).
+fn newton_step<const N: usize>(
+    s: &DiscreteString<N>,
+    metric: &JacobiMetric<'_, N>,
+    f: &[Vector<f64, N>],
+    mu: f64,
+    iteration: usize,
+) -> Result<Vec<Vector<f64, N>>, StringError> {
+    use eigenorbit_firmware::model::Matrix;
+    let n = s.nodes.len();
+    let k = s.intervals() as f64;
+    let closed = matches!(s.ends, Ends::Closed { .. });
+    let err = |node: usize, source| StringError::Metric {
+        node,
+        iteration,
+        source,
+    };
+    let eye = Matrix::<f64, N>::identity();
+    // Blocks of M = μI − J per movable node: lower, diagonal, upper.
+    let mut lo = vec![Matrix::<f64, N>::zeros(); n];
+    let mut di = vec![Matrix::<f64, N>::zeros(); n];
+    let mut up = vec![Matrix::<f64, N>::zeros(); n];
+    for i in 0..n {
+        if !closed && (i == 0 || i == n - 1) {
+            continue;
+        }
+        let q = s.nodes[i];
+        let v = (s.node(i as isize + 1) - s.node(i as isize - 1)) * (0.5 * k);
+        let g0 = metric.christoffel_contract(&q, &v).map_err(|e| err(i, e))?;
+        let mut a = Matrix::<f64, N>::zeros();
+        let mut b = Matrix::<f64, N>::zeros();
+        for j in 0..N {
+            let e = Vector::<f64, N>::from_fn(|r, _| if r == j { 1.0 } else { 0.0 });
+            let gv = metric
+                .christoffel_contract(&q, &(v + e))
+                .map_err(|x| err(i, x))?;
+            let ge = metric.christoffel_contract(&q, &e).map_err(|x| err(i, x))?;
+            b.set_column(j, &(gv - g0 - ge));
+            let step = 1e-6 * (1.0 + q[j].abs());
+            let qp = q + e * step;
+            let qm = q - e * step;
+            let gp = metric
+                .christoffel_contract(&qp, &v)
+                .map_err(|x| err(i, x))?;
+            let gm = metric
+                .christoffel_contract(&qm, &v)
+                .map_err(|x| err(i, x))?;
+            a.set_column(j, &((gp - gm) / (2.0 * step)));
+        }
+        lo[i] = -(eye * (k * k) - b * (0.5 * k));
+        up[i] = -(eye * (k * k) + b * (0.5 * k));
+        di[i] = eye * (mu + 2.0 * k * k) - a;
+    }
+    let singular = || err(0, JacobiError::NonFinite);
+    // Block Thomas over the chain `idx`, with R right-hand sides per node (as N × R matrices).
+    // Returns x_k = P_k − Q_k·x_border for the cyclic case (border = node 0).
+    let chain: Vec<usize> = if closed {
+        (1..n).collect()
+    } else {
+        (1..n - 1).collect()
+    };
+    let m = chain.len();
+    let mut cmat = vec![Matrix::<f64, N>::zeros(); m];
+    let mut yp = vec![Vector::<f64, N>::zeros(); m];
+    let mut yq = vec![Matrix::<f64, N>::zeros(); m];
+    for (c, &i) in chain.iter().enumerate() {
+        let (dprime, rp, rq) = if c == 0 {
+            let rq = if closed { lo[i] } else { Matrix::zeros() };
+            (di[i], f[i], rq)
+        } else {
+            let d = di[i] - lo[i] * cmat[c - 1];
+            let rp = f[i] - lo[i] * yp[c - 1];
+            let rq0 = if closed && c == m - 1 {
+                up[i]
+            } else {
+                Matrix::zeros()
+            };
+            (d, rp, rq0 - lo[i] * yq[c - 1])
+        };
+        let inv = dprime.try_inverse().ok_or_else(singular)?;
+        cmat[c] = if c + 1 < m {
+            inv * up[i]
+        } else {
+            Matrix::zeros()
+        };
+        yp[c] = inv * rp;
+        yq[c] = inv * rq;
+    }
+    for c in (0..m.saturating_sub(1)).rev() {
+        yp[c] = yp[c] - cmat[c] * yp[c + 1];
+        yq[c] = yq[c] - cmat[c] * yq[c + 1];
+    }
+    let mut delta = vec![Vector::<f64, N>::zeros(); n];
+    if closed {
+        // Row 0: lo_0 x_{K−1} + di_0 x_0 + up_0 x_1 = f_0 with x_k = P_k − Q_k x_0.
+        let lhs = di[0] - up[0] * yq[0] - lo[0] * yq[m - 1];
+        let rhs = f[0] - up[0] * yp[0] - lo[0] * yp[m - 1];
+        let x0: Vector<f64, N> = lhs.try_inverse().ok_or_else(singular)? * rhs;
+        delta[0] = x0;
+        for (c, &i) in chain.iter().enumerate() {
+            delta[i] = yp[c] - yq[c] * x0;
+        }
+    } else {
+        for (c, &i) in chain.iter().enumerate() {
+            delta[i] = yp[c];
+        }
+    }
+    Ok(delta)
 }
 
 #[cfg(test)]
@@ -854,7 +970,10 @@ mod tests {
             tolerance: -1.0,
             ..Default::default()
         };
-        assert_eq!(relax(&mut s, &jm, &o), Err(StringError::InvalidOption("tolerance")));
+        assert_eq!(
+            relax(&mut s, &jm, &o),
+            Err(StringError::InvalidOption("tolerance"))
+        );
         // Below U_max the straight (1, 1) string crosses the forbidden upright region.
         let low = JacobiMetric::new(&m, 30.0);
         assert!(matches!(
@@ -894,7 +1013,11 @@ mod tests {
         // Descent: monotone to round-off. Newton polish: the midpoint-rule length and the nodal
         // equation it solves differ at O(h²) (h = 1/32), so it may move the length by that much.
         for w in rep.history.windows(2) {
-            assert!(w[1].length <= w[0].length + 1e-12 * l0, "descent rose at {}", w[1].iteration);
+            assert!(
+                w[1].length <= w[0].length + 1e-12 * l0,
+                "descent rose at {}",
+                w[1].iteration
+            );
         }
         let all: Vec<_> = rep.history.iter().chain(&rep2.history).collect();
         for w in all.windows(2) {
@@ -912,7 +1035,10 @@ mod tests {
         // Equal Jacobi spacing at the fixed point, to O(h²): the spread shrinks ~4× per doubling.
         let spread = |s: &DiscreteString<2>| {
             let p = s.polyline();
-            let chords: Vec<f64> = p.windows(2).map(|w| jm.chord_length(&w[0], &w[1])).collect();
+            let chords: Vec<f64> = p
+                .windows(2)
+                .map(|w| jm.chord_length(&w[0], &w[1]))
+                .collect();
             let mean = chords.iter().sum::<f64>() / chords.len() as f64;
             chords.iter().map(|c| (c - mean).abs()).fold(0.0, f64::max) / mean
         };
@@ -938,7 +1064,10 @@ mod tests {
             max_iterations: 20_000,
             ..Default::default()
         };
-        assert!(matches!(relax(&mut b, &jm, &bo), Err(StringError::Diverged(_))));
+        assert!(matches!(
+            relax(&mut b, &jm, &bo),
+            Err(StringError::Diverged(_))
+        ));
     }
 
     #[test]
@@ -954,113 +1083,14 @@ mod tests {
         let mut r = fine.clone();
         r.redistribute(&jm);
         let p = r.polyline();
-        let chords: Vec<f64> = p.windows(2).map(|w| jm.chord_length(&w[0], &w[1])).collect();
+        let chords: Vec<f64> = p
+            .windows(2)
+            .map(|w| jm.chord_length(&w[0], &w[1]))
+            .collect();
         let (lo, hi) = chords
             .iter()
             .fold((f64::INFINITY, 0.0f64), |(a, b), &c| (a.min(c), b.max(c)));
         assert!(hi / lo < 1.05, "chords {lo}..{hi}");
         assert_eq!(r.nodes()[0], fine.nodes()[0]);
     }
-}
-
-/// Solves (μ I − J) δ = F for the linearly implicit / Newton step, J = ∂F/∂γ block tridiagonal
-/// with blocks ∂F_k/∂γ_{k∓1} = I/h² ∓ B_k/(2h), ∂F_k/∂γ_k = −2I/h² + A_k, where
-/// A_k = ∂Γ(q)(v, v)/∂q (central differences) and B_k = 2Γ(q)(v, ·) (exact, by polarisation).
-fn newton_step<const N: usize>(
-    s: &DiscreteString<N>,
-    metric: &JacobiMetric<'_, N>,
-    f: &[Vector<f64, N>],
-    mu: f64,
-    iteration: usize,
-) -> Result<Vec<Vector<f64, N>>, StringError> {
-    use eigenorbit_firmware::model::Matrix;
-    let n = s.nodes.len();
-    let k = s.intervals() as f64;
-    let closed = matches!(s.ends, Ends::Closed { .. });
-    let err = |node: usize, source| StringError::Metric {
-        node,
-        iteration,
-        source,
-    };
-    let eye = Matrix::<f64, N>::identity();
-    // Blocks of M = μI − J per movable node: lower, diagonal, upper.
-    let mut lo = vec![Matrix::<f64, N>::zeros(); n];
-    let mut di = vec![Matrix::<f64, N>::zeros(); n];
-    let mut up = vec![Matrix::<f64, N>::zeros(); n];
-    for i in 0..n {
-        if !closed && (i == 0 || i == n - 1) {
-            continue;
-        }
-        let q = s.nodes[i];
-        let v = (s.node(i as isize + 1) - s.node(i as isize - 1)) * (0.5 * k);
-        let g0 = metric.christoffel_contract(&q, &v).map_err(|e| err(i, e))?;
-        let mut a = Matrix::<f64, N>::zeros();
-        let mut b = Matrix::<f64, N>::zeros();
-        for j in 0..N {
-            let e = Vector::<f64, N>::from_fn(|r, _| if r == j { 1.0 } else { 0.0 });
-            let gv = metric.christoffel_contract(&q, &(v + e)).map_err(|x| err(i, x))?;
-            let ge = metric.christoffel_contract(&q, &e).map_err(|x| err(i, x))?;
-            b.set_column(j, &(gv - g0 - ge));
-            let step = 1e-6 * (1.0 + q[j].abs());
-            let qp = q + e * step;
-            let qm = q - e * step;
-            let gp = metric.christoffel_contract(&qp, &v).map_err(|x| err(i, x))?;
-            let gm = metric.christoffel_contract(&qm, &v).map_err(|x| err(i, x))?;
-            a.set_column(j, &((gp - gm) / (2.0 * step)));
-        }
-        lo[i] = -(eye * (k * k) - b * (0.5 * k));
-        up[i] = -(eye * (k * k) + b * (0.5 * k));
-        di[i] = eye * (mu + 2.0 * k * k) - a;
-    }
-    let singular = || err(0, JacobiError::NonFinite);
-    // Block Thomas over the chain `idx`, with R right-hand sides per node (as N × R matrices).
-    // Returns x_k = P_k − Q_k·x_border for the cyclic case (border = node 0).
-    let chain: Vec<usize> = if closed { (1..n).collect() } else { (1..n - 1).collect() };
-    let m = chain.len();
-    let mut cmat = vec![Matrix::<f64, N>::zeros(); m];
-    let mut yp = vec![Vector::<f64, N>::zeros(); m];
-    let mut yq = vec![Matrix::<f64, N>::zeros(); m];
-    for (c, &i) in chain.iter().enumerate() {
-        let (dprime, rp, rq) = if c == 0 {
-            let rq = if closed { lo[i] } else { Matrix::zeros() };
-            (di[i], f[i], rq)
-        } else {
-            let d = di[i] - lo[i] * cmat[c - 1];
-            let rp = f[i] - lo[i] * yp[c - 1];
-            let rq0 = if closed && c == m - 1 {
-                up[i]
-            } else {
-                Matrix::zeros()
-            };
-            (d, rp, rq0 - lo[i] * yq[c - 1])
-        };
-        let inv = dprime.try_inverse().ok_or_else(singular)?;
-        cmat[c] = if c + 1 < m {
-            inv * up[i]
-        } else {
-            Matrix::zeros()
-        };
-        yp[c] = inv * rp;
-        yq[c] = inv * rq;
-    }
-    for c in (0..m.saturating_sub(1)).rev() {
-        yp[c] = yp[c] - cmat[c] * yp[c + 1];
-        yq[c] = yq[c] - cmat[c] * yq[c + 1];
-    }
-    let mut delta = vec![Vector::<f64, N>::zeros(); n];
-    if closed {
-        // Row 0: lo_0 x_{K−1} + di_0 x_0 + up_0 x_1 = f_0 with x_k = P_k − Q_k x_0.
-        let lhs = di[0] - up[0] * yq[0] - lo[0] * yq[m - 1];
-        let rhs = f[0] - up[0] * yp[0] - lo[0] * yp[m - 1];
-        let x0: Vector<f64, N> = lhs.try_inverse().ok_or_else(singular)? * rhs;
-        delta[0] = x0;
-        for (c, &i) in chain.iter().enumerate() {
-            delta[i] = yp[c] - yq[c] * x0;
-        }
-    } else {
-        for (c, &i) in chain.iter().enumerate() {
-            delta[i] = yp[c];
-        }
-    }
-    Ok(delta)
 }

@@ -34,7 +34,10 @@ pub struct GeodesicArgs {
 pub fn parse_vector<const N: usize>(s: &str, name: &str) -> Result<Vector<f64, N>> {
     let parts: Vec<&str> = s.split(',').map(str::trim).collect();
     if parts.len() != N {
-        bail!("--{name} needs {N} comma-separated values, got {}", parts.len());
+        bail!(
+            "--{name} needs {N} comma-separated values, got {}",
+            parts.len()
+        );
     }
     let mut v = Vector::<f64, N>::zeros();
     for (i, p) in parts.iter().enumerate() {
