@@ -11,11 +11,6 @@
 //! Lagrange interpolation (error O(h⁸), far below the scheme's O(h²)), and the O(h²) error is
 //! cancelled by Richardson extrapolation X = (4·X_2K − X_K)/3; likewise the traversal time.
 //! The velocity is the tangent scaled to the energy, q̇ = sqrt(2(E − U)/(γ'ᵀMγ'))·γ'.
-//!
-//! Status: written against the engine's API (`crate::periodic::shoot_periodic`, `to_orbit`,
-//! `crate::orbit::PeriodicOrbit`, `crate::integrate`) as it stood in the `engine` worktree; it is
-//! not yet declared in `lib.rs` because that API is not on `main` yet. Wire it with
-//! `pub mod torus;` after merging the engine milestone.
 
 use std::f64::consts::PI;
 
