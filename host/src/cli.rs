@@ -50,6 +50,8 @@ pub enum Command {
     /// Plots: orbits and families (PNG and SVG), SIL run logs (PNG and a summary).
     #[command(subcommand)]
     Plot(engine_cli::PlotCommand),
+    /// The motion of energy E from q_A through q_B (a geodesic of the Jacobi metric).
+    Geodesic(crate::torus_cli::GeodesicArgs),
 }
 
 /// `eigenorbit model ...`
@@ -108,6 +110,7 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::Inspect(a) => engine_cli::run_inspect(&a),
         Command::Plot(engine_cli::PlotCommand::Orbit(a)) => engine_cli::run_plot_orbit(&a),
         Command::Plot(engine_cli::PlotCommand::Family(a)) => engine_cli::run_plot_family(&a),
+        Command::Geodesic(a) => crate::torus_cli::run_geodesic(&a),
     }
 }
 

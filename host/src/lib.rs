@@ -14,8 +14,13 @@ pub mod integrate;
 /// Model files and presets live in `eigenorbit-sim` (the plant and the target parse them too);
 /// re-exported so host code keeps using `crate::model_file`.
 pub use eigenorbit_sim::{model_file, with_model};
+pub mod geodesic;
+pub mod jacobi;
 pub mod modes;
 pub mod orbit;
 pub mod periodic;
 pub mod plot;
 pub mod runplot;
+pub mod string;
+pub mod torus;
+pub mod torus_cli;
