@@ -74,7 +74,12 @@ impl<T: RealField + Copy> Link<T> {
     pub fn uniform_rod(mass: T, length: T) -> Self {
         let half: T = nalgebra::convert(0.5);
         let twelfth: T = nalgebra::convert(1.0 / 12.0);
-        Self::new(mass, length, length * half, mass * length * length * twelfth)
+        Self::new(
+            mass,
+            length,
+            length * half,
+            mass * length * length * twelfth,
+        )
     }
 
     /// Converts the scalar type (e.g. the host's `f64` model to the target's `f32`).
@@ -705,9 +710,12 @@ fn unreachable_model<T, const N: usize>() -> Model<T, N> {
 /// Presets are defined in `f64` and converted, so the `f32` and `f64` presets round to the same
 /// parameters and share one fingerprint.
 pub fn point_mass_preset<T: RealField + Copy>() -> Model<T, 2> {
-    Model::<f64, 2>::new(9.81, [Link::point_mass(1.0, 1.0), Link::point_mass(1.0, 1.0)])
-        .and_then(|m| m.cast())
-        .unwrap_or_else(|_| unreachable_model())
+    Model::<f64, 2>::new(
+        9.81,
+        [Link::point_mass(1.0, 1.0), Link::point_mass(1.0, 1.0)],
+    )
+    .and_then(|m| m.cast())
+    .unwrap_or_else(|_| unreachable_model())
 }
 
 /// The built-in preset of two uniform rods, m = (1.0, 0.8) kg, l = (0.5, 0.4) m, g = 9.81.

@@ -181,11 +181,17 @@ impl fmt::Display for TableError {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         match self {
             TableError::TooShort { len } => {
-                write!(f, "{len} bytes is shorter than the {HEADER_LEN}-byte header")
+                write!(
+                    f,
+                    "{len} bytes is shorter than the {HEADER_LEN}-byte header"
+                )
             }
             TableError::BadMagic => write!(f, "not an orbit table (magic is not EORB)"),
             TableError::UnsupportedVersion(v) => {
-                write!(f, "format version {v} is not supported (this reads {VERSION})")
+                write!(
+                    f,
+                    "format version {v} is not supported (this reads {VERSION})"
+                )
             }
             TableError::LinkCountMismatch { table, expected } => {
                 write!(f, "table is for {table} links, expected {expected}")
@@ -218,10 +224,9 @@ impl fmt::Display for TableError {
                 f,
                 "orbit does not close: seam defect {position:.3e} rad, {velocity:.3e} rad/s"
             ),
-            TableError::FingerprintMismatch { table, expected } => write!(
-                f,
-                "table is for model {table}, this model is {expected}"
-            ),
+            TableError::FingerprintMismatch { table, expected } => {
+                write!(f, "table is for model {table}, this model is {expected}")
+            }
             TableError::BufferTooSmall { needed } => {
                 write!(f, "output buffer too small, need {needed} bytes")
             }
@@ -253,7 +258,8 @@ impl Header {
         if bytes[0..4] != MAGIC {
             return Err(TableError::BadMagic);
         }
-        let u32_at = |i: usize| u32::from_le_bytes([bytes[i], bytes[i + 1], bytes[i + 2], bytes[i + 3]]);
+        let u32_at =
+            |i: usize| u32::from_le_bytes([bytes[i], bytes[i + 1], bytes[i + 2], bytes[i + 3]]);
         if bytes[7] != 0 {
             return Err(TableError::ReservedNotZero);
         }
@@ -296,7 +302,8 @@ impl<const N: usize> OrbitTable<N> {
                 count: samples.len(),
             });
         }
-        let floquet = heapless::Vec::from_slice(floquet).map_err(|_| TableError::TooManyMultipliers)?;
+        let floquet =
+            heapless::Vec::from_slice(floquet).map_err(|_| TableError::TooManyMultipliers)?;
         let samples = heapless::Vec::from_slice(samples).map_err(|_| TableError::SampleCount {
             count: samples.len(),
         })?;

@@ -25,7 +25,12 @@ impl Rng {
 fn random_double(rng: &mut Rng) -> Model<f64, 2> {
     let mut link = || {
         let l = rng.range(0.2, 1.5);
-        Link::new(rng.range(0.2, 3.0), l, rng.range(0.0, l), rng.range(0.0, 0.2))
+        Link::new(
+            rng.range(0.2, 3.0),
+            l,
+            rng.range(0.0, l),
+            rng.range(0.0, 0.2),
+        )
     };
     let links = [link(), link()];
     Model::new(rng.range(1.0, 20.0), links).unwrap()
@@ -50,13 +55,17 @@ fn closed_form(model: &Model<f64, 2>, q: &Vector2<f64>, qd: &Vector2<f64>) -> Cl
     let m12 = m2 * (lc2 * lc2 + l1 * lc2 * c2) + i2;
     let m22 = m2 * lc2 * lc2 + i2;
     let hh = m2 * l1 * lc2 * s2;
-    let h = Vector2::new(-hh * (2.0 * qd[0] * qd[1] + qd[1] * qd[1]), hh * qd[0] * qd[0]);
+    let h = Vector2::new(
+        -hh * (2.0 * qd[0] * qd[1] + qd[1] * qd[1]),
+        hh * qd[0] * qd[0],
+    );
     let s12 = (q[0] + q[1]).sin();
     let gv = Vector2::new(
         g * ((m1 * lc1 + m2 * l1) * q[0].sin() + m2 * lc2 * s12),
         g * m2 * lc2 * s12,
     );
-    let u = g * ((m1 * lc1 + m2 * l1) * (1.0 - q[0].cos()) + m2 * lc2 * (1.0 - (q[0] + q[1]).cos()));
+    let u =
+        g * ((m1 * lc1 + m2 * l1) * (1.0 - q[0].cos()) + m2 * lc2 * (1.0 - (q[0] + q[1]).cos()));
     ClosedForm {
         m: Matrix2::new(m11, m12, m12, m22),
         h,
@@ -80,7 +89,10 @@ fn double_pendulum_matches_closed_form() {
         let du = (model.potential_energy(&q) - cf.u).abs();
         worst = worst.max(dm).max(dh).max(dg).max(du);
     }
-    assert!(worst <= 1e-12, "largest deviation from closed form: {worst:e}");
+    assert!(
+        worst <= 1e-12,
+        "largest deviation from closed form: {worst:e}"
+    );
 }
 
 #[test]
@@ -287,10 +299,16 @@ fn f32_and_f64_models_agree() {
         let e32 = m32.energy(&q32, &qd32) as f64;
         assert!((e64 - e32).abs() < tol(e64), "energy {e64} vs {e32}");
         let a64 = m64.forward_dynamics(&q, &qd, &tau).unwrap();
-        let a32 = m32.forward_dynamics(&q32, &qd32, &tau.cast()).unwrap().cast::<f64>();
+        let a32 = m32
+            .forward_dynamics(&q32, &qd32, &tau.cast())
+            .unwrap()
+            .cast::<f64>();
         // Accelerations of the rods preset reach ~100 rad/s², so compare relative to scale.
         let scale = a64.abs().max();
-        assert!((a64 - a32).abs().max() < 1e-4 * (1.0 + scale), "{a64} vs {a32}");
+        assert!(
+            (a64 - a32).abs().max() < 1e-4 * (1.0 + scale),
+            "{a64} vs {a32}"
+        );
     }
 }
 
@@ -307,7 +325,10 @@ fn fingerprints_are_stable_and_scalar_independent() {
     // Any conservative parameter does.
     let mut links = *pm.links();
     links[1].mass = 1.01;
-    assert_ne!(Model::new(9.81, links).unwrap().fingerprint(), pm.fingerprint());
+    assert_ne!(
+        Model::new(9.81, links).unwrap().fingerprint(),
+        pm.fingerprint()
+    );
     // Golden values: the fingerprint is part of the table format and must never drift.
     assert_eq!(pm.fingerprint().to_string(), GOLDEN_POINT_MASS);
     assert_eq!(rods.fingerprint().to_string(), GOLDEN_RODS);

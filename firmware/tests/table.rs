@@ -326,10 +326,16 @@ fn payload_errors_are_distinct() {
     );
     let mut inf_e = example();
     inf_e.energy = f64::INFINITY;
-    assert_eq!(payload_error(&inf_e), TableError::NonFinite(TableField::Energy));
+    assert_eq!(
+        payload_error(&inf_e),
+        TableError::NonFinite(TableField::Energy)
+    );
     let mut nan_t = example();
     nan_t.period = f64::NAN;
-    assert_eq!(payload_error(&nan_t), TableError::NonFinite(TableField::Period));
+    assert_eq!(
+        payload_error(&nan_t),
+        TableError::NonFinite(TableField::Period)
+    );
     let mut nan_m = example();
     nan_m.floquet[1][0] = f32::INFINITY;
     assert_eq!(
@@ -350,11 +356,17 @@ fn payload_errors_are_distinct() {
     assert!(matches!(payload_error(&open), TableError::NotClosed { .. }));
     let mut open_v = example();
     open_v.samples[0].qd[1] += 0.2;
-    assert!(matches!(payload_error(&open_v), TableError::NotClosed { .. }));
+    assert!(matches!(
+        payload_error(&open_v),
+        TableError::NotClosed { .. }
+    ));
     // A wrong period is an orbit that does not close either.
     let mut wrong_t = example();
     wrong_t.period = 2.2;
-    assert!(matches!(payload_error(&wrong_t), TableError::NotClosed { .. }));
+    assert!(matches!(
+        payload_error(&wrong_t),
+        TableError::NotClosed { .. }
+    ));
 }
 
 #[test]
@@ -366,7 +378,10 @@ fn constructor_errors_and_fingerprint() {
         samples: ellipse(1025, [0.1, 0.05]),
         ..example()
     };
-    assert_eq!(build(&huge).unwrap_err(), TableError::SampleCount { count: 1025 });
+    assert_eq!(
+        build(&huge).unwrap_err(),
+        TableError::SampleCount { count: 1025 }
+    );
     let t = build(&example()).unwrap();
     let bytes = encode(&t);
     let pm = point_mass_preset::<f32>().fingerprint();

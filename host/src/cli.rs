@@ -31,7 +31,7 @@ pub enum Command {
     Modes(ModelArgs),
     /// Software-in-the-loop simulator: plant, virtual target, runner.
     #[command(subcommand)]
-    Sim(eigenorbit_sim::cli::SimCommand),
+    Sim(Box<eigenorbit_sim::cli::SimCommand>),
     /// The end-to-end demo: brake orbit → table → SIL run → figures and plots.
     Demo(crate::demo::DemoArgs),
     /// Plots and summaries.
@@ -92,7 +92,7 @@ pub fn run(cli: Cli) -> Result<()> {
     match cli.command {
         Command::Model(ModelCommand::Show(a)) => run_model_show(&a),
         Command::Modes(a) => run_modes(&a),
-        Command::Sim(c) => eigenorbit_sim::cli::run(c),
+        Command::Sim(c) => eigenorbit_sim::cli::run(*c),
         Command::Demo(a) => crate::demo::run_demo(&a),
         Command::Plot(PlotCommand::Run(a)) => crate::demo::run_plot_run(&a),
     }
@@ -148,15 +148,28 @@ fn run_modes(a: &ModelArgs) -> Result<()> {
     let model = load_model(a)?;
     let modes = with_model!(&model, m => linear_modes(m)?);
     if a.json {
-        println!("{}", serde_json::to_string_pretty(&json!({ "model": a.model, "modes": modes }))?);
+        println!(
+            "{}",
+            serde_json::to_string_pretty(&json!({ "model": a.model, "modes": modes }))?
+        );
     } else {
-        println!("linear normal modes of `{}` at q = 0 (K v = ω² M(0) v)", a.model);
-        println!("mode  ω²/(rad/s)²      ω/(rad/s)     f/Hz        T/s         shape (max component = 1)");
+        println!(
+            "linear normal modes of `{}` at q = 0 (K v = ω² M(0) v)",
+            a.model
+        );
+        println!(
+            "mode  ω²/(rad/s)²      ω/(rad/s)     f/Hz        T/s         shape (max component = 1)"
+        );
         for m in &modes {
             let shape: Vec<String> = m.shape.iter().map(|x| format!("{x:+.6}")).collect();
             println!(
                 "{:<5} {:<16.12} {:<13.9} {:<11.7} {:<11.7} [{}]",
-                m.index, m.omega_squared, m.omega, m.frequency_hz, m.period, shape.join(", ")
+                m.index,
+                m.omega_squared,
+                m.omega,
+                m.frequency_hz,
+                m.period,
+                shape.join(", ")
             );
         }
     }

@@ -139,7 +139,10 @@ fn on_level_set(m: &Model<f64, 2>, dir: [f64; 2], e: f64) -> Option<Vector<f64, 
 /// direction φ on the level set U(q0(φ)) = E for the symmetric brake condition q2 = 0 when q1 = 0.
 pub fn brake_orbit_table(m: &Model<f64, 2>, e: f64) -> Result<OrbitTable<2>> {
     if !(e.is_finite() && e > 0.0 && e < m.potential_max()) {
-        bail!("orbit energy must be in (0, U_max = {:.3}) J", m.potential_max());
+        bail!(
+            "orbit energy must be in (0, U_max = {:.3}) J",
+            m.potential_max()
+        );
     }
     let modes = linear_modes(m).context("linear modes")?;
     let shape = &modes[0].shape;
@@ -151,7 +154,9 @@ pub fn brake_orbit_table(m: &Model<f64, 2>, e: f64) -> Result<OrbitTable<2>> {
     };
     let mut a = shape[1].atan2(shape[0]);
     let mut b = a + 0.02;
-    let mut ra = residual(a).context("no crossing from the mode direction")?.0;
+    let mut ra = residual(a)
+        .context("no crossing from the mode direction")?
+        .0;
     let mut rb = residual(b).context("no crossing")?.0;
     for _ in 0..60 {
         if (rb - ra).abs() < 1e-300 {
@@ -301,7 +306,10 @@ pub fn run_demo(a: &DemoArgs) -> Result<()> {
         println!("final controller mode {}", s.target.mode);
         println!("over t ≥ {window:.1} s:");
         println!("  transverse RMS   {:.4} rad", f.transverse_rms);
-        println!("  energy error     {:.4} (relative RMS)", f.energy_error_rel);
+        println!(
+            "  energy error     {:.4} (relative RMS)",
+            f.energy_error_rel
+        );
         println!("  effort ratio     {:.4}", f.effort_ratio);
         println!(
             "energy {:.4} → {:.4} J, motor work {:.4} J, friction {:.4} J, book residual {:.2e} J",
@@ -364,7 +372,12 @@ pub fn run_plot_run(a: &PlotRunArgs) -> Result<()> {
     };
     if a.json {
         let mut v = serde_json::to_value(&f)?;
-        v["plots"] = json!(plots.iter().map(|p| p.display().to_string()).collect::<Vec<_>>());
+        v["plots"] = json!(
+            plots
+                .iter()
+                .map(|p| p.display().to_string())
+                .collect::<Vec<_>>()
+        );
         println!("{}", serde_json::to_string_pretty(&v)?);
     } else {
         println!("{}", serde_json::to_string_pretty(&f)?);

@@ -39,9 +39,7 @@ pub fn linear_modes<const N: usize>(model: &Model<f64, N>) -> Result<Vec<LinearM
     let k = model.potential_hessian(&zero);
     let chol = m.cholesky().ok_or(ModesError::MassNotPositiveDefinite)?;
     let l = chol.l();
-    let l_inv = l
-        .try_inverse()
-        .ok_or(ModesError::MassNotPositiveDefinite)?;
+    let l_inv = l.try_inverse().ok_or(ModesError::MassNotPositiveDefinite)?;
     // A = L⁻¹ K L⁻ᵀ is symmetric with the same eigenvalues; v = L⁻ᵀ w.
     let a: Matrix<f64, N> = l_inv * k * l_inv.transpose();
     let a = (a + a.transpose()) * 0.5;
@@ -57,10 +55,9 @@ pub fn linear_modes<const N: usize>(model: &Model<f64, N>) -> Result<Vec<LinearM
             let w = Vector::<f64, N>::from_fn(|r, _| eig.eigenvectors[(r, i)]);
             let v: Vector<f64, N> = l_inv.transpose() * w;
             let vm = v / v.dot(&(m * v)).sqrt();
-            let (imax, _) = v
-                .iter()
-                .enumerate()
-                .fold((0, 0.0f64), |acc, (j, x)| if x.abs() > acc.1 { (j, x.abs()) } else { acc });
+            let (imax, _) = v.iter().enumerate().fold((0, 0.0f64), |acc, (j, x)| {
+                if x.abs() > acc.1 { (j, x.abs()) } else { acc }
+            });
             let sign = v[imax].signum();
             let shape = v / (v[imax].abs() * sign);
             let omega = w2.max(0.0).sqrt();

@@ -107,7 +107,9 @@ pub fn figures<const N: usize>(
     f.balance_residual_max = rows
         .iter()
         .map(|r| {
-            (r.energy - first.energy - (r.motor_work - first.motor_work)
+            (r.energy
+                - first.energy
+                - (r.motor_work - first.motor_work)
                 - (r.disturbance_work - first.disturbance_work)
                 + (r.friction_dissipation - first.friction_dissipation))
                 .abs()
@@ -192,7 +194,9 @@ pub fn plots<const N: usize>(
         }
         if let Some(t) = table {
             for s in t.samples() {
-                lim = lim.max(f64::from(s.q[0]).abs()).max(f64::from(s.q[1]).abs());
+                lim = lim
+                    .max(f64::from(s.q[0]).abs())
+                    .max(f64::from(s.q[1]).abs());
             }
         }
         let lim = (lim * 1.1).min(4.0);
@@ -351,6 +355,9 @@ mod tests {
         // Angles wrap: 2π + 0.5 is 0.5.
         let q = [0.5 + std::f64::consts::TAU, -0.25];
         assert!((distance_to_curve(&q, &pts, 2) - 0.25).abs() < 1e-9);
-        assert!(distance_to_curve(&q, &pts, 0) > 5.0, "unwrapped coordinates stay far");
+        assert!(
+            distance_to_curve(&q, &pts, 0) > 5.0,
+            "unwrapped coordinates stay far"
+        );
     }
 }

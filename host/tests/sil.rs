@@ -69,7 +69,11 @@ fn assert_nothing_left(inst: &Instance) {
         processes_mentioning(inst.as_str()).is_empty(),
         "processes of {inst} still running"
     );
-    assert!(shm_files(inst).is_empty(), "shm left: {:?}", shm_files(inst));
+    assert!(
+        shm_files(inst).is_empty(),
+        "shm left: {:?}",
+        shm_files(inst)
+    );
 }
 
 fn write_table(dir: &Path) -> PathBuf {
@@ -228,7 +232,15 @@ fn frictionless_undriven_plant_conserves_energy_for_10_s() {
         &inst,
         &dir,
         &log,
-        &["--seconds", "10", "--no-start", "--q0", "1.2,-0.6", "--qd0", "0.5,0"],
+        &[
+            "--seconds",
+            "10",
+            "--no-start",
+            "--q0",
+            "1.2,-0.6",
+            "--qd0",
+            "0.5,0",
+        ],
     );
     let rows = RunLog::read_csv(&log).unwrap().rows;
     assert_eq!(rows.len(), 10_000);
@@ -239,7 +251,10 @@ fn frictionless_undriven_plant_conserves_energy_for_10_s() {
         .fold(0.0, f64::max);
     // RK4 at h = 0.1 ms: the measured drift is ~1e-12 relative; 1e-9 leaves margin.
     assert!(drift / e0 < 1e-9, "relative drift {}", drift / e0);
-    assert!(rows.iter().all(|r| r.motor_work == 0.0 && r.friction_dissipation == 0.0));
+    assert!(
+        rows.iter()
+            .all(|r| r.motor_work == 0.0 && r.friction_dissipation == 0.0)
+    );
     let end = s["plant"]["energy_end"].as_f64().unwrap();
     assert!((end - e0).abs() / e0 < 1e-9);
     assert_nothing_left(&inst);
@@ -413,7 +428,10 @@ fn killed_plant_puts_the_target_in_safe_and_a_restarted_plant_is_answered() {
     let rows = RunLog::read_csv(&log2).unwrap().rows;
     let answered: Vec<_> = rows.iter().filter(|r| r.latency_us.is_finite()).collect();
     assert_eq!(answered.len(), 1000, "lockstep: every tick answered");
-    assert!(answered.iter().all(|r| r.mode == 3), "target answers in Safe");
+    assert!(
+        answered.iter().all(|r| r.mode == 3),
+        "target answers in Safe"
+    );
     target.guard.kill();
     let c = cleanup(&inst).unwrap();
     assert_eq!(c.alive, 0);

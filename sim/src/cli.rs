@@ -30,6 +30,22 @@ pub enum SimCommand {
     Cleanup(CleanupArgs),
     /// Raw iceoryx2 two-process ping-pong (the baseline of the lockstep benchmark).
     Pingpong(PingpongArgs),
+    /// Lockstep throughput against the raw ping-pong, measured back to back.
+    Bench(BenchArgs),
+}
+
+/// `sim bench`
+#[derive(Debug, Args)]
+pub struct BenchArgs {
+    /// Ticks (and round trips) to measure.
+    #[arg(long, default_value_t = 200_000)]
+    pub ticks: u64,
+    /// Wait strategy for both: block, spin, hybrid[:µs].
+    #[arg(long, default_value = "block")]
+    pub wait: Wait,
+    /// Print JSON.
+    #[arg(long)]
+    pub json: bool,
 }
 
 /// Physics and clock options of the plant (shared by `sim plant` and `sim run`).
@@ -159,7 +175,10 @@ fn parse_list(s: &str) -> Result<Vec<f64>> {
     s.split(',')
         .map(str::trim)
         .filter(|x| !x.is_empty())
-        .map(|x| x.parse::<f64>().with_context(|| format!("`{x}` is not a number")))
+        .map(|x| {
+            x.parse::<f64>()
+                .with_context(|| format!("`{x}` is not a number"))
+        })
         .collect()
 }
 
@@ -169,8 +188,12 @@ fn parse_impulse(s: &str) -> Result<Impulse> {
         bail!("--impulse `{s}`: expected START_S:DURATION_S:TAU1[,TAU2…]");
     };
     Ok(Impulse {
-        start_s: start.parse().with_context(|| format!("--impulse start `{start}`"))?,
-        duration_s: dur.parse().with_context(|| format!("--impulse duration `{dur}`"))?,
+        start_s: start
+            .parse()
+            .with_context(|| format!("--impulse start `{start}`"))?,
+        duration_s: dur
+            .parse()
+            .with_context(|| format!("--impulse duration `{dur}`"))?,
         torque: parse_list(tau).context("--impulse torques")?,
     })
 }
@@ -326,6 +349,7 @@ pub fn run(cmd: SimCommand) -> Result<()> {
             Ok(())
         }
         SimCommand::Pingpong(a) => crate::pingpong::cmd(&a),
+        SimCommand::Bench(a) => cmd_bench(&a),
     }
 }
 
@@ -470,6 +494,108 @@ fn print_run(s: &RunSummary, json: bool) -> Result<()> {
     );
     if let Some(l) = &p.log {
         println!("log {l}");
+    }
+    Ok(())
+}
+
+/// In-process cost of one plant tick (10 RK4 sub-steps with books) and one controller step, µs.
+fn compute_costs() -> Result<(f64, f64)> {
+    use eigenorbit_firmware::control::Controller;
+    use eigenorbit_firmware::model::point_mass_preset;
+    let n: u32 = 20_000;
+    let cfg = PlantConfig {
+        q0: vec![1.0, -0.5],
+        ..PlantConfig::default()
+    };
+    let mut plant = Plant::new(
+        point_mass_preset::<f64>().with_friction([0.02; 2], [0.01; 2]),
+        cfg,
+    )?;
+    let mut ctrl = Controller::<2>::new(point_mass_preset(), ControllerConfig::default());
+    let t = std::time::Instant::now();
+    for _ in 0..n {
+        plant.step(&[0.01, 0.0])?;
+    }
+    let plant_us = t.elapsed().as_secs_f64() * 1e6 / f64::from(n);
+    let frame = plant.sense(0);
+    let t = std::time::Instant::now();
+    for k in 0..n {
+        let f = eigenorbit_firmware::wire::SensorFrame {
+            tick: u64::from(k),
+            time_ns: u64::from(k) * 1_000_000,
+            ..frame
+        };
+        std::hint::black_box(ctrl.step(std::hint::black_box(&f)));
+    }
+    let ctrl_us = t.elapsed().as_secs_f64() * 1e6 / f64::from(n);
+    Ok((plant_us, ctrl_us))
+}
+
+fn cmd_bench(a: &BenchArgs) -> Result<()> {
+    let exe = std::env::current_exe()?;
+    let (plant_us, ctrl_us) = compute_costs()?;
+    let pp = crate::pingpong::measure(&exe, a.ticks, a.wait)?;
+    let log = std::env::temp_dir().join(format!("eo-bench-{}.csv", std::process::id()));
+    let run = RunArgs {
+        instance: None,
+        plant: PlantOpts {
+            plant_model: "point-mass".into(),
+            seconds: a.ticks as f64 / 1000.0,
+            clock: Clock::Lockstep,
+            wait: a.wait,
+            rate: 1000,
+            substeps: 10,
+            counts: 4096,
+            noise: 0.0,
+            seed: 1,
+            delay: false,
+            impulses: Vec::new(),
+            q0: "1.0,-0.5".into(),
+            qd0: String::new(),
+            timeout_ticks: 2,
+            lockstep_timeout_ms: 250,
+            log: Some(log.clone()),
+        },
+        target: TargetOpts {
+            model: "point-mass".into(),
+            table: None,
+            no_start: true,
+            watchdog_ms: 20,
+            grace_ms: 250,
+        },
+        summary: None,
+        exe: Some(exe),
+        timeout_s: None,
+        json: false,
+    };
+    let s = cmd_run(&run)?;
+    let _ = std::fs::remove_file(&log);
+    let ratio = pp.round_trips_per_second / s.plant.ticks_per_second;
+    let v = serde_json::json!({
+        "wait": a.wait.to_string(),
+        "ticks": a.ticks,
+        "pingpong_round_trips_per_second": pp.round_trips_per_second,
+        "pingpong_rtt_us": pp.rtt_us,
+        "lockstep_ticks_per_second": s.plant.ticks_per_second,
+        "lockstep_latency_us": s.plant.latency_us,
+        "pingpong_over_lockstep": ratio,
+        "plant_tick_us": plant_us,
+        "controller_step_us": ctrl_us,
+    });
+    if a.json {
+        println!("{}", serde_json::to_string_pretty(&v)?);
+    } else {
+        println!(
+            "wait {}: pingpong {:.0} round trips/s (RTT p50 {:.1} µs), lockstep {:.0} ticks/s (p50 {:.1} µs), ratio {:.2}; in-process plant tick {:.2} µs, controller step {:.2} µs",
+            a.wait,
+            pp.round_trips_per_second,
+            pp.rtt_us.p50,
+            s.plant.ticks_per_second,
+            s.plant.latency_us.p50,
+            ratio,
+            plant_us,
+            ctrl_us
+        );
     }
     Ok(())
 }

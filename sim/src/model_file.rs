@@ -175,8 +175,12 @@ pub fn parse(text: &str, origin: &str) -> Result<AnyModel, ModelFileError> {
     let s = raw.coulomb_smoothing;
     match links.len() {
         0 => Err(invalid(ModelError::Empty)),
-        2 => Ok(AnyModel::N2(build(raw.gravity, &links, s).map_err(invalid)?)),
-        3 => Ok(AnyModel::N3(build(raw.gravity, &links, s).map_err(invalid)?)),
+        2 => Ok(AnyModel::N2(
+            build(raw.gravity, &links, s).map_err(invalid)?,
+        )),
+        3 => Ok(AnyModel::N3(
+            build(raw.gravity, &links, s).map_err(invalid)?,
+        )),
         n => Err(ModelFileError::UnsupportedLinks {
             path: origin.to_string(),
             n,
@@ -248,11 +252,27 @@ mod tests {
         let missing = GOOD.replacen("com = 1.0\n", "", 1);
         assert!(err(&missing).contains("com"), "{}", err(&missing));
         let zero_mass = GOOD.replacen("mass = 1.0", "mass = 0.0", 1);
-        assert!(err(&zero_mass).contains("link 1: `mass` must be > 0"), "{}", err(&zero_mass));
-        let neg_len = GOOD.replacen("length = 1.0\ncom = 1.0\ninertia = 0.0\ntorque", "length = -2.0\ncom = 1.0\ninertia = 0.0\ntorque", 1);
-        assert!(err(&neg_len).contains("link 2: `length` must be > 0"), "{}", err(&neg_len));
+        assert!(
+            err(&zero_mass).contains("link 1: `mass` must be > 0"),
+            "{}",
+            err(&zero_mass)
+        );
+        let neg_len = GOOD.replacen(
+            "length = 1.0\ncom = 1.0\ninertia = 0.0\ntorque",
+            "length = -2.0\ncom = 1.0\ninertia = 0.0\ntorque",
+            1,
+        );
+        assert!(
+            err(&neg_len).contains("link 2: `length` must be > 0"),
+            "{}",
+            err(&neg_len)
+        );
         let nan = GOOD.replacen("inertia = 0.0", "inertia = nan", 1);
-        assert!(err(&nan).contains("`inertia` must be a finite number"), "{}", err(&nan));
+        assert!(
+            err(&nan).contains("`inertia` must be a finite number"),
+            "{}",
+            err(&nan)
+        );
         let inf_g = GOOD.replace("gravity = 9.81", "gravity = inf");
         assert!(err(&inf_g).contains("model: `gravity` must be a finite number"));
         let neg_fric = GOOD.replacen("inertia = 0.0", "inertia = 0.0\nviscous = -0.1", 1);

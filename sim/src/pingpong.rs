@@ -120,7 +120,13 @@ pub fn cmd(a: &PingpongArgs) -> Result<()> {
     } else {
         println!(
             "pingpong wait {}  n {}  {:.0} round trips/s  RTT µs p50 {:.1} p99 {:.1} p99.9 {:.1} max {:.1}",
-            r.wait, r.n, r.round_trips_per_second, r.rtt_us.p50, r.rtt_us.p99, r.rtt_us.p999, r.rtt_us.max
+            r.wait,
+            r.n,
+            r.round_trips_per_second,
+            r.rtt_us.p50,
+            r.rtt_us.p99,
+            r.rtt_us.p999,
+            r.rtt_us.max
         );
     }
     Ok(())

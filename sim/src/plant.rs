@@ -168,10 +168,15 @@ impl<const N: usize> Plant<N> {
         }
         for imp in &config.impulses {
             let finite = imp.torque.iter().all(|t| t.is_finite());
-            if !(imp.start_s.is_finite() && imp.duration_s.is_finite() && imp.duration_s > 0.0)
-                || !finite
+            if !(imp.start_s.is_finite()
+                && imp.duration_s.is_finite()
+                && imp.duration_s > 0.0
+                && finite)
             {
-                return bad("impulses", "need finite start, duration > 0 and finite torques");
+                return bad(
+                    "impulses",
+                    "need finite start, duration > 0 and finite torques",
+                );
             }
             if imp.torque.len() > N {
                 return bad("impulses", "has more torques than the model has joints");
@@ -433,7 +438,11 @@ mod tests {
         assert_ne!(f.status & status::TORQUE_SATURATED, 0);
         let a = p.step(&[0.0, 0.0]).unwrap();
         assert_eq!(a.torque, [1.0, 0.2], "previous command, clipped");
-        assert_ne!(p.sense(0).status & status::DISTURBANCE, 0, "tick 2 overlaps the push");
+        assert_ne!(
+            p.sense(0).status & status::DISTURBANCE,
+            0,
+            "tick 2 overlaps the push"
+        );
         assert!(p.step(&[0.0, 0.0]).unwrap().disturbed);
         assert!(p.step(&[0.0, 0.0]).unwrap().disturbed);
         assert!(!p.step(&[0.0, 0.0]).unwrap().disturbed);
@@ -469,7 +478,10 @@ mod tests {
         };
         assert!(matches!(
             Plant::new(point_mass_preset::<f64>(), bad),
-            Err(PlantError::Config { field: "substeps", .. })
+            Err(PlantError::Config {
+                field: "substeps",
+                ..
+            })
         ));
         let mut p = frictionless(vec![0.1]);
         assert!(p.step(&[f64::NAN, 0.0]).unwrap().saturated);

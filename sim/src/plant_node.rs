@@ -261,7 +261,10 @@ fn wait_command(
             Some(_) => deadline.min(next_resend),
             None => deadline,
         };
-        match ep.command.recv_timeout(until.saturating_duration_since(now))? {
+        match ep
+            .command
+            .recv_timeout(until.saturating_duration_since(now))?
+        {
             Some(c) if c.tick == tick => {
                 return Ok(Waited {
                     torque: Some(c.torque),
@@ -271,11 +274,11 @@ fn wait_command(
             }
             Some(_) => late += 1,
             None => {
-                if let Some(f) = resend {
-                    if Instant::now() >= next_resend {
-                        f()?;
-                        next_resend = Instant::now() + RESEND;
-                    }
+                if let Some(f) = resend
+                    && Instant::now() >= next_resend
+                {
+                    f()?;
+                    next_resend = Instant::now() + RESEND;
                 }
             }
         }
@@ -324,22 +327,35 @@ pub fn run_plant<const N: usize>(
         0
     });
     let mut lat = Vec::with_capacity(cfg.ticks.min(10_000_000) as usize);
-    let mut jitter = Vec::new();
+    let mut jitter = Vec::with_capacity(if realtime {
+        cfg.ticks.min(10_000_000) as usize
+    } else {
+        0
+    });
     let mut events = Vec::new();
     let mut dropped = 0u64;
     let mut hold = [0.0f64; N];
     let mut last_mode = u32::MAX;
     let (mut misses, mut consec, mut timeout_ticks, mut late) = (0u64, 0u32, 0u64, 0u64);
     let mut timed_out = false;
-    let start = Instant::now() + if realtime { Duration::from_millis(5) } else { Duration::ZERO };
-    let mut phase = f64::NAN;
+    let start = Instant::now()
+        + if realtime {
+            Duration::from_millis(5)
+        } else {
+            Duration::ZERO
+        };
     for k in 0..cfg.ticks {
         // Absolute deadline of tick k: no accumulated drift.
         let deadline_k = start + Duration::from_nanos(plant.time_ns());
         if realtime {
             sleep_until(deadline_k, cfg.wait);
         }
-        let st = base_status | if timed_out { status::COMMAND_TIMEOUT } else { 0 };
+        let st = base_status
+            | if timed_out {
+                status::COMMAND_TIMEOUT
+            } else {
+                0
+            };
         let frame = plant.sense(st);
         let t_send = Instant::now();
         if realtime {
@@ -407,11 +423,10 @@ pub fn run_plant<const N: usize>(
         if timed_out {
             timeout_ticks += 1;
         }
-        if let Some(tel) = ep.telemetry.latest()? {
-            if tel.tick == k {
-                phase = f64::from(tel.phase);
-            }
-        }
+        let phase = match ep.telemetry.latest()? {
+            Some(tel) if tel.tick == k => f64::from(tel.phase),
+            _ => f64::NAN,
+        };
         let q = plant.q();
         let qd = plant.qd();
         let b: Books = *plant.books();

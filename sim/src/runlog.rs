@@ -246,9 +246,15 @@ mod tests {
         assert_eq!(back.rows[3].qd, log.rows[3].qd);
         assert!(back.rows[0].phase.is_nan());
         std::fs::write(&p, "x,y\n1,2\n").unwrap();
-        assert!(matches!(RunLog::read_csv(&p), Err(LogError::Format { line: 1, .. })));
+        assert!(matches!(
+            RunLog::read_csv(&p),
+            Err(LogError::Format { line: 1, .. })
+        ));
         std::fs::write(&p, format!("{}\n1,2\n", header(2))).unwrap();
-        assert!(matches!(RunLog::read_csv(&p), Err(LogError::Format { line: 2, .. })));
+        assert!(matches!(
+            RunLog::read_csv(&p),
+            Err(LogError::Format { line: 2, .. })
+        ));
         std::fs::remove_dir_all(&dir).unwrap();
         assert_eq!(percentile(&[1.0, 2.0, 3.0], 0.5), Some(2.0));
         assert_eq!(percentile(&[], 0.5), None);

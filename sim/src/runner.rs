@@ -247,7 +247,12 @@ fn run_inner(cfg: &RunConfig) -> Result<RunSummary, RunError> {
     targs.extend(cfg.target_args.iter().cloned());
     let (ttx, trx) = mpsc::channel();
     let mut target = Guard::spawn(&cfg.exe, &targs, ttx)?;
-    if wait_line(&trx, "READY", deadline.min(Instant::now() + Duration::from_secs(30))).is_none()
+    if wait_line(
+        &trx,
+        "READY",
+        deadline.min(Instant::now() + Duration::from_secs(30)),
+    )
+    .is_none()
     {
         target.kill();
         return Err(RunError::Failed {

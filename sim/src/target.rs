@@ -167,17 +167,18 @@ impl Board for VirtualBoard<'_> {
             self.last = Some((frame, Instant::now()));
             return Ok(None);
         }
-        let repeated = matches!(self.last, Some((l, _)) if l.tick == frame.tick && l.time_ns == frame.time_ns);
+        let repeated =
+            matches!(self.last, Some((l, _)) if l.tick == frame.tick && l.time_ns == frame.time_ns);
         self.last = Some((frame, Instant::now()));
         if repeated {
             // The plant re-sent a frame it got no answer to: answer again without stepping.
-            if let (Some(t), Some(c)) = (self.cached_telemetry, self.cached_command) {
-                if c.tick == frame.tick {
-                    self.repeats += 1;
-                    self.ep.telemetry.send(t)?;
-                    self.ep.command.send(c)?;
-                    return Ok(None);
-                }
+            if let (Some(t), Some(c)) = (self.cached_telemetry, self.cached_command)
+                && c.tick == frame.tick
+            {
+                self.repeats += 1;
+                self.ep.telemetry.send(t)?;
+                self.ep.command.send(c)?;
+                return Ok(None);
             }
         }
         Ok(Some(frame))
@@ -268,11 +269,7 @@ pub fn run_target<const N: usize>(
                 tick: board.last.map(|(f, _)| f.tick).unwrap_or(0),
                 mode: mode_name(mode),
             };
-            let _ = writeln!(
-                out,
-                "{}",
-                serde_json::to_string(&ev).unwrap_or_default()
-            );
+            let _ = writeln!(out, "{}", serde_json::to_string(&ev).unwrap_or_default());
             let _ = out.flush();
             summary.mode_events.push(ev);
         }
@@ -280,7 +277,7 @@ pub fn run_target<const N: usize>(
             break;
         }
         passes += 1;
-        if r == Serviced::Idle || passes % 256 == 0 {
+        if r == Serviced::Idle || passes.is_multiple_of(256) {
             if ep.check_termination(Duration::ZERO).is_err() {
                 break;
             }

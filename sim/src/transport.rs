@@ -209,7 +209,7 @@ where
                     return Ok(Some(v));
                 }
                 i = i.wrapping_add(1);
-                if i % 64 == 0 && t0.elapsed() >= spin_for {
+                if i.is_multiple_of(64) && t0.elapsed() >= spin_for {
                     break;
                 }
                 std::hint::spin_loop();
@@ -252,16 +252,19 @@ where
     pub fn send(&self, v: T) -> Result<usize> {
         let n = self.publisher.send_copy(Wire(v)).map_err(ipc("send"))?;
         // A pure spinner never blocks, so it needs no wake-up; block and hybrid do.
-        if self.wait != Wait::Spin {
-            if let Some(nt) = &self.notifier {
-                nt.notify().map_err(ipc("notify"))?;
-            }
+        if self.wait != Wait::Spin
+            && let Some(nt) = &self.notifier
+        {
+            nt.notify().map_err(ipc("notify"))?;
         }
         Ok(n)
     }
 }
 
 const BUFFER: usize = 4;
+
+/// The publish-subscribe service of one message type.
+type Factory<T> = PubSubFactory<ipc::Service, Wire<T>, ()>;
 
 fn pubsub<T: Copy + std::fmt::Debug + 'static>(
     node: &Node<ipc::Service>,
@@ -285,7 +288,7 @@ fn make_rx<T: Copy + std::fmt::Debug + 'static>(
     name: &ServiceName,
     wait: Wait,
     with_event: bool,
-) -> Result<(Rx<T>, PubSubFactory<ipc::Service, Wire<T>, ()>)>
+) -> Result<(Rx<T>, Factory<T>)>
 where
     Wire<T>: ZeroCopySend,
 {
@@ -324,7 +327,7 @@ fn make_tx<T: Copy + std::fmt::Debug + 'static>(
     name: &ServiceName,
     wait: Wait,
     with_event: bool,
-) -> Result<(Tx<T>, PubSubFactory<ipc::Service, Wire<T>, ()>)>
+) -> Result<(Tx<T>, Factory<T>)>
 where
     Wire<T>: ZeroCopySend,
 {
@@ -546,9 +549,7 @@ pub fn cleanup(instance: &Instance) -> Result<Cleanup> {
         match state {
             NodeState::Alive(_) => out.alive += 1,
             NodeState::Dead(view) => {
-                if view.try_remove_stale_resources().is_ok() {
-                    out.dead_removed += 1;
-                }
+                out.dead_removed += usize::from(view.try_remove_stale_resources().is_ok());
             }
             _ => {}
         }
@@ -623,10 +624,7 @@ mod tests {
                 ..SensorFrame::default()
             };
             assert_eq!(plant.sensors.send(f).unwrap(), 1);
-            let got = target
-                .sensors
-                .recv_timeout(Duration::from_secs(2))
-                .unwrap();
+            let got = target.sensors.recv_timeout(Duration::from_secs(2)).unwrap();
             assert_eq!(got, Some(f));
             target
                 .command

@@ -40,7 +40,8 @@ fn run() -> i32 {
     });
     let fp = model.fingerprint();
     let period = f64::from(core::f32::consts::TAU / w);
-    let Ok(table) = OrbitTable::new(OrbitKind::Brake, [0, 0], 0.2, period, fp, &[], &samples) else {
+    let Ok(table) = OrbitTable::new(OrbitKind::Brake, [0, 0], 0.2, period, fp, &[], &samples)
+    else {
         return 4;
     };
     let mut buf = [0u8; OrbitTable::<2>::MAX_ENCODED_LEN];
