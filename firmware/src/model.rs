@@ -255,7 +255,7 @@ impl<T: RealField + Copy, const N: usize> Model<T, N> {
                     return Err(ModelError::Negative { link, field });
                 }
             }
-            if l.torque_limit != l.torque_limit {
+            if !(l.torque_limit >= T::zero() || l.torque_limit < T::zero()) {
                 return Err(ModelError::NonFinite {
                     link,
                     field: "torque_limit",
@@ -505,6 +505,12 @@ impl<T: RealField + Copy, const N: usize> Model<T, N> {
     /// Friction of joint i and its derivative by the joint speed.
     fn friction_one(&self, i: usize, v: T) -> (T, T) {
         let l = &self.links[i];
+        // Fast path for viscous-only (and frictionless) joints: the same value without the
+        // tanh/exp evaluations, which dominate the cost of orbit integrations and of the
+        // observer's frictionless prediction otherwise.
+        if l.coulomb == T::zero() && l.stribeck == T::zero() {
+            return (l.viscous * v, l.viscous);
+        }
         let x = v / self.coulomb_smoothing;
         let s = x.tanh();
         let ds = (T::one() - s * s) / self.coulomb_smoothing;
@@ -580,8 +586,7 @@ impl<T: RealField + Copy, const N: usize> Model<T, N> {
                 if a == b {
                     continue;
                 }
-                let s = (th[a] - th[b]).sin();
-                let c = (th[a] - th[b]).cos();
+                let (s, c) = (th[a] - th[b]).sin_cos();
                 let mu = self.mu[(a, b)];
                 // From M_θ[a][b] θ̈_b = μ cos(θa−θb) θ̈_b and c_a = μ sin(θa−θb) θ̇_b².
                 let d = -mu * s * thdd[b] + mu * c * thd[b] * thd[b];

@@ -34,6 +34,8 @@ pub enum Command {
     Sim(Box<eigenorbit_sim::cli::SimCommand>),
     /// The end-to-end demo: brake orbit → table → SIL run → figures and plots.
     Demo(crate::demo::DemoArgs),
+    /// Flash an orbit table to a target (sil:, file:, serial:), or show its slots (--status).
+    Flash(crate::flash_client::FlashArgs),
     /// Plots and summaries.
     #[command(subcommand)]
     Plot(PlotCommand),
@@ -95,6 +97,7 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::Sim(c) => eigenorbit_sim::cli::run(*c),
         Command::Demo(a) => crate::demo::run_demo(&a),
         Command::Plot(PlotCommand::Run(a)) => crate::demo::run_plot_run(&a),
+        Command::Flash(a) => crate::flash_client::run(&a),
     }
 }
 

@@ -10,11 +10,18 @@
 //! - [`runner`]: starts both processes, waits, stops, cleans up.
 //! - [`cli`]: the `eigenorbit sim …` subcommands; [`pingpong`]: the raw transport baseline.
 //! - [`rng`]: the seeded noise generator the plant uses.
+//! - [`baselines`]: conventional time-indexed trackers, measured in the same harness as the
+//!   orbit controller.
+//! - [`flash_image`]: the target's file-backed NOR flash image, with fault injection.
+//! - [`flash_service`]: the target's flash protocol service (iceoryx2, serial) and client ends.
 
+pub mod baselines;
 pub mod cli;
 pub mod model_file;
 pub mod payload;
 pub mod pingpong;
+pub mod flash_image;
+pub mod flash_service;
 pub mod plant;
 pub mod plant_node;
 pub mod rng;

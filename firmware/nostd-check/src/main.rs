@@ -3,12 +3,18 @@
 //! the firmware's dependency graph pulls in `std`, linking fails with a duplicate `panic_impl`
 //! lang item (or missing libc symbols). Build it on its own:
 //! `cargo build -p eigenorbit-nostd-check --profile nostd`, then run the binary: it exits 0
-//! when every call returned what it should.
-#![no_std]
-#![no_main]
+//! when every call returned what it should. (Outside the `nostd` profile, `cfg(feature = "freestanding")` is
+//! off and this builds as a normal program with the same checks; see build.rs.)
+#![cfg_attr(feature = "freestanding", no_std)]
+#![cfg_attr(feature = "freestanding", no_main)]
 
+#[cfg(feature = "leak-std")]
+use postcard as _;
+
+use eigenorbit_firmware::control::{Controller, ControllerConfig};
 use eigenorbit_firmware::model::{Vector, point_mass_preset};
 use eigenorbit_firmware::table::{OrbitKind, OrbitTable, Sample};
+use eigenorbit_firmware::wire::{Mode, SensorFrame};
 
 /// The checks; returns the process exit code (0 = all passed).
 fn run() -> i32 {
@@ -56,15 +62,37 @@ fn run() -> i32 {
     if OrbitTable::<2>::from_bytes(&buf[..n]).is_ok() {
         return 7;
     }
+    // Controller: one step of the full law (observer, tracker, mode machine) in f32.
+    let mut ctl = Controller::new(model, ControllerConfig::default());
+    ctl.load_table(table);
+    ctl.start();
+    let frame = SensorFrame {
+        tick: 0,
+        time_ns: 0,
+        encoder_counts: [100, 50, 0, 0],
+        counts_per_rev: 4096,
+        n_links: 2,
+        ..SensorFrame::default()
+    };
+    let (cmd, tel) = ctl.step(&frame);
+    if ctl.mode() != Mode::Acquire || !cmd.torque.iter().all(|t| t.is_finite()) || tel.tick != 0 {
+        return 8;
+    }
     0
 }
 
+#[cfg(not(feature = "freestanding"))]
+fn main() {
+    std::process::exit(run());
+}
+
+#[cfg(feature = "freestanding")]
 #[panic_handler]
 fn panic(_: &core::panic::PanicInfo<'_>) -> ! {
     exit(101)
 }
 
-#[cfg(all(target_arch = "x86_64", target_os = "linux"))]
+#[cfg(feature = "freestanding")]
 mod rt {
     //! The minimum a freestanding binary needs: an entry point, an exit, and the memory
     //! routines and personality symbol that the prebuilt `core` refers to.
@@ -145,11 +173,5 @@ mod rt {
     pub extern "C" fn rust_eh_personality() {}
 }
 
-#[cfg(all(target_arch = "x86_64", target_os = "linux"))]
+#[cfg(feature = "freestanding")]
 use rt::exit;
-
-#[cfg(not(all(target_arch = "x86_64", target_os = "linux")))]
-fn exit(_code: i32) -> ! {
-    // Other targets: this crate only proves no_std on x86-64 Linux hosts.
-    loop {}
-}
