@@ -3,24 +3,24 @@
 //! plant friction and 4096-count encoders) with the controller starting from rest, and reports
 //! transverse RMS, energy error, effort ratio and deadline misses, with PNG plots.
 //!
-//! The orbit comes from [`brake_orbit_table`]. Until the engine's brake-orbit solver lands on
-//! main, that is a small stop-gap shooting on the symmetric brake condition (from rest at q0 on
-//! the level set U(q0) = E, the orbit passes q = 0 at T/4), marked as such below.
+//! The orbit comes from the engine's brake-orbit solver (`crate::brake`), continued from the
+//! in-phase linear mode; its table from `crate::orbit::to_table`.
 
 use std::path::PathBuf;
 
 use anyhow::{Context, Result, bail};
 use clap::Args;
-use eigenorbit_firmware::model::{Model, Vector, point_mass_preset};
-use eigenorbit_firmware::table::{OrbitKind, OrbitTable, Sample};
+use eigenorbit_firmware::model::{Model, point_mass_preset};
+use eigenorbit_firmware::table::OrbitTable;
 use eigenorbit_sim::cli::{PlantOpts, RunArgs, TargetOpts};
 use eigenorbit_sim::plant_node::Clock;
 use eigenorbit_sim::runlog::RunLog;
 use eigenorbit_sim::transport::Wait;
 use serde_json::json;
 
+use crate::brake::{BrakeOptions, brake_orbit};
 use crate::model_file;
-use crate::modes::linear_modes;
+use crate::orbit::to_table;
 use crate::plot;
 
 /// `eigenorbit demo`
@@ -93,116 +93,12 @@ torque_limit = 5.0
 /// Samples per orbit table.
 const SAMPLES: usize = 512;
 
-/// Integrates from rest at `q0` (frictionless, zero torque) until q1 first changes sign;
-/// returns the crossing time and q2 there (linear interpolation).
-fn first_crossing(m: &Model<f64, 2>, q0: Vector<f64, 2>, h: f64) -> Option<(f64, f64)> {
-    let mut q = q0;
-    let mut qd = Vector::<f64, 2>::zeros();
-    let zero = Vector::<f64, 2>::zeros();
-    let s0 = q0[0].signum();
-    let mut t = 0.0;
-    for _ in 0..2_000_000 {
-        let (qn, vn) = m.rk4_step(&q, &qd, &zero, h)?;
-        if qn[0].signum() != s0 {
-            let a = q[0] / (q[0] - qn[0]);
-            return Some((t + a * h, q[1] + a * (qn[1] - q[1])));
-        }
-        q = qn;
-        qd = vn;
-        t += h;
-    }
-    None
-}
-
-/// The point on the ray `dir` from q = 0 where U = E (bisection).
-fn on_level_set(m: &Model<f64, 2>, dir: [f64; 2], e: f64) -> Option<Vector<f64, 2>> {
-    let at = |r: f64| Vector::<f64, 2>::new(r * dir[0], r * dir[1]);
-    let rmax = std::f64::consts::PI / dir[0].abs().max(dir[1].abs());
-    if m.potential_energy(&at(rmax)) < e {
-        return None;
-    }
-    let (mut lo, mut hi) = (0.0, rmax);
-    for _ in 0..80 {
-        let mid = 0.5 * (lo + hi);
-        if m.potential_energy(&at(mid)) < e {
-            lo = mid;
-        } else {
-            hi = mid;
-        }
-    }
-    Some(at(0.5 * (lo + hi)))
-}
-
-/// A brake orbit of the in-phase family at energy `e`, as a checked table.
-///
-/// STOP-GAP until the engine's brake-orbit solver is merged: a secant search over the start
-/// direction φ on the level set U(q0(φ)) = E for the symmetric brake condition q2 = 0 when q1 = 0.
+/// The brake orbit of the first (in-phase) mode family at energy `e`, from the engine's
+/// brake-orbit solver, sampled into a checked table of [`SAMPLES`] samples.
 pub fn brake_orbit_table(m: &Model<f64, 2>, e: f64) -> Result<OrbitTable<2>> {
-    if !(e.is_finite() && e > 0.0 && e < m.potential_max()) {
-        bail!(
-            "orbit energy must be in (0, U_max = {:.3}) J",
-            m.potential_max()
-        );
-    }
-    let modes = linear_modes(m).context("linear modes")?;
-    let shape = &modes[0].shape;
-    let h = 1e-4;
-    let residual = |phi: f64| -> Option<(f64, Vector<f64, 2>, f64)> {
-        let q0 = on_level_set(m, [phi.cos(), phi.sin()], e)?;
-        let (tc, q2) = first_crossing(m, q0, h)?;
-        Some((q2, q0, tc))
-    };
-    let mut a = shape[1].atan2(shape[0]);
-    let mut b = a + 0.02;
-    let mut ra = residual(a)
-        .context("no crossing from the mode direction")?
-        .0;
-    let mut rb = residual(b).context("no crossing")?.0;
-    for _ in 0..60 {
-        if (rb - ra).abs() < 1e-300 {
-            break;
-        }
-        let c = b - rb * (b - a) / (rb - ra);
-        a = b;
-        ra = rb;
-        b = c;
-        rb = residual(b).context("shooting diverged")?.0;
-        if rb.abs() < 1e-11 {
-            break;
-        }
-    }
-    let (res, q0, tc) = residual(b).context("shooting diverged")?;
-    if res.abs() > 1e-8 {
-        bail!("brake-orbit shooting did not converge (residual {res:.2e} rad)");
-    }
-    let period = 4.0 * tc;
-    // Sample one period uniformly in time with 16 RK4 steps per sample.
-    let sub = 16;
-    let hs = period / (SAMPLES * sub) as f64;
-    let zero = Vector::<f64, 2>::zeros();
-    let (mut q, mut qd) = (q0, zero);
-    let mut samples = Vec::with_capacity(SAMPLES);
-    for _ in 0..SAMPLES {
-        let qdd = m.forward_dynamics(&q, &qd, &zero).context("dynamics")?;
-        samples.push(Sample {
-            q: [q[0] as f32, q[1] as f32],
-            qd: [qd[0] as f32, qd[1] as f32],
-            qdd: [qdd[0] as f32, qdd[1] as f32],
-        });
-        for _ in 0..sub {
-            (q, qd) = m.rk4_step(&q, &qd, &zero, hs).context("dynamics")?;
-        }
-    }
-    OrbitTable::new(
-        OrbitKind::Brake,
-        [0, 0],
-        e,
-        period,
-        m.fingerprint(),
-        &[],
-        &samples,
-    )
-    .map_err(|e| anyhow::anyhow!("orbit table rejected: {e:?}"))
+    let orbit = brake_orbit(m, 1, e, &BrakeOptions::default())
+        .with_context(|| format!("brake orbit of mode 1 at E = {e} J"))?;
+    Ok(to_table(m, &orbit, SAMPLES)?)
 }
 
 /// Runs the demo.

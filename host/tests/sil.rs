@@ -438,3 +438,55 @@ fn killed_plant_puts_the_target_in_safe_and_a_restarted_plant_is_answered() {
     assert_nothing_left(&inst);
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+#[test]
+fn demo_json_has_the_figures_and_writes_plots() {
+    let dir = scratch("demo");
+    let out = dir.join("demo");
+    let mut p = spawn(
+        exe(),
+        &[
+            "demo",
+            "--seconds",
+            "3",
+            "--json",
+            "--out",
+            out.to_str().unwrap(),
+        ],
+    );
+    p.expect_success(HARD);
+    let text: Vec<String> = p.lines.try_iter().collect();
+    let v: serde_json::Value = serde_json::from_str(&text.join("\n")).unwrap();
+    for key in [
+        "ticks",
+        "deadline_misses",
+        "transverse_rms",
+        "energy_error_rel",
+        "effort_ratio",
+        "motor_work",
+        "friction_dissipation",
+        "energy_start",
+        "energy_end",
+        "ticks_per_second",
+        "log",
+    ] {
+        assert!(v.get(key).is_some(), "missing {key}: {v}");
+    }
+    assert_eq!(v["ticks"], 3000);
+    assert_eq!(v["deadline_misses"], 0);
+    assert_eq!(v["energy_start"], 0.0, "starts from rest at the bottom");
+    let e_end = v["energy_end"].as_f64().unwrap();
+    let w = v["motor_work"].as_f64().unwrap();
+    let d = v["friction_dissipation"].as_f64().unwrap();
+    assert!((e_end - (w - d)).abs() < 1e-9, "books: E = W − D");
+    assert!(v["shm_left"].as_array().unwrap().is_empty());
+    let rows = RunLog::read_csv(Path::new(v["log"].as_str().unwrap()))
+        .unwrap()
+        .rows;
+    assert_eq!(rows.len(), 3000);
+    for name in ["config.png", "energy.png", "torque.png"] {
+        let png = std::fs::read(out.join(name)).unwrap();
+        assert_eq!(&png[..4], b"\x89PNG", "{name}");
+    }
+    std::fs::remove_dir_all(&dir).unwrap();
+}

@@ -17,11 +17,11 @@
 
 pub mod baselines;
 pub mod cli;
+pub mod flash_image;
+pub mod flash_service;
 pub mod model_file;
 pub mod payload;
 pub mod pingpong;
-pub mod flash_image;
-pub mod flash_service;
 pub mod plant;
 pub mod plant_node;
 pub mod rng;
