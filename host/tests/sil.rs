@@ -488,5 +488,30 @@ fn demo_json_has_the_figures_and_writes_plots() {
         let png = std::fs::read(out.join(name)).unwrap();
         assert_eq!(&png[..4], b"\x89PNG", "{name}");
     }
+    // `plot run` on the same log and table reproduces the demo's figures.
+    let plots = dir.join("plots");
+    let mut p = spawn(
+        exe(),
+        &[
+            "plot",
+            "run",
+            v["log"].as_str().unwrap(),
+            "--table",
+            v["table"].as_str().unwrap(),
+            "--window",
+            "1.5",
+            "--out",
+            plots.to_str().unwrap(),
+            "--json",
+        ],
+    );
+    p.expect_success(HARD);
+    let text: Vec<String> = p.lines.try_iter().collect();
+    let f: serde_json::Value = serde_json::from_str(&text.join("\n")).unwrap();
+    assert_eq!(f["ticks"], 3000);
+    assert_eq!(f["transverse_rms"], v["transverse_rms"]);
+    assert_eq!(f["energy_error_rel"], v["energy_error_rel"]);
+    assert!(f["balance_residual_max"].as_f64().unwrap() < 1e-9);
+    assert!(plots.join("config.png").exists());
     std::fs::remove_dir_all(&dir).unwrap();
 }

@@ -285,6 +285,12 @@ fn wait_command(
     }
 }
 
+fn prefault<T: Default + Clone>(v: &mut Vec<T>) {
+    let n = v.capacity();
+    v.resize(n, T::default());
+    v.clear();
+}
+
 fn push_event(events: &mut Vec<Event>, dropped: &mut u64, tick: u64, what: String) {
     if events.len() < MAX_EVENTS {
         events.push(Event { tick, what });
@@ -332,6 +338,12 @@ pub fn run_plant<const N: usize>(
     } else {
         0
     });
+    if realtime {
+        // Touch every page of the per-tick buffers now, so the tick loop takes no page faults.
+        prefault(&mut rows);
+        prefault(&mut lat);
+        prefault(&mut jitter);
+    }
     let mut events = Vec::new();
     let mut dropped = 0u64;
     let mut hold = [0.0f64; N];
