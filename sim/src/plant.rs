@@ -168,8 +168,10 @@ impl<const N: usize> Plant<N> {
         }
         for imp in &config.impulses {
             let finite = imp.torque.iter().all(|t| t.is_finite());
-            if !(imp.start_s.is_finite() && imp.duration_s.is_finite() && imp.duration_s > 0.0)
-                || !finite
+            if !(imp.start_s.is_finite()
+                && imp.duration_s.is_finite()
+                && imp.duration_s > 0.0
+                && finite)
             {
                 return bad(
                     "impulses",
