@@ -17,6 +17,8 @@
 //!   control-loop body over it.
 //! - [`flash`]: the A/B table store on NOR flash and the updater behind the flash protocol
 //!   (`docs/flash.md`).
+//!
+//! Higher layers build on these.
 #![no_std]
 #![forbid(unsafe_code)]
 #![warn(missing_docs)]
