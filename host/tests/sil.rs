@@ -10,9 +10,9 @@ use eigenorbit_firmware::table::OrbitTable;
 use eigenorbit_firmware::wire::status;
 use eigenorbit_host::demo::brake_orbit_table;
 use eigenorbit_sim::plant::{Plant, PlantConfig};
-use eigenorbit_sim::runlog::RunLog;
+use eigenorbit_sim::runlog::{Row, RunLog};
 use eigenorbit_tests::{
-    Instance, cleanup, instance, json, processes_mentioning, scratch, shm_files, spawn,
+    Instance, cleanup, instance, json, processes_mentioning, root_files, scratch, shm_files, spawn,
 };
 
 const EXE: &str = env!("CARGO_BIN_EXE_eigenorbit");
@@ -73,6 +73,11 @@ fn assert_nothing_left(inst: &Instance) {
         shm_files(inst).is_empty(),
         "shm left: {:?}",
         shm_files(inst)
+    );
+    assert!(
+        root_files(inst).is_empty(),
+        "iceoryx2 root files left: {:?}",
+        root_files(inst)
     );
 }
 
@@ -360,7 +365,20 @@ fn killed_target_means_zero_torque_and_a_restarted_target_takes_over() {
         .filter(|r| r.status & status::COMMAND_TIMEOUT != 0)
         .collect();
     assert!(!timed_out.is_empty(), "no tick flagged COMMAND_TIMEOUT");
-    assert!(timed_out.iter().all(|r| r.tau[0] == 0.0 && r.tau[1] == 0.0));
+    // While timed out the plant holds zero torque; only the tick whose command arrives again
+    // (the resume, flagged because the frame was sent while timed out) carries a torque.
+    let (silent, resumed): (Vec<&Row>, Vec<&Row>) = timed_out
+        .iter()
+        .copied()
+        .partition(|r| r.latency_us.is_nan());
+    assert!(!silent.is_empty());
+    assert!(silent.iter().all(|r| r.tau[0] == 0.0 && r.tau[1] == 0.0));
+    let resumes = events.iter().filter(|e| *e == "commands resumed").count();
+    assert!(
+        resumed.len() <= resumes,
+        "{} answered timed-out ticks",
+        resumed.len()
+    );
     assert!(
         rows[..1000].iter().any(|r| r.tau[0] != 0.0),
         "the live target drove the plant"

@@ -81,7 +81,8 @@ pub struct RunSummary {
     pub target: TargetSummary,
     /// Shared-memory cleanup after both exited.
     pub cleanup: Cleanup,
-    /// Files of the instance still in /dev/shm after cleanup (should be empty).
+    /// Files of the instance still in /dev/shm or the iceoryx2 root after cleanup (should be
+    /// empty).
     pub shm_left: Vec<String>,
 }
 
@@ -228,6 +229,11 @@ pub fn run(cfg: &RunConfig) -> Result<RunSummary, RunError> {
     };
     summary.cleanup = cleanup;
     summary.shm_left = transport::shm_files(&cfg.instance);
+    summary.shm_left.extend(
+        transport::root_files(&cfg.instance)
+            .into_iter()
+            .map(|p| p.display().to_string()),
+    );
     Ok(summary)
 }
 

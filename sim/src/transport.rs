@@ -537,6 +537,9 @@ pub struct Cleanup {
     pub dead_removed: usize,
     /// Whether the instance's node-counter segment in /dev/shm was removed.
     pub global_removed: bool,
+    /// Stale files of the instance removed from the iceoryx2 root directory.
+    #[serde(default)]
+    pub root_files_removed: usize,
 }
 
 /// Removes everything an instance left behind: the stale resources of dead nodes and, when no
@@ -558,8 +561,42 @@ pub fn cleanup(instance: &Instance) -> Result<Cleanup> {
     .map_err(ipc("list nodes"))?;
     if out.alive == 0 {
         out.global_removed = remove_global_segment(&cfg)?;
+        // iceoryx2's stale-resource cleanup leaves a SIGKILLed listener's socket (`<prefix>*.event`
+        // in the root dir); nothing of the instance runs any more, so remove what carries its prefix.
+        for f in root_files(instance) {
+            if std::fs::remove_file(&f).is_ok() {
+                out.root_files_removed += 1;
+            }
+        }
     }
     Ok(out)
+}
+
+/// The iceoryx2 root directory of an instance's config (`/tmp/iceoryx2/` by default).
+fn root_dir(instance: &Instance) -> Option<std::path::PathBuf> {
+    let cfg = instance.config().ok()?;
+    let root = String::from_utf8_lossy(cfg.global.root_path().as_bytes()).into_owned();
+    Some(std::path::PathBuf::from(root))
+}
+
+/// Files of an instance under the iceoryx2 root (`<root>/<prefix>*`, `nodes/<prefix>*`,
+/// `services/<prefix>*`), for leak checks.
+pub fn root_files(instance: &Instance) -> Vec<std::path::PathBuf> {
+    let prefix = instance.prefix();
+    let Some(root) = root_dir(instance) else {
+        return Vec::new();
+    };
+    let mut out = Vec::new();
+    for dir in [root.clone(), root.join("nodes"), root.join("services")] {
+        if let Ok(rd) = std::fs::read_dir(&dir) {
+            for e in rd.flatten() {
+                if e.file_name().to_string_lossy().starts_with(&prefix) {
+                    out.push(e.path());
+                }
+            }
+        }
+    }
+    out
 }
 
 #[allow(unsafe_code)]
@@ -641,5 +678,6 @@ mod tests {
         let c = cleanup(&inst).unwrap();
         assert_eq!(c.alive, 0);
         assert!(shm_files(&inst).is_empty(), "{:?}", shm_files(&inst));
+        assert!(root_files(&inst).is_empty(), "{:?}", root_files(&inst));
     }
 }

@@ -11,7 +11,7 @@ use std::sync::mpsc;
 use std::time::{Duration, Instant};
 
 pub use eigenorbit_sim::runner::{Guard, wait_line};
-pub use eigenorbit_sim::transport::{Instance, cleanup, shm_files};
+pub use eigenorbit_sim::transport::{Instance, cleanup, root_files, shm_files};
 
 /// A fresh instance for one test.
 pub fn instance(test: &str) -> Instance {
