@@ -39,7 +39,8 @@ pub enum FamilyCommand {
 pub enum PlotCommand {
     /// Summary and PNG plots of a SIL run log.
     Run(crate::demo::PlotRunArgs),
-    /// An orbit table: configuration space and the chain in the plane.
+    /// An orbit (a table file, or a brake orbit computed from --mode/--energy): configuration
+    /// space and the chain in the plane.
     Orbit(PlotOrbitArgs),
     /// A brake family: period and turning points against energy.
     Family(PlotFamilyArgs),
@@ -99,14 +100,21 @@ pub struct InspectArgs {
     pub json: bool,
 }
 
-/// Arguments of `plot orbit`.
+/// Arguments of `plot orbit`: a table file, or `--energy E [--mode K]` to compute the brake orbit.
 #[derive(Debug, Args)]
 pub struct PlotOrbitArgs {
-    /// The table file.
-    pub file: PathBuf,
-    /// The model the table was computed for (for the link lengths).
+    /// The table file (or give `--energy` instead).
+    #[arg(required_unless_present = "energy", conflicts_with_all = ["energy", "mode"])]
+    pub file: Option<PathBuf>,
+    /// The model the table was computed for, or to compute the orbit for (for the link lengths).
     #[arg(long, short, default_value = "point-mass")]
     pub model: String,
+    /// Without a file: linear mode K of the brake orbit, 1-based by increasing frequency.
+    #[arg(long, requires = "energy")]
+    pub mode: Option<usize>,
+    /// Without a file: total energy E of the brake orbit, J (U = 0 at the hanging rest).
+    #[arg(long, allow_negative_numbers = true)]
+    pub energy: Option<f64>,
     /// Output prefix: writes PREFIX-config.{png,svg} and PREFIX-links.{png,svg}.
     #[arg(long)]
     pub out: PathBuf,
@@ -436,17 +444,32 @@ fn print_paths(paths: &[PathBuf]) {
     }
 }
 
-/// `eigenorbit plot orbit`.
+/// `eigenorbit plot orbit`: from a table file, or from the brake orbit of `--mode` at
+/// `--energy` (sampled into a [`DEFAULT_SAMPLES`]-sample table, so both paths plot the same data).
 pub fn run_plot_orbit(a: &PlotOrbitArgs) -> Result<()> {
-    let bytes = std::fs::read(&a.file).with_context(|| format!("reading {}", a.file.display()))?;
+    let bytes = match &a.file {
+        Some(f) => Some(std::fs::read(f).with_context(|| format!("reading {}", f.display()))?),
+        None => None,
+    };
     let model = model_file::load(&a.model)?;
-    let title = a
-        .file
-        .file_name()
-        .map(|s| s.to_string_lossy().to_string())
-        .unwrap_or_default();
+    let mode = a.mode.unwrap_or(1);
+    let title = match (&a.file, a.energy) {
+        (Some(f), _) => f
+            .file_name()
+            .map(|s| s.to_string_lossy().to_string())
+            .unwrap_or_default(),
+        (None, Some(e)) => format!("brake mode {mode}, E = {e} J"),
+        (None, None) => bail!("give a table file or --energy"),
+    };
     with_model!(&model, m => {
-        let t = table_for(m, &bytes)?;
+        let t = match (&bytes, a.energy) {
+            (Some(b), _) => table_for(m, b)?,
+            (None, Some(e)) => {
+                let o = brake_orbit(m, mode, e, &BrakeOptions::default())?;
+                to_table(m, &o, DEFAULT_SAMPLES)?
+            }
+            (None, None) => bail!("give a table file or --energy"),
+        };
         let curve = OrbitCurve {
             label: format!("{} E = {:.3} J", t.kind(), t.energy()),
             q: t.samples().iter().map(|s| s.q.iter().map(|&x| f64::from(x)).collect()).collect(),

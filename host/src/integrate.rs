@@ -433,7 +433,7 @@ impl std::ops::AddAssign for Stats {
 }
 
 /// The 7th-order continuous extension of one accepted step (Hairer's CONTD8).
-#[derive(Clone, Copy, Debug)]
+#[derive(Clone, Copy, Debug, PartialEq)]
 pub struct StepInterpolant<S> {
     /// Step start, s.
     pub t0: f64,
@@ -478,7 +478,7 @@ fn scale<S: OdeVector>(x: &mut S, a: f64) {
 }
 
 /// A whole integration with dense output: the interpolants of every accepted step.
-#[derive(Clone, Debug)]
+#[derive(Clone, Debug, PartialEq)]
 pub struct DenseSolution<S> {
     steps: Vec<StepInterpolant<S>>,
     t0: f64,
@@ -490,6 +490,18 @@ pub struct DenseSolution<S> {
 }
 
 impl<S: OdeVector> DenseSolution<S> {
+    /// Assembles a dense solution from the interpolants a custom [`drive`] observer collected
+    /// (every accepted step, in order, via [`AcceptedStep::interpolant`]) and the run's endpoint.
+    pub fn from_steps(steps: Vec<StepInterpolant<S>>, t0: f64, x0: S, end: Endpoint<S>) -> Self {
+        DenseSolution {
+            steps,
+            t0,
+            t1: end.t,
+            x0,
+            x1: end.x,
+            stats: end.stats,
+        }
+    }
     /// Start time, s.
     pub fn t0(&self) -> f64 {
         self.t0
@@ -1180,14 +1192,7 @@ pub fn integrate_dense<Sys: OdeSystem>(
         steps.push(s.interpolant()?);
         Ok(ControlFlow::Continue(()))
     })?;
-    Ok(DenseSolution {
-        steps,
-        t0,
-        t1,
-        x0,
-        x1: end.x,
-        stats: end.stats,
-    })
+    Ok(DenseSolution::from_steps(steps, t0, x0, end))
 }
 
 /// Integrates from `t0` toward `t_max` and stops at the first zero of `g(t, x)` crossed in

@@ -4,16 +4,21 @@
 //! Solvers (brake, disk, toroidal) fill a `PeriodicOrbit` through [`PeriodicOrbit::verified`],
 //! which re-integrates the orbit over one full period with the state-only integrator, apart from
 //! whatever the solver did, and records the closure residual and energy drift found there.
+//! That one run keeps its dense output ([`PeriodicOrbit::trajectory`]), so [`to_table`] samples
+//! the very integration that was verified instead of integrating the period a second time.
 
 use std::ops::ControlFlow;
 use std::path::Path;
+use std::sync::Arc;
 
 use eigenorbit_firmware::model::{Model, Vector};
 use eigenorbit_firmware::table::{self, OrbitKind, OrbitTable, Sample, TableError};
 use serde::{Deserialize, Serialize};
 
 use crate::floquet::Floquet;
-use crate::integrate::{self, Dynamics, IntegrateError, Options, Phase, conservative, drive};
+use crate::integrate::{
+    self, DenseSolution, Dynamics, IntegrateError, Options, Phase, conservative, drive,
+};
 
 /// Default number of table samples.
 pub const DEFAULT_SAMPLES: usize = 512;
@@ -46,10 +51,15 @@ pub struct PeriodicOrbit<const N: usize> {
     pub floquet: Floquet,
     /// Linearly stable (all non-trivial multipliers on the unit circle).
     pub stable: bool,
+    /// Dense output of the verification run over [0, T] (conservative model, tolerance
+    /// [`VERIFY_TOL`]), which [`to_table`] samples. `None` (or a trajectory that does not start
+    /// at `initial` or end at `period`) makes `to_table` integrate the period itself. Shared, so
+    /// cloning an orbit is cheap.
+    pub trajectory: Option<Arc<DenseSolution<Phase<N>>>>,
 }
 
 /// Figures of one independent full-period re-integration.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Debug, PartialEq)]
 pub struct Verification<const N: usize> {
     /// ‖x(T) − x(0) − (2πα, 0)‖₂.
     pub closure_residual: f64,
@@ -59,10 +69,13 @@ pub struct Verification<const N: usize> {
     pub half: Phase<N>,
     /// Integrator work.
     pub stats: integrate::Stats,
+    /// The run's dense output over [0, T] (the interpolant of every accepted step).
+    pub trajectory: DenseSolution<Phase<N>>,
 }
 
 /// Re-integrates x₀ over [0, T] (state only, tolerance [`VERIFY_TOL`]) and measures closure and
-/// energy drift against `energy`. `model` is reduced to its conservative part first.
+/// energy drift against `energy`, keeping the dense output of the run (three extra right-hand
+/// side evaluations per step) for sampling. `model` is reduced to its conservative part first.
 pub fn verify<const N: usize>(
     model: &Model<f64, N>,
     x0: &Phase<N>,
@@ -77,11 +90,14 @@ pub fn verify<const N: usize>(
     let mut drift: f64 = 0.0;
     let mut half = *x0;
     let t_half = 0.5 * period;
+    let mut steps = Vec::new();
     let end = drive(&sys, 0.0, *x0, period, &o, |s| {
         drift = drift.max((m.energy(&s.x1.q, &s.x1.qd) - energy).abs() / scale);
+        let p = s.interpolant()?;
         if s.t0 <= t_half && t_half <= s.t1 {
-            half = s.interpolant()?.eval(t_half);
+            half = p.eval(t_half);
         }
+        steps.push(p);
         Ok(ControlFlow::Continue(()))
     })?;
     let shift = Vector::<f64, N>::from_fn(|i, _| std::f64::consts::TAU * f64::from(class[i]));
@@ -92,6 +108,7 @@ pub fn verify<const N: usize>(
         energy_drift: drift,
         half,
         stats: end.stats,
+        trajectory: DenseSolution::from_steps(steps, 0.0, *x0, end),
     })
 }
 
@@ -173,6 +190,7 @@ impl<const N: usize> PeriodicOrbit<N> {
             energy_drift: v.energy_drift,
             stable: floquet.stable,
             floquet,
+            trajectory: Some(Arc::new(v.trajectory)),
         })
     }
 
@@ -244,7 +262,9 @@ impl From<TableError> for TableWriteError {
 }
 
 /// Samples `orbit` uniformly in time, t_k = k·T/S for k = 0..S, into an orbit table: q, q̇ from
-/// the dense output of a fresh integration (tolerance [`VERIFY_TOL`]), q̈ from the model.
+/// the dense output of the orbit's verification run ([`PeriodicOrbit::trajectory`]; a fresh
+/// integration at [`VERIFY_TOL`] only if the orbit carries none that matches it), q̈ from the
+/// model.
 /// Angles are unwrapped (toroidal orbits keep q(T) = q(0) + 2πα).
 pub fn to_table<const N: usize>(
     model: &Model<f64, N>,
@@ -257,9 +277,16 @@ pub fn to_table<const N: usize>(
         });
     }
     let m = conservative(model);
-    let sys = Dynamics { model: &m };
-    let o = Options::scaled(VERIFY_TOL, state_scale(&orbit.initial));
-    let sol = integrate::integrate_dense(&sys, 0.0, orbit.initial, orbit.period, &o)?;
+    let fresh;
+    let sol: &DenseSolution<Phase<N>> = match &orbit.trajectory {
+        Some(t) if trajectory_matches(t, orbit) => t,
+        _ => {
+            let sys = Dynamics { model: &m };
+            let o = Options::scaled(VERIFY_TOL, state_scale(&orbit.initial));
+            fresh = integrate::integrate_dense(&sys, 0.0, orbit.initial, orbit.period, &o)?;
+            &fresh
+        }
+    };
     let dt = orbit.period / samples as f64;
     let mut out = Vec::with_capacity(samples);
     for k in 0..samples {
@@ -289,6 +316,15 @@ pub fn to_table<const N: usize>(
         &floquet,
         &out,
     )?)
+}
+
+/// Whether a stored trajectory is the one of this orbit: starts at t = 0 at `initial`, ends at
+/// `period` (guards against orbit fields edited after verification).
+fn trajectory_matches<const N: usize>(
+    t: &DenseSolution<Phase<N>>,
+    orbit: &PeriodicOrbit<N>,
+) -> bool {
+    t.t0() == 0.0 && t.t1() == orbit.period && *t.x0() == orbit.initial && !t.steps().is_empty()
 }
 
 /// Encodes a table into bytes (header + payload).
@@ -333,6 +369,7 @@ mod tests {
                 stable: true,
             },
             stable: true,
+            trajectory: None,
         };
         for s in [0, 15, 1025] {
             assert!(matches!(

@@ -271,6 +271,72 @@ fn tables_sample_the_orbit_uniformly() {
     assert_eq!(back.floquet().len(), 2);
 }
 
+/// The table samples the verification run's dense output: the same samples as a fresh
+/// integration would give, and a trajectory that no longer matches the orbit is not used.
+#[test]
+fn tables_reuse_the_verification_run() {
+    let m = point_mass_preset::<f64>();
+    let o = brake_orbit(&m, 2, 20.0, &opts()).unwrap();
+    let tr = o
+        .trajectory
+        .as_ref()
+        .expect("verified orbits keep their dense output");
+    assert_eq!(tr.t0(), 0.0);
+    assert_eq!(tr.t1(), o.period);
+    assert_eq!(*tr.x0(), o.initial);
+    // The stored run is the verification: its end point gives the reported closure.
+    let end = tr.x1();
+    let closure =
+        ((end.q - o.initial.q).norm_squared() + (end.qd - o.initial.qd).norm_squared()).sqrt();
+    assert_eq!(closure, o.closure_residual);
+    let reused = to_table(&m, &o, 512).unwrap();
+    let fresh = to_table(
+        &m,
+        &PeriodicOrbit {
+            trajectory: None,
+            ..o.clone()
+        },
+        512,
+    )
+    .unwrap();
+    assert_eq!(reused, fresh);
+    // A matching trajectory is what gets sampled: one integrated coarsely (1e-7) gives a
+    // different table than the fresh 1e-13 integration.
+    let coarse = integrate_dense(
+        &Dynamics { model: &m },
+        0.0,
+        o.initial,
+        o.period,
+        &Options::with_tol(1e-7),
+    )
+    .unwrap();
+    let t_coarse = to_table(
+        &m,
+        &PeriodicOrbit {
+            trajectory: Some(std::sync::Arc::new(coarse)),
+            ..o.clone()
+        },
+        512,
+    )
+    .unwrap();
+    assert_ne!(t_coarse, fresh);
+    // Edit the orbit after verification: the stale trajectory must not be sampled.
+    let mut shifted = o.clone();
+    shifted.period *= 1.0 + 1e-9;
+    let t_shifted = to_table(&m, &shifted, 512).unwrap();
+    let t_fresh = to_table(
+        &m,
+        &PeriodicOrbit {
+            trajectory: None,
+            ..shifted.clone()
+        },
+        512,
+    )
+    .unwrap();
+    assert_eq!(t_shifted, t_fresh);
+    assert_ne!(t_shifted, reused);
+}
+
 #[test]
 fn bad_requests_give_clear_errors() {
     let m = point_mass_preset::<f64>();

@@ -137,3 +137,62 @@ fn bad_requests_fail_with_a_message() {
         assert!(err.contains(needle), "{args:?}: {err}");
     }
 }
+
+#[test]
+fn plot_orbit_from_mode_and_energy_writes_the_figures() {
+    let dir = std::env::temp_dir().join(format!("eo-cli-plot-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let prefix = dir.join("m2");
+    let out = eo(&[
+        "plot",
+        "orbit",
+        "--mode",
+        "2",
+        "--energy",
+        "5",
+        "--out",
+        prefix.to_str().unwrap(),
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let listed: Vec<String> = String::from_utf8_lossy(&out.stdout)
+        .lines()
+        .map(str::to_owned)
+        .collect();
+    assert!(listed.len() >= 4, "{listed:?}");
+    for p in &listed {
+        let len = std::fs::metadata(p).map(|m| m.len()).unwrap_or(0);
+        assert!(len > 0, "{p} missing or empty");
+    }
+    assert!(listed.iter().any(|p| p.ends_with(".png")));
+    assert!(listed.iter().any(|p| p.ends_with(".svg")));
+    // Energy above U_max: the brake solver's error, exit code 1.
+    let out = eo(&[
+        "plot",
+        "orbit",
+        "--energy",
+        "100",
+        "--out",
+        prefix.to_str().unwrap(),
+    ]);
+    assert_eq!(out.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("U_max"));
+    // Neither a file nor --energy, or both: usage errors.
+    let out = eo(&["plot", "orbit", "--out", prefix.to_str().unwrap()]);
+    assert!(!out.status.success());
+    let out = eo(&[
+        "plot",
+        "orbit",
+        "x.eorb",
+        "--energy",
+        "5",
+        "--out",
+        prefix.to_str().unwrap(),
+    ]);
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("cannot be used with"));
+    let _ = std::fs::remove_dir_all(&dir);
+}
