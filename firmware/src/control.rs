@@ -267,6 +267,9 @@ pub struct Controller<const N: usize> {
     /// Nominal (unscaled, unfaded) friction estimate of the last tick, N·m.
     last_fric_nominal: Vector<f32, N>,
     last_q: Vector<f32, N>,
+    /// q̈ at the last estimate under the last torque net of the friction estimate, rad/s²: the
+    /// observer's prediction for this tick (computed from the same M(q) as energy and law).
+    last_qdd: Vector<f32, N>,
     friction_scale: f32,
     adapt: AdaptWindow,
     lock_count: u32,
@@ -302,6 +305,7 @@ impl<const N: usize> Controller<N> {
             last_tau: Vector::zeros(),
             last_fric_nominal: Vector::zeros(),
             last_q: Vector::zeros(),
+            last_qdd: Vector::zeros(),
             friction_scale: 1.0,
             adapt: AdaptWindow::default(),
             lock_count: 0,
@@ -594,11 +598,11 @@ impl<const N: usize> Controller<N> {
             None => self.config.period_ns as f32 * 1e-9,
         };
         self.last_time_ns = Some(time_ns);
-        // The torque the plant applied over the last tick, minus the friction we believe in.
-        let tau_net = self.last_tau - self.last_fric_nominal * self.friction_scale;
+        // Prediction: q̈ at the last estimate under the torque the plant applied over the last
+        // tick minus the friction we believe in (computed at the end of the last tick).
         let ok = self
             .observer
-            .update(&self.model_free, q_meas, &tau_net, dt)
+            .update_with_acceleration(&self.model_free, q_meas, &self.last_qdd, dt)
             .is_ok();
         let est = *self.observer.estimate();
         let (q, qd) = (est.q, est.qd);
@@ -606,12 +610,10 @@ impl<const N: usize> Controller<N> {
         if !finite {
             self.transition(Mode::Safe, Reason::NonFinite);
         }
-        let mass = self.model.mass_matrix(&q);
-        let energy = if finite {
-            0.5 * qd.dot(&(mass * qd)) + self.model.potential_energy(&q)
-        } else {
-            0.0
-        };
+        // One set of trig for M(q̂), U(q̂) and C q̇̂ + G: energy, law and next prediction share it.
+        let terms = self.model_free.state_terms(&q, &qd);
+        let mass = terms.mass;
+        let energy = if finite { terms.energy(&qd) } else { 0.0 };
         let e_star = self.table.as_ref().map(|t| t.energy() as f32);
 
         // Energy books of the adaptation window (the last torque acted over Δq̂).
@@ -720,6 +722,13 @@ impl<const N: usize> Controller<N> {
 
         self.last_tau = tau;
         self.last_fric_nominal = fric_nominal;
+        self.last_qdd = if finite {
+            terms
+                .acceleration(&(tau - fric_nominal * self.friction_scale))
+                .unwrap_or(Vector::zeros())
+        } else {
+            Vector::zeros()
+        };
         self.last_phase = phase;
 
         let mut cmd = Command {

@@ -202,6 +202,31 @@ pub struct Model<T, const N: usize> {
     coulomb_smoothing: T,
 }
 
+/// The configuration-dependent terms of the dynamics at one state ([`Model::state_terms`]).
+#[derive(Clone, Copy, Debug)]
+pub struct StateTerms<T, const N: usize> {
+    /// M(q), kg·m².
+    pub mass: Matrix<T, N>,
+    /// C(q, q̇) q̇ + G(q), N·m.
+    pub bias: Vector<T, N>,
+    /// U(q), J.
+    pub potential: T,
+}
+
+impl<T: RealField + Copy, const N: usize> StateTerms<T, N> {
+    /// Total energy ½ q̇ᵀ M q̇ + U at the velocity the terms were computed for, J.
+    pub fn energy(&self, qd: &Vector<T, N>) -> T {
+        let half: T = nalgebra::convert(0.5);
+        half * qd.dot(&(self.mass * qd)) + self.potential
+    }
+
+    /// q̈ = M⁻¹ (τ − C q̇ − G) for the net torque `tau` (friction already subtracted by the
+    /// caller), rad/s². `None` for non-finite input.
+    pub fn acceleration(&self, tau: &Vector<T, N>) -> Option<Vector<T, N>> {
+        Some(Cholesky::new(self.mass)?.solve(&(tau - self.bias)))
+    }
+}
+
 /// The pieces of the dynamics at one state, for callers that need more than q̈.
 #[derive(Clone, Copy, Debug)]
 pub struct DynamicsJacobian<T, const N: usize> {
@@ -395,11 +420,18 @@ impl<T: RealField + Copy, const N: usize> Model<T, N> {
 
     /// Mass matrix in absolute angles.
     fn mass_matrix_abs(&self, th: &Vector<T, N>) -> Matrix<T, N> {
+        self.mass_matrix_abs_with(|a, b| (th[a] - th[b]).cos())
+    }
+
+    /// Mass matrix in absolute angles from `cos_diff(a, b) = cos(θ_a − θ_b)`: the one formula,
+    /// whichever way the caller obtains the trigonometry.
+    #[inline(always)]
+    fn mass_matrix_abs_with(&self, cos_diff: impl Fn(usize, usize) -> T) -> Matrix<T, N> {
         let mut m = Matrix::<T, N>::zeros();
         for a in 0..N {
             m[(a, a)] = self.mu[(a, a)] + self.links[a].inertia;
             for b in (a + 1)..N {
-                let v = self.mu[(a, b)] * (th[a] - th[b]).cos();
+                let v = self.mu[(a, b)] * cos_diff(a, b);
                 m[(a, b)] = v;
                 m[(b, a)] = v;
             }
@@ -436,11 +468,21 @@ impl<T: RealField + Copy, const N: usize> Model<T, N> {
     }
 
     fn coriolis_abs(&self, th: &Vector<T, N>, thd: &Vector<T, N>) -> Vector<T, N> {
+        self.coriolis_abs_with(|a, b| (th[a] - th[b]).sin(), thd)
+    }
+
+    /// Coriolis vector in absolute angles from `sin_diff(a, b) = sin(θ_a − θ_b)`.
+    #[inline(always)]
+    fn coriolis_abs_with(
+        &self,
+        sin_diff: impl Fn(usize, usize) -> T,
+        thd: &Vector<T, N>,
+    ) -> Vector<T, N> {
         let mut c = Vector::<T, N>::zeros();
         for a in 0..N {
             for b in 0..N {
                 if a != b {
-                    c[a] += self.mu[(a, b)] * (th[a] - th[b]).sin() * thd[b] * thd[b];
+                    c[a] += self.mu[(a, b)] * sin_diff(a, b) * thd[b] * thd[b];
                 }
             }
         }
@@ -448,7 +490,52 @@ impl<T: RealField + Copy, const N: usize> Model<T, N> {
     }
 
     fn gravity_abs(&self, th: &Vector<T, N>) -> Vector<T, N> {
-        Vector::<T, N>::from_fn(|a, _| self.gravity * self.beta[a] * th[a].sin())
+        self.gravity_abs_with(&th.map(|v| v.sin()))
+    }
+
+    /// ∇_θ U from the absolute-angle sines.
+    #[inline(always)]
+    fn gravity_abs_with(&self, sin_th: &Vector<T, N>) -> Vector<T, N> {
+        Vector::<T, N>::from_fn(|a, _| self.gravity * self.beta[a] * sin_th[a])
+    }
+
+    /// U from the absolute-angle cosines.
+    #[inline(always)]
+    fn potential_with(&self, cos_th: &Vector<T, N>) -> T {
+        let mut u = T::zero();
+        for a in 0..N {
+            u += self.beta[a] * (T::one() - cos_th[a]);
+        }
+        u * self.gravity
+    }
+
+    /// Mass matrix, Coriolis + gravity torques and potential at one state from a single set of
+    /// absolute-angle sines and cosines (N `sin_cos` evaluations; pairwise terms by the angle
+    /// difference identities).
+    ///
+    /// Why: a fixed-rate controller needs M(q) (energy, transverse term), U(q) and q̈ at the same
+    /// state every tick; computing them separately evaluates the same trigonometry several
+    /// times, which dominates its per-tick cost.
+    pub fn state_terms(&self, q: &Vector<T, N>, qd: &Vector<T, N>) -> StateTerms<T, N> {
+        let th = Self::absolute_angles(q);
+        let thd = Self::absolute_angles(qd);
+        let mut sn = Vector::<T, N>::zeros();
+        let mut cs = Vector::<T, N>::zeros();
+        for a in 0..N {
+            let (s, c) = th[a].sin_cos();
+            sn[a] = s;
+            cs[a] = c;
+        }
+        let mass = Self::st_a_s(&self.mass_matrix_abs_with(|a, b| cs[a] * cs[b] + sn[a] * sn[b]));
+        let bias = Self::st_mul(
+            &(self.coriolis_abs_with(|a, b| sn[a] * cs[b] - cs[a] * sn[b], &thd)
+                + self.gravity_abs_with(&sn)),
+        );
+        StateTerms {
+            mass,
+            bias,
+            potential: self.potential_with(&cs),
+        }
     }
 
     /// Gravity torques G(q) = ∇U(q).
@@ -471,12 +558,7 @@ impl<T: RealField + Copy, const N: usize> Model<T, N> {
 
     /// Potential energy U(q), zero at q = 0.
     pub fn potential_energy(&self, q: &Vector<T, N>) -> T {
-        let th = Self::absolute_angles(q);
-        let mut u = T::zero();
-        for a in 0..N {
-            u += self.beta[a] * (T::one() - th[a].cos());
-        }
-        u * self.gravity
+        self.potential_with(&Self::absolute_angles(q).map(|v| v.cos()))
     }
 
     /// The largest potential energy, reached with every link pointing up.
@@ -613,6 +695,35 @@ impl<T: RealField + Copy, const N: usize> Model<T, N> {
             d_q: dr_dq,
             d_qd: dr_dqd,
         })
+    }
+
+    /// One explicit Taylor step of length `h` from a known acceleration `qdd` = q̈(q, q̇, τ) and
+    /// jerk `qddd` (rad/s³; zero for a second-order step):
+    /// `q' = q + h q̇ + h²/2 q̈ + h³/6 q⃛`, `q̇' = q̇ + h q̈ + h²/2 q⃛`.
+    ///
+    /// No dynamics evaluation here: the caller supplies q̈, typically from
+    /// [`StateTerms::acceleration`] at a state it evaluated anyway, and (optionally) q⃛ from the
+    /// difference of two consecutive accelerations, which makes it the two-step Adams–Bashforth
+    /// method in q̇ (local error O(h³)). Meant for a predictor whose output a measurement
+    /// corrects every step (an observer at 1 kHz), where that is far below the sensor resolution;
+    /// for open-loop integration use [`Model::rk4_step`]. `None` for non-finite input or output.
+    pub fn taylor_step(
+        &self,
+        q: &Vector<T, N>,
+        qd: &Vector<T, N>,
+        qdd: &Vector<T, N>,
+        qddd: &Vector<T, N>,
+        h: T,
+    ) -> Option<(Vector<T, N>, Vector<T, N>)> {
+        let half: T = nalgebra::convert(0.5);
+        let third: T = nalgebra::convert(1.0 / 3.0);
+        let qn = q + (qd + (qdd + qddd * (h * third)) * (h * half)) * h;
+        let vn = qd + (qdd + qddd * (h * half)) * h;
+        if qn.iter().chain(vn.iter()).all(|v| v.is_finite()) {
+            Some((qn, vn))
+        } else {
+            None
+        }
     }
 
     /// One classical Runge–Kutta (RK4) step of length `h` with the torque held constant.

@@ -11,7 +11,8 @@
 //! against ρ ≈ 1.000 with this observer (ARCHITECTURE.md §6).
 //!
 //! The observer knows the dynamics: it predicts the state one tick ahead with the shared
-//! rigid-body model ([`Model::rk4_step`], the one fixed-step integrator) under the torque that
+//! rigid-body model (one evaluation of q̈ at the estimate per tick, [`Model::taylor_step`] with
+//! the jerk from the last two accelerations) under the torque that
 //! was actually applied (commanded torque minus the controller's friction estimate), and
 //! corrects the prediction with the innovation `r = q_meas − q_pred`:
 //!
@@ -27,8 +28,8 @@
 //! prediction follows the real motion, the estimate has no lag along the orbit.
 //!
 //! The prediction model is frictionless; friction enters through the input torque, so the
-//! observer always uses the controller's current (adapted) friction estimate and the four
-//! stages of RK4 need no friction evaluation.
+//! observer always uses the controller's current (adapted) friction estimate and the prediction
+//! needs no friction evaluation.
 
 use crate::model::{Model, Vector};
 
@@ -76,6 +77,10 @@ pub struct Observer<const N: usize> {
     initialised: bool,
     /// Δt (s) the cached gains were computed for.
     gain_dt: f32,
+    /// The acceleration supplied at the last prediction (rad/s²) and whether it is valid: the
+    /// jerk estimate of the next one.
+    last_qdd: Vector<f32, N>,
+    have_qdd: bool,
     alpha: f32,
     beta_over_dt: f32,
 }
@@ -91,6 +96,8 @@ impl<const N: usize> Observer<N> {
             },
             initialised: false,
             gain_dt: 0.0,
+            last_qdd: Vector::zeros(),
+            have_qdd: false,
             alpha: 1.0,
             beta_over_dt: 0.0,
         }
@@ -99,6 +106,7 @@ impl<const N: usize> Observer<N> {
     /// Forgets the state; the next measurement re-initialises it (velocity zero).
     pub fn reset(&mut self) {
         self.initialised = false;
+        self.have_qdd = false;
         self.est.q = Vector::zeros();
         self.est.qd = Vector::zeros();
     }
@@ -122,11 +130,38 @@ impl<const N: usize> Observer<N> {
     /// One tick: predict over `dt` (s) with the frictionless `model` under `tau_net` (N·m:
     /// commanded torque minus the friction estimate, held over the tick), then correct with the
     /// measured angles `q_meas` (rad). `dt ≤ 0` skips the prediction (a repeated frame).
+    ///
+    /// Evaluates the dynamics at the current estimate once; a caller that already has that
+    /// acceleration uses [`Observer::update_with_acceleration`].
     pub fn update(
         &mut self,
         model: &Model<f32, N>,
         q_meas: &Vector<f32, N>,
         tau_net: &Vector<f32, N>,
+        dt: f32,
+    ) -> Result<&Estimate<N>, ObserverError> {
+        let qdd = if self.initialised {
+            model
+                .forward_dynamics(&self.est.q, &self.est.qd, tau_net)
+                .unwrap_or(Vector::repeat(f32::NAN))
+        } else {
+            Vector::zeros()
+        };
+        self.update_with_acceleration(model, q_meas, &qdd, dt)
+    }
+
+    /// [`Observer::update`] with the acceleration `qdd` = q̈(q̂, q̇̂, τ_net) at the current
+    /// estimate supplied by the caller (rad/s²), e.g. from [`crate::model::StateTerms`] it
+    /// evaluated at that state in the previous tick anyway. The prediction is
+    /// [`Model::taylor_step`] with the jerk taken from the last two accelerations (two-step
+    /// Adams–Bashforth in q̇): one evaluation per tick instead of RK4's four, local error O(h³).
+    /// Without the jerk term (plain Euler in q̇) the O(h²) error is a steady bias the correction
+    /// only removes at a lag: measured 4–5× the energy error on the fast mode-2 orbit.
+    pub fn update_with_acceleration(
+        &mut self,
+        model: &Model<f32, N>,
+        q_meas: &Vector<f32, N>,
+        qdd: &Vector<f32, N>,
         dt: f32,
     ) -> Result<&Estimate<N>, ObserverError> {
         if q_meas.iter().any(|v| !v.is_finite()) {
@@ -148,7 +183,14 @@ impl<const N: usize> Observer<N> {
             self.beta_over_dt = b / dt;
             self.gain_dt = dt;
         }
-        let Some((qp, vp)) = model.rk4_step(&self.est.q, &self.est.qd, tau_net, dt) else {
+        let jerk = if self.have_qdd {
+            (qdd - self.last_qdd) * (1.0 / dt)
+        } else {
+            Vector::zeros()
+        };
+        self.last_qdd = *qdd;
+        self.have_qdd = true;
+        let Some((qp, vp)) = model.taylor_step(&self.est.q, &self.est.qd, qdd, &jerk, dt) else {
             self.reset();
             return Err(ObserverError::NonFinite);
         };
@@ -158,6 +200,7 @@ impl<const N: usize> Observer<N> {
         {
             // Lost (or a non-finite prediction): restart from the measurement.
             let finite = vp.iter().all(|v| v.is_finite());
+            self.have_qdd = false;
             self.est.q = *q_meas;
             self.est.qd = if finite { vp } else { Vector::zeros() };
             if !finite {

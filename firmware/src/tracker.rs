@@ -36,7 +36,11 @@ pub const GLOBAL_POINTS: usize = 128;
 /// Tracker parameters.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct TrackerConfig {
-    /// Half-width of the tracking window, samples.
+    /// Half-width of the tracking window, samples. The window is centred on the predicted
+    /// position, so it only has to cover the phase-rate error of one tick: ±2 samples is 5× the
+    /// nominal advance `S·Δt/T` of a 1024-sample, 2.6 s table at 1 kHz. A larger jump is
+    /// followed at up to ±2 samples per tick, or, once the best distance in the window exceeds
+    /// `reacquire_distance`, found by the global search.
     pub window: u16,
     /// Weighted distance (rad) above which a tick searches the whole table.
     pub reacquire_distance: f32,
@@ -47,7 +51,7 @@ pub struct TrackerConfig {
 impl Default for TrackerConfig {
     fn default() -> Self {
         Self {
-            window: 3,
+            window: 2,
             reacquire_distance: 0.05,
             velocity_scale: 0.0,
         }
