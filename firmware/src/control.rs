@@ -56,7 +56,8 @@
 //!   `|E − E*| < lock_energy·E*`. **Lost**: `lost_ticks` ticks with distance > `lost_distance`
 //!   (back to Acquire).
 //! - **Safe** is bounded damping to rest, `τ = −safe_damping·q̇̂` saturated, entered on NaN/Inf
-//!   (input or estimate), watchdog (no frame for `watchdog_ns`), a deviation (distance beyond
+//!   (input or estimate), watchdog (no frame for `watchdog_ns`: from [`Controller::check_watchdog`]
+//!   or from a late frame in `step`, both in every mode except Safe), a deviation (distance beyond
 //!   `deviation_distance` in Track, speed beyond `max_speed`, energy beyond
 //!   `max_energy_ratio·E* + 1 J`) or no valid table. Only [`Controller::start`] leaves it.
 //!
@@ -589,7 +590,9 @@ impl<const N: usize> Controller<N> {
     ) -> (Command, Telemetry) {
         let dt = match self.last_time_ns {
             Some(t) if time_ns > t => {
-                if time_ns - t > self.config.watchdog_ns && self.active() {
+                // A late frame is the watchdog seen from the frame side: same rule as
+                // `check_watchdog` (every mode except Safe).
+                if time_ns - t > self.config.watchdog_ns && self.mode != Mode::Safe {
                     self.transition(Mode::Safe, Reason::Watchdog);
                 }
                 (time_ns - t) as f32 * 1e-9

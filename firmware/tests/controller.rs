@@ -202,6 +202,26 @@ fn late_frame_trips_the_watchdog_too() {
     assert_eq!((c.mode(), c.reason()), (Mode::Safe, Reason::Watchdog));
 }
 
+/// The late-frame check and `check_watchdog` apply the same rule: every mode except Safe, Idle
+/// included, and only `start()` leaves Safe.
+#[test]
+fn late_frame_in_idle_goes_safe_like_check_watchdog() {
+    let m = model();
+    let mut c = Controller::new(m, ControllerConfig::default());
+    c.load_table(table(&m));
+    let x = ellipse_at(0.0);
+    c.step(&frame(0, x.q));
+    c.step(&frame(1, x.q));
+    assert_eq!(c.mode(), Mode::Idle);
+    c.step(&frame(100, x.q));
+    assert_eq!((c.mode(), c.reason()), (Mode::Safe, Reason::Watchdog));
+    let (cmd, _) = c.step(&frame(101, x.q));
+    assert_eq!(c.mode(), Mode::Safe, "a fresh frame does not leave Safe");
+    assert!(cmd.torque.iter().all(|t| t.is_finite()));
+    c.start();
+    assert_eq!((c.mode(), c.reason()), (Mode::Acquire, Reason::Started));
+}
+
 #[test]
 fn excessive_deviation_in_track_goes_safe() {
     let m = model();
