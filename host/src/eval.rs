@@ -13,45 +13,37 @@
 //!   below 0.02 rad and the relative energy error below 2 % (`None`: never).
 //! - `recovery_time_s`: the same criterion measured from the end of the push.
 //!
-//! Orbits: until the host engine's brake-orbit solver is available here, [`brake_orbit`] finds
-//! the symmetric brake orbit of a linear mode by the quarter-period shooting of
-//! ARCHITECTURE.md §9 (rest on the level set U(q0) = E, require q = 0 at T/4): a 1-D secant
-//! search on the direction of q0.
+//! Orbits: the host engine's brake orbits ([`crate::brake`]) tabulated by
+//! [`crate::orbit::to_table`] ([`brake_orbit_table`]).
 
 use eigenorbit_firmware::control::{Controller, ControllerConfig};
 use eigenorbit_firmware::model::{Model, Vector, point_mass_preset};
-use eigenorbit_firmware::table::{OrbitKind, OrbitTable, Sample, TableError};
+use eigenorbit_firmware::table::{OrbitTable, TableError};
 use eigenorbit_firmware::tracker::{Tracker, TrackerConfig};
 use eigenorbit_firmware::wire::Mode;
 use eigenorbit_sim::baselines::{ComputedTorque, ComputedTorqueConfig, LoopController, Reference};
 use eigenorbit_sim::plant::{Impulse, Plant, PlantConfig, PlantError};
 use serde::Serialize;
 
-use crate::modes::{ModesError, linear_modes};
+use crate::brake::{self, BrakeError, BrakeOptions};
+use crate::orbit::{TableWriteError, to_table};
 
 /// Why an evaluation could not run.
 #[derive(Debug, thiserror::Error)]
 #[non_exhaustive]
 pub enum EvalError {
-    /// The orbit search did not converge.
-    #[error("brake orbit of mode {mode} at {energy} J: {why}")]
-    Orbit {
-        /// Mode index (1-based).
-        mode: usize,
-        /// Energy, J.
-        energy: f64,
-        /// What failed.
-        why: &'static str,
-    },
+    /// The brake-orbit engine failed.
+    #[error("brake orbit: {0}")]
+    Orbit(#[from] BrakeError),
+    /// The orbit could not be tabulated.
+    #[error("orbit table: {0}")]
+    Tabulate(#[from] TableWriteError),
     /// The orbit table failed its checks.
     #[error("orbit table: {0}")]
     Table(#[from] TableError),
     /// The plant rejected its configuration or diverged.
     #[error("plant: {0}")]
     Plant(#[from] PlantError),
-    /// Linear modes failed.
-    #[error("modes: {0}")]
-    Modes(#[from] ModesError),
     /// The model does not fit `f32`.
     #[error("model cast: {0}")]
     Model(String),
@@ -60,107 +52,17 @@ pub enum EvalError {
     UnknownScenario(String),
 }
 
-/// The brake orbit of linear mode `mode` (1-based) of a two-link `model` at `energy` J,
-/// tabulated with `samples` points starting at the rest point q0 (sample 0 is a turning point).
-pub fn brake_orbit(
+/// The brake orbit of linear mode `mode` (1-based) of a two-link `model` at `energy` J from the
+/// host engine ([`crate::brake::brake_orbit`], continued from the linear mode), tabulated with
+/// `samples` points by [`crate::orbit::to_table`] (sample 0 is the rest point q₀).
+pub fn brake_orbit_table(
     model: &Model<f64, 2>,
     mode: usize,
     energy: f64,
     samples: usize,
 ) -> Result<OrbitTable<2>, EvalError> {
-    let err = |why| EvalError::Orbit { mode, energy, why };
-    let modes = linear_modes(model)?;
-    let m = modes.get(mode.wrapping_sub(1)).ok_or(err("no such mode"))?;
-    let free = model.with_friction([0.0; 2], [0.0; 2]);
-    let zero = Vector::<f64, 2>::zeros();
-    let dir = |psi: f64| Vector::<f64, 2>::new(psi.cos(), psi.sin());
-    // Rest point on the level set U = E along direction ψ (U grows along the ray near 0).
-    let rest = |psi: f64| -> Option<Vector<f64, 2>> {
-        let (mut lo, mut hi) = (0.0, 0.05);
-        while free.potential_energy(&(dir(psi) * hi)) < energy {
-            hi *= 1.5;
-            if hi > core::f64::consts::PI {
-                return None;
-            }
-        }
-        for _ in 0..80 {
-            let mid = 0.5 * (lo + hi);
-            if free.potential_energy(&(dir(psi) * mid)) < energy {
-                lo = mid;
-            } else {
-                hi = mid;
-            }
-        }
-        Some(dir(psi) * (0.5 * (lo + hi)))
-    };
-    let h = m.period / 40_000.0;
-    // From rest at q0: time and q[1] at the first zero crossing of q[0] (the quarter period).
-    let quarter = |psi: f64| -> Option<(f64, f64)> {
-        let q0 = rest(psi)?;
-        let (mut q, mut qd) = (q0, zero);
-        let s0 = q0[0].signum();
-        for k in 0..400_000 {
-            let (qn, vn) = free.rk4_step(&q, &qd, &zero, h)?;
-            if qn[0].signum() != s0 {
-                let u = q[0] / (q[0] - qn[0]);
-                return Some(((k as f64 + u) * h, q[1] + u * (qn[1] - q[1])));
-            }
-            q = qn;
-            qd = vn;
-        }
-        None
-    };
-    let mut a = m.shape[1].atan2(m.shape[0]);
-    let mut b = a + 1e-3;
-    let (mut fa, mut fb) = (
-        quarter(a).ok_or(err("no quarter crossing"))?.1,
-        quarter(b).ok_or(err("no quarter crossing"))?.1,
-    );
-    for _ in 0..60 {
-        if fb.abs() < 1e-11 || fb == fa {
-            break;
-        }
-        let c = b - fb * (b - a) / (fb - fa);
-        a = b;
-        fa = fb;
-        b = c;
-        fb = quarter(b).ok_or(err("no quarter crossing"))?.1;
-    }
-    if fb.abs() > 1e-8 {
-        return Err(err("shooting did not converge"));
-    }
-    let (tq, _) = quarter(b).ok_or(err("no quarter crossing"))?;
-    let period = 4.0 * tq;
-    let q0 = rest(b).ok_or(err("no rest point"))?;
-    let sub = 16;
-    let hs = period / (samples * sub) as f64;
-    let (mut q, mut qd) = (q0, zero);
-    let mut out = Vec::with_capacity(samples);
-    for _ in 0..samples {
-        let qdd = free
-            .forward_dynamics(&q, &qd, &zero)
-            .ok_or(err("non-finite"))?;
-        let f = |v: Vector<f64, 2>| [v[0] as f32, v[1] as f32];
-        out.push(Sample {
-            q: f(q),
-            qd: f(qd),
-            qdd: f(qdd),
-        });
-        for _ in 0..sub {
-            let (a, b) = free.rk4_step(&q, &qd, &zero, hs).ok_or(err("non-finite"))?;
-            q = a;
-            qd = b;
-        }
-    }
-    Ok(OrbitTable::new(
-        OrbitKind::Brake,
-        [0, 0],
-        energy,
-        period,
-        model.fingerprint(),
-        &[],
-        &out,
-    )?)
+    let orbit = brake::brake_orbit(model, mode, energy, &BrakeOptions::default())?;
+    Ok(to_table(model, &orbit, samples)?)
 }
 
 /// One scenario of the matrix.
@@ -473,7 +375,7 @@ pub fn metrics(
 
 /// Runs one scenario for all three controllers.
 pub fn run_scenario(scenario: &Scenario) -> Result<Vec<Metrics>, EvalError> {
-    let table = brake_orbit(
+    let table = brake_orbit_table(
         &point_mass_preset::<f64>(),
         scenario.mode,
         scenario.energy,

@@ -5,11 +5,11 @@ use eigenorbit_firmware::control::{Controller, ControllerConfig, Reason};
 use eigenorbit_firmware::model::point_mass_preset;
 use eigenorbit_firmware::table::OrbitTable;
 use eigenorbit_firmware::wire::Mode;
-use eigenorbit_host::eval::{Scenario, brake_orbit, estimate_model, metrics, run_trace};
+use eigenorbit_host::eval::{Scenario, brake_orbit_table, estimate_model, metrics, run_trace};
 use eigenorbit_sim::plant::Impulse;
 
 fn orbit() -> OrbitTable<2> {
-    brake_orbit(&point_mass_preset::<f64>(), 1, 5.0, 512).expect("brake orbit")
+    brake_orbit_table(&point_mass_preset::<f64>(), 1, 5.0, 512).expect("brake orbit")
 }
 
 /// The target: true friction 2× the estimate. Locks from rest, converges (transverse
