@@ -62,9 +62,23 @@
 //!   `max_energy_ratio·E* + 1 J`) or no valid table. Only [`Controller::start`] leaves it.
 //!
 //! Parameters ([`ControllerConfig`]) are kept apart from state, so gains can be reloaded and the
-//! state reset without touching the configuration. Work per tick is bounded: one RK4 step, one
-//! mass matrix, a tracking window of `2·window+1` samples, or a global search of at most
-//! [`crate::tracker::GLOBAL_POINTS`] + 2·stride + 1 samples.
+//! state reset without touching the configuration. Work per tick is bounded: one set of
+//! absolute-angle sin/cos ([`Model::state_terms`]) shared by the energy, the law and the
+//! observer's next prediction (q̈ at this tick's estimate under this tick's torque, consumed by
+//! [`Observer::update_with_acceleration`]), one 2×2 Cholesky solve, a tracking window of
+//! `2·window+1` samples, or a global search of at most [`crate::tracker::GLOBAL_POINTS`] +
+//! 2·stride + 1 samples. Measured (callgrind, N = 2, S = 1024): ≈ 1,840 instructions per
+//! tracking tick, ≈ 6,970 per re-acquisition tick.
+//!
+//! # Known limitation: pushes
+//! After a push the controller stays in Track (the tracker re-acquires the phase; no drop to
+//! Acquire), but the transverse damping `K_d M e_q̇⊥` answers the push-excited oscillation with a
+//! torque whose power against the orbit velocity is large and alternating: on four 2 N·m × 50 ms
+//! pushes it does 3.2 J of the terms' 6.2 J absolute work, energy 1.6 J, friction 1.5 J
+//! (ρ ≈ 2.9 against 1.16 for computed torque).
+//! Bounding the energy term's braking, softer gains and a workless (q̇-orthogonal) pull or
+//! damping were measured and rejected (they either lose lock or slow acquisition);
+//! BENCHMARKS-control.md has the figures.
 
 use crate::model::{Matrix, Model, Vector};
 use crate::observer::{Observer, ObserverConfig};

@@ -8,7 +8,12 @@ fn check<const N: usize>(m: &Model<f64, N>, q: &Vector<f64, N>, qd: &Vector<f64,
     let mm = m.mass_matrix(q);
     assert!((t.mass - mm).amax() < 1e-12, "mass {} vs {}", t.mass, mm);
     let bias = m.coriolis(q, qd) + m.gravity_torque(q);
-    assert!((t.bias - bias).amax() < 1e-12, "bias {} vs {}", t.bias, bias);
+    assert!(
+        (t.bias - bias).amax() < 1e-12,
+        "bias {} vs {}",
+        t.bias,
+        bias
+    );
     assert!((t.potential - m.potential_energy(q)).abs() < 1e-12);
     assert!((t.energy(qd) - m.energy(q, qd)).abs() < 1e-12);
     let tau = Vector::<f64, N>::from_fn(|i, _| 0.3 - 0.2 * i as f64);
@@ -47,7 +52,10 @@ fn taylor_step_tracks_rk4() {
     let m = point_mass_preset::<f64>();
     let zero = Vector::<f64, 2>::zeros();
     let h = 1e-3;
-    let (mut q, mut qd) = (Vector::<_, 2>::new(1.2, -0.5), Vector::<_, 2>::new(0.0, 0.0));
+    let (mut q, mut qd) = (
+        Vector::<_, 2>::new(1.2, -0.5),
+        Vector::<_, 2>::new(0.0, 0.0),
+    );
     let mut prev: Option<Vector<f64, 2>> = None;
     let (mut worst3, mut worst2) = (0.0f64, 0.0f64);
     for _ in 0..2000 {
@@ -63,7 +71,16 @@ fn taylor_step_tracks_rk4() {
         prev = Some(a);
         (q, qd) = (qr, vr);
     }
-    assert!(worst3 < 5e-6, "one-step error with jerk {worst3} (without {worst2})");
-    assert!(worst3 < 0.1 * worst2, "jerk term must help: {worst3} vs {worst2}");
-    assert!(m.taylor_step(&q, &qd, &Vector::<_, 2>::new(f64::NAN, 0.0), &zero, h).is_none());
+    assert!(
+        worst3 < 5e-6,
+        "one-step error with jerk {worst3} (without {worst2})"
+    );
+    assert!(
+        worst3 < 0.1 * worst2,
+        "jerk term must help: {worst3} vs {worst2}"
+    );
+    assert!(
+        m.taylor_step(&q, &qd, &Vector::<_, 2>::new(f64::NAN, 0.0), &zero, h)
+            .is_none()
+    );
 }

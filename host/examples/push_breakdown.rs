@@ -1,0 +1,101 @@
+//! Where the orbit controller's effort goes on a scenario with pushes: the mode trace, ρ and RMS
+//! torque over the steady window, and the absolute work of each term of the law.
+//!
+//! `CARGO_PROFILE_DEV_OPT_LEVEL=2 cargo run -p eigenorbit-host --example push_breakdown`
+//! (scenario from `SC`, default `mode1-impulses`; gains from `KP`, `KD`, `KE`, 1/s², 1/s, s/rad).
+//! The per-term figures use the plant's true velocity and the law re-evaluated at the
+//! controller's estimate, so they are a breakdown, not the plant's books (ρ and RMS torque are).
+
+use eigenorbit_firmware::control::{Controller, ControllerConfig};
+use eigenorbit_firmware::model::{Vector, point_mass_preset};
+use eigenorbit_firmware::wire::Mode;
+use eigenorbit_host::eval::{brake_orbit_table, estimate_model, scenario, truth_model};
+use eigenorbit_sim::plant::{Plant, PlantConfig};
+
+fn main() -> Result<(), Box<dyn std::error::Error>> {
+    let env = |k: &str, d: f32| {
+        std::env::var(k)
+            .ok()
+            .and_then(|v| v.parse().ok())
+            .unwrap_or(d)
+    };
+    let s = scenario(&std::env::var("SC").unwrap_or_else(|_| "mode1-impulses".into()))?;
+    let table = brake_orbit_table(&point_mass_preset::<f64>(), s.mode, s.energy, s.samples)?;
+    let est = estimate_model(s.friction_estimate)?;
+    let d = ControllerConfig::default();
+    let cfg = ControllerConfig {
+        transverse_stiffness: env("KP", d.transverse_stiffness),
+        transverse_damping: env("KD", d.transverse_damping),
+        energy_gain: env("KE", d.energy_gain),
+        ..d
+    };
+    let mut c = Controller::new(est, cfg);
+    c.load_table(table.clone());
+    let mut impulses = s.extra_impulses.clone();
+    impulses.push(s.push.clone());
+    let pc = PlantConfig {
+        counts_per_rev: s.counts_per_rev,
+        noise_std_rad: s.noise_std_rad,
+        substeps: 4,
+        impulses,
+        ..PlantConfig::default()
+    };
+    let mut plant = Plant::new(truth_model(), pc)?;
+    c.start();
+    let (a, b) = s.steady;
+    let (ka, kb) = ((a * 1e3).round() as usize, (b * 1e3).round() as usize);
+    let mut work = [0.0f64; 3]; // |τ_term · q̇| dt: friction, energy, transverse
+    let (mut w0, mut d0, mut tau2) = (0.0, 0.0, 0.0);
+    let mut last_mode = u32::MAX;
+    for k in 0..=kb {
+        let t = k as f64 * 1e-3;
+        if k == ka {
+            (w0, d0) = (
+                plant.books().motor_work_abs,
+                plant.books().friction_dissipation,
+            );
+        }
+        if k == kb {
+            let bk = plant.books();
+            println!(
+                "{}: steady [{a}, {b}) s: rho {:.4}  tau_rms {:.4} N·m",
+                s.name,
+                (bk.motor_work_abs - w0) / (bk.friction_dissipation - d0),
+                (tau2 / (kb - ka) as f64).sqrt()
+            );
+            break;
+        }
+        let (cmd, tel) = c.step(&plant.sense(0));
+        if tel.mode != last_mode {
+            println!("t = {t:7.3} s  mode {}  reason {}", tel.mode, tel.reason);
+            last_mode = tel.mode;
+        }
+        let tau = [f64::from(cmd.torque[0]), f64::from(cmd.torque[1])];
+        let (qh, qdh) = c.estimate();
+        let terms = c.law(
+            &qdh,
+            &est.mass_matrix(&qh),
+            est.energy(&qh, &qdh),
+            &est.friction_torque(&qdh),
+            c.phase(),
+            1.0,
+            tel.mode == Mode::Acquire as u32,
+        );
+        plant.step(&tau)?;
+        if k >= ka {
+            let qd = plant.qd();
+            let p = |v: &Vector<f32, 2>| {
+                (f64::from(v[0]) * qd[0] + f64::from(v[1]) * qd[1]).abs() * 1e-3
+            };
+            work[0] += p(&terms.friction);
+            work[1] += p(&terms.energy);
+            work[2] += p(&terms.transverse);
+            tau2 += tau[0] * tau[0] + tau[1] * tau[1];
+        }
+    }
+    println!(
+        "|work| by term over the window: friction {:.3} J, energy {:.3} J, transverse {:.3} J",
+        work[0], work[1], work[2]
+    );
+    Ok(())
+}
