@@ -69,7 +69,11 @@ fn assert_nothing_left(inst: &Instance) {
         processes_mentioning(inst.as_str()).is_empty(),
         "processes of {inst} still running"
     );
-    assert!(shm_files(inst).is_empty(), "shm left: {:?}", shm_files(inst));
+    assert!(
+        shm_files(inst).is_empty(),
+        "shm left: {:?}",
+        shm_files(inst)
+    );
 }
 
 fn write_table(dir: &Path) -> PathBuf {
@@ -228,7 +232,15 @@ fn frictionless_undriven_plant_conserves_energy_for_10_s() {
         &inst,
         &dir,
         &log,
-        &["--seconds", "10", "--no-start", "--q0", "1.2,-0.6", "--qd0", "0.5,0"],
+        &[
+            "--seconds",
+            "10",
+            "--no-start",
+            "--q0",
+            "1.2,-0.6",
+            "--qd0",
+            "0.5,0",
+        ],
     );
     let rows = RunLog::read_csv(&log).unwrap().rows;
     assert_eq!(rows.len(), 10_000);
@@ -239,7 +251,10 @@ fn frictionless_undriven_plant_conserves_energy_for_10_s() {
         .fold(0.0, f64::max);
     // RK4 at h = 0.1 ms: the measured drift is ~1e-12 relative; 1e-9 leaves margin.
     assert!(drift / e0 < 1e-9, "relative drift {}", drift / e0);
-    assert!(rows.iter().all(|r| r.motor_work == 0.0 && r.friction_dissipation == 0.0));
+    assert!(
+        rows.iter()
+            .all(|r| r.motor_work == 0.0 && r.friction_dissipation == 0.0)
+    );
     let end = s["plant"]["energy_end"].as_f64().unwrap();
     assert!((end - e0).abs() / e0 < 1e-9);
     assert_nothing_left(&inst);
@@ -413,10 +428,90 @@ fn killed_plant_puts_the_target_in_safe_and_a_restarted_plant_is_answered() {
     let rows = RunLog::read_csv(&log2).unwrap().rows;
     let answered: Vec<_> = rows.iter().filter(|r| r.latency_us.is_finite()).collect();
     assert_eq!(answered.len(), 1000, "lockstep: every tick answered");
-    assert!(answered.iter().all(|r| r.mode == 3), "target answers in Safe");
+    assert!(
+        answered.iter().all(|r| r.mode == 3),
+        "target answers in Safe"
+    );
     target.guard.kill();
     let c = cleanup(&inst).unwrap();
     assert_eq!(c.alive, 0);
     assert_nothing_left(&inst);
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn demo_json_has_the_figures_and_writes_plots() {
+    let dir = scratch("demo");
+    let out = dir.join("demo");
+    let mut p = spawn(
+        exe(),
+        &[
+            "demo",
+            "--seconds",
+            "3",
+            "--json",
+            "--out",
+            out.to_str().unwrap(),
+        ],
+    );
+    p.expect_success(HARD);
+    let text: Vec<String> = p.lines.try_iter().collect();
+    let v: serde_json::Value = serde_json::from_str(&text.join("\n")).unwrap();
+    for key in [
+        "ticks",
+        "deadline_misses",
+        "transverse_rms",
+        "energy_error_rel",
+        "effort_ratio",
+        "motor_work",
+        "friction_dissipation",
+        "energy_start",
+        "energy_end",
+        "ticks_per_second",
+        "log",
+    ] {
+        assert!(v.get(key).is_some(), "missing {key}: {v}");
+    }
+    assert_eq!(v["ticks"], 3000);
+    assert_eq!(v["deadline_misses"], 0);
+    assert_eq!(v["energy_start"], 0.0, "starts from rest at the bottom");
+    let e_end = v["energy_end"].as_f64().unwrap();
+    let w = v["motor_work"].as_f64().unwrap();
+    let d = v["friction_dissipation"].as_f64().unwrap();
+    assert!((e_end - (w - d)).abs() < 1e-9, "books: E = W − D");
+    assert!(v["shm_left"].as_array().unwrap().is_empty());
+    let rows = RunLog::read_csv(Path::new(v["log"].as_str().unwrap()))
+        .unwrap()
+        .rows;
+    assert_eq!(rows.len(), 3000);
+    for name in ["config.png", "energy.png", "torque.png"] {
+        let png = std::fs::read(out.join(name)).unwrap();
+        assert_eq!(&png[..4], b"\x89PNG", "{name}");
+    }
+    // `plot run` on the same log and table reproduces the demo's figures.
+    let plots = dir.join("plots");
+    let mut p = spawn(
+        exe(),
+        &[
+            "plot",
+            "run",
+            v["log"].as_str().unwrap(),
+            "--table",
+            v["table"].as_str().unwrap(),
+            "--window",
+            "1.5",
+            "--out",
+            plots.to_str().unwrap(),
+            "--json",
+        ],
+    );
+    p.expect_success(HARD);
+    let text: Vec<String> = p.lines.try_iter().collect();
+    let f: serde_json::Value = serde_json::from_str(&text.join("\n")).unwrap();
+    assert_eq!(f["ticks"], 3000);
+    assert_eq!(f["transverse_rms"], v["transverse_rms"]);
+    assert_eq!(f["energy_error_rel"], v["energy_error_rel"]);
+    assert!(f["balance_residual_max"].as_f64().unwrap() < 1e-9);
+    assert!(plots.join("config.png").exists());
     std::fs::remove_dir_all(&dir).unwrap();
 }
