@@ -56,14 +56,29 @@
 //!   `|E − E*| < lock_energy·E*`. **Lost**: `lost_ticks` ticks with distance > `lost_distance`
 //!   (back to Acquire).
 //! - **Safe** is bounded damping to rest, `τ = −safe_damping·q̇̂` saturated, entered on NaN/Inf
-//!   (input or estimate), watchdog (no frame for `watchdog_ns`), a deviation (distance beyond
+//!   (input or estimate), watchdog (no frame for `watchdog_ns`: from [`Controller::check_watchdog`]
+//!   or from a late frame in `step`, both in every mode except Safe), a deviation (distance beyond
 //!   `deviation_distance` in Track, speed beyond `max_speed`, energy beyond
 //!   `max_energy_ratio·E* + 1 J`) or no valid table. Only [`Controller::start`] leaves it.
 //!
 //! Parameters ([`ControllerConfig`]) are kept apart from state, so gains can be reloaded and the
-//! state reset without touching the configuration. Work per tick is bounded: one RK4 step, one
-//! mass matrix, a tracking window of `2·window+1` samples, or a global search of at most
-//! [`crate::tracker::GLOBAL_POINTS`] + 2·stride + 1 samples.
+//! state reset without touching the configuration. Work per tick is bounded: one set of
+//! absolute-angle sin/cos ([`Model::state_terms`]) shared by the energy, the law and the
+//! observer's next prediction (q̈ at this tick's estimate under this tick's torque, consumed by
+//! [`Observer::update_with_acceleration`]), one 2×2 Cholesky solve, a tracking window of
+//! `2·window+1` samples, or a global search of at most [`crate::tracker::GLOBAL_POINTS`] +
+//! 2·stride + 1 samples. Measured (callgrind, N = 2, S = 1024): ≈ 1,840 instructions per
+//! tracking tick, ≈ 6,970 per re-acquisition tick.
+//!
+//! # Known limitation: pushes
+//! After a push the controller stays in Track (the tracker re-acquires the phase; no drop to
+//! Acquire), but the transverse damping `K_d M e_q̇⊥` answers the push-excited oscillation with a
+//! torque whose power against the orbit velocity is large and alternating: on four 2 N·m × 50 ms
+//! pushes it does 3.2 J of the terms' 6.2 J absolute work, energy 1.6 J, friction 1.5 J
+//! (ρ ≈ 2.9 against 1.16 for computed torque).
+//! Bounding the energy term's braking, softer gains and a workless (q̇-orthogonal) pull or
+//! damping were measured and rejected (they either lose lock or slow acquisition);
+//! BENCHMARKS-control.md has the figures.
 
 use crate::model::{Matrix, Model, Vector};
 use crate::observer::{Observer, ObserverConfig};
@@ -267,6 +282,9 @@ pub struct Controller<const N: usize> {
     /// Nominal (unscaled, unfaded) friction estimate of the last tick, N·m.
     last_fric_nominal: Vector<f32, N>,
     last_q: Vector<f32, N>,
+    /// q̈ at the last estimate under the last torque net of the friction estimate, rad/s²: the
+    /// observer's prediction for this tick (computed from the same M(q) as energy and law).
+    last_qdd: Vector<f32, N>,
     friction_scale: f32,
     adapt: AdaptWindow,
     lock_count: u32,
@@ -302,6 +320,7 @@ impl<const N: usize> Controller<N> {
             last_tau: Vector::zeros(),
             last_fric_nominal: Vector::zeros(),
             last_q: Vector::zeros(),
+            last_qdd: Vector::zeros(),
             friction_scale: 1.0,
             adapt: AdaptWindow::default(),
             lock_count: 0,
@@ -585,7 +604,9 @@ impl<const N: usize> Controller<N> {
     ) -> (Command, Telemetry) {
         let dt = match self.last_time_ns {
             Some(t) if time_ns > t => {
-                if time_ns - t > self.config.watchdog_ns && self.active() {
+                // A late frame is the watchdog seen from the frame side: same rule as
+                // `check_watchdog` (every mode except Safe).
+                if time_ns - t > self.config.watchdog_ns && self.mode != Mode::Safe {
                     self.transition(Mode::Safe, Reason::Watchdog);
                 }
                 (time_ns - t) as f32 * 1e-9
@@ -594,11 +615,11 @@ impl<const N: usize> Controller<N> {
             None => self.config.period_ns as f32 * 1e-9,
         };
         self.last_time_ns = Some(time_ns);
-        // The torque the plant applied over the last tick, minus the friction we believe in.
-        let tau_net = self.last_tau - self.last_fric_nominal * self.friction_scale;
+        // Prediction: q̈ at the last estimate under the torque the plant applied over the last
+        // tick minus the friction we believe in (computed at the end of the last tick).
         let ok = self
             .observer
-            .update(&self.model_free, q_meas, &tau_net, dt)
+            .update_with_acceleration(&self.model_free, q_meas, &self.last_qdd, dt)
             .is_ok();
         let est = *self.observer.estimate();
         let (q, qd) = (est.q, est.qd);
@@ -606,12 +627,10 @@ impl<const N: usize> Controller<N> {
         if !finite {
             self.transition(Mode::Safe, Reason::NonFinite);
         }
-        let mass = self.model.mass_matrix(&q);
-        let energy = if finite {
-            0.5 * qd.dot(&(mass * qd)) + self.model.potential_energy(&q)
-        } else {
-            0.0
-        };
+        // One set of trig for M(q̂), U(q̂) and C q̇̂ + G: energy, law and next prediction share it.
+        let terms = self.model_free.state_terms(&q, &qd);
+        let mass = terms.mass;
+        let energy = if finite { terms.energy(&qd) } else { 0.0 };
         let e_star = self.table.as_ref().map(|t| t.energy() as f32);
 
         // Energy books of the adaptation window (the last torque acted over Δq̂).
@@ -720,6 +739,13 @@ impl<const N: usize> Controller<N> {
 
         self.last_tau = tau;
         self.last_fric_nominal = fric_nominal;
+        self.last_qdd = if finite {
+            terms
+                .acceleration(&(tau - fric_nominal * self.friction_scale))
+                .unwrap_or(Vector::zeros())
+        } else {
+            Vector::zeros()
+        };
         self.last_phase = phase;
 
         let mut cmd = Command {
