@@ -25,6 +25,8 @@ use crate::with_model;
 pub enum OrbitCommand {
     /// One brake orbit (nonlinear normal mode) of linear mode K at energy E.
     Brake(OrbitBrakeArgs),
+    /// A toroidal orbit (rotating joints) of winding class α at energy E.
+    Torus(crate::torus_cli::OrbitTorusArgs),
 }
 
 /// `eigenorbit family ...`
@@ -32,6 +34,8 @@ pub enum OrbitCommand {
 pub enum FamilyCommand {
     /// The brake family of one mode (or of every mode) on an energy grid.
     Brake(FamilyBrakeArgs),
+    /// A toroidal family of class α continued in energy from E0 to E1 (fold/end reported).
+    Torus(crate::torus_cli::FamilyTorusArgs),
 }
 
 /// `eigenorbit plot ...`
@@ -43,6 +47,8 @@ pub enum PlotCommand {
     Orbit(PlotOrbitArgs),
     /// A brake family: period and turning points against energy.
     Family(PlotFamilyArgs),
+    /// A toroidal orbit: unrolled and 3-D torus paths, string evolution, length and velocity.
+    Torus(crate::torus_cli::PlotTorusArgs),
 }
 
 /// Arguments of `orbit brake`.
@@ -132,7 +138,7 @@ pub struct PlotFamilyArgs {
     pub out: PathBuf,
 }
 
-fn samples_arg(s: i64) -> Result<usize> {
+pub(crate) fn samples_arg(s: i64) -> Result<usize> {
     let (lo, hi) = (
         eigenorbit_firmware::table::MIN_SAMPLES,
         eigenorbit_firmware::table::MAX_SAMPLES,
@@ -143,7 +149,7 @@ fn samples_arg(s: i64) -> Result<usize> {
     Ok(s as usize)
 }
 
-fn steps_arg(s: i64) -> Result<usize> {
+pub(crate) fn steps_arg(s: i64) -> Result<usize> {
     if !(1..=100_000).contains(&s) {
         bail!("--steps must be in 1..=100000, got {s}");
     }

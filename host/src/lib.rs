@@ -24,3 +24,4 @@ pub mod runplot;
 pub mod string;
 pub mod torus;
 pub mod torus_cli;
+pub mod torus_plot;

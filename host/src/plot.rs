@@ -49,11 +49,11 @@ pub struct FamilyCurve {
 const W: u32 = 900;
 const H: u32 = 700;
 
-type DrawResult<DB> = Result<(), DrawingAreaErrorKind<<DB as DrawingBackend>::ErrorType>>;
+pub(crate) type DrawResult<DB> = Result<(), DrawingAreaErrorKind<<DB as DrawingBackend>::ErrorType>>;
 
 /// Draws `f` into `PREFIX-name.png` and `PREFIX-name.svg`; returns both paths.
 /// (One closure per backend type: the drawing code is the same macro expansion in both.)
-fn both<F, G>(prefix: &Path, name: &str, f_png: F, f_svg: G) -> Result<Vec<PathBuf>, PlotError>
+pub(crate) fn both<F, G>(prefix: &Path, name: &str, f_png: F, f_svg: G) -> Result<Vec<PathBuf>, PlotError>
 where
     F: for<'a> Fn(DrawingArea<BitMapBackend<'a>, Shift>) -> DrawResult<BitMapBackend<'a>>,
     G: for<'a> Fn(DrawingArea<SVGBackend<'a>, Shift>) -> DrawResult<SVGBackend<'a>>,
@@ -76,7 +76,7 @@ where
     Ok(vec![png, svg])
 }
 
-fn range(vals: impl Iterator<Item = f64>) -> (f64, f64) {
+pub(crate) fn range(vals: impl Iterator<Item = f64>) -> (f64, f64) {
     let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
     for v in vals {
         lo = lo.min(v);
@@ -89,7 +89,7 @@ fn range(vals: impl Iterator<Item = f64>) -> (f64, f64) {
     (lo - pad, hi + pad)
 }
 
-fn color(i: usize) -> RGBColor {
+pub(crate) fn color(i: usize) -> RGBColor {
     let c = Palette99::pick(i).to_rgba();
     RGBColor(c.0, c.1, c.2)
 }

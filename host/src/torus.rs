@@ -677,3 +677,61 @@ pub fn continue_family<const N: usize>(
         }
     }
 }
+
+/// The lowest energy at which an orbit of class α can exist, J: a closed curve of class α
+/// crosses every hypersurface q_i ≡ π (mod 2π) with α_i ≠ 0, and the motion stays in U ≤ E,
+/// so E must exceed max_i min_{q : q_i = π} U(q). This is a necessary condition (a lower bound):
+/// above it the class may still be empty, below it certainly is. With every α_i ≠ 0 for a
+/// point-mass double pendulum it is the "one joint rotating" pass, well below U_max for α_1 = 0.
+///
+/// The inner minimum is found on a 24-point grid per free joint refined by a shrinking
+/// coordinate search (N ≤ 3 keeps this below ~10⁴ potential evaluations).
+pub fn class_threshold<const N: usize>(model: &Model<f64, N>, class: &[i16; N]) -> f64 {
+    let mut worst = f64::NEG_INFINITY;
+    for i in (0..N).filter(|&i| class[i] != 0) {
+        let free: Vec<usize> = (0..N).filter(|&j| j != i).collect();
+        let u = |q: &Vector<f64, N>| model.potential_energy(q);
+        let mut best_q = Vector::<f64, N>::zeros();
+        best_q[i] = PI;
+        let mut best = u(&best_q);
+        // Grid over the free joints.
+        let g = 24usize;
+        let total = g.pow(free.len() as u32);
+        for idx in 0..total {
+            let mut q = Vector::<f64, N>::zeros();
+            q[i] = PI;
+            let mut r = idx;
+            for &j in &free {
+                q[j] = -PI + 2.0 * PI * (r % g) as f64 / g as f64;
+                r /= g;
+            }
+            let v = u(&q);
+            if v < best {
+                best = v;
+                best_q = q;
+            }
+        }
+        // Coordinate search with a shrinking step.
+        let mut step = PI / g as f64;
+        while step > 1e-10 {
+            let mut improved = false;
+            for &j in &free {
+                for s in [step, -step] {
+                    let mut q = best_q;
+                    q[j] += s;
+                    let v = u(&q);
+                    if v < best {
+                        best = v;
+                        best_q = q;
+                        improved = true;
+                    }
+                }
+            }
+            if !improved {
+                step *= 0.5;
+            }
+        }
+        worst = worst.max(best);
+    }
+    worst
+}
