@@ -112,7 +112,9 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::Plot(engine_cli::PlotCommand::Family(a)) => engine_cli::run_plot_family(&a),
         Command::Geodesic(a) => crate::torus_cli::run_geodesic(&a),
         Command::Orbit(engine_cli::OrbitCommand::Torus(a)) => crate::torus_cli::run_orbit_torus(&a),
-        Command::Family(engine_cli::FamilyCommand::Torus(a)) => crate::torus_cli::run_family_torus(&a),
+        Command::Family(engine_cli::FamilyCommand::Torus(a)) => {
+            crate::torus_cli::run_family_torus(&a)
+        }
         Command::Plot(engine_cli::PlotCommand::Torus(a)) => crate::torus_cli::run_plot_torus(&a),
     }
 }

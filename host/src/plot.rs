@@ -49,11 +49,17 @@ pub struct FamilyCurve {
 const W: u32 = 900;
 const H: u32 = 700;
 
-pub(crate) type DrawResult<DB> = Result<(), DrawingAreaErrorKind<<DB as DrawingBackend>::ErrorType>>;
+pub(crate) type DrawResult<DB> =
+    Result<(), DrawingAreaErrorKind<<DB as DrawingBackend>::ErrorType>>;
 
 /// Draws `f` into `PREFIX-name.png` and `PREFIX-name.svg`; returns both paths.
 /// (One closure per backend type: the drawing code is the same macro expansion in both.)
-pub(crate) fn both<F, G>(prefix: &Path, name: &str, f_png: F, f_svg: G) -> Result<Vec<PathBuf>, PlotError>
+pub(crate) fn both<F, G>(
+    prefix: &Path,
+    name: &str,
+    f_png: F,
+    f_svg: G,
+) -> Result<Vec<PathBuf>, PlotError>
 where
     F: for<'a> Fn(DrawingArea<BitMapBackend<'a>, Shift>) -> DrawResult<BitMapBackend<'a>>,
     G: for<'a> Fn(DrawingArea<SVGBackend<'a>, Shift>) -> DrawResult<SVGBackend<'a>>,

@@ -24,10 +24,10 @@ fn wrapped_pieces(q: &[Vec<f64>]) -> Vec<Vec<(f64, f64)>> {
     let mut prev: Option<(f64, f64)> = None;
     for p in q.iter().chain(q.first()) {
         let w = (wrap(p[0]), wrap(p[1]));
-        if let Some(pr) = prev {
-            if (w.0 - pr.0).abs() > PI || (w.1 - pr.1).abs() > PI {
-                pieces.push(std::mem::take(&mut cur));
-            }
+        if let Some(pr) = prev
+            && ((w.0 - pr.0).abs() > PI || (w.1 - pr.1).abs() > PI)
+        {
+            pieces.push(std::mem::take(&mut cur));
         }
         cur.push(w);
         prev = Some(w);

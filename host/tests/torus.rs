@@ -98,7 +98,11 @@ fn zero_class_is_an_error() {
     ));
 }
 
-fn assert_in_class(m: &Model<f64, 2>, o: &eigenorbit_host::orbit::PeriodicOrbit<2>, class: [i16; 2]) {
+fn assert_in_class(
+    m: &Model<f64, 2>,
+    o: &eigenorbit_host::orbit::PeriodicOrbit<2>,
+    class: [i16; 2],
+) {
     assert!(
         o.closure_residual <= 1e-10,
         "{class:?} at {}: closure {:e}",
@@ -116,7 +120,7 @@ fn assert_in_class(m: &Model<f64, 2>, o: &eigenorbit_host::orbit::PeriodicOrbit<
     }
 }
 
-/// Class (1,1) at U_max + 5 J has several distinct closed geodesics (ARCHITECTURE.md §9). A
+/// Class (1,1) at U_max + 5 J has several distinct closed geodesics (issue 7, item 4). A
 /// subset of the default starts keeps the debug runtime modest: three starts that all reach the
 /// global minimum (T ≈ 1.798 s; must be deduplicated to one), one from the top corner (π, π)
 /// that reaches a second orbit (T ≈ 1.263 s), and one that fails (reported, not fatal).
@@ -137,9 +141,17 @@ fn several_distinct_orbits_per_class_deduplicated() {
     let opts = TorusOptions::default();
     let (found, errors) = toroidal_orbits(&m, e, class, &starts, &opts);
     assert!(found.len() >= 2, "only {} distinct orbits", found.len());
-    assert!(found.len() + errors.len() < starts.len(), "nothing was deduplicated");
+    assert!(
+        found.len() + errors.len() < starts.len(),
+        "nothing was deduplicated"
+    );
     if !long {
-        assert_eq!(found.len(), 2, "periods {:?}", found.iter().map(|t| t.orbit.period).collect::<Vec<_>>());
+        assert_eq!(
+            found.len(),
+            2,
+            "periods {:?}",
+            found.iter().map(|t| t.orbit.period).collect::<Vec<_>>()
+        );
         assert_eq!(errors.len(), 1);
     }
     // Sorted by action, pairwise distinct, each a verified orbit of the class.
@@ -153,7 +165,11 @@ fn several_distinct_orbits_per_class_deduplicated() {
             assert!((a.orbit.period - b.orbit.period).abs() > 1e-3);
         }
     }
-    assert!((found[0].orbit.period - 1.798276484).abs() < 1e-6, "{}", found[0].orbit.period);
+    assert!(
+        (found[0].orbit.period - 1.798276484).abs() < 1e-6,
+        "{}",
+        found[0].orbit.period
+    );
     // The deduplication is not vacuous: the same orbit found from another start is recognised.
     let again = toroidal_orbit(&m, e, class, &all[8], &opts).unwrap();
     assert!(same_orbit(&m, &again.orbit, &found[0].orbit, 1e-6));
@@ -167,7 +183,14 @@ fn continuation_in_energy_stays_in_class() {
     let u_max = m.potential_max();
     let class = [1i16, 0];
     let opts = TorusOptions::default();
-    let first = toroidal_orbit(&m, u_max + 5.0, class, &StringStart::default_for(&class), &opts).unwrap();
+    let first = toroidal_orbit(
+        &m,
+        u_max + 5.0,
+        class,
+        &StringStart::default_for(&class),
+        &opts,
+    )
+    .unwrap();
     let fam = continue_family(&m, first, u_max - 2.0, 3, &opts).unwrap();
     assert_eq!(fam.end, FamilyEnd::Reached);
     assert!(fam.orbits.len() >= 4);
@@ -181,13 +204,40 @@ fn continuation_in_energy_stays_in_class() {
         assert!((t.path_length - t.action).abs() < 1e-8 * t.action);
     }
     assert!((prev_e - (u_max - 2.0)).abs() < 1e-12);
+}
+
+/// Continued down toward the class threshold, the (1,0) family ends (between U_max and 4g) and
+/// the end is reported, not a panic. Several failed Newton solves at halved steps: slow in a
+/// debug build, so opt-in with `EO_TORUS_LONG=1`.
+#[test]
+fn continuation_toward_the_threshold_reports_the_end() {
+    if std::env::var_os("EO_TORUS_LONG").is_none() {
+        eprintln!("skipped: set EO_TORUS_LONG=1");
+        return;
+    }
+    let m = point_mass_preset::<f64>();
+    let class = [1i16, 0];
+    let opts = TorusOptions::default();
+    let first = toroidal_orbit(
+        &m,
+        m.potential_max() + 5.0,
+        class,
+        &StringStart::default_for(&class),
+        &opts,
+    )
+    .unwrap();
+    let fam = continue_family(&m, first, m.potential_max() - 2.0, 3, &opts).unwrap();
+    let last = fam.orbits.last().unwrap().clone();
     // Below the class's threshold the start itself is impossible (the CLI refuses it) and a
     // continuation toward it ends with a reported stop, not a panic.
     let th = class_threshold(&m, &class);
-    let last = fam.orbits.last().unwrap().clone();
     let down = continue_family(&m, last, th - 1.0, 2, &opts).unwrap();
     match down.end {
-        FamilyEnd::Stopped { last_energy, failed_energy, .. } => {
+        FamilyEnd::Stopped {
+            last_energy,
+            failed_energy,
+            ..
+        } => {
             assert!(last_energy > th && failed_energy < last_energy);
             for t in &down.orbits {
                 assert_in_class(&m, &t.orbit, class);

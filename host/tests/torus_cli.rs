@@ -57,8 +57,17 @@ fn orbit_torus_json_and_inspect_of_the_toroidal_table() {
     let f = file.to_str().unwrap();
     let v = ok_json(&eo(
         &[
-            "orbit", "torus", "--class", "1,1", "--energy", E, "--samples", "256", "--json",
-            "--out", f,
+            "orbit",
+            "torus",
+            "--class",
+            "1,1",
+            "--energy",
+            E,
+            "--samples",
+            "256",
+            "--json",
+            "--out",
+            f,
         ],
         300,
     ));
@@ -106,12 +115,24 @@ fn orbit_torus_json_and_inspect_of_the_toroidal_table() {
 #[test]
 fn orbit_torus_rejects_bad_classes_and_energies_clearly() {
     for (args, want) in [
-        (vec!["--class", "0,0", "--energy", E], "must not be all zero"),
-        (vec!["--class", "1,0,0", "--energy", E], "needs 2 comma-separated integers"),
-        (vec!["--class", "1,x", "--energy", E], "`x` is not an integer"),
+        (
+            vec!["--class", "0,0", "--energy", E],
+            "must not be all zero",
+        ),
+        (
+            vec!["--class", "1,0,0", "--energy", E],
+            "needs 2 comma-separated integers",
+        ),
+        (
+            vec!["--class", "1,x", "--energy", E],
+            "`x` is not an integer",
+        ),
         // Class (1,1) needs E > 4g = 39.24 J (joint 1 over its top with link 2 hanging).
         (vec!["--class", "1,1", "--energy", "30"], "needs E > 39.24"),
-        (vec!["--class", "1,1", "--energy", E, "--samples", "3"], "--samples"),
+        (
+            vec!["--class", "1,1", "--energy", E, "--samples", "3"],
+            "--samples",
+        ),
     ] {
         let mut a = vec!["orbit", "torus"];
         a.extend(args.iter());
@@ -123,11 +144,16 @@ fn orbit_torus_rejects_bad_classes_and_energies_clearly() {
     }
     // family torus checks its start energy the same way.
     let out = eo(
-        &["family", "torus", "--class", "0,1", "--from", "10", "--to", "60"],
+        &[
+            "family", "torus", "--class", "0,1", "--from", "10", "--to", "60",
+        ],
         60,
     );
     let err = String::from_utf8_lossy(&out.stderr);
-    assert!(!out.status.success() && err.contains("--from") && err.contains("needs E >"), "{err}");
+    assert!(
+        !out.status.success() && err.contains("--from") && err.contains("needs E >"),
+        "{err}"
+    );
 }
 
 #[test]
@@ -137,8 +163,21 @@ fn family_torus_continues_down_and_writes_tables() {
     // Class (1,0) from U_max + 5 J down below U_max (joint 1 still rotating).
     let v = ok_json(&eo(
         &[
-            "family", "torus", "--class", "1,0", "--from", E, "--to", "55", "--steps", "2",
-            "--samples", "64", "--json", "--out-dir", d,
+            "family",
+            "torus",
+            "--class",
+            "1,0",
+            "--from",
+            E,
+            "--to",
+            "55",
+            "--steps",
+            "2",
+            "--samples",
+            "64",
+            "--json",
+            "--out-dir",
+            d,
         ],
         300,
     ));
@@ -172,12 +211,22 @@ fn plot_torus_writes_png_and_svg() {
     let prefix = dir.join("t");
     let out = eo(
         &[
-            "plot", "torus", "--class", "1,0", "--energy", E, "--out",
+            "plot",
+            "torus",
+            "--class",
+            "1,0",
+            "--energy",
+            E,
+            "--out",
             prefix.to_str().unwrap(),
         ],
         300,
     );
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     for name in ["unrolled", "torus3d", "strings", "relax"] {
         for ext in ["png", "svg"] {
             let p = dir.join(format!("t-{name}.{ext}"));
@@ -195,11 +244,16 @@ fn orbit_torus_all_lists_several_orbits() {
         return;
     }
     let v = ok_json(&eo(
-        &["orbit", "torus", "--class", "1,1", "--energy", E, "--all", "--json"],
+        &[
+            "orbit", "torus", "--class", "1,1", "--energy", E, "--all", "--json",
+        ],
         600,
     ));
     let orbits = v["orbits"].as_array().unwrap();
     assert!(orbits.len() >= 2, "{} orbits", orbits.len());
-    let actions: Vec<f64> = orbits.iter().map(|o| o["action"].as_f64().unwrap()).collect();
+    let actions: Vec<f64> = orbits
+        .iter()
+        .map(|o| o["action"].as_f64().unwrap())
+        .collect();
     assert!(actions.windows(2).all(|w| w[0] <= w[1]), "{actions:?}");
 }
