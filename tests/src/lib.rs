@@ -64,6 +64,21 @@ impl Proc {
         }
     }
 
+    /// All stdout lines not read yet, up to the end of the stream (the reader thread forwards
+    /// lines asynchronously, so right after the process exits some may still be in flight).
+    /// Stops at the hard `timeout` if the stream stays open (e.g. a child still holds it).
+    pub fn rest_of_output(&self, timeout: Duration) -> Vec<String> {
+        let deadline = Instant::now() + timeout;
+        let mut out = Vec::new();
+        loop {
+            let left = deadline.saturating_duration_since(Instant::now());
+            match self.lines.recv_timeout(left) {
+                Ok(l) => out.push(l),
+                Err(_) => return out,
+            }
+        }
+    }
+
     /// Waits for a stdout line containing `needle` (hard timeout); returns it.
     pub fn expect_line(&self, needle: &str, timeout: Duration) -> String {
         let deadline = Instant::now() + timeout;
