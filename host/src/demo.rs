@@ -1,7 +1,11 @@
 //! `eigenorbit demo`: the end-to-end demonstration. Computes a brake orbit of the point-mass
-//! preset, writes its table, runs the SIL (plant and virtual target as two processes, lockstep,
-//! plant friction and 4096-count encoders) with the controller starting from rest, and reports
+//! preset, writes its table, starts the virtual target on a fresh (erased) flash image, flashes
+//! the table over `sil:<instance>` with the same client as `eigenorbit flash`, then starts the
+//! plant (lockstep, plant friction, 4096-count encoders) with the robot at rest, and reports
 //! transverse RMS, energy error, effort ratio and deadline misses, with PNG plots.
+//!
+//! The target gets no table file: it boots the empty image Idle and starts acquisition on the
+//! committed table (start rule, `docs/sil.md`), so the run is driven by what came through flash.
 //!
 //! The orbit comes from the engine's brake-orbit solver (`crate::brake`), continued from the
 //! in-phase linear mode; its table from `crate::orbit::to_table`.
@@ -19,6 +23,7 @@ use eigenorbit_sim::transport::Wait;
 use serde_json::json;
 
 use crate::brake::{BrakeOptions, brake_orbit};
+use crate::flash_client::{self, FlashClientError, Image, Target, slot_name};
 use crate::model_file;
 use crate::orbit::to_table;
 use crate::runplot;
@@ -90,6 +95,49 @@ coulomb = 0.008
 torque_limit = 5.0
 ";
 
+/// What flashing the demo's table did.
+#[derive(Clone, Debug)]
+pub struct FlashReport {
+    /// Image bytes sent.
+    pub bytes: usize,
+    /// Chunk requests sent.
+    pub chunks: usize,
+    /// Wall time from status to verified commit, s.
+    pub seconds: f64,
+    /// The slot that holds the table and boots ("A" or "B").
+    pub slot: &'static str,
+}
+
+/// Flashes the table file `table` to the running virtual target `sil:<instance>` with the
+/// client of `eigenorbit flash`, and checks that the commit answer names it as the active slot
+/// with its length, CRC, fingerprint and period.
+pub fn flash_sil(instance: &str, table: &std::path::Path) -> Result<FlashReport, FlashClientError> {
+    let image = Image::read(table)?;
+    let t0 = std::time::Instant::now();
+    let mut link = flash_client::connect(&Target::Sil(instance.to_owned()))?;
+    let mut chunks = 0usize;
+    let r = flash_client::flash_over(link.as_mut(), &image, false, |_, _| chunks += 1)?;
+    let seconds = t0.elapsed().as_secs_f64();
+    // flash_over checked length, CRC and fingerprint of the active slot; the period too.
+    let slot = r
+        .active_slot()
+        .ok_or_else(|| FlashClientError::Verify("no active slot after commit".into()))?;
+    if r.slots[slot].period != image.period {
+        return Err(FlashClientError::Verify(format!(
+            "active slot {} reports T = {} s, the table has {} s",
+            slot_name(slot),
+            r.slots[slot].period,
+            image.period
+        )));
+    }
+    Ok(FlashReport {
+        bytes: image.bytes.len(),
+        chunks,
+        seconds,
+        slot: slot_name(slot),
+    })
+}
+
 /// Samples per orbit table.
 const SAMPLES: usize = 512;
 
@@ -121,6 +169,13 @@ pub fn run_demo(a: &DemoArgs) -> Result<()> {
     model_file::load(&plant_path.display().to_string())?;
     model_file::load(&ctrl_path.display().to_string())?;
     let log_path = a.out.join("run.csv");
+    // A fresh image each run: erased, so the table that drives the run is the one flashed now.
+    let flash_path = a.out.join("flash.img");
+    match std::fs::remove_file(&flash_path) {
+        Ok(()) => {}
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => {}
+        Err(e) => return Err(e).with_context(|| format!("remove {}", flash_path.display())),
+    }
     let run = RunArgs {
         instance: None,
         plant: PlantOpts {
@@ -143,7 +198,8 @@ pub fn run_demo(a: &DemoArgs) -> Result<()> {
         },
         target: TargetOpts {
             model: ctrl_path.display().to_string(),
-            table: Some(table_path.clone()),
+            // No table file: the table reaches the target through flash.
+            table: None,
             no_start: false,
             watchdog_ms: 20,
             grace_ms: 250,
@@ -152,8 +208,26 @@ pub fn run_demo(a: &DemoArgs) -> Result<()> {
         exe: None,
         timeout_s: None,
         json: false,
+        flash: Some(flash_path.clone()),
     };
-    let s = eigenorbit_sim::cli::cmd_run(&run)?;
+    let mut flashed: Option<FlashReport> = None;
+    let s = eigenorbit_sim::cli::cmd_run_with(&run, &mut |inst| {
+        let r = flash_sil(inst.as_str(), &table_path).map_err(|e| format!("flash: {e}"))?;
+        flashed = Some(r);
+        Ok(())
+    })?;
+    let fl = flashed.context("the runner did not call the flash step")?;
+    // The controller must have run on the flashed table: its telemetry names it.
+    match &s.plant.telemetry_table {
+        Some(t)
+            if t.fingerprint == table.fingerprint().to_string()
+                && t.period == f64::from(table.period() as f32) => {}
+        other => bail!(
+            "the target's telemetry does not report the flashed table ({} / T = {} s): {other:?}",
+            table.fingerprint(),
+            table.period()
+        ),
+    }
     let log = RunLog::read_csv(&log_path)?;
     // Judge the second half: the first half is acquisition from rest.
     let window = 0.5 * a.seconds;
@@ -184,6 +258,15 @@ pub fn run_demo(a: &DemoArgs) -> Result<()> {
         "table": table_path.display().to_string(),
         "plots": plots.iter().map(|p| p.display().to_string()).collect::<Vec<_>>(),
         "shm_left": s.shm_left,
+        "instance": p.instance,
+        "flash": {
+            "bytes": fl.bytes,
+            "chunks": fl.chunks,
+            "seconds": fl.seconds,
+            "slot": fl.slot,
+            "image": flash_path.display().to_string(),
+        },
+        "telemetry_table": p.telemetry_table,
     });
     if a.json {
         println!("{}", serde_json::to_string_pretty(&v)?);
@@ -194,6 +277,15 @@ pub fn run_demo(a: &DemoArgs) -> Result<()> {
             table.period(),
             table.len(),
             table_path.display()
+        );
+        println!(
+            "flash sil:{}  {} bytes in {} chunks, {:.3} s, slot {} verified active → {}",
+            p.instance,
+            fl.bytes,
+            fl.chunks,
+            fl.seconds,
+            fl.slot,
+            flash_path.display()
         );
         println!(
             "SIL lockstep {} ticks in {:.2} s wall ({:.0} ticks/s), deadline misses {}",

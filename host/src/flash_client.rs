@@ -237,10 +237,20 @@ pub fn connect(target: &Target) -> Result<Box<dyn FlashLink>, FlashClientError> 
     match target {
         Target::Sil(inst) => {
             // The SIL instance's own iceoryx2 config (its prefix), as the target uses.
-            let cfg = Instance::new(inst)
-                .and_then(|i| i.config())
+            let instance = Instance::new(inst).map_err(|e| LinkError::Iox(e.to_string()))?;
+            let cfg = instance
+                .config()
                 .map_err(|e| LinkError::Iox(e.to_string()))?;
-            Ok(Box::new(IoxFlashClient::connect(inst, &cfg, TIMEOUT)?))
+            match IoxFlashClient::connect(inst, &cfg, TIMEOUT) {
+                Ok(c) => Ok(Box::new(c)),
+                Err(e) => {
+                    // Our node is gone again; if nobody else of the instance runs (the usual
+                    // case: a mistyped or finished instance), remove the per-prefix management
+                    // segment iceoryx2 left in /dev/shm. Live nodes keep it (cleanup checks).
+                    let _ = eigenorbit_sim::transport::cleanup(&instance);
+                    Err(e.into())
+                }
+            }
         }
         Target::Serial(dev) => Ok(Box::new(SerialFlashClient::open(dev, TIMEOUT)?)),
         Target::File(_) => Err(FlashClientError::BadTarget(

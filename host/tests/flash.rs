@@ -333,15 +333,25 @@ fn cli_flashes_a_file_image_and_shows_status() {
         !ok && err.contains("target refused begin") && err.contains("the target runs model"),
         "{err}"
     );
+    let nobody = format!("nobody-here-{}", std::process::id());
     let (ok, _, err) = eigenorbit(&[
         "flash",
         eorb.to_str().unwrap(),
         "--target",
-        "sil:nobody-here-xyz",
+        &format!("sil:{nobody}"),
     ]);
     assert!(
-        !ok && err.contains("no target answers on eigenorbit/nobody-here-xyz/flash"),
+        !ok && err.contains(&format!("no target answers on eigenorbit/{nobody}/flash")),
         "{err}"
+    );
+    // Connecting to a missing instance leaves nothing of it in shared memory.
+    let inst = eigenorbit_sim::transport::Instance::new(&nobody).unwrap();
+    assert!(
+        eigenorbit_sim::transport::shm_files(&inst).is_empty()
+            && eigenorbit_sim::transport::root_files(&inst).is_empty(),
+        "{:?} {:?}",
+        eigenorbit_sim::transport::shm_files(&inst),
+        eigenorbit_sim::transport::root_files(&inst)
     );
 }
 

@@ -9,6 +9,8 @@ use eigenorbit_firmware::model::point_mass_preset;
 use eigenorbit_firmware::table::OrbitTable;
 use eigenorbit_firmware::wire::status;
 use eigenorbit_host::demo::brake_orbit_table;
+use eigenorbit_host::flash_client::Image;
+use eigenorbit_sim::flash_service::FlashService;
 use eigenorbit_sim::plant::{Plant, PlantConfig};
 use eigenorbit_sim::runlog::{Row, RunLog};
 use eigenorbit_tests::{
@@ -162,7 +164,15 @@ fn two_concurrent_runs_do_not_interfere() {
     b.expect_success(HARD);
     for (inst, log, q0) in [(&ia, &la, [0.3, 0.0]), (&ib, &lb, [-0.7, 0.4])] {
         let s = json(&dir.join(format!("{}.json", inst.as_str())));
-        assert_eq!(s["plant"]["late_commands"], 0, "foreign commands seen");
+        // A late command is either a foreign one or the target's cached answer to a frame the
+        // plant re-sent after 20 ms without an answer (a loaded machine); each of the latter is
+        // one of the target's repeats, so more late commands than repeats would be foreign.
+        assert!(
+            s["plant"]["late_commands"].as_u64().unwrap()
+                <= s["target"]["repeats"].as_u64().unwrap(),
+            "foreign commands seen: {}",
+            s
+        );
         assert_eq!(s["target"]["frames"], 2000, "foreign frames answered");
         let rows = RunLog::read_csv(log).unwrap().rows;
         let reference = reference_rows(q0, rows.len());
@@ -498,6 +508,52 @@ fn demo_json_has_the_figures_and_writes_plots() {
     let d = v["friction_dissipation"].as_f64().unwrap();
     assert!((e_end - (w - d)).abs() < 1e-9, "books: E = W − D");
     assert!(v["shm_left"].as_array().unwrap().is_empty());
+    assert_nothing_left(&Instance::new(v["instance"].as_str().unwrap()).unwrap());
+
+    // The table came through the flash path: the flash image was fresh, took the .eorb in
+    // 512-byte chunks into slot A, and its active slot holds the file's bytes exactly.
+    let eorb = std::fs::read(v["table"].as_str().unwrap()).unwrap();
+    let image = Image::read(Path::new(v["table"].as_str().unwrap())).unwrap();
+    let fl = &v["flash"];
+    assert_eq!(fl["bytes"].as_u64().unwrap() as usize, eorb.len(), "{fl}");
+    assert_eq!(
+        fl["chunks"].as_u64().unwrap() as usize,
+        eorb.len().div_ceil(512),
+        "{fl}"
+    );
+    assert_eq!(
+        fl["slot"], "A",
+        "a fresh image boots nothing, so the update goes to A"
+    );
+    assert!(fl["seconds"].as_f64().unwrap() > 0.0);
+    let img = PathBuf::from(fl["image"].as_str().unwrap());
+    let mut svc = FlashService::<2>::open(&img, image.fingerprint).unwrap();
+    let store = svc.store();
+    let a = store.active_slot().expect("the image has an active slot");
+    assert_eq!(a, 0);
+    let info = store.slots()[a];
+    assert_eq!(info.len as usize, eorb.len());
+    assert_eq!(info.crc, image.crc);
+    let at = store.layout().slot_addr(a) as usize;
+    assert_eq!(&store.flash().bytes()[at..at + eorb.len()], &eorb[..]);
+    // …and it is the table that drove the run: the target's telemetry reported its
+    // fingerprint and period from tick 0 on (flashed before the plant started), and the
+    // controller's only start was the deferred one on the commit.
+    let tt = &v["telemetry_table"];
+    assert_eq!(tt["fingerprint"], image.fingerprint.to_string(), "{tt}");
+    assert_eq!(
+        tt["period"].as_f64().unwrap(),
+        f64::from(image.period as f32)
+    );
+    assert_eq!(tt["first_tick"], 0, "{tt}");
+    assert_eq!(tt["ticks"], 3000, "{tt}");
+    let ev = v["mode_events"].as_array().unwrap();
+    assert_eq!(ev[0]["mode"], "Acquire", "{ev:?}");
+    assert_eq!(
+        ev[0]["frames"], 0,
+        "started on the commit, before any frame: {ev:?}"
+    );
+
     let rows = RunLog::read_csv(Path::new(v["log"].as_str().unwrap()))
         .unwrap()
         .rows;

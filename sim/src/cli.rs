@@ -307,6 +307,10 @@ pub struct RunArgs {
     /// Print the summary as JSON.
     #[arg(long)]
     pub json: bool,
+    /// Flash image for the target (passed on as `sim target --flash IMG`): its active table
+    /// boots unless --table is given; an empty image boots Idle and starts on the first commit.
+    #[arg(long)]
+    pub flash: Option<PathBuf>,
 }
 
 /// `sim cleanup`
@@ -441,8 +445,17 @@ fn cmd_target(a: &TargetArgs) -> Result<()> {
     Ok(())
 }
 
-/// Runs `sim run` and returns the summary (also used by the host's demo).
+/// Runs `sim run` and returns the summary.
 pub fn cmd_run(a: &RunArgs) -> Result<RunSummary> {
+    cmd_run_with(a, &mut |_| Ok(()))
+}
+
+/// [`cmd_run`] with a hook run after the target's READY and before the plant starts
+/// ([`runner::run_with`]; the host's demo flashes its table there).
+pub fn cmd_run_with(
+    a: &RunArgs,
+    after_ready: &mut dyn FnMut(&Instance) -> Result<(), String>,
+) -> Result<RunSummary> {
     let instance = match &a.instance {
         Some(i) => Instance::new(i)?,
         None => Instance::unique("run"),
@@ -455,6 +468,9 @@ pub fn cmd_run(a: &RunArgs) -> Result<RunSummary> {
     let mut target_args = a.target.to_args();
     target_args.extend(["--clock".into(), a.plant.clock.to_string()]);
     target_args.extend(["--wait".into(), a.plant.wait.to_string()]);
+    if let Some(f) = &a.flash {
+        target_args.extend(["--flash".into(), f.display().to_string()]);
+    }
     let timeout = a.timeout_s.unwrap_or(60.0 + 3.0 * a.plant.seconds);
     let work_dir = a
         .summary
@@ -470,7 +486,7 @@ pub fn cmd_run(a: &RunArgs) -> Result<RunSummary> {
         work_dir,
         timeout: Duration::from_secs_f64(timeout.max(1.0)),
     };
-    let s = runner::run(&cfg)?;
+    let s = runner::run_with(&cfg, after_ready)?;
     if let Some(p) = &a.summary {
         std::fs::write(p, serde_json::to_string_pretty(&s)?)
             .with_context(|| format!("write {}", p.display()))?;
@@ -582,6 +598,7 @@ fn cmd_bench(a: &BenchArgs) -> Result<()> {
         summary: None,
         exe: Some(exe),
         timeout_s: None,
+        flash: None,
         json: false,
     };
     let s = cmd_run(&run)?;

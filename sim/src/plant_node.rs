@@ -215,6 +215,23 @@ pub struct PlantSummary {
     pub events_dropped: u64,
     /// Run-log path, if written.
     pub log: Option<String>,
+    /// The orbit table the controller's telemetry reported (last tick with a table), so a run
+    /// shows which table actually drove it (e.g. the one flashed before the plant started).
+    #[serde(default)]
+    pub telemetry_table: Option<TelemetryTable>,
+}
+
+/// The active table as the target's telemetry names it.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct TelemetryTable {
+    /// Model fingerprint of the table, 16 hex digits.
+    pub fingerprint: String,
+    /// Orbit period, s (as f32 on the wire).
+    pub period: f64,
+    /// First tick whose telemetry carried this table.
+    pub first_tick: u64,
+    /// Ticks whose telemetry carried this table.
+    pub ticks: u64,
 }
 
 /// Why the plant process stopped with an error.
@@ -346,6 +363,7 @@ pub fn run_plant<const N: usize>(
     }
     let mut events = Vec::new();
     let mut dropped = 0u64;
+    let mut seen: Option<TelemetryTable> = None;
     let mut hold = [0.0f64; N];
     let mut last_mode = u32::MAX;
     let (mut misses, mut consec, mut timeout_ticks, mut late) = (0u64, 0u32, 0u64, 0u64);
@@ -436,7 +454,24 @@ pub fn run_plant<const N: usize>(
             timeout_ticks += 1;
         }
         let phase = match ep.telemetry.latest()? {
-            Some(tel) if tel.tick == k => f64::from(tel.phase),
+            Some(tel) if tel.tick == k => {
+                if tel.table_fingerprint != 0 {
+                    let fp = format!("{:016x}", tel.table_fingerprint);
+                    let period = f64::from(tel.period);
+                    match &mut seen {
+                        Some(s) if s.fingerprint == fp && s.period == period => s.ticks += 1,
+                        _ => {
+                            seen = Some(TelemetryTable {
+                                fingerprint: fp,
+                                period,
+                                first_tick: k,
+                                ticks: 1,
+                            })
+                        }
+                    }
+                }
+                f64::from(tel.phase)
+            }
             _ => f64::NAN,
         };
         let q = plant.q();
@@ -502,5 +537,6 @@ pub fn run_plant<const N: usize>(
         events,
         events_dropped: dropped,
         log,
+        telemetry_table: seen,
     })
 }

@@ -2,6 +2,11 @@
 //! `eigenorbit` executable (`sim target …`, `sim plant …`), waits for the run to finish with hard
 //! timeouts, stops both, removes the instance's shared memory, and collects one summary.
 //!
+//! Order: the target starts first; once it prints `READY` (its ports, and with `--flash` its
+//! flash service, exist) [`run_with`] calls the caller's hook with the instance (the demo
+//! flashes its table there), and only then starts the plant, so tick 0 already runs on the
+//! flashed table.
+//!
 //! The executable is a parameter ([`RunConfig::exe`]), `std::env::current_exe()` by default, so
 //! tests pass the binary cargo built for them.
 
@@ -67,6 +72,9 @@ pub enum RunError {
         /// What went wrong.
         why: String,
     },
+    /// The caller's hook between the target's READY and the plant's start failed.
+    #[error("before the plant started: {0}")]
+    Hook(String),
     /// Cleanup of the instance failed.
     #[error(transparent)]
     Transport(#[from] transport::TransportError),
@@ -220,7 +228,17 @@ fn read_json<T: for<'de> Deserialize<'de>>(
 /// Runs target and plant to completion. Both are killed if anything fails or the hard timeout
 /// passes; the instance's shared memory is removed in every case.
 pub fn run(cfg: &RunConfig) -> Result<RunSummary, RunError> {
-    let r = run_inner(cfg);
+    run_with(cfg, &mut |_| Ok(()))
+}
+
+/// [`run`], calling `after_ready(instance)` once the target is READY and before the plant is
+/// started (e.g. to flash a table over `sil:<instance>`). An error from the hook kills the
+/// target, cleans up and is returned as [`RunError::Hook`].
+pub fn run_with(
+    cfg: &RunConfig,
+    after_ready: &mut dyn FnMut(&Instance) -> Result<(), String>,
+) -> Result<RunSummary, RunError> {
+    let r = run_inner(cfg, after_ready);
     let cleanup = transport::cleanup(&cfg.instance);
     let (mut summary, cleanup) = match (r, cleanup) {
         (Ok(s), Ok(c)) => (s, c),
@@ -237,7 +255,10 @@ pub fn run(cfg: &RunConfig) -> Result<RunSummary, RunError> {
     Ok(summary)
 }
 
-fn run_inner(cfg: &RunConfig) -> Result<RunSummary, RunError> {
+fn run_inner(
+    cfg: &RunConfig,
+    after_ready: &mut dyn FnMut(&Instance) -> Result<(), String>,
+) -> Result<RunSummary, RunError> {
     std::fs::create_dir_all(&cfg.work_dir).map_err(|source| RunError::Io {
         what: format!("create {}", cfg.work_dir.display()),
         source,
@@ -266,6 +287,10 @@ fn run_inner(cfg: &RunConfig) -> Result<RunSummary, RunError> {
             status: "no READY".into(),
             stderr: target.stderr_tail(20),
         });
+    }
+    if let Err(e) = after_ready(&cfg.instance) {
+        target.kill();
+        return Err(RunError::Hook(e));
     }
     let mut pargs: Vec<String> = ["sim", "plant", "--instance", &inst, "--summary"]
         .map(String::from)

@@ -10,8 +10,10 @@
 //! `watchdog_ns` and drops to Safe.
 //!
 //! # Tables
-//! [`TableSource`] says where the orbit table comes from. For now a table file; the flash store
-//! (A/B slots in a file-backed image) becomes another variant, with the same checks.
+//! [`TableSource`] says where the orbit table comes from at start-up: a table file, or (in
+//! `sim target --flash IMG`) the flash image's active slot. A target with a flash service but no
+//! table at boot stays Idle and starts acquisition on the first committed table (start rule in
+//! [`run_target_with_flash`], `docs/sil.md`).
 
 use std::io::Write;
 use std::path::PathBuf;
@@ -231,8 +233,14 @@ pub struct TargetSummary {
     pub mode: String,
     /// Mode changes seen.
     pub mode_events: Vec<ModeEvent>,
-    /// Whether a table was loaded.
+    /// Whether a table was loaded at start-up (file or the flash image's active slot).
     pub table_loaded: bool,
+    /// Tables the flash service handed to the controller during the run (commits).
+    #[serde(default)]
+    pub flash_switches: u32,
+    /// Whether the controller's start waited for a flashed table (empty image at boot).
+    #[serde(default)]
+    pub start_deferred: bool,
 }
 
 fn mode_name(m: Mode) -> String {
@@ -261,13 +269,17 @@ pub fn run_target_with_flash<const N: usize>(
     mut flash: Option<&mut crate::flash_service::FlashService<N>>,
 ) -> Result<TargetSummary, TargetError> {
     let table_loaded = controller.table().is_some();
-    if cfg.start {
-        // Without a table the controller's defined answer is Safe (damping to rest).
+    // Start rule: with a table the controller starts acquisition now. Without one but with a
+    // flash service, it stays Idle (zero torque) and starts on the first table a commit hands
+    // over; without either, its defined answer is Safe (damping to rest).
+    let mut start_pending = cfg.start && !table_loaded && flash.is_some();
+    if cfg.start && !start_pending {
         controller.start();
     }
     let mut board = VirtualBoard::new(ep, cfg);
     let mut summary = TargetSummary {
         table_loaded,
+        start_deferred: start_pending,
         ..TargetSummary::default()
     };
     let mut mode = controller.mode();
@@ -279,7 +291,14 @@ pub fn run_target_with_flash<const N: usize>(
             summary.frames += 1;
         }
         if let Some(f) = flash.as_deref_mut() {
-            f.poll(&mut controller)?;
+            let rep = f.poll(&mut controller)?;
+            if rep.switched {
+                summary.flash_switches += 1;
+                if start_pending {
+                    start_pending = false;
+                    controller.start();
+                }
+            }
         }
         if controller.mode() != mode {
             mode = controller.mode();
