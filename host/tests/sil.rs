@@ -589,3 +589,38 @@ fn demo_json_has_the_figures_and_writes_plots() {
     assert!(plots.join("config.png").exists());
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+/// A failing hook between the target's READY and the plant's start (e.g. a flash that went
+/// wrong) stops the run with `RunError::Hook`: the plant never starts, the target is killed and
+/// the instance leaves nothing behind.
+#[test]
+fn failing_before_plant_hook_stops_the_run_and_cleans_up() {
+    use eigenorbit_sim::runner::{RunConfig, RunError, run_with};
+    let dir = scratch("hook");
+    let inst = instance("hook");
+    let cfg = RunConfig {
+        exe: exe().to_path_buf(),
+        instance: inst.clone(),
+        plant_args: vec!["--seconds".into(), "1".into()],
+        target_args: vec![
+            "--flash".into(),
+            dir.join("flash.img").display().to_string(),
+        ],
+        work_dir: dir.clone(),
+        timeout: Duration::from_secs(60),
+    };
+    let mut called = 0;
+    let r = run_with(&cfg, &mut |i| {
+        called += 1;
+        assert_eq!(i.as_str(), inst.as_str());
+        Err("flash refused".into())
+    });
+    assert_eq!(called, 1);
+    assert!(
+        matches!(&r, Err(RunError::Hook(m)) if m == "flash refused"),
+        "{r:?}"
+    );
+    assert!(!dir.join(format!("{}.plant.json", inst.as_str())).exists());
+    assert_nothing_left(&inst);
+    std::fs::remove_dir_all(&dir).unwrap();
+}
