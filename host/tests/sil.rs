@@ -483,7 +483,7 @@ fn demo_json_has_the_figures_and_writes_plots() {
         ],
     );
     p.expect_success(HARD);
-    let text: Vec<String> = p.lines.try_iter().collect();
+    let text: Vec<String> = p.rest_of_output(HARD);
     let v: serde_json::Value = serde_json::from_str(&text.join("\n")).unwrap();
     for key in [
         "ticks",
@@ -580,7 +580,7 @@ fn demo_json_has_the_figures_and_writes_plots() {
         ],
     );
     p.expect_success(HARD);
-    let text: Vec<String> = p.lines.try_iter().collect();
+    let text: Vec<String> = p.rest_of_output(HARD);
     let f: serde_json::Value = serde_json::from_str(&text.join("\n")).unwrap();
     assert_eq!(f["ticks"], 3000);
     assert_eq!(f["transverse_rms"], v["transverse_rms"]);
