@@ -34,7 +34,7 @@ pub enum Command {
     Eval(crate::eval_cli::EvalArgs),
     /// Software-in-the-loop simulator: plant, virtual target, runner.
     #[command(subcommand)]
-    Sim(eigenorbit_sim::cli::SimCommand),
+    Sim(Box<eigenorbit_sim::cli::SimCommand>),
     /// The end-to-end demo: brake orbit → table → SIL run → figures and plots.
     Demo(crate::demo::DemoArgs),
     /// Flash an orbit table to a target (sil:, file:, serial:), or show its slots (--status).
@@ -101,7 +101,7 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::Model(ModelCommand::Show(a)) => run_model_show(&a),
         Command::Modes(a) => run_modes(&a),
         Command::Eval(a) => crate::eval_cli::run_eval(&a),
-        Command::Sim(c) => eigenorbit_sim::cli::run(c),
+        Command::Sim(c) => eigenorbit_sim::cli::run(*c),
         Command::Demo(a) => crate::demo::run_demo(&a),
         Command::Plot(engine_cli::PlotCommand::Run(a)) => crate::demo::run_plot_run(&a),
         Command::Flash(a) => crate::flash_client::run(&a),

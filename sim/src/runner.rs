@@ -81,7 +81,8 @@ pub struct RunSummary {
     pub target: TargetSummary,
     /// Shared-memory cleanup after both exited.
     pub cleanup: Cleanup,
-    /// Files of the instance still in /dev/shm after cleanup (should be empty).
+    /// Files of the instance still in /dev/shm or the iceoryx2 root after cleanup (should be
+    /// empty).
     pub shm_left: Vec<String>,
 }
 
@@ -228,6 +229,11 @@ pub fn run(cfg: &RunConfig) -> Result<RunSummary, RunError> {
     };
     summary.cleanup = cleanup;
     summary.shm_left = transport::shm_files(&cfg.instance);
+    summary.shm_left.extend(
+        transport::root_files(&cfg.instance)
+            .into_iter()
+            .map(|p| p.display().to_string()),
+    );
     Ok(summary)
 }
 
@@ -247,7 +253,12 @@ fn run_inner(cfg: &RunConfig) -> Result<RunSummary, RunError> {
     targs.extend(cfg.target_args.iter().cloned());
     let (ttx, trx) = mpsc::channel();
     let mut target = Guard::spawn(&cfg.exe, &targs, ttx)?;
-    if wait_line(&trx, "READY", deadline.min(Instant::now() + Duration::from_secs(30))).is_none()
+    if wait_line(
+        &trx,
+        "READY",
+        deadline.min(Instant::now() + Duration::from_secs(30)),
+    )
+    .is_none()
     {
         target.kill();
         return Err(RunError::Failed {

@@ -209,7 +209,7 @@ where
                     return Ok(Some(v));
                 }
                 i = i.wrapping_add(1);
-                if i % 64 == 0 && t0.elapsed() >= spin_for {
+                if i.is_multiple_of(64) && t0.elapsed() >= spin_for {
                     break;
                 }
                 std::hint::spin_loop();
@@ -252,16 +252,19 @@ where
     pub fn send(&self, v: T) -> Result<usize> {
         let n = self.publisher.send_copy(Wire(v)).map_err(ipc("send"))?;
         // A pure spinner never blocks, so it needs no wake-up; block and hybrid do.
-        if self.wait != Wait::Spin {
-            if let Some(nt) = &self.notifier {
-                nt.notify().map_err(ipc("notify"))?;
-            }
+        if self.wait != Wait::Spin
+            && let Some(nt) = &self.notifier
+        {
+            nt.notify().map_err(ipc("notify"))?;
         }
         Ok(n)
     }
 }
 
 const BUFFER: usize = 4;
+
+/// The publish-subscribe service of one message type.
+type Factory<T> = PubSubFactory<ipc::Service, Wire<T>, ()>;
 
 fn pubsub<T: Copy + std::fmt::Debug + 'static>(
     node: &Node<ipc::Service>,
@@ -285,7 +288,7 @@ fn make_rx<T: Copy + std::fmt::Debug + 'static>(
     name: &ServiceName,
     wait: Wait,
     with_event: bool,
-) -> Result<(Rx<T>, PubSubFactory<ipc::Service, Wire<T>, ()>)>
+) -> Result<(Rx<T>, Factory<T>)>
 where
     Wire<T>: ZeroCopySend,
 {
@@ -324,7 +327,7 @@ fn make_tx<T: Copy + std::fmt::Debug + 'static>(
     name: &ServiceName,
     wait: Wait,
     with_event: bool,
-) -> Result<(Tx<T>, PubSubFactory<ipc::Service, Wire<T>, ()>)>
+) -> Result<(Tx<T>, Factory<T>)>
 where
     Wire<T>: ZeroCopySend,
 {
@@ -534,6 +537,9 @@ pub struct Cleanup {
     pub dead_removed: usize,
     /// Whether the instance's node-counter segment in /dev/shm was removed.
     pub global_removed: bool,
+    /// Stale files of the instance removed from the iceoryx2 root directory.
+    #[serde(default)]
+    pub root_files_removed: usize,
 }
 
 /// Removes everything an instance left behind: the stale resources of dead nodes and, when no
@@ -546,9 +552,7 @@ pub fn cleanup(instance: &Instance) -> Result<Cleanup> {
         match state {
             NodeState::Alive(_) => out.alive += 1,
             NodeState::Dead(view) => {
-                if view.try_remove_stale_resources().is_ok() {
-                    out.dead_removed += 1;
-                }
+                out.dead_removed += usize::from(view.try_remove_stale_resources().is_ok());
             }
             _ => {}
         }
@@ -557,8 +561,42 @@ pub fn cleanup(instance: &Instance) -> Result<Cleanup> {
     .map_err(ipc("list nodes"))?;
     if out.alive == 0 {
         out.global_removed = remove_global_segment(&cfg)?;
+        // iceoryx2's stale-resource cleanup leaves a SIGKILLed listener's socket (`<prefix>*.event`
+        // in the root dir); nothing of the instance runs any more, so remove what carries its prefix.
+        for f in root_files(instance) {
+            if std::fs::remove_file(&f).is_ok() {
+                out.root_files_removed += 1;
+            }
+        }
     }
     Ok(out)
+}
+
+/// The iceoryx2 root directory of an instance's config (`/tmp/iceoryx2/` by default).
+fn root_dir(instance: &Instance) -> Option<std::path::PathBuf> {
+    let cfg = instance.config().ok()?;
+    let root = String::from_utf8_lossy(cfg.global.root_path().as_bytes()).into_owned();
+    Some(std::path::PathBuf::from(root))
+}
+
+/// Files of an instance under the iceoryx2 root (`<root>/<prefix>*`, `nodes/<prefix>*`,
+/// `services/<prefix>*`), for leak checks.
+pub fn root_files(instance: &Instance) -> Vec<std::path::PathBuf> {
+    let prefix = instance.prefix();
+    let Some(root) = root_dir(instance) else {
+        return Vec::new();
+    };
+    let mut out = Vec::new();
+    for dir in [root.clone(), root.join("nodes"), root.join("services")] {
+        if let Ok(rd) = std::fs::read_dir(&dir) {
+            for e in rd.flatten() {
+                if e.file_name().to_string_lossy().starts_with(&prefix) {
+                    out.push(e.path());
+                }
+            }
+        }
+    }
+    out
 }
 
 #[allow(unsafe_code)]
@@ -623,10 +661,7 @@ mod tests {
                 ..SensorFrame::default()
             };
             assert_eq!(plant.sensors.send(f).unwrap(), 1);
-            let got = target
-                .sensors
-                .recv_timeout(Duration::from_secs(2))
-                .unwrap();
+            let got = target.sensors.recv_timeout(Duration::from_secs(2)).unwrap();
             assert_eq!(got, Some(f));
             target
                 .command
@@ -643,5 +678,6 @@ mod tests {
         let c = cleanup(&inst).unwrap();
         assert_eq!(c.alive, 0);
         assert!(shm_files(&inst).is_empty(), "{:?}", shm_files(&inst));
+        assert!(root_files(&inst).is_empty(), "{:?}", root_files(&inst));
     }
 }
