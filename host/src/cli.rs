@@ -35,7 +35,7 @@ pub enum Command {
     /// Software-in-the-loop simulator: plant, virtual target, runner.
     #[command(subcommand)]
     Sim(Box<eigenorbit_sim::cli::SimCommand>),
-    /// The end-to-end demo: brake orbit → table → SIL run → figures and plots.
+    /// The end-to-end demo: brake orbit → table → flash over sil: → SIL run → figures and plots.
     Demo(crate::demo::DemoArgs),
     /// Flash an orbit table to a target (sil:, file:, serial:), or show its slots (--status).
     Flash(crate::flash_client::FlashArgs),
