@@ -1,6 +1,6 @@
 #!/usr/bin/env python3
 """Brake orbits of the point-mass double pendulum with scipy's solve_ivp (DOP853), for the
-speed comparison in BENCHMARKS-engine.md. Not part of CI.
+speed comparison in BENCHMARKS.md (engine section). Not part of CI.
 
 Same orbits and tolerances as `cargo bench -p eigenorbit-host --bench engine`:
 symmetric quarter-period shooting (unknowns q0, tau; equations q(tau) = 0, U(q0) = E), Newton

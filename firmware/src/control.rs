@@ -78,7 +78,7 @@
 //! (ρ ≈ 2.9 against 1.16 for computed torque).
 //! Bounding the energy term's braking, softer gains and a workless (q̇-orthogonal) pull or
 //! damping were measured and rejected (they either lose lock or slow acquisition);
-//! BENCHMARKS-control.md has the figures.
+//! BENCHMARKS.md (controller section) has the figures.
 
 use crate::model::{Matrix, Model, Vector};
 use crate::observer::{Observer, ObserverConfig};

@@ -8,7 +8,7 @@
 //! conversions on every stage; here the state is a `Copy` value of fixed-size nalgebra matrices,
 //! the tableau is `const`, and the three extra stages of the dense output are computed only for
 //! the steps that need them (a sign change of an event function, or an explicit dense run).
-//! `BENCHMARKS-engine.md` compares it with the `ode_solvers` crate's `Dop853` at equal tolerance.
+//! `BENCHMARKS.md` (engine section) compares it with the `ode_solvers` crate's `Dop853` at equal tolerance.
 //!
 //! # States
 //! Any type implementing [`OdeVector`] can be integrated. The model states are [`Phase`]

@@ -47,7 +47,7 @@ impl Default for TorusOptions {
             coarse_nodes: 64,
             // 512/1024 rather than 256/512: the extrapolated guess is good enough that the
             // shooting on the strongly unstable (1,1) orbit (|λ| ≈ 7e3) takes 5 Newton steps
-            // instead of 15, which more than pays for the finer strings (BENCHMARKS-torus.md).
+            // instead of 15, which more than pays for the finer strings (BENCHMARKS.md, toroidal section).
             fine_nodes: 1024,
             // The coarse descent only has to reach the basin of the minimum; the finer levels
             // are polished by Newton (see `relax_class`).
