@@ -226,6 +226,10 @@ impl FlashLink for IoxFlashClient {
         let t0 = Instant::now();
         let mut idle = Duration::from_micros(20);
         loop {
+            // Read the connection state before polling: the server may answer and drop its side
+            // of the request between a poll that found nothing and a later connection check,
+            // which must not be mistaken for a vanished target.
+            let connected = pending.is_connected();
             if let Some(r) = pending.receive().map_err(iox("response"))? {
                 let r = r.payload().0;
                 if r.seq != req.seq {
@@ -236,7 +240,7 @@ impl FlashLink for IoxFlashClient {
                 }
                 return Ok(r);
             }
-            if !pending.is_connected() {
+            if !connected {
                 return Err(LinkError::NoTarget(service_name(&self.instance)));
             }
             if t0.elapsed() > self.timeout {
