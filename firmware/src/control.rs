@@ -9,26 +9,52 @@
 //! ```text
 //! τ = ŝ·τ̂_f(q̇̂)                      friction compensation (the controller's model, scaled)
 //!   + k_E (E* − E) q̇̂                 energy regulation along the motion
-//!   − M(q̂) (K_p e_q⊥ + K_d e_q̇⊥)     weak transverse pull toward the orbit
+//!   + P_t(−M(q̂) (K_p e_q⊥ + K_d e_q̇⊥))  weak transverse pull toward the orbit
 //! ```
 //!
 //! with `e = (wrap(q̂ − q*), q̇̂ − q̇*)` and `e⊥ = e − λ f`, `f = (q̇*, q̈*)` the orbit's flow at
 //! that point and `λ = ⟨e, f⟩ / ⟨f, f⟩` in the tracker's metric, so the pull never pushes along
-//! the orbit (that would fight the phase). On the orbit at E* the last two terms vanish and the
-//! torque is exactly the friction estimate: that is what "minimal" means here. The sum is
+//! the orbit (that would fight the phase). `P_t τ = τ − M t (tᵀτ)/(tᵀ M t)` then removes the
+//! torque's component along the orbit's path direction t (q̇*, or q̈* at a brake orbit's turning
+//! points), so `tᵀ τ⊥ = 0`: the pull does no work against the motion along the orbit, only
+//! against the deviation (`τ⊥ᵀ q̇ = τ⊥ᵀ e_q̇`). Without P_t the pull answers a push-excited
+//! oscillation with a torque whose power against the large orbit velocity alternates in sign,
+//! paid in |τᵀq̇| every half cycle (measured: ρ 2.93 → 1.13 on four pushes 4 s apart, BENCHMARKS.md).
+//! Energy along the path is the energy term's job.
+//!
+//! Above E* (in Track, `coast_above_energy`) the law does not brake: it lowers the friction
+//! compensation by the braking rate the energy term asks for, `ŝτ̂_f ← γ ŝτ̂_f` with
+//! `γ = clamp(1 − k_E |q̇̂|² (E − E*) / (ŝτ̂_fᵀ q̇̂), 0, 1)`, so friction takes the excess out and
+//! a push that added energy pays the friction for a while. Only beyond `(1 + coast_band) E*`
+//! does the energy term brake, on that excess. Measured: ρ 1.08 → 1.00 with 1024-count encoders
+//! or 1 mrad noise (the energy estimate's noise was half braked, half paid back).
+//!
+//! On the orbit at E* the last two terms vanish and the torque is exactly the friction
+//! estimate: that is what "minimal" means here. The sum is
 //! saturated per joint to `min(max_torque, torque_limit)`. The friction estimate is smooth
 //! through q̇ = 0 (the model's `tanh` Coulomb term) and can be faded near turning points
 //! (`friction_fade_speed`, off by default: with the observer it is not needed).
 //!
 //! | parameter | symbol | unit | default |
 //! |---|---|---|---|
-//! | `energy_gain` | k_E | N·m/(J·rad/s) = s/rad | 2.0 |
-//! | `transverse_stiffness` | K_p | 1/s² | 4.0 |
-//! | `transverse_damping` | K_d | 1/s | 3.0 |
+//! | `energy_gain` | κ_E: k_E = κ_E Ω / ⟨\|q̇*\|²⟩ | 1 | 0.8 |
+//! | `transverse_stiffness` | k_p: K_p = k_p Ω² | 1 | 0.75 |
+//! | `transverse_damping` | k_d: K_d = k_d Ω | 1 | 1.25 |
+//! | `coast_band` | | fraction of E* | 0.02 |
 //! | `max_torque` | | N·m | 10.0 |
 //!
-//! k_E sets how fast an energy error decays (`dE/dt ≈ −k_E |q̇|² (E − E*)`) and the steady
-//! offset a friction error leaves (≈ error / k_E); larger costs effort on every estimation error.
+//! The transverse gains scale with the orbit's own frequency Ω = 2π/T, so "weak" means weak
+//! on the orbit's time scale: K_p = 4.1 /s², K_d = 2.9 /s on the mode-1 brake orbit at 5 J
+//! (T = 2.68 s), 66.7 /s² and 11.8 /s on the toroidal (0, 1) orbit at 45 J (T = 0.67 s), which is
+//! unstable (multiplier −1.65 per period) and diverged with the mode-1 gains (measured).
+//!
+//! k_E (s/rad²) sets how fast an energy error decays (`dE/dt ≈ −k_E |q̇|² (E − E*)`) and the
+//! steady offset a friction error leaves (≈ error / k_E); larger costs effort on every
+//! estimation error. It is set from the orbit so that the mean decay rate `k_E ⟨|q̇*|²⟩` (mean
+//! over the table's samples) is κ_E Ω: k_E = 2.0 on the mode-1 brake orbit at 5 J, 0.18 on
+//! mode 2, 0.063 on the toroidal (0, 1) orbit at 45 J, whose ⟨|q̇*|²⟩ = 120 rad²/s² turned the
+//! old fixed k_E = 2 into a 240 /s energy loop that fed the energy estimate's noise into the
+//! torque (RMS torque 0.611 N·m against 0.576 N·m, measured).
 //!
 //! # Friction adaptation
 //! The controller's friction coefficients are never exactly right. Over each period T of the
@@ -70,15 +96,12 @@
 //! 2·stride + 1 samples. Measured (callgrind, N = 2, S = 1024): ≈ 1,840 instructions per
 //! tracking tick, ≈ 6,970 per re-acquisition tick.
 //!
-//! # Known limitation: pushes
+//! # Pushes
 //! After a push the controller stays in Track (the tracker re-acquires the phase; no drop to
-//! Acquire), but the transverse damping `K_d M e_q̇⊥` answers the push-excited oscillation with a
-//! torque whose power against the orbit velocity is large and alternating: on four 2 N·m × 50 ms
-//! pushes it does 3.2 J of the terms' 6.2 J absolute work, energy 1.6 J, friction 1.5 J
-//! (ρ ≈ 2.9 against 1.16 for computed torque).
-//! Bounding the energy term's braking, softer gains and a workless (q̇-orthogonal) pull or
-//! damping were measured and rejected (they either lose lock or slow acquisition);
-//! BENCHMARKS.md (controller section) has the figures.
+//! Acquire). The transverse pull then damps the push-excited oscillation through its power
+//! against the deviation only (the path projection P_t above), and the energy term restores E*:
+//! on four 2 N·m × 50 ms pushes ρ = 1.14 and RMS torque 0.09 N·m, against 1.16 and 0.16 N·m for
+//! computed torque (BENCHMARKS.md, controller section).
 
 use crate::model::{Matrix, Model, Vector};
 use crate::observer::{Observer, ObserverConfig};
@@ -153,11 +176,12 @@ pub struct ControllerConfig {
     pub observer: ObserverConfig,
     /// Phase tracker.
     pub tracker: TrackerConfig,
-    /// Energy gain k_E, N·m per (J·rad/s).
+    /// Energy gain κ_E, dimensionless: k_E = κ_E Ω / ⟨|q̇*|²⟩ (s/rad²) on the active table.
     pub energy_gain: f32,
-    /// Transverse stiffness K_p, 1/s² (multiplied by M(q)).
+    /// Transverse stiffness k_p, dimensionless: K_p = k_p Ω² (1/s², multiplied by M(q)), with
+    /// Ω = 2π/T of the active table.
     pub transverse_stiffness: f32,
-    /// Transverse damping K_d, 1/s (multiplied by M(q)).
+    /// Transverse damping k_d, dimensionless: K_d = k_d Ω (1/s, multiplied by M(q)).
     pub transverse_damping: f32,
     /// Torque bound of every joint, N·m (the model's `torque_limit` applies too).
     pub max_torque: f32,
@@ -197,6 +221,16 @@ pub struct ControllerConfig {
     pub scale_max: f32,
     /// Add half a count to the encoder angles (they report the last edge passed, i.e. floor).
     pub encoder_half_count: bool,
+    /// Remove the transverse torque's component along the orbit path in Track, so that it does
+    /// no work against the orbit motion (`τ⊥ᵀ q̇* = 0`).
+    pub path_free_transverse: bool,
+    /// ... in Acquire as well.
+    pub path_free_acquire: bool,
+    /// In Track, above E* lower the friction compensation (down to zero) so friction takes the
+    /// excess out at the rate the energy term asks for, instead of braking with the motors ...
+    pub coast_above_energy: bool,
+    /// ... and brake actively only on the excess beyond `coast_band·E*` (fraction of E*).
+    pub coast_band: f32,
 }
 
 impl Default for ControllerConfig {
@@ -207,9 +241,9 @@ impl Default for ControllerConfig {
             safe_damping: 0.5,
             observer: ObserverConfig::default(),
             tracker: TrackerConfig::default(),
-            energy_gain: 2.0,
-            transverse_stiffness: 4.0,
-            transverse_damping: 3.0,
+            energy_gain: 0.8,
+            transverse_stiffness: 0.75,
+            transverse_damping: 1.25,
             max_torque: 10.0,
             friction_fade_speed: 0.0,
             acquire_gain: 2.0,
@@ -229,6 +263,10 @@ impl Default for ControllerConfig {
             scale_min: 0.2,
             scale_max: 5.0,
             encoder_half_count: true,
+            path_free_transverse: true,
+            path_free_acquire: false,
+            coast_above_energy: true,
+            coast_band: 0.02,
         }
     }
 }
@@ -251,6 +289,37 @@ impl<const N: usize> LawTerms<N> {
     }
 }
 
+/// `τ − M t (tᵀτ)/(tᵀ M t)`: the torque without its component along the orbit's path direction
+/// t, so that `tᵀτ = 0` (no power against motion along the path) and the acceleration it causes
+/// is M-orthogonal to t.
+///
+/// t is the reference velocity q̇*, or near a turning point of a brake orbit (where q̇* → 0
+/// while the path goes on) the reference acceleration q̈*: there the motion retraces the path,
+/// so q̇* ∝ (t − t₀) q̈* and both give the same direction (only the direction matters; the
+/// projection does not depend on the sign of t). `c` (s) is the tracker's velocity scale.
+fn remove_path_component<const N: usize>(
+    tau: Vector<f32, N>,
+    mass: &Matrix<f32, N>,
+    qd_ref: &Vector<f32, N>,
+    qdd_ref: &Vector<f32, N>,
+    c: f32,
+) -> Vector<f32, N> {
+    // Switch to q̈* within ≈ 2 % of a radian of phase (|q̇*| < 0.02 c |q̈*|) of a turning point.
+    let k = 0.02 * c;
+    let t = if qd_ref.norm_squared() >= k * k * qdd_ref.norm_squared() {
+        *qd_ref
+    } else {
+        *qdd_ref
+    };
+    let mt = mass * t;
+    let tmt = t.dot(&mt);
+    // Not positive (t = 0) or NaN: nothing to remove.
+    if tmt.is_nan() || tmt <= 0.0 {
+        return tau;
+    }
+    tau - mt * (t.dot(&tau) / tmt)
+}
+
 /// Energy books of the running adaptation window.
 #[derive(Clone, Copy, Debug, Default)]
 struct AdaptWindow {
@@ -271,6 +340,11 @@ pub struct Controller<const N: usize> {
     table: Option<OrbitTable<N>>,
     /// Unit direction of the orbit's fastest velocity (acquisition seed).
     seed_dir: Vector<f32, N>,
+    /// Mean of |q̇*|² over the table's samples, rad²/s² (sets k_E).
+    mean_speed2: f32,
+    /// The gains on the active table (K_p 1/s², K_d 1/s, k_E s/rad²), set when the table or the
+    /// configuration changes, not per tick.
+    gains: [f32; 3],
     mode: Mode,
     reason: Reason,
     transitions: u32,
@@ -311,6 +385,8 @@ impl<const N: usize> Controller<N> {
             model_free: free,
             table: None,
             seed_dir: Vector::zeros(),
+            mean_speed2: 0.0,
+            gains: [0.0; 3],
             mode: Mode::Idle,
             reason: Reason::None,
             transitions: 0,
@@ -346,6 +422,27 @@ impl<const N: usize> Controller<N> {
             o
         };
         self.tracker = Tracker::new(config.tracker);
+        self.update_gains();
+    }
+
+    /// Recomputes the gains on the active table from the configuration.
+    fn update_gains(&mut self) {
+        self.gains = match self.table.as_ref() {
+            Some(t) => {
+                let omega = core::f32::consts::TAU / t.period() as f32;
+                let ke = if self.mean_speed2 > 0.0 {
+                    self.config.energy_gain * omega / self.mean_speed2
+                } else {
+                    0.0
+                };
+                [
+                    self.config.transverse_stiffness * omega * omega,
+                    self.config.transverse_damping * omega,
+                    ke,
+                ]
+            }
+            None => [0.0; 3],
+        };
     }
 
     /// The controller's model (its friction estimate at scale 1).
@@ -385,6 +482,18 @@ impl<const N: usize> Controller<N> {
         }
     }
 
+    /// The transverse gains (K_p 1/s², K_d 1/s) on the active table: the configured k_p, k_d
+    /// times Ω², Ω with Ω = 2π/T (zero without a table).
+    pub fn transverse_gains(&self) -> (f32, f32) {
+        (self.gains[0], self.gains[1])
+    }
+
+    /// The energy gain k_E (s/rad²) on the active table: κ_E Ω / ⟨|q̇*|²⟩ (zero without a
+    /// table or for a table at rest).
+    pub fn energy_gain_on_table(&self) -> f32 {
+        self.gains[2]
+    }
+
     /// The observer's estimate (q̂ rad, q̇̂ rad/s).
     pub fn estimate(&self) -> (Vector<f32, N>, Vector<f32, N>) {
         let e = self.observer.estimate();
@@ -401,16 +510,20 @@ impl<const N: usize> Controller<N> {
     pub fn load_table(&mut self, table: OrbitTable<N>) {
         // Fastest point of the orbit: the seed direction that starts a swing from rest.
         let mut best = (0usize, -1.0f32);
+        let mut sum_v2 = 0.0f32;
         for (k, p) in table.samples().iter().enumerate() {
             let v2: f32 = p.qd.iter().map(|v| v * v).sum();
+            sum_v2 += v2;
             if v2 > best.1 {
                 best = (k, v2);
             }
         }
+        self.mean_speed2 = sum_v2 / table.len().max(1) as f32;
         let p = table.sample(best.0);
         let norm = libm::sqrtf(best.1.max(0.0));
         self.seed_dir = Vector::from_fn(|i, _| if norm > 0.0 { p.qd[i] / norm } else { 0.0 });
         self.table = Some(table);
+        self.update_gains();
         self.tracker.reset();
         self.reset_windows();
         if matches!(self.mode, Mode::Acquire | Mode::Track) {
@@ -430,6 +543,7 @@ impl<const N: usize> Controller<N> {
     /// Drops the active table (e.g. it failed validation); a running controller goes to Safe.
     pub fn clear_table(&mut self) {
         self.table = None;
+        self.update_gains();
         if matches!(self.mode, Mode::Acquire | Mode::Track) {
             self.transition(Mode::Safe, Reason::NoTable);
         }
@@ -541,8 +655,22 @@ impl<const N: usize> Controller<N> {
                 t *= cfg.acquire_torque / n;
             }
             t
+        } else if cfg.coast_above_energy && de < 0.0 {
+            // Above E*: the energy term would brake at the rate r = k_E |q̇|² (E − E*). Let
+            // friction do it instead: compensate only the part of its power f̂ᵀq̇ beyond r.
+            let r = self.energy_gain_on_table() * -de * qd.norm_squared();
+            let fp = friction.dot(qd);
+            if fp > 0.0 {
+                friction *= (1.0 - r / fp).clamp(0.0, 1.0);
+            }
+            let beyond = e_star * (1.0 + cfg.coast_band) - energy;
+            if beyond < 0.0 {
+                qd * (self.energy_gain_on_table() * beyond)
+            } else {
+                Vector::zeros()
+            }
         } else {
-            qd * (cfg.energy_gain * de)
+            qd * (self.energy_gain_on_table() * de)
         };
         let mut transverse = Vector::zeros();
         if let (Some(p), Some(t)) = (phase, self.table.as_ref()) {
@@ -566,8 +694,16 @@ impl<const N: usize> Controller<N> {
             };
             let eq_t = eq - fq * lambda;
             let ev_t = ev - fv * lambda;
-            transverse =
-                -(mass * (eq_t * cfg.transverse_stiffness + ev_t * cfg.transverse_damping));
+            let (kp, kd) = self.transverse_gains();
+            transverse = -(mass * (eq_t * kp + ev_t * kd));
+            let path_free = if acquiring {
+                cfg.path_free_acquire
+            } else {
+                cfg.path_free_transverse
+            };
+            if path_free {
+                transverse = remove_path_component(transverse, mass, &fq, &fv, c);
+            }
         }
         LawTerms {
             friction,

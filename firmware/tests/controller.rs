@@ -96,7 +96,11 @@ fn on_the_orbit_at_target_energy_only_friction_compensation_acts() {
 #[test]
 fn transverse_pull_has_no_component_along_the_flow() {
     let m = model();
-    let cfg = ControllerConfig::default();
+    // The state-space flow removal alone (the path projection is tested below).
+    let cfg = ControllerConfig {
+        path_free_transverse: false,
+        ..ControllerConfig::default()
+    };
     let mut c = Controller::new(m, cfg);
     let t = table(&m);
     c.load_table(t.clone());
@@ -124,13 +128,65 @@ fn transverse_pull_has_no_component_along_the_flow() {
         let across = c
             .law(&v(x.qd), &mass, 1.0, &z, Some(&p), 1.0, false)
             .transverse;
-        let want = -(mass * (p.e_q * cfg.transverse_stiffness + p.e_qd * cfg.transverse_damping));
+        let (kp, kd) = c.transverse_gains();
+        let omega = core::f32::consts::TAU / t.period() as f32;
+        assert!((kp - cfg.transverse_stiffness * omega * omega).abs() < 1e-5 * kp);
+        assert!((kd - cfg.transverse_damping * omega).abs() < 1e-5 * kd);
+        let want = -(mass * (p.e_q * kp + p.e_qd * kd));
         assert!(
             (across - want).amax() < 1e-5 * want.amax().max(1.0),
             "k {k}: {across:?} vs {want:?}"
         );
         assert!(across.amax() > 0.01);
     }
+}
+
+/// The synthetic table is a brake orbit on the straight path q ∝ (0.3, 0.12): with the path
+/// projection on, the pull has no component along that path at any sample, turning points
+/// (k = 0, 128, where q̇* = 0) included, so it does no work against the motion along the orbit;
+/// the state-space flow removal alone does not give that.
+#[test]
+fn path_free_pull_does_no_work_along_the_path() {
+    let m = model();
+    let t = table(&m);
+    let d = Vector::<f32, 2>::new(0.3, 0.12).normalize();
+    let z = Vector::<f32, 2>::zeros();
+    let tr = Tracker::<2>::new(TrackerConfig::default());
+    let mut worst_off = 0.0f32;
+    for path_free in [true, false] {
+        let cfg = ControllerConfig {
+            path_free_transverse: path_free,
+            ..ControllerConfig::default()
+        };
+        let mut c = Controller::new(m, cfg);
+        c.load_table(t.clone());
+        for k in (0..256).step_by(8) {
+            let x = t.sample(k);
+            let mut p = tr.locate(&t, &v(x.q), &v(x.qd));
+            let mass = m.mass_matrix(&v(x.q));
+            p.e_q = Vector::<f32, 2>::new(0.01, -0.02);
+            p.e_qd = Vector::<f32, 2>::new(0.03, 0.05);
+            let tau = c
+                .law(&v(x.qd), &mass, 1.0, &z, Some(&p), 1.0, false)
+                .transverse;
+            assert!(
+                tau.amax() > 1e-3,
+                "k {k}: the pull must act across the path"
+            );
+            let along = d.dot(&tau).abs() / tau.norm();
+            if path_free {
+                assert!(along < 1e-4, "k {k}: |dᵀτ|/|τ| = {along}");
+                // No power against the orbit velocity.
+                assert!(tau.dot(&v(x.qd)).abs() < 1e-4 * tau.norm() * v(x.qd).norm().max(1.0));
+            } else {
+                worst_off = worst_off.max(along);
+            }
+        }
+    }
+    assert!(
+        worst_off > 0.1,
+        "without the projection the pull has a path component"
+    );
 }
 
 #[test]

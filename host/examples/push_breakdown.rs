@@ -7,9 +7,9 @@
 //! controller's estimate, so they are a breakdown, not the plant's books (ρ and RMS torque are).
 
 use eigenorbit_firmware::control::{Controller, ControllerConfig};
-use eigenorbit_firmware::model::{Vector, point_mass_preset};
+use eigenorbit_firmware::model::Vector;
 use eigenorbit_firmware::wire::Mode;
-use eigenorbit_host::eval::{brake_orbit_table, estimate_model, scenario, truth_model};
+use eigenorbit_host::eval::{estimate_model, orbit_table, scenario, truth_model};
 use eigenorbit_sim::plant::{Plant, PlantConfig};
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
@@ -20,13 +20,17 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             .unwrap_or(d)
     };
     let s = scenario(&std::env::var("SC").unwrap_or_else(|_| "mode1-impulses".into()))?;
-    let table = brake_orbit_table(&point_mass_preset::<f64>(), s.mode, s.energy, s.samples)?;
+    let table = orbit_table(&s)?;
     let est = estimate_model(s.friction_estimate)?;
     let d = ControllerConfig::default();
     let cfg = ControllerConfig {
         transverse_stiffness: env("KP", d.transverse_stiffness),
         transverse_damping: env("KD", d.transverse_damping),
         energy_gain: env("KE", d.energy_gain),
+        path_free_transverse: env("PFT", f32::from(u8::from(d.path_free_transverse))) != 0.0,
+        path_free_acquire: env("PFA", f32::from(u8::from(d.path_free_acquire))) != 0.0,
+        coast_above_energy: env("CO", f32::from(u8::from(d.coast_above_energy))) != 0.0,
+        coast_band: env("CB", d.coast_band),
         ..d
     };
     let mut c = Controller::new(est, cfg);

@@ -89,10 +89,26 @@ pub fn main() -> ExitCode {
     match run(cli) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
-            eprintln!("error: {e:#}");
+            eprintln!("error: {}", error_message(&e));
             ExitCode::FAILURE
         }
     }
+}
+
+/// The error and its causes joined by `: `, leaving out a cause whose text the message already
+/// holds (typed errors that wrap a source usually print it in their own message too).
+pub fn error_message(e: &anyhow::Error) -> String {
+    let mut msg = String::new();
+    for cause in e.chain() {
+        let c = cause.to_string();
+        if msg.is_empty() {
+            msg = c;
+        } else if !msg.contains(&c) {
+            msg.push_str(": ");
+            msg.push_str(&c);
+        }
+    }
+    msg
 }
 
 /// Runs a parsed command.
@@ -195,4 +211,25 @@ fn run_modes(a: &ModelArgs) -> Result<()> {
         }
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::error_message;
+
+    #[derive(Debug, thiserror::Error)]
+    #[error("toroidal orbit: {0}")]
+    struct Wrapping(#[from] std::io::Error);
+
+    #[test]
+    fn error_message_prints_each_cause_once() {
+        let io = std::io::Error::other("relaxation did not converge");
+        let e = anyhow::Error::from(Wrapping(io)).context("scenario torus01-nominal");
+        assert_eq!(
+            error_message(&e),
+            "scenario torus01-nominal: toroidal orbit: relaxation did not converge"
+        );
+        let plain = anyhow::anyhow!("no such file").context("reading model.toml");
+        assert_eq!(error_message(&plain), "reading model.toml: no such file");
+    }
 }

@@ -7,14 +7,19 @@
 //!   *true* state in the tracker's (q, q̇) metric — the distance from the orbit, not from a
 //!   time-indexed reference.
 //! - `energy_error_rel`: RMS of `(E − E*)/E*` with the true energy.
-//! - `effort_ratio` ρ = ∫|τᵀq̇| dt / ∫P_friction dt (plant books; the physical limit is 1.0).
+//! - `effort_ratio` ρ = ∫|τᵀq̇| dt / ∫P_friction dt (plant books; the physical limit is 1.0 in
+//!   steady state, but over a finite window a net energy change ΔE moves it by ΔE/∫P_friction).
+//! - `effort_ratio_net` ρ_net = ∫|τᵀq̇| dt / (∫P_friction dt + ΔE): the same work against what the
+//!   motors had to supply at least (`∫τᵀq̇ dt = ΔE + ∫P_f dt`), so ρ_net ≥ 1 holds exactly on
+//!   any window (without pushes, whose work is not the motors'). It separates effort from the
+//!   window's energy noise when two controllers are both at the limit.
 //! - `torque_rms`, N·m: RMS of ‖τ‖ applied.
 //! - `lock_time_s`: from rest, the start of the first 2 s during which the transverse error stays
 //!   below 0.02 rad and the relative energy error below 2 % (`None`: never).
 //! - `recovery_time_s`: the same criterion measured from the end of the push.
 //!
-//! Orbits: the host engine's brake orbits ([`crate::brake`]) tabulated by
-//! [`crate::orbit::to_table`] ([`brake_orbit_table`]).
+//! Orbits: the host engine's brake orbits ([`crate::brake`]) and toroidal orbits
+//! ([`crate::torus`]), tabulated by [`crate::orbit::to_table`] ([`orbit_table`]).
 
 use eigenorbit_firmware::control::{Controller, ControllerConfig};
 use eigenorbit_firmware::model::{Model, Vector, point_mass_preset};
@@ -27,6 +32,7 @@ use serde::Serialize;
 
 use crate::brake::{self, BrakeError, BrakeOptions};
 use crate::orbit::{TableWriteError, to_table};
+use crate::torus::{self, TorusError, TorusOptions};
 
 /// Why an evaluation could not run.
 #[derive(Debug, thiserror::Error)]
@@ -35,6 +41,9 @@ pub enum EvalError {
     /// The brake-orbit engine failed.
     #[error("brake orbit: {0}")]
     Orbit(#[from] BrakeError),
+    /// The toroidal-orbit solver failed.
+    #[error("toroidal orbit: {0}")]
+    Torus(#[from] TorusError),
     /// The orbit could not be tabulated.
     #[error("orbit table: {0}")]
     Tabulate(#[from] TableWriteError),
@@ -65,13 +74,38 @@ pub fn brake_orbit_table(
     Ok(to_table(model, &orbit, samples)?)
 }
 
+/// The toroidal orbit of winding class `class` of a two-link `model` at `energy` J
+/// ([`crate::torus::first_orbit`], the one `eigenorbit orbit torus` prints), tabulated with
+/// `samples` points (unwrapped q: `q(T) = q(0) + 2πα`).
+pub fn toroidal_orbit_table(
+    model: &Model<f64, 2>,
+    class: [i16; 2],
+    energy: f64,
+    samples: usize,
+) -> Result<OrbitTable<2>, EvalError> {
+    let t = torus::first_orbit(model, energy, class, &TorusOptions::default())?;
+    Ok(to_table(model, &t.orbit, samples)?)
+}
+
+/// The orbit table of a scenario on the point-mass preset: its brake orbit, or its toroidal orbit
+/// if it names a winding class.
+pub fn orbit_table(scenario: &Scenario) -> Result<OrbitTable<2>, EvalError> {
+    let model = point_mass_preset::<f64>();
+    match scenario.torus_class {
+        Some(class) => toroidal_orbit_table(&model, class, scenario.energy, scenario.samples),
+        None => brake_orbit_table(&model, scenario.mode, scenario.energy, scenario.samples),
+    }
+}
+
 /// One scenario of the matrix.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Scenario {
     /// Name, e.g. `mode1-friction-0.5x`.
     pub name: String,
-    /// Linear mode whose brake orbit is tracked (1 or 2).
+    /// Linear mode whose brake orbit is tracked (1 or 2); unused with `torus_class`.
     pub mode: usize,
+    /// Track the toroidal orbit of this winding class (α₁, α₂) instead of a brake orbit.
+    pub torus_class: Option<[i16; 2]>,
     /// Orbit energy E*, J.
     pub energy: f64,
     /// The controllers' friction estimate as a multiple of the true friction.
@@ -92,7 +126,7 @@ pub struct Scenario {
     pub adapt: bool,
     /// Samples of the orbit table.
     pub samples: usize,
-    /// Start on the orbit (at sample 0, a turning point) instead of at rest.
+    /// Start on the orbit (at sample 0, with its velocity) instead of at rest.
     pub start_on_orbit: bool,
 }
 
@@ -109,6 +143,7 @@ impl Scenario {
         Self {
             name: name.to_string(),
             mode: 1,
+            torus_class: None,
             energy: 5.0,
             friction_estimate: 1.0,
             counts_per_rev: 4096,
@@ -148,16 +183,33 @@ impl Scenario {
                 }));
                 v.push(with("quant-1024", &|s| s.counts_per_rev = 1024));
                 v.push(with("noise", &|s| s.noise_std_rad = 1e-3));
+                // Eight pushes 2.1 s apart (0.78 of the 2.68 s period, so they hit eight
+                // different phases of the swing; the first schedule, four pushes 4 s apart, hit
+                // two phases only and made the figures a matter of which two).
                 v.push(with("impulses", &|s| {
-                    s.extra_impulses = (0..4)
+                    s.extra_impulses = (0..8)
                         .map(|k| Impulse {
-                            start_s: 32.0 + 4.0 * k as f64,
+                            start_s: 31.0 + 2.1 * k as f64,
                             duration_s: 0.05,
                             torque: vec![if k % 2 == 0 { 2.0 } else { -2.0 }, 1.0],
                         })
                         .collect()
                 }));
             }
+        }
+        // A toroidal orbit: joint 2 turns once per period while joint 1 swings, class (0, 1) at
+        // 45 J (below U_max = 58.9 J; Floquet multipliers −1.65, −0.61: mildly unstable, so the
+        // transverse pull has work to do). The recovery push is scaled to the faster orbit.
+        for (suffix, estimate) in [
+            ("nominal", 1.0),
+            ("friction-0.5x", 0.5),
+            ("friction-2x", 2.0),
+        ] {
+            let mut s = Scenario::base(&format!("torus01-{suffix}"));
+            s.torus_class = Some([0, 1]);
+            s.energy = 45.0;
+            s.friction_estimate = estimate;
+            v.push(s);
         }
         v
     }
@@ -176,6 +228,8 @@ pub struct Metrics {
     pub energy_error_rel: f64,
     /// Effort ratio ρ.
     pub effort_ratio: f64,
+    /// Effort ratio against the net work the motors had to do, ρ_net (see the module docs).
+    pub effort_ratio_net: f64,
     /// RMS torque, N·m.
     pub torque_rms: f64,
     /// Time to lock from rest, s.
@@ -274,6 +328,11 @@ pub fn run_trace(
         } else {
             Vec::new()
         },
+        qd0: if scenario.start_on_orbit {
+            table.sample(0).qd.iter().map(|&v| f64::from(v)).collect()
+        } else {
+            Vec::new()
+        },
         ..PlantConfig::default()
     };
     let dt = cfg.control_period_ns as f64 * 1e-9;
@@ -358,6 +417,7 @@ pub fn metrics(
         tr.work_abs.get(i1).copied().unwrap_or(0.0) - tr.work_abs.get(i0).copied().unwrap_or(0.0);
     let dd = tr.dissipated.get(i1).copied().unwrap_or(0.0)
         - tr.dissipated.get(i0).copied().unwrap_or(0.0);
+    let de = tr.energy.get(i1).copied().unwrap_or(0.0) - tr.energy.get(i0).copied().unwrap_or(0.0);
     let push_end = scenario.push.start_s + scenario.push.duration_s;
     Metrics {
         scenario: scenario.name.clone(),
@@ -365,6 +425,11 @@ pub fn metrics(
         transverse_rms: rms(&|i| tr.transverse[i]),
         energy_error_rel: rms(&|i| (tr.energy[i] - e_star) / e_star),
         effort_ratio: if dd > 0.0 { dw / dd } else { f64::NAN },
+        effort_ratio_net: if dd + de > 0.0 {
+            dw / (dd + de)
+        } else {
+            f64::NAN
+        },
         torque_rms: rms(&|i| tr.torque[i]),
         lock_time_s: settle_time(tr, e_star, 0.0, scenario.steady.1, 2.0),
         recovery_time_s: settle_time(tr, e_star, push_end, f64::INFINITY, 2.0),
@@ -375,12 +440,7 @@ pub fn metrics(
 
 /// Runs one scenario for all three controllers.
 pub fn run_scenario(scenario: &Scenario) -> Result<Vec<Metrics>, EvalError> {
-    let table = brake_orbit_table(
-        &point_mass_preset::<f64>(),
-        scenario.mode,
-        scenario.energy,
-        scenario.samples,
-    )?;
+    let table = orbit_table(scenario)?;
     let mut out = Vec::new();
     for mut c in controllers(scenario, &table)? {
         let tr = run_trace(scenario, &table, c.as_mut(), scenario.duration_s)?;

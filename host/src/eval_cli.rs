@@ -24,15 +24,13 @@ pub struct EvalArgs {
 pub fn run_eval(a: &EvalArgs) -> Result<()> {
     if a.list {
         for s in Scenario::matrix() {
+            let orbit = match s.torus_class {
+                Some(c) => format!("toroidal class ({}, {})", c[0], c[1]),
+                None => format!("brake orbit of mode {}", s.mode),
+            };
             println!(
-                "{:<26} mode {}  E* {} J  friction estimate {}x truth  {} counts  noise {} rad  adapt {}",
-                s.name,
-                s.mode,
-                s.energy,
-                s.friction_estimate,
-                s.counts_per_rev,
-                s.noise_std_rad,
-                s.adapt
+                "{:<28} {orbit}  E* {} J  friction estimate {}x truth  {} counts  noise {} rad  adapt {}",
+                s.name, s.energy, s.friction_estimate, s.counts_per_rev, s.noise_std_rad, s.adapt
             );
         }
         return Ok(());
@@ -44,12 +42,13 @@ pub fn run_eval(a: &EvalArgs) -> Result<()> {
     let mut results: Vec<Metrics> = Vec::new();
     if !a.json {
         println!(
-            "{:<26} {:<25} {:>10} {:>9} {:>8} {:>9} {:>7} {:>8} {:>6}",
+            "{:<28} {:<25} {:>10} {:>9} {:>8} {:>8} {:>9} {:>7} {:>8} {:>6}",
             "scenario",
             "controller",
             "transv/rad",
             "dE/E*",
             "rho",
+            "rho_net",
             "tau_rms",
             "lock/s",
             "recov/s",
@@ -62,12 +61,13 @@ pub fn run_eval(a: &EvalArgs) -> Result<()> {
             for r in &rows {
                 let opt = |v: Option<f64>| v.map_or("-".to_string(), |x| format!("{x:.2}"));
                 println!(
-                    "{:<26} {:<25} {:>10.2e} {:>9.2e} {:>8.4} {:>9.4} {:>7} {:>8} {:>6.3}",
+                    "{:<28} {:<25} {:>10.2e} {:>9.2e} {:>8.4} {:>8.4} {:>9.4} {:>7} {:>8} {:>6.3}",
                     r.scenario,
                     r.controller,
                     r.transverse_rms,
                     r.energy_error_rel,
                     r.effort_ratio,
+                    r.effort_ratio_net,
                     r.torque_rms,
                     opt(r.lock_time_s),
                     opt(r.recovery_time_s),

@@ -471,6 +471,33 @@ pub fn toroidal_orbit<const N: usize>(
     Ok(t)
 }
 
+/// One toroidal orbit of class α at energy E: from the straight string through q = 0, or, if that
+/// fails (e.g. just above the class threshold, where the perturbed string leaves U < E), from
+/// the other [`default_starts`] in turn. The error of the first attempt if none succeeds.
+pub fn first_orbit<const N: usize>(
+    model: &Model<f64, N>,
+    energy: f64,
+    class: [i16; N],
+    opts: &TorusOptions,
+) -> Result<ToroidalOrbit<N>, TorusError> {
+    let first = match toroidal_orbit(
+        model,
+        energy,
+        class,
+        &StringStart::default_for(&class),
+        opts,
+    ) {
+        Ok(t) => return Ok(t),
+        Err(err) => err,
+    };
+    for st in default_starts(&class) {
+        if let Ok(t) = toroidal_orbit(model, energy, class, &st, opts) {
+            return Ok(t);
+        }
+    }
+    Err(first)
+}
+
 /// The starting strings [`toroidal_orbits`] tries: straight strings from every corner of
 /// {0, π}ᴺ, unperturbed (→ the best symmetric geodesic through that fixed point of q → −q) and
 /// perturbed both ways along a transverse direction, in modes 1 and 2.

@@ -16,7 +16,7 @@ use crate::geodesic::{GeodesicOptions, geodesic};
 use crate::orbit::{DEFAULT_SAMPLES, to_table, write_table};
 use crate::torus::{
     FamilyEnd, StringStart, ToroidalOrbit, TorusOptions, class_threshold, continue_family,
-    default_starts, guess_from_strings, refine, relax_class, toroidal_orbit, toroidal_orbits,
+    default_starts, first_orbit, guess_from_strings, refine, relax_class, toroidal_orbits,
 };
 use crate::torus_plot;
 use crate::with_model;
@@ -214,9 +214,7 @@ fn check_energy<const N: usize>(m: &Model<f64, N>, class: &[i16; N], e: f64) -> 
     Ok(())
 }
 
-/// One orbit of class α at E: from the straight string through q = 0 (perturbed), and if that
-/// fails (e.g. just above the class threshold, where the perturbed string leaves U < E), from
-/// the other default starts in turn. The error of the first attempt is reported, flattened
+/// One orbit of class α at E ([`crate::torus::first_orbit`]), the first attempt's error flattened
 /// into one message.
 fn one_orbit<const N: usize>(
     m: &Model<f64, N>,
@@ -224,16 +222,8 @@ fn one_orbit<const N: usize>(
     class: [i16; N],
     opts: &TorusOptions,
 ) -> Result<ToroidalOrbit<N>> {
-    let first = match toroidal_orbit(m, e, class, &StringStart::default_for(&class), opts) {
-        Ok(t) => return Ok(t),
-        Err(err) => err,
-    };
-    for st in default_starts(&class) {
-        if let Ok(t) = toroidal_orbit(m, e, class, &st, opts) {
-            return Ok(t);
-        }
-    }
-    bail!("no orbit of class {class:?} found at E = {e} J: {first}")
+    first_orbit(m, e, class, opts)
+        .map_err(|first| anyhow::anyhow!("no orbit of class {class:?} found at E = {e} J: {first}"))
 }
 
 /// The engine's orbit JSON plus the toroidal figures.

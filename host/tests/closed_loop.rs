@@ -5,7 +5,10 @@ use eigenorbit_firmware::control::{Controller, ControllerConfig, Reason};
 use eigenorbit_firmware::model::point_mass_preset;
 use eigenorbit_firmware::table::OrbitTable;
 use eigenorbit_firmware::wire::Mode;
-use eigenorbit_host::eval::{Scenario, brake_orbit_table, estimate_model, metrics, run_trace};
+use eigenorbit_host::eval::{
+    Scenario, brake_orbit_table, controllers, estimate_model, metrics, orbit_table, run_trace,
+    scenario,
+};
 use eigenorbit_sim::plant::Impulse;
 
 fn orbit() -> OrbitTable<2> {
@@ -159,4 +162,75 @@ fn excessive_push_goes_safe_and_damps() {
         "safe must damp: {} -> {e_end}",
         tr.energy[i_push]
     );
+}
+
+/// A toroidal orbit (class (0, 1) at 45 J: joint 2 turns once per period, unstable with
+/// multipliers −1.65, −0.61): pumped up from rest over the top, locked, and held with the
+/// torque at the friction compensation.
+#[test]
+fn locks_onto_an_unstable_toroidal_orbit_from_rest_and_holds_it() {
+    let mut s = scenario("torus01-nominal").unwrap();
+    s.duration_s = 16.0;
+    s.steady = (8.0, 16.0);
+    s.push.start_s = 100.0;
+    let table = orbit_table(&s).unwrap();
+    let mut c = Controller::new(estimate_model(1.0).unwrap(), ControllerConfig::default());
+    c.load_table(table.clone());
+    let tr = run_trace(&s, &table, &mut c, s.duration_s).unwrap();
+    let m = metrics(&s, "eigenorbit", &table, &tr);
+    println!("{m:?}");
+    assert_eq!(c.mode(), Mode::Track);
+    let lock = m.lock_time_s.expect("locks from rest");
+    assert!(lock < 6.0, "lock time {lock} s");
+    assert!(
+        m.transverse_rms < 0.005,
+        "transverse RMS {}",
+        m.transverse_rms
+    );
+    assert!(
+        m.energy_error_rel < 0.005,
+        "energy error {}",
+        m.energy_error_rel
+    );
+    assert!(
+        m.effort_ratio_net >= 1.0 - 1e-9 && m.effort_ratio_net < 1.01,
+        "rho_net {}",
+        m.effort_ratio_net
+    );
+}
+
+/// Eight pushes inside the steady window: the orbit controller stays on the orbit and spends
+/// less than the computed-torque tracker on the same orbit, in ρ and in RMS torque (the path
+/// projection of the transverse pull, and coasting above E*).
+#[test]
+fn pushes_cost_less_than_computed_torque_on_the_same_orbit() {
+    let mut s = scenario("mode1-impulses").unwrap();
+    s.duration_s = 50.0;
+    s.push.start_s = 100.0;
+    let table = orbit_table(&s).unwrap();
+    let mut rows = Vec::new();
+    for mut c in controllers(&s, &table).unwrap().into_iter().take(2) {
+        let tr = run_trace(&s, &table, c.as_mut(), s.duration_s).unwrap();
+        rows.push(metrics(&s, c.name(), &table, &tr));
+    }
+    println!("{rows:#?}");
+    let (eo, ct) = (&rows[0], &rows[1]);
+    assert_eq!(
+        (eo.controller.as_str(), ct.controller.as_str()),
+        ("eigenorbit", "computed-torque")
+    );
+    assert_eq!(eo.final_mode, Mode::Track as u32);
+    assert!(
+        eo.effort_ratio < ct.effort_ratio,
+        "rho {} vs {}",
+        eo.effort_ratio,
+        ct.effort_ratio
+    );
+    assert!(
+        eo.torque_rms < ct.torque_rms,
+        "tau_rms {} vs {}",
+        eo.torque_rms,
+        ct.torque_rms
+    );
+    assert!(eo.effort_ratio < 1.3, "rho {}", eo.effort_ratio);
 }

@@ -9,7 +9,8 @@
 //! - the same tracker on [`Reference::Sinusoid`]: per joint `c_i + A_i cos(2πt/T + φ_i)` with the
 //!   orbit's centre, half peak-to-peak amplitude, period and first-harmonic phase: a
 //!   non-natural trajectory of equal amplitude and period, to show what following the natural
-//!   orbit saves.
+//!   orbit saves. On a toroidal orbit a winding joint turns at its constant mean rate
+//!   `2πα_i/T` plus the same fit of the remainder.
 //!
 //! Both use the firmware's velocity observer, so the comparison isolates the control law (a
 //! baseline on finite differences would lose for a reason that is not the law).
@@ -18,7 +19,7 @@
 use eigenorbit_firmware::control::Controller;
 use eigenorbit_firmware::model::{Model, Vector};
 use eigenorbit_firmware::observer::{Observer, ObserverConfig};
-use eigenorbit_firmware::table::OrbitTable;
+use eigenorbit_firmware::table::{OrbitKind, OrbitTable};
 use eigenorbit_firmware::wire::{Command, MAX_LINKS, Mode, SensorFrame, Telemetry};
 
 /// Anything that answers a sensor frame with a torque command: the firmware controller and
@@ -49,10 +50,13 @@ impl<const N: usize> LoopController for Controller<N> {
 pub enum Reference<const N: usize> {
     /// The orbit table itself, interpolated in time (cubic Hermite on q).
     Orbit(OrbitTable<N>),
-    /// `centre + amplitude·cos(ω t + phase)` per joint.
+    /// `centre + rate·t + amplitude·cos(ω t + phase)` per joint.
     Sinusoid {
         /// Centre, rad.
         centre: [f32; N],
+        /// Constant turning rate, rad/s (`2πα_i/T` for a joint that winds α_i times per period
+        /// of a toroidal orbit, else 0).
+        rate: [f32; N],
         /// Amplitude, rad.
         amplitude: [f32; N],
         /// Phase at t = 0, rad.
@@ -63,18 +67,27 @@ pub enum Reference<const N: usize> {
 }
 
 impl<const N: usize> Reference<N> {
-    /// The sinusoid of the orbit's amplitude, centre, period and first-harmonic phase.
+    /// The sinusoid of the orbit's amplitude, centre, period and first-harmonic phase. A joint
+    /// that winds (toroidal orbit) turns at the constant mean rate `2πα_i/T` instead, with the
+    /// sinusoid of the same fit on what is left (`q − rate·t`): the same net motion per period,
+    /// but not the natural one.
     pub fn sinusoid_of(table: &OrbitTable<N>) -> Self {
         let s = table.len();
-        let omega = core::f32::consts::TAU / table.period() as f32;
+        let period = table.period() as f32;
+        let omega = core::f32::consts::TAU / period;
+        let class = table.class();
         let mut centre = [0.0; N];
+        let mut rate = [0.0; N];
         let mut amplitude = [0.0; N];
         let mut phase = [0.0; N];
         for i in 0..N {
+            if table.kind() == OrbitKind::Toroidal {
+                rate[i] = core::f32::consts::TAU * f32::from(class[i]) / period;
+            }
             let (mut lo, mut hi) = (f32::INFINITY, f32::NEG_INFINITY);
             let (mut re, mut im) = (0.0f32, 0.0f32);
             for k in 0..s {
-                let q = table.sample(k).q[i];
+                let q = table.sample(k).q[i] - rate[i] * (k as f32 * period / s as f32);
                 lo = lo.min(q);
                 hi = hi.max(q);
                 let a = core::f32::consts::TAU * k as f32 / s as f32;
@@ -88,6 +101,7 @@ impl<const N: usize> Reference<N> {
         }
         Reference::Sinusoid {
             centre,
+            rate,
             amplitude,
             phase,
             omega,
@@ -122,15 +136,18 @@ impl<const N: usize> Reference<N> {
             }
             Reference::Sinusoid {
                 centre,
+                rate,
                 amplitude,
                 phase,
                 omega,
             } => {
                 let t = t as f32;
-                let q =
-                    Vector::from_fn(|i, _| centre[i] + amplitude[i] * (omega * t + phase[i]).cos());
-                let qd =
-                    Vector::from_fn(|i, _| -amplitude[i] * omega * (omega * t + phase[i]).sin());
+                let q = Vector::from_fn(|i, _| {
+                    centre[i] + rate[i] * t + amplitude[i] * (omega * t + phase[i]).cos()
+                });
+                let qd = Vector::from_fn(|i, _| {
+                    rate[i] - amplitude[i] * omega * (omega * t + phase[i]).sin()
+                });
                 let qdd = Vector::from_fn(|i, _| {
                     -amplitude[i] * omega * omega * (omega * t + phase[i]).cos()
                 });
