@@ -227,6 +227,68 @@ impl<T: RealField + Copy, const N: usize> StateTerms<T, N> {
     }
 }
 
+/// Sines and cosines of the absolute link angles θ at one configuration.
+#[derive(Clone, Copy, Debug)]
+struct AngleTrig<T, const N: usize> {
+    sin: Vector<T, N>,
+    cos: Vector<T, N>,
+}
+
+/// Largest angle increment (rad) [`AngleTrig::rotated`] handles by its Taylor series.
+const ROTATION_MAX: f64 = 1.0 / 32.0;
+
+impl<T: RealField + Copy, const N: usize> AngleTrig<T, N> {
+    /// `sin_cos` of every angle.
+    #[inline(always)]
+    fn of(th: &Vector<T, N>) -> Self {
+        let mut sin = Vector::<T, N>::zeros();
+        let mut cos = Vector::<T, N>::zeros();
+        for a in 0..N {
+            let (s, c) = th[a].sin_cos();
+            sin[a] = s;
+            cos[a] = c;
+        }
+        Self { sin, cos }
+    }
+
+    /// The trigonometry of `th + d` from that of `th` (self): each angle rotated by `d[a]`,
+    /// with `sin d` and `cos d − 1` from their Taylor series to d⁷ and d⁸. The remainders
+    /// |d|⁹/9! and |d|¹⁰/10! are below 1e-19 for |d| ≤ 1/32 (and below 1e-40 at the plant's
+    /// |d| ≈ 1e-4 · |q̇|), under the rounding of the rotation itself. Entries with a larger (or
+    /// non-finite) increment take `sin_cos(th + d)` instead.
+    #[inline(always)]
+    fn rotated(&self, th: &Vector<T, N>, d: &Vector<T, N>) -> Self {
+        let max: T = nalgebra::convert(ROTATION_MAX);
+        let c3: T = nalgebra::convert(1.0 / 6.0);
+        let c5: T = nalgebra::convert(1.0 / 20.0);
+        let c7: T = nalgebra::convert(1.0 / 42.0);
+        let c2: T = nalgebra::convert(0.5);
+        let c4: T = nalgebra::convert(1.0 / 12.0);
+        let c6: T = nalgebra::convert(1.0 / 30.0);
+        let c8: T = nalgebra::convert(1.0 / 56.0);
+        let mut out = *self;
+        for a in 0..N {
+            let x = d[a];
+            if x.abs() <= max {
+                let x2 = x * x;
+                // Horner forms: sin x = x (1 − x²/6 (1 − x²/20 (1 − x²/42))),
+                // cos x − 1 = −x²/2 (1 − x²/12 (1 − x²/30 (1 − x²/56))).
+                let sd = x * (T::one() - x2 * c3 * (T::one() - x2 * c5 * (T::one() - x2 * c7)));
+                let cm1 =
+                    -(x2 * c2) * (T::one() - x2 * c4 * (T::one() - x2 * c6 * (T::one() - x2 * c8)));
+                let (s, c) = (self.sin[a], self.cos[a]);
+                out.sin[a] = s + (s * cm1 + c * sd);
+                out.cos[a] = c + (c * cm1 - s * sd);
+            } else {
+                let (s, c) = (th[a] + x).sin_cos();
+                out.sin[a] = s;
+                out.cos[a] = c;
+            }
+        }
+        out
+    }
+}
+
 /// The pieces of the dynamics at one state, for callers that need more than q̈.
 #[derive(Clone, Copy, Debug)]
 pub struct DynamicsJacobian<T, const N: usize> {
@@ -517,25 +579,38 @@ impl<T: RealField + Copy, const N: usize> Model<T, N> {
     /// state every tick; computing them separately evaluates the same trigonometry several
     /// times, which dominates its per-tick cost.
     pub fn state_terms(&self, q: &Vector<T, N>, qd: &Vector<T, N>) -> StateTerms<T, N> {
-        let th = Self::absolute_angles(q);
-        let thd = Self::absolute_angles(qd);
-        let mut sn = Vector::<T, N>::zeros();
-        let mut cs = Vector::<T, N>::zeros();
-        for a in 0..N {
-            let (s, c) = th[a].sin_cos();
-            sn[a] = s;
-            cs[a] = c;
-        }
+        let trig = AngleTrig::of(&Self::absolute_angles(q));
+        self.terms_from_trig(&trig, &Self::absolute_angles(qd))
+    }
+
+    /// [`Model::state_terms`] from the absolute-angle sines and cosines `trig` and the absolute
+    /// angular velocities `thd` = S q̇: the one place the trigonometric forms are assembled.
+    #[inline(always)]
+    fn terms_from_trig(&self, trig: &AngleTrig<T, N>, thd: &Vector<T, N>) -> StateTerms<T, N> {
+        let (sn, cs) = (&trig.sin, &trig.cos);
         let mass = Self::st_a_s(&self.mass_matrix_abs_with(|a, b| cs[a] * cs[b] + sn[a] * sn[b]));
         let bias = Self::st_mul(
-            &(self.coriolis_abs_with(|a, b| sn[a] * cs[b] - cs[a] * sn[b], &thd)
-                + self.gravity_abs_with(&sn)),
+            &(self.coriolis_abs_with(|a, b| sn[a] * cs[b] - cs[a] * sn[b], thd)
+                + self.gravity_abs_with(sn)),
         );
         StateTerms {
             mass,
             bias,
-            potential: self.potential_with(&cs),
+            potential: self.potential_with(cs),
         }
+    }
+
+    /// q̈ and the friction torque at one RK4 stage, from that stage's angle trigonometry.
+    #[inline(always)]
+    fn stage_dynamics(
+        &self,
+        trig: &AngleTrig<T, N>,
+        qd: &Vector<T, N>,
+        tau: &Vector<T, N>,
+    ) -> Option<(Vector<T, N>, Vector<T, N>)> {
+        let friction = self.friction_torque(qd);
+        let terms = self.terms_from_trig(trig, &Self::absolute_angles(qd));
+        Some((terms.acceleration(&(tau - friction))?, friction))
     }
 
     /// Gravity torques G(q) = ∇U(q).
@@ -624,9 +699,9 @@ impl<T: RealField + Copy, const N: usize> Model<T, N> {
         qd: &Vector<T, N>,
         tau: &Vector<T, N>,
     ) -> Option<Vector<T, N>> {
-        let rhs = tau - self.coriolis(q, qd) - self.gravity_torque(q) - self.friction_torque(qd);
-        let chol = self.mass_cholesky(q)?;
-        Some(chol.solve(&rhs))
+        // One set of absolute-angle sin/cos for M, C q̇ and G (see `state_terms`).
+        let trig = AngleTrig::of(&Self::absolute_angles(q));
+        Some(self.stage_dynamics(&trig, qd, tau)?.0)
     }
 
     /// Inverse dynamics τ = M q̈ + C q̇ + G + friction (e.g. for computed-torque feedforward).
@@ -756,25 +831,52 @@ impl<T: RealField + Copy, const N: usize> Model<T, N> {
         h: T,
         mut stage: impl FnMut(T, &Vector<T, N>),
     ) -> Option<(Vector<T, N>, Vector<T, N>)> {
+        self.rk4_step_friction(q, qd, tau, h, |w, v, _| stage(w, v))
+    }
+
+    /// [`Model::rk4_step_with`] whose callback also gets the friction torque the stage's
+    /// dynamics used: `stage(weight, q̇_stage, friction(q̇_stage))`.
+    ///
+    /// Why: the plant's books integrate the friction power `friction(q̇)ᵀ q̇` over the same
+    /// stages; handing over the torque the dynamics already evaluated saves a second round of
+    /// `tanh`/`exp` per stage and makes the books use the very torque that acted.
+    ///
+    /// How the stage trigonometry is obtained: the absolute angles of stages 2–4 are those of
+    /// the step's start plus a small increment δ = S c h q̇_k (c = ½, ½, 1), so their sines and
+    /// cosines are the start's rotated by δ, with sin δ and cos δ − 1 from their Taylor series
+    /// (truncation below 1e-19 for |δ| ≤ 1/32 rad; larger increments fall back to
+    /// `sin_cos` of the stage angle). That is exact to rounding and needs N `sin_cos` per step
+    /// instead of per stage.
+    pub fn rk4_step_friction(
+        &self,
+        q: &Vector<T, N>,
+        qd: &Vector<T, N>,
+        tau: &Vector<T, N>,
+        h: T,
+        mut stage: impl FnMut(T, &Vector<T, N>, &Vector<T, N>),
+    ) -> Option<(Vector<T, N>, Vector<T, N>)> {
         let half: T = nalgebra::convert(0.5);
         let sixth: T = nalgebra::convert(1.0 / 6.0);
         let two: T = nalgebra::convert(2.0);
-        let a1 = self.forward_dynamics(q, qd, tau)?;
+        let hh = h * half;
+        let th = Self::absolute_angles(q);
+        let trig1 = AngleTrig::of(&th);
+        // Stage k's angles: θ + S (c h q̇_{k−1}); `at` gives their trigonometry.
+        let at =
+            |step: T, v: &Vector<T, N>| trig1.rotated(&th, &Self::absolute_angles(&(v * step)));
         let v1 = *qd;
-        let q2 = q + v1 * (h * half);
-        let v2 = qd + a1 * (h * half);
-        let a2 = self.forward_dynamics(&q2, &v2, tau)?;
-        let q3 = q + v2 * (h * half);
-        let v3 = qd + a2 * (h * half);
-        let a3 = self.forward_dynamics(&q3, &v3, tau)?;
-        let q4 = q + v3 * h;
+        let (a1, f1) = self.stage_dynamics(&trig1, &v1, tau)?;
+        let v2 = qd + a1 * hh;
+        let (a2, f2) = self.stage_dynamics(&at(hh, &v1), &v2, tau)?;
+        let v3 = qd + a2 * hh;
+        let (a3, f3) = self.stage_dynamics(&at(hh, &v2), &v3, tau)?;
         let v4 = qd + a3 * h;
-        let a4 = self.forward_dynamics(&q4, &v4, tau)?;
+        let (a4, f4) = self.stage_dynamics(&at(h, &v3), &v4, tau)?;
         let w = h * sixth;
-        stage(w, &v1);
-        stage(w * two, &v2);
-        stage(w * two, &v3);
-        stage(w, &v4);
+        stage(w, &v1, &f1);
+        stage(w * two, &v2, &f2);
+        stage(w * two, &v3, &f3);
+        stage(w, &v4, &f4);
         let qn = q + (v1 + v2 * two + v3 * two + v4) * w;
         let vn = qd + (a1 + a2 * two + a3 * two + a4) * w;
         Some((qn, vn))

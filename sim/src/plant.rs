@@ -327,32 +327,42 @@ impl<const N: usize> Plant<N> {
         let period_s = self.config.control_period_ns as f64 * 1e-9;
         let h = period_s / f64::from(n);
         let t0 = self.time_ns() as f64 * 1e-9;
+        // Pushes are looked up per sub-step only when one overlaps this tick.
+        let pushes = self.tick_is_disturbed();
         let mut disturbed = false;
+        let model = &self.model;
+        let (mut q, mut qd) = (self.q, self.qd);
+        let (mut work, mut work_d, mut diss, mut abs_work) = (0.0, 0.0, 0.0, 0.0);
         for j in 0..n {
-            let mid = t0 + (f64::from(j) + 0.5) * h;
-            let tau_d = self.disturbance_at(mid);
+            let tau_d = if pushes {
+                self.disturbance_at(t0 + (f64::from(j) + 0.5) * h)
+            } else {
+                None
+            };
             disturbed |= tau_d.is_some();
             let tau_d = tau_d.unwrap_or_else(Vector::zeros);
             let tau = tau_m + tau_d;
-            let (mut diss, mut abs_work) = (0.0, 0.0);
-            let model = &self.model;
             let (qn, vn) = model
-                .rk4_step_with(&self.q, &self.qd, &tau, h, |w, v| {
-                    diss += w * model.friction_power(v);
+                .rk4_step_friction(&q, &qd, &tau, h, |w, v, f| {
+                    diss += w * f.dot(v);
                     abs_work += w * tau_m.dot(v).abs();
                 })
                 .ok_or(PlantError::NonFinite { tick: self.tick })?;
             if qn.iter().chain(vn.iter()).any(|x| !x.is_finite()) {
                 return Err(PlantError::NonFinite { tick: self.tick });
             }
-            let dq = qn - self.q;
-            self.books.motor_work += tau_m.dot(&dq);
-            self.books.disturbance_work += tau_d.dot(&dq);
-            self.books.friction_dissipation += diss;
-            self.books.motor_work_abs += abs_work;
-            self.q = qn;
-            self.qd = vn;
+            let dq = qn - q;
+            work += tau_m.dot(&dq);
+            work_d += tau_d.dot(&dq);
+            q = qn;
+            qd = vn;
         }
+        self.q = q;
+        self.qd = qd;
+        self.books.motor_work += work;
+        self.books.disturbance_work += work_d;
+        self.books.friction_dissipation += diss;
+        self.books.motor_work_abs += abs_work;
         self.books.energy = self.model.energy(&self.q, &self.qd);
         self.tick += 1;
         self.last_saturated = saturated;
