@@ -200,6 +200,11 @@ pub struct Model<T, const N: usize> {
     beta: Vector<T, N>,
     /// Coulomb smoothing speed, rad/s.
     coulomb_smoothing: T,
+    /// 1 / `coulomb_smoothing`, s/rad: friction multiplies by it (a division on the critical
+    /// path of every RK4 stage otherwise).
+    coulomb_rate: T,
+    /// 1 / `stribeck_velocity` per link, s/rad, for the same reason.
+    stribeck_rate: Vector<T, N>,
 }
 
 /// The configuration-dependent terms of the dynamics at one state ([`Model::state_terms`]).
@@ -223,8 +228,61 @@ impl<T: RealField + Copy, const N: usize> StateTerms<T, N> {
     /// q̈ = M⁻¹ (τ − C q̇ − G) for the net torque `tau` (friction already subtracted by the
     /// caller), rad/s². `None` for non-finite input.
     pub fn acceleration(&self, tau: &Vector<T, N>) -> Option<Vector<T, N>> {
-        Some(Cholesky::new(self.mass)?.solve(&(tau - self.bias)))
+        solve_spd(&self.mass, &(tau - self.bias))
     }
+}
+
+/// Solves `m x = b` for a symmetric positive definite `m` by its LDLᵀ factorisation. `None` when
+/// a pivot is not positive (non-finite input, or `m` not positive definite).
+///
+/// Why not [`Cholesky`]: the dynamics solve once per RK4 stage, and the stages are sequential, so
+/// the solve's latency is on the critical path of every plant tick. LDLᵀ needs no square roots
+/// and one division per pivot (Cholesky as nalgebra does it: N square roots and a division per
+/// factor entry and per substitution step); it is as backward stable for SPD matrices.
+#[inline(always)]
+fn solve_spd<T: RealField + Copy, const N: usize>(
+    m: &Matrix<T, N>,
+    b: &Vector<T, N>,
+) -> Option<Vector<T, N>> {
+    // l: unit lower factor (below the diagonal); e[(i, j)] = l_ij d_j; r[j] = 1 / d_j.
+    let mut l = Matrix::<T, N>::zeros();
+    let mut e = Matrix::<T, N>::zeros();
+    let mut r = Vector::<T, N>::zeros();
+    for j in 0..N {
+        let mut d = m[(j, j)];
+        for k in 0..j {
+            d -= l[(j, k)] * e[(j, k)];
+        }
+        if !(d > T::zero()) {
+            return None;
+        }
+        r[j] = T::one() / d;
+        for i in (j + 1)..N {
+            let mut v = m[(i, j)];
+            for k in 0..j {
+                v -= l[(i, k)] * e[(j, k)];
+            }
+            e[(i, j)] = v;
+            l[(i, j)] = v * r[j];
+        }
+    }
+    // L y = b, then x = D⁻¹ y − (Lᵀ below) from the last row up.
+    let mut y = *b;
+    for i in 0..N {
+        for k in 0..i {
+            let t = l[(i, k)] * y[k];
+            y[i] -= t;
+        }
+    }
+    let mut x = y;
+    for i in (0..N).rev() {
+        let mut v = y[i] * r[i];
+        for k in (i + 1)..N {
+            v -= l[(k, i)] * x[k];
+        }
+        x[i] = v;
+    }
+    Some(x)
 }
 
 /// Sines and cosines of the absolute link angles θ at one configuration.
@@ -384,6 +442,8 @@ impl<T: RealField + Copy, const N: usize> Model<T, N> {
             mu,
             beta,
             coulomb_smoothing: nalgebra::convert(DEFAULT_COULOMB_SMOOTHING),
+            coulomb_rate: T::one() / nalgebra::convert::<f64, T>(DEFAULT_COULOMB_SMOOTHING),
+            stribeck_rate: Vector::<T, N>::from_fn(|i, _| T::one() / links[i].stribeck_velocity),
         })
     }
 
@@ -402,7 +462,7 @@ impl<T: RealField + Copy, const N: usize> Model<T, N> {
     pub fn cast<U: RealField + Copy>(&self) -> Result<Model<U, N>, ModelError> {
         let links = core::array::from_fn(|i| self.links[i].cast::<U>());
         let mut m = Model::new(nalgebra::convert(to_f64(self.gravity)), links)?;
-        m.coulomb_smoothing = nalgebra::convert(to_f64(self.coulomb_smoothing));
+        m.set_coulomb_smoothing(nalgebra::convert(to_f64(self.coulomb_smoothing)));
         Ok(m)
     }
 
@@ -424,6 +484,7 @@ impl<T: RealField + Copy, const N: usize> Model<T, N> {
     pub fn set_coulomb_smoothing(&mut self, v: T) {
         let min: T = nalgebra::convert(1e-6);
         self.coulomb_smoothing = if v > min { v } else { min };
+        self.coulomb_rate = T::one() / self.coulomb_smoothing;
     }
 
     /// The model fingerprint (see [`Fingerprint`]).
@@ -668,15 +729,15 @@ impl<T: RealField + Copy, const N: usize> Model<T, N> {
         if l.coulomb == T::zero() && l.stribeck == T::zero() {
             return (l.viscous * v, l.viscous);
         }
-        let x = v / self.coulomb_smoothing;
+        let x = v * self.coulomb_rate;
         let s = x.tanh();
-        let ds = (T::one() - s * s) / self.coulomb_smoothing;
+        let ds = (T::one() - s * s) * self.coulomb_rate;
         let (amp, damp) = if l.stribeck == T::zero() {
             (l.coulomb, T::zero())
         } else {
-            let y = v / l.stribeck_velocity;
+            let y = v * self.stribeck_rate[i];
             let e = (-(y * y)).exp();
-            let de = -(y + y) / l.stribeck_velocity * e;
+            let de = -(y + y) * self.stribeck_rate[i] * e;
             (l.coulomb + l.stribeck * e, l.stribeck * de)
         };
         (l.viscous * v + amp * s, l.viscous + damp * s + amp * ds)
