@@ -249,11 +249,10 @@ fn solve_spd<T: RealField + Copy, const N: usize>(
         // Numerical Algorithms", §1.10.1), with a single division: the shortest dependency chain,
         // which is what an RK4 stage waits for.
         let (a, c, d) = (m[(0, 0)], m[(1, 0)], m[(1, 1)]);
-        if !(a > T::zero()) {
-            return None;
-        }
         let det = a * d - c * c;
-        if !(det > T::zero()) {
+        // Both leading minors positive (false for NaN).
+        let spd = a > T::zero() && det > T::zero();
+        if !spd {
             return None;
         }
         let r = T::one() / det;
@@ -271,7 +270,8 @@ fn solve_spd<T: RealField + Copy, const N: usize>(
         for k in 0..j {
             d -= l[(j, k)] * e[(j, k)];
         }
-        if !(d > T::zero()) {
+        let pivot_ok = d > T::zero();
+        if !pivot_ok {
             return None;
         }
         r[j] = T::one() / d;
@@ -1014,10 +1014,8 @@ pub fn tanh<T: RealField + Copy>(x: T) -> T {
         return if x < T::zero() { -t } else { t };
     }
     let z = x * x;
-    let p = (c(-9.643_991_794_250_522_386_28e-1) * z + c(-9.928_772_310_019_185_865_64e1)) * z
-        + c(-1.614_687_684_417_084_479_52e3);
-    let q = ((z + c(1.128_116_784_916_329_314_02e2)) * z + c(2.235_488_390_601_004_485_83e3)) * z
-        + c(4.844_063_053_251_254_860_48e3);
+    let p = (c(-0.9643991794250523) * z + c(-99.28772310019185)) * z + c(-1614.6876844170845);
+    let q = ((z + c(112.81167849163293)) * z + c(2235.4883906010045)) * z + c(4844.063053251255);
     x + x * z * p / q
 }
 

@@ -157,7 +157,7 @@ fn forward_dynamics_matches_the_separate_terms_for_two_and_three_links() {
                 &Vector::zeros(),
                 &Vector::from([0.0, f64::NAN, 0.0])
             )
-            .map_or(true, |a| a.iter().any(|v| v.is_nan())),
+            .is_none_or(|a| a.iter().any(|v| v.is_nan())),
         "a non-finite torque never gives a finite acceleration"
     );
 }
