@@ -200,6 +200,11 @@ pub struct Model<T, const N: usize> {
     beta: Vector<T, N>,
     /// Coulomb smoothing speed, rad/s.
     coulomb_smoothing: T,
+    /// 1 / `coulomb_smoothing`, s/rad: friction multiplies by it (a division on the critical
+    /// path of every RK4 stage otherwise).
+    coulomb_rate: T,
+    /// 1 / `stribeck_velocity` per link, s/rad, for the same reason.
+    stribeck_rate: Vector<T, N>,
 }
 
 /// The configuration-dependent terms of the dynamics at one state ([`Model::state_terms`]).
@@ -223,7 +228,137 @@ impl<T: RealField + Copy, const N: usize> StateTerms<T, N> {
     /// q̈ = M⁻¹ (τ − C q̇ − G) for the net torque `tau` (friction already subtracted by the
     /// caller), rad/s². `None` for non-finite input.
     pub fn acceleration(&self, tau: &Vector<T, N>) -> Option<Vector<T, N>> {
-        Some(Cholesky::new(self.mass)?.solve(&(tau - self.bias)))
+        solve_spd(&self.mass, &(tau - self.bias))
+    }
+}
+
+/// Solves `m x = b` for a symmetric positive definite `m` by its LDLᵀ factorisation. `None` when
+/// a pivot is not positive (non-finite input, or `m` not positive definite).
+///
+/// Why not [`Cholesky`]: the dynamics solve once per RK4 stage, and the stages are sequential, so
+/// the solve's latency is on the critical path of every plant tick. LDLᵀ needs no square roots
+/// and one division per pivot (Cholesky as nalgebra does it: N square roots and a division per
+/// factor entry and per substitution step); it is as backward stable for SPD matrices.
+#[inline(always)]
+fn solve_spd<T: RealField + Copy, const N: usize>(
+    m: &Matrix<T, N>,
+    b: &Vector<T, N>,
+) -> Option<Vector<T, N>> {
+    if N == 2 {
+        // Cramer's rule, forward stable for 2 × 2 systems (Higham, "Accuracy and Stability of
+        // Numerical Algorithms", §1.10.1), with a single division: the shortest dependency chain,
+        // which is what an RK4 stage waits for.
+        let (a, c, d) = (m[(0, 0)], m[(1, 0)], m[(1, 1)]);
+        let det = a * d - c * c;
+        // Both leading minors positive (false for NaN).
+        let spd = a > T::zero() && det > T::zero();
+        if !spd {
+            return None;
+        }
+        let r = T::one() / det;
+        let mut x = *b;
+        x[0] = (d * b[0] - c * b[1]) * r;
+        x[1] = (a * b[1] - c * b[0]) * r;
+        return Some(x);
+    }
+    // l: unit lower factor (below the diagonal); e[(i, j)] = l_ij d_j; r[j] = 1 / d_j.
+    let mut l = Matrix::<T, N>::zeros();
+    let mut e = Matrix::<T, N>::zeros();
+    let mut r = Vector::<T, N>::zeros();
+    for j in 0..N {
+        let mut d = m[(j, j)];
+        for k in 0..j {
+            d -= l[(j, k)] * e[(j, k)];
+        }
+        let pivot_ok = d > T::zero();
+        if !pivot_ok {
+            return None;
+        }
+        r[j] = T::one() / d;
+        for i in (j + 1)..N {
+            let mut v = m[(i, j)];
+            for k in 0..j {
+                v -= l[(i, k)] * e[(j, k)];
+            }
+            e[(i, j)] = v;
+            l[(i, j)] = v * r[j];
+        }
+    }
+    // L y = b, then x = D⁻¹ y − (Lᵀ below) from the last row up.
+    let mut y = *b;
+    for i in 0..N {
+        for k in 0..i {
+            let t = l[(i, k)] * y[k];
+            y[i] -= t;
+        }
+    }
+    let mut x = y;
+    for i in (0..N).rev() {
+        let mut v = y[i] * r[i];
+        for k in (i + 1)..N {
+            v -= l[(k, i)] * x[k];
+        }
+        x[i] = v;
+    }
+    Some(x)
+}
+
+/// Sines and cosines of the absolute link angles θ at one configuration.
+#[derive(Clone, Copy, Debug)]
+struct AngleTrig<T, const N: usize> {
+    sin: Vector<T, N>,
+    cos: Vector<T, N>,
+}
+
+/// Largest angle increment (rad) [`AngleTrig::rotated`] handles by its Taylor series.
+const ROTATION_MAX: f64 = 1.0 / 32.0;
+
+impl<T: RealField + Copy, const N: usize> AngleTrig<T, N> {
+    /// `sin_cos` of every angle.
+    #[inline(always)]
+    fn of(th: &Vector<T, N>) -> Self {
+        let mut sin = Vector::<T, N>::zeros();
+        let mut cos = Vector::<T, N>::zeros();
+        for a in 0..N {
+            let (s, c) = th[a].sin_cos();
+            sin[a] = s;
+            cos[a] = c;
+        }
+        Self { sin, cos }
+    }
+
+    /// The trigonometry of `th + d` from that of `th` (self): each angle rotated by `d[a]`,
+    /// with `sin d` and `cos d − 1` from their Taylor series to d⁷ and d⁸. The remainders
+    /// |d|⁹/9! and |d|¹⁰/10! are below 1e-19 for |d| ≤ 1/32 (and below 1e-40 at the plant's
+    /// |d| ≈ 1e-4 · |q̇|), under the rounding of the rotation itself. Entries with a larger (or
+    /// non-finite) increment take `sin_cos(th + d)` instead.
+    #[inline(always)]
+    fn rotated(&self, th: &Vector<T, N>, d: &Vector<T, N>) -> Self {
+        let max: T = nalgebra::convert(ROTATION_MAX);
+        let k = |v: f64| -> T { nalgebra::convert(v) };
+        let (c3, c5, c7) = (k(1.0 / 6.0), k(1.0 / 20.0), k(1.0 / 42.0));
+        let (c2, c4, c6, c8) = (k(0.5), k(1.0 / 12.0), k(1.0 / 30.0), k(1.0 / 56.0));
+        let mut out = *self;
+        for a in 0..N {
+            let x = d[a];
+            if x.abs() <= max {
+                let x2 = x * x;
+                // Horner forms: sin x = x (1 − x²/6 (1 − x²/20 (1 − x²/42))),
+                // cos x − 1 = −x²/2 (1 − x²/12 (1 − x²/30 (1 − x²/56))). (Estrin's grouping
+                // measured no faster.)
+                let sd = x * (T::one() - x2 * c3 * (T::one() - x2 * c5 * (T::one() - x2 * c7)));
+                let cm1 =
+                    -(x2 * c2) * (T::one() - x2 * c4 * (T::one() - x2 * c6 * (T::one() - x2 * c8)));
+                let (s, c) = (self.sin[a], self.cos[a]);
+                out.sin[a] = s + (s * cm1 + c * sd);
+                out.cos[a] = c + (c * cm1 - s * sd);
+            } else {
+                let (s, c) = (th[a] + x).sin_cos();
+                out.sin[a] = s;
+                out.cos[a] = c;
+            }
+        }
+        out
     }
 }
 
@@ -322,6 +457,8 @@ impl<T: RealField + Copy, const N: usize> Model<T, N> {
             mu,
             beta,
             coulomb_smoothing: nalgebra::convert(DEFAULT_COULOMB_SMOOTHING),
+            coulomb_rate: T::one() / nalgebra::convert::<f64, T>(DEFAULT_COULOMB_SMOOTHING),
+            stribeck_rate: Vector::<T, N>::from_fn(|i, _| T::one() / links[i].stribeck_velocity),
         })
     }
 
@@ -340,7 +477,7 @@ impl<T: RealField + Copy, const N: usize> Model<T, N> {
     pub fn cast<U: RealField + Copy>(&self) -> Result<Model<U, N>, ModelError> {
         let links = core::array::from_fn(|i| self.links[i].cast::<U>());
         let mut m = Model::new(nalgebra::convert(to_f64(self.gravity)), links)?;
-        m.coulomb_smoothing = nalgebra::convert(to_f64(self.coulomb_smoothing));
+        m.set_coulomb_smoothing(nalgebra::convert(to_f64(self.coulomb_smoothing)));
         Ok(m)
     }
 
@@ -362,6 +499,7 @@ impl<T: RealField + Copy, const N: usize> Model<T, N> {
     pub fn set_coulomb_smoothing(&mut self, v: T) {
         let min: T = nalgebra::convert(1e-6);
         self.coulomb_smoothing = if v > min { v } else { min };
+        self.coulomb_rate = T::one() / self.coulomb_smoothing;
     }
 
     /// The model fingerprint (see [`Fingerprint`]).
@@ -517,25 +655,38 @@ impl<T: RealField + Copy, const N: usize> Model<T, N> {
     /// state every tick; computing them separately evaluates the same trigonometry several
     /// times, which dominates its per-tick cost.
     pub fn state_terms(&self, q: &Vector<T, N>, qd: &Vector<T, N>) -> StateTerms<T, N> {
-        let th = Self::absolute_angles(q);
-        let thd = Self::absolute_angles(qd);
-        let mut sn = Vector::<T, N>::zeros();
-        let mut cs = Vector::<T, N>::zeros();
-        for a in 0..N {
-            let (s, c) = th[a].sin_cos();
-            sn[a] = s;
-            cs[a] = c;
-        }
+        let trig = AngleTrig::of(&Self::absolute_angles(q));
+        self.terms_from_trig(&trig, &Self::absolute_angles(qd))
+    }
+
+    /// [`Model::state_terms`] from the absolute-angle sines and cosines `trig` and the absolute
+    /// angular velocities `thd` = S q̇: the one place the trigonometric forms are assembled.
+    #[inline(always)]
+    fn terms_from_trig(&self, trig: &AngleTrig<T, N>, thd: &Vector<T, N>) -> StateTerms<T, N> {
+        let (sn, cs) = (&trig.sin, &trig.cos);
         let mass = Self::st_a_s(&self.mass_matrix_abs_with(|a, b| cs[a] * cs[b] + sn[a] * sn[b]));
         let bias = Self::st_mul(
-            &(self.coriolis_abs_with(|a, b| sn[a] * cs[b] - cs[a] * sn[b], &thd)
-                + self.gravity_abs_with(&sn)),
+            &(self.coriolis_abs_with(|a, b| sn[a] * cs[b] - cs[a] * sn[b], thd)
+                + self.gravity_abs_with(sn)),
         );
         StateTerms {
             mass,
             bias,
-            potential: self.potential_with(&cs),
+            potential: self.potential_with(cs),
         }
+    }
+
+    /// q̈ and the friction torque at one RK4 stage, from that stage's angle trigonometry.
+    #[inline(always)]
+    fn stage_dynamics(
+        &self,
+        trig: &AngleTrig<T, N>,
+        qd: &Vector<T, N>,
+        tau: &Vector<T, N>,
+    ) -> Option<(Vector<T, N>, Vector<T, N>)> {
+        let friction = self.friction_torque(qd);
+        let terms = self.terms_from_trig(trig, &Self::absolute_angles(qd));
+        Some((terms.acceleration(&(tau - friction))?, friction))
     }
 
     /// Gravity torques G(q) = ∇U(q).
@@ -593,15 +744,21 @@ impl<T: RealField + Copy, const N: usize> Model<T, N> {
         if l.coulomb == T::zero() && l.stribeck == T::zero() {
             return (l.viscous * v, l.viscous);
         }
-        let x = v / self.coulomb_smoothing;
-        let s = x.tanh();
-        let ds = (T::one() - s * s) / self.coulomb_smoothing;
+        let x = v * self.coulomb_rate;
+        let s = tanh(x);
+        let ds = (T::one() - s * s) * self.coulomb_rate;
         let (amp, damp) = if l.stribeck == T::zero() {
             (l.coulomb, T::zero())
         } else {
-            let y = v / l.stribeck_velocity;
-            let e = (-(y * y)).exp();
-            let de = -(y + y) / l.stribeck_velocity * e;
+            let y = v * self.stribeck_rate[i];
+            // exp(−y²) is exactly 0 for y² > 746 in f64 and f32: skip the call there.
+            let y2 = y * y;
+            let e = if y2 > nalgebra::convert(746.0) {
+                T::zero()
+            } else {
+                (-y2).exp()
+            };
+            let de = -(y + y) * self.stribeck_rate[i] * e;
             (l.coulomb + l.stribeck * e, l.stribeck * de)
         };
         (l.viscous * v + amp * s, l.viscous + damp * s + amp * ds)
@@ -624,9 +781,9 @@ impl<T: RealField + Copy, const N: usize> Model<T, N> {
         qd: &Vector<T, N>,
         tau: &Vector<T, N>,
     ) -> Option<Vector<T, N>> {
-        let rhs = tau - self.coriolis(q, qd) - self.gravity_torque(q) - self.friction_torque(qd);
-        let chol = self.mass_cholesky(q)?;
-        Some(chol.solve(&rhs))
+        // One set of absolute-angle sin/cos for M, C q̇ and G (see `state_terms`).
+        let trig = AngleTrig::of(&Self::absolute_angles(q));
+        Some(self.stage_dynamics(&trig, qd, tau)?.0)
     }
 
     /// Inverse dynamics τ = M q̈ + C q̇ + G + friction (e.g. for computed-torque feedforward).
@@ -756,25 +913,52 @@ impl<T: RealField + Copy, const N: usize> Model<T, N> {
         h: T,
         mut stage: impl FnMut(T, &Vector<T, N>),
     ) -> Option<(Vector<T, N>, Vector<T, N>)> {
+        self.rk4_step_friction(q, qd, tau, h, |w, v, _| stage(w, v))
+    }
+
+    /// [`Model::rk4_step_with`] whose callback also gets the friction torque the stage's
+    /// dynamics used: `stage(weight, q̇_stage, friction(q̇_stage))`.
+    ///
+    /// Why: the plant's books integrate the friction power `friction(q̇)ᵀ q̇` over the same
+    /// stages; handing over the torque the dynamics already evaluated saves a second round of
+    /// `tanh`/`exp` per stage and makes the books use the very torque that acted.
+    ///
+    /// How the stage trigonometry is obtained: the absolute angles of stages 2–4 are those of
+    /// the step's start plus a small increment δ = S c h q̇_k (c = ½, ½, 1), so their sines and
+    /// cosines are the start's rotated by δ, with sin δ and cos δ − 1 from their Taylor series
+    /// (truncation below 1e-19 for |δ| ≤ 1/32 rad; larger increments fall back to
+    /// `sin_cos` of the stage angle). That is exact to rounding and needs N `sin_cos` per step
+    /// instead of per stage.
+    pub fn rk4_step_friction(
+        &self,
+        q: &Vector<T, N>,
+        qd: &Vector<T, N>,
+        tau: &Vector<T, N>,
+        h: T,
+        mut stage: impl FnMut(T, &Vector<T, N>, &Vector<T, N>),
+    ) -> Option<(Vector<T, N>, Vector<T, N>)> {
         let half: T = nalgebra::convert(0.5);
         let sixth: T = nalgebra::convert(1.0 / 6.0);
         let two: T = nalgebra::convert(2.0);
-        let a1 = self.forward_dynamics(q, qd, tau)?;
+        let hh = h * half;
+        let th = Self::absolute_angles(q);
+        let trig1 = AngleTrig::of(&th);
+        // Stage k's angles: θ + S (c h q̇_{k−1}); `at` gives their trigonometry.
+        let at =
+            |step: T, v: &Vector<T, N>| trig1.rotated(&th, &Self::absolute_angles(&(v * step)));
         let v1 = *qd;
-        let q2 = q + v1 * (h * half);
-        let v2 = qd + a1 * (h * half);
-        let a2 = self.forward_dynamics(&q2, &v2, tau)?;
-        let q3 = q + v2 * (h * half);
-        let v3 = qd + a2 * (h * half);
-        let a3 = self.forward_dynamics(&q3, &v3, tau)?;
-        let q4 = q + v3 * h;
+        let (a1, f1) = self.stage_dynamics(&trig1, &v1, tau)?;
+        let v2 = qd + a1 * hh;
+        let (a2, f2) = self.stage_dynamics(&at(hh, &v1), &v2, tau)?;
+        let v3 = qd + a2 * hh;
+        let (a3, f3) = self.stage_dynamics(&at(hh, &v2), &v3, tau)?;
         let v4 = qd + a3 * h;
-        let a4 = self.forward_dynamics(&q4, &v4, tau)?;
+        let (a4, f4) = self.stage_dynamics(&at(h, &v3), &v4, tau)?;
         let w = h * sixth;
-        stage(w, &v1);
-        stage(w * two, &v2);
-        stage(w * two, &v3);
-        stage(w, &v4);
+        stage(w, &v1, &f1);
+        stage(w * two, &v2, &f2);
+        stage(w * two, &v3, &f3);
+        stage(w, &v4, &f4);
         let qn = q + (v1 + v2 * two + v3 * two + v4) * w;
         let vn = qd + (a1 + a2 * two + a3 * two + a4) * w;
         Some((qn, vn))
@@ -808,6 +992,31 @@ impl<T: RealField + Copy, const N: usize> Model<T, N> {
         }
         out
     }
+}
+
+/// tanh(x) in Cephes' form: `x + x³ P(x²)/Q(x²)` for |x| ≤ 0.625, `1 − 2/(e^{2|x|} + 1)` above,
+/// ±1 from |x| ≥ 22 (where tanh rounds to ±1 in f64). NaN gives NaN.
+///
+/// Why not `T::tanh`: the smooth Coulomb friction evaluates it once per joint and RK4 stage, on
+/// the critical path of the plant's tick, and glibc's `tanh` goes through `expm1`, which took
+/// about a third of the plant's time. This form costs one `exp` (or none) and one division. In
+/// f64 it is within 1.3 ulp of the exact value (measured against 120-bit mpmath over 2·10⁵
+/// points in ±25; glibc's `tanh`: 2.1 ulp); the tests bound it against `f64::tanh`.
+#[inline]
+pub fn tanh<T: RealField + Copy>(x: T) -> T {
+    let c = |v: f64| -> T { nalgebra::convert(v) };
+    let ax = x.abs();
+    if ax >= c(22.0) {
+        return if x > T::zero() { T::one() } else { -T::one() };
+    }
+    if ax > c(0.625) {
+        let t = T::one() - c(2.0) / ((ax + ax).exp() + T::one());
+        return if x < T::zero() { -t } else { t };
+    }
+    let z = x * x;
+    let p = (c(-0.9643991794250523) * z + c(-99.28772310019185)) * z + c(-1614.6876844170845);
+    let q = ((z + c(112.81167849163293)) * z + c(2235.4883906010045)) * z + c(4844.063053251255);
+    x + x * z * p / q
 }
 
 fn to_f64<T: RealField + Copy>(x: T) -> f64 {
