@@ -49,8 +49,9 @@ pub fn service<B: Board, const N: usize>(
     match board.read_sensors()? {
         Some(frame) => {
             let (command, telemetry) = controller.step(&frame);
-            board.write_telemetry(&telemetry)?;
+            // The command first: it is what the plant waits for.
             board.write_command(&command)?;
+            board.write_telemetry(&telemetry)?;
             Ok(Serviced::Stepped(frame.tick))
         }
         None => {

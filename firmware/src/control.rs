@@ -38,15 +38,18 @@
 //! | parameter | symbol | unit | default |
 //! |---|---|---|---|
 //! | `energy_gain` | κ_E: k_E = κ_E Ω / ⟨\|q̇*\|²⟩ | 1 | 0.8 |
-//! | `transverse_stiffness` | k_p: K_p = k_p Ω² | 1 | 0.75 |
-//! | `transverse_damping` | k_d: K_d = k_d Ω | 1 | 1.25 |
+//! | `transverse_stiffness` | k_p: K_p = k_p Ω² | 1 | 0.3 |
+//! | `transverse_damping` | k_d: K_d = k_d Ω | 1 | 0.8 |
 //! | `coast_band` | | fraction of E* | 0.02 |
 //! | `max_torque` | | N·m | 10.0 |
 //!
 //! The transverse gains scale with the orbit's own frequency Ω = 2π/T, so "weak" means weak
-//! on the orbit's time scale: K_p = 4.1 /s², K_d = 2.9 /s on the mode-1 brake orbit at 5 J
-//! (T = 2.68 s), 66.7 /s² and 11.8 /s on the toroidal (0, 1) orbit at 45 J (T = 0.67 s), which is
-//! unstable (multiplier −1.65 per period) and diverged with the mode-1 gains (measured).
+//! on the orbit's time scale: K_p = 1.65 /s², K_d = 1.88 /s on the mode-1 brake orbit at 5 J
+//! (T = 2.68 s), 26.7 /s² and 7.5 /s on the toroidal (0, 1) orbit at 45 J (T = 0.67 s), which is
+//! unstable (multiplier −1.65 per period) and diverged with fixed gains of K_p = 4 /s²,
+//! K_d = 3 /s (measured). The pull does almost no work (it is orthogonal to the path) but its
+//! torque still counts in the RMS torque: k_p 0.75, k_d 1.25 cost 0.5762 N·m on that orbit
+//! against 0.5730 N·m with these (BENCHMARKS.md, controller section).
 //!
 //! k_E (s/rad²) sets how fast an energy error decays (`dE/dt ≈ −k_E |q̇|² (E − E*)`) and the
 //! steady offset a friction error leaves (≈ error / k_E); larger costs effort on every
@@ -91,7 +94,7 @@
 //! state reset without touching the configuration. Work per tick is bounded: one set of
 //! absolute-angle sin/cos ([`Model::state_terms`]) shared by the energy, the law and the
 //! observer's next prediction (q̈ at this tick's estimate under this tick's torque, consumed by
-//! [`Observer::update_with_acceleration`]), one 2×2 Cholesky solve, a tracking window of
+//! [`Observer::update_with_acceleration`]), one mass-matrix solve, a tracking window of
 //! `2·window+1` samples, or a global search of at most [`crate::tracker::GLOBAL_POINTS`] +
 //! 2·stride + 1 samples. Measured (callgrind, N = 2, S = 1024): ≈ 1,840 instructions per
 //! tracking tick, ≈ 6,970 per re-acquisition tick.
@@ -100,8 +103,9 @@
 //! After a push the controller stays in Track (the tracker re-acquires the phase; no drop to
 //! Acquire). The transverse pull then damps the push-excited oscillation through its power
 //! against the deviation only (the path projection P_t above), and the energy term restores E*:
-//! on four 2 N·m × 50 ms pushes ρ = 1.14 and RMS torque 0.09 N·m, against 1.16 and 0.16 N·m for
-//! computed torque (BENCHMARKS.md, controller section).
+//! on eight 2 N·m × 50 ms pushes ρ = 0.91 and RMS torque 0.091 N·m, against 1.62 and 0.196 N·m
+//! for computed torque on the same orbit (BENCHMARKS.md, controller section; ρ < 1 because
+//! coasting lets the energy a push put in pay the friction).
 
 use crate::model::{Matrix, Model, Vector};
 use crate::observer::{Observer, ObserverConfig};
@@ -242,8 +246,8 @@ impl Default for ControllerConfig {
             observer: ObserverConfig::default(),
             tracker: TrackerConfig::default(),
             energy_gain: 0.8,
-            transverse_stiffness: 0.75,
-            transverse_damping: 1.25,
+            transverse_stiffness: 0.3,
+            transverse_damping: 0.8,
             max_torque: 10.0,
             friction_fade_speed: 0.0,
             acquire_gain: 2.0,

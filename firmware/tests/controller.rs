@@ -137,7 +137,7 @@ fn transverse_pull_has_no_component_along_the_flow() {
             (across - want).amax() < 1e-5 * want.amax().max(1.0),
             "k {k}: {across:?} vs {want:?}"
         );
-        assert!(across.amax() > 0.01);
+        assert!(across.amax() > 1e-3, "k {k}: the pull acts");
     }
 }
 

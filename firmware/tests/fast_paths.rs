@@ -5,22 +5,8 @@
 
 use eigenorbit_firmware::model::{Link, Model, Vector, point_mass_preset, rods_preset, tanh};
 
-/// Small deterministic generator (xorshift64*), so failures reproduce.
-struct Rng(u64);
-impl Rng {
-    fn next_f64(&mut self) -> f64 {
-        self.0 ^= self.0 >> 12;
-        self.0 ^= self.0 << 25;
-        self.0 ^= self.0 >> 27;
-        (self.0.wrapping_mul(0x2545_f491_4f6c_dd1d) >> 11) as f64 / (1u64 << 53) as f64
-    }
-    fn range(&mut self, a: f64, b: f64) -> f64 {
-        a + (b - a) * self.next_f64()
-    }
-    fn vec<const N: usize>(&mut self, a: f64, b: f64) -> Vector<f64, N> {
-        Vector::<f64, N>::from_fn(|_, _| self.range(a, b))
-    }
-}
+mod common;
+use common::Rng;
 
 /// Distance in units of the last place of `reference`.
 fn ulps(x: f64, reference: f64) -> f64 {

@@ -2,7 +2,9 @@
 //! torque over the steady window, and the absolute work of each term of the law.
 //!
 //! `CARGO_PROFILE_DEV_OPT_LEVEL=2 cargo run -p eigenorbit-host --example push_breakdown`
-//! (scenario from `SC`, default `mode1-impulses`; gains from `KP`, `KD`, `KE`, 1/s², 1/s, s/rad).
+//! (scenario from `SC`, default `mode1-impulses`; the dimensionless gains k_p, k_d, κ_E from `KP`,
+//! `KD`, `KE`; `PFT`/`PFA` = 0 turn the path projection off in Track/Acquire, `CO` = 0 coasting,
+//! `CB` the coast band, `AR` the adaptation rate).
 //! The per-term figures use the plant's true velocity and the law re-evaluated at the
 //! controller's estimate, so they are a breakdown, not the plant's books (ρ and RMS torque are).
 
@@ -31,6 +33,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         path_free_acquire: env("PFA", f32::from(u8::from(d.path_free_acquire))) != 0.0,
         coast_above_energy: env("CO", f32::from(u8::from(d.coast_above_energy))) != 0.0,
         coast_band: env("CB", d.coast_band),
+        adapt_rate: env("AR", d.adapt_rate),
         ..d
     };
     let mut c = Controller::new(est, cfg);
@@ -48,7 +51,8 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     c.start();
     let (a, b) = s.steady;
     let (ka, kb) = ((a * 1e3).round() as usize, (b * 1e3).round() as usize);
-    let mut work = [0.0f64; 3]; // |τ_term · q̇| dt: friction, energy, transverse
+    let mut work = [0.0f64; 3];
+    let mut sq = [0.0f64; 3]; // Σ ‖τ_term‖² // |τ_term · q̇| dt: friction, energy, transverse
     let (mut w0, mut d0, mut tau2) = (0.0, 0.0, 0.0);
     let mut last_mode = u32::MAX;
     for k in 0..=kb {
@@ -95,11 +99,24 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             work[1] += p(&terms.energy);
             work[2] += p(&terms.transverse);
             tau2 += tau[0] * tau[0] + tau[1] * tau[1];
+            for (acc, t) in sq
+                .iter_mut()
+                .zip([&terms.friction, &terms.energy, &terms.transverse])
+            {
+                *acc += f64::from(t.norm_squared());
+            }
         }
     }
     println!(
         "|work| by term over the window: friction {:.3} J, energy {:.3} J, transverse {:.3} J",
         work[0], work[1], work[2]
+    );
+    let n = (kb - ka) as f64;
+    println!(
+        "RMS torque by term: friction {:.4} N·m, energy {:.4} N·m, transverse {:.4} N·m",
+        (sq[0] / n).sqrt(),
+        (sq[1] / n).sqrt(),
+        (sq[2] / n).sqrt()
     );
     Ok(())
 }

@@ -181,7 +181,7 @@ fn locks_onto_an_unstable_toroidal_orbit_from_rest_and_holds_it() {
     println!("{m:?}");
     assert_eq!(c.mode(), Mode::Track);
     let lock = m.lock_time_s.expect("locks from rest");
-    assert!(lock < 6.0, "lock time {lock} s");
+    assert!(lock < 10.0, "lock time {lock} s");
     assert!(
         m.transverse_rms < 0.005,
         "transverse RMS {}",

@@ -320,11 +320,15 @@ fn killed_target_means_zero_torque_and_a_restarted_target_takes_over() {
     let inst = instance("kt");
     let log = dir.join("run.csv");
     let psum = dir.join("plant.json");
+    // Real time on both sides: the run lasts 5 s of wall time however fast the machine is (a
+    // lockstep run of 8 s finished in 0.2 s once the plant got faster, before the kill).
     let target_args = [
         "sim",
         "target",
         "--instance",
         inst.as_str(),
+        "--clock",
+        "realtime",
         "--max-idle-s",
         "30",
     ];
@@ -338,8 +342,10 @@ fn killed_target_means_zero_torque_and_a_restarted_target_takes_over() {
             "plant",
             "--instance",
             inst.as_str(),
+            "--clock",
+            "realtime",
             "--seconds",
-            "8",
+            "5",
             "--q0",
             "1.0,0.5",
             "--log",
@@ -425,12 +431,14 @@ fn killed_plant_puts_the_target_in_safe_and_a_restarted_plant_is_answered() {
         ],
     );
     target.expect_line("READY", HARD);
-    let plant_args = |log: &Path, secs: &'static str| -> Vec<String> {
+    let plant_args = |log: &Path, secs: &'static str, clock: &'static str| -> Vec<String> {
         [
             "sim",
             "plant",
             "--instance",
             inst.as_str(),
+            "--clock",
+            clock,
             "--seconds",
             secs,
             "--q0",
@@ -441,7 +449,8 @@ fn killed_plant_puts_the_target_in_safe_and_a_restarted_plant_is_answered() {
         .map(String::from)
         .to_vec()
     };
-    let a1 = plant_args(&dir.join("p1.csv"), "60");
+    // The first plant runs in real time, so it is surely still running when it is killed.
+    let a1 = plant_args(&dir.join("p1.csv"), "60", "realtime");
     let a1: Vec<&str> = a1.iter().map(String::as_str).collect();
     let mut p1 = spawn(exe(), &a1);
     std::thread::sleep(Duration::from_millis(800));
@@ -449,7 +458,7 @@ fn killed_plant_puts_the_target_in_safe_and_a_restarted_plant_is_answered() {
     let line = target.expect_line("\"mode\":\"Safe\"", Duration::from_secs(20));
     assert!(line.contains("Safe"));
     let log2 = dir.join("p2.csv");
-    let a2 = plant_args(&log2, "1");
+    let a2 = plant_args(&log2, "1", "lockstep");
     let a2: Vec<&str> = a2.iter().map(String::as_str).collect();
     let mut p2 = spawn(exe(), &a2);
     p2.expect_success(HARD);
@@ -623,4 +632,35 @@ fn failing_before_plant_hook_stops_the_run_and_cleans_up() {
     assert!(!dir.join(format!("{}.plant.json", inst.as_str())).exists());
     assert_nothing_left(&inst);
     std::fs::remove_dir_all(&dir).unwrap();
+}
+
+/// `sim bench` runs its rounds of raw ping-pong and lockstep (real processes each) and reports
+/// the medians of what it measured.
+#[test]
+fn sim_bench_reports_every_round_and_the_medians() {
+    let mut p = spawn(
+        exe(),
+        &[
+            "sim", "bench", "--ticks", "3000", "--rounds", "3", "--wait", "block", "--json",
+        ],
+    );
+    p.expect_success(HARD);
+    let text: Vec<String> = p.rest_of_output(HARD);
+    let v: serde_json::Value = serde_json::from_str(&text.join("\n")).unwrap();
+    let rounds = v["rounds"].as_array().expect("rounds");
+    assert_eq!(rounds.len(), 3);
+    let mut ratios: Vec<f64> = rounds
+        .iter()
+        .map(|r| {
+            let pp = r["pingpong_round_trips_per_second"].as_f64().unwrap();
+            let ls = r["lockstep_ticks_per_second"].as_f64().unwrap();
+            assert!(pp > 0.0 && ls > 0.0, "{r}");
+            let ratio = r["pingpong_over_lockstep"].as_f64().unwrap();
+            assert!((ratio - pp / ls).abs() < 1e-9 * ratio, "{r}");
+            ratio
+        })
+        .collect();
+    ratios.sort_by(f64::total_cmp);
+    assert_eq!(v["median_pingpong_over_lockstep"].as_f64(), Some(ratios[1]));
+    assert!(v["plant_tick_us"].as_f64().unwrap() > 0.0);
 }

@@ -2,7 +2,7 @@
 //! via the runner), `cleanup` (remove an instance's shared memory) and `pingpong` (the raw
 //! iceoryx2 round-trip benchmark). The host's CLI embeds [`SimCommand`] as its `sim` subcommand.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::time::Duration;
 
 use anyhow::{Context, Result, bail};
@@ -43,6 +43,10 @@ pub struct BenchArgs {
     /// Wait strategy for both: block, spin, hybrid[:µs].
     #[arg(long, default_value = "block")]
     pub wait: Wait,
+    /// Rounds of (ping-pong, lockstep) pairs, each pair back to back; the medians are reported
+    /// too (one pair is at the mercy of whatever else the machine does in that second).
+    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u32).range(1..=100))]
+    pub rounds: u32,
     /// Print JSON.
     #[arg(long)]
     pub json: bool,
@@ -566,7 +570,59 @@ fn compute_costs() -> Result<(f64, f64)> {
 fn cmd_bench(a: &BenchArgs) -> Result<()> {
     let exe = std::env::current_exe()?;
     let (plant_us, ctrl_us) = compute_costs()?;
-    let pp = crate::pingpong::measure(&exe, a.ticks, a.wait)?;
+    let mut rounds = Vec::new();
+    for _ in 0..a.rounds {
+        rounds.push(bench_round(&exe, a)?);
+    }
+    let median = |f: &dyn Fn(&serde_json::Value) -> f64| -> f64 {
+        let mut v: Vec<f64> = rounds.iter().map(f).collect();
+        v.sort_by(f64::total_cmp);
+        let n = v.len();
+        if n % 2 == 1 {
+            v[n / 2]
+        } else {
+            0.5 * (v[n / 2 - 1] + v[n / 2])
+        }
+    };
+    let get = |k: &'static str| move |v: &serde_json::Value| v[k].as_f64().unwrap_or(f64::NAN);
+    let med_pp = median(&get("pingpong_round_trips_per_second"));
+    let med_ls = median(&get("lockstep_ticks_per_second"));
+    let med_ratio = median(&get("pingpong_over_lockstep"));
+    if a.json {
+        let v = serde_json::json!({
+            "wait": a.wait.to_string(),
+            "ticks": a.ticks,
+            "plant_tick_us": plant_us,
+            "controller_step_us": ctrl_us,
+            "rounds": rounds,
+            "median_pingpong_round_trips_per_second": med_pp,
+            "median_lockstep_ticks_per_second": med_ls,
+            "median_pingpong_over_lockstep": med_ratio,
+        });
+        println!("{}", serde_json::to_string_pretty(&v)?);
+    } else {
+        for r in &rounds {
+            println!(
+                "wait {}: pingpong {:.0} round trips/s (RTT p50 {:.1} µs), lockstep {:.0} ticks/s (p50 {:.1} µs), ratio {:.2}",
+                a.wait,
+                get("pingpong_round_trips_per_second")(r),
+                r["pingpong_rtt_us"]["p50"].as_f64().unwrap_or(f64::NAN),
+                get("lockstep_ticks_per_second")(r),
+                r["lockstep_latency_us"]["p50"].as_f64().unwrap_or(f64::NAN),
+                get("pingpong_over_lockstep")(r),
+            );
+        }
+        println!(
+            "wait {}: median of {} rounds: pingpong {med_pp:.0} round trips/s, lockstep {med_ls:.0} ticks/s, ratio {med_ratio:.2}; in-process plant tick {plant_us:.2} µs, controller step {ctrl_us:.2} µs",
+            a.wait, a.rounds
+        );
+    }
+    Ok(())
+}
+
+/// One raw ping-pong and one lockstep run of `a.ticks`, back to back.
+fn bench_round(exe: &Path, a: &BenchArgs) -> Result<serde_json::Value> {
+    let pp = crate::pingpong::measure(exe, a.ticks, a.wait)?;
     let log = std::env::temp_dir().join(format!("eo-bench-{}.csv", std::process::id()));
     let run = RunArgs {
         instance: None,
@@ -596,39 +652,18 @@ fn cmd_bench(a: &BenchArgs) -> Result<()> {
             grace_ms: 250,
         },
         summary: None,
-        exe: Some(exe),
+        exe: Some(exe.to_path_buf()),
         timeout_s: None,
         flash: None,
         json: false,
     };
     let s = cmd_run(&run)?;
     let _ = std::fs::remove_file(&log);
-    let ratio = pp.round_trips_per_second / s.plant.ticks_per_second;
-    let v = serde_json::json!({
-        "wait": a.wait.to_string(),
-        "ticks": a.ticks,
+    Ok(serde_json::json!({
         "pingpong_round_trips_per_second": pp.round_trips_per_second,
         "pingpong_rtt_us": pp.rtt_us,
         "lockstep_ticks_per_second": s.plant.ticks_per_second,
         "lockstep_latency_us": s.plant.latency_us,
-        "pingpong_over_lockstep": ratio,
-        "plant_tick_us": plant_us,
-        "controller_step_us": ctrl_us,
-    });
-    if a.json {
-        println!("{}", serde_json::to_string_pretty(&v)?);
-    } else {
-        println!(
-            "wait {}: pingpong {:.0} round trips/s (RTT p50 {:.1} µs), lockstep {:.0} ticks/s (p50 {:.1} µs), ratio {:.2}; in-process plant tick {:.2} µs, controller step {:.2} µs",
-            a.wait,
-            pp.round_trips_per_second,
-            pp.rtt_us.p50,
-            s.plant.ticks_per_second,
-            s.plant.latency_us.p50,
-            ratio,
-            plant_us,
-            ctrl_us
-        );
-    }
-    Ok(())
+        "pingpong_over_lockstep": pp.round_trips_per_second / s.plant.ticks_per_second,
+    }))
 }

@@ -21,7 +21,7 @@
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
-use eigenorbit_firmware::wire::{MAX_LINKS, status};
+use eigenorbit_firmware::wire::{MAX_LINKS, Telemetry, status};
 use serde::{Deserialize, Serialize};
 
 use crate::plant::{Books, Plant, PlantError};
@@ -302,6 +302,70 @@ fn wait_command(
     }
 }
 
+/// What the plant takes from the target's telemetry during a run.
+#[derive(Clone, Copy, Debug, Default)]
+struct Telem {
+    /// The table it names.
+    seen: Option<SeenTable>,
+    /// The newest tick it answered.
+    last_tick: Option<u64>,
+}
+
+/// The table the telemetry names, as it accumulates in the tick loop (no formatting there).
+#[derive(Clone, Copy, Debug)]
+struct SeenTable {
+    fingerprint: u64,
+    period: f32,
+    first_tick: u64,
+    ticks: u64,
+}
+
+/// Takes every telemetry sample that has arrived: its phase goes into the row of its tick
+/// (`rows[k]` is tick k when logging), the table it names into `seen`.
+///
+/// Why not read it right after the command: the target sends its telemetry after the command,
+/// and the plant takes it after sending the next frame, so neither side has the telemetry
+/// between a frame and its command. Every sample sent before command k arrives is in the
+/// queue by the time command k is received (shared-memory delivery is complete when `send`
+/// returns), so the log is as deterministic as before.
+fn absorb_telemetry(
+    ep: &PlantEndpoint,
+    rows: &mut [Row],
+    telem: &mut Telem,
+) -> Result<(), TransportError> {
+    while let Some(tel) = ep.telemetry.try_recv()? {
+        absorb_one(&tel, rows, telem);
+    }
+    Ok(())
+}
+
+/// Whether the log has a row for tick `k` (it has none when logging is off).
+fn seen_tick(rows: &[Row], k: u64) -> bool {
+    usize::try_from(k).is_ok_and(|k| k < rows.len())
+}
+
+fn absorb_one(tel: &Telemetry, rows: &mut [Row], telem: &mut Telem) {
+    if let Some(r) = usize::try_from(tel.tick).ok().and_then(|k| rows.get_mut(k)) {
+        r.phase = f64::from(tel.phase);
+    }
+    telem.last_tick = Some(telem.last_tick.map_or(tel.tick, |t| t.max(tel.tick)));
+    if tel.table_fingerprint != 0 {
+        match &mut telem.seen {
+            Some(s) if s.fingerprint == tel.table_fingerprint && s.period == tel.period => {
+                s.ticks += 1
+            }
+            _ => {
+                telem.seen = Some(SeenTable {
+                    fingerprint: tel.table_fingerprint,
+                    period: tel.period,
+                    first_tick: tel.tick,
+                    ticks: 1,
+                })
+            }
+        }
+    }
+}
+
 fn prefault<T: Default + Clone>(v: &mut Vec<T>) {
     let n = v.capacity();
     v.resize(n, T::default());
@@ -363,7 +427,7 @@ pub fn run_plant<const N: usize>(
     }
     let mut events = Vec::new();
     let mut dropped = 0u64;
-    let mut seen: Option<TelemetryTable> = None;
+    let mut telem = Telem::default();
     let mut hold = [0.0f64; N];
     let mut last_mode = u32::MAX;
     let (mut misses, mut consec, mut timeout_ticks, mut late) = (0u64, 0u32, 0u64, 0u64);
@@ -392,6 +456,31 @@ pub fn run_plant<const N: usize>(
             jitter.push(t_send.saturating_duration_since(deadline_k).as_secs_f64() * 1e6);
         }
         ep.sensors.send(frame)?;
+        // While the target steps (the state is unchanged until the command is applied):
+        if cfg.log.is_some() {
+            // the row of tick k, from the state the frame was sensed from; the torque, mode and
+            // latency follow with the command, the phase with the target's telemetry.
+            let b: Books = *plant.books();
+            let mut r = Row {
+                t: plant.time_ns() as f64 * 1e-9,
+                phase: f64::NAN,
+                mode: u32::MAX,
+                energy: b.energy,
+                motor_work: b.motor_work,
+                motor_work_abs: b.motor_work_abs,
+                friction_dissipation: b.friction_dissipation,
+                disturbance_work: b.disturbance_work,
+                latency_us: f64::NAN,
+                status: frame.status,
+                ..Row::default()
+            };
+            r.q[..N].copy_from_slice(&plant.q());
+            r.qd[..N].copy_from_slice(&plant.qd());
+            rows.push(r);
+        }
+        // and the telemetry that has arrived (the target sends it after its command, so it is
+        // off the command's path on both sides).
+        absorb_telemetry(ep, &mut rows, &mut telem)?;
         let deadline = if realtime {
             deadline_k + period
         } else if timed_out {
@@ -453,56 +542,34 @@ pub fn run_plant<const N: usize>(
         if timed_out {
             timeout_ticks += 1;
         }
-        let phase = match ep.telemetry.latest()? {
-            Some(tel) if tel.tick == k => {
-                if tel.table_fingerprint != 0 {
-                    let fp = format!("{:016x}", tel.table_fingerprint);
-                    let period = f64::from(tel.period);
-                    match &mut seen {
-                        Some(s) if s.fingerprint == fp && s.period == period => s.ticks += 1,
-                        _ => {
-                            seen = Some(TelemetryTable {
-                                fingerprint: fp,
-                                period,
-                                first_tick: k,
-                                ticks: 1,
-                            })
-                        }
-                    }
-                }
-                f64::from(tel.phase)
-            }
-            _ => f64::NAN,
-        };
-        let q = plant.q();
-        let qd = plant.qd();
-        let b: Books = *plant.books();
-        let t = plant.time_ns() as f64 * 1e-9;
         let applied = plant.step(&hold)?;
-        if cfg.log.is_some() {
-            let mut r = Row {
-                t,
-                phase,
-                mode: last_mode,
-                energy: b.energy,
-                motor_work: b.motor_work,
-                motor_work_abs: b.motor_work_abs,
-                friction_dissipation: b.friction_dissipation,
-                disturbance_work: b.disturbance_work,
-                latency_us: latency,
-                status: frame.status,
-                ..Row::default()
-            };
-            r.q[..N].copy_from_slice(&q);
-            r.qd[..N].copy_from_slice(&qd);
+        if let Some(r) = rows.last_mut() {
+            r.mode = last_mode;
+            r.latency_us = latency;
             r.tau[..N].copy_from_slice(&applied.torque);
-            rows.push(r);
         }
         if k % 256 == 255 {
             ep.check_termination(Duration::ZERO)?;
         }
     }
     let wall = start.elapsed().as_secs_f64();
+    // The target sends a tick's telemetry right after its command, so that of the last
+    // answered tick may still be on its way: wait for it (briefly; the log's last phase stays
+    // NaN if it never comes), then take what is left.
+    if let (Some(last_k), true) = (cfg.ticks.checked_sub(1), consec == 0) {
+        let until = Instant::now() + Duration::from_millis(100);
+        while seen_tick(&rows, last_k) && telem.last_tick.is_none_or(|t| t < last_k) {
+            let left = until.saturating_duration_since(Instant::now());
+            if left.is_zero() {
+                break;
+            }
+            match ep.telemetry.recv_timeout(left)? {
+                Some(tel) => absorb_one(&tel, &mut rows, &mut telem),
+                None => break,
+            }
+        }
+    }
+    absorb_telemetry(ep, &mut rows, &mut telem)?;
     let last = plant.sense(base_status | status::SHUTDOWN);
     ep.sensors.send(last)?;
     let b = *plant.books();
@@ -537,6 +604,11 @@ pub fn run_plant<const N: usize>(
         events,
         events_dropped: dropped,
         log,
-        telemetry_table: seen,
+        telemetry_table: telem.seen.map(|s| TelemetryTable {
+            fingerprint: format!("{:016x}", s.fingerprint),
+            period: f64::from(s.period),
+            first_tick: s.first_tick,
+            ticks: s.ticks,
+        }),
     })
 }

@@ -181,8 +181,8 @@ impl Board for VirtualBoard<'_> {
                 && c.tick == frame.tick
             {
                 self.repeats += 1;
-                self.ep.telemetry.send(t)?;
                 self.ep.command.send(c)?;
+                self.ep.telemetry.send(t)?;
                 return Ok(None);
             }
         }
