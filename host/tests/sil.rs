@@ -346,6 +346,10 @@ fn killed_target_means_zero_torque_and_a_restarted_target_takes_over() {
             "realtime",
             "--seconds",
             "5",
+            // 50 ms of silence before zero torque: a loaded test machine makes single late
+            // commands in real time, the kill makes 800 ms.
+            "--timeout-ticks",
+            "50",
             "--q0",
             "1.0,0.5",
             "--log",

@@ -425,6 +425,7 @@ fn target_for<const N: usize>(
         exit_on_shutdown: !a.stay,
         max_idle: Some(Duration::from_secs_f64(a.max_idle_s.max(0.0))),
         start: !a.opts.no_start,
+        anticipate: a.clock == Clock::Realtime,
         ..TargetRunConfig::default()
     };
     println!("READY");
@@ -588,6 +589,7 @@ fn cmd_bench(a: &BenchArgs) -> Result<()> {
     let med_pp = median(&get("pingpong_round_trips_per_second"));
     let med_ls = median(&get("lockstep_ticks_per_second"));
     let med_ratio = median(&get("pingpong_over_lockstep"));
+    let med_ratio_p50 = median(&get("median_rate_ratio"));
     if a.json {
         let v = serde_json::json!({
             "wait": a.wait.to_string(),
@@ -598,22 +600,29 @@ fn cmd_bench(a: &BenchArgs) -> Result<()> {
             "median_pingpong_round_trips_per_second": med_pp,
             "median_lockstep_ticks_per_second": med_ls,
             "median_pingpong_over_lockstep": med_ratio,
+            "median_median_rate_ratio": med_ratio_p50,
         });
         println!("{}", serde_json::to_string_pretty(&v)?);
     } else {
         for r in &rounds {
             println!(
-                "wait {}: pingpong {:.0} round trips/s (RTT p50 {:.1} µs), lockstep {:.0} ticks/s (p50 {:.1} µs), ratio {:.2}",
+                "wait {}: pingpong {:.0} round trips/s (RTT p50 {:.1} µs), lockstep {:.0} ticks/s (latency p50 {:.1} µs, tick p50 {:.1} µs), ratio {:.2}; median rates: {:.0} vs {:.0} /s, ratio {:.2}",
                 a.wait,
                 get("pingpong_round_trips_per_second")(r),
                 r["pingpong_rtt_us"]["p50"].as_f64().unwrap_or(f64::NAN),
                 get("lockstep_ticks_per_second")(r),
                 r["lockstep_latency_us"]["p50"].as_f64().unwrap_or(f64::NAN),
+                r["lockstep_tick_period_us"]["p50"]
+                    .as_f64()
+                    .unwrap_or(f64::NAN),
                 get("pingpong_over_lockstep")(r),
+                get("pingpong_median_rate")(r),
+                get("lockstep_median_rate")(r),
+                get("median_rate_ratio")(r),
             );
         }
         println!(
-            "wait {}: median of {} rounds: pingpong {med_pp:.0} round trips/s, lockstep {med_ls:.0} ticks/s, ratio {med_ratio:.2}; in-process plant tick {plant_us:.2} µs, controller step {ctrl_us:.2} µs",
+            "wait {}: median of {} rounds: pingpong {med_pp:.0} round trips/s, lockstep {med_ls:.0} ticks/s, ratio {med_ratio:.2}; ratio of median rates {med_ratio_p50:.2}; in-process plant tick {plant_us:.2} µs, controller step {ctrl_us:.2} µs",
             a.wait, a.rounds
         );
     }
@@ -659,11 +668,19 @@ fn bench_round(exe: &Path, a: &BenchArgs) -> Result<serde_json::Value> {
     };
     let s = cmd_run(&run)?;
     let _ = std::fs::remove_file(&log);
+    // Median rates: one over the median round trip and the median tick period, robust to the
+    // VM's millisecond stalls that dominate the mean rates of short runs.
+    let pp_med = 1e6 / pp.rtt_us.p50;
+    let ls_med = 1e6 / s.plant.tick_period_us.p50;
     Ok(serde_json::json!({
         "pingpong_round_trips_per_second": pp.round_trips_per_second,
         "pingpong_rtt_us": pp.rtt_us,
         "lockstep_ticks_per_second": s.plant.ticks_per_second,
         "lockstep_latency_us": s.plant.latency_us,
+        "lockstep_tick_period_us": s.plant.tick_period_us,
         "pingpong_over_lockstep": pp.round_trips_per_second / s.plant.ticks_per_second,
+        "pingpong_median_rate": pp_med,
+        "lockstep_median_rate": ls_med,
+        "median_rate_ratio": pp_med / ls_med,
     }))
 }

@@ -179,6 +179,9 @@ pub struct PlantSummary {
     pub late_commands: u64,
     /// Frame-sent to command-received latency, µs.
     pub latency_us: Latency,
+    /// Wall time from one frame's send to the next one's, µs: the tick's full cost in lockstep
+    /// (its median is robust to the machine's stalls, which the mean rate is not).
+    pub tick_period_us: Latency,
     /// Real time: frame publish time after its deadline, µs.
     pub publish_jitter_us: Latency,
     /// Wall time of the tick loop, s.
@@ -380,13 +383,12 @@ fn push_event(events: &mut Vec<Event>, dropped: &mut u64, tick: u64, what: Strin
     }
 }
 
-fn sleep_until(deadline: Instant, wait: Wait) {
-    // Sleep to shortly before the deadline, then (spin/hybrid) poll the clock: the kernel's
-    // wake-up is late by tens of µs.
-    let margin = match wait {
-        Wait::Block => Duration::ZERO,
-        _ => Duration::from_micros(150),
-    };
+fn sleep_until(deadline: Instant) {
+    // Sleep to shortly before the deadline, then poll the clock: the kernel's wake-up is late by
+    // tens of µs on a busy machine and by up to milliseconds on an idle one (deep idle states of
+    // the VM; measured: publish jitter p99 1.9 ms with a plain sleep at load 0.8). This is the
+    // plant's own clock, whatever the wait strategy for messages: 15 % of a core at 1 kHz.
+    let margin = Duration::from_micros(150);
     let now = Instant::now();
     if deadline > now + margin {
         std::thread::sleep(deadline - now - margin);
@@ -414,6 +416,8 @@ pub fn run_plant<const N: usize>(
         0
     });
     let mut lat = Vec::with_capacity(cfg.ticks.min(10_000_000) as usize);
+    let mut periods = Vec::with_capacity(cfg.ticks.min(10_000_000) as usize);
+    let mut prev_send: Option<Instant> = None;
     let mut jitter = Vec::with_capacity(if realtime {
         cfg.ticks.min(10_000_000) as usize
     } else {
@@ -424,6 +428,7 @@ pub fn run_plant<const N: usize>(
         prefault(&mut rows);
         prefault(&mut lat);
         prefault(&mut jitter);
+        prefault(&mut periods);
     }
     let mut events = Vec::new();
     let mut dropped = 0u64;
@@ -442,7 +447,7 @@ pub fn run_plant<const N: usize>(
         // Absolute deadline of tick k: no accumulated drift.
         let deadline_k = start + Duration::from_nanos(plant.time_ns());
         if realtime {
-            sleep_until(deadline_k, cfg.wait);
+            sleep_until(deadline_k);
         }
         let st = base_status
             | if timed_out {
@@ -452,6 +457,9 @@ pub fn run_plant<const N: usize>(
             };
         let frame = plant.sense(st);
         let t_send = Instant::now();
+        if let Some(p) = prev_send.replace(t_send) {
+            periods.push(t_send.saturating_duration_since(p).as_secs_f64() * 1e6);
+        }
         if realtime {
             jitter.push(t_send.saturating_duration_since(deadline_k).as_secs_f64() * 1e6);
         }
@@ -592,6 +600,7 @@ pub fn run_plant<const N: usize>(
         late_commands: late,
         latency_us: Latency::of(lat),
         publish_jitter_us: Latency::of(jitter),
+        tick_period_us: Latency::of(periods),
         wall_seconds: wall,
         ticks_per_second: cfg.ticks as f64 / wall.max(1e-9),
         energy_start: b.energy_start,

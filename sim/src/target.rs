@@ -105,7 +105,18 @@ pub struct TargetRunConfig {
     /// Start the controller: acquisition with a table, Safe (damping) without one. Off: Idle,
     /// zero torque until the watchdog trips.
     pub start: bool,
+    /// Real time: sleep until shortly before the next frame is due (one frame period, as the
+    /// last two frames' times say, after the last one on the plant's clock, whose start the
+    /// earliest arrival bounds), then busy-poll for it
+    /// ([`ANTICIPATE_MARGIN`] either side), instead of blocking on the listener. Why: a blocked
+    /// process on an idle core wakes up tens of µs to ms late; this costs ≈ 2 margins of CPU
+    /// per period (≈ 40 % of a core at 1 kHz).
+    pub anticipate: bool,
 }
+
+/// How early the target starts polling for a due frame, and how long past due it keeps polling
+/// before it falls back to blocking (real time, [`TargetRunConfig::anticipate`]).
+pub const ANTICIPATE_MARGIN: Duration = Duration::from_micros(200);
 
 impl Default for TargetRunConfig {
     fn default() -> Self {
@@ -115,6 +126,7 @@ impl Default for TargetRunConfig {
             exit_on_shutdown: true,
             max_idle: Some(Duration::from_secs(60)),
             start: true,
+            anticipate: false,
         }
     }
 }
@@ -125,6 +137,12 @@ pub struct VirtualBoard<'a> {
     ep: &'a TargetEndpoint,
     grace: Duration,
     poll: Duration,
+    anticipate: bool,
+    /// Frame period seen between the last two frames (simulated time).
+    period: Option<Duration>,
+    /// Real time: the earliest wall instant any frame arrived at, less its time stamp: the best
+    /// estimate of when the plant's clock started (a late wake-up only makes it later).
+    origin: Option<Instant>,
     last: Option<(SensorFrame, Instant)>,
     cached_command: Option<Command>,
     cached_telemetry: Option<Telemetry>,
@@ -139,6 +157,9 @@ impl<'a> VirtualBoard<'a> {
             ep,
             grace: cfg.lockstep_grace,
             poll: cfg.poll,
+            anticipate: cfg.anticipate,
+            period: None,
+            origin: None,
             last: None,
             cached_command: None,
             cached_telemetry: None,
@@ -152,6 +173,38 @@ impl<'a> VirtualBoard<'a> {
         self.shutdown
     }
 
+    /// Real time: waits for the frame due one period after the last one by sleeping until
+    /// [`ANTICIPATE_MARGIN`] before it and polling until the margin after it. `None` when not
+    /// anticipating (lockstep, or no period seen yet) or when the frame did not come in the window.
+    fn anticipated(&self) -> Result<Option<SensorFrame>, TransportError> {
+        let (true, Some((last, _)), Some(p), Some(origin)) =
+            (self.anticipate, self.last, self.period, self.origin)
+        else {
+            return Ok(None);
+        };
+        // Due one period after the last frame on the plant's clock, not after its arrival: a
+        // late arrival must not push every later expectation back.
+        let due = origin + Duration::from_nanos(last.time_ns) + p;
+        let now = Instant::now();
+        if let Some(from) = due.checked_sub(ANTICIPATE_MARGIN)
+            && from > now
+        {
+            std::thread::sleep(from - now);
+        }
+        let until = due + ANTICIPATE_MARGIN;
+        let mut i = 0u32;
+        loop {
+            if let Some(f) = self.ep.sensors.try_recv()? {
+                return Ok(Some(f));
+            }
+            i = i.wrapping_add(1);
+            if i.is_multiple_of(32) && Instant::now() >= until {
+                return Ok(None);
+            }
+            std::hint::spin_loop();
+        }
+    }
+
     /// Wall time since the last frame (none yet: `None`).
     pub fn silence(&self) -> Option<Duration> {
         self.last.map(|(_, at)| at.elapsed())
@@ -162,11 +215,21 @@ impl Board for VirtualBoard<'_> {
     type Error = TransportError;
 
     fn read_sensors(&mut self) -> Result<Option<SensorFrame>, TransportError> {
-        let Some(first) = self.ep.sensors.recv_timeout(self.poll)? else {
-            return Ok(None);
+        let first = match self.anticipated()? {
+            Some(f) => f,
+            None => match self.ep.sensors.recv_timeout(self.poll)? {
+                Some(f) => f,
+                None => return Ok(None),
+            },
         };
-        // Answer only the newest frame if several queued up (real time, after a stall).
-        let frame = self.ep.sensors.latest()?.unwrap_or(first);
+        // Real time: answer only the newest frame if several queued up (after a stall). In
+        // lockstep the plant sends one frame and waits, so there is nothing to drain (a re-sent
+        // frame is answered from the cache below).
+        let frame = if self.anticipate {
+            self.ep.sensors.latest()?.unwrap_or(first)
+        } else {
+            first
+        };
         if frame.status & status::SHUTDOWN != 0 {
             self.shutdown = true;
             self.last = Some((frame, Instant::now()));
@@ -174,6 +237,17 @@ impl Board for VirtualBoard<'_> {
         }
         let repeated =
             matches!(self.last, Some((l, _)) if l.tick == frame.tick && l.time_ns == frame.time_ns);
+        if let Some((l, _)) = self.last
+            && frame.time_ns > l.time_ns
+        {
+            let p = Duration::from_nanos(frame.time_ns - l.time_ns);
+            self.period = (p <= Duration::from_millis(100)).then_some(p);
+        }
+        if self.anticipate
+            && let Some(o) = Instant::now().checked_sub(Duration::from_nanos(frame.time_ns))
+        {
+            self.origin = Some(self.origin.map_or(o, |x| x.min(o)));
+        }
         self.last = Some((frame, Instant::now()));
         if repeated {
             // The plant re-sent a frame it got no answer to: answer again without stepping.
