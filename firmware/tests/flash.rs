@@ -7,28 +7,14 @@ use eigenorbit_firmware::flash::{
     Flash, FlashError, Geometry, RamFlash, SlotState, SlotStore, UpdateError, update_requests,
 };
 use eigenorbit_firmware::model::{Fingerprint, point_mass_preset};
-use eigenorbit_firmware::table::{CRC, OrbitKind, OrbitTable, Sample, TableError, TableField};
+use eigenorbit_firmware::table::{CRC, OrbitKind, OrbitTable, TableError, TableField};
 use eigenorbit_firmware::wire::{FLASH_CHUNK, FlashRequest, FlashResponse};
+
+mod common;
+use common::spec_table::{Parts, ellipse, spec_payload, with_header};
 
 fn fp() -> Fingerprint {
     point_mass_preset::<f64>().fingerprint()
-}
-
-/// A closed linear-mode ellipse with period `period`, S samples (a valid table for any model).
-fn ellipse(s: usize, amp: [f32; 2], period: f64) -> Vec<Sample<2>> {
-    let w = std::f64::consts::TAU / period;
-    (0..s)
-        .map(|k| {
-            let t = period * k as f64 / s as f64;
-            let (sn, cs) = ((w * t).sin(), (w * t).cos());
-            let f = |a: f32, x: f64| (a as f64 * x) as f32;
-            Sample {
-                q: [f(amp[0], cs), f(amp[1], cs)],
-                qd: [f(amp[0], -w * sn), f(amp[1], -w * sn)],
-                qdd: [f(amp[0], -w * w * cs), f(amp[1], -w * w * cs)],
-            }
-        })
-        .collect()
 }
 
 fn table(period: f64, s: usize, fingerprint: Fingerprint) -> Vec<u8> {
@@ -163,28 +149,6 @@ fn slot_bytes_are_the_image_and_the_record_is_the_spec() {
 
 // --- Bad tables: payloads written from the spec, as in tests/table.rs -------------------------
 
-fn varint(mut v: u64, out: &mut Vec<u8>) {
-    loop {
-        let b = (v & 0x7f) as u8;
-        v >>= 7;
-        if v == 0 {
-            out.push(b);
-            return;
-        }
-        out.push(b | 0x80);
-    }
-}
-
-struct Parts {
-    kind: u8,
-    class: [i16; 2],
-    energy: f64,
-    period: f64,
-    fingerprint: u64,
-    floquet: Vec<[f32; 2]>,
-    samples: Vec<Sample<2>>,
-}
-
 fn parts() -> Parts {
     Parts {
         kind: 0,
@@ -197,41 +161,8 @@ fn parts() -> Parts {
     }
 }
 
-fn payload(p: &Parts) -> Vec<u8> {
-    let mut out = vec![p.kind];
-    for a in p.class {
-        varint(((a << 1) ^ (a >> 15)) as u16 as u64, &mut out);
-    }
-    out.extend(p.energy.to_le_bytes());
-    out.extend(p.period.to_le_bytes());
-    varint(p.fingerprint, &mut out);
-    varint(p.floquet.len() as u64, &mut out);
-    for m in &p.floquet {
-        out.extend(m[0].to_le_bytes());
-        out.extend(m[1].to_le_bytes());
-    }
-    varint(p.samples.len() as u64, &mut out);
-    for s in &p.samples {
-        for v in s.q.iter().chain(&s.qd).chain(&s.qdd) {
-            out.extend(v.to_le_bytes());
-        }
-    }
-    out
-}
-
-fn with_header(payload: &[u8], n_links: u8) -> Vec<u8> {
-    let mut out = b"EORB".to_vec();
-    out.extend(1u16.to_le_bytes());
-    out.push(n_links);
-    out.push(0);
-    out.extend((payload.len() as u32).to_le_bytes());
-    out.extend(CRC.checksum(payload).to_le_bytes());
-    out.extend(payload);
-    out
-}
-
 fn good() -> Vec<u8> {
-    with_header(&payload(&parts()), 2)
+    with_header(&spec_payload(&parts()), 2)
 }
 
 /// A named bad image and the decoder error it must get.
@@ -249,15 +180,17 @@ fn bad_tables() -> Vec<BadTable> {
     let mut b = good();
     b[4] = 2;
     v.push(("version", b, |e| *e == TableError::UnsupportedVersion(2)));
-    v.push(("link count", with_header(&payload(&parts()), 3), |e| {
-        matches!(
-            e,
-            TableError::LinkCountMismatch {
-                table: 3,
-                expected: 2
-            }
-        )
-    }));
+    v.push(
+        ("link count", with_header(&spec_payload(&parts()), 3), |e| {
+            matches!(
+                e,
+                TableError::LinkCountMismatch {
+                    table: 3,
+                    expected: 2
+                }
+            )
+        }),
+    );
     let mut b = good();
     b[7] = 1;
     v.push(("reserved", b, |e| *e == TableError::ReservedNotZero));
@@ -283,40 +216,40 @@ fn bad_tables() -> Vec<BadTable> {
         samples: ellipse(8, [0.2, 0.1], 2.0),
         ..parts()
     };
-    v.push(("sample count", with_header(&payload(&p), 2), |e| {
+    v.push(("sample count", with_header(&spec_payload(&p), 2), |e| {
         *e == TableError::SampleCount { count: 8 }
     }));
     // TooManyMultipliers is the constructor's error: the decoder's bounded vector already refuses
     // a 17th multiplier as Malformed (tests/table.rs covers the constructor).
     let mut p = parts();
     p.samples[3].q[0] = f32::NAN;
-    v.push(("non-finite", with_header(&payload(&p), 2), |e| {
+    v.push(("non-finite", with_header(&spec_payload(&p), 2), |e| {
         *e == TableError::NonFinite(TableField::Sample(3))
     }));
     let p = Parts {
         period: -2.0,
         ..parts()
     };
-    v.push(("period", with_header(&payload(&p), 2), |e| {
+    v.push(("period", with_header(&spec_payload(&p), 2), |e| {
         *e == TableError::BadPeriod
     }));
     let p = Parts {
         energy: -1.0,
         ..parts()
     };
-    v.push(("energy", with_header(&payload(&p), 2), |e| {
+    v.push(("energy", with_header(&spec_payload(&p), 2), |e| {
         *e == TableError::BadEnergy
     }));
     let p = Parts {
         class: [1, 0],
         ..parts()
     };
-    v.push(("class", with_header(&payload(&p), 2), |e| {
+    v.push(("class", with_header(&spec_payload(&p), 2), |e| {
         *e == TableError::BadClass
     }));
     let mut p = parts();
     p.samples[31].q[0] += 0.1;
-    v.push(("not closed", with_header(&payload(&p), 2), |e| {
+    v.push(("not closed", with_header(&spec_payload(&p), 2), |e| {
         matches!(e, TableError::NotClosed { .. })
     }));
     // The begin request announces the target's model, the table inside is for another one.
@@ -324,9 +257,11 @@ fn bad_tables() -> Vec<BadTable> {
         fingerprint: fp().0 ^ 1,
         ..parts()
     };
-    v.push(("table fingerprint", with_header(&payload(&p), 2), |e| {
-        matches!(e, TableError::FingerprintMismatch { .. })
-    }));
+    v.push((
+        "table fingerprint",
+        with_header(&spec_payload(&p), 2),
+        |e| matches!(e, TableError::FingerprintMismatch { .. }),
+    ));
     v
 }
 

@@ -3,35 +3,11 @@
 
 use eigenorbit_firmware::model::{Fingerprint, point_mass_preset};
 use eigenorbit_firmware::table::{
-    CRC, HEADER_LEN, MAX_MULTIPLIERS, OrbitKind, OrbitTable, Sample, TableError, TableField,
+    HEADER_LEN, MAX_MULTIPLIERS, OrbitKind, OrbitTable, Sample, TableError, TableField,
 };
 
-/// The spec's example orbit: a small linear-mode ellipse, S samples, period 2 s.
-fn ellipse(s: usize, amp: [f32; 2]) -> Vec<Sample<2>> {
-    let w = core::f64::consts::PI; // period 2 s
-    (0..s)
-        .map(|k| {
-            let t = 2.0 * k as f64 / s as f64;
-            let (sn, cs) = ((w * t).sin(), (w * t).cos());
-            let f = |a: f32, x: f64| (a as f64 * x) as f32;
-            Sample {
-                q: [f(amp[0], cs), f(amp[1], cs)],
-                qd: [f(amp[0], -w * sn), f(amp[1], -w * sn)],
-                qdd: [f(amp[0], -w * w * cs), f(amp[1], -w * w * cs)],
-            }
-        })
-        .collect()
-}
-
-struct Parts {
-    kind: u8,
-    class: [i16; 2],
-    energy: f64,
-    period: f64,
-    fingerprint: u64,
-    floquet: Vec<[f32; 2]>,
-    samples: Vec<Sample<2>>,
-}
+mod common;
+use common::spec_table::{Parts, ellipse, spec_payload, with_header};
 
 fn example() -> Parts {
     Parts {
@@ -41,54 +17,8 @@ fn example() -> Parts {
         period: 2.0,
         fingerprint: point_mass_preset::<f64>().fingerprint().0,
         floquet: vec![[0.5, 0.75], [0.5, -0.75]],
-        samples: ellipse(16, [0.1, 0.05]),
+        samples: ellipse(16, [0.1, 0.05], 2.0),
     }
-}
-
-fn varint(mut v: u64, out: &mut Vec<u8>) {
-    loop {
-        let b = (v & 0x7f) as u8;
-        v >>= 7;
-        if v == 0 {
-            out.push(b);
-            return;
-        }
-        out.push(b | 0x80);
-    }
-}
-
-/// Encoder written from docs/orbit-table.md, independent of serde and postcard.
-fn spec_payload(p: &Parts) -> Vec<u8> {
-    let mut out = vec![p.kind];
-    for a in p.class {
-        varint(((a << 1) ^ (a >> 15)) as u16 as u64, &mut out); // zigzag
-    }
-    out.extend(p.energy.to_le_bytes());
-    out.extend(p.period.to_le_bytes());
-    varint(p.fingerprint, &mut out);
-    varint(p.floquet.len() as u64, &mut out);
-    for m in &p.floquet {
-        out.extend(m[0].to_le_bytes());
-        out.extend(m[1].to_le_bytes());
-    }
-    varint(p.samples.len() as u64, &mut out);
-    for s in &p.samples {
-        for v in s.q.iter().chain(&s.qd).chain(&s.qdd) {
-            out.extend(v.to_le_bytes());
-        }
-    }
-    out
-}
-
-fn with_header(payload: &[u8], n_links: u8) -> Vec<u8> {
-    let mut out = b"EORB".to_vec();
-    out.extend(1u16.to_le_bytes());
-    out.push(n_links);
-    out.push(0);
-    out.extend((payload.len() as u32).to_le_bytes());
-    out.extend(CRC.checksum(payload).to_le_bytes());
-    out.extend(payload);
-    out
 }
 
 fn build(p: &Parts) -> Result<OrbitTable<2>, TableError> {
@@ -170,7 +100,7 @@ fn round_trip_keeps_every_field() {
     assert!((back.dt() - 0.125).abs() < 1e-15);
     // Full-size tables too.
     let big = Parts {
-        samples: ellipse(1024, [1.0, -0.7]),
+        samples: ellipse(1024, [1.0, -0.7], 2.0),
         ..example()
     };
     let t = build(&big).unwrap();
@@ -314,7 +244,7 @@ fn payload_errors_are_distinct() {
         TableError::Malformed
     );
     let few = Parts {
-        samples: ellipse(8, [0.1, 0.05]),
+        samples: ellipse(8, [0.1, 0.05], 2.0),
         ..example()
     };
     assert_eq!(payload_error(&few), TableError::SampleCount { count: 8 });
@@ -375,7 +305,7 @@ fn constructor_errors_and_fingerprint() {
     many.floquet = vec![[1.0, 0.0]; MAX_MULTIPLIERS + 1];
     assert_eq!(build(&many).unwrap_err(), TableError::TooManyMultipliers);
     let huge = Parts {
-        samples: ellipse(1025, [0.1, 0.05]),
+        samples: ellipse(1025, [0.1, 0.05], 2.0),
         ..example()
     };
     assert_eq!(

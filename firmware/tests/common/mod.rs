@@ -19,3 +19,4 @@ impl Rng {
         Vector::<f64, N>::from_fn(|_, _| self.range(a, b))
     }
 }
+pub mod spec_table;
