@@ -4,6 +4,8 @@
 # Usage: scripts/realtime.sh [SECONDS] [WAIT]   (needs: cargo build --release -p eigenorbit-host)
 # RT_PRIO=N (default 50) runs both processes SCHED_FIFO at priority N via chrt when permitted
 # (root); RT_PRIO=0 runs them at normal priority. The summary says which.
+# PIN=1 starts the plant on CPU 0 and the target on CPU 1 (taskset) as two commands instead of
+# `sim run`, so each has a core of its own.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 secs="${1:-60}"
@@ -20,8 +22,23 @@ else
     echo "scheduling: normal (SCHED_OTHER)"
 fi
 echo "load average before: $(cut -d' ' -f1-3 /proc/loadavg)"
-"${launch[@]}" "$exe" sim run --clock realtime --wait "$wait" --seconds "$secs" --q0 1.0,-0.5 \
-    --log "$out/rt.csv" --summary "$out/rt.json" --json >/dev/null
+if [ "${PIN:-0}" = 1 ]; then
+    echo "pinning: plant on CPU 0, target on CPU 1"
+    inst="rt-pin-$$"
+    taskset -c 1 "${launch[@]}" "$exe" sim target --instance "$inst" --clock realtime \
+        --wait "$wait" --max-idle-s 30 >"$out/target.out" 2>&1 &
+    tpid=$!
+    sleep 0.5
+    taskset -c 0 "${launch[@]}" "$exe" sim plant --instance "$inst" --clock realtime \
+        --wait "$wait" --seconds "$secs" --q0 1.0,-0.5 --log "$out/rt.csv" \
+        --summary "$out/plant.json" >/dev/null
+    wait "$tpid" || true
+    python3 -c 'import json,sys; json.dump({"plant": json.load(open(sys.argv[1]))}, open(sys.argv[2], "w"))' \
+        "$out/plant.json" "$out/rt.json"
+else
+    "${launch[@]}" "$exe" sim run --clock realtime --wait "$wait" --seconds "$secs" --q0 1.0,-0.5 \
+        --log "$out/rt.csv" --summary "$out/rt.json" --json >/dev/null
+fi
 python3 - "$out/rt.json" <<'PY'
 import json, sys
 s = json.load(open(sys.argv[1]))["plant"]
