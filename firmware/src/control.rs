@@ -96,8 +96,8 @@
 //! observer's next prediction (q̈ at this tick's estimate under this tick's torque, consumed by
 //! [`Observer::update_with_acceleration`]), one mass-matrix solve, a tracking window of
 //! `2·window+1` samples, or a global search of at most [`crate::tracker::GLOBAL_POINTS`] +
-//! 2·stride + 1 samples. Measured (callgrind, N = 2, S = 1024): ≈ 1,840 instructions per
-//! tracking tick, ≈ 6,970 per re-acquisition tick.
+//! 2·stride + 1 samples. Measured (callgrind, N = 2, S = 1024): ≈ 1,965 instructions per
+//! tracking tick, ≈ 7,090 per re-acquisition tick.
 //!
 //! # Pushes
 //! After a push the controller stays in Track (the tracker re-acquires the phase; no drop to
@@ -324,6 +324,17 @@ fn remove_path_component<const N: usize>(
     tau - mt * (t.dot(&tau) / tmt)
 }
 
+/// The law's gains on the active table (zero without one).
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+struct Gains {
+    /// K_p = k_p Ω², 1/s².
+    kp: f32,
+    /// K_d = k_d Ω, 1/s.
+    kd: f32,
+    /// k_E = κ_E Ω / ⟨|q̇*|²⟩, s/rad².
+    ke: f32,
+}
+
 /// Energy books of the running adaptation window.
 #[derive(Clone, Copy, Debug, Default)]
 struct AdaptWindow {
@@ -344,11 +355,9 @@ pub struct Controller<const N: usize> {
     table: Option<OrbitTable<N>>,
     /// Unit direction of the orbit's fastest velocity (acquisition seed).
     seed_dir: Vector<f32, N>,
-    /// Mean of |q̇*|² over the table's samples, rad²/s² (sets k_E).
-    mean_speed2: f32,
-    /// The gains on the active table (K_p 1/s², K_d 1/s, k_E s/rad²), set when the table or the
-    /// configuration changes, not per tick.
-    gains: [f32; 3],
+    /// The gains on the active table, set when the table or the configuration changes, not per
+    /// tick.
+    gains: Gains,
     mode: Mode,
     reason: Reason,
     transitions: u32,
@@ -389,8 +398,7 @@ impl<const N: usize> Controller<N> {
             model_free: free,
             table: None,
             seed_dir: Vector::zeros(),
-            mean_speed2: 0.0,
-            gains: [0.0; 3],
+            gains: Gains::default(),
             mode: Mode::Idle,
             reason: Reason::None,
             transitions: 0,
@@ -429,23 +437,29 @@ impl<const N: usize> Controller<N> {
         self.update_gains();
     }
 
-    /// Recomputes the gains on the active table from the configuration.
+    /// Recomputes the gains on the active table from the configuration (one pass over the
+    /// table for ⟨|q̇*|²⟩; only on a table or configuration change).
     fn update_gains(&mut self) {
         self.gains = match self.table.as_ref() {
             Some(t) => {
                 let omega = core::f32::consts::TAU / t.period() as f32;
-                let ke = if self.mean_speed2 > 0.0 {
-                    self.config.energy_gain * omega / self.mean_speed2
-                } else {
-                    0.0
-                };
-                [
-                    self.config.transverse_stiffness * omega * omega,
-                    self.config.transverse_damping * omega,
-                    ke,
-                ]
+                let sum: f32 = t
+                    .samples()
+                    .iter()
+                    .map(|p| p.qd.iter().map(|v| v * v).sum::<f32>())
+                    .sum();
+                let mean_speed2 = sum / t.len().max(1) as f32;
+                Gains {
+                    kp: self.config.transverse_stiffness * omega * omega,
+                    kd: self.config.transverse_damping * omega,
+                    ke: if mean_speed2 > 0.0 {
+                        self.config.energy_gain * omega / mean_speed2
+                    } else {
+                        0.0
+                    },
+                }
             }
-            None => [0.0; 3],
+            None => Gains::default(),
         };
     }
 
@@ -489,13 +503,13 @@ impl<const N: usize> Controller<N> {
     /// The transverse gains (K_p 1/s², K_d 1/s) on the active table: the configured k_p, k_d
     /// times Ω², Ω with Ω = 2π/T (zero without a table).
     pub fn transverse_gains(&self) -> (f32, f32) {
-        (self.gains[0], self.gains[1])
+        (self.gains.kp, self.gains.kd)
     }
 
     /// The energy gain k_E (s/rad²) on the active table: κ_E Ω / ⟨|q̇*|²⟩ (zero without a
     /// table or for a table at rest).
     pub fn energy_gain_on_table(&self) -> f32 {
-        self.gains[2]
+        self.gains.ke
     }
 
     /// The observer's estimate (q̂ rad, q̇̂ rad/s).
@@ -514,15 +528,12 @@ impl<const N: usize> Controller<N> {
     pub fn load_table(&mut self, table: OrbitTable<N>) {
         // Fastest point of the orbit: the seed direction that starts a swing from rest.
         let mut best = (0usize, -1.0f32);
-        let mut sum_v2 = 0.0f32;
         for (k, p) in table.samples().iter().enumerate() {
             let v2: f32 = p.qd.iter().map(|v| v * v).sum();
-            sum_v2 += v2;
             if v2 > best.1 {
                 best = (k, v2);
             }
         }
-        self.mean_speed2 = sum_v2 / table.len().max(1) as f32;
         let p = table.sample(best.0);
         let norm = libm::sqrtf(best.1.max(0.0));
         self.seed_dir = Vector::from_fn(|i, _| if norm > 0.0 { p.qd[i] / norm } else { 0.0 });
