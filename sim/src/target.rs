@@ -243,12 +243,18 @@ impl Board for VirtualBoard<'_> {
             let p = Duration::from_nanos(frame.time_ns - l.time_ns);
             self.period = (p <= Duration::from_millis(100)).then_some(p);
         }
+        let now = Instant::now();
         if self.anticipate
-            && let Some(o) = Instant::now().checked_sub(Duration::from_nanos(frame.time_ns))
+            && let Some(o) = now.checked_sub(Duration::from_nanos(frame.time_ns))
         {
-            self.origin = Some(self.origin.map_or(o, |x| x.min(o)));
+            // A frame time going back is a new plant (restart): its clock has a new origin.
+            let restarted = matches!(self.last, Some((l, _)) if frame.time_ns < l.time_ns);
+            self.origin = Some(match self.origin {
+                Some(x) if !restarted => x.min(o),
+                _ => o,
+            });
         }
-        self.last = Some((frame, Instant::now()));
+        self.last = Some((frame, now));
         if repeated {
             // The plant re-sent a frame it got no answer to: answer again without stepping.
             if let (Some(t), Some(c)) = (self.cached_telemetry, self.cached_command)
