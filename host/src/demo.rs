@@ -22,10 +22,9 @@ use eigenorbit_sim::runlog::RunLog;
 use eigenorbit_sim::transport::Wait;
 use serde_json::json;
 
-use crate::brake::{BrakeOptions, brake_orbit};
+use crate::eval::brake_orbit_table;
 use crate::flash_client::{self, FlashClientError, Image, Target, slot_name};
 use crate::model_file;
-use crate::orbit::to_table;
 use crate::runplot;
 
 /// `eigenorbit demo`
@@ -141,19 +140,13 @@ pub fn flash_sil(instance: &str, table: &std::path::Path) -> Result<FlashReport,
 /// Samples per orbit table.
 const SAMPLES: usize = 512;
 
-/// The brake orbit of the first (in-phase) mode family at energy `e`, from the engine's
-/// brake-orbit solver, sampled into a checked table of [`SAMPLES`] samples.
-pub fn brake_orbit_table(m: &Model<f64, 2>, e: f64) -> Result<OrbitTable<2>> {
-    let orbit = brake_orbit(m, 1, e, &BrakeOptions::default())
-        .with_context(|| format!("brake orbit of mode 1 at E = {e} J"))?;
-    Ok(to_table(m, &orbit, SAMPLES)?)
-}
-
 /// Runs the demo.
 pub fn run_demo(a: &DemoArgs) -> Result<()> {
     std::fs::create_dir_all(&a.out).with_context(|| format!("create {}", a.out.display()))?;
     let conservative: Model<f64, 2> = point_mass_preset();
-    let table = brake_orbit_table(&conservative, a.energy)?;
+    // The first (in-phase) mode family's brake orbit, [`SAMPLES`] samples.
+    let table = brake_orbit_table(&conservative, 1, a.energy, SAMPLES)
+        .with_context(|| format!("brake orbit of mode 1 at E = {} J", a.energy))?;
     let table_path = a.out.join("orbit.eorb");
     let mut buf = vec![0u8; OrbitTable::<2>::MAX_ENCODED_LEN];
     let len = table

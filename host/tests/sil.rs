@@ -8,7 +8,7 @@ use std::time::Duration;
 use eigenorbit_firmware::model::point_mass_preset;
 use eigenorbit_firmware::table::OrbitTable;
 use eigenorbit_firmware::wire::status;
-use eigenorbit_host::demo::brake_orbit_table;
+use eigenorbit_host::eval::brake_orbit_table;
 use eigenorbit_host::flash_client::Image;
 use eigenorbit_sim::flash_service::FlashService;
 use eigenorbit_sim::plant::{Plant, PlantConfig};
@@ -84,7 +84,7 @@ fn assert_nothing_left(inst: &Instance) {
 }
 
 fn write_table(dir: &Path) -> PathBuf {
-    let t = brake_orbit_table(&point_mass_preset(), 5.0).unwrap();
+    let t = brake_orbit_table(&point_mass_preset(), 1, 5.0, 512).unwrap();
     let mut buf = vec![0u8; OrbitTable::<2>::MAX_ENCODED_LEN];
     let n = t.encode(&mut buf).unwrap();
     let p = dir.join("orbit.eorb");
