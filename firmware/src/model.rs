@@ -769,11 +769,6 @@ impl<T: RealField + Copy, const N: usize> Model<T, N> {
         self.friction_torque(qd).dot(qd)
     }
 
-    /// Cholesky factor of M(q). `None` only for non-finite input.
-    pub fn mass_cholesky(&self, q: &Vector<T, N>) -> Option<Cholesky<T, nalgebra::Const<N>>> {
-        Cholesky::new(self.mass_matrix(q))
-    }
-
     /// Forward dynamics q̈ = M⁻¹(τ − C q̇ − G − friction). `None` for non-finite input.
     pub fn forward_dynamics(
         &self,
