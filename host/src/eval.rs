@@ -199,7 +199,7 @@ impl Scenario {
         }
         // A toroidal orbit: joint 2 turns once per period while joint 1 swings, class (0, 1) at
         // 45 J (below U_max = 58.9 J; Floquet multipliers −1.65, −0.61: mildly unstable, so the
-        // transverse pull has work to do). The recovery push is scaled to the faster orbit.
+        // transverse pull has work to do). The recovery push is the base scenario's.
         for (suffix, estimate) in [
             ("nominal", 1.0),
             ("friction-0.5x", 0.5),
