@@ -2,7 +2,7 @@
 """Brake orbits of the point-mass double pendulum with scipy's solve_ivp (DOP853), for the
 speed comparison in BENCHMARKS.md (engine section). Not part of CI.
 
-Same orbits and tolerances as `cargo bench -p eigenorbit-host --bench engine`:
+Same orbits and tolerances as `cargo bench -p eigenorbit-orbits --bench engine`:
 symmetric quarter-period shooting (unknowns q0, tau; equations q(tau) = 0, U(q0) = E), Newton
 with a forward-difference Jacobian (the usual scipy approach: two extra integrations per
 iteration; the tau column is qdot(tau)), continuation in energy from the linear mode with the

@@ -10,8 +10,8 @@ use serde_json::json;
 
 use crate::engine_cli;
 use crate::model_file::{self, AnyModel};
-use crate::modes::linear_modes;
 use crate::with_model;
+use eigenorbit_orbits::modes::linear_modes;
 
 /// Periodic orbits of a robot's own dynamics: compute, tabulate, flash, stabilise.
 #[derive(Debug, Parser)]

@@ -7,8 +7,8 @@
 //! The target gets no table file: it boots the empty image Idle and starts acquisition on the
 //! committed table (start rule, `docs/sil.md`), so the run is driven by what came through flash.
 //!
-//! The orbit comes from the engine's brake-orbit solver (`crate::brake`), continued from the
-//! in-phase linear mode; its table from `crate::orbit::to_table`.
+//! The orbit comes from the engine's brake-orbit solver (`eigenorbit_orbits::brake`), continued from the
+//! in-phase linear mode; its table from `eigenorbit_orbits::orbit::to_table`.
 
 use std::path::PathBuf;
 

@@ -10,15 +10,16 @@ use eigenorbit_firmware::model::Model;
 use eigenorbit_firmware::table::{Header, OrbitTable};
 use serde_json::json;
 
-use crate::brake::{
+use crate::cli::ModelArgs;
+use crate::model_file::{self, AnyModel};
+use crate::plot::{FamilyCurve, OrbitCurve, plot_configuration, plot_family, plot_links};
+use crate::table_file::write_table;
+use crate::with_model;
+use eigenorbit_orbits::brake::{
     BrakeFamily, BrakeOptions, brake_family, brake_orbit, count_distinct, energy_grid,
 };
-use crate::cli::ModelArgs;
-use crate::floquet::STABILITY_TOL;
-use crate::model_file::{self, AnyModel};
-use crate::orbit::{DEFAULT_SAMPLES, PeriodicOrbit, to_table, write_table};
-use crate::plot::{FamilyCurve, OrbitCurve, plot_configuration, plot_family, plot_links};
-use crate::with_model;
+use eigenorbit_orbits::floquet::STABILITY_TOL;
+use eigenorbit_orbits::orbit::{DEFAULT_SAMPLES, PeriodicOrbit, to_table};
 
 /// `eigenorbit orbit ...`
 #[derive(Debug, Subcommand)]
@@ -164,6 +165,11 @@ pub(crate) fn steps_arg(s: i64) -> Result<usize> {
     Ok(s as usize)
 }
 
+/// The JSON value of an orbit's record.
+pub(crate) fn orbit_json<const N: usize>(o: &PeriodicOrbit<N>) -> serde_json::Value {
+    serde_json::to_value(o.record()).unwrap_or(serde_json::Value::Null)
+}
+
 fn print_orbit_text<const N: usize>(o: &PeriodicOrbit<N>) {
     let v = |x: &[f64]| {
         x.iter()
@@ -202,7 +208,7 @@ pub fn run_orbit_brake(a: &OrbitBrakeArgs) -> Result<()> {
             write_table(path, &t)?;
         }
         if a.model.json {
-            let mut v = o.to_json();
+            let mut v = orbit_json(&o);
             v["model"] = json!(a.model.model);
             v["fingerprint"] = json!(m.fingerprint().to_string());
             if let Some(p) = &a.out {
@@ -300,7 +306,7 @@ pub fn run_family_brake(a: &FamilyBrakeArgs) -> Result<()> {
                 "evaluations": f.stats.evaluations,
             }))
             .collect();
-        let orbits: Vec<_> = fams.iter().flat_map(|f| f.orbits.iter().map(|o| o.to_json())).collect();
+        let orbits: Vec<_> = fams.iter().flat_map(|f| f.orbits.iter().map(orbit_json)).collect();
         let doc = json!({ "model": a.model.model, "orbits": orbits, "families": fam_json, "counts": counts });
         if let Some(dir) = &a.out_dir {
             std::fs::write(dir.join("family.json"), serde_json::to_string_pretty(&doc)?)

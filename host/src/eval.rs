@@ -18,8 +18,8 @@
 //!   below 0.02 rad and the relative energy error below 2 % (`None`: never).
 //! - `recovery_time_s`: the same criterion measured from the end of the push.
 //!
-//! Orbits: the host engine's brake orbits ([`crate::brake`]) and toroidal orbits
-//! ([`crate::torus`]), tabulated by [`crate::orbit::to_table`] ([`orbit_table`]).
+//! Orbits: the host engine's brake orbits ([`eigenorbit_orbits::brake`]) and toroidal orbits
+//! ([`eigenorbit_orbits::jacobi::torus`]), tabulated by [`eigenorbit_orbits::orbit::to_table`] ([`orbit_table`]).
 
 use eigenorbit_firmware::control::{Controller, ControllerConfig};
 use eigenorbit_firmware::model::{Model, Vector, point_mass_preset};
@@ -30,9 +30,9 @@ use eigenorbit_sim::baselines::{ComputedTorque, ComputedTorqueConfig, LoopContro
 use eigenorbit_sim::plant::{Impulse, Plant, PlantConfig, PlantError};
 use serde::Serialize;
 
-use crate::brake::{self, BrakeError, BrakeOptions};
-use crate::orbit::{TableWriteError, to_table};
-use crate::torus::{self, TorusError, TorusOptions};
+use eigenorbit_orbits::brake::{self, BrakeError, BrakeOptions};
+use eigenorbit_orbits::jacobi::torus::{self, TorusError, TorusOptions};
+use eigenorbit_orbits::orbit::{TabulateError, to_table};
 
 /// Why an evaluation could not run.
 #[derive(Debug, thiserror::Error)]
@@ -46,7 +46,7 @@ pub enum EvalError {
     Torus(#[from] TorusError),
     /// The orbit could not be tabulated.
     #[error("orbit table: {0}")]
-    Tabulate(#[from] TableWriteError),
+    Tabulate(#[from] TabulateError),
     /// The orbit table failed its checks.
     #[error("orbit table: {0}")]
     Table(#[from] TableError),
@@ -62,8 +62,8 @@ pub enum EvalError {
 }
 
 /// The brake orbit of linear mode `mode` (1-based) of a two-link `model` at `energy` J from the
-/// host engine ([`crate::brake::brake_orbit`], continued from the linear mode), tabulated with
-/// `samples` points by [`crate::orbit::to_table`] (sample 0 is the rest point q₀).
+/// host engine ([`eigenorbit_orbits::brake::brake_orbit`], continued from the linear mode), tabulated with
+/// `samples` points by [`eigenorbit_orbits::orbit::to_table`] (sample 0 is the rest point q₀).
 pub fn brake_orbit_table(
     model: &Model<f64, 2>,
     mode: usize,
@@ -75,7 +75,7 @@ pub fn brake_orbit_table(
 }
 
 /// The toroidal orbit of winding class `class` of a two-link `model` at `energy` J
-/// ([`crate::torus::first_orbit`], the one `eigenorbit orbit torus` prints), tabulated with
+/// ([`eigenorbit_orbits::jacobi::torus::first_orbit`], the one `eigenorbit orbit torus` prints), tabulated with
 /// `samples` points (unwrapped q: `q(T) = q(0) + 2πα`).
 pub fn toroidal_orbit_table(
     model: &Model<f64, 2>,

@@ -12,14 +12,15 @@ use serde_json::json;
 
 use crate::cli::{ModelArgs, load_model};
 use crate::engine_cli::{samples_arg, steps_arg};
-use crate::geodesic::{GeodesicOptions, geodesic};
-use crate::orbit::{DEFAULT_SAMPLES, to_table, write_table};
-use crate::torus::{
+use crate::table_file::write_table;
+use crate::torus_plot;
+use crate::with_model;
+use eigenorbit_orbits::jacobi::geodesic::{GeodesicOptions, geodesic};
+use eigenorbit_orbits::jacobi::torus::{
     FamilyEnd, StringStart, ToroidalOrbit, TorusOptions, class_threshold, continue_family,
     default_starts, first_orbit, guess_from_strings, refine, relax_class, toroidal_orbits,
 };
-use crate::torus_plot;
-use crate::with_model;
+use eigenorbit_orbits::orbit::{DEFAULT_SAMPLES, to_table};
 
 /// Arguments of `eigenorbit geodesic`.
 #[derive(Debug, Args)]
@@ -214,7 +215,7 @@ fn check_energy<const N: usize>(m: &Model<f64, N>, class: &[i16; N], e: f64) -> 
     Ok(())
 }
 
-/// One orbit of class α at E ([`crate::torus::first_orbit`]), the first attempt's error flattened
+/// One orbit of class α at E ([`eigenorbit_orbits::jacobi::torus::first_orbit`]), the first attempt's error flattened
 /// into one message.
 fn one_orbit<const N: usize>(
     m: &Model<f64, N>,
@@ -228,7 +229,7 @@ fn one_orbit<const N: usize>(
 
 /// The engine's orbit JSON plus the toroidal figures.
 fn torus_json<const N: usize>(t: &ToroidalOrbit<N>) -> serde_json::Value {
-    let mut v = t.orbit.to_json();
+    let mut v = crate::engine_cli::orbit_json(&t.orbit);
     v["action"] = json!(t.action);
     v["jacobi_length"] = json!(t.path_length);
     v["string_length"] = json!(t.string_length);
@@ -442,7 +443,7 @@ pub fn run_plot_torus(a: &PlotTorusArgs) -> Result<()> {
         let class = parse_class(&a.class)?;
         check_energy(m, &class, a.energy)?;
         let opts = TorusOptions::default();
-        let flat = |e: crate::torus::TorusError| anyhow::anyhow!("class {class:?} at E = {} J: {e}", a.energy);
+        let flat = |e: eigenorbit_orbits::jacobi::torus::TorusError| anyhow::anyhow!("class {class:?} at E = {} J: {e}", a.energy);
         let relaxed = relax_class(m, a.energy, class, &StringStart::default_for(&class), &opts).map_err(flat)?;
         let guess = guess_from_strings(m, a.energy, &relaxed).map_err(flat)?;
         let t = refine(m, a.energy, class, guess, &opts).map_err(flat)?;

@@ -4,13 +4,13 @@
 //! semi-implicit descent (to 1e-3) followed by Newton (to 1e-9), at K = 64 and 128; and the
 //! multilevel pipeline 64 → 1024 used for orbit guesses.
 //!
-//! `cargo run --release -p eigenorbit-host --example bench_relax`
+//! `cargo run --release -p eigenorbit-orbits --example bench_relax`
 
 use std::time::Instant;
 
 use eigenorbit_firmware::model::{Vector, point_mass_preset};
-use eigenorbit_host::jacobi::JacobiMetric;
-use eigenorbit_host::string::{DiscreteString, RelaxOptions, Scheme, relax};
+use eigenorbit_orbits::jacobi::metric::JacobiMetric;
+use eigenorbit_orbits::jacobi::string::{DiscreteString, RelaxOptions, Scheme, relax};
 
 fn main() {
     let m = point_mass_preset::<f64>();

@@ -28,7 +28,7 @@ use std::f64::consts::TAU;
 
 use eigenorbit_firmware::model::Vector;
 
-use crate::jacobi::{JacobiError, JacobiMetric};
+use crate::jacobi::metric::{JacobiError, JacobiMetric};
 
 /// Smallest number of nodes a string may have.
 pub const MIN_NODES: usize = 8;

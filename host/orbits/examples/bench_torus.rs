@@ -2,14 +2,14 @@
 //! straight string to the refined, verified orbit; plus classes (1,0), (0,1), (1,−1). Each class
 //! is timed `REPS` times (the minimum and the median are printed: the machine is shared).
 //!
-//! `cargo run --release -p eigenorbit-host --example bench_torus` (default options), or with
+//! `cargo run --release -p eigenorbit-orbits --example bench_torus` (default options), or with
 //! the argument `sweep` to time the pipeline over coarse tolerance, finest level and initial
 //! perturbation (how the defaults were chosen).
 
 use std::time::Instant;
 
 use eigenorbit_firmware::model::point_mass_preset;
-use eigenorbit_host::torus::{StringStart, TorusOptions, toroidal_orbit};
+use eigenorbit_orbits::jacobi::torus::{StringStart, TorusOptions, toroidal_orbit};
 
 const REPS: usize = 5;
 

@@ -20,7 +20,7 @@ use eigenorbit_firmware::table::OrbitKind;
 use nalgebra::{DMatrix, DVector};
 
 use crate::floquet::{FloquetError, energy_gradient, floquet};
-use crate::integrate::{
+use crate::ode::{
     self, Dynamics, IntegrateError, OdeSystem, Options, Phase, Variational, VariationalDynamics,
     conservative,
 };
@@ -99,14 +99,14 @@ pub struct ShootingSolution<const N: usize> {
     /// Newton iterations used.
     pub iterations: usize,
     /// Integrator work over all iterations.
-    pub stats: integrate::Stats,
+    pub stats: ode::Stats,
 }
 
 struct Eval<const N: usize> {
     r: DVector<f64>,
     j: DMatrix<f64>,
     end: Variational<N, 2>,
-    stats: integrate::Stats,
+    stats: ode::Stats,
 }
 
 /// Finds the periodic orbit of class `class` at energy `energy` (J) near the initial guess
@@ -129,7 +129,7 @@ pub fn shoot_periodic<const N: usize>(
             "period guess must be finite and > 0",
         ));
     }
-    if !integrate::OdeVector::is_finite(&guess) {
+    if !ode::OdeVector::is_finite(&guess) {
         return Err(ShootingError::InvalidRequest("initial guess is not finite"));
     }
     let m = conservative(model);
@@ -150,7 +150,7 @@ pub fn shoot_periodic<const N: usize>(
     let var = VariationalDynamics::<N, 2> { model: &m };
 
     let evaluate = |x0: &Phase<N>, t: f64| -> Result<Eval<N>, ShootingError> {
-        let end = integrate::integrate(&var, 0.0, Variational::identity(*x0), t, &opts.integ)?;
+        let end = ode::integrate(&var, 0.0, Variational::identity(*x0), t, &opts.integ)?;
         let xt = end.x.x;
         let phi = end.x.stm();
         let ft = dyn_sys.rhs(t, &xt).ok_or(IntegrateError::RhsFailed { t })?;
@@ -190,7 +190,7 @@ pub fn shoot_periodic<const N: usize>(
 
     let mut x0 = guess;
     let mut t = period_guess;
-    let mut stats = integrate::Stats::default();
+    let mut stats = ode::Stats::default();
     let mut cur = evaluate(&x0, t)?;
     stats += cur.stats;
     let mut res = cur.r.norm();

@@ -3,7 +3,7 @@
 //!
 //! Motions of energy E are exactly the geodesics of g (Maupertuis): this module turns the model's
 //! mass matrix, its derivatives and the gravity torques into the geometric objects the string
-//! relaxation ([`crate::string`]) and the toroidal solver ([`crate::torus`]) work with. Everything is
+//! relaxation ([`crate::jacobi::string`]) and the toroidal solver ([`crate::jacobi::torus`]) work with. Everything is
 //! analytic; the tests check it against finite differences of the model.
 //!
 //! Units: angles rad, energies J; g has units J·kg·m² (= (kg·m²/s)²), so a Jacobi length has units

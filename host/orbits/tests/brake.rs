@@ -3,16 +3,16 @@
 
 use eigenorbit_firmware::model::{Link, Model, Vector, point_mass_preset, rods_preset};
 use eigenorbit_firmware::table::{OrbitKind, OrbitTable};
-use eigenorbit_host::brake::{
+use eigenorbit_orbits::brake::{
     BrakeError, BrakeOptions, brake_family, brake_monodromy, brake_orbit, count_distinct,
 };
-use eigenorbit_host::floquet::{energy_gradient, floquet};
-use eigenorbit_host::integrate::{
+use eigenorbit_orbits::floquet::{energy_gradient, floquet};
+use eigenorbit_orbits::modes::linear_modes;
+use eigenorbit_orbits::ode::{
     Dynamics, OdeSystem, Options, Phase, Variational, VariationalDynamics, integrate,
     integrate_dense,
 };
-use eigenorbit_host::modes::linear_modes;
-use eigenorbit_host::orbit::{PeriodicOrbit, TableWriteError, encode_table, to_table};
+use eigenorbit_orbits::orbit::{PeriodicOrbit, TabulateError, encode_table, to_table};
 
 fn opts() -> BrakeOptions {
     BrakeOptions::default()
@@ -23,11 +23,7 @@ fn opts() -> BrakeOptions {
 fn reintegrate<const N: usize>(
     m: &Model<f64, N>,
     o: &PeriodicOrbit<N>,
-) -> (
-    f64,
-    f64,
-    eigenorbit_host::integrate::DenseSolution<Phase<N>>,
-) {
+) -> (f64, f64, eigenorbit_orbits::ode::DenseSolution<Phase<N>>) {
     // Absolute tolerance scaled to the amplitude, so tiny orbits get the same relative accuracy.
     let opts = Options::scaled(1e-13, o.initial.q.amax());
     let sol = integrate_dense(&Dynamics { model: m }, 0.0, o.initial, o.period, &opts).unwrap();
@@ -362,6 +358,6 @@ fn bad_requests_give_clear_errors() {
     let o = brake_orbit(&m, 1, 1.0, &opts()).unwrap();
     for s in [0usize, 8, 2048] {
         let e = to_table(&m, &o, s).unwrap_err();
-        assert!(matches!(e, TableWriteError::SampleCount { .. }), "{e}");
+        assert!(matches!(e, TabulateError::SampleCount { .. }), "{e}");
     }
 }

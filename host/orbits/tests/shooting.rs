@@ -3,9 +3,9 @@
 
 use eigenorbit_firmware::model::{Link, Model, Vector, point_mass_preset};
 use eigenorbit_firmware::table::OrbitKind;
-use eigenorbit_host::brake::{BrakeOptions, brake_orbit};
-use eigenorbit_host::integrate::Phase;
-use eigenorbit_host::periodic::{ShootingError, ShootingOptions, shoot_periodic, to_orbit};
+use eigenorbit_orbits::brake::{BrakeOptions, brake_orbit};
+use eigenorbit_orbits::ode::Phase;
+use eigenorbit_orbits::shooting::{ShootingError, ShootingOptions, shoot_periodic, to_orbit};
 
 #[test]
 fn recovers_a_brake_orbit_from_a_perturbed_guess() {

@@ -14,7 +14,7 @@
 use eigenorbit_firmware::model::{Model, Vector};
 use nalgebra::{Complex, DMatrix, DVector};
 
-use crate::integrate::Phase;
+use crate::ode::Phase;
 
 /// |λ| may exceed 1 by this much and the orbit still counts as (linearly) stable: the accuracy
 /// of multipliers computed from a monodromy integrated at tolerance ≈ 1e-12.

@@ -2,7 +2,7 @@
 //! their Jacobi length equal to their action.
 
 use eigenorbit_firmware::model::{Link, Model, point_mass_preset};
-use eigenorbit_host::torus::{
+use eigenorbit_orbits::jacobi::torus::{
     FamilyEnd, StringStart, TorusOptions, class_threshold, continue_family, default_starts,
     same_orbit, toroidal_orbit, toroidal_orbits, winding,
 };
@@ -94,13 +94,13 @@ fn zero_class_is_an_error() {
     );
     assert!(matches!(
         r,
-        Err(eigenorbit_host::torus::TorusError::InvalidRequest(_))
+        Err(eigenorbit_orbits::jacobi::torus::TorusError::InvalidRequest(_))
     ));
 }
 
 fn assert_in_class(
     m: &Model<f64, 2>,
-    o: &eigenorbit_host::orbit::PeriodicOrbit<2>,
+    o: &eigenorbit_orbits::orbit::PeriodicOrbit<2>,
     class: [i16; 2],
 ) {
     assert!(

@@ -1,6 +1,6 @@
 //! Toroidal periodic orbits by winding class α: a closed string of class α is relaxed to a
-//! geodesic of the Jacobi metric ([`crate::string`]), turned into an initial state and period,
-//! refined by the engine's Newton shooting ([`crate::periodic`]) to closure ≤ 1e-10 modulo 2πα,
+//! geodesic of the Jacobi metric ([`crate::jacobi::string`]), turned into an initial state and period,
+//! refined by the engine's Newton shooting ([`crate::shooting`]) to closure ≤ 1e-10 modulo 2πα,
 //! and qualified by its Floquet multipliers; several strings per class find the distinct minima,
 //! and a found orbit is continued in energy.
 //!
@@ -17,13 +17,13 @@ use std::f64::consts::PI;
 use eigenorbit_firmware::model::{Model, Vector};
 use eigenorbit_firmware::table::OrbitKind;
 
-use crate::integrate::{self, Dynamics, Options, Phase, conservative};
-use crate::jacobi::{JacobiError, JacobiMetric};
-use crate::orbit::PeriodicOrbit;
-use crate::periodic::{ShootingError, ShootingOptions, shoot_periodic, to_orbit};
-use crate::string::{
+use crate::jacobi::metric::{JacobiError, JacobiMetric};
+use crate::jacobi::string::{
     DiscreteString, RelaxOptions, RelaxRecord, Scheme, StringError, class_offset, relax,
 };
+use crate::ode::{self, Dynamics, Options, Phase, conservative};
+use crate::orbit::PeriodicOrbit;
+use crate::shooting::{ShootingError, ShootingOptions, shoot_periodic, to_orbit};
 
 /// Settings of the toroidal solver.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -97,7 +97,7 @@ pub enum TorusError {
     Shooting(#[from] ShootingError),
     /// Integrating the refined orbit failed.
     #[error("integration: {0}")]
-    Integrate(#[from] integrate::IntegrateError),
+    Integrate(#[from] ode::IntegrateError),
     /// The refined orbit does not have the requested winding (the Newton step jumped class).
     #[error("refined orbit winds {got:?}, requested {want:?}")]
     WrongClass {
@@ -213,7 +213,7 @@ pub fn relax_class<const N: usize>(
     if !energy.is_finite() {
         return Err(TorusError::InvalidRequest("energy must be finite"));
     }
-    if opts.coarse_nodes < crate::string::MIN_NODES
+    if opts.coarse_nodes < crate::jacobi::string::MIN_NODES
         || opts.fine_nodes < 2 * opts.coarse_nodes
         || !opts.fine_nodes.is_power_of_two()
         || !opts.coarse_nodes.is_power_of_two()
@@ -230,7 +230,7 @@ pub fn relax_class<const N: usize>(
     let mut coarse_opts = opts.relax;
     coarse_opts.snapshot_every = coarse_opts.snapshot_every.or(Some(5));
     let rep = relax(&mut s, &metric, &coarse_opts)?;
-    let not_conv = |r: &crate::string::RelaxReport<N>| TorusError::RelaxNotConverged {
+    let not_conv = |r: &crate::jacobi::string::RelaxReport<N>| TorusError::RelaxNotConverged {
         iterations: r.iterations,
         residual: r.history.last().map_or(f64::NAN, |h| h.residual),
     };
@@ -348,8 +348,8 @@ pub fn guess_from_strings<const N: usize>(
 ) -> Result<OrbitGuess<N>, TorusError> {
     let metric = JacobiMetric::new(model, energy);
     let Some(class) = (match relaxed.fine.ends() {
-        crate::string::Ends::Closed { class } => Some(class),
-        crate::string::Ends::Fixed => None,
+        crate::jacobi::string::Ends::Closed { class } => Some(class),
+        crate::jacobi::string::Ends::Fixed => None,
     }) else {
         return Err(TorusError::InvalidRequest("strings must be closed"));
     };
@@ -382,7 +382,7 @@ pub fn action_and_length<const N: usize>(
 ) -> Result<(f64, f64), TorusError> {
     let m = conservative(model);
     let sys = Dynamics { model: &m };
-    let sol = integrate::integrate_dense(
+    let sol = ode::integrate_dense(
         &sys,
         0.0,
         orbit.initial,
@@ -410,7 +410,7 @@ pub fn winding<const N: usize>(
     model: &Model<f64, N>,
 ) -> Result<Vector<f64, N>, TorusError> {
     let m = conservative(model);
-    let end = integrate::integrate(
+    let end = ode::integrate(
         &Dynamics { model: &m },
         0.0,
         orbit.initial,
@@ -534,7 +534,7 @@ pub fn same_orbit<const N: usize>(
         return false;
     }
     let m = conservative(model);
-    let Ok(sol) = integrate::integrate_dense(
+    let Ok(sol) = ode::integrate_dense(
         &Dynamics { model: &m },
         0.0,
         b.initial,

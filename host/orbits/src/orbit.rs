@@ -1,5 +1,6 @@
 //! The shared result of every orbit solver: [`PeriodicOrbit`], its independent verification,
-//! its JSON form, and its conversion into the flashed orbit table (`.eorb`).
+//! its JSON record, and its conversion into the flashed orbit table (the bytes of a `.eorb`;
+//! writing the file is the tool's).
 //!
 //! Solvers (brake, disk, toroidal) fill a `PeriodicOrbit` through [`PeriodicOrbit::verified`],
 //! which re-integrates the orbit over one full period with the state-only integrator, apart from
@@ -8,7 +9,6 @@
 //! the very integration that was verified instead of integrating the period a second time.
 
 use std::ops::ControlFlow;
-use std::path::Path;
 use std::sync::Arc;
 
 use eigenorbit_firmware::model::{Model, Vector};
@@ -16,7 +16,7 @@ use eigenorbit_firmware::table::{self, OrbitKind, OrbitTable, Sample, TableError
 use serde::{Deserialize, Serialize};
 
 use crate::floquet::Floquet;
-use crate::integrate::{
+use crate::ode::{
     self, DenseSolution, Dynamics, IntegrateError, Options, Phase, conservative, drive,
 };
 
@@ -68,7 +68,7 @@ pub struct Verification<const N: usize> {
     /// x(T/2) (a turning point of a brake orbit).
     pub half: Phase<N>,
     /// Integrator work.
-    pub stats: integrate::Stats,
+    pub stats: ode::Stats,
     /// The run's dense output over [0, T] (the interpolant of every accepted step).
     pub trajectory: DenseSolution<Phase<N>>,
 }
@@ -132,7 +132,7 @@ pub struct OrbitRecord {
     /// Period, s.
     pub period: f64,
     /// Initial state.
-    pub initial_state: StateRecord,
+    pub initial_state: PhaseRecord,
     /// Rest points, rad.
     pub turning_points: Vec<Vec<f64>>,
     /// Closure residual of the independent re-integration.
@@ -149,9 +149,9 @@ pub struct OrbitRecord {
     pub trivial_multipliers: Vec<[f64; 2]>,
 }
 
-/// A state in the JSON form.
+/// A phase-space state (q, q̇) in the JSON form.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-pub struct StateRecord {
+pub struct PhaseRecord {
     /// Joint angles, rad.
     pub q: Vec<f64>,
     /// Joint velocities, rad/s.
@@ -202,7 +202,7 @@ impl<const N: usize> PeriodicOrbit<N> {
             class: self.class.to_vec(),
             energy: self.energy,
             period: self.period,
-            initial_state: StateRecord {
+            initial_state: PhaseRecord {
                 q: self.initial.q.iter().copied().collect(),
                 qdot: self.initial.qd.iter().copied().collect(),
             },
@@ -219,17 +219,12 @@ impl<const N: usize> PeriodicOrbit<N> {
             trivial_multipliers: self.floquet.trivial.iter().map(|z| [z.re, z.im]).collect(),
         }
     }
-
-    /// The JSON value of [`PeriodicOrbit::record`].
-    pub fn to_json(&self) -> serde_json::Value {
-        serde_json::to_value(self.record()).unwrap_or(serde_json::Value::Null)
-    }
 }
 
-/// Why an orbit could not be tabulated or a table file not be read or written.
+/// Why an orbit could not be tabulated.
 #[derive(Debug, thiserror::Error)]
 #[non_exhaustive]
-pub enum TableWriteError {
+pub enum TabulateError {
     /// The sample count is outside the table format's range.
     #[error("samples must be in {min}..={max}, got {got}", min = table::MIN_SAMPLES, max = table::MAX_SAMPLES)]
     SampleCount {
@@ -245,19 +240,11 @@ pub enum TableWriteError {
     /// The table's own checks rejected it (e.g. it does not close).
     #[error("table rejected: {0}")]
     Table(TableError),
-    /// File I/O.
-    #[error("{path}: {source}")]
-    Io {
-        /// The file.
-        path: String,
-        /// The I/O error.
-        source: std::io::Error,
-    },
 }
 
-impl From<TableError> for TableWriteError {
+impl From<TableError> for TabulateError {
     fn from(e: TableError) -> Self {
-        TableWriteError::Table(e)
+        TabulateError::Table(e)
     }
 }
 
@@ -270,9 +257,9 @@ pub fn to_table<const N: usize>(
     model: &Model<f64, N>,
     orbit: &PeriodicOrbit<N>,
     samples: usize,
-) -> Result<OrbitTable<N>, TableWriteError> {
+) -> Result<OrbitTable<N>, TabulateError> {
     if !(table::MIN_SAMPLES..=table::MAX_SAMPLES).contains(&samples) {
-        return Err(TableWriteError::SampleCount {
+        return Err(TabulateError::SampleCount {
             got: samples as i64,
         });
     }
@@ -283,7 +270,7 @@ pub fn to_table<const N: usize>(
         _ => {
             let sys = Dynamics { model: &m };
             let o = Options::scaled(VERIFY_TOL, state_scale(&orbit.initial));
-            fresh = integrate::integrate_dense(&sys, 0.0, orbit.initial, orbit.period, &o)?;
+            fresh = ode::integrate_dense(&sys, 0.0, orbit.initial, orbit.period, &o)?;
             &fresh
         }
     };
@@ -293,7 +280,7 @@ pub fn to_table<const N: usize>(
         let x = sol.eval(k as f64 * dt);
         let qdd = m
             .forward_dynamics(&x.q, &x.qd, &Vector::zeros())
-            .ok_or(TableWriteError::Dynamics(k))?;
+            .ok_or(TabulateError::Dynamics(k))?;
         out.push(Sample {
             q: core::array::from_fn(|i| x.q[i] as f32),
             qd: core::array::from_fn(|i| x.qd[i] as f32),
@@ -335,15 +322,6 @@ pub fn encode_table<const N: usize>(t: &OrbitTable<N>) -> Result<Vec<u8>, TableE
     Ok(buf)
 }
 
-/// Writes a table to a `.eorb` file.
-pub fn write_table<const N: usize>(path: &Path, t: &OrbitTable<N>) -> Result<(), TableWriteError> {
-    let bytes = encode_table(t)?;
-    std::fs::write(path, bytes).map_err(|source| TableWriteError::Io {
-        path: path.display().to_string(),
-        source,
-    })
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -374,7 +352,7 @@ mod tests {
         for s in [0, 15, 1025] {
             assert!(matches!(
                 to_table(&model, &orbit, s),
-                Err(TableWriteError::SampleCount { .. })
+                Err(TabulateError::SampleCount { .. })
             ));
         }
     }

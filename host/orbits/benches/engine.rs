@@ -1,16 +1,16 @@
 //! Orbit-engine benchmarks: integrator figures (ours vs the `ode_solvers` crate's Dop853 on the
 //! same problem and tolerance), one brake orbit with its 512-sample table, a family of 100
-//! energies. Run: `cargo bench -p eigenorbit-host --bench engine` (release profile).
+//! energies. Run: `cargo bench -p eigenorbit-orbits --bench engine` (release profile).
 //! Prints a Markdown table; timings are medians over repeated runs.
 
 use std::time::Instant;
 
 use eigenorbit_firmware::model::{Model, Vector, point_mass_preset};
-use eigenorbit_host::brake::{BrakeOptions, brake_family, brake_orbit, energy_grid};
-use eigenorbit_host::integrate::{
+use eigenorbit_orbits::brake::{BrakeOptions, brake_family, brake_orbit, energy_grid};
+use eigenorbit_orbits::ode::{
     Dynamics, Options, Phase, Variational, VariationalDynamics, integrate,
 };
-use eigenorbit_host::orbit::to_table;
+use eigenorbit_orbits::orbit::to_table;
 
 fn median_ms<F: FnMut()>(reps: usize, mut f: F) -> f64 {
     f(); // warm-up

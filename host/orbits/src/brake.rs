@@ -31,11 +31,11 @@ use eigenorbit_firmware::table::OrbitKind;
 use nalgebra::{DMatrix, DVector};
 
 use crate::floquet::{FloquetError, energy_gradient, floquet};
-use crate::integrate::{
+use crate::modes::{ModesError, linear_modes};
+use crate::ode::{
     self, Dynamics, IntegrateError, OdeSystem, Options, Phase, Variational, VariationalDynamics,
     conservative,
 };
-use crate::modes::{ModesError, linear_modes};
 use crate::orbit::PeriodicOrbit;
 
 /// Settings of the brake solver and its continuation.
@@ -238,7 +238,7 @@ pub struct BrakeFamily<const N: usize> {
     /// Why it stopped.
     pub end: FamilyEnd,
     /// Integrator work.
-    pub stats: integrate::Stats,
+    pub stats: ode::Stats,
 }
 
 /// The quarter-period problem at one point z = (q₀, τ, E).
@@ -264,12 +264,12 @@ impl<const N: usize> Quarter<'_, N> {
         tau: f64,
         energy: f64,
         tol: f64,
-        stats: &mut integrate::Stats,
+        stats: &mut ode::Stats,
     ) -> Result<QuarterEval<N>, IntegrateError> {
         // K = 2 (the full Φ) costs only a few per cent more than the ∂/∂q₀ block alone, and the
         // last Newton evaluation then yields the monodromy for free.
         let sys = VariationalDynamics::<N, 2> { model: self.m };
-        let end = integrate::integrate(
+        let end = ode::integrate(
             &sys,
             0.0,
             Variational::identity(Phase::at_rest(*q0)),
@@ -343,7 +343,7 @@ fn newton<const N: usize>(
     tol: f64,
     integ_tol: f64,
     max_iter: usize,
-    stats: &mut integrate::Stats,
+    stats: &mut ode::Stats,
 ) -> Result<(DVector<f64>, usize, QuarterEval<N>), NewtonFailure> {
     let mut z = z_start.clone();
     let mut last_res = f64::INFINITY;
@@ -460,7 +460,7 @@ pub fn brake_family<const N: usize>(
     let tau_s = std::f64::consts::FRAC_PI_2 / omega;
     let e_s = m.potential_max();
     let p = Quarter { m: &m, tau_s, e_s };
-    let mut stats = integrate::Stats::default();
+    let mut stats = ode::Stats::default();
 
     // Start on the linear mode at tiny energy: U ≈ ½ a² ω² for the mass-normalised shape.
     let e0 = (1e-6 * e_s).min(0.5 * targets.first().copied().unwrap_or(e_s));
@@ -602,7 +602,7 @@ fn solve_at<const N: usize>(
     et: f64,
     guess: &DVector<f64>,
     opts: &BrakeOptions,
-    stats: &mut integrate::Stats,
+    stats: &mut ode::Stats,
 ) -> Result<PeriodicOrbit<N>, BrakeError> {
     let mut g = guess.clone();
     g[N + 1] = et / p.e_s;
@@ -629,10 +629,10 @@ pub fn brake_monodromy<const N: usize>(
     q0: &Vector<f64, N>,
     tau: f64,
     integ_tol: f64,
-    stats: &mut integrate::Stats,
+    stats: &mut ode::Stats,
 ) -> Result<DMatrix<f64>, BrakeError> {
     let sys = VariationalDynamics::<N, 2> { model };
-    let end = integrate::integrate(
+    let end = ode::integrate(
         &sys,
         0.0,
         Variational::identity(Phase::at_rest(*q0)),

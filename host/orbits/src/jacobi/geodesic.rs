@@ -9,8 +9,10 @@
 
 use eigenorbit_firmware::model::{Model, Vector};
 
-use crate::jacobi::{JacobiError, JacobiMetric};
-use crate::string::{DiscreteString, RelaxOptions, RelaxRecord, Scheme, StringError, relax};
+use crate::jacobi::metric::{JacobiError, JacobiMetric};
+use crate::jacobi::string::{
+    DiscreteString, RelaxOptions, RelaxRecord, Scheme, StringError, relax,
+};
 
 /// Settings of [`geodesic`].
 #[derive(Clone, Copy, Debug, PartialEq)]

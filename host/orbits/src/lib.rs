@@ -1,0 +1,28 @@
+//! eigenorbit's orbit library: the periodic orbits of the robot's own conservative dynamics,
+//! computed, verified and tabulated. Everything is `std` and `f64` on a workstation; nothing
+//! here parses a command line, draws, talks to a target or reads a file.
+//!
+//! # Layers, bottom to top
+//! - **Model** (`eigenorbit_firmware::model`): the one shared planar N-link chain — mass
+//!   matrix, gravity, Coriolis, energy and their derivatives. This crate never has a second copy.
+//! - [`ode`]: the integrator — DOP853 with step-size control, dense output and event location
+//!   — for the chain's unforced dynamics ([`ode::Phase`]) alone or with their variational
+//!   equations ([`ode::Variational`]); the conservative (frictionless) part of a model.
+//! - [`modes`]: linear normal modes at the hanging rest, which seed the brake families.
+//! - [`floquet`] and [`shooting`]: Floquet multipliers from a monodromy matrix, and Newton
+//!   shooting for a periodic orbit at a given energy (period unknown, phase and energy fixed).
+//! - Solvers of the three orbit classes: [`brake`] (brake orbits, nonlinear normal modes, by
+//!   symmetric quarter-period shooting and pseudo-arclength continuation), and [`jacobi`] —
+//!   the Jacobi metric g = 2(E − U)·M, string relaxation to its geodesics, toroidal orbits of
+//!   every winding class (string, then shooting) and point-to-point geodesics.
+//! - [`orbit`]: the result every solver returns, [`orbit::PeriodicOrbit`], its independent
+//!   re-integration, its JSON record and its conversion into the flashed orbit table
+//!   (`eigenorbit_firmware::table::OrbitTable`) — bytes in memory; writing files is the tool's.
+
+pub mod brake;
+pub mod floquet;
+pub mod jacobi;
+pub mod modes;
+pub mod ode;
+pub mod orbit;
+pub mod shooting;
