@@ -1,50 +1,67 @@
-//! `eigenorbit demo`: the end-to-end demonstration. Computes a brake orbit of the point-mass
-//! preset, writes its table, starts the virtual target on a fresh (erased) flash image, flashes
-//! the table over `sil:<instance>` with the same client as `eigenorbit flash`, then starts the
-//! plant (lockstep, plant friction, 4096-count encoders) with the robot at rest, and reports
-//! transverse RMS, energy error, effort ratio and deadline misses, with PNG plots.
+//! The end-to-end demonstration behind `eigenorbit demo`: computes a brake orbit of the
+//! point-mass preset, writes its table, starts the virtual target on a fresh (erased) flash
+//! image, flashes the table over `sil:<instance>` with the same client as `eigenorbit flash`,
+//! then starts the plant (lockstep, plant friction, 4096-count encoders) with the robot at rest,
+//! and measures transverse error, energy error, effort ratio and deadline misses, with PNG plots.
 //!
 //! The target gets no table file: it boots the empty image Idle and starts acquisition on the
 //! committed table (start rule, `docs/sil.md`), so the run is driven by what came through flash.
 //!
-//! The orbit comes from the engine's brake-orbit solver (`eigenorbit_orbits::brake`), continued from the
-//! in-phase linear mode; its table from `eigenorbit_orbits::orbit::to_table`.
+//! The orbit comes from the orbit library's brake-orbit solver, continued from the in-phase
+//! linear mode, tabulated with the default sample count ([`DEFAULT_SAMPLES`]).
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result, bail};
-use clap::Args;
 use eigenorbit_firmware::model::{Model, point_mass_preset};
 use eigenorbit_firmware::table::OrbitTable;
+use eigenorbit_orbits::orbit::DEFAULT_SAMPLES;
 use eigenorbit_sim::cli::{PlantOpts, RunArgs, TargetOpts};
 use eigenorbit_sim::plant_node::Clock;
 use eigenorbit_sim::runlog::RunLog;
+use eigenorbit_sim::runner::RunSummary;
 use eigenorbit_sim::transport::Wait;
-use serde_json::json;
 
-use crate::eval::brake_orbit_table;
+use crate::eval::{RunFigures, brake_orbit_table, figures};
 use crate::flash_client::{self, FlashClientError, Image, Target, slot_name};
 use crate::model_file;
-use crate::runplot;
+use crate::plot::plot_run;
+use crate::table_file::write_table;
 
-/// `eigenorbit demo`
-#[derive(Debug, Args)]
-pub struct DemoArgs {
+/// What the demo runs.
+#[derive(Clone, Debug, PartialEq)]
+pub struct DemoOptions {
     /// Simulated time, s.
-    #[arg(long, default_value_t = 20.0)]
     pub seconds: f64,
     /// Orbit energy E*, J (potential zero at hanging rest).
-    #[arg(long, default_value_t = 5.0)]
     pub energy: f64,
     /// Output directory (table, models, log, plots).
-    #[arg(long, default_value = "eigenorbit-demo")]
     pub out: PathBuf,
-    /// Wait strategy: block, spin, hybrid[:µs].
-    #[arg(long, default_value = "block")]
+    /// How the plant and the target wait for each other.
     pub wait: Wait,
-    /// Print one JSON object.
-    #[arg(long)]
-    pub json: bool,
+}
+
+/// What the demo did and measured.
+#[derive(Debug)]
+pub struct DemoReport {
+    /// The flashed table.
+    pub table: OrbitTable<2>,
+    /// Where the table was written.
+    pub table_path: PathBuf,
+    /// The flash over `sil:`.
+    pub flash: FlashReport,
+    /// The target's flash image.
+    pub flash_path: PathBuf,
+    /// The SIL run's summary (plant books, target modes, cleanup).
+    pub run: RunSummary,
+    /// The run log.
+    pub log_path: PathBuf,
+    /// Start of the judged window, s (the first half is acquisition from rest).
+    pub window_start: f64,
+    /// The figures of the log over the window, against the table.
+    pub figures: RunFigures,
+    /// The PNG plots of the run.
+    pub plots: Vec<PathBuf>,
 }
 
 /// The plant's "true" robot in the demo: the point-mass preset with joint friction
@@ -110,7 +127,7 @@ pub struct FlashReport {
 /// Flashes the table file `table` to the running virtual target `sil:<instance>` with the
 /// client of `eigenorbit flash`, and checks that the commit answer names it as the active slot
 /// with its length, CRC, fingerprint and period.
-pub fn flash_sil(instance: &str, table: &std::path::Path) -> Result<FlashReport, FlashClientError> {
+pub fn flash_sil(instance: &str, table: &Path) -> Result<FlashReport, FlashClientError> {
     let image = Image::read(table)?;
     let t0 = std::time::Instant::now();
     let mut link = flash_client::connect(&Target::Sil(instance.to_owned()))?;
@@ -137,23 +154,15 @@ pub fn flash_sil(instance: &str, table: &std::path::Path) -> Result<FlashReport,
     })
 }
 
-/// Samples per orbit table.
-const SAMPLES: usize = 512;
-
 /// Runs the demo.
-pub fn run_demo(a: &DemoArgs) -> Result<()> {
+pub fn run_demo(a: &DemoOptions) -> Result<DemoReport> {
     std::fs::create_dir_all(&a.out).with_context(|| format!("create {}", a.out.display()))?;
     let conservative: Model<f64, 2> = point_mass_preset();
-    // The first (in-phase) mode family's brake orbit, [`SAMPLES`] samples.
-    let table = brake_orbit_table(&conservative, 1, a.energy, SAMPLES)
+    // The first (in-phase) mode family's brake orbit.
+    let table = brake_orbit_table(&conservative, 1, a.energy, DEFAULT_SAMPLES)
         .with_context(|| format!("brake orbit of mode 1 at E = {} J", a.energy))?;
     let table_path = a.out.join("orbit.eorb");
-    let mut buf = vec![0u8; OrbitTable::<2>::MAX_ENCODED_LEN];
-    let len = table
-        .encode(&mut buf)
-        .map_err(|e| anyhow::anyhow!("encode table: {e:?}"))?;
-    std::fs::write(&table_path, &buf[..len])
-        .with_context(|| format!("write {}", table_path.display()))?;
+    write_table(&table_path, &table)?;
     let plant_path = a.out.join("plant.toml");
     let ctrl_path = a.out.join("controller.toml");
     std::fs::write(&plant_path, PLANT_MODEL)?;
@@ -223,148 +232,18 @@ pub fn run_demo(a: &DemoArgs) -> Result<()> {
     }
     let log = RunLog::read_csv(&log_path)?;
     // Judge the second half: the first half is acquisition from rest.
-    let window = 0.5 * a.seconds;
-    let f = runplot::figures(&log, Some(&table), window);
-    let plots = runplot::plots(&log, Some(&table), &a.out)?;
-    let p = &s.plant;
-    let v = json!({
-        "ticks": p.ticks,
-        "deadline_misses": p.deadline_misses,
-        "transverse_rms": f.transverse_rms,
-        "energy_error_rel": f.energy_error_rel,
-        "effort_ratio": f.effort_ratio,
-        "torque_rms": f.torque_rms,
-        "motor_work": p.motor_work,
-        "motor_work_abs": p.motor_work_abs,
-        "friction_dissipation": p.friction_dissipation,
-        "energy_start": p.energy_start,
-        "energy_end": p.energy_end,
-        "energy_target": table.energy(),
-        "orbit_period": table.period(),
-        "balance_residual": p.balance_residual,
-        "ticks_per_second": p.ticks_per_second,
-        "latency_us": p.latency_us,
-        "window_start": window,
-        "final_mode": s.target.mode,
-        "mode_events": s.target.mode_events,
-        "log": log_path.display().to_string(),
-        "table": table_path.display().to_string(),
-        "plots": plots.iter().map(|p| p.display().to_string()).collect::<Vec<_>>(),
-        "shm_left": s.shm_left,
-        "instance": p.instance,
-        "flash": {
-            "bytes": fl.bytes,
-            "chunks": fl.chunks,
-            "seconds": fl.seconds,
-            "slot": fl.slot,
-            "image": flash_path.display().to_string(),
-        },
-        "telemetry_table": p.telemetry_table,
-    });
-    if a.json {
-        println!("{}", serde_json::to_string_pretty(&v)?);
-    } else {
-        println!(
-            "brake orbit  E* = {:.3} J  T = {:.4} s  ({} samples) → {}",
-            table.energy(),
-            table.period(),
-            table.len(),
-            table_path.display()
-        );
-        println!(
-            "flash sil:{}  {} bytes in {} chunks, {:.3} s, slot {} verified active → {}",
-            p.instance,
-            fl.bytes,
-            fl.chunks,
-            fl.seconds,
-            fl.slot,
-            flash_path.display()
-        );
-        println!(
-            "SIL lockstep {} ticks in {:.2} s wall ({:.0} ticks/s), deadline misses {}",
-            p.ticks, p.wall_seconds, p.ticks_per_second, p.deadline_misses
-        );
-        println!("final controller mode {}", s.target.mode);
-        println!("over t ≥ {window:.1} s:");
-        println!("  transverse RMS   {:.4} rad", f.transverse_rms);
-        println!(
-            "  energy error     {:.4} (relative RMS)",
-            f.energy_error_rel
-        );
-        println!("  effort ratio     {:.4}", f.effort_ratio);
-        println!(
-            "energy {:.4} → {:.4} J, motor work {:.4} J, friction {:.4} J, book residual {:.2e} J",
-            p.energy_start, p.energy_end, p.motor_work, p.friction_dissipation, p.balance_residual
-        );
-        println!("log {}", log_path.display());
-        for pl in &plots {
-            println!("plot {}", pl.display());
-        }
-    }
-    Ok(())
-}
-
-/// `eigenorbit plot run LOG`
-#[derive(Debug, Args)]
-pub struct PlotRunArgs {
-    /// The run log (CSV).
-    pub log: PathBuf,
-    /// Orbit table to judge tracking against.
-    #[arg(long)]
-    pub table: Option<PathBuf>,
-    /// Start of the evaluation window, s.
-    #[arg(long, default_value_t = 0.0)]
-    pub window: f64,
-    /// Directory for the PNGs (default: next to the log).
-    #[arg(long)]
-    pub out: Option<PathBuf>,
-    /// Print JSON.
-    #[arg(long)]
-    pub json: bool,
-}
-
-/// Summary and plots of any run log.
-pub fn run_plot_run(a: &PlotRunArgs) -> Result<()> {
-    let log = RunLog::read_csv(&a.log)?;
-    let table = match &a.table {
-        Some(p) => {
-            let bytes = std::fs::read(p).with_context(|| format!("read {}", p.display()))?;
-            Some(
-                OrbitTable::<2>::from_bytes(&bytes)
-                    .map_err(|e| anyhow::anyhow!("table {}: {e:?}", p.display()))?,
-            )
-        }
-        None => None,
-    };
-    if log.n != 2 && table.is_some() {
-        bail!("tracking figures are implemented for 2-link logs");
-    }
-    let f = runplot::figures(&log, table.as_ref(), a.window);
-    let dir = a.out.clone().unwrap_or_else(|| {
-        a.log
-            .parent()
-            .map(PathBuf::from)
-            .unwrap_or_else(|| PathBuf::from("."))
-    });
-    let plots = if log.n >= 2 {
-        runplot::plots(&log, table.as_ref(), &dir)?
-    } else {
-        Vec::new()
-    };
-    if a.json {
-        let mut v = serde_json::to_value(&f)?;
-        v["plots"] = json!(
-            plots
-                .iter()
-                .map(|p| p.display().to_string())
-                .collect::<Vec<_>>()
-        );
-        println!("{}", serde_json::to_string_pretty(&v)?);
-    } else {
-        println!("{}", serde_json::to_string_pretty(&f)?);
-        for p in &plots {
-            println!("plot {}", p.display());
-        }
-    }
-    Ok(())
+    let window_start = 0.5 * a.seconds;
+    let figures = figures(&log, Some(&table), window_start);
+    let plots = plot_run(&log, Some(&table), &a.out)?;
+    Ok(DemoReport {
+        table,
+        table_path,
+        flash: fl,
+        flash_path,
+        run: s,
+        log_path,
+        window_start,
+        figures,
+        plots,
+    })
 }

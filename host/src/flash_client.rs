@@ -1,5 +1,6 @@
-//! `eigenorbit flash`: sends an orbit table to a target over `sil:`, `file:` or `serial:` with
-//! the flash protocol (docs/flash.md), shows progress, checks the result, and reports status.
+//! The flash client: sends an orbit table to a target over `sil:`, `file:` or `serial:` with the
+//! flash protocol (docs/flash.md), checks the result, and describes a target's slots.
+//! `eigenorbit flash` ([`crate::cli::flash`]) and the demo use it.
 //!
 //! Every transport runs the same protocol against the same updater (`firmware::flash`): for
 //! `file:` the updater runs here, on the image, so the image ends up byte for byte as a real
@@ -384,35 +385,9 @@ pub fn status_json(r: &FlashResponse) -> serde_json::Value {
     })
 }
 
-/// Arguments of `eigenorbit flash`.
-#[derive(Debug, clap::Args)]
-pub struct FlashArgs {
-    /// The table to flash (`.eorb`); not needed with --status or --abort.
-    #[arg(required_unless_present_any = ["status", "abort"])]
-    pub file: Option<PathBuf>,
-    /// sil:<instance> | file:<image> | serial:<device>
-    #[arg(long, short)]
-    pub target: Target,
-    /// Show both slots instead of flashing.
-    #[arg(long, conflicts_with = "abort")]
-    pub status: bool,
-    /// Abort an update left in progress on the target.
-    #[arg(long)]
-    pub abort: bool,
-    /// Abort an update left in progress before flashing.
-    #[arg(long)]
-    pub force: bool,
-    /// For file: targets, the model the target runs (file or preset), whose fingerprint tables
-    /// must match. sil: and serial: targets know their own model.
-    #[arg(long, short, default_value = "point-mass")]
-    pub model: String,
-    /// Print one JSON object instead of text.
-    #[arg(long)]
-    pub json: bool,
-}
-
-/// Links of the store a `file:` image was made for, from its size.
-fn image_links(path: &Path) -> Option<u8> {
+/// Links of the store a `file:` image was made for, from its size (`None`: missing, or not
+/// an image of this tool).
+pub fn image_links(path: &Path) -> Option<u8> {
     let len = std::fs::metadata(path).ok()?.len();
     [2u8, 3].into_iter().find(|&n| {
         let g = if n == 2 {
@@ -422,77 +397,4 @@ fn image_links(path: &Path) -> Option<u8> {
         };
         u64::from(g.capacity()) == len
     })
-}
-
-/// Runs `eigenorbit flash`.
-pub fn run(a: &FlashArgs) -> anyhow::Result<()> {
-    let image = match &a.file {
-        Some(p) if !a.status && !a.abort => Some(Image::read(p)?),
-        _ => None,
-    };
-    let r = match &a.target {
-        Target::File(path) => {
-            let model = crate::model_file::load(&a.model)?;
-            let fp = crate::with_model!(&model, m => m.fingerprint());
-            let n = match &image {
-                Some(i) => i.n_links,
-                None => image_links(path).ok_or_else(|| {
-                    anyhow::anyhow!(
-                        "{} is not a flash image of this tool (missing, or of unknown size)",
-                        path.display()
-                    )
-                })?,
-            };
-            if usize::from(n) != model.n_links() {
-                anyhow::bail!(
-                    "the table has {n} links but model `{}` has {}",
-                    a.model,
-                    model.n_links()
-                );
-            }
-            with_file_link(path, n, fp, |l| act(a, l, image.as_ref()))?
-        }
-        t => act(a, connect(t)?.as_mut(), image.as_ref())?,
-    };
-    if a.json {
-        println!("{}", serde_json::to_string_pretty(&status_json(&r))?);
-    } else {
-        if let Some(i) = &image {
-            let s = r.active_slot().map_or("?", slot_name);
-            println!(
-                "flashed {} bytes (crc {:08x}, T = {:.6} s) into slot {s}; verified, active",
-                i.bytes.len(),
-                i.crc,
-                i.period
-            );
-        }
-        print!("{}", format_status(&r));
-    }
-    Ok(())
-}
-
-fn act(
-    a: &FlashArgs,
-    link: &mut dyn FlashLink,
-    image: Option<&Image>,
-) -> Result<FlashResponse, FlashClientError> {
-    if a.status {
-        return status_over(link);
-    }
-    if a.abort {
-        return abort_over(link);
-    }
-    let Some(image) = image else {
-        return status_over(link);
-    };
-    let bar = indicatif::ProgressBar::new(image.bytes.len() as u64);
-    bar.set_style(
-        indicatif::ProgressStyle::with_template("{bar:40} {bytes}/{total_bytes} {msg}")
-            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
-    );
-    let r = flash_over(link, image, a.force, |sent, _| {
-        bar.set_position(sent as u64)
-    });
-    bar.finish_and_clear();
-    r
 }

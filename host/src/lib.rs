@@ -1,18 +1,24 @@
-//! eigenorbit's host side: the orbit solvers, table writer, plots and flashing, behind the
-//! `eigenorbit` command-line tool. Everything here runs on a workstation with `std` and `f64`;
-//! the dynamics come from the one shared model in `eigenorbit_firmware::model`.
+//! eigenorbit's host side: the `eigenorbit` command-line tool over the orbit library
+//! (`eigenorbit-orbits`), the simulator (`eigenorbit-sim`) and the firmware's shared model,
+//! table format and flash protocol (`eigenorbit-firmware`). Everything here runs on a
+//! workstation with `std`.
+//!
+//! # Rooms, bottom to top
+//! - [`table_file`]: orbit-table files on disk.
+//! - [`flash_client`]: flashing a table to a target (`sil:`, `file:`, `serial:`) and describing
+//!   its slots.
+//! - [`plot`]: figures (orbits, families, toroidal orbits, run logs) in one style.
+//! - [`eval`]: the closed-loop scenario matrix and the figures that judge a run.
+//! - [`demo`]: the end-to-end job, orbit → table → flash → SIL run → figures.
+//! - [`cli`]: argument parsing and output of every subcommand, and the dispatcher.
 
 pub mod cli;
 pub mod demo;
-pub mod engine_cli;
 pub mod eval;
-pub mod eval_cli;
 pub mod flash_client;
-/// Model files and presets live in `eigenorbit-sim` (the plant and the target parse them too);
-/// re-exported so host code keeps using `crate::model_file`.
-pub use eigenorbit_sim::{model_file, with_model};
 pub mod plot;
-pub mod runplot;
 pub mod table_file;
-pub mod torus_cli;
-pub mod torus_plot;
+
+/// Model files and presets live in `eigenorbit-sim` (the plant and the target parse them too);
+/// re-exported so host code uses `crate::model_file`.
+pub use eigenorbit_sim::{model_file, with_model};

@@ -80,11 +80,11 @@ impl Default for BrakeOptions {
     }
 }
 
-/// Why a family stopped.
+/// Why the pseudo-arclength continuation of a brake family stopped.
 #[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
 #[serde(tag = "reason", rename_all = "snake_case")]
 #[non_exhaustive]
-pub enum FamilyEnd {
+pub enum BrakeFamilyEnd {
     /// Every requested energy was reached.
     Completed,
     /// dE/ds changed sign: the family turns back at this energy (J).
@@ -116,22 +116,24 @@ pub enum FamilyEnd {
     },
 }
 
-impl std::fmt::Display for FamilyEnd {
+impl std::fmt::Display for BrakeFamilyEnd {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         match self {
-            FamilyEnd::Completed => write!(f, "completed"),
-            FamilyEnd::Fold { energy } => write!(f, "fold at E = {energy:.6} J"),
-            FamilyEnd::NearMaxPotential { energy } => write!(f, "E → U_max (at {energy:.6} J)"),
-            FamilyEnd::PeriodDiverged { energy, period } => {
+            BrakeFamilyEnd::Completed => write!(f, "completed"),
+            BrakeFamilyEnd::Fold { energy } => write!(f, "fold at E = {energy:.6} J"),
+            BrakeFamilyEnd::NearMaxPotential { energy } => {
+                write!(f, "E → U_max (at {energy:.6} J)")
+            }
+            BrakeFamilyEnd::PeriodDiverged { energy, period } => {
                 write!(
                     f,
                     "period diverged (T = {period:.3} s at E = {energy:.6} J)"
                 )
             }
-            FamilyEnd::StepTooSmall { energy } => {
+            BrakeFamilyEnd::StepTooSmall { energy } => {
                 write!(f, "continuation step too small at E = {energy:.6} J")
             }
-            FamilyEnd::TooManySteps { energy } => {
+            BrakeFamilyEnd::TooManySteps { energy } => {
                 write!(f, "continuation step budget exhausted at E = {energy:.6} J")
             }
         }
@@ -169,7 +171,7 @@ pub enum BrakeError {
         /// Energy requested, J.
         requested: f64,
         /// How the family ended.
-        end: FamilyEnd,
+        end: BrakeFamilyEnd,
     },
     /// Newton failed at a requested energy.
     #[error("Newton failed at E = {energy} J: {reason}")]
@@ -236,7 +238,7 @@ pub struct BrakeFamily<const N: usize> {
     /// Every accepted continuation point.
     pub branch: Vec<BranchPoint<N>>,
     /// Why it stopped.
-    pub end: FamilyEnd,
+    pub end: BrakeFamilyEnd,
     /// Integrator work.
     pub stats: ode::Stats,
 }
@@ -488,14 +490,14 @@ pub fn brake_family<const N: usize>(
     let mut orbits = Vec::with_capacity(targets.len());
     let mut next = 0;
     let mut ds = opts.ds_init;
-    let mut end = FamilyEnd::Completed;
+    let mut end = BrakeFamilyEnd::Completed;
     let mut steps = 0;
     let total = targets.len();
     while next < targets.len() {
         steps += 1;
         let (_, _, e_cur) = unpack::<N>(&z, tau_s, e_s);
         if steps > opts.max_steps {
-            end = FamilyEnd::TooManySteps { energy: e_cur };
+            end = BrakeFamilyEnd::TooManySteps { energy: e_cur };
             break;
         }
         let z_pred = &z + &t * ds;
@@ -513,7 +515,7 @@ pub fn brake_family<const N: usize>(
             Err(_) => {
                 ds *= 0.5;
                 if ds < opts.ds_min {
-                    end = FamilyEnd::StepTooSmall { energy: e_cur };
+                    end = BrakeFamilyEnd::StepTooSmall { energy: e_cur };
                     break;
                 }
                 continue;
@@ -524,7 +526,7 @@ pub fn brake_family<const N: usize>(
             Err(_) => {
                 ds *= 0.5;
                 if ds < opts.ds_min {
-                    end = FamilyEnd::StepTooSmall { energy: e_cur };
+                    end = BrakeFamilyEnd::StepTooSmall { energy: e_cur };
                     break;
                 }
                 continue;
@@ -535,7 +537,7 @@ pub fn brake_family<const N: usize>(
         if (&z_new - &z_pred).norm() > 0.5 * ds || t_new.dot(&t) < 0.9 {
             ds *= 0.5;
             if ds < opts.ds_min {
-                end = FamilyEnd::StepTooSmall { energy: e_cur };
+                end = BrakeFamilyEnd::StepTooSmall { energy: e_cur };
                 break;
             }
             continue;
@@ -557,20 +559,20 @@ pub fn brake_family<const N: usize>(
             q0: q_new,
         });
         if t_new[N + 1] <= 0.0 {
-            end = FamilyEnd::Fold {
+            end = BrakeFamilyEnd::Fold {
                 energy: e_new.max(e_cur),
             };
             break;
         }
         if tau_new > opts.max_period_factor * tau_s {
-            end = FamilyEnd::PeriodDiverged {
+            end = BrakeFamilyEnd::PeriodDiverged {
                 energy: e_new,
                 period: 4.0 * tau_new,
             };
             break;
         }
         if e_new >= e_s * (1.0 - 1e-6) {
-            end = FamilyEnd::NearMaxPotential { energy: e_new };
+            end = BrakeFamilyEnd::NearMaxPotential { energy: e_new };
             break;
         }
         z = z_new;

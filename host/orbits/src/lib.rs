@@ -18,8 +18,11 @@
 //! - [`orbit`]: the result every solver returns, [`orbit::PeriodicOrbit`], its independent
 //!   re-integration, its JSON record and its conversion into the flashed orbit table
 //!   (`eigenorbit_firmware::table::OrbitTable`) — bytes in memory; writing files is the tool's.
+//! - [`distance`]: how far a state is from a tabulated orbit, in the scaled state space
+//!   (q, q̇·T/2π): the one transverse metric that judges runs (demo, eval, run plots).
 
 pub mod brake;
+pub mod distance;
 pub mod floquet;
 pub mod jacobi;
 pub mod modes;

@@ -15,7 +15,7 @@ use eigenorbit_firmware::model::{Model, Vector};
 use eigenorbit_firmware::table::{self, OrbitKind, OrbitTable, Sample, TableError};
 use serde::{Deserialize, Serialize};
 
-use crate::floquet::Floquet;
+use crate::floquet::{Floquet, STABILITY_TOL};
 use crate::ode::{
     self, DenseSolution, Dynamics, IntegrateError, Options, Phase, conservative, drive,
 };
@@ -312,6 +312,52 @@ fn trajectory_matches<const N: usize>(
     orbit: &PeriodicOrbit<N>,
 ) -> bool {
     t.t0() == 0.0 && t.t1() == orbit.period && *t.x0() == orbit.initial && !t.steps().is_empty()
+}
+
+/// A table at a glance: the range of each angle, the largest speed of each joint and the
+/// stability verdict of the multipliers it stores.
+#[derive(Clone, Debug, PartialEq)]
+pub struct TableSummary {
+    /// Smallest q_i over the samples, rad (unwrapped, as stored).
+    pub q_min: Vec<f64>,
+    /// Largest q_i over the samples, rad.
+    pub q_max: Vec<f64>,
+    /// Largest |q̇_i| over the samples, rad/s.
+    pub qdot_abs_max: Vec<f64>,
+    /// Largest modulus of a stored multiplier (1 if none is stored).
+    pub max_modulus: f64,
+    /// Every stored multiplier within the unit circle up to `max(STABILITY_TOL, 1e-5)`: the
+    /// table keeps them as `f32`, so the tolerance of [`crate::floquet`] is widened to f32
+    /// rounding.
+    pub stable: bool,
+}
+
+impl TableSummary {
+    /// The summary of `t`.
+    pub fn of<const N: usize>(t: &OrbitTable<N>) -> Self {
+        let mut q_min = vec![f64::INFINITY; N];
+        let mut q_max = vec![f64::NEG_INFINITY; N];
+        let mut qdot_abs_max = vec![0.0f64; N];
+        for s in t.samples() {
+            for i in 0..N {
+                q_min[i] = q_min[i].min(s.q[i].into());
+                q_max[i] = q_max[i].max(s.q[i].into());
+                qdot_abs_max[i] = qdot_abs_max[i].max(f64::from(s.qd[i]).abs());
+            }
+        }
+        let max_modulus = t
+            .floquet()
+            .iter()
+            .map(|z| (f64::from(z[0]).powi(2) + f64::from(z[1]).powi(2)).sqrt())
+            .fold(1.0, f64::max);
+        Self {
+            q_min,
+            q_max,
+            qdot_abs_max,
+            max_modulus,
+            stable: max_modulus <= 1.0 + STABILITY_TOL.max(1e-5),
+        }
+    }
 }
 
 /// Encodes a table into bytes (header + payload).

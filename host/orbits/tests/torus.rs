@@ -3,7 +3,7 @@
 
 use eigenorbit_firmware::model::{Link, Model, point_mass_preset};
 use eigenorbit_orbits::jacobi::torus::{
-    FamilyEnd, StringStart, TorusOptions, class_threshold, continue_family, default_starts,
+    StringStart, TorusFamilyEnd, TorusOptions, class_threshold, continue_family, default_starts,
     same_orbit, toroidal_orbit, toroidal_orbits, winding,
 };
 
@@ -192,7 +192,7 @@ fn continuation_in_energy_stays_in_class() {
     )
     .unwrap();
     let fam = continue_family(&m, first, u_max - 2.0, 3, &opts).unwrap();
-    assert_eq!(fam.end, FamilyEnd::Reached);
+    assert_eq!(fam.end, TorusFamilyEnd::Reached);
     assert!(fam.orbits.len() >= 4);
     let mut prev_e = f64::INFINITY;
     for t in &fam.orbits {
@@ -233,7 +233,7 @@ fn continuation_toward_the_threshold_reports_the_end() {
     let th = class_threshold(&m, &class);
     let down = continue_family(&m, last, th - 1.0, 2, &opts).unwrap();
     match down.end {
-        FamilyEnd::Stopped {
+        TorusFamilyEnd::Stopped {
             last_energy,
             failed_energy,
             ..
@@ -243,7 +243,7 @@ fn continuation_toward_the_threshold_reports_the_end() {
                 assert_in_class(&m, &t.orbit, class);
             }
         }
-        FamilyEnd::Reached => panic!("continued below the class threshold {th}"),
+        TorusFamilyEnd::Reached => panic!("continued below the class threshold {th}"),
     }
 }
 

@@ -591,9 +591,9 @@ pub fn toroidal_orbits<const N: usize>(
     (found, errors)
 }
 
-/// How a continuation ended.
+/// How the energy continuation of a toroidal family ended.
 #[derive(Clone, Debug, PartialEq)]
-pub enum FamilyEnd {
+pub enum TorusFamilyEnd {
     /// The target energy was reached.
     Reached,
     /// Newton failed at ever smaller steps: a fold (a multiplier at 1, the Jacobian singular)
@@ -610,13 +610,35 @@ pub enum FamilyEnd {
     },
 }
 
+impl std::fmt::Display for TorusFamilyEnd {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            TorusFamilyEnd::Reached => write!(f, "target energy reached"),
+            TorusFamilyEnd::Stopped {
+                last_energy,
+                failed_energy,
+                singular,
+                reason,
+            } => write!(
+                f,
+                "{} after E = {last_energy:.9} J (failed at {failed_energy:.9} J: {reason})",
+                if *singular {
+                    "fold (singular shooting Jacobian)"
+                } else {
+                    "family ends"
+                }
+            ),
+        }
+    }
+}
+
 /// A toroidal family continued in energy.
 #[derive(Clone, Debug, PartialEq)]
 pub struct TorusFamily<const N: usize> {
     /// Orbits in the order found (energies monotone from the start toward the target).
     pub orbits: Vec<ToroidalOrbit<N>>,
     /// How it ended.
-    pub end: FamilyEnd,
+    pub end: TorusFamilyEnd,
 }
 
 /// Natural-parameter continuation of a toroidal orbit in energy toward `target` (J), `steps`
@@ -646,7 +668,7 @@ pub fn continue_family<const N: usize>(
         if (target - e_last).abs() <= 1e-12 * target.abs().max(1.0) {
             return Ok(TorusFamily {
                 orbits,
-                end: FamilyEnd::Reached,
+                end: TorusFamilyEnd::Reached,
             });
         }
         let e_next = if (target - e_last).abs() < h.abs() * 1.0001 {
@@ -694,7 +716,7 @@ pub fn continue_family<const N: usize>(
                     );
                     return Ok(TorusFamily {
                         orbits,
-                        end: FamilyEnd::Stopped {
+                        end: TorusFamilyEnd::Stopped {
                             last_energy: e_last,
                             failed_energy: e_next,
                             singular,

@@ -1,4 +1,5 @@
-//! `eigenorbit eval`: arguments and output of the closed-loop evaluation ([`crate::eval`]).
+//! `eigenorbit eval`: the arguments and the table or JSON of the closed-loop evaluation
+//! ([`crate::eval`]).
 
 use anyhow::Result;
 use clap::Args;

@@ -1,0 +1,114 @@
+//! The leaf of the command line: argument types and parsers that several commands share
+//! (`--model`, `--samples`, `--steps`, `--class`, comma-separated vectors) and the checks that
+//! turn them into the solvers' inputs with messages naming the option.
+
+use anyhow::{Context, Result, bail};
+use clap::Args;
+use eigenorbit_firmware::model::{Model, Vector};
+use eigenorbit_firmware::table::{MAX_SAMPLES, MIN_SAMPLES};
+use eigenorbit_orbits::jacobi::torus::class_threshold;
+
+use crate::model_file::{self, AnyModel};
+
+/// Selects a model and the output format.
+#[derive(Debug, Args)]
+pub struct ModelArgs {
+    /// A model file (TOML) or a preset: `point-mass`, `rods`.
+    #[arg(long, short, default_value = "point-mass")]
+    pub model: String,
+    /// Print one JSON object instead of text.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// Loads the model named by `--model`.
+pub fn load_model(args: &ModelArgs) -> Result<AnyModel> {
+    Ok(model_file::load(&args.model)?)
+}
+
+/// `--samples S` of a table: in the table format's range.
+pub fn samples_arg(s: i64) -> Result<usize> {
+    if s < MIN_SAMPLES as i64 || s > MAX_SAMPLES as i64 {
+        bail!("--samples must be in {MIN_SAMPLES}..={MAX_SAMPLES}, got {s}");
+    }
+    Ok(s as usize)
+}
+
+/// `--steps N` of a family: 1..=100000.
+pub fn steps_arg(s: i64) -> Result<usize> {
+    if !(1..=100_000).contains(&s) {
+        bail!("--steps must be in 1..=100000, got {s}");
+    }
+    Ok(s as usize)
+}
+
+/// `--mode K` of a brake family: that mode, or every mode of an `n`-link model when omitted.
+pub fn mode_list(mode: Option<usize>, n: usize) -> Vec<usize> {
+    match mode {
+        Some(k) => vec![k],
+        None => (1..=n).collect(),
+    }
+}
+
+/// Parses "a,b,c" into an N-vector, with an error naming the option.
+pub fn parse_vector<const N: usize>(s: &str, name: &str) -> Result<Vector<f64, N>> {
+    let parts: Vec<&str> = s.split(',').map(str::trim).collect();
+    if parts.len() != N {
+        bail!(
+            "--{name} needs {N} comma-separated values, got {}",
+            parts.len()
+        );
+    }
+    let mut v = Vector::<f64, N>::zeros();
+    for (i, p) in parts.iter().enumerate() {
+        v[i] = p
+            .parse::<f64>()
+            .with_context(|| format!("--{name}: `{p}` is not a number"))?;
+        if !v[i].is_finite() {
+            bail!("--{name}: `{p}` is not finite");
+        }
+    }
+    Ok(v)
+}
+
+/// Parses "a1,a2,…" into a winding class for an N-link model; rejects a wrong count, a
+/// non-integer and the zero class with messages naming `--class`.
+pub fn parse_class<const N: usize>(s: &str) -> Result<[i16; N]> {
+    let parts: Vec<&str> = s.split(',').map(str::trim).collect();
+    if parts.len() != N {
+        bail!(
+            "--class needs {N} comma-separated integers (one per joint of this {N}-link model), got {} (`{s}`)",
+            parts.len()
+        );
+    }
+    let mut c = [0i16; N];
+    for (i, p) in parts.iter().enumerate() {
+        c[i] = p
+            .parse::<i16>()
+            .with_context(|| format!("--class: `{p}` is not an integer"))?;
+    }
+    if c.iter().all(|&a| a == 0) {
+        bail!("--class must not be all zero: a toroidal orbit turns at least one joint");
+    }
+    Ok(c)
+}
+
+/// Rejects an energy below the class's existence bound with a message giving the bound.
+pub fn check_class_energy<const N: usize>(
+    m: &Model<f64, N>,
+    class: &[i16; N],
+    e: f64,
+) -> Result<()> {
+    if !e.is_finite() {
+        bail!("--energy must be finite");
+    }
+    let th = class_threshold(m, class);
+    if e <= th {
+        bail!(
+            "no orbit of class {class:?} exists at E = {e} J: every joint with α_i ≠ 0 must pass \
+             q_i = π, which needs E > {th:.6} J (U_max = {:.6} J)",
+            m.potential_max()
+        );
+    }
+    Ok(())
+}

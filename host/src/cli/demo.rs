@@ -1,0 +1,119 @@
+//! `eigenorbit demo`: the arguments of the end-to-end demo ([`crate::demo`]) and its report as
+//! text or JSON.
+
+use std::path::PathBuf;
+
+use anyhow::Result;
+use clap::Args;
+use eigenorbit_sim::transport::Wait;
+use serde_json::json;
+
+use crate::demo::{DemoOptions, run_demo};
+
+/// `eigenorbit demo`
+#[derive(Debug, Args)]
+pub struct DemoArgs {
+    /// Simulated time, s.
+    #[arg(long, default_value_t = 20.0)]
+    pub seconds: f64,
+    /// Orbit energy E*, J (potential zero at hanging rest).
+    #[arg(long, default_value_t = 5.0)]
+    pub energy: f64,
+    /// Output directory (table, models, log, plots).
+    #[arg(long, default_value = "eigenorbit-demo")]
+    pub out: PathBuf,
+    /// Wait strategy: block, spin, hybrid[:µs].
+    #[arg(long, default_value = "block")]
+    pub wait: Wait,
+    /// Print one JSON object.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// Runs the demo and prints its report.
+pub fn run(a: &DemoArgs) -> Result<()> {
+    let r = run_demo(&DemoOptions {
+        seconds: a.seconds,
+        energy: a.energy,
+        out: a.out.clone(),
+        wait: a.wait,
+    })?;
+    let p = &r.run.plant;
+    let (f, fl, window, table) = (&r.figures, &r.flash, r.window_start, &r.table);
+    let (log_path, table_path, flash_path) = (&r.log_path, &r.table_path, &r.flash_path);
+    let v = json!({
+        "ticks": p.ticks,
+        "deadline_misses": p.deadline_misses,
+        "transverse_rms": f.transverse_rms,
+        "energy_error_rel": f.energy_error_rel,
+        "effort_ratio": f.effort_ratio,
+        "torque_rms": f.torque_rms,
+        "motor_work": p.motor_work,
+        "motor_work_abs": p.motor_work_abs,
+        "friction_dissipation": p.friction_dissipation,
+        "energy_start": p.energy_start,
+        "energy_end": p.energy_end,
+        "energy_target": table.energy(),
+        "orbit_period": table.period(),
+        "balance_residual": p.balance_residual,
+        "ticks_per_second": p.ticks_per_second,
+        "latency_us": p.latency_us,
+        "window_start": window,
+        "final_mode": r.run.target.mode,
+        "mode_events": r.run.target.mode_events,
+        "log": log_path.display().to_string(),
+        "table": table_path.display().to_string(),
+        "plots": r.plots.iter().map(|p| p.display().to_string()).collect::<Vec<_>>(),
+        "shm_left": r.run.shm_left,
+        "instance": p.instance,
+        "flash": {
+            "bytes": fl.bytes,
+            "chunks": fl.chunks,
+            "seconds": fl.seconds,
+            "slot": fl.slot,
+            "image": flash_path.display().to_string(),
+        },
+        "telemetry_table": p.telemetry_table,
+    });
+    if a.json {
+        println!("{}", serde_json::to_string_pretty(&v)?);
+    } else {
+        println!(
+            "brake orbit  E* = {:.3} J  T = {:.4} s  ({} samples) → {}",
+            table.energy(),
+            table.period(),
+            table.len(),
+            table_path.display()
+        );
+        println!(
+            "flash sil:{}  {} bytes in {} chunks, {:.3} s, slot {} verified active → {}",
+            p.instance,
+            fl.bytes,
+            fl.chunks,
+            fl.seconds,
+            fl.slot,
+            flash_path.display()
+        );
+        println!(
+            "SIL lockstep {} ticks in {:.2} s wall ({:.0} ticks/s), deadline misses {}",
+            p.ticks, p.wall_seconds, p.ticks_per_second, p.deadline_misses
+        );
+        println!("final controller mode {}", r.run.target.mode);
+        println!("over t ≥ {window:.1} s:");
+        println!("  transverse RMS   {:.4} rad", f.transverse_rms);
+        println!(
+            "  energy error     {:.4} (relative RMS)",
+            f.energy_error_rel
+        );
+        println!("  effort ratio     {:.4}", f.effort_ratio);
+        println!(
+            "energy {:.4} → {:.4} J, motor work {:.4} J, friction {:.4} J, book residual {:.2e} J",
+            p.energy_start, p.energy_end, p.motor_work, p.friction_dissipation, p.balance_residual
+        );
+        println!("log {}", log_path.display());
+        for pl in &r.plots {
+            println!("plot {}", pl.display());
+        }
+    }
+    Ok(())
+}

@@ -1,0 +1,259 @@
+//! `eigenorbit family brake|torus`: families of orbits over an energy range, printed as text or
+//! JSON and optionally written as one table per orbit plus `family.json`.
+
+use std::io::IsTerminal;
+use std::path::PathBuf;
+
+use anyhow::{Context, Result, bail};
+use clap::{Args, Subcommand};
+use eigenorbit_firmware::model::Model;
+use eigenorbit_orbits::brake::{
+    BrakeFamily, BrakeOptions, brake_family, count_distinct, energy_grid,
+};
+use eigenorbit_orbits::jacobi::torus::{
+    TorusFamilyEnd, TorusOptions, class_threshold, continue_family,
+};
+use eigenorbit_orbits::orbit::{DEFAULT_SAMPLES, PeriodicOrbit, to_table};
+use serde_json::json;
+
+use super::args::{
+    ModelArgs, check_class_energy, load_model, mode_list, parse_class, samples_arg, steps_arg,
+};
+use super::orbit::{one_orbit, orbit_json, torus_json};
+use crate::table_file::write_table;
+use crate::with_model;
+
+/// `eigenorbit family ...`
+#[derive(Debug, Subcommand)]
+pub enum FamilyCommand {
+    /// The brake family of one mode (or of every mode) on an energy grid.
+    Brake(FamilyBrakeArgs),
+    /// A toroidal family of class α continued in energy from E0 to E1 (fold/end reported).
+    Torus(FamilyTorusArgs),
+}
+
+/// Arguments of `family brake`.
+#[derive(Debug, Args)]
+pub struct FamilyBrakeArgs {
+    #[command(flatten)]
+    pub model: ModelArgs,
+    /// Linear mode K (1-based); every mode when omitted.
+    #[arg(long)]
+    pub mode: Option<usize>,
+    /// Largest energy E_MAX in J; orbits at E_MAX·k/steps, k = 1..=steps.
+    #[arg(long, allow_negative_numbers = true)]
+    pub to: f64,
+    /// Number of energies.
+    #[arg(long, default_value_t = 100, allow_negative_numbers = true)]
+    pub steps: i64,
+    /// Write one table per orbit (`brake-mK-EEEE.eorb`) and `family.json` into this directory.
+    #[arg(long)]
+    pub out_dir: Option<PathBuf>,
+    /// Samples per table (16..=1024).
+    #[arg(long, default_value_t = DEFAULT_SAMPLES as i64, allow_negative_numbers = true)]
+    pub samples: i64,
+}
+
+/// Arguments of `family torus`.
+#[derive(Debug, Args)]
+pub struct FamilyTorusArgs {
+    #[command(flatten)]
+    pub model: ModelArgs,
+    /// Winding class α, comma-separated integers, not all zero.
+    #[arg(long, allow_hyphen_values = true)]
+    pub class: String,
+    /// Energy of the first orbit, J (found from the straight string through q = 0).
+    #[arg(long, allow_negative_numbers = true)]
+    pub from: f64,
+    /// Target energy, J: continued toward it (down toward U_max and below, or up) until reached
+    /// or until the family ends or folds, which is reported.
+    #[arg(long, allow_negative_numbers = true)]
+    pub to: f64,
+    /// Nominal continuation steps (halved on failure down to 1/64).
+    #[arg(long, default_value_t = 20, allow_negative_numbers = true)]
+    pub steps: i64,
+    /// Samples per table (16..=1024).
+    #[arg(long, default_value_t = DEFAULT_SAMPLES as i64, allow_negative_numbers = true)]
+    pub samples: i64,
+    /// Write one table per orbit (`torus-A1_A2-EEEE.eorb`) and `family.json` into this directory.
+    #[arg(long)]
+    pub out_dir: Option<PathBuf>,
+}
+
+/// The families of `modes` on `energies`, with a progress bar on a terminal.
+pub fn brake_families<const N: usize>(
+    m: &Model<f64, N>,
+    modes: &[usize],
+    energies: &[f64],
+    quiet: bool,
+) -> Result<Vec<BrakeFamily<N>>> {
+    let total = (modes.len() * energies.len()) as u64;
+    let bar = if !quiet && std::io::stderr().is_terminal() {
+        let b = indicatif::ProgressBar::new(total);
+        b.set_style(
+            indicatif::ProgressStyle::with_template(
+                "{msg} [{bar:40}] {pos}/{len} orbits ({elapsed})",
+            )
+            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+        );
+        Some(b)
+    } else {
+        None
+    };
+    let mut out = Vec::new();
+    for (i, &k) in modes.iter().enumerate() {
+        if let Some(b) = &bar {
+            b.set_message(format!("mode {k}"));
+        }
+        let base = (i * energies.len()) as u64;
+        let fam = brake_family(m, k, energies, &BrakeOptions::default(), &mut |done, _| {
+            if let Some(b) = &bar {
+                b.set_position(base + done as u64);
+            }
+        })?;
+        out.push(fam);
+    }
+    if let Some(b) = bar {
+        b.finish_and_clear();
+    }
+    Ok(out)
+}
+
+/// `eigenorbit family brake`.
+pub fn run_family_brake(a: &FamilyBrakeArgs) -> Result<()> {
+    let samples = samples_arg(a.samples)?;
+    let steps = steps_arg(a.steps)?;
+    let model = load_model(&a.model)?;
+    with_model!(&model, m => {
+        let energies = energy_grid(a.to, steps);
+        let fams = brake_families(m, &mode_list(a.mode, m.links().len()), &energies, false)?;
+        if let Some(dir) = &a.out_dir {
+            std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+            for f in &fams {
+                for o in &f.orbits {
+                    let t = to_table(m, o, samples)?;
+                    write_table(&dir.join(format!("brake-m{}-{:.6}J.eorb", f.mode, o.energy)), &t)?;
+                }
+            }
+        }
+        let counts: Vec<_> = energies
+            .iter()
+            .map(|&e| {
+                let at: Vec<&PeriodicOrbit<_>> = fams
+                    .iter()
+                    .flat_map(|f| f.orbits.iter().filter(move |o| o.energy == e))
+                    .collect();
+                json!({ "energy": e, "distinct": count_distinct(&at, 1e-6) })
+            })
+            .collect();
+        let fam_json: Vec<_> = fams
+            .iter()
+            .map(|f| json!({
+                "mode": f.mode, "omega": f.omega, "orbits": f.orbits.len(),
+                "end": f.end, "end_text": f.end.to_string(),
+                "evaluations": f.stats.evaluations,
+            }))
+            .collect();
+        let orbits: Vec<_> = fams.iter().flat_map(|f| f.orbits.iter().map(orbit_json)).collect();
+        let doc = json!({ "model": a.model.model, "orbits": orbits, "families": fam_json, "counts": counts });
+        if let Some(dir) = &a.out_dir {
+            std::fs::write(dir.join("family.json"), serde_json::to_string_pretty(&doc)?)
+                .with_context(|| format!("writing {}", dir.join("family.json").display()))?;
+        }
+        if a.model.json {
+            println!("{}", serde_json::to_string_pretty(&doc)?);
+        } else {
+            for f in &fams {
+                println!("mode {} (ω = {:.6} rad/s): {} orbits, {}", f.mode, f.omega, f.orbits.len(), f.end);
+                println!("  E/J          T/s            q0/rad                              closure    drift      max|λ|      stable");
+                for o in &f.orbits {
+                    let q: Vec<String> = o.initial.q.iter().map(|x| format!("{x:+.6}")).collect();
+                    println!("  {:<12.6} {:<14.9} [{:<32}] {:<10.2e} {:<10.2e} {:<11.4} {}",
+                        o.energy, o.period, q.join(", "), o.closure_residual, o.energy_drift,
+                        o.floquet.max_modulus, o.stable);
+                }
+            }
+            let min = counts.iter().filter_map(|c| c["distinct"].as_u64()).min().unwrap_or(0);
+            let max = counts.iter().filter_map(|c| c["distinct"].as_u64()).max().unwrap_or(0);
+            println!("distinct brake orbits per energy: {min}..={max} (Seifert: at least N = {})", m.links().len());
+        }
+        Ok(())
+    })
+}
+
+fn end_json(end: &TorusFamilyEnd) -> serde_json::Value {
+    match end {
+        TorusFamilyEnd::Reached => json!({ "kind": "reached" }),
+        TorusFamilyEnd::Stopped {
+            last_energy,
+            failed_energy,
+            singular,
+            reason,
+        } => json!({
+            "kind": if *singular { "fold" } else { "end" },
+            "last_energy": last_energy,
+            "failed_energy": failed_energy,
+            "singular_jacobian": singular,
+            "reason": reason,
+        }),
+    }
+}
+
+/// Runs `eigenorbit family torus`.
+pub fn run_family_torus(a: &FamilyTorusArgs) -> Result<()> {
+    let samples = samples_arg(a.samples)?;
+    let steps = steps_arg(a.steps)?;
+    if !a.to.is_finite() {
+        bail!("--to must be finite");
+    }
+    let model = load_model(&a.model)?;
+    with_model!(&model, m => {
+        let class = parse_class(&a.class)?;
+        check_class_energy(m, &class, a.from).context("--from")?;
+        let opts = TorusOptions::default();
+        let first = one_orbit(m, a.from, class, &opts).context("--from")?;
+        let fam = continue_family(m, first, a.to, steps, &opts).map_err(|e| anyhow::anyhow!("{e}"))?;
+        let tag = class.iter().map(ToString::to_string).collect::<Vec<_>>().join("_");
+        let mut tables = Vec::new();
+        if let Some(dir) = &a.out_dir {
+            std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+            for t in &fam.orbits {
+                let p = dir.join(format!("torus-{tag}-{:.6}J.eorb", t.orbit.energy));
+                write_table(&p, &to_table(m, &t.orbit, samples)?)?;
+                tables.push(p);
+            }
+        }
+        let orbits: Vec<_> = fam.orbits.iter().map(torus_json).collect();
+        let doc = json!({
+            "model": a.model.model,
+            "class": class.to_vec(),
+            "from": a.from,
+            "to": a.to,
+            "u_max": m.potential_max(),
+            "class_threshold": class_threshold(m, &class),
+            "orbits": orbits,
+            "end": end_json(&fam.end),
+            "end_text": fam.end.to_string(),
+        });
+        if let Some(dir) = &a.out_dir {
+            let p = dir.join("family.json");
+            std::fs::write(&p, serde_json::to_string_pretty(&doc)?)
+                .with_context(|| format!("writing {}", p.display()))?;
+        }
+        if a.model.json {
+            println!("{}", serde_json::to_string_pretty(&doc)?);
+        } else {
+            println!("class {class:?}: {} orbits, {}", fam.orbits.len(), fam.end);
+            println!("  E/J          T/s            closure    drift      max|λ|       action/J·s");
+            for t in &fam.orbits {
+                let o = &t.orbit;
+                println!("  {:<12.6} {:<14.9} {:<10.2e} {:<10.2e} {:<12.4e} {:.9}",
+                    o.energy, o.period, o.closure_residual, o.energy_drift, o.floquet.max_modulus, t.action);
+            }
+            for p in &tables {
+                println!("table {}", p.display());
+            }
+        }
+        Ok(())
+    })
+}
