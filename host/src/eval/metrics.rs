@@ -150,7 +150,7 @@ pub struct RunFigures {
     pub effort_ratio: f64,
     /// RMS motor torque over the window, N·m.
     pub torque_rms: f64,
-    /// Energy at the first and last row, J.
+    /// Energy at the first row, J.
     pub energy_start: f64,
     /// Energy at the last row, J.
     pub energy_end: f64,

@@ -12,12 +12,15 @@
 //! the g-gradient flow of the energy ½∫ g(γ', γ') ds, so the energy — and with it, once spacing
 //! evens out, the Jacobi length — decreases along it.
 //!
-//! Two time-steppers:
+//! Three time-steppers ([`Scheme`]):
 //! - **semi-implicit** (default): the Laplacian implicit, the Christoffel term explicit,
 //!   (I − Δt D²) γₜ₊₁ = γₜ + Δt Γ(γₜ)(Dγₜ, Dγₜ). The matrix is the same constant (cyclic)
 //!   tridiagonal for every component and every iteration, so it is factorised once and each step
 //!   costs O(K·N²). It takes steps far beyond the explicit limit and converges in a number of
 //!   iterations that does not grow with K.
+//! - **Newton** (linearly implicit Euler on the whole right-hand side with a growing step):
+//!   Newton's method on the discrete geodesic equation, kept a descent far from the solution by
+//!   rejecting steps that raise the path energy.
 //! - **explicit Euler** (the paper's illustration, kept for comparison): stable only for
 //!   Δt ≤ h²/2, so its iteration count grows like K².
 //!
