@@ -11,8 +11,7 @@
 use eigenorbit_firmware::control::{Controller, ControllerConfig};
 use eigenorbit_firmware::model::Vector;
 use eigenorbit_firmware::wire::Mode;
-use eigenorbit_host::eval::{estimate_model, orbit_table, scenario, truth_model};
-use eigenorbit_sim::plant::{Plant, PlantConfig};
+use eigenorbit_host::eval::{estimate_model, orbit_table, scenario, scenario_plant};
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let env = |k: &str, d: f32| {
@@ -38,16 +37,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     };
     let mut c = Controller::new(est, cfg);
     c.load_table(table.clone());
-    let mut impulses = s.extra_impulses.clone();
-    impulses.push(s.push.clone());
-    let pc = PlantConfig {
-        counts_per_rev: s.counts_per_rev,
-        noise_std_rad: s.noise_std_rad,
-        substeps: 4,
-        impulses,
-        ..PlantConfig::default()
-    };
-    let mut plant = Plant::new(truth_model(), pc)?;
+    let mut plant = scenario_plant(&s, &table)?;
     c.start();
     let (a, b) = s.steady;
     let (ka, kb) = ((a * 1e3).round() as usize, (b * 1e3).round() as usize);

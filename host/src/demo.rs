@@ -90,26 +90,15 @@ stribeck_velocity = 0.1
 torque_limit = 5.0
 ";
 
-/// The controller's estimate: same geometry, nominal friction (no Stribeck term), same limits.
-const CONTROLLER_MODEL: &str = "gravity = 9.81
-[[link]]
-mass = 1.0
-length = 1.0
-com = 1.0
-inertia = 0.0
-viscous = 0.02
-coulomb = 0.01
-torque_limit = 5.0
-
-[[link]]
-mass = 1.0
-length = 1.0
-com = 1.0
-inertia = 0.0
-viscous = 0.015
-coulomb = 0.008
-torque_limit = 5.0
-";
+/// The controller's estimate: the plant's model file without its Stribeck lines — same
+/// geometry, nominal friction (no Stribeck term), same limits.
+fn controller_model() -> String {
+    PLANT_MODEL
+        .lines()
+        .filter(|l| !l.starts_with("stribeck"))
+        .map(|l| format!("{l}\n"))
+        .collect()
+}
 
 /// What flashing the demo's table did.
 #[derive(Clone, Debug)]
@@ -166,7 +155,7 @@ pub fn run_demo(a: &DemoOptions) -> Result<DemoReport> {
     let plant_path = a.out.join("plant.toml");
     let ctrl_path = a.out.join("controller.toml");
     std::fs::write(&plant_path, PLANT_MODEL)?;
-    std::fs::write(&ctrl_path, CONTROLLER_MODEL)?;
+    std::fs::write(&ctrl_path, controller_model())?;
     // Both files must parse (they are user-visible examples too).
     model_file::load(&plant_path.display().to_string())?;
     model_file::load(&ctrl_path.display().to_string())?;
@@ -246,4 +235,47 @@ pub fn run_demo(a: &DemoOptions) -> Result<DemoReport> {
         figures,
         plots,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::model_file::AnyModel;
+
+    /// The controller's model file parses and is the plant's with the Stribeck term removed:
+    /// same geometry, viscous and Coulomb friction and limits.
+    #[test]
+    fn the_controller_model_is_the_plant_without_its_stribeck_term() {
+        let (Ok(AnyModel::N2(plant)), Ok(AnyModel::N2(ctrl))) = (
+            model_file::parse(PLANT_MODEL, "plant"),
+            model_file::parse(&controller_model(), "controller"),
+        ) else {
+            panic!("both demo models must parse as two-link models");
+        };
+        assert_eq!(plant.gravity(), ctrl.gravity());
+        for (p, c) in plant.links().iter().zip(ctrl.links()) {
+            assert!(p.stribeck > 0.0);
+            assert_eq!(c.stribeck, 0.0);
+            assert_eq!(
+                (
+                    p.mass,
+                    p.length,
+                    p.com,
+                    p.inertia,
+                    p.viscous,
+                    p.coulomb,
+                    p.torque_limit
+                ),
+                (
+                    c.mass,
+                    c.length,
+                    c.com,
+                    c.inertia,
+                    c.viscous,
+                    c.coulomb,
+                    c.torque_limit
+                )
+            );
+        }
+    }
 }

@@ -6,13 +6,37 @@ use eigenorbit_firmware::model::point_mass_preset;
 use eigenorbit_firmware::table::OrbitTable;
 use eigenorbit_firmware::wire::Mode;
 use eigenorbit_host::eval::{
-    Scenario, brake_orbit_table, controllers, estimate_model, metrics, orbit_table, run_trace,
-    scenario,
+    Metrics, Scenario, Trace, brake_orbit_table, controllers, estimate_model, metrics, orbit_table,
+    run_trace, scenario,
 };
 use eigenorbit_sim::plant::Impulse;
 
 fn orbit() -> OrbitTable<2> {
     brake_orbit_table(&point_mass_preset::<f64>(), 1, 5.0, 512).expect("brake orbit")
+}
+
+/// A push that never comes (after every run here).
+fn no_push() -> Impulse {
+    Impulse {
+        start_s: 100.0,
+        duration_s: 0.1,
+        torque: vec![0.0, 0.0],
+    }
+}
+
+/// The orbit controller (estimate `s.friction_estimate` × the truth, configuration `cfg`) on
+/// scenario `s` with `table`: the controller after the run, the trace and the figures.
+fn run_orbit_controller(
+    s: &Scenario,
+    table: &OrbitTable<2>,
+    cfg: ControllerConfig,
+) -> (Controller<2>, Trace, Metrics) {
+    let mut c = Controller::new(estimate_model(s.friction_estimate).unwrap(), cfg);
+    c.load_table(table.clone());
+    let tr = run_trace(s, table, &mut c, s.duration_s).unwrap();
+    let m = metrics(s, "eigenorbit", table, &tr);
+    println!("{m:?}");
+    (c, tr, m)
 }
 
 /// The target: true friction 2× the estimate. Locks from rest, converges (transverse
@@ -29,12 +53,7 @@ fn locks_from_rest_converges_adapts_and_recovers_with_true_friction_twice_the_es
         duration_s: 0.1,
         torque: vec![5.0, 0.0],
     };
-    let table = orbit();
-    let mut c = Controller::new(estimate_model(0.5).unwrap(), ControllerConfig::default());
-    c.load_table(table.clone());
-    let tr = run_trace(&s, &table, &mut c, s.duration_s).unwrap();
-    let m = metrics(&s, "eigenorbit", &table, &tr);
-    println!("{m:?}");
+    let (c, _, m) = run_orbit_controller(&s, &orbit(), ControllerConfig::default());
     let lock = m.lock_time_s.expect("locks from rest");
     assert!(lock < 15.0, "lock time {lock} s");
     assert!(
@@ -69,17 +88,8 @@ fn friction_adaptation_converges_from_twice_the_true_coefficients() {
     s.friction_estimate = 2.0;
     s.duration_s = 35.0;
     s.steady = (25.0, 35.0);
-    s.push = Impulse {
-        start_s: 100.0,
-        duration_s: 0.1,
-        torque: vec![0.0, 0.0],
-    };
-    let table = orbit();
-    let mut c = Controller::new(estimate_model(2.0).unwrap(), ControllerConfig::default());
-    c.load_table(table.clone());
-    let tr = run_trace(&s, &table, &mut c, s.duration_s).unwrap();
-    let m = metrics(&s, "eigenorbit", &table, &tr);
-    println!("{m:?}");
+    s.push = no_push();
+    let (_, _, m) = run_orbit_controller(&s, &orbit(), ControllerConfig::default());
     assert!(
         (m.friction_scale - 0.5).abs() < 0.025,
         "friction scale {}",
@@ -101,22 +111,12 @@ fn on_the_orbit_with_exact_friction_the_torque_is_the_friction_estimate() {
     s.start_on_orbit = true;
     s.duration_s = 6.0;
     s.steady = (2.0, 6.0);
-    s.push = Impulse {
-        start_s: 100.0,
-        duration_s: 0.1,
-        torque: vec![0.0, 0.0],
-    };
-    let table = orbit();
-    let est = estimate_model(1.0).unwrap();
+    s.push = no_push();
     let cfg = ControllerConfig {
         adapt_rate: 0.0,
         ..ControllerConfig::default()
     };
-    let mut c = Controller::new(est, cfg);
-    c.load_table(table.clone());
-    let tr = run_trace(&s, &table, &mut c, s.duration_s).unwrap();
-    let m = metrics(&s, "eigenorbit", &table, &tr);
-    println!("{m:?}");
+    let (c, _, m) = run_orbit_controller(&s, &orbit(), cfg);
     assert_eq!(c.mode(), Mode::Track);
     // ρ = 1 means every joule the motors put in went to friction.
     assert!(
@@ -142,10 +142,7 @@ fn excessive_push_goes_safe_and_damps() {
         duration_s: 0.3,
         torque: vec![40.0, -40.0],
     };
-    let table = orbit();
-    let mut c = Controller::new(estimate_model(1.0).unwrap(), ControllerConfig::default());
-    c.load_table(table.clone());
-    let tr = run_trace(&s, &table, &mut c, s.duration_s).unwrap();
+    let (c, tr, _) = run_orbit_controller(&s, &orbit(), ControllerConfig::default());
     assert_eq!(c.mode(), Mode::Safe);
     assert!(
         matches!(
@@ -173,12 +170,8 @@ fn locks_onto_an_unstable_toroidal_orbit_from_rest_and_holds_it() {
     s.duration_s = 16.0;
     s.steady = (8.0, 16.0);
     s.push.start_s = 100.0;
-    let table = orbit_table(&s).unwrap();
-    let mut c = Controller::new(estimate_model(1.0).unwrap(), ControllerConfig::default());
-    c.load_table(table.clone());
-    let tr = run_trace(&s, &table, &mut c, s.duration_s).unwrap();
-    let m = metrics(&s, "eigenorbit", &table, &tr);
-    println!("{m:?}");
+    let (c, _, m) =
+        run_orbit_controller(&s, &orbit_table(&s).unwrap(), ControllerConfig::default());
     assert_eq!(c.mode(), Mode::Track);
     let lock = m.lock_time_s.expect("locks from rest");
     assert!(lock < 10.0, "lock time {lock} s");

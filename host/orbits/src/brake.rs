@@ -501,7 +501,10 @@ pub fn brake_family<const N: usize>(
             break;
         }
         let z_pred = &z + &t * ds;
-        let corr = newton(
+        // Corrector, then the new tangent; a failure of either, or a jump to another branch
+        // (the corrector strays from the predictor, or the branch turns sharply within one
+        // step), halves the step.
+        let step = newton(
             &p,
             &z_pred,
             Some((&t, &z_pred)),
@@ -509,39 +512,21 @@ pub fn brake_family<const N: usize>(
             opts.cont_integ_tol,
             8,
             &mut stats,
-        );
-        let (z_new, iters, ev_new) = match corr {
-            Ok(ok) => ok,
-            Err(_) => {
-                ds *= 0.5;
-                if ds < opts.ds_min {
-                    end = BrakeFamilyEnd::StepTooSmall { energy: e_cur };
-                    break;
-                }
-                continue;
-            }
-        };
-        let t_new = match tangent(&ev_new.j, Some(&t), N) {
-            Ok(t) => t,
-            Err(_) => {
-                ds *= 0.5;
-                if ds < opts.ds_min {
-                    end = BrakeFamilyEnd::StepTooSmall { energy: e_cur };
-                    break;
-                }
-                continue;
-            }
-        };
-        // Guard against branch jumping: the corrector must stay close to the predictor and the
-        // branch must not turn sharply within one step.
-        if (&z_new - &z_pred).norm() > 0.5 * ds || t_new.dot(&t) < 0.9 {
+        )
+        .and_then(|(z_new, iters, ev_new)| {
+            let t_new = tangent(&ev_new.j, Some(&t), N)?;
+            Ok((z_new, iters, t_new))
+        })
+        .ok()
+        .filter(|(z_new, _, t_new)| !((z_new - &z_pred).norm() > 0.5 * ds || t_new.dot(&t) < 0.9));
+        let Some((z_new, iters, t_new)) = step else {
             ds *= 0.5;
             if ds < opts.ds_min {
                 end = BrakeFamilyEnd::StepTooSmall { energy: e_cur };
                 break;
             }
             continue;
-        }
+        };
         let (q_new, tau_new, e_new) = unpack::<N>(&z_new, tau_s, e_s);
         // Solve every requested energy this step crossed.
         while next < targets.len() && e_new > e_cur && targets[next] <= e_new {

@@ -38,64 +38,78 @@ fn wrap(x: f64) -> f64 {
     x - TAU * (x / TAU).round()
 }
 
-/// A point of the scaled state space: (q, q̇/ω).
-type Point<const N: usize> = ([f64; N], [f64; N]);
-
-/// A segment of the polyline: its start and its direction, both in (q, q̇/ω).
-#[derive(Clone, Copy, Debug)]
-struct Segment<const N: usize> {
+/// A point of the scaled state space (q, q̇/ω), or a difference of two.
+#[derive(Clone, Copy, Debug, PartialEq)]
+struct Point<const N: usize> {
     q: [f64; N],
     v: [f64; N],
-    dq: [f64; N],
-    dv: [f64; N],
-    /// |direction|².
+}
+
+impl<const N: usize> Point<N> {
+    /// `self − origin`, angles modulo 2π (the nearest image of `self`).
+    #[inline]
+    fn from(&self, origin: &Point<N>) -> Point<N> {
+        Point {
+            q: core::array::from_fn(|i| wrap(self.q[i] - origin.q[i])),
+            v: core::array::from_fn(|i| self.v[i] - origin.v[i]),
+        }
+    }
+
+    /// The components, angles first.
+    #[inline]
+    fn components(&self) -> impl Iterator<Item = &f64> {
+        self.q.iter().chain(&self.v)
+    }
+
+    /// The Euclidean norm.
+    #[inline]
+    fn norm(&self) -> f64 {
+        self.dot(self).sqrt()
+    }
+
+    /// The Euclidean dot product.
+    #[inline]
+    fn dot(&self, other: &Point<N>) -> f64 {
+        self.components()
+            .zip(other.components())
+            .map(|(x, y)| x * y)
+            .sum()
+    }
+}
+
+/// A segment of the polyline: its start and its direction.
+#[derive(Clone, Copy, Debug)]
+struct Segment<const N: usize> {
+    start: Point<N>,
+    dir: Point<N>,
+    /// |dir|².
     len_sq: f64,
 }
 
 impl<const N: usize> Segment<N> {
-    /// Squared distance of (q, v) to the segment, in the segment start's chart.
+    /// Squared distance of `x` to the segment, in the segment start's chart.
     #[inline]
-    fn distance_sq(&self, q: &[f64; N], v: &[f64; N]) -> f64 {
-        let dq: [f64; N] = core::array::from_fn(|i| wrap(q[i] - self.q[i]));
-        let dv: [f64; N] = core::array::from_fn(|i| v[i] - self.v[i]);
+    fn distance_sq(&self, x: &Point<N>) -> f64 {
+        let d = x.from(&self.start);
         let t = if self.len_sq > 0.0 {
-            let dot = dq
-                .iter()
-                .zip(&self.dq)
-                .chain(dv.iter().zip(&self.dv))
-                .map(|(x, y)| x * y)
-                .sum::<f64>();
-            (dot / self.len_sq).clamp(0.0, 1.0)
+            (d.dot(&self.dir) / self.len_sq).clamp(0.0, 1.0)
         } else {
             0.0
         };
-        dq.iter()
-            .zip(&self.dq)
-            .chain(dv.iter().zip(&self.dv))
+        d.components()
+            .zip(self.dir.components())
             .map(|(d, s)| (d - t * s).powi(2))
             .sum()
     }
 }
 
-/// A ball holding a run of consecutive segments (angles modulo 2π).
-#[derive(Clone, Copy, Debug)]
+/// A ball holding a run of consecutive segments (angles modulo 2π): no point of them is nearer
+/// to x than |x − centre| − radius.
+#[derive(Clone, Debug)]
 struct Block<const N: usize> {
-    start: usize,
-    end: usize,
-    q: [f64; N],
-    v: [f64; N],
+    segments: std::ops::Range<usize>,
+    centre: Point<N>,
     radius: f64,
-}
-
-impl<const N: usize> Block<N> {
-    /// A lower bound of the distance from (q, v) to every segment of the block.
-    #[inline]
-    fn lower_bound(&self, q: &[f64; N], v: &[f64; N]) -> f64 {
-        let d2: f64 = (0..N)
-            .map(|i| wrap(q[i] - self.q[i]).powi(2) + (v[i] - self.v[i]).powi(2))
-            .sum();
-        d2.sqrt() - self.radius
-    }
 }
 
 /// The distance of states from one tabulated orbit in the scaled state space (q, q̇/ω)
@@ -114,11 +128,9 @@ impl<const N: usize> OrbitDistance<N> {
         let pts: Vec<Point<N>> = table
             .samples()
             .iter()
-            .map(|s| {
-                (
-                    core::array::from_fn(|i| f64::from(s.q[i])),
-                    core::array::from_fn(|i| f64::from(s.qd[i]) / omega),
-                )
+            .map(|s| Point {
+                q: core::array::from_fn(|i| f64::from(s.q[i])),
+                v: core::array::from_fn(|i| f64::from(s.qd[i]) / omega),
             })
             .collect();
         Self::from_points(omega, &pts)
@@ -128,21 +140,17 @@ impl<const N: usize> OrbitDistance<N> {
     fn from_points(omega: f64, pts: &[Point<N>]) -> Self {
         let segments: Vec<Segment<N>> = (0..pts.len())
             .map(|k| {
-                let (a, b) = (&pts[k], &pts[(k + 1) % pts.len()]);
-                let dq: [f64; N] = core::array::from_fn(|i| wrap(b.0[i] - a.0[i]));
-                let dv: [f64; N] = core::array::from_fn(|i| b.1[i] - a.1[i]);
+                let dir = pts[(k + 1) % pts.len()].from(&pts[k]);
                 Segment {
-                    q: a.0,
-                    v: a.1,
-                    dq,
-                    dv,
-                    len_sq: dq.iter().chain(&dv).map(|x| x * x).sum(),
+                    start: pts[k],
+                    dir,
+                    len_sq: dir.dot(&dir),
                 }
             })
             .collect();
         let blocks = (0..segments.len())
             .step_by(BLOCK)
-            .map(|start| block(&segments, start, (start + BLOCK).min(segments.len())))
+            .map(|start| block(&segments, start..(start + BLOCK).min(segments.len())))
             .collect();
         Self {
             omega,
@@ -156,85 +164,92 @@ impl<const N: usize> OrbitDistance<N> {
         self.omega
     }
 
+    fn scaled(&self, q: &[f64; N], qd: &[f64; N]) -> Point<N> {
+        Point {
+            q: *q,
+            v: core::array::from_fn(|i| qd[i] / self.omega),
+        }
+    }
+
     /// The distance of the state (q, q̇) from the orbit, rad (NaN for a table without samples
     /// or a non-finite state).
     pub fn distance(&self, q: &[f64; N], qd: &[f64; N]) -> f64 {
-        let v: [f64; N] = core::array::from_fn(|i| qd[i] / self.omega);
+        let x = self.scaled(q, qd);
         let mut order: Vec<(f64, usize)> = self
             .blocks
             .iter()
             .enumerate()
-            .map(|(b, blk)| (blk.lower_bound(q, &v), b))
+            .map(|(b, blk)| (x.from(&blk.centre).norm() - blk.radius, b))
             .collect();
-        order.sort_unstable_by(|x, y| x.0.total_cmp(&y.0));
+        order.sort_unstable_by(|a, b| a.0.total_cmp(&b.0));
         let mut best = f64::INFINITY;
         for (bound, b) in order {
             if bound - SKIP_MARGIN > best.sqrt() {
                 break;
             }
-            let blk = &self.blocks[b];
-            for s in &self.segments[blk.start..blk.end] {
-                best = best.min(s.distance_sq(q, &v));
+            for s in &self.segments[self.blocks[b].segments.clone()] {
+                best = best.min(s.distance_sq(&x));
             }
         }
-        if best.is_finite() {
-            best.sqrt()
-        } else {
-            f64::NAN
-        }
+        root(best)
     }
 
     /// The same distance by scanning every segment (the reference of [`distance`](Self::distance)).
     #[cfg(test)]
     fn distance_brute_force(&self, q: &[f64; N], qd: &[f64; N]) -> f64 {
-        let v: [f64; N] = core::array::from_fn(|i| qd[i] / self.omega);
-        let best = self
-            .segments
-            .iter()
-            .map(|s| s.distance_sq(q, &v))
-            .fold(f64::INFINITY, f64::min);
-        if best.is_finite() {
-            best.sqrt()
-        } else {
-            f64::NAN
-        }
+        let x = self.scaled(q, qd);
+        root(
+            self.segments
+                .iter()
+                .map(|s| s.distance_sq(&x))
+                .fold(f64::INFINITY, f64::min),
+        )
     }
 }
 
-/// The ball of segments `start..end`: the chain of their points unrolled from the first one
-/// (p_{j+1} = p_j + direction_j, so each segment is [p_j, p_{j+1}] modulo 2π), centred on its
-/// bounding box, radius the farthest point.
-fn block<const N: usize>(segments: &[Segment<N>], start: usize, end: usize) -> Block<N> {
-    let mut pts = Vec::with_capacity(end - start + 1);
-    let (mut q, mut v) = (segments[start].q, segments[start].v);
-    pts.push((q, v));
-    for s in &segments[start..end] {
-        q = core::array::from_fn(|i| q[i] + s.dq[i]);
-        v = core::array::from_fn(|i| v[i] + s.dv[i]);
-        pts.push((q, v));
+/// √(best squared distance); NaN when nothing was measured.
+fn root(best: f64) -> f64 {
+    if best.is_finite() {
+        best.sqrt()
+    } else {
+        f64::NAN
+    }
+}
+
+/// The ball of `segments[range]`: the chain of their points unrolled from the first one
+/// (p_{j+1} = p_j + dir_j, so each segment is [p_j, p_{j+1}] modulo 2π), centred on its bounding
+/// box, radius the farthest point (widened by the rounding of the unrolled sums).
+fn block<const N: usize>(segments: &[Segment<N>], range: std::ops::Range<usize>) -> Block<N> {
+    let mut pts = vec![segments[range.start].start];
+    for s in &segments[range.clone()] {
+        let p = pts[pts.len() - 1];
+        pts.push(Point {
+            q: core::array::from_fn(|i| p.q[i] + s.dir.q[i]),
+            v: core::array::from_fn(|i| p.v[i] + s.dir.v[i]),
+        });
     }
     let mid = |f: &dyn Fn(&Point<N>) -> f64| {
         let lo = pts.iter().map(f).fold(f64::INFINITY, f64::min);
         let hi = pts.iter().map(f).fold(f64::NEG_INFINITY, f64::max);
         0.5 * (lo + hi)
     };
-    let cq: [f64; N] = core::array::from_fn(|i| mid(&|p| p.0[i]));
-    let cv: [f64; N] = core::array::from_fn(|i| mid(&|p| p.1[i]));
+    let centre = Point {
+        q: core::array::from_fn(|i| mid(&|p| p.q[i])),
+        v: core::array::from_fn(|i| mid(&|p| p.v[i])),
+    };
     let radius = pts
         .iter()
         .map(|p| {
-            (0..N)
-                .map(|i| (p.0[i] - cq[i]).powi(2) + (p.1[i] - cv[i]).powi(2))
+            p.components()
+                .zip(centre.components())
+                .map(|(a, c)| (a - c).powi(2))
                 .sum::<f64>()
                 .sqrt()
         })
         .fold(0.0, f64::max);
     Block {
-        start,
-        end,
-        q: cq,
-        v: cv,
-        // Widened by the rounding of the unrolled sums.
+        segments: range,
+        centre,
         radius: radius * (1.0 + 1e-12) + 1e-12,
     }
 }
@@ -245,7 +260,8 @@ mod tests {
 
     /// A square (q, q̇/ω) curve, ω = 1 so q̇ is the second coordinate as given.
     fn square() -> OrbitDistance<1> {
-        let pts = [(0.0, 0.0), (1.0, 0.0), (1.0, 1.0), (0.0, 1.0)].map(|(q, v)| ([q], [v]));
+        let pts =
+            [(0.0, 0.0), (1.0, 0.0), (1.0, 1.0), (0.0, 1.0)].map(|(q, v)| Point { q: [q], v: [v] });
         OrbitDistance::from_points(1.0, &pts)
     }
 
@@ -270,10 +286,10 @@ mod tests {
     fn the_closing_segment_of_a_toroidal_curve_is_a_step_not_a_chord() {
         let k = 64;
         let v = |q: f64| 1.0 + 0.9 * q.cos();
-        let pts: Vec<([f64; 1], [f64; 1])> = (0..k)
+        let pts: Vec<Point<1>> = (0..k)
             .map(|j| {
                 let q = TAU * j as f64 / k as f64;
-                ([q], [v(q)])
+                Point { q: [q], v: [v(q)] }
             })
             .collect();
         let d = OrbitDistance::from_points(1.0, &pts);
@@ -289,13 +305,13 @@ mod tests {
     #[test]
     fn block_search_equals_brute_force() {
         let k = 300;
-        let pts: Vec<([f64; 2], [f64; 2])> = (0..k)
+        let pts: Vec<Point<2>> = (0..k)
             .map(|j| {
                 let s = TAU * j as f64 / k as f64;
-                (
-                    [1.2 * s.sin(), 0.8 * (2.0 * s).sin()],
-                    [1.2 * s.cos(), 1.6 * (2.0 * s).cos()],
-                )
+                Point {
+                    q: [1.2 * s.sin(), 0.8 * (2.0 * s).sin()],
+                    v: [1.2 * s.cos(), 1.6 * (2.0 * s).cos()],
+                }
             })
             .collect();
         let d = OrbitDistance::from_points(2.0, &pts);
@@ -312,7 +328,7 @@ mod tests {
             assert_eq!(d.distance(&q, &qd), d.distance_brute_force(&q, &qd));
         }
         for j in 0..k {
-            let (q, v) = pts[j];
+            let Point { q, v } = pts[j];
             let qd = [2.0 * v[0] + 1e-3, 2.0 * v[1]];
             assert_eq!(d.distance(&q, &qd), d.distance_brute_force(&q, &qd));
             assert!(d.distance(&q, &qd) < 1e-3);

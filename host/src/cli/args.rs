@@ -6,6 +6,7 @@ use anyhow::{Context, Result, bail};
 use clap::Args;
 use eigenorbit_firmware::model::{Model, Vector};
 use eigenorbit_firmware::table::{MAX_SAMPLES, MIN_SAMPLES};
+use eigenorbit_orbits::brake::energy_grid;
 use eigenorbit_orbits::jacobi::torus::class_threshold;
 
 use crate::model_file::{self, AnyModel};
@@ -42,11 +43,32 @@ pub fn steps_arg(s: i64) -> Result<usize> {
     Ok(s as usize)
 }
 
-/// `--mode K` of a brake family: that mode, or every mode of an `n`-link model when omitted.
-pub fn mode_list(mode: Option<usize>, n: usize) -> Vec<usize> {
-    match mode {
-        Some(k) => vec![k],
-        None => (1..=n).collect(),
+/// The brake families to compute: `--mode`, and the energy grid `--to`, `--steps`.
+#[derive(Debug, Args)]
+pub struct BrakeGridArgs {
+    /// Linear mode K (1-based); every mode when omitted.
+    #[arg(long)]
+    pub mode: Option<usize>,
+    /// Largest energy E_MAX in J; orbits at E_MAX·k/steps, k = 1..=steps.
+    #[arg(long, allow_negative_numbers = true)]
+    pub to: f64,
+    /// Number of energies.
+    #[arg(long, default_value_t = 100, allow_negative_numbers = true)]
+    pub steps: i64,
+}
+
+impl BrakeGridArgs {
+    /// The modes: `--mode`, or every mode of an `n`-link model when omitted.
+    pub fn modes(&self, n: usize) -> Vec<usize> {
+        match self.mode {
+            Some(k) => vec![k],
+            None => (1..=n).collect(),
+        }
+    }
+
+    /// The energies E_MAX·k/steps, k = 1..=steps, J (`--steps` checked).
+    pub fn energies(&self) -> Result<Vec<f64>> {
+        Ok(energy_grid(self.to, steps_arg(self.steps)?))
     }
 }
 

@@ -7,9 +7,7 @@ use std::path::PathBuf;
 use anyhow::{Context, Result, bail};
 use clap::{Args, Subcommand};
 use eigenorbit_firmware::model::Model;
-use eigenorbit_orbits::brake::{
-    BrakeFamily, BrakeOptions, brake_family, count_distinct, energy_grid,
-};
+use eigenorbit_orbits::brake::{BrakeFamily, BrakeOptions, brake_family, count_distinct};
 use eigenorbit_orbits::jacobi::torus::{
     TorusFamilyEnd, TorusOptions, class_threshold, continue_family,
 };
@@ -17,7 +15,7 @@ use eigenorbit_orbits::orbit::{DEFAULT_SAMPLES, PeriodicOrbit, to_table};
 use serde_json::json;
 
 use super::args::{
-    ModelArgs, check_class_energy, load_model, mode_list, parse_class, samples_arg, steps_arg,
+    BrakeGridArgs, ModelArgs, check_class_energy, load_model, parse_class, samples_arg, steps_arg,
 };
 use super::orbit::{one_orbit, orbit_json, torus_json};
 use crate::table_file::write_table;
@@ -37,15 +35,8 @@ pub enum FamilyCommand {
 pub struct FamilyBrakeArgs {
     #[command(flatten)]
     pub model: ModelArgs,
-    /// Linear mode K (1-based); every mode when omitted.
-    #[arg(long)]
-    pub mode: Option<usize>,
-    /// Largest energy E_MAX in J; orbits at E_MAX·k/steps, k = 1..=steps.
-    #[arg(long, allow_negative_numbers = true)]
-    pub to: f64,
-    /// Number of energies.
-    #[arg(long, default_value_t = 100, allow_negative_numbers = true)]
-    pub steps: i64,
+    #[command(flatten)]
+    pub grid: BrakeGridArgs,
     /// Write one table per orbit (`brake-mK-EEEE.eorb`) and `family.json` into this directory.
     #[arg(long)]
     pub out_dir: Option<PathBuf>,
@@ -122,11 +113,10 @@ pub fn brake_families<const N: usize>(
 /// `eigenorbit family brake`.
 pub fn run_family_brake(a: &FamilyBrakeArgs) -> Result<()> {
     let samples = samples_arg(a.samples)?;
-    let steps = steps_arg(a.steps)?;
+    let energies = a.grid.energies()?;
     let model = load_model(&a.model)?;
     with_model!(&model, m => {
-        let energies = energy_grid(a.to, steps);
-        let fams = brake_families(m, &mode_list(a.mode, m.links().len()), &energies, false)?;
+        let fams = brake_families(m, &a.grid.modes(m.links().len()), &energies, false)?;
         if let Some(dir) = &a.out_dir {
             std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
             for f in &fams {

@@ -7,7 +7,7 @@ use anyhow::{Context, Result, bail};
 use clap::{Args, Subcommand};
 use eigenorbit_firmware::model::Model;
 use eigenorbit_firmware::table::OrbitTable;
-use eigenorbit_orbits::brake::{BrakeOptions, brake_orbit, energy_grid};
+use eigenorbit_orbits::brake::{BrakeOptions, brake_orbit};
 use eigenorbit_orbits::jacobi::torus::{
     StringStart, TorusError, TorusOptions, guess_from_strings, refine, relax_class,
 };
@@ -15,7 +15,7 @@ use eigenorbit_orbits::orbit::{DEFAULT_SAMPLES, to_table};
 use eigenorbit_sim::runlog::RunLog;
 use serde_json::json;
 
-use super::args::{check_class_energy, mode_list, parse_class, steps_arg};
+use super::args::{BrakeGridArgs, check_class_energy, parse_class};
 use super::family::brake_families;
 use crate::eval::figures;
 use crate::model_file;
@@ -84,15 +84,8 @@ pub struct PlotFamilyArgs {
     /// A model file or preset.
     #[arg(long, short, default_value = "point-mass")]
     pub model: String,
-    /// Linear mode K; every mode when omitted.
-    #[arg(long)]
-    pub mode: Option<usize>,
-    /// Largest energy, J.
-    #[arg(long, allow_negative_numbers = true)]
-    pub to: f64,
-    /// Number of energies.
-    #[arg(long, default_value_t = 100, allow_negative_numbers = true)]
-    pub steps: i64,
+    #[command(flatten)]
+    pub grid: BrakeGridArgs,
     /// Output prefix: writes PREFIX-period.{png,svg} and PREFIX-turning.{png,svg}.
     #[arg(long)]
     pub out: PathBuf,
@@ -213,10 +206,10 @@ fn table_for<const N: usize>(m: &Model<f64, N>, bytes: &[u8]) -> Result<OrbitTab
 
 /// `eigenorbit plot family`.
 pub fn run_plot_family(a: &PlotFamilyArgs) -> Result<()> {
-    let steps = steps_arg(a.steps)?;
+    let energies = a.grid.energies()?;
     let model = model_file::load(&a.model)?;
     with_model!(&model, m => {
-        let fams = brake_families(m, &mode_list(a.mode, m.links().len()), &energy_grid(a.to, steps), false)?;
+        let fams = brake_families(m, &a.grid.modes(m.links().len()), &energies, false)?;
         let curves: Vec<FamilyCurve> = fams
             .iter()
             .map(|f| FamilyCurve {

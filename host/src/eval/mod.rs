@@ -31,7 +31,7 @@ pub mod scenario;
 
 pub use error::EvalError;
 pub use metrics::{Metrics, RunFigures, Trace, figures, metrics};
-pub use runner::{controllers, run_scenario, run_trace};
+pub use runner::{controllers, run_scenario, run_trace, scenario_plant};
 pub use scenario::{
     Scenario, TRUE_COULOMB, TRUE_VISCOUS, brake_orbit_table, estimate_model, orbit_table, scenario,
     toroidal_orbit_table, truth_model,

@@ -42,13 +42,9 @@ pub fn controllers(
     Ok(vec![Box::new(eo), Box::new(ct), Box::new(cts)])
 }
 
-/// Runs one controller on one scenario from rest, in lockstep, and returns the trace.
-pub fn run_trace(
-    scenario: &Scenario,
-    table: &OrbitTable<2>,
-    controller: &mut dyn LoopController,
-    duration_s: f64,
-) -> Result<Trace, EvalError> {
+/// The scenario's plant: the true model, its encoder, noise, pushes and start (at rest, or on
+/// the orbit at sample 0), 4 sub-steps per tick.
+pub fn scenario_plant(scenario: &Scenario, table: &OrbitTable<2>) -> Result<Plant<2>, EvalError> {
     let mut impulses = scenario.extra_impulses.clone();
     impulses.push(scenario.push.clone());
     let cfg = PlantConfig {
@@ -68,8 +64,18 @@ pub fn run_trace(
         },
         ..PlantConfig::default()
     };
-    let dt = cfg.control_period_ns as f64 * 1e-9;
-    let mut plant = Plant::new(truth_model(), cfg)?;
+    Ok(Plant::new(truth_model(), cfg)?)
+}
+
+/// Runs one controller on one scenario from rest, in lockstep, and returns the trace.
+pub fn run_trace(
+    scenario: &Scenario,
+    table: &OrbitTable<2>,
+    controller: &mut dyn LoopController,
+    duration_s: f64,
+) -> Result<Trace, EvalError> {
+    let mut plant = scenario_plant(scenario, table)?;
+    let dt = plant.config().control_period_ns as f64 * 1e-9;
     let distance = OrbitDistance::new(table);
     controller.start();
     let ticks = (duration_s / dt).round() as usize;

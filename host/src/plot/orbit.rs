@@ -164,63 +164,29 @@ pub fn plot_links<const N: usize>(
     png_and_svg(prefix, "links", &fig)
 }
 
-struct Period<'a> {
-    title: &'a str,
-    families: &'a [FamilyCurve],
+/// Curves against energy: one labelled line per series, optionally with a dot per orbit.
+struct AgainstEnergy {
+    title: String,
+    y_desc: &'static str,
+    series: Vec<(String, Vec<(f64, f64)>)>,
+    dots: bool,
     er: (f64, f64),
-    tr: (f64, f64),
+    yr: (f64, f64),
 }
 
-impl Figure for Period<'_> {
+impl Figure for AgainstEnergy {
     fn draw<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> DrawResult<DB> {
-        let (er, tr) = (self.er, self.tr);
+        let (er, yr) = (self.er, self.yr);
         root.fill(&WHITE)?;
-        let mut chart = frame(root, &format!("{}: period", self.title), AREAS)
-            .build_cartesian_2d(er.0..er.1, tr.0..tr.1)?;
-        axes(&mut chart, "E / J", "T / s")?;
-        for (i, f) in self.families.iter().enumerate() {
+        let mut chart =
+            frame(root, &self.title, AREAS).build_cartesian_2d(er.0..er.1, yr.0..yr.1)?;
+        axes(&mut chart, "E / J", self.y_desc)?;
+        for (i, (label, pts)) in self.series.iter().enumerate() {
             let col = color(i);
-            let s = chart.draw_series(LineSeries::new(
-                f.points.iter().map(|p| (p.0, p.1)),
-                col.stroke_width(2),
-            ))?;
-            legend_line(s, f.label.clone(), col.stroke_width(2));
-            chart.draw_series(
-                f.points
-                    .iter()
-                    .map(|p| Circle::new((p.0, p.1), 2, col.filled())),
-            )?;
-        }
-        legend_box(&mut chart)?;
-        root.present()
-    }
-}
-
-struct Turning<'a> {
-    title: &'a str,
-    families: &'a [FamilyCurve],
-    er: (f64, f64),
-    qr: (f64, f64),
-}
-
-impl Figure for Turning<'_> {
-    fn draw<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> DrawResult<DB> {
-        let (er, qr) = (self.er, self.qr);
-        root.fill(&WHITE)?;
-        let title = format!("{}: turning point q0 (the other is -q0)", self.title);
-        let mut chart = frame(root, &title, AREAS).build_cartesian_2d(er.0..er.1, qr.0..qr.1)?;
-        axes(&mut chart, "E / J", "q0 / rad")?;
-        let mut c = 0;
-        for f in self.families {
-            let n = f.points.first().map_or(0, |p| p.2.len());
-            for j in 0..n {
-                let col = color(c);
-                c += 1;
-                let s = chart.draw_series(LineSeries::new(
-                    f.points.iter().map(|p| (p.0, p.2[j])),
-                    col.stroke_width(2),
-                ))?;
-                legend_line(s, format!("{} q{}", f.label, j + 1), col.stroke_width(2));
+            let s = chart.draw_series(LineSeries::new(pts.iter().copied(), col.stroke_width(2)))?;
+            legend_line(s, label.clone(), col.stroke_width(2));
+            if self.dots {
+                chart.draw_series(pts.iter().map(|&p| Circle::new(p, 2, col.filled())))?;
             }
         }
         legend_box(&mut chart)?;
@@ -238,31 +204,44 @@ pub fn plot_family(
         return Err(PlotError::Empty("no orbits in the family"));
     }
     let er = range(families.iter().flat_map(|f| f.points.iter().map(|p| p.0)));
-    let tr = range(families.iter().flat_map(|f| f.points.iter().map(|p| p.1)));
-    let qr = range(
-        families
+    let period = AgainstEnergy {
+        title: format!("{title}: period"),
+        y_desc: "T / s",
+        series: families
             .iter()
-            .flat_map(|f| f.points.iter().flat_map(|p| p.2.clone())),
-    );
-    let mut out = png_and_svg(
-        prefix,
-        "period",
-        &Period {
-            title,
-            families,
-            er,
-            tr,
-        },
-    )?;
-    out.extend(png_and_svg(
-        prefix,
-        "turning",
-        &Turning {
-            title,
-            families,
-            er,
-            qr,
-        },
-    )?);
+            .map(|f| {
+                (
+                    f.label.clone(),
+                    f.points.iter().map(|p| (p.0, p.1)).collect(),
+                )
+            })
+            .collect(),
+        dots: true,
+        er,
+        yr: range(families.iter().flat_map(|f| f.points.iter().map(|p| p.1))),
+    };
+    let turning = AgainstEnergy {
+        title: format!("{title}: turning point q0 (the other is -q0)"),
+        y_desc: "q0 / rad",
+        series: families
+            .iter()
+            .flat_map(|f| {
+                let n = f.points.first().map_or(0, |p| p.2.len());
+                (0..n).map(move |j| {
+                    let pts = f.points.iter().map(|p| (p.0, p.2[j])).collect();
+                    (format!("{} q{}", f.label, j + 1), pts)
+                })
+            })
+            .collect(),
+        dots: false,
+        er,
+        yr: range(
+            families
+                .iter()
+                .flat_map(|f| f.points.iter().flat_map(|p| p.2.clone())),
+        ),
+    };
+    let mut out = png_and_svg(prefix, "period", &period)?;
+    out.extend(png_and_svg(prefix, "turning", &turning)?);
     Ok(out)
 }

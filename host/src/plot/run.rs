@@ -17,15 +17,37 @@ fn wrap(x: f64) -> f64 {
     x - t * (x / t).round()
 }
 
-struct Configuration<'a, const N: usize> {
+/// The three figures of a run.
+#[derive(Clone, Copy, Debug)]
+enum Kind {
+    Configuration,
+    Energy,
+    Torque,
+}
+
+/// One figure of a run log, against the orbit of `table` if given.
+struct RunPlot<'a, const N: usize> {
+    kind: Kind,
     log: &'a RunLog,
     table: Option<&'a OrbitTable<N>>,
 }
 
-impl<const N: usize> Figure for Configuration<'_, N> {
+impl<const N: usize> Figure for RunPlot<'_, N> {
     fn draw<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> DrawResult<DB> {
-        let rows = &self.log.rows;
         root.fill(&WHITE)?;
+        match self.kind {
+            Kind::Configuration => self.configuration(root)?,
+            Kind::Energy => self.energy(root)?,
+            Kind::Torque => self.torque(root)?,
+        }
+        root.present()
+    }
+}
+
+impl<const N: usize> RunPlot<'_, N> {
+    /// The q1–q2 plane: the actual path (angles modulo 2π) and the orbit.
+    fn configuration<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> DrawResult<DB> {
+        let rows = &self.log.rows;
         let mut lim = 0.5f64;
         for r in rows {
             lim = lim.max(r.q[0].abs()).max(r.q[1].abs());
@@ -56,26 +78,18 @@ impl<const N: usize> Figure for Configuration<'_, N> {
             let s = ch.draw_series(LineSeries::new(pts, RED.stroke_width(2)))?;
             legend_line(s, "orbit", RED);
         }
-        legend_box(&mut ch)?;
-        root.present()
+        legend_box(&mut ch)
     }
-}
 
-/// The end of the time axis, s.
-fn t_end(log: &RunLog) -> f64 {
-    log.rows.last().map(|r| r.t).unwrap_or(1.0).max(1e-3)
-}
+    /// The end of the time axis, s.
+    fn t_end(&self) -> f64 {
+        self.log.rows.last().map(|r| r.t).unwrap_or(1.0).max(1e-3)
+    }
 
-struct Energy<'a, const N: usize> {
-    log: &'a RunLog,
-    table: Option<&'a OrbitTable<N>>,
-}
-
-impl<const N: usize> Figure for Energy<'_, N> {
-    fn draw<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> DrawResult<DB> {
+    /// The true energy over time, and E*.
+    fn energy<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> DrawResult<DB> {
         let rows = &self.log.rows;
-        let t_end = t_end(self.log);
-        root.fill(&WHITE)?;
+        let t_end = self.t_end();
         let mut lo = f64::INFINITY;
         let mut hi = f64::NEG_INFINITY;
         for r in rows {
@@ -101,19 +115,12 @@ impl<const N: usize> Figure for Energy<'_, N> {
             let s = ch.draw_series(LineSeries::new([(0.0, e), (t_end, e)], RED.stroke_width(2)))?;
             legend_line(s, "E* (orbit)", RED);
         }
-        legend_box(&mut ch)?;
-        root.present()
+        legend_box(&mut ch)
     }
-}
 
-struct Torque<'a> {
-    log: &'a RunLog,
-}
-
-impl Figure for Torque<'_> {
-    fn draw<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> DrawResult<DB> {
+    /// The motor torques over time.
+    fn torque<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> DrawResult<DB> {
         let (rows, n) = (&self.log.rows, self.log.n);
-        root.fill(&WHITE)?;
         let mut m = 1e-3f64;
         for r in rows {
             for t in &r.tau[..n] {
@@ -121,7 +128,7 @@ impl Figure for Torque<'_> {
             }
         }
         let mut ch = frame(root, "motor torque", (40, 60))
-            .build_cartesian_2d(0.0..t_end(self.log), (-1.1 * m)..(1.1 * m))?;
+            .build_cartesian_2d(0.0..self.t_end(), (-1.1 * m)..(1.1 * m))?;
         axes(&mut ch, "t / s", "τ / N·m")?;
         let colours = [BLUE, RED, GREEN, MAGENTA];
         for j in 0..n {
@@ -129,8 +136,7 @@ impl Figure for Torque<'_> {
             let s = ch.draw_series(LineSeries::new(rows.iter().map(|r| (r.t, r.tau[j])), c))?;
             legend_line(s, format!("τ{}", j + 1), c);
         }
-        legend_box(&mut ch)?;
-        root.present()
+        legend_box(&mut ch)
     }
 }
 
@@ -145,13 +151,12 @@ pub fn plot_run<const N: usize>(
         path: dir.display().to_string(),
         message: format!("create: {e}"),
     })?;
-    Ok(vec![
-        png(
-            &dir.join("config.png"),
-            (800, 800),
-            &Configuration { log, table },
-        )?,
-        png(&dir.join("energy.png"), (1000, 500), &Energy { log, table })?,
-        png(&dir.join("torque.png"), (1000, 500), &Torque { log })?,
-    ])
+    [
+        ("config.png", (800, 800), Kind::Configuration),
+        ("energy.png", (1000, 500), Kind::Energy),
+        ("torque.png", (1000, 500), Kind::Torque),
+    ]
+    .into_iter()
+    .map(|(name, size, kind)| png(&dir.join(name), size, &RunPlot { kind, log, table }))
+    .collect()
 }

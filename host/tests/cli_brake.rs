@@ -1,38 +1,33 @@
 //! The engine subcommands through the real binary: JSON shape, files written, clear errors.
 
-use std::process::Command;
+mod common;
 
-fn eo(args: &[&str]) -> std::process::Output {
-    Command::new(env!("CARGO_BIN_EXE_eigenorbit"))
-        .args(args)
-        .output()
-        .unwrap()
-}
+use common::{eo, ok_json, tmp};
+
+/// Hard timeout of one run, s.
+const TIMEOUT_S: u64 = 120;
 
 #[test]
 fn orbit_brake_json_has_the_documented_keys_and_writes_a_table() {
-    let dir = std::env::temp_dir().join(format!("eo-cli-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
+    let dir = tmp("orbit-brake");
     let file = dir.join("m1.eorb");
-    let out = eo(&[
-        "orbit",
-        "brake",
-        "--mode",
-        "1",
-        "--energy",
-        "5",
-        "--samples",
-        "256",
-        "--json",
-        "--out",
-        file.to_str().unwrap(),
-    ]);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
+    let out = eo(
+        &[
+            "orbit",
+            "brake",
+            "--mode",
+            "1",
+            "--energy",
+            "5",
+            "--samples",
+            "256",
+            "--json",
+            "--out",
+            file.to_str().unwrap(),
+        ],
+        TIMEOUT_S,
     );
-    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let v = ok_json(&out);
     for k in [
         "kind",
         "mode",
@@ -54,19 +49,17 @@ fn orbit_brake_json_has_the_documented_keys_and_writes_a_table() {
     assert!(v["closure_residual"].as_f64().unwrap() <= 1e-10);
     assert_eq!(v["floquet"].as_array().unwrap().len(), 2);
     // inspect reads it back and checks it against the model.
-    let out = eo(&[
-        "inspect",
-        file.to_str().unwrap(),
-        "--model",
-        "point-mass",
-        "--json",
-    ]);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
+    let out = eo(
+        &[
+            "inspect",
+            file.to_str().unwrap(),
+            "--model",
+            "point-mass",
+            "--json",
+        ],
+        TIMEOUT_S,
     );
-    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let v = ok_json(&out);
     assert_eq!(v["table"]["samples"], 256);
     assert_eq!(v["table"]["fingerprint_check"]["ok"], true);
     // A corrupted file is a clear error.
@@ -74,7 +67,7 @@ fn orbit_brake_json_has_the_documented_keys_and_writes_a_table() {
     bytes[40] ^= 0xff;
     let bad = dir.join("bad.eorb");
     std::fs::write(&bad, bytes).unwrap();
-    let out = eo(&["inspect", bad.to_str().unwrap()]);
+    let out = eo(&["inspect", bad.to_str().unwrap()], TIMEOUT_S);
     assert!(!out.status.success());
     assert!(
         String::from_utf8_lossy(&out.stderr).contains("CRC"),
@@ -86,13 +79,11 @@ fn orbit_brake_json_has_the_documented_keys_and_writes_a_table() {
 
 #[test]
 fn family_json_is_an_object_with_orbits() {
-    let out = eo(&["family", "brake", "--to", "6", "--steps", "3", "--json"]);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
+    let out = eo(
+        &["family", "brake", "--to", "6", "--steps", "3", "--json"],
+        TIMEOUT_S,
     );
-    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let v = ok_json(&out);
     assert_eq!(
         v["orbits"].as_array().unwrap().len(),
         6,
@@ -131,7 +122,7 @@ fn bad_requests_fail_with_a_message() {
             "no model file or preset",
         ),
     ] {
-        let out = eo(&args);
+        let out = eo(&args, TIMEOUT_S);
         assert_eq!(out.status.code(), Some(1), "{args:?}");
         let err = String::from_utf8_lossy(&out.stderr);
         assert!(err.contains(needle), "{args:?}: {err}");
@@ -140,19 +131,21 @@ fn bad_requests_fail_with_a_message() {
 
 #[test]
 fn plot_orbit_from_mode_and_energy_writes_the_figures() {
-    let dir = std::env::temp_dir().join(format!("eo-cli-plot-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
+    let dir = tmp("plot-orbit");
     let prefix = dir.join("m2");
-    let out = eo(&[
-        "plot",
-        "orbit",
-        "--mode",
-        "2",
-        "--energy",
-        "5",
-        "--out",
-        prefix.to_str().unwrap(),
-    ]);
+    let out = eo(
+        &[
+            "plot",
+            "orbit",
+            "--mode",
+            "2",
+            "--energy",
+            "5",
+            "--out",
+            prefix.to_str().unwrap(),
+        ],
+        TIMEOUT_S,
+    );
     assert!(
         out.status.success(),
         "{}",
@@ -170,28 +163,37 @@ fn plot_orbit_from_mode_and_energy_writes_the_figures() {
     assert!(listed.iter().any(|p| p.ends_with(".png")));
     assert!(listed.iter().any(|p| p.ends_with(".svg")));
     // Energy above U_max: the brake solver's error, exit code 1.
-    let out = eo(&[
-        "plot",
-        "orbit",
-        "--energy",
-        "100",
-        "--out",
-        prefix.to_str().unwrap(),
-    ]);
+    let out = eo(
+        &[
+            "plot",
+            "orbit",
+            "--energy",
+            "100",
+            "--out",
+            prefix.to_str().unwrap(),
+        ],
+        TIMEOUT_S,
+    );
     assert_eq!(out.status.code(), Some(1));
     assert!(String::from_utf8_lossy(&out.stderr).contains("U_max"));
     // Neither a file nor --energy, or both: usage errors.
-    let out = eo(&["plot", "orbit", "--out", prefix.to_str().unwrap()]);
+    let out = eo(
+        &["plot", "orbit", "--out", prefix.to_str().unwrap()],
+        TIMEOUT_S,
+    );
     assert!(!out.status.success());
-    let out = eo(&[
-        "plot",
-        "orbit",
-        "x.eorb",
-        "--energy",
-        "5",
-        "--out",
-        prefix.to_str().unwrap(),
-    ]);
+    let out = eo(
+        &[
+            "plot",
+            "orbit",
+            "x.eorb",
+            "--energy",
+            "5",
+            "--out",
+            prefix.to_str().unwrap(),
+        ],
+        TIMEOUT_S,
+    );
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("cannot be used with"));
     let _ = std::fs::remove_dir_all(&dir);

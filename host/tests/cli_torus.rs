@@ -2,50 +2,9 @@
 //! orbit fields), toroidal tables that `inspect` accepts, clear errors for bad classes and
 //! energies. Every child process has a hard timeout.
 
-use std::path::PathBuf;
-use std::process::{Command, Output, Stdio};
-use std::time::{Duration, Instant};
+mod common;
 
-/// Runs the binary with a hard timeout (the child is killed and the test fails past it).
-fn eo(args: &[&str], timeout_s: u64) -> Output {
-    let mut child = Command::new(env!("CARGO_BIN_EXE_eigenorbit"))
-        .args(args)
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
-    let t0 = Instant::now();
-    loop {
-        if child.try_wait().unwrap().is_some() {
-            return child.wait_with_output().unwrap();
-        }
-        if t0.elapsed() > Duration::from_secs(timeout_s) {
-            let _ = child.kill();
-            let out = child.wait_with_output().unwrap();
-            panic!(
-                "eigenorbit {args:?} timed out after {timeout_s} s; stderr: {}",
-                String::from_utf8_lossy(&out.stderr)
-            );
-        }
-        std::thread::sleep(Duration::from_millis(20));
-    }
-}
-
-fn tmp(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("eo-torus-cli-{}-{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
-}
-
-fn ok_json(out: &Output) -> serde_json::Value {
-    assert!(
-        out.status.success(),
-        "failed: {}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    serde_json::from_slice(&out.stdout).unwrap()
-}
+use common::{eo, ok_json, tmp};
 
 /// U_max + 5 J of the point-mass preset (U_max = 2·g·Σβ = 58.86 J).
 const E: &str = "63.86";
