@@ -1,8 +1,9 @@
-//! The engine subcommands through the real binary: JSON shape, files written, clear errors.
+//! `orbit brake`, `family brake`, `inspect` and `plot orbit` through the real binary: JSON shape,
+//! files written, clear errors. Every child process has a hard timeout.
 
 mod common;
 
-use common::{eo, ok_json, tmp};
+use common::{ORBIT_KEYS, assert_has_keys, eo, ok_json, tmp};
 
 /// Hard timeout of one run, s.
 const TIMEOUT_S: u64 = 120;
@@ -28,21 +29,7 @@ fn orbit_brake_json_has_the_documented_keys_and_writes_a_table() {
         TIMEOUT_S,
     );
     let v = ok_json(&out);
-    for k in [
-        "kind",
-        "mode",
-        "class",
-        "energy",
-        "period",
-        "initial_state",
-        "turning_points",
-        "closure_residual",
-        "energy_drift",
-        "floquet",
-        "stable",
-    ] {
-        assert!(v.get(k).is_some(), "missing key {k}");
-    }
+    assert_has_keys(&v, ORBIT_KEYS);
     assert_eq!(v["kind"], "brake");
     assert_eq!(v["mode"], 1);
     assert!(v["initial_state"]["q"].is_array() && v["initial_state"]["qdot"].is_array());

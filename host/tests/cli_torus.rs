@@ -4,7 +4,7 @@
 
 mod common;
 
-use common::{eo, ok_json, tmp};
+use common::{ORBIT_KEYS, assert_has_keys, eo, ok_json, tmp};
 
 /// U_max + 5 J of the point-mass preset (U_max = 2·g·Σβ = 58.86 J).
 const E: &str = "63.86";
@@ -30,26 +30,9 @@ fn orbit_torus_json_and_inspect_of_the_toroidal_table() {
         ],
         300,
     ));
-    // The engine's PeriodicOrbit fields, as for `orbit brake`.
-    for k in [
-        "kind",
-        "mode",
-        "class",
-        "energy",
-        "period",
-        "initial_state",
-        "turning_points",
-        "closure_residual",
-        "energy_drift",
-        "floquet",
-        "stable",
-        "fingerprint",
-        "table",
-        "action",
-        "jacobi_length",
-    ] {
-        assert!(v.get(k).is_some(), "missing key {k}");
-    }
+    // The engine's PeriodicOrbit fields, as for `orbit brake`, and the toroidal ones.
+    assert_has_keys(&v, ORBIT_KEYS);
+    assert_has_keys(&v, &["fingerprint", "table", "action", "jacobi_length"]);
     assert_eq!(v["kind"], "toroidal");
     assert_eq!(v["class"], serde_json::json!([1, 1]));
     assert!(v["closure_residual"].as_f64().unwrap() <= 1e-10);

@@ -21,7 +21,7 @@ use crate::eval::figures;
 use crate::model_file;
 use crate::plot::{
     FamilyCurve, OrbitCurve, plot_configuration, plot_family, plot_links, plot_relax_history,
-    plot_run, plot_strings, plot_torus_3d, plot_unrolled,
+    plot_run, plot_strings, plot_torus_path,
 };
 use crate::with_model;
 
@@ -240,8 +240,7 @@ pub fn run_plot_torus(a: &PlotTorusArgs) -> Result<()> {
             .map(|s| s.q.iter().map(|&x| f64::from(x)).collect())
             .collect();
         let title = format!("class {class:?}, E = {:.3} J, T = {:.4} s", a.energy, t.orbit.period);
-        let mut paths = plot_unrolled(&a.out, &title, &q)?;
-        paths.extend(plot_torus_3d(&a.out, &title, &q)?);
+        let mut paths = plot_torus_path(&a.out, &title, &q)?;
         let snaps: Vec<(usize, Vec<Vec<f64>>)> = relaxed
             .coarse_snapshots
             .iter()

@@ -10,4 +10,4 @@ pub mod torus;
 pub use orbit::{FamilyCurve, OrbitCurve, plot_configuration, plot_family, plot_links};
 pub use run::plot_run;
 pub use style::PlotError;
-pub use torus::{plot_relax_history, plot_strings, plot_torus_3d, plot_unrolled};
+pub use torus::{plot_relax_history, plot_strings, plot_torus_path};

@@ -46,15 +46,6 @@ fn wrapped_pieces(q: &[Vec<f64>]) -> Vec<Vec<(f64, f64)>> {
     pieces
 }
 
-fn check(q: &[Vec<f64>]) -> Result<(), PlotError> {
-    if q.is_empty() || q.iter().any(|p| p.len() < 2) {
-        return Err(PlotError::Empty(
-            "torus plots need samples of N >= 2 angles",
-        ));
-    }
-    Ok(())
-}
-
 struct Unrolled<'a> {
     title: &'a str,
     q: &'a [Vec<f64>],
@@ -85,22 +76,6 @@ impl Figure for Unrolled<'_> {
         )?;
         root.present()
     }
-}
-
-/// The path on the unrolled torus: (q1, q2) modulo 2π in the fundamental square [−π, π)², with
-/// the hanging rest (0, 0) and the top (π, π) ≡ (−π, −π) marked.
-pub fn plot_unrolled(
-    prefix: &Path,
-    title: &str,
-    q: &[Vec<f64>],
-) -> Result<Vec<PathBuf>, PlotError> {
-    check(q)?;
-    let fig = Unrolled {
-        title,
-        q,
-        pieces: wrapped_pieces(q),
-    };
-    png_and_svg(prefix, "unrolled", &fig)
 }
 
 /// Orthographic view of a point of the torus (q1 around the ring, q2 around the tube):
@@ -182,14 +157,26 @@ impl Figure for Torus3d<'_> {
     }
 }
 
-/// The path on a 3-D torus: a wireframe of the parametrised surface (ring angle q1, tube angle
-/// q2), far side faint, and the orbit drawn solid where it is on the visible side.
-pub fn plot_torus_3d(
+/// The path of a toroidal orbit twice: on the unrolled torus, (q1, q2) modulo 2π in the
+/// fundamental square [−π, π)² with the hanging rest (0, 0) and the top (π, π) ≡ (−π, −π)
+/// marked (`PREFIX-unrolled`); and on a 3-D torus, a wireframe of the parametrised surface (ring
+/// angle q1, tube angle q2), far side faint, the orbit solid where it is on the visible side
+/// (`PREFIX-torus3d`).
+pub fn plot_torus_path(
     prefix: &Path,
     title: &str,
     q: &[Vec<f64>],
 ) -> Result<Vec<PathBuf>, PlotError> {
-    check(q)?;
+    if q.is_empty() || q.iter().any(|p| p.len() < 2) {
+        return Err(PlotError::Empty(
+            "torus plots need samples of N >= 2 angles",
+        ));
+    }
+    let unrolled = Unrolled {
+        title,
+        q,
+        pieces: wrapped_pieces(q),
+    };
     let circle = |f: &dyn Fn(f64) -> (f64, f64)| {
         visible_runs((0..=120).map(|k| f(2.0 * PI * k as f64 / 120.0)))
     };
@@ -202,13 +189,15 @@ pub fn plot_torus_3d(
         let b = 2.0 * PI * j as f64 / 12.0;
         wire.extend(circle(&|t| (t, b)));
     }
-    let fig = Torus3d {
+    let torus = Torus3d {
         title,
         q,
         wire,
         path: visible_runs(q.iter().chain(q.first()).map(|p| (p[0], p[1]))),
     };
-    png_and_svg(prefix, "torus3d", &fig)
+    let mut out = png_and_svg(prefix, "unrolled", &unrolled)?;
+    out.extend(png_and_svg(prefix, "torus3d", &torus)?);
+    Ok(out)
 }
 
 struct Strings<'a> {

@@ -47,3 +47,25 @@ pub fn ok_json(out: &Output) -> serde_json::Value {
     );
     serde_json::from_slice(&out.stdout).unwrap()
 }
+
+/// The keys of every orbit's JSON record (`orbit brake`, `orbit torus`).
+pub const ORBIT_KEYS: &[&str] = &[
+    "kind",
+    "mode",
+    "class",
+    "energy",
+    "period",
+    "initial_state",
+    "turning_points",
+    "closure_residual",
+    "energy_drift",
+    "floquet",
+    "stable",
+];
+
+/// Fails naming the first of `keys` that `v` lacks.
+pub fn assert_has_keys(v: &serde_json::Value, keys: &[&str]) {
+    for k in keys {
+        assert!(v.get(k).is_some(), "missing key {k}");
+    }
+}
