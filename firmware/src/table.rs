@@ -46,13 +46,43 @@ pub enum OrbitKind {
     Toroidal,
 }
 
-impl fmt::Display for OrbitKind {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        f.write_str(match self {
+impl OrbitKind {
+    /// Every kind, in code order.
+    pub const ALL: [OrbitKind; 3] = [OrbitKind::Brake, OrbitKind::Disk, OrbitKind::Toroidal];
+
+    /// The kind's code: 0 brake, 1 disk, 2 toroidal. It is the variant index the table payload
+    /// carries (`docs/orbit-table.md`) and the `kind` of a flash slot report.
+    pub const fn code(self) -> u8 {
+        match self {
+            OrbitKind::Brake => 0,
+            OrbitKind::Disk => 1,
+            OrbitKind::Toroidal => 2,
+        }
+    }
+
+    /// Decodes a kind code; unknown codes are `None`.
+    pub const fn from_code(code: u8) -> Option<OrbitKind> {
+        match code {
+            0 => Some(OrbitKind::Brake),
+            1 => Some(OrbitKind::Disk),
+            2 => Some(OrbitKind::Toroidal),
+            _ => None,
+        }
+    }
+
+    /// The kind's name, lower case (`brake`, `disk`, `toroidal`).
+    pub const fn name(self) -> &'static str {
+        match self {
             OrbitKind::Brake => "brake",
             OrbitKind::Disk => "disk",
             OrbitKind::Toroidal => "toroidal",
-        })
+        }
+    }
+}
+
+impl fmt::Display for OrbitKind {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(self.name())
     }
 }
 

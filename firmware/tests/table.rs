@@ -22,11 +22,7 @@ fn example() -> Parts {
 }
 
 fn build(p: &Parts) -> Result<OrbitTable<2>, TableError> {
-    let kind = match p.kind {
-        0 => OrbitKind::Brake,
-        1 => OrbitKind::Disk,
-        _ => OrbitKind::Toroidal,
-    };
+    let kind = OrbitKind::from_code(p.kind).expect("a known kind code");
     OrbitTable::new(
         kind,
         p.class,
@@ -105,6 +101,45 @@ fn round_trip_keeps_every_field() {
     };
     let t = build(&big).unwrap();
     assert_eq!(OrbitTable::<2>::from_bytes(&encode(&t)).unwrap(), t);
+}
+
+/// `OrbitKind::code` is the kind byte of the payload (docs/orbit-table.md: 0 brake, 1 disk,
+/// 2 toroidal), `from_code` its inverse, and no other byte is a kind.
+#[test]
+fn kind_codes_are_the_payload_kind() {
+    let turning: Vec<Sample<2>> = (0..32)
+        .map(|k| Sample {
+            q: [core::f32::consts::TAU * k as f32 / 32.0, 0.0],
+            qd: [core::f32::consts::TAU, 0.0],
+            qdd: [0.0, 0.0],
+        })
+        .collect();
+    let spec = [
+        (OrbitKind::Brake, 0u8, "brake"),
+        (OrbitKind::Disk, 1, "disk"),
+        (OrbitKind::Toroidal, 2, "toroidal"),
+    ];
+    assert_eq!(OrbitKind::ALL.len(), spec.len());
+    for ((kind, code, name), all) in spec.into_iter().zip(OrbitKind::ALL) {
+        assert_eq!(kind, all);
+        assert_eq!(kind.code(), code);
+        assert_eq!(OrbitKind::from_code(code), Some(kind));
+        assert_eq!(kind.name(), name);
+        assert_eq!(kind.to_string(), name);
+        let mut p = example();
+        p.kind = code;
+        if kind == OrbitKind::Toroidal {
+            p.class = [1, 0];
+            p.period = 1.0;
+            p.samples = turning.clone();
+        }
+        let t = build(&p).unwrap();
+        assert_eq!(t.kind(), kind);
+        assert_eq!(encode(&t), with_header(&spec_payload(&p), 2), "{kind}");
+    }
+    for code in 3..=u8::MAX {
+        assert_eq!(OrbitKind::from_code(code), None, "{code}");
+    }
 }
 
 #[test]
