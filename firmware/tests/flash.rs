@@ -4,11 +4,11 @@
 use std::collections::HashSet;
 
 use eigenorbit_firmware::flash::{
-    Flash, FlashError, Geometry, RamFlash, SlotState, SlotStore, UpdateError, update_requests,
+    FLASH_CHUNK, Flash, FlashError, FlashOp, FlashRequest, FlashResponse, Geometry, RamFlash,
+    SlotState, SlotStore, UpdateError, update_requests,
 };
 use eigenorbit_firmware::model::{Fingerprint, point_mass_preset};
 use eigenorbit_firmware::table::{CRC, OrbitKind, OrbitTable, TableError, TableField};
-use eigenorbit_firmware::wire::{FLASH_CHUNK, FlashRequest, FlashResponse};
 
 mod common;
 use common::spec_table::{Parts, ellipse, spec_payload, with_header};
@@ -539,10 +539,57 @@ fn error_codes_round_trip() {
     }
     assert_eq!(names.len(), 40, "{} codes", names.len());
     assert_eq!(UpdateError::from_code(0, [0; 2]), None);
-    assert_eq!(
-        UpdateError::from_code(999, [0; 2]),
-        Some(UpdateError::UnknownOp(999))
-    );
+    // An unknown code is its own variant (not `UnknownOp`, which is a known code), and it
+    // encodes back to itself.
+    for code in [18, 99, 118, 199, 205, 999, u32::MAX] {
+        let e = UpdateError::from_code(code, [3, 4]).unwrap();
+        assert_eq!(
+            e,
+            UpdateError::UnknownCode {
+                code,
+                detail: [3, 4]
+            }
+        );
+        assert_eq!(e.code(), (code, [3, 4]));
+        assert!(e.to_string().contains(&code.to_string()), "{e}");
+        assert!(!names.contains_key(&code), "code {code} is a known code");
+    }
+}
+
+#[test]
+fn op_codes_are_the_spec_and_unknown_ops_are_refused() {
+    // docs/flash.md: begin 1, chunk 2, commit 3, abort 4, status 5.
+    let spec = [
+        (FlashOp::Begin, 1),
+        (FlashOp::Chunk, 2),
+        (FlashOp::Commit, 3),
+        (FlashOp::Abort, 4),
+        (FlashOp::Status, 5),
+    ];
+    assert_eq!(FlashOp::ALL.len(), spec.len());
+    for (op, code) in spec {
+        assert_eq!(op.code(), code);
+        assert_eq!(FlashOp::from_code(code), Some(op));
+        assert_eq!(FlashOp::try_from(code), Ok(op));
+    }
+    let built = [
+        FlashRequest::begin(1, 10, 0, fp()),
+        FlashRequest::chunk(2, 0, &[1, 2, 3]).unwrap(),
+        FlashRequest::commit(3),
+        FlashRequest::abort(4),
+        FlashRequest::status(5),
+    ];
+    for (r, op) in built.iter().zip(FlashOp::ALL) {
+        assert_eq!(r.op, op.code(), "{op:?}");
+        assert!(r.command().is_ok(), "{op:?}");
+    }
+    for code in [0, 6, 7, 255, 256, u32::MAX] {
+        assert_eq!(FlashOp::from_code(code), None);
+        assert_eq!(FlashOp::try_from(code), Err(UpdateError::UnknownOp(code)));
+        let mut r = FlashRequest::status(1);
+        r.op = code;
+        assert_eq!(r.command(), Err(UpdateError::UnknownOp(code)));
+    }
 }
 
 #[test]

@@ -8,11 +8,11 @@
 use std::path::{Path, PathBuf};
 use std::time::Duration;
 
+use eigenorbit_firmware::flash::{FlashRequest, FlashResponse, SlotInfo};
 use eigenorbit_firmware::flash::{Layout, SlotStore};
 use eigenorbit_firmware::flash::{SlotState, UpdateError, update_requests};
 use eigenorbit_firmware::model::Fingerprint;
-use eigenorbit_firmware::table::{self, Header, OrbitTable, TableError};
-use eigenorbit_firmware::wire::{FlashRequest, FlashResponse, SlotInfo};
+use eigenorbit_firmware::table::{self, Header, OrbitKind, OrbitTable, TableError};
 use eigenorbit_sim::flash_image::FileFlash;
 use eigenorbit_sim::flash_service::{
     FlashLink, IoxFlashClient, LinkError, LocalLink, SerialFlashClient, target_geometry,
@@ -298,11 +298,10 @@ pub fn abort_over(link: &mut dyn FlashLink) -> Result<FlashResponse, FlashClient
 }
 
 fn kind_name(k: u32) -> &'static str {
-    match k {
-        0 => "brake",
-        1 => "disk",
-        _ => "toroidal",
-    }
+    u8::try_from(k)
+        .ok()
+        .and_then(OrbitKind::from_code)
+        .map_or("unknown kind", OrbitKind::name)
 }
 
 /// One slot as text.

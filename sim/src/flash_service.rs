@@ -17,10 +17,12 @@ use std::path::Path;
 use std::time::{Duration, Instant};
 
 use eigenorbit_firmware::control::Controller;
-use eigenorbit_firmware::flash::{Flash, Geometry, Layout, SlotStore, UpdateError};
+use eigenorbit_firmware::flash::{
+    FLASH_CHUNK, Flash, FlashRequest, FlashResponse, Geometry, Layout, SlotStore, UpdateError,
+};
 use eigenorbit_firmware::model::Fingerprint;
 use eigenorbit_firmware::table::OrbitTable;
-use eigenorbit_firmware::wire::{FLASH_CHUNK, FlashRequest, FlashResponse, Mode};
+use eigenorbit_firmware::wire::Mode;
 use iceoryx2::port::client::Client;
 use iceoryx2::port::server::Server;
 use iceoryx2::prelude::*;
@@ -55,8 +57,9 @@ pub struct IoxFlashRequest(pub FlashRequest);
 pub struct IoxFlashResponse(pub FlashResponse);
 
 // SAFETY: both wrap `#[repr(C)]` structs of integers, floats and byte arrays only (no pointers,
-// references or handles), identical in every process because `firmware::wire` is their one
-// definition; the explicit type names keep the identity independent of the crate path.
+// references or handles), identical in every process because `firmware::flash::protocol` is
+// their one definition; the explicit type names keep the identity independent of the crate path
+// (they still say `wire`, where the structs were first defined: the name is the identity).
 #[allow(unsafe_code)]
 unsafe impl ZeroCopySend for IoxFlashRequest {
     unsafe fn type_name() -> &'static str {

@@ -1,5 +1,6 @@
-//! The A/B table store on NOR flash: two table slots, a journal of state records written last,
-//! the boot rule, and the updater that serves the flash protocol. `docs/flash.md` is the spec.
+//! The A/B table store on a NOR device: two table slots, a journal of state records written
+//! last, the boot rule, and the updater that serves the flash protocol ([`SlotStore::handle`]).
+//! `docs/flash.md` is the spec.
 //!
 //! Why it is built this way:
 //! - NOR flash erases a page to `0xFF` and programming only clears bits, so nothing is ever
@@ -18,610 +19,13 @@
 //!   at most [`FLASH_CHUNK`] bytes; commit reads one slot back and decodes it once; boot reads two
 //!   journal pages and two slots. The caller lends a scratch buffer for the read-back.
 
-use core::fmt;
-
+use crate::flash::nor::{Flash, FlashError, Geometry};
+use crate::flash::protocol::{
+    FLASH_CHUNK, FlashCommand, FlashRequest, FlashResponse, NO_SLOT, SlotInfo, SlotState,
+    UpdateError,
+};
 use crate::model::Fingerprint;
-use crate::table::{self, OrbitKind, OrbitTable, TableError, TableField};
-use crate::wire::{FLASH_CHUNK, FlashCommand, FlashRequest, FlashResponse, NO_SLOT, SlotInfo};
-
-/// Why a flash device operation failed.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-#[non_exhaustive]
-pub enum FlashError {
-    /// The range is outside the device.
-    OutOfBounds {
-        /// Start address, bytes.
-        addr: u32,
-        /// Length, bytes.
-        len: u32,
-    },
-    /// A program whose address or length is not a multiple of the write size, or that crosses a
-    /// page boundary; or an erase of a page that does not exist.
-    Misaligned {
-        /// Start address, bytes.
-        addr: u32,
-        /// Length, bytes.
-        len: u32,
-    },
-    /// A program would have to set a bit that is 0 (the cell was not erased).
-    NotErased {
-        /// First offending address.
-        addr: u32,
-    },
-    /// The device lost power (simulated); nothing after this completes.
-    PowerLost,
-    /// The storage behind the device failed (for example, the image file).
-    Io,
-}
-
-impl fmt::Display for FlashError {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        match self {
-            FlashError::OutOfBounds { addr, len } => {
-                write!(f, "flash range {addr:#x}+{len} is outside the device")
-            }
-            FlashError::Misaligned { addr, len } => write!(
-                f,
-                "flash access {addr:#x}+{len} is not aligned to the write size or crosses a page"
-            ),
-            FlashError::NotErased { addr } => {
-                write!(
-                    f,
-                    "program at {addr:#x} would set bits of a cell that is not erased"
-                )
-            }
-            FlashError::PowerLost => write!(f, "flash lost power"),
-            FlashError::Io => write!(f, "flash storage I/O failed"),
-        }
-    }
-}
-
-impl core::error::Error for FlashError {}
-
-/// Size parameters of a NOR device.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub struct Geometry {
-    /// Erase unit, bytes.
-    pub page_size: u32,
-    /// Program unit, bytes: programs start at and span multiples of it (a power of two ≤
-    /// [`FLASH_CHUNK`]).
-    pub write_size: u32,
-    /// Number of pages.
-    pub pages: u32,
-}
-
-impl Geometry {
-    /// Device size, bytes.
-    pub fn capacity(&self) -> u32 {
-        self.page_size.saturating_mul(self.pages)
-    }
-
-    /// The smallest device that holds the store for tables of `N` links with this page and
-    /// write size (two journal pages, two slots).
-    pub fn for_table<const N: usize>(page_size: u32, write_size: u32) -> Geometry {
-        let slot_pages = slot_pages::<N>(page_size.max(1));
-        Geometry {
-            page_size,
-            write_size,
-            pages: 2 + 2 * slot_pages,
-        }
-    }
-
-    /// Checks that a program of `len` bytes at `addr` is legal under NOR rules on this device
-    /// (in bounds, write-size aligned, within one page).
-    pub fn check_program(&self, addr: u32, len: usize) -> Result<(), FlashError> {
-        let len32 = len as u32;
-        let end = addr as u64 + len as u64;
-        if end > self.capacity() as u64 {
-            return Err(FlashError::OutOfBounds { addr, len: len32 });
-        }
-        let w = self.write_size.max(1);
-        let page = self.page_size.max(1);
-        if !addr.is_multiple_of(w)
-            || !len32.is_multiple_of(w)
-            || (len > 0 && addr / page != (end as u32 - 1) / page)
-        {
-            return Err(FlashError::Misaligned { addr, len: len32 });
-        }
-        Ok(())
-    }
-
-    /// Checks that a read of `len` bytes at `addr` is in bounds.
-    pub fn check_read(&self, addr: u32, len: usize) -> Result<(), FlashError> {
-        if addr as u64 + len as u64 > self.capacity() as u64 {
-            return Err(FlashError::OutOfBounds {
-                addr,
-                len: len as u32,
-            });
-        }
-        Ok(())
-    }
-}
-
-/// A NOR flash device: erase a page to `0xFF`, program clears bits, read anything.
-///
-/// Implementations must refuse (with [`FlashError::NotErased`], changing nothing) a program that
-/// would need to set a bit, so a store bug shows up as an error instead of silently ANDed data.
-pub trait Flash {
-    /// The device's page and write sizes.
-    fn geometry(&self) -> Geometry;
-    /// Reads `buf.len()` bytes at `addr`. `&mut` because a real driver (and the fault
-    /// injector) has state.
-    fn read(&mut self, addr: u32, buf: &mut [u8]) -> Result<(), FlashError>;
-    /// Erases page `page` (all bytes to `0xFF`).
-    fn erase(&mut self, page: u32) -> Result<(), FlashError>;
-    /// Programs `data` at `addr` (see [`Geometry::check_program`]).
-    fn program(&mut self, addr: u32, data: &[u8]) -> Result<(), FlashError>;
-}
-
-/// NOR program semantics on a byte array, shared by every simulated device: checks the
-/// geometry, refuses to set bits, then writes.
-pub fn nor_program(mem: &mut [u8], g: &Geometry, addr: u32, data: &[u8]) -> Result<(), FlashError> {
-    g.check_program(addr, data.len())?;
-    let a = addr as usize;
-    let dst = mem
-        .get_mut(a..a + data.len())
-        .ok_or(FlashError::OutOfBounds {
-            addr,
-            len: data.len() as u32,
-        })?;
-    if let Some(i) = dst
-        .iter()
-        .zip(data)
-        .position(|(&old, &new)| old & new != new)
-    {
-        return Err(FlashError::NotErased {
-            addr: addr + i as u32,
-        });
-    }
-    dst.copy_from_slice(data);
-    Ok(())
-}
-
-/// NOR erase on a byte array.
-pub fn nor_erase(mem: &mut [u8], g: &Geometry, page: u32) -> Result<(), FlashError> {
-    if page >= g.pages {
-        return Err(FlashError::Misaligned {
-            addr: page.saturating_mul(g.page_size),
-            len: g.page_size,
-        });
-    }
-    let a = (page * g.page_size) as usize;
-    mem.get_mut(a..a + g.page_size as usize)
-        .ok_or(FlashError::OutOfBounds {
-            addr: a as u32,
-            len: g.page_size,
-        })?
-        .fill(0xFF);
-    Ok(())
-}
-
-/// A flash device in a borrowed RAM buffer (tests, the no_std check, boards without a driver yet).
-#[derive(Debug)]
-pub struct RamFlash<'a> {
-    mem: &'a mut [u8],
-    geometry: Geometry,
-}
-
-impl<'a> RamFlash<'a> {
-    /// A device over `mem`, which must be exactly `geometry.capacity()` bytes (else `None`).
-    pub fn new(mem: &'a mut [u8], geometry: Geometry) -> Option<Self> {
-        (mem.len() == geometry.capacity() as usize).then_some(RamFlash { mem, geometry })
-    }
-    /// The raw contents.
-    pub fn bytes(&self) -> &[u8] {
-        self.mem
-    }
-}
-
-impl Flash for RamFlash<'_> {
-    fn geometry(&self) -> Geometry {
-        self.geometry
-    }
-    fn read(&mut self, addr: u32, buf: &mut [u8]) -> Result<(), FlashError> {
-        self.geometry.check_read(addr, buf.len())?;
-        let a = addr as usize;
-        buf.copy_from_slice(&self.mem[a..a + buf.len()]);
-        Ok(())
-    }
-    fn erase(&mut self, page: u32) -> Result<(), FlashError> {
-        nor_erase(self.mem, &self.geometry, page)
-    }
-    fn program(&mut self, addr: u32, data: &[u8]) -> Result<(), FlashError> {
-        nor_program(self.mem, &self.geometry, addr, data)
-    }
-}
-
-/// State of one slot, as reported in [`SlotInfo::state`].
-#[repr(u32)]
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
-pub enum SlotState {
-    /// No state record names this slot.
-    #[default]
-    Empty = 0,
-    /// Matches its newest state record and holds a valid table for this model.
-    Valid = 1,
-    /// Named by a record but does not match it, or the table is rejected (see `reason`).
-    Invalid = 2,
-    /// An update is writing it.
-    Writing = 3,
-}
-
-impl SlotState {
-    /// Decodes a state code; unknown codes read as `Invalid`.
-    pub fn from_u32(v: u32) -> SlotState {
-        match v {
-            0 => SlotState::Empty,
-            1 => SlotState::Valid,
-            3 => SlotState::Writing,
-            _ => SlotState::Invalid,
-        }
-    }
-}
-
-/// Why a flash-protocol request (or the store) failed. Every rejection has its own variant and
-/// code (see [`UpdateError::code`]); the active table is never changed by a failed request.
-#[derive(Clone, Copy, Debug, PartialEq)]
-#[non_exhaustive]
-pub enum UpdateError {
-    /// Unknown request op code.
-    UnknownOp(u32),
-    /// A chunk with no bytes or more than [`FLASH_CHUNK`].
-    BadChunkLength {
-        /// Length in the request.
-        len: u32,
-    },
-    /// Begin while another update is in progress (abort it first).
-    Busy {
-        /// Bytes of the update in progress received so far.
-        received: u32,
-        /// Its announced size.
-        size: u32,
-    },
-    /// Chunk or commit without a begin.
-    NotStarted,
-    /// Begin with size 0.
-    EmptyImage,
-    /// The image does not fit a slot.
-    TooLarge {
-        /// Announced size, bytes.
-        size: u32,
-        /// Slot capacity, bytes.
-        capacity: u32,
-    },
-    /// Begin announced a table for another model.
-    WrongModel {
-        /// Fingerprint in the begin request.
-        table: Fingerprint,
-        /// Fingerprint of the target's model.
-        target: Fingerprint,
-    },
-    /// A chunk that is not the next one (chunks go in order, without gaps).
-    OutOfOrder {
-        /// Offset expected next.
-        expected: u32,
-        /// Offset received.
-        offset: u32,
-    },
-    /// A chunk that reaches past the announced size.
-    OutOfRange {
-        /// Its offset.
-        offset: u32,
-        /// Its length.
-        len: u32,
-        /// Announced size.
-        size: u32,
-    },
-    /// A chunk shorter than [`FLASH_CHUNK`] that is not the last one.
-    ShortChunk {
-        /// Its offset.
-        offset: u32,
-        /// Its length.
-        len: u32,
-    },
-    /// Commit before all bytes arrived.
-    Incomplete {
-        /// Bytes received.
-        received: u32,
-        /// Announced size.
-        size: u32,
-    },
-    /// The bytes received do not have the CRC announced by begin (transfer corrupted).
-    TransferCrc {
-        /// CRC from begin.
-        expected: u32,
-        /// CRC of the bytes received.
-        computed: u32,
-    },
-    /// The flash read back differs from what was written (programming failed).
-    VerifyFailed {
-        /// Image offset of the first difference (or of the chunk).
-        offset: u32,
-    },
-    /// The written image is not a valid table for this target.
-    Table(TableError),
-    /// The flash device failed.
-    Flash(FlashError),
-    /// The state record sequence number is exhausted (after 2³² − 1 commits).
-    SequenceExhausted,
-    /// The device is too small or its page/write sizes do not fit the store.
-    Geometry,
-    /// The scratch buffer is smaller than a slot.
-    ScratchTooSmall {
-        /// Bytes needed.
-        needed: u32,
-    },
-    /// A transport frame did not decode (serial).
-    BadFrame,
-}
-
-impl fmt::Display for UpdateError {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        match self {
-            UpdateError::UnknownOp(op) => write!(f, "unknown flash request op {op}"),
-            UpdateError::BadChunkLength { len } => {
-                write!(f, "chunk length {len} is outside 1..={FLASH_CHUNK}")
-            }
-            UpdateError::Busy { received, size } => write!(
-                f,
-                "another update is in progress ({received} of {size} bytes); abort it first"
-            ),
-            UpdateError::NotStarted => write!(f, "no update in progress (begin first)"),
-            UpdateError::EmptyImage => write!(f, "image size is 0"),
-            UpdateError::TooLarge { size, capacity } => {
-                write!(
-                    f,
-                    "image of {size} bytes does not fit a {capacity}-byte slot"
-                )
-            }
-            UpdateError::WrongModel { table, target } => write!(
-                f,
-                "table is for model {table}, the target runs model {target}"
-            ),
-            UpdateError::OutOfOrder { expected, offset } => {
-                write!(f, "chunk at offset {offset}, expected offset {expected}")
-            }
-            UpdateError::OutOfRange { offset, len, size } => {
-                write!(f, "chunk {offset}+{len} reaches past the image size {size}")
-            }
-            UpdateError::ShortChunk { offset, len } => write!(
-                f,
-                "chunk at {offset} has {len} bytes; only the last chunk may be shorter than {FLASH_CHUNK}"
-            ),
-            UpdateError::Incomplete { received, size } => {
-                write!(f, "commit after {received} of {size} bytes")
-            }
-            UpdateError::TransferCrc { expected, computed } => write!(
-                f,
-                "received bytes have CRC {computed:08x}, begin announced {expected:08x}"
-            ),
-            UpdateError::VerifyFailed { offset } => {
-                write!(f, "flash read-back differs at image offset {offset}")
-            }
-            UpdateError::Table(e) => write!(f, "table rejected: {e}"),
-            UpdateError::Flash(e) => write!(f, "flash device: {e}"),
-            UpdateError::SequenceExhausted => write!(f, "state record sequence exhausted"),
-            UpdateError::Geometry => write!(f, "flash geometry does not fit the A/B store"),
-            UpdateError::ScratchTooSmall { needed } => {
-                write!(f, "scratch buffer smaller than a slot ({needed} bytes)")
-            }
-            UpdateError::BadFrame => write!(f, "transport frame does not decode"),
-        }
-    }
-}
-
-impl core::error::Error for UpdateError {}
-
-impl From<FlashError> for UpdateError {
-    fn from(e: FlashError) -> Self {
-        UpdateError::Flash(e)
-    }
-}
-
-impl From<TableError> for UpdateError {
-    fn from(e: TableError) -> Self {
-        UpdateError::Table(e)
-    }
-}
-
-/// Codes of [`TableError`] inside [`UpdateError::Table`]: `TABLE_BASE + variant`.
-const TABLE_BASE: u32 = 100;
-/// Codes of [`FlashError`] inside [`UpdateError::Flash`]: `FLASH_BASE + variant`.
-const FLASH_BASE: u32 = 200;
-
-fn table_field_code(f: TableField) -> (u64, u64) {
-    match f {
-        TableField::Energy => (0, 0),
-        TableField::Period => (1, 0),
-        TableField::Multiplier(i) => (2, i as u64),
-        TableField::Sample(i) => (3, i as u64),
-    }
-}
-
-impl UpdateError {
-    /// The wire code and two detail words of this error (docs/flash.md lists them).
-    pub fn code(&self) -> (u32, [u64; 2]) {
-        use UpdateError as U;
-        let d = |a: u64, b: u64| [a, b];
-        match *self {
-            U::UnknownOp(op) => (1, d(op.into(), 0)),
-            U::BadChunkLength { len } => (2, d(len.into(), 0)),
-            U::Busy { received, size } => (3, d(received.into(), size.into())),
-            U::NotStarted => (4, d(0, 0)),
-            U::EmptyImage => (5, d(0, 0)),
-            U::TooLarge { size, capacity } => (6, d(size.into(), capacity.into())),
-            U::WrongModel { table, target } => (7, d(table.0, target.0)),
-            U::OutOfOrder { expected, offset } => (8, d(expected.into(), offset.into())),
-            U::OutOfRange { offset, len, size } => (
-                9,
-                d(offset.into(), (u64::from(len) << 32) | u64::from(size)),
-            ),
-            U::ShortChunk { offset, len } => (10, d(offset.into(), len.into())),
-            U::Incomplete { received, size } => (11, d(received.into(), size.into())),
-            U::TransferCrc { expected, computed } => (12, d(expected.into(), computed.into())),
-            U::VerifyFailed { offset } => (13, d(offset.into(), 0)),
-            U::SequenceExhausted => (14, d(0, 0)),
-            U::Geometry => (15, d(0, 0)),
-            U::ScratchTooSmall { needed } => (16, d(needed.into(), 0)),
-            U::BadFrame => (17, d(0, 0)),
-            U::Table(t) => {
-                use TableError as T;
-                let (v, det) = match t {
-                    T::TooShort { len } => (0, d(len as u64, 0)),
-                    T::BadMagic => (1, d(0, 0)),
-                    T::UnsupportedVersion(v) => (2, d(v.into(), 0)),
-                    T::LinkCountMismatch { table, expected } => {
-                        (3, d(table.into(), expected.into()))
-                    }
-                    T::ReservedNotZero => (4, d(0, 0)),
-                    T::LengthMismatch { header, actual } => (5, d(header.into(), actual as u64)),
-                    T::PayloadTooLarge { len } => (6, d(len.into(), 0)),
-                    T::CrcMismatch { stored, computed } => (7, d(stored.into(), computed.into())),
-                    T::Malformed => (8, d(0, 0)),
-                    T::SampleCount { count } => (9, d(count as u64, 0)),
-                    T::TooManyMultipliers => (10, d(0, 0)),
-                    T::NonFinite(f) => {
-                        let (a, b) = table_field_code(f);
-                        (11, d(a, b))
-                    }
-                    T::BadPeriod => (12, d(0, 0)),
-                    T::BadEnergy => (13, d(0, 0)),
-                    T::BadClass => (14, d(0, 0)),
-                    T::NotClosed { position, velocity } => {
-                        (15, d(position.to_bits().into(), velocity.to_bits().into()))
-                    }
-                    T::FingerprintMismatch { table, expected } => (16, d(table.0, expected.0)),
-                    T::BufferTooSmall { needed } => (17, d(needed as u64, 0)),
-                };
-                (TABLE_BASE + v, det)
-            }
-            U::Flash(f) => {
-                use FlashError as F;
-                let (v, det) = match f {
-                    F::OutOfBounds { addr, len } => (0, d(addr.into(), len.into())),
-                    F::Misaligned { addr, len } => (1, d(addr.into(), len.into())),
-                    F::NotErased { addr } => (2, d(addr.into(), 0)),
-                    F::PowerLost => (3, d(0, 0)),
-                    F::Io => (4, d(0, 0)),
-                };
-                (FLASH_BASE + v, det)
-            }
-        }
-    }
-
-    /// Decodes a wire code; `None` for 0 (success). Unknown codes decode as
-    /// [`UpdateError::UnknownOp`] carrying the code, so a newer target never looks like success.
-    pub fn from_code(code: u32, detail: [u64; 2]) -> Option<UpdateError> {
-        use UpdateError as U;
-        let [a, b] = detail;
-        let lo = |x: u64| x as u32;
-        Some(match code {
-            0 => return None,
-            1 => U::UnknownOp(lo(a)),
-            2 => U::BadChunkLength { len: lo(a) },
-            3 => U::Busy {
-                received: lo(a),
-                size: lo(b),
-            },
-            4 => U::NotStarted,
-            5 => U::EmptyImage,
-            6 => U::TooLarge {
-                size: lo(a),
-                capacity: lo(b),
-            },
-            7 => U::WrongModel {
-                table: Fingerprint(a),
-                target: Fingerprint(b),
-            },
-            8 => U::OutOfOrder {
-                expected: lo(a),
-                offset: lo(b),
-            },
-            9 => U::OutOfRange {
-                offset: lo(a),
-                len: (b >> 32) as u32,
-                size: lo(b),
-            },
-            10 => U::ShortChunk {
-                offset: lo(a),
-                len: lo(b),
-            },
-            11 => U::Incomplete {
-                received: lo(a),
-                size: lo(b),
-            },
-            12 => U::TransferCrc {
-                expected: lo(a),
-                computed: lo(b),
-            },
-            13 => U::VerifyFailed { offset: lo(a) },
-            14 => U::SequenceExhausted,
-            15 => U::Geometry,
-            16 => U::ScratchTooSmall { needed: lo(a) },
-            17 => U::BadFrame,
-            c if (TABLE_BASE..TABLE_BASE + 18).contains(&c) => {
-                use TableError as T;
-                U::Table(match c - TABLE_BASE {
-                    0 => T::TooShort { len: a as usize },
-                    1 => T::BadMagic,
-                    2 => T::UnsupportedVersion(a as u16),
-                    3 => T::LinkCountMismatch {
-                        table: a as u8,
-                        expected: b as u8,
-                    },
-                    4 => T::ReservedNotZero,
-                    5 => T::LengthMismatch {
-                        header: lo(a),
-                        actual: b as usize,
-                    },
-                    6 => T::PayloadTooLarge { len: lo(a) },
-                    7 => T::CrcMismatch {
-                        stored: lo(a),
-                        computed: lo(b),
-                    },
-                    8 => T::Malformed,
-                    9 => T::SampleCount { count: a as usize },
-                    10 => T::TooManyMultipliers,
-                    11 => T::NonFinite(match a {
-                        0 => TableField::Energy,
-                        1 => TableField::Period,
-                        2 => TableField::Multiplier(b as usize),
-                        _ => TableField::Sample(b as usize),
-                    }),
-                    12 => T::BadPeriod,
-                    13 => T::BadEnergy,
-                    14 => T::BadClass,
-                    15 => T::NotClosed {
-                        position: f32::from_bits(lo(a)),
-                        velocity: f32::from_bits(lo(b)),
-                    },
-                    16 => T::FingerprintMismatch {
-                        table: Fingerprint(a),
-                        expected: Fingerprint(b),
-                    },
-                    _ => T::BufferTooSmall { needed: a as usize },
-                })
-            }
-            c if (FLASH_BASE..FLASH_BASE + 5).contains(&c) => {
-                use FlashError as F;
-                U::Flash(match c - FLASH_BASE {
-                    0 => F::OutOfBounds {
-                        addr: lo(a),
-                        len: lo(b),
-                    },
-                    1 => F::Misaligned {
-                        addr: lo(a),
-                        len: lo(b),
-                    },
-                    2 => F::NotErased { addr: lo(a) },
-                    3 => F::PowerLost,
-                    _ => F::Io,
-                })
-            }
-            other => U::UnknownOp(other),
-        })
-    }
-}
+use crate::table::{self, OrbitTable};
 
 /// Magic of a state record.
 pub const RECORD_MAGIC: [u8; 4] = *b"EOSR";
@@ -635,6 +39,21 @@ pub const READ_ATTEMPTS: usize = 3;
 
 fn slot_pages<const N: usize>(page_size: u32) -> u32 {
     (OrbitTable::<N>::MAX_ENCODED_LEN as u32).div_ceil(page_size)
+}
+
+/// Sizing a device for the store (an inherent impl of the NOR geometry kept here, with the
+/// layout it sizes for).
+impl Geometry {
+    /// The smallest device that holds the store for tables of `N` links with this page and
+    /// write size (two journal pages, two slots).
+    pub fn for_table<const N: usize>(page_size: u32, write_size: u32) -> Geometry {
+        let slot_pages = slot_pages::<N>(page_size.max(1));
+        Geometry {
+            page_size,
+            write_size,
+            pages: 2 + 2 * slot_pages,
+        }
+    }
 }
 
 /// One commit: which slot holds which image, in which order.
@@ -931,7 +350,7 @@ impl<F: Flash, B: AsMut<[u8]>, const N: usize> SlotStore<F, B, N> {
         }
         match OrbitTable::<N>::from_bytes_for(&self.scratch.as_mut()[..len], self.target) {
             Ok(t) => {
-                describe(&mut info, &t);
+                info.describe(&t);
                 Ok((info, Some(t)))
             }
             Err(e) => {
@@ -1243,7 +662,7 @@ impl<F: Flash, B: AsMut<[u8]>, const N: usize> SlotStore<F, B, N> {
             crc: rec.crc,
             ..SlotInfo::default()
         };
-        describe(&mut info, &table);
+        info.describe(&table);
         Ok((info, rec))
     }
 
@@ -1273,20 +692,6 @@ impl<F: Flash, B: AsMut<[u8]>, const N: usize> SlotStore<F, B, N> {
     }
 }
 
-fn describe<const N: usize>(info: &mut SlotInfo, t: &OrbitTable<N>) {
-    info.state = SlotState::Valid as u32;
-    info.reason = 0;
-    info.kind = match t.kind() {
-        OrbitKind::Brake => 0,
-        OrbitKind::Disk => 1,
-        OrbitKind::Toroidal => 2,
-    };
-    info.fingerprint = t.fingerprint().0;
-    info.period = t.period();
-    info.energy = t.energy();
-    info.samples = t.len() as u32;
-}
-
 /// Reads `buf.len()` bytes at `addr` in page-sized pieces (drivers may limit a read to a page).
 fn read_span<F: Flash>(
     flash: &mut F,
@@ -1299,37 +704,6 @@ fn read_span<F: Flash>(
         flash.read(addr + (i * page) as u32, piece)?;
     }
     Ok(())
-}
-
-/// The request sequence of a clean update of `image`: begin, the chunks in order, commit;
-/// sequence numbers from `first_seq`. Both the host client and the tests drive updates with it.
-pub fn update_requests(
-    image: &[u8],
-    fingerprint: Fingerprint,
-    first_seq: u32,
-) -> impl Iterator<Item = FlashRequest> + '_ {
-    let begin = FlashRequest::begin(
-        first_seq,
-        image.len() as u32,
-        table::CRC.checksum(image),
-        fingerprint,
-    );
-    let chunks = image
-        .chunks(FLASH_CHUNK)
-        .enumerate()
-        .filter_map(move |(i, c)| {
-            FlashRequest::chunk(
-                first_seq.wrapping_add(1 + i as u32),
-                (i * FLASH_CHUNK) as u32,
-                c,
-            )
-        });
-    let n = image.len().div_ceil(FLASH_CHUNK) as u32;
-    core::iter::once(begin)
-        .chain(chunks)
-        .chain(core::iter::once(FlashRequest::commit(
-            first_seq.wrapping_add(1 + n),
-        )))
 }
 
 #[cfg(test)]
