@@ -90,14 +90,21 @@
 //!   `deviation_distance` in Track, speed beyond `max_speed`, energy beyond
 //!   `max_energy_ratio·E* + 1 J`) or no valid table. Only [`Controller::start`] leaves it.
 //!
-//! Parameters ([`ControllerConfig`]) are kept apart from state, so gains can be reloaded and the
-//! state reset without touching the configuration. Work per tick is bounded: one set of
+//! # Parameters and state
+//! [`ControllerParams`] (the [`ControllerConfig`], the controller's model, the active table and
+//! what is derived from them: observer gains, law gains, the seed direction) are kept apart from
+//! [`ControllerState`] (mode, estimate, tracker position, last torque, friction scale, adaptation
+//! window), as `params.step(&mut state, frame)`; a [`Controller`] holds one of each. So gains can
+//! be reloaded ([`Controller::set_config`]) without touching the state, and a state reset
+//! without touching the parameters. The observer and the tracker are split the same way.
+//!
+//! Work per tick is bounded: one set of
 //! absolute-angle sin/cos ([`Model::state_terms`]) shared by the energy, the law and the
 //! observer's next prediction (q̈ at this tick's estimate under this tick's torque, consumed by
 //! [`Observer::update_with_acceleration`]), one mass-matrix solve, a tracking window of
 //! `2·window+1` samples, or a global search of at most [`crate::tracker::GLOBAL_POINTS`] +
-//! 2·stride + 1 samples. Measured (callgrind, N = 2, S = 1024): ≈ 1,965 instructions per
-//! tracking tick, ≈ 7,090 per re-acquisition tick.
+//! 2·stride + 1 samples. Measured (callgrind, N = 2, S = 1024): ≈ 1,958 instructions per
+//! tracking tick, ≈ 7,088 per re-acquisition tick (`examples/bench_controller.rs`).
 //!
 //! # Pushes
 //! After a push the controller stays in Track (the tracker re-acquires the phase; no drop to
@@ -108,9 +115,9 @@
 //! coasting lets the energy a push put in pay the friction).
 
 use crate::model::{Matrix, Model, Vector};
-use crate::observer::{Observer, ObserverConfig};
+use crate::observer::{Observer, ObserverConfig, ObserverState};
 use crate::table::{OrbitKind, OrbitTable, TableError};
-use crate::tracker::{PhaseEstimate, Tracker, TrackerConfig};
+use crate::tracker::{PhaseEstimate, Tracker, TrackerConfig, TrackerState};
 use crate::wire::{Command, MAX_LINKS, Mode, SensorFrame, Telemetry};
 
 /// Why the controller changed mode; reported in [`Telemetry::reason`].
@@ -344,26 +351,38 @@ struct AdaptWindow {
     energy_start: f32,
 }
 
-/// The controller for a chain of `N` links: configuration, model estimate, active table, state.
+/// The controller's parameters: the configuration, the controller's model (and its frictionless
+/// copy, the observer's predictor), the active table, and what is derived from them once per
+/// change (observer gains, tracker configuration, law gains, seed direction). A tick only reads
+/// them; they change on [`Controller::set_config`], [`Controller::load_table`] and
+/// [`Controller::clear_table`].
 #[derive(Clone, Debug)]
-pub struct Controller<const N: usize> {
+pub struct ControllerParams<const N: usize> {
     config: ControllerConfig,
     /// The controller's model, friction estimate included.
     model: Model<f32, N>,
     /// The same model without friction: the observer's predictor.
     model_free: Model<f32, N>,
+    observer: Observer,
+    tracker: Tracker,
     table: Option<OrbitTable<N>>,
     /// Unit direction of the orbit's fastest velocity (acquisition seed).
     seed_dir: Vector<f32, N>,
-    /// The gains on the active table, set when the table or the configuration changes, not per
-    /// tick.
+    /// The gains on the active table.
     gains: Gains,
+}
+
+/// The controller's state: the mode machine, the observer's estimate, the tracker's position,
+/// the last tick's torque and prediction, the friction scale and its adaptation window. Every
+/// tick changes it; replacing the parameters does not.
+#[derive(Clone, Debug)]
+pub struct ControllerState<const N: usize> {
     mode: Mode,
     reason: Reason,
     transitions: u32,
     last_time_ns: Option<u64>,
-    observer: Observer<N>,
-    tracker: Tracker<N>,
+    observer: ObserverState<N>,
+    tracker: TrackerState,
     /// Last commanded torque, N·m (held by the plant over the tick).
     last_tau: Vector<f32, N>,
     /// Nominal (unscaled, unfaded) friction estimate of the last tick, N·m.
@@ -380,31 +399,30 @@ pub struct Controller<const N: usize> {
     last_energy: f32,
 }
 
-impl<const N: usize> Controller<N> {
-    /// A controller in `Idle` with no table. `model` is the controller's estimate of the robot,
-    /// friction included.
-    pub fn new(model: Model<f32, N>, config: ControllerConfig) -> Self {
-        let mut free = model.with_friction([0.0; N], [0.0; N]);
-        let mut links = *free.links();
-        for l in links.iter_mut() {
-            l.stribeck = 0.0;
-        }
-        if let Ok(m) = Model::new(model.gravity(), links) {
-            free = m;
-        }
+/// The controller for a chain of `N` links: its [`ControllerParams`] and its
+/// [`ControllerState`], kept apart (`params.step(&mut state, …)` inside).
+#[derive(Clone, Debug)]
+pub struct Controller<const N: usize> {
+    params: ControllerParams<N>,
+    state: ControllerState<N>,
+}
+
+impl<const N: usize> Default for ControllerState<N> {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+impl<const N: usize> ControllerState<N> {
+    /// The state of a fresh controller: `Idle`, no estimate, friction scale 1.
+    pub fn new() -> Self {
         Self {
-            config,
-            model,
-            model_free: free,
-            table: None,
-            seed_dir: Vector::zeros(),
-            gains: Gains::default(),
             mode: Mode::Idle,
             reason: Reason::None,
             transitions: 0,
             last_time_ns: None,
-            observer: Observer::new(config.observer),
-            tracker: Tracker::new(config.tracker),
+            observer: ObserverState::new(),
+            tracker: TrackerState::default(),
             last_tau: Vector::zeros(),
             last_fric_nominal: Vector::zeros(),
             last_q: Vector::zeros(),
@@ -418,22 +436,138 @@ impl<const N: usize> Controller<N> {
         }
     }
 
+    /// Current mode.
+    pub fn mode(&self) -> Mode {
+        self.mode
+    }
+
+    /// Reason of the last transition.
+    pub fn reason(&self) -> Reason {
+        self.reason
+    }
+
+    /// Number of mode transitions so far.
+    pub fn transitions(&self) -> u32 {
+        self.transitions
+    }
+
+    /// Current friction scale ŝ (1 = the model's coefficients).
+    pub fn friction_scale(&self) -> f32 {
+        self.friction_scale
+    }
+
+    /// The observer's state (its estimate: q̂ rad, q̇̂ rad/s).
+    pub fn observer(&self) -> &ObserverState<N> {
+        &self.observer
+    }
+
+    /// The tracker's state (its last position on the table).
+    pub fn tracker(&self) -> &TrackerState {
+        &self.tracker
+    }
+
+    /// The last phase estimate, if the last tick tracked.
+    pub fn phase(&self) -> Option<&PhaseEstimate<N>> {
+        self.last_phase.as_ref()
+    }
+
+    fn reset_windows(&mut self) {
+        self.adapt = AdaptWindow {
+            energy_start: self.last_energy,
+            ..AdaptWindow::default()
+        };
+        self.lock_count = 0;
+        self.lost_count = 0;
+    }
+
+    fn transition(&mut self, mode: Mode, reason: Reason) {
+        if self.mode != mode {
+            self.mode = mode;
+            self.reason = reason;
+            self.transitions = self.transitions.wrapping_add(1);
+            self.lock_count = 0;
+            self.lost_count = 0;
+            self.adapt = AdaptWindow {
+                energy_start: self.last_energy,
+                ..AdaptWindow::default()
+            };
+        }
+    }
+
+    fn active(&self) -> bool {
+        matches!(self.mode, Mode::Acquire | Mode::Track)
+    }
+}
+
+impl<const N: usize> ControllerParams<N> {
+    /// Parameters with no table. `model` is the controller's estimate of the robot, friction
+    /// included.
+    pub fn new(model: Model<f32, N>, config: ControllerConfig) -> Self {
+        Self {
+            config,
+            model,
+            model_free: model.frictionless(),
+            observer: Observer::new(config.observer, period_s(&config)),
+            tracker: Tracker::new(config.tracker),
+            table: None,
+            seed_dir: Vector::zeros(),
+            gains: Gains::default(),
+        }
+    }
+
     /// Configuration in use.
     pub fn config(&self) -> &ControllerConfig {
         &self.config
     }
 
-    /// Replaces the parameters (gains reload); the state is kept.
+    /// The controller's model (its friction estimate at scale 1).
+    pub fn model(&self) -> &Model<f32, N> {
+        &self.model
+    }
+
+    /// The active table, if any.
+    pub fn table(&self) -> Option<&OrbitTable<N>> {
+        self.table.as_ref()
+    }
+
+    /// The observer's parameters.
+    pub fn observer(&self) -> &Observer {
+        &self.observer
+    }
+
+    /// The tracker's parameters.
+    pub fn tracker(&self) -> &Tracker {
+        &self.tracker
+    }
+
+    /// Replaces the configuration and re-derives everything from it (observer gains, tracker
+    /// configuration, law gains on the active table).
     pub fn set_config(&mut self, config: ControllerConfig) {
         self.config = config;
-        self.observer = {
-            let mut o = Observer::new(config.observer);
-            if self.observer.is_initialised() {
-                o = self.observer;
-            }
-            o
-        };
+        self.observer = Observer::new(config.observer, period_s(&config));
         self.tracker = Tracker::new(config.tracker);
+        self.update_gains();
+    }
+
+    /// Installs a checked table and derives its gains and seed direction.
+    fn set_table(&mut self, table: OrbitTable<N>) {
+        // Fastest point of the orbit: the seed direction that starts a swing from rest.
+        let mut best = (0usize, -1.0f32);
+        for (k, p) in table.samples().iter().enumerate() {
+            let v2: f32 = p.qd.iter().map(|v| v * v).sum();
+            if v2 > best.1 {
+                best = (k, v2);
+            }
+        }
+        let p = table.sample(best.0);
+        let norm = libm::sqrtf(best.1.max(0.0));
+        self.seed_dir = Vector::from_fn(|i, _| if norm > 0.0 { p.qd[i] / norm } else { 0.0 });
+        self.table = Some(table);
+        self.update_gains();
+    }
+
+    fn clear_table(&mut self) {
+        self.table = None;
         self.update_gains();
     }
 
@@ -463,43 +597,6 @@ impl<const N: usize> Controller<N> {
         };
     }
 
-    /// The controller's model (its friction estimate at scale 1).
-    pub fn model(&self) -> &Model<f32, N> {
-        &self.model
-    }
-
-    /// Current mode.
-    pub fn mode(&self) -> Mode {
-        self.mode
-    }
-
-    /// Reason of the last transition.
-    pub fn reason(&self) -> Reason {
-        self.reason
-    }
-
-    /// Number of mode transitions so far.
-    pub fn transitions(&self) -> u32 {
-        self.transitions
-    }
-
-    /// The active table, if any.
-    pub fn table(&self) -> Option<&OrbitTable<N>> {
-        self.table.as_ref()
-    }
-
-    /// Current friction scale ŝ (1 = the model's coefficients).
-    pub fn friction_scale(&self) -> f32 {
-        self.friction_scale
-    }
-
-    /// Sets the friction scale (clamped to the configured bounds), e.g. a stored calibration.
-    pub fn set_friction_scale(&mut self, s: f32) {
-        if s.is_finite() {
-            self.friction_scale = s.clamp(self.config.scale_min, self.config.scale_max);
-        }
-    }
-
     /// The transverse gains (K_p 1/s², K_d 1/s) on the active table: the configured k_p, k_d
     /// times Ω², Ω with Ω = 2π/T (zero without a table).
     pub fn transverse_gains(&self) -> (f32, f32) {
@@ -512,113 +609,19 @@ impl<const N: usize> Controller<N> {
         self.gains.ke
     }
 
-    /// The observer's estimate (q̂ rad, q̇̂ rad/s).
-    pub fn estimate(&self) -> (Vector<f32, N>, Vector<f32, N>) {
-        let e = self.observer.estimate();
-        (e.q, e.qd)
+    /// The friction scale `s` clamped to the configured bounds (`None` if not finite).
+    fn clamp_scale(&self, s: f32) -> Option<f32> {
+        s.is_finite()
+            .then(|| s.clamp(self.config.scale_min, self.config.scale_max))
     }
 
-    /// The last phase estimate, if the last tick tracked.
-    pub fn phase(&self) -> Option<&PhaseEstimate<N>> {
-        self.last_phase.as_ref()
-    }
-
-    /// Installs a checked table (the caller checked it against this model's fingerprint).
-    /// While acquiring or tracking, the controller re-acquires on the new table.
-    pub fn load_table(&mut self, table: OrbitTable<N>) {
-        // Fastest point of the orbit: the seed direction that starts a swing from rest.
-        let mut best = (0usize, -1.0f32);
-        for (k, p) in table.samples().iter().enumerate() {
-            let v2: f32 = p.qd.iter().map(|v| v * v).sum();
-            if v2 > best.1 {
-                best = (k, v2);
-            }
-        }
-        let p = table.sample(best.0);
-        let norm = libm::sqrtf(best.1.max(0.0));
-        self.seed_dir = Vector::from_fn(|i, _| if norm > 0.0 { p.qd[i] / norm } else { 0.0 });
-        self.table = Some(table);
-        self.update_gains();
-        self.tracker.reset();
-        self.reset_windows();
-        if matches!(self.mode, Mode::Acquire | Mode::Track) {
-            self.mode = Mode::Idle; // force a reported transition into Acquire
-            self.transition(Mode::Acquire, Reason::TableSwitched);
-        }
-    }
-
-    /// [`Controller::load_table`] after checking the table's model fingerprint against this
-    /// controller's model; a mismatching table is refused and the old one kept.
-    pub fn try_load_table(&mut self, table: OrbitTable<N>) -> Result<(), TableError> {
-        table.check_fingerprint(self.model.fingerprint())?;
-        self.load_table(table);
-        Ok(())
-    }
-
-    /// Drops the active table (e.g. it failed validation); a running controller goes to Safe.
-    pub fn clear_table(&mut self) {
-        self.table = None;
-        self.update_gains();
-        if matches!(self.mode, Mode::Acquire | Mode::Track) {
-            self.transition(Mode::Safe, Reason::NoTable);
-        }
-    }
-
-    /// Starts orbit acquisition (from Idle or Safe). Without a table it goes to Safe.
-    pub fn start(&mut self) {
-        if self.table.is_some() {
-            if matches!(self.mode, Mode::Idle | Mode::Safe) {
-                self.tracker.reset();
-                self.reset_windows();
-                self.transition(Mode::Acquire, Reason::Started);
-            }
-        } else {
-            self.transition(Mode::Safe, Reason::NoTable);
-        }
-    }
-
-    /// Stops on request: bounded damping to rest (Safe, reason `Stopped`).
-    pub fn stop(&mut self) {
-        self.transition(Mode::Safe, Reason::Stopped);
-    }
-
-    fn reset_windows(&mut self) {
-        self.adapt = AdaptWindow {
-            energy_start: self.last_energy,
-            ..AdaptWindow::default()
-        };
-        self.lock_count = 0;
-        self.lost_count = 0;
-    }
-
-    fn transition(&mut self, mode: Mode, reason: Reason) {
-        if self.mode != mode {
-            self.mode = mode;
-            self.reason = reason;
-            self.transitions = self.transitions.wrapping_add(1);
-            self.lock_count = 0;
-            self.lost_count = 0;
-            self.adapt = AdaptWindow {
-                energy_start: self.last_energy,
-                ..AdaptWindow::default()
-            };
-        }
-    }
-
-    fn active(&self) -> bool {
-        matches!(self.mode, Mode::Acquire | Mode::Track)
-    }
-
-    /// Called by the board when no sensor frame arrived by `now_ns`: the watchdog.
-    ///
-    /// It fires in every mode once frames have been seen, Idle included: a target whose sensors
-    /// went silent must not be started into an orbit later without a fresh `start()`.
-    pub fn check_watchdog(&mut self, now_ns: u64) {
-        if let Some(t) = self.last_time_ns
+    /// The watchdog on `state`: no sensor frame arrived by `now_ns`.
+    pub fn check_watchdog(&self, state: &mut ControllerState<N>, now_ns: u64) {
+        if let Some(t) = state.last_time_ns
             && now_ns.saturating_sub(t) > self.config.watchdog_ns
-            && self.mode != Mode::Safe
+            && state.mode != Mode::Safe
         {
-            self.transition(Mode::Safe, Reason::Watchdog);
+            state.transition(Mode::Safe, Reason::Watchdog);
         }
     }
 
@@ -629,14 +632,16 @@ impl<const N: usize> Controller<N> {
         if l < m { l } else { m }
     }
 
-    /// The law's three terms at an estimated state. `scale` is the acquisition amplitude a
-    /// (1 in Track), `acquiring` bounds the energy term and adds the seed.
+    /// The law's three terms at an estimated state, with friction scale `friction_scale`.
+    /// `scale` is the acquisition amplitude a (1 in Track), `acquiring` bounds the energy term
+    /// and adds the seed.
     ///
     /// `qd` is q̇̂ (rad/s), `mass` is M(q̂), `energy` is E (J), `friction_nominal` is the
     /// model's friction torque τ̂_f(q̇̂) at scale 1 (N·m).
     #[allow(clippy::too_many_arguments)]
     pub fn law(
         &self,
+        friction_scale: f32,
         qd: &Vector<f32, N>,
         mass: &Matrix<f32, N>,
         energy: f32,
@@ -654,7 +659,7 @@ impl<const N: usize> Controller<N> {
                 friction[i] *= v2 / (v2 + vf2);
             }
         }
-        friction *= self.friction_scale;
+        friction *= friction_scale;
         let e_star = self.table.as_ref().map_or(energy, |t| t.energy() as f32);
         let de = e_star - energy;
         let energy_term = if acquiring {
@@ -727,9 +732,13 @@ impl<const N: usize> Controller<N> {
         }
     }
 
-    /// One control tick: sensor frame in, torque command and telemetry out. Bounded work,
-    /// no allocation.
-    pub fn step(&mut self, frame: &SensorFrame) -> (Command, Telemetry) {
+    /// One control tick of `state`: sensor frame in, torque command and telemetry out. Bounded
+    /// work, no allocation.
+    pub fn step(
+        &self,
+        state: &mut ControllerState<N>,
+        frame: &SensorFrame,
+    ) -> (Command, Telemetry) {
         let mut q = Vector::<f32, N>::zeros();
         // An incremental encoder reports the last edge passed: the angle lies in [c, c + 1)
         // counts, so its centre is half a count up (without this the energy estimate carries a
@@ -742,41 +751,43 @@ impl<const N: usize> Controller<N> {
         for i in 0..N {
             q[i] = frame.angle(i) + half;
         }
-        self.step_angles(frame.tick, frame.time_ns, &q)
+        self.step_angles(state, frame.tick, frame.time_ns, &q)
     }
 
-    /// [`Controller::step`] from joint angles (rad) instead of encoder counts: for boards with
-    /// other sensors, and for tests that inject faults.
+    /// [`ControllerParams::step`] from joint angles (rad) instead of encoder counts: for boards
+    /// with other sensors, and for tests that inject faults.
     pub fn step_angles(
-        &mut self,
+        &self,
+        state: &mut ControllerState<N>,
         tick: u64,
         time_ns: u64,
         q_meas: &Vector<f32, N>,
     ) -> (Command, Telemetry) {
-        let dt = match self.last_time_ns {
+        let st = state;
+        let dt = match st.last_time_ns {
             Some(t) if time_ns > t => {
                 // A late frame is the watchdog seen from the frame side: same rule as
                 // `check_watchdog` (every mode except Safe).
-                if time_ns - t > self.config.watchdog_ns && self.mode != Mode::Safe {
-                    self.transition(Mode::Safe, Reason::Watchdog);
+                if time_ns - t > self.config.watchdog_ns && st.mode != Mode::Safe {
+                    st.transition(Mode::Safe, Reason::Watchdog);
                 }
                 (time_ns - t) as f32 * 1e-9
             }
             Some(_) => 0.0,
-            None => self.config.period_ns as f32 * 1e-9,
+            None => period_s(&self.config),
         };
-        self.last_time_ns = Some(time_ns);
+        st.last_time_ns = Some(time_ns);
         // Prediction: q̈ at the last estimate under the torque the plant applied over the last
         // tick minus the friction we believe in (computed at the end of the last tick).
         let ok = self
             .observer
-            .update_with_acceleration(&self.model_free, q_meas, &self.last_qdd, dt)
+            .update_with_acceleration(&mut st.observer, &self.model_free, q_meas, &st.last_qdd, dt)
             .is_ok();
-        let est = *self.observer.estimate();
+        let est = *st.observer.estimate();
         let (q, qd) = (est.q, est.qd);
         let finite = ok && q.iter().chain(qd.iter()).all(|v| v.is_finite());
         if !finite {
-            self.transition(Mode::Safe, Reason::NonFinite);
+            st.transition(Mode::Safe, Reason::NonFinite);
         }
         // One set of trig for M(q̂), U(q̂) and C q̇̂ + G: energy, law and next prediction share it.
         let terms = self.model_free.state_terms(&q, &qd);
@@ -785,24 +796,24 @@ impl<const N: usize> Controller<N> {
         let e_star = self.table.as_ref().map(|t| t.energy() as f32);
 
         // Energy books of the adaptation window (the last torque acted over Δq̂).
-        if finite && self.mode == Mode::Track {
-            let dq = q - self.last_q;
-            self.adapt.work += self.last_tau.dot(&dq);
-            self.adapt.friction_work += self.last_fric_nominal.dot(&dq);
-            self.adapt.ticks += 1;
+        if finite && st.mode == Mode::Track {
+            let dq = q - st.last_q;
+            st.adapt.work += st.last_tau.dot(&dq);
+            st.adapt.friction_work += st.last_fric_nominal.dot(&dq);
+            st.adapt.ticks += 1;
         }
-        self.last_q = q;
-        self.last_energy = energy;
+        st.last_q = q;
+        st.last_energy = energy;
 
-        if self.active() && self.table.is_none() {
-            self.transition(Mode::Safe, Reason::NoTable);
+        if st.active() && self.table.is_none() {
+            st.transition(Mode::Safe, Reason::NoTable);
         }
-        if self.active() {
+        if st.active() {
             let e_star = e_star.unwrap_or(0.0);
             if qd.amax() > self.config.max_speed {
-                self.transition(Mode::Safe, Reason::Overspeed);
+                st.transition(Mode::Safe, Reason::Overspeed);
             } else if energy > self.config.max_energy_ratio * e_star + 1.0 {
-                self.transition(Mode::Safe, Reason::Overenergy);
+                st.transition(Mode::Safe, Reason::Overenergy);
             }
         }
 
@@ -814,17 +825,18 @@ impl<const N: usize> Controller<N> {
         } else {
             Vector::zeros()
         };
-        if let (true, Some(table)) = (self.active(), self.table.as_ref()) {
+        if let (true, Some(table)) = (st.active(), self.table.as_ref()) {
             let e_star = table.energy() as f32;
-            let acquiring = self.mode == Mode::Acquire;
+            let acquiring = st.mode == Mode::Acquire;
             if acquiring && table.kind() != OrbitKind::Toroidal && e_star > 0.0 {
                 scale = libm::sqrtf((energy / e_star).max(0.0))
                     .clamp(self.config.acquire_min_scale, 1.0);
             }
             let p = if scale < 1.0 {
-                self.tracker.update(table, &(q / scale), &(qd / scale), dt)
+                self.tracker
+                    .update(&mut st.tracker, table, &(q / scale), &(qd / scale), dt)
             } else {
-                self.tracker.update(table, &q, &qd, dt)
+                self.tracker.update(&mut st.tracker, table, &q, &qd, dt)
             };
             let distance = p.distance * scale;
             let rel_e = if e_star > 0.0 {
@@ -833,46 +845,47 @@ impl<const N: usize> Controller<N> {
                 libm::fabsf(energy - e_star)
             };
             phase = Some(p);
-            match self.mode {
+            match st.mode {
                 Mode::Acquire => {
                     if distance < self.config.lock_distance && rel_e < self.config.lock_energy {
-                        self.lock_count += 1;
-                        if self.lock_count >= self.config.lock_ticks {
-                            self.transition(Mode::Track, Reason::Locked);
+                        st.lock_count += 1;
+                        if st.lock_count >= self.config.lock_ticks {
+                            st.transition(Mode::Track, Reason::Locked);
                         }
                     } else {
-                        self.lock_count = 0;
+                        st.lock_count = 0;
                     }
                 }
                 Mode::Track => {
                     if distance > self.config.deviation_distance {
-                        self.transition(Mode::Safe, Reason::Deviation);
+                        st.transition(Mode::Safe, Reason::Deviation);
                     } else if distance > self.config.lost_distance {
-                        self.lost_count += 1;
-                        if self.lost_count >= self.config.lost_ticks {
-                            self.transition(Mode::Acquire, Reason::LostLock);
+                        st.lost_count += 1;
+                        if st.lost_count >= self.config.lost_ticks {
+                            st.transition(Mode::Acquire, Reason::LostLock);
                         }
                     } else {
-                        self.lost_count = 0;
+                        st.lost_count = 0;
                     }
                 }
                 _ => {}
             }
-            if self.active() {
+            if st.active() {
                 tau = self
                     .law(
+                        st.friction_scale,
                         &qd,
                         &mass,
                         energy,
                         &fric_nominal,
                         phase.as_ref(),
                         scale,
-                        self.mode == Mode::Acquire,
+                        st.mode == Mode::Acquire,
                     )
                     .total();
             }
         }
-        if self.mode == Mode::Safe && finite {
+        if st.mode == Mode::Safe && finite {
             tau = -qd * self.config.safe_damping;
         }
         for i in 0..N {
@@ -884,33 +897,33 @@ impl<const N: usize> Controller<N> {
         }
 
         // Close the adaptation window once per period.
-        if self.mode == Mode::Track {
-            self.close_adapt_window(energy);
+        if st.mode == Mode::Track {
+            self.close_adapt_window(st, energy);
         }
 
-        self.last_tau = tau;
-        self.last_fric_nominal = fric_nominal;
-        self.last_qdd = if finite {
+        st.last_tau = tau;
+        st.last_fric_nominal = fric_nominal;
+        st.last_qdd = if finite {
             terms
-                .acceleration(&(tau - fric_nominal * self.friction_scale))
+                .acceleration(&(tau - fric_nominal * st.friction_scale))
                 .unwrap_or(Vector::zeros())
         } else {
             Vector::zeros()
         };
-        self.last_phase = phase;
+        st.last_phase = phase;
 
         let mut cmd = Command {
             tick,
-            mode: self.mode as u32,
+            mode: st.mode as u32,
             ..Command::default()
         };
         let mut tel = Telemetry {
             tick,
-            mode: self.mode as u32,
-            reason: self.reason as u32,
-            transitions: self.transitions,
+            mode: st.mode as u32,
+            reason: st.reason as u32,
+            transitions: st.transitions,
             energy,
-            friction_scale: self.friction_scale,
+            friction_scale: st.friction_scale,
             ..Telemetry::default()
         };
         if let Some(t) = &self.table {
@@ -931,18 +944,18 @@ impl<const N: usize> Controller<N> {
         (cmd, tel)
     }
 
-    fn close_adapt_window(&mut self, energy: f32) {
+    fn close_adapt_window(&self, st: &mut ControllerState<N>, energy: f32) {
         let Some(t) = self.table.as_ref() else {
             return;
         };
         let period_s = t.period() as f32;
         let tick_s = self.config.period_ns as f32 * 1e-9;
         let n = libm::roundf(period_s / tick_s).max(1.0) as u32;
-        if self.adapt.ticks < n {
+        if st.adapt.ticks < n {
             return;
         }
-        let w = self.adapt;
-        self.adapt = AdaptWindow {
+        let w = st.adapt;
+        st.adapt = AdaptWindow {
             energy_start: energy,
             ..AdaptWindow::default()
         };
@@ -954,7 +967,206 @@ impl<const N: usize> Controller<N> {
         if !(measured >= self.config.scale_min && measured <= self.config.scale_max) {
             return;
         }
-        let s = self.friction_scale + rate.min(1.0) * (measured - self.friction_scale);
-        self.friction_scale = s.clamp(self.config.scale_min, self.config.scale_max);
+        let s = st.friction_scale + rate.min(1.0) * (measured - st.friction_scale);
+        st.friction_scale = s.clamp(self.config.scale_min, self.config.scale_max);
+    }
+}
+
+/// The control period of `config`, s.
+fn period_s(config: &ControllerConfig) -> f32 {
+    config.period_ns as f32 * 1e-9
+}
+
+impl<const N: usize> Controller<N> {
+    /// A controller in `Idle` with no table. `model` is the controller's estimate of the robot,
+    /// friction included.
+    pub fn new(model: Model<f32, N>, config: ControllerConfig) -> Self {
+        Self {
+            params: ControllerParams::new(model, config),
+            state: ControllerState::new(),
+        }
+    }
+
+    /// The parameters: configuration, model, table and their derived gains.
+    pub fn params(&self) -> &ControllerParams<N> {
+        &self.params
+    }
+
+    /// The state: mode, estimate, phase, friction scale.
+    pub fn state(&self) -> &ControllerState<N> {
+        &self.state
+    }
+
+    /// Configuration in use.
+    pub fn config(&self) -> &ControllerConfig {
+        &self.params.config
+    }
+
+    /// Replaces the configuration (gains reload): the observer, the tracker and the law run with
+    /// the new one from the next tick, on the gains it gives on the active table. The state is
+    /// kept — mode, estimate, tracker position, friction scale and its adaptation window — except
+    /// that the friction scale is clamped into the new `[scale_min, scale_max]`.
+    pub fn set_config(&mut self, config: ControllerConfig) {
+        self.params.set_config(config);
+        if let Some(s) = self.params.clamp_scale(self.state.friction_scale) {
+            self.state.friction_scale = s;
+        }
+    }
+
+    /// The controller's model (its friction estimate at scale 1).
+    pub fn model(&self) -> &Model<f32, N> {
+        &self.params.model
+    }
+
+    /// Current mode.
+    pub fn mode(&self) -> Mode {
+        self.state.mode
+    }
+
+    /// Reason of the last transition.
+    pub fn reason(&self) -> Reason {
+        self.state.reason
+    }
+
+    /// Number of mode transitions so far.
+    pub fn transitions(&self) -> u32 {
+        self.state.transitions
+    }
+
+    /// The active table, if any.
+    pub fn table(&self) -> Option<&OrbitTable<N>> {
+        self.params.table.as_ref()
+    }
+
+    /// Current friction scale ŝ (1 = the model's coefficients).
+    pub fn friction_scale(&self) -> f32 {
+        self.state.friction_scale
+    }
+
+    /// Sets the friction scale (clamped to the configured bounds), e.g. a stored calibration.
+    pub fn set_friction_scale(&mut self, s: f32) {
+        if let Some(s) = self.params.clamp_scale(s) {
+            self.state.friction_scale = s;
+        }
+    }
+
+    /// See [`ControllerParams::transverse_gains`].
+    pub fn transverse_gains(&self) -> (f32, f32) {
+        self.params.transverse_gains()
+    }
+
+    /// See [`ControllerParams::energy_gain_on_table`].
+    pub fn energy_gain_on_table(&self) -> f32 {
+        self.params.energy_gain_on_table()
+    }
+
+    /// The observer's estimate (q̂ rad, q̇̂ rad/s).
+    pub fn estimate(&self) -> (Vector<f32, N>, Vector<f32, N>) {
+        let e = self.state.observer.estimate();
+        (e.q, e.qd)
+    }
+
+    /// The last phase estimate, if the last tick tracked.
+    pub fn phase(&self) -> Option<&PhaseEstimate<N>> {
+        self.state.phase()
+    }
+
+    /// Installs a checked table (the caller checked it against this model's fingerprint).
+    /// While acquiring or tracking, the controller re-acquires on the new table.
+    pub fn load_table(&mut self, table: OrbitTable<N>) {
+        self.params.set_table(table);
+        let st = &mut self.state;
+        st.tracker.reset();
+        st.reset_windows();
+        if matches!(st.mode, Mode::Acquire | Mode::Track) {
+            st.mode = Mode::Idle; // force a reported transition into Acquire
+            st.transition(Mode::Acquire, Reason::TableSwitched);
+        }
+    }
+
+    /// [`Controller::load_table`] after checking the table's model fingerprint against this
+    /// controller's model; a mismatching table is refused and the old one kept.
+    pub fn try_load_table(&mut self, table: OrbitTable<N>) -> Result<(), TableError> {
+        table.check_fingerprint(self.params.model.fingerprint())?;
+        self.load_table(table);
+        Ok(())
+    }
+
+    /// Drops the active table (e.g. it failed validation); a running controller goes to Safe.
+    pub fn clear_table(&mut self) {
+        self.params.clear_table();
+        if matches!(self.state.mode, Mode::Acquire | Mode::Track) {
+            self.state.transition(Mode::Safe, Reason::NoTable);
+        }
+    }
+
+    /// Starts orbit acquisition (from Idle or Safe). Without a table it goes to Safe.
+    pub fn start(&mut self) {
+        let st = &mut self.state;
+        if self.params.table.is_some() {
+            if matches!(st.mode, Mode::Idle | Mode::Safe) {
+                st.tracker.reset();
+                st.reset_windows();
+                st.transition(Mode::Acquire, Reason::Started);
+            }
+        } else {
+            st.transition(Mode::Safe, Reason::NoTable);
+        }
+    }
+
+    /// Stops on request: bounded damping to rest (Safe, reason `Stopped`).
+    pub fn stop(&mut self) {
+        self.state.transition(Mode::Safe, Reason::Stopped);
+    }
+
+    /// Called by the board when no sensor frame arrived by `now_ns`: the watchdog.
+    ///
+    /// It fires in every mode once frames have been seen, Idle included: a target whose sensors
+    /// went silent must not be started into an orbit later without a fresh `start()`.
+    pub fn check_watchdog(&mut self, now_ns: u64) {
+        self.params.check_watchdog(&mut self.state, now_ns);
+    }
+
+    /// The law's three terms at an estimated state, with the current friction scale (see
+    /// [`ControllerParams::law`]).
+    #[allow(clippy::too_many_arguments)]
+    pub fn law(
+        &self,
+        qd: &Vector<f32, N>,
+        mass: &Matrix<f32, N>,
+        energy: f32,
+        friction_nominal: &Vector<f32, N>,
+        phase: Option<&PhaseEstimate<N>>,
+        scale: f32,
+        acquiring: bool,
+    ) -> LawTerms<N> {
+        self.params.law(
+            self.state.friction_scale,
+            qd,
+            mass,
+            energy,
+            friction_nominal,
+            phase,
+            scale,
+            acquiring,
+        )
+    }
+
+    /// One control tick: sensor frame in, torque command and telemetry out. Bounded work,
+    /// no allocation.
+    pub fn step(&mut self, frame: &SensorFrame) -> (Command, Telemetry) {
+        self.params.step(&mut self.state, frame)
+    }
+
+    /// [`Controller::step`] from joint angles (rad) instead of encoder counts: for boards with
+    /// other sensors, and for tests that inject faults.
+    pub fn step_angles(
+        &mut self,
+        tick: u64,
+        time_ns: u64,
+        q_meas: &Vector<f32, N>,
+    ) -> (Command, Telemetry) {
+        self.params
+            .step_angles(&mut self.state, tick, time_ns, q_meas)
     }
 }

@@ -1,28 +1,39 @@
 //! eigenorbit's control core: everything the target runs, `#![no_std]`, no heap, no I/O.
 //!
-//! The layers, bottom to top:
+//! A newcomer's map, top down. A board's loop calls [`board::service`] once per pass; it reads a
+//! sensor frame, and the controller answers it with a torque command and telemetry. Beside the
+//! loop, the flash store takes new orbit tables from the host and hands a committed one to the
+//! controller. Everything below the controller is shared with the host tool and the simulator.
 //!
+//! - [`board`]: the hardware as the firmware sees it (sensor frames in, commands and telemetry
+//!   out, a clock) and [`board::service`], the control loop's body over it.
+//! - [`control`]: the fixed-rate controller, one pure `step` per sensor frame: friction
+//!   compensation, energy regulation, transverse pull, friction adaptation, mode machine.
+//!   Its parameters (configuration, model, table and derived gains) are kept apart from its
+//!   state (mode, estimate, phase, friction scale).
+//! - [`observer`]: velocity estimation from quantised angles (model-based predictor–corrector).
+//! - [`tracker`]: the phase on the flashed orbit nearest to the estimated state.
+//! - [`flash`]: flashing tables, in three rooms: [`flash::store`] (the A/B slot store, its journal,
+//!   boot rule and the updater that serves the protocol) over [`flash::protocol`] (the host ↔
+//!   target requests, responses and error codes, `docs/flash.md`) and [`flash::nor`] (the NOR
+//!   device trait and its RAM implementation).
+//! - [`wire`]: the control loop's fixed-size messages (sensor frames, commands, telemetry,
+//!   `docs/sil.md`).
+//! - [`table`]: the orbit-table format that is flashed: a header with CRC and a postcard payload
+//!   of uniform-in-time samples of one periodic orbit, checked once on decode
+//!   (`docs/orbit-table.md`).
 //! - [`model`]: the planar N-link chain (mass matrix, gravity, Coriolis, energy, friction,
 //!   forward dynamics). Generic over the scalar, so the `f32` target, the `f64` host solvers
 //!   and the `f64` plant share one definition.
-//! - [`table`]: the orbit-table format that is flashed: a header with CRC and a postcard payload
-//!   of uniform-in-time samples of one periodic orbit, checked once on decode.
-//! - [`wire`]: the fixed-size messages of the software-in-the-loop setup (sensor frames,
-//!   commands, telemetry).
-//! - [`observer`]: velocity estimation from quantised angles (model-based predictor–corrector).
-//! - [`tracker`]: the phase on the flashed orbit nearest to the estimated state.
-//! - [`control`]: the fixed-rate controller, one pure `step` per sensor frame: friction
-//!   compensation, energy regulation, transverse pull, friction adaptation, mode machine.
-//! - [`board`]: the hardware as the firmware sees it (sensors, actuators, clock) and the
-//!   control-loop body over it.
-//! - [`flash`]: the A/B table store on NOR flash and the updater behind the flash protocol
-//!   (`docs/flash.md`).
+//! - [`angle`]: angles modulo a full turn ([`angle::wrap_angle`]), for every crate.
 //!
-//! Higher layers build on these.
+//! Each module imports only modules listed below it (the flash rooms: store → protocol → nor),
+//! so there is no import circle. The host tool and the simulator build on these.
 #![no_std]
 #![forbid(unsafe_code)]
 #![warn(missing_docs)]
 
+pub mod angle;
 pub mod board;
 pub mod control;
 pub mod flash;

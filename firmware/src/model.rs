@@ -490,6 +490,20 @@ impl<T: RealField + Copy, const N: usize> Model<T, N> {
         self
     }
 
+    /// The same chain without friction: viscous, Coulomb and Stribeck terms zeroed (geometry,
+    /// gravity and torque limits kept, so the fingerprint is the same). Periodic orbits are
+    /// orbits of this model, and the observer predicts with it (friction enters there through
+    /// the input torque).
+    pub fn frictionless(&self) -> Self {
+        let mut m = *self;
+        for l in m.links.iter_mut() {
+            l.viscous = T::zero();
+            l.coulomb = T::zero();
+            l.stribeck = T::zero();
+        }
+        m
+    }
+
     /// Speed scale (rad/s) of the smooth Coulomb friction `tanh(q̇/v)`.
     pub fn coulomb_smoothing(&self) -> T {
         self.coulomb_smoothing
@@ -880,9 +894,10 @@ impl<T: RealField + Copy, const N: usize> Model<T, N> {
 
     /// One classical Runge–Kutta (RK4) step of length `h` with the torque held constant.
     ///
-    /// The fixed-step integrator for everyone who steps the dynamics at a fixed rate: the plant
-    /// (several sub-steps per control tick) and the controller's one-tick state prediction.
-    /// `None` for non-finite input.
+    /// The fixed-step integrator for open-loop stepping at a fixed rate: the plant (several
+    /// sub-steps per control tick) and tests. (The observer's one-tick prediction is
+    /// [`Model::taylor_step`], one dynamics evaluation instead of four.) `None` for non-finite
+    /// input.
     pub fn rk4_step(
         &self,
         q: &Vector<T, N>,

@@ -30,6 +30,9 @@
 //! The prediction model is frictionless; friction enters through the input torque, so the
 //! observer always uses the controller's current (adapted) friction estimate and the prediction
 //! needs no friction evaluation.
+//!
+//! Parameters apart from state: [`Observer`] holds the configuration and the gains for the
+//! nominal tick, [`ObserverState`] the estimate; `observer.update(&mut state, …)`.
 
 use crate::model::{Model, Vector};
 
@@ -60,6 +63,18 @@ pub enum ObserverError {
     NonFinite,
 }
 
+impl core::fmt::Display for ObserverError {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        match self {
+            ObserverError::NonFinite => {
+                f.write_str("observer input or prediction is not finite; the estimate was reset")
+            }
+        }
+    }
+}
+
+impl core::error::Error for ObserverError {}
+
 /// The estimated state: angles (rad) and velocities (rad/s).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Estimate<const N: usize> {
@@ -69,37 +84,68 @@ pub struct Estimate<const N: usize> {
     pub qd: Vector<f32, N>,
 }
 
-/// The observer's state and cached gains.
-#[derive(Clone, Copy, Debug)]
-pub struct Observer<const N: usize> {
-    config: ObserverConfig,
-    est: Estimate<N>,
-    initialised: bool,
-    /// Δt (s) the cached gains were computed for.
-    gain_dt: f32,
-    /// The acceleration supplied at the last prediction (rad/s²) and whether it is valid: the
-    /// jerk estimate of the next one.
-    last_qdd: Vector<f32, N>,
-    have_qdd: bool,
+/// Correction gains for one tick length: `α` and `β/Δt` (1/s).
+#[derive(Clone, Copy, Debug, PartialEq)]
+struct Gains {
+    /// Δt (s) they are for.
+    dt: f32,
     alpha: f32,
     beta_over_dt: f32,
 }
 
-impl<const N: usize> Observer<N> {
-    /// An uninitialised observer: the first measurement sets q̂ and q̇̂ = 0.
-    pub fn new(config: ObserverConfig) -> Self {
+impl Gains {
+    fn new(config: &ObserverConfig, dt: f32) -> Self {
+        let (alpha, beta) = pole_gains(config.bandwidth, dt);
+        Gains {
+            dt,
+            alpha,
+            beta_over_dt: beta / dt,
+        }
+    }
+}
+
+/// (α, β) that put both poles at `exp(−ω_o Δt)`.
+fn pole_gains(bandwidth: f32, dt: f32) -> (f32, f32) {
+    let p = libm::expf(-bandwidth * dt);
+    (1.0 - p * p, (1.0 - p) * (1.0 - p))
+}
+
+/// The observer's parameters: its configuration and the correction gains for the nominal tick,
+/// derived once. Its state is an [`ObserverState`], passed to [`Observer::update`].
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Observer {
+    config: ObserverConfig,
+    nominal: Gains,
+}
+
+/// The observer's state: the estimate, and the last acceleration (the next jerk estimate).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ObserverState<const N: usize> {
+    est: Estimate<N>,
+    initialised: bool,
+    /// The acceleration supplied at the last prediction (rad/s²) and whether it is valid: the
+    /// jerk estimate of the next one.
+    last_qdd: Vector<f32, N>,
+    have_qdd: bool,
+}
+
+impl<const N: usize> Default for ObserverState<N> {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+impl<const N: usize> ObserverState<N> {
+    /// An uninitialised state: the first measurement sets q̂ and q̇̂ = 0.
+    pub fn new() -> Self {
         Self {
-            config,
             est: Estimate {
                 q: Vector::zeros(),
                 qd: Vector::zeros(),
             },
             initialised: false,
-            gain_dt: 0.0,
             last_qdd: Vector::zeros(),
             have_qdd: false,
-            alpha: 1.0,
-            beta_over_dt: 0.0,
         }
     }
 
@@ -120,34 +166,50 @@ impl<const N: usize> Observer<N> {
     pub fn estimate(&self) -> &Estimate<N> {
         &self.est
     }
+}
+
+impl Observer {
+    /// The observer with `config`, its gains derived for ticks of `nominal_dt` seconds (the
+    /// control period). Other tick lengths work too; they compute their gains when they occur.
+    pub fn new(config: ObserverConfig, nominal_dt: f32) -> Self {
+        Self {
+            config,
+            nominal: Gains::new(&config, nominal_dt),
+        }
+    }
+
+    /// Configuration in use.
+    pub fn config(&self) -> &ObserverConfig {
+        &self.config
+    }
 
     /// Correction gains (α, β) for a tick of `dt` seconds.
     pub fn gains(&self, dt: f32) -> (f32, f32) {
-        let p = libm::expf(-self.config.bandwidth * dt);
-        (1.0 - p * p, (1.0 - p) * (1.0 - p))
+        pole_gains(self.config.bandwidth, dt)
     }
 
-    /// One tick: predict over `dt` (s) with the frictionless `model` under `tau_net` (N·m:
-    /// commanded torque minus the friction estimate, held over the tick), then correct with the
-    /// measured angles `q_meas` (rad). `dt ≤ 0` skips the prediction (a repeated frame).
+    /// One tick of `state`: predict over `dt` (s) with the frictionless `model` under `tau_net`
+    /// (N·m: commanded torque minus the friction estimate, held over the tick), then correct with
+    /// the measured angles `q_meas` (rad). `dt ≤ 0` skips the prediction (a repeated frame).
     ///
     /// Evaluates the dynamics at the current estimate once; a caller that already has that
     /// acceleration uses [`Observer::update_with_acceleration`].
-    pub fn update(
-        &mut self,
+    pub fn update<'s, const N: usize>(
+        &self,
+        state: &'s mut ObserverState<N>,
         model: &Model<f32, N>,
         q_meas: &Vector<f32, N>,
         tau_net: &Vector<f32, N>,
         dt: f32,
-    ) -> Result<&Estimate<N>, ObserverError> {
-        let qdd = if self.initialised {
+    ) -> Result<&'s Estimate<N>, ObserverError> {
+        let qdd = if state.initialised {
             model
-                .forward_dynamics(&self.est.q, &self.est.qd, tau_net)
+                .forward_dynamics(&state.est.q, &state.est.qd, tau_net)
                 .unwrap_or(Vector::repeat(f32::NAN))
         } else {
             Vector::zeros()
         };
-        self.update_with_acceleration(model, q_meas, &qdd, dt)
+        self.update_with_acceleration(state, model, q_meas, &qdd, dt)
     }
 
     /// [`Observer::update`] with the acceleration `qdd` = q̈(q̂, q̇̂, τ_net) at the current
@@ -157,41 +219,41 @@ impl<const N: usize> Observer<N> {
     /// Adams–Bashforth in q̇): one evaluation per tick instead of RK4's four, local error O(h³).
     /// Without the jerk term (plain Euler in q̇) the O(h²) error is a steady bias the correction
     /// only removes at a lag: measured 4–5× the energy error on the fast mode-2 orbit.
-    pub fn update_with_acceleration(
-        &mut self,
+    pub fn update_with_acceleration<'s, const N: usize>(
+        &self,
+        state: &'s mut ObserverState<N>,
         model: &Model<f32, N>,
         q_meas: &Vector<f32, N>,
         qdd: &Vector<f32, N>,
         dt: f32,
-    ) -> Result<&Estimate<N>, ObserverError> {
+    ) -> Result<&'s Estimate<N>, ObserverError> {
         if q_meas.iter().any(|v| !v.is_finite()) {
-            self.reset();
+            state.reset();
             return Err(ObserverError::NonFinite);
         }
-        if !self.initialised {
-            self.est.q = *q_meas;
-            self.est.qd = Vector::zeros();
-            self.initialised = true;
-            return Ok(&self.est);
+        if !state.initialised {
+            state.est.q = *q_meas;
+            state.est.qd = Vector::zeros();
+            state.initialised = true;
+            return Ok(&state.est);
         }
         if dt.is_nan() || dt <= 0.0 {
-            return Ok(&self.est);
+            return Ok(&state.est);
         }
-        if dt != self.gain_dt {
-            let (a, b) = self.gains(dt);
-            self.alpha = a;
-            self.beta_over_dt = b / dt;
-            self.gain_dt = dt;
-        }
-        let jerk = if self.have_qdd {
-            (qdd - self.last_qdd) * (1.0 / dt)
+        let gains = if dt == self.nominal.dt {
+            self.nominal
+        } else {
+            Gains::new(&self.config, dt)
+        };
+        let jerk = if state.have_qdd {
+            (qdd - state.last_qdd) * (1.0 / dt)
         } else {
             Vector::zeros()
         };
-        self.last_qdd = *qdd;
-        self.have_qdd = true;
-        let Some((qp, vp)) = model.taylor_step(&self.est.q, &self.est.qd, qdd, &jerk, dt) else {
-            self.reset();
+        state.last_qdd = *qdd;
+        state.have_qdd = true;
+        let Some((qp, vp)) = model.taylor_step(&state.est.q, &state.est.qd, qdd, &jerk, dt) else {
+            state.reset();
             return Err(ObserverError::NonFinite);
         };
         let r = q_meas - qp;
@@ -200,17 +262,17 @@ impl<const N: usize> Observer<N> {
         {
             // Lost (or a non-finite prediction): restart from the measurement.
             let finite = vp.iter().all(|v| v.is_finite());
-            self.have_qdd = false;
-            self.est.q = *q_meas;
-            self.est.qd = if finite { vp } else { Vector::zeros() };
+            state.have_qdd = false;
+            state.est.q = *q_meas;
+            state.est.qd = if finite { vp } else { Vector::zeros() };
             if !finite {
                 return Err(ObserverError::NonFinite);
             }
-            return Ok(&self.est);
+            return Ok(&state.est);
         }
-        self.est.q = qp + r * self.alpha;
-        self.est.qd = vp + r * self.beta_over_dt;
-        Ok(&self.est)
+        state.est.q = qp + r * gains.alpha;
+        state.est.qd = vp + r * gains.beta_over_dt;
+        Ok(&state.est)
     }
 }
 
@@ -221,7 +283,7 @@ mod tests {
 
     #[test]
     fn gains_place_double_pole() {
-        let o = Observer::<2>::new(ObserverConfig::default());
+        let o = Observer::new(ObserverConfig::default(), 1e-3);
         let dt = 1e-3;
         let (a, b) = o.gains(dt);
         let p = libm::expf(-40.0 * dt);
@@ -234,16 +296,17 @@ mod tests {
     fn tracks_free_swing_from_quantised_angles() {
         // Free swing of the frictionless model; measurement quantised to 4096 counts/rev.
         let m = point_mass_preset::<f32>();
-        let mut o = Observer::<2>::new(ObserverConfig::default());
+        let o = Observer::new(ObserverConfig::default(), 1e-3);
+        let mut st = ObserverState::<2>::new();
         let (mut q, mut qd) = (Vector::<f32, 2>::new(0.4, 0.3), Vector::<f32, 2>::zeros());
         let quant = core::f32::consts::TAU / 4096.0;
         let zero = Vector::<f32, 2>::zeros();
         let mut worst = 0.0f32;
         for k in 0..2000 {
             let qm = q.map(|v| libm::roundf(v / quant) * quant);
-            o.update(&m, &qm, &zero, 1e-3).unwrap();
+            o.update(&mut st, &m, &qm, &zero, 1e-3).unwrap();
             if k > 300 {
-                worst = worst.max((o.estimate().qd - qd).amax());
+                worst = worst.max((st.estimate().qd - qd).amax());
             }
             let (a, b) = m.rk4_step(&q, &qd, &zero, 1e-3).unwrap();
             q = a;
@@ -256,14 +319,30 @@ mod tests {
     #[test]
     fn non_finite_measurement_resets() {
         let m = point_mass_preset::<f32>();
-        let mut o = Observer::<2>::new(ObserverConfig::default());
+        let o = Observer::new(ObserverConfig::default(), 1e-3);
+        let mut st = ObserverState::<2>::new();
         let zero = Vector::<f32, 2>::zeros();
-        o.update(&m, &Vector::<f32, 2>::new(0.1, 0.0), &zero, 1e-3)
+        o.update(&mut st, &m, &Vector::<f32, 2>::new(0.1, 0.0), &zero, 1e-3)
             .unwrap();
         assert_eq!(
-            o.update(&m, &Vector::<f32, 2>::new(f32::NAN, 0.0), &zero, 1e-3),
+            o.update(
+                &mut st,
+                &m,
+                &Vector::<f32, 2>::new(f32::NAN, 0.0),
+                &zero,
+                1e-3
+            ),
             Err(ObserverError::NonFinite)
         );
-        assert!(!o.is_initialised());
+        assert!(!st.is_initialised());
+    }
+
+    #[test]
+    fn the_error_says_what_happened() {
+        use core::fmt::Write;
+        let e: &dyn core::error::Error = &ObserverError::NonFinite;
+        let mut msg = heapless::String::<128>::new();
+        write!(msg, "{e}").unwrap();
+        assert!(msg.contains("not finite"), "{msg}");
     }
 }

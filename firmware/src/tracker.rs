@@ -26,7 +26,12 @@
 //! (linear in (q, q̇), in the same metric); the better projection gives the fractional position
 //! and the reference point x*(s), q̈*(s) interpolated alike. On a table point the phase is
 //! exactly that point's.
+//!
+//! # Parameters and state
+//! [`Tracker`] holds the configuration; [`TrackerState`] the last position. `update` takes the
+//! state (`tracker.update(&mut state, …)`), `locate` none.
 
+use crate::angle::wrap_angle;
 use crate::model::Vector;
 use crate::table::OrbitTable;
 
@@ -81,34 +86,37 @@ pub struct PhaseEstimate<const N: usize> {
     pub global: bool,
 }
 
-/// Wraps an angle difference to (−π, π].
-#[inline]
-pub fn wrap_angle(d: f32) -> f32 {
-    use core::f32::consts::{PI, TAU};
-    if d > PI || d <= -PI {
-        let w = d - TAU * libm::floorf(d / TAU + 0.5);
-        if w <= -PI { w + TAU } else { w }
-    } else {
-        d
-    }
+/// The tracker's parameters. Its state is a [`TrackerState`], passed to [`Tracker::update`]: one
+/// configuration can serve several states, and either can be replaced without the other.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Tracker {
+    config: TrackerConfig,
 }
 
 /// The tracker's state: the last position, and whether it is valid.
-#[derive(Clone, Copy, Debug)]
-pub struct Tracker<const N: usize> {
-    config: TrackerConfig,
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct TrackerState {
     position: f32,
     valid: bool,
 }
 
-impl<const N: usize> Tracker<N> {
-    /// A tracker with no position yet (the first update searches globally).
+impl TrackerState {
+    /// Forgets the position: the next update searches globally.
+    pub fn reset(&mut self) {
+        self.valid = false;
+    }
+
+    /// The last fractional sample position, if the last update found the orbit.
+    pub fn position(&self) -> Option<f32> {
+        self.valid.then_some(self.position)
+    }
+}
+
+impl Tracker {
+    /// The tracker with `config`. A fresh [`TrackerState`] (`default()`) has no position yet,
+    /// so its first update searches globally.
     pub fn new(config: TrackerConfig) -> Self {
-        Self {
-            config,
-            position: 0.0,
-            valid: false,
-        }
+        Self { config }
     }
 
     /// Configuration in use.
@@ -116,13 +124,8 @@ impl<const N: usize> Tracker<N> {
         &self.config
     }
 
-    /// Forgets the position: the next update searches globally.
-    pub fn reset(&mut self) {
-        self.valid = false;
-    }
-
     /// The velocity scale c (s) of the metric for `table`.
-    pub fn velocity_scale(&self, table: &OrbitTable<N>) -> f32 {
+    pub fn velocity_scale<const N: usize>(&self, table: &OrbitTable<N>) -> f32 {
         if self.config.velocity_scale > 0.0 {
             self.config.velocity_scale
         } else {
@@ -130,10 +133,11 @@ impl<const N: usize> Tracker<N> {
         }
     }
 
-    /// One tick: advance the predicted position by `dt` seconds, search around it (globally if
-    /// needed) and remember the result.
-    pub fn update(
-        &mut self,
+    /// One tick: advance the predicted position in `state` by `dt` seconds, search around it
+    /// (globally if needed) and remember the result in `state`.
+    pub fn update<const N: usize>(
+        &self,
+        state: &mut TrackerState,
         table: &OrbitTable<N>,
         q: &Vector<f32, N>,
         qd: &Vector<f32, N>,
@@ -142,10 +146,10 @@ impl<const N: usize> Tracker<N> {
         let s = table.len();
         let c = self.velocity_scale(table);
         let c2 = c * c;
-        let mut global = !self.valid;
+        let mut global = !state.valid;
         let mut best = (0usize, f32::INFINITY);
-        if self.valid {
-            let pred = self.position + dt * s as f32 / table.period() as f32;
+        if state.valid {
+            let pred = state.position + dt * s as f32 / table.period() as f32;
             let centre = libm::floorf(pred + 0.5) as i64;
             best = search(table, q, qd, c2, centre, i64::from(self.config.window), 1);
             let limit = self.config.reacquire_distance * self.config.reacquire_distance;
@@ -162,13 +166,13 @@ impl<const N: usize> Tracker<N> {
             }
         }
         let est = refine(table, q, qd, c2, best.0, global);
-        self.position = est.position;
-        self.valid = est.distance.is_finite();
+        state.position = est.position;
+        state.valid = est.distance.is_finite();
         est
     }
 
     /// The nearest orbit point over the whole table (no state used or changed).
-    pub fn locate(
+    pub fn locate<const N: usize>(
         &self,
         table: &OrbitTable<N>,
         q: &Vector<f32, N>,

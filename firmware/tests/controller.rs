@@ -67,7 +67,7 @@ fn on_the_orbit_at_target_energy_only_friction_compensation_acts() {
     let mut c = Controller::new(m, ControllerConfig::default());
     let t = table(&m);
     c.load_table(t.clone());
-    let tr = Tracker::<2>::new(TrackerConfig::default());
+    let tr = Tracker::new(TrackerConfig::default());
     for k in [0usize, 17, 64, 100, 200] {
         let x = t.sample(k);
         let (q, qd) = (v(x.q), v(x.qd));
@@ -104,7 +104,7 @@ fn transverse_pull_has_no_component_along_the_flow() {
     let mut c = Controller::new(m, cfg);
     let t = table(&m);
     c.load_table(t.clone());
-    let tr = Tracker::<2>::new(TrackerConfig::default());
+    let tr = Tracker::new(TrackerConfig::default());
     let cv = tr.velocity_scale(&t);
     let z = Vector::<f32, 2>::zeros();
     for k in [10usize, 40, 70, 130] {
@@ -151,7 +151,7 @@ fn path_free_pull_does_no_work_along_the_path() {
     let t = table(&m);
     let d = Vector::<f32, 2>::new(0.3, 0.12).normalize();
     let z = Vector::<f32, 2>::zeros();
-    let tr = Tracker::<2>::new(TrackerConfig::default());
+    let tr = Tracker::new(TrackerConfig::default());
     let mut worst_off = 0.0f32;
     for path_free in [true, false] {
         let cfg = ControllerConfig {
@@ -376,4 +376,141 @@ fn idle_commands_zero_torque() {
         assert_eq!(cmd.torque, [0.0; 4]);
         assert_eq!(tel.mode, Mode::Idle as u32);
     }
+}
+
+/// Locked in Track on the synthetic ellipse (energy bands opened: its energy varies), `k` ticks in.
+fn tracking(cfg: ControllerConfig) -> (Controller<2>, u64) {
+    let m = model();
+    let mut c = Controller::new(m, cfg);
+    c.load_table(table(&m));
+    c.start();
+    let mut k = 0u64;
+    while c.mode() != Mode::Track && k < 2000 {
+        let x = ellipse_at(k as f64 * 1e-3);
+        c.step(&frame(k, x.q));
+        k += 1;
+    }
+    assert_eq!((c.mode(), c.reason()), (Mode::Track, Reason::Locked));
+    // A few ticks more, so the adaptation window and the tracker are mid-way.
+    for _ in 0..50 {
+        let x = ellipse_at(k as f64 * 1e-3);
+        c.step(&frame(k, x.q));
+        k += 1;
+    }
+    (c, k)
+}
+
+fn open_bands() -> ControllerConfig {
+    ControllerConfig {
+        lock_energy: 100.0,
+        lock_ticks: 20,
+        max_energy_ratio: 100.0,
+        ..ControllerConfig::default()
+    }
+}
+
+/// `set_config` keeps the state: the next tick is the one the controller would have run without
+/// it (same command, telemetry and phase; in particular no global re-search of the phase).
+#[test]
+fn set_config_keeps_the_state() {
+    let cfg = open_bands();
+    let (mut c, k) = tracking(cfg);
+    let mut twin = c.clone();
+    let before = (c.mode(), c.reason(), c.transitions(), c.friction_scale());
+    c.set_config(cfg);
+    assert_eq!(
+        (c.mode(), c.reason(), c.transitions(), c.friction_scale()),
+        before
+    );
+    for j in 0..20 {
+        let x = ellipse_at((k + j) as f64 * 1e-3);
+        let f = frame(k + j, x.q);
+        assert_eq!(c.step(&f), twin.step(&f), "tick {}", k + j);
+        assert_eq!(c.phase(), twin.phase(), "tick {}", k + j);
+        assert!(!c.phase().unwrap().global, "the tracker kept its position");
+    }
+    assert_eq!(c.mode(), Mode::Track);
+}
+
+/// `set_config` applies every part of the new configuration at once, the observer's included,
+/// while the state stays: gains on the table, the observer's reset threshold, the tracker's
+/// search, the friction-scale bounds.
+#[test]
+fn set_config_applies_the_new_configuration_while_running() {
+    let cfg = open_bands();
+    let (mut c, k) = tracking(cfg);
+    let mut twin = c.clone();
+    let ke = c.energy_gain_on_table();
+    let new = ControllerConfig {
+        energy_gain: 2.0 * cfg.energy_gain,
+        observer: eigenorbit_firmware::observer::ObserverConfig {
+            reset_innovation: 1e-6,
+            ..cfg.observer
+        },
+        ..cfg
+    };
+    c.set_config(new);
+    assert_eq!(c.config(), &new);
+    assert_eq!(c.params().observer().config(), &new.observer);
+    assert!((c.energy_gain_on_table() - 2.0 * ke).abs() < 1e-6 * ke);
+    // A measurement 10 mrad off the prediction: beyond the new reset threshold (the observer
+    // restarts at the measured angles), well inside the old one (it corrects by α·r).
+    let x = ellipse_at(k as f64 * 1e-3);
+    let q = Vector::<f32, 2>::new(x.q[0] + 0.01, x.q[1]);
+    let t = k * 1_000_000;
+    c.step_angles(k, t, &q);
+    twin.step_angles(k, t, &q);
+    assert_eq!(c.estimate().0, q, "the new observer configuration acts");
+    assert!(
+        (twin.estimate().0 - q).amax() > 1e-4,
+        "the old one would not have reset"
+    );
+    assert_eq!(c.mode(), Mode::Track, "the mode is kept");
+
+    // The tracker's new configuration: a zero re-acquisition distance searches globally every
+    // tick, from the kept position.
+    let (mut c, k) = tracking(cfg);
+    c.set_config(ControllerConfig {
+        tracker: TrackerConfig {
+            reacquire_distance: 0.0,
+            ..cfg.tracker
+        },
+        ..cfg
+    });
+    for j in 0..5 {
+        let x = ellipse_at((k + j) as f64 * 1e-3);
+        c.step(&frame(k + j, x.q));
+        assert!(c.phase().unwrap().global);
+    }
+    assert_eq!(c.mode(), Mode::Track);
+
+    // New friction-scale bounds clamp the kept scale.
+    let (mut c, _) = tracking(cfg);
+    c.set_friction_scale(3.0);
+    assert_eq!(c.friction_scale(), 3.0);
+    c.set_config(ControllerConfig {
+        scale_max: 2.0,
+        ..cfg
+    });
+    assert_eq!(c.friction_scale(), 2.0);
+}
+
+/// Parameters and state apart: one parameter set steps a state directly, and a fresh state on
+/// the same parameters starts over from Idle.
+#[test]
+fn params_step_a_state_like_the_controller() {
+    use eigenorbit_firmware::control::ControllerState;
+    let (mut c, k) = tracking(open_bands());
+    let params = c.params().clone();
+    let mut state = c.state().clone();
+    for j in 0..10 {
+        let x = ellipse_at((k + j) as f64 * 1e-3);
+        let f = frame(k + j, x.q);
+        assert_eq!(params.step(&mut state, &f), c.step(&f));
+    }
+    assert_eq!(state.mode(), Mode::Track);
+    assert_eq!(state.phase(), c.phase());
+    let mut fresh = ControllerState::<2>::new();
+    let (cmd, _) = params.step(&mut fresh, &frame(k + 10, ellipse_at(0.0).q));
+    assert_eq!((fresh.mode(), cmd.torque), (Mode::Idle, [0.0; 4]));
 }

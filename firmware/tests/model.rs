@@ -367,3 +367,41 @@ fn invalid_parameters_are_named() {
         ModelError::Empty
     );
 }
+
+/// `frictionless` removes every friction term (Stribeck included) and nothing else: zero friction
+/// torque at any speed, the dynamics of the same geometry built without friction, the same
+/// fingerprint and torque limits.
+#[test]
+fn frictionless_removes_all_friction_and_only_friction() {
+    let mut rng = Rng(11);
+    let geometry = random_double(&mut rng);
+    let mut links = *geometry.links();
+    for l in links.iter_mut() {
+        l.viscous = 0.3;
+        l.coulomb = 0.2;
+        l.stribeck = 0.1;
+        l.stribeck_velocity = 0.05;
+        l.torque_limit = 4.0;
+    }
+    let rough = Model::new(geometry.gravity(), links).unwrap();
+    let free = rough.frictionless();
+    assert_eq!(free.fingerprint(), rough.fingerprint());
+    for (f, r) in free.links().iter().zip(rough.links()) {
+        assert_eq!((f.viscous, f.coulomb, f.stribeck), (0.0, 0.0, 0.0));
+        assert_eq!(
+            (f.mass, f.length, f.com, f.inertia, f.torque_limit),
+            (r.mass, r.length, r.com, r.inertia, r.torque_limit)
+        );
+    }
+    for _ in 0..50 {
+        let q = Vector::<f64, 2>::new(rng.range(-3.0, 3.0), rng.range(-3.0, 3.0));
+        let qd = Vector::<f64, 2>::new(rng.range(-0.2, 0.2), rng.range(-5.0, 5.0));
+        let tau = Vector::<f64, 2>::new(rng.range(-1.0, 1.0), rng.range(-1.0, 1.0));
+        assert_eq!(free.friction_torque(&qd), Vector::<f64, 2>::zeros());
+        assert!(rough.friction_torque(&qd).amax() > 0.0);
+        assert_eq!(
+            free.forward_dynamics(&q, &qd, &tau),
+            geometry.forward_dynamics(&q, &qd, &tau)
+        );
+    }
+}

@@ -3,9 +3,10 @@
 
 use core::f32::consts::{PI, TAU};
 
+use eigenorbit_firmware::angle::wrap_angle;
 use eigenorbit_firmware::model::{Fingerprint, Vector};
 use eigenorbit_firmware::table::{OrbitKind, OrbitTable, Sample};
-use eigenorbit_firmware::tracker::{Tracker, TrackerConfig, wrap_angle};
+use eigenorbit_firmware::tracker::{Tracker, TrackerConfig, TrackerState};
 
 const PERIOD: f64 = 2.0;
 
@@ -104,7 +105,7 @@ fn wrap_angle_maps_to_half_open_interval() {
 #[test]
 fn phase_is_exact_on_table_points() {
     for (table, s) in [(ellipse_table(256), 256usize), (torus_table(200), 200)] {
-        let tr = Tracker::<2>::new(TrackerConfig::default());
+        let tr = Tracker::new(TrackerConfig::default());
         for k in 0..s {
             let p = table.sample(k);
             let est = tr.locate(&table, &v(p.q), &v(p.qd));
@@ -124,7 +125,8 @@ fn phase_is_exact_on_table_points() {
 fn phase_is_monotone_along_the_orbit_between_samples() {
     let s = 128;
     let table = ellipse_table(s);
-    let mut tr = Tracker::<2>::new(TrackerConfig::default());
+    let tr = Tracker::new(TrackerConfig::default());
+    let mut st = TrackerState::default();
     let dt = 1e-3;
     let mut unwrapped = Vec::new();
     let mut turns = 0.0;
@@ -132,7 +134,7 @@ fn phase_is_monotone_along_the_orbit_between_samples() {
     for i in 0..(2.0 * PERIOD / dt) as usize {
         let t = i as f64 * dt;
         let x = ellipse_at(t, [0.4, 0.6]);
-        let est = tr.update(&table, &v(x.q), &v(x.qd), dt as f32);
+        let est = tr.update(&mut st, &table, &v(x.q), &v(x.qd), dt as f32);
         if last.is_some_and(|l| est.phase < l - 0.5) {
             turns += 1.0;
         }
@@ -153,22 +155,23 @@ fn phase_is_monotone_along_the_orbit_between_samples() {
 fn reacquires_after_a_jump() {
     let s = 512;
     let table = ellipse_table(s);
-    let mut tr = Tracker::<2>::new(TrackerConfig::default());
+    let tr = Tracker::new(TrackerConfig::default());
+    let mut st = TrackerState::default();
     let x = table.sample(10);
-    let e = tr.update(&table, &v(x.q), &v(x.qd), 0.0);
+    let e = tr.update(&mut st, &table, &v(x.q), &v(x.qd), 0.0);
     assert!(e.global, "the first update searches globally");
-    let e = tr.update(&table, &v(x.q), &v(x.qd), 0.0);
+    let e = tr.update(&mut st, &table, &v(x.q), &v(x.qd), 0.0);
     assert!(!e.global && pos_err(e.position, 10.0, s) < 1e-3);
     // Jump far outside the window (a push, a restart): the global search finds it.
     let y = table.sample(300);
-    let e = tr.update(&table, &v(y.q), &v(y.qd), 1e-3);
+    let e = tr.update(&mut st, &table, &v(y.q), &v(y.qd), 1e-3);
     assert!(e.global, "a jump must trigger the global search");
     assert!(
         pos_err(e.position, 300.0, s) < 1e-3,
         "position {}",
         e.position
     );
-    let e = tr.update(&table, &v(y.q), &v(y.qd), 0.0);
+    let e = tr.update(&mut st, &table, &v(y.q), &v(y.qd), 0.0);
     assert!(!e.global && pos_err(e.position, 300.0, s) < 1e-3);
 }
 
@@ -176,7 +179,7 @@ fn reacquires_after_a_jump() {
 fn brake_branch_is_chosen_by_velocity_sign() {
     let s = 256;
     let table = ellipse_table(s);
-    let tr = Tracker::<2>::new(TrackerConfig::default());
+    let tr = Tracker::new(TrackerConfig::default());
     // The same angles are visited at t and T − t with opposite velocities.
     for k in [20usize, 50, 90, 110] {
         let x = table.sample(k);
@@ -199,12 +202,13 @@ fn brake_branch_is_chosen_by_velocity_sign() {
 fn toroidal_orbit_across_the_seam_and_extra_turns() {
     let s = 200;
     let table = torus_table(s);
-    let mut tr = Tracker::<2>::new(TrackerConfig::default());
+    let tr = Tracker::new(TrackerConfig::default());
+    let mut st = TrackerState::default();
     let dt = 1e-3;
     for i in 0..(3.0 * PERIOD / dt) as usize {
         let t = i as f64 * dt;
         let x = torus_at(t); // unwrapped: q1 grows by 2π per period, like a multi-turn encoder
-        let est = tr.update(&table, &v(x.q), &v(x.qd), dt as f32);
+        let est = tr.update(&mut st, &table, &v(x.q), &v(x.qd), dt as f32);
         let want = (t / PERIOD).fract() as f32;
         let err = (est.phase - want).abs().min(1.0 - (est.phase - want).abs());
         assert!(err < 2e-3, "t {t}: phase {} want {want}", est.phase);

@@ -24,7 +24,7 @@
 use eigenorbit_firmware::control::{Controller, ControllerConfig};
 use eigenorbit_firmware::model::{Model, Vector, point_mass_preset};
 use eigenorbit_firmware::table::{OrbitTable, TableError};
-use eigenorbit_firmware::tracker::{Tracker, TrackerConfig};
+use eigenorbit_firmware::tracker::{Tracker, TrackerConfig, TrackerState};
 use eigenorbit_firmware::wire::Mode;
 use eigenorbit_sim::baselines::{ComputedTorque, ComputedTorqueConfig, LoopController, Reference};
 use eigenorbit_sim::plant::{Impulse, Plant, PlantConfig, PlantError};
@@ -337,10 +337,11 @@ pub fn run_trace(
     };
     let dt = cfg.control_period_ns as f64 * 1e-9;
     let mut plant = Plant::new(truth_model(), cfg)?;
-    let mut metric = Tracker::<2>::new(TrackerConfig {
+    let metric = Tracker::new(TrackerConfig {
         reacquire_distance: 0.02,
         ..TrackerConfig::default()
     });
+    let mut metric_state = TrackerState::default();
     controller.start();
     let ticks = (duration_s / dt).round() as usize;
     let mut tr = Trace::default();
@@ -353,7 +354,7 @@ pub fn run_trace(
         let (q, qd) = (plant.q(), plant.qd());
         let qf = Vector::<f32, 2>::new(q[0] as f32, q[1] as f32);
         let vf = Vector::<f32, 2>::new(qd[0] as f32, qd[1] as f32);
-        let p = metric.update(table, &qf, &vf, dt as f32);
+        let p = metric.update(&mut metric_state, table, &qf, &vf, dt as f32);
         let b = plant.books();
         tr.t.push(plant.time_ns() as f64 * 1e-9);
         tr.transverse.push(f64::from(p.e_q.norm()));

@@ -26,7 +26,7 @@
 
 use std::ops::ControlFlow;
 
-use eigenorbit_firmware::model::{Link, Matrix, Model, Vector};
+use eigenorbit_firmware::model::{Matrix, Model, Vector};
 
 /// Lengths of the state tuple a value can be integrated as: vector arithmetic and the error norm.
 pub trait OdeVector: Copy + std::fmt::Debug {
@@ -262,12 +262,7 @@ impl<const N: usize, const K: usize> OdeVector for Variational<N, K> {
 /// plant or the controller, which must not leak into the orbit computation. The fingerprint is
 /// unchanged (it covers only the conservative parameters).
 pub fn conservative<const N: usize>(model: &Model<f64, N>) -> Model<f64, N> {
-    let links: [Link<f64>; N] = core::array::from_fn(|i| {
-        let l = model.links()[i];
-        Link::new(l.mass, l.length, l.com, l.inertia)
-    });
-    // The links were validated when `model` was built; friction zero only relaxes the checks.
-    Model::new(model.gravity(), links).unwrap_or(*model)
+    model.frictionless()
 }
 
 /// The chain's unforced dynamics ẋ = (q̇, q̈(q, q̇)) with zero torque, state [`Phase`].

@@ -18,7 +18,7 @@
 
 use eigenorbit_firmware::control::Controller;
 use eigenorbit_firmware::model::{Model, Vector};
-use eigenorbit_firmware::observer::{Observer, ObserverConfig};
+use eigenorbit_firmware::observer::{Observer, ObserverConfig, ObserverState};
 use eigenorbit_firmware::table::{OrbitKind, OrbitTable};
 use eigenorbit_firmware::wire::{Command, MAX_LINKS, Mode, SensorFrame, Telemetry};
 
@@ -168,6 +168,9 @@ pub struct ComputedTorqueConfig {
     pub max_torque: f32,
     /// Velocity observer (the same as the orbit controller's).
     pub observer: ObserverConfig,
+    /// Control period the observer's gains are derived for, ns (other frame intervals work,
+    /// at the cost of deriving their gains each tick).
+    pub period_ns: u64,
 }
 
 impl Default for ComputedTorqueConfig {
@@ -178,6 +181,7 @@ impl Default for ComputedTorqueConfig {
             damping: 10.0,
             max_torque: 10.0,
             observer: ObserverConfig::default(),
+            period_ns: 1_000_000,
         }
     }
 }
@@ -190,7 +194,8 @@ pub struct ComputedTorque<const N: usize> {
     model: Model<f32, N>,
     model_free: Model<f32, N>,
     reference: Reference<N>,
-    observer: Observer<N>,
+    observer: Observer,
+    estimate: ObserverState<N>,
     t0_ns: Option<u64>,
     last_ns: Option<u64>,
     last_tau: Vector<f32, N>,
@@ -210,9 +215,10 @@ impl<const N: usize> ComputedTorque<N> {
             name,
             config,
             model,
-            model_free: model.with_friction([0.0; N], [0.0; N]),
+            model_free: model.frictionless(),
             reference,
-            observer: Observer::new(config.observer),
+            observer: Observer::new(config.observer, config.period_ns as f32 * 1e-9),
+            estimate: ObserverState::new(),
             t0_ns: None,
             last_ns: None,
             last_tau: Vector::zeros(),
@@ -247,8 +253,8 @@ impl<const N: usize> LoopController for ComputedTorque<N> {
         let tau_net = self.last_tau - self.last_fric;
         let _ = self
             .observer
-            .update(&self.model_free, &q_meas, &tau_net, dt);
-        let est = *self.observer.estimate();
+            .update(&mut self.estimate, &self.model_free, &q_meas, &tau_net, dt);
+        let est = *self.estimate.estimate();
         let mut tau = Vector::<f32, N>::zeros();
         if self.started {
             let t0 = *self.t0_ns.get_or_insert(frame.time_ns);
@@ -297,5 +303,54 @@ impl<const N: usize> LoopController for ComputedTorque<N> {
             tel.qd[i] = est.qd[i];
         }
         (cmd, tel)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use eigenorbit_firmware::model::point_mass_preset;
+    use eigenorbit_firmware::table::Sample;
+
+    /// The observer's predictor has no friction at all: the friction estimate (Stribeck included)
+    /// enters once, through the input torque, and is not subtracted a second time by the model.
+    #[test]
+    fn the_observer_predicts_with_the_frictionless_model() {
+        let mut model = point_mass_preset::<f32>().with_friction([0.05; 2], [0.02; 2]);
+        let mut links = *model.links();
+        for l in links.iter_mut() {
+            l.stribeck = 0.01;
+        }
+        model = Model::new(model.gravity(), links).unwrap();
+        let samples: Vec<Sample<2>> = (0..32)
+            .map(|k| {
+                let a = core::f32::consts::TAU * k as f32 / 32.0;
+                Sample {
+                    q: [0.1 * a.cos(), 0.0],
+                    qd: [-0.1 * a.sin() * core::f32::consts::TAU, 0.0],
+                    qdd: [-0.1 * a.cos() * core::f32::consts::TAU.powi(2), 0.0],
+                }
+            })
+            .collect();
+        let table = OrbitTable::new(
+            OrbitKind::Brake,
+            [0, 0],
+            0.1,
+            1.0,
+            model.fingerprint(),
+            &[],
+            &samples,
+        )
+        .unwrap();
+        let ct = ComputedTorque::new(
+            "computed-torque",
+            model,
+            Reference::Orbit(table),
+            ComputedTorqueConfig::default(),
+        );
+        assert_eq!(ct.model_free, model.frictionless());
+        let qd = Vector::<f32, 2>::new(0.01, -0.02);
+        assert_eq!(ct.model_free.friction_torque(&qd), Vector::<f32, 2>::zeros());
+        assert!(ct.model.friction_torque(&qd).amax() > 0.0);
     }
 }
