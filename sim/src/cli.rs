@@ -11,6 +11,7 @@ use eigenorbit_firmware::control::ControllerConfig;
 use eigenorbit_firmware::model::Model;
 
 use crate::model_file::{self, AnyModel};
+use crate::pingpong;
 use crate::plant::{Impulse, Plant, PlantConfig};
 use crate::plant_node::{Clock, PlantRunConfig, run_plant};
 use crate::runner::{self, RunConfig, RunSummary};
@@ -360,9 +361,36 @@ pub fn run(cmd: SimCommand) -> Result<()> {
             println!("{}", serde_json::to_string(&c)?);
             Ok(())
         }
-        SimCommand::Pingpong(a) => crate::pingpong::cmd(&a),
+        SimCommand::Pingpong(a) => cmd_pingpong(&a),
         SimCommand::Bench(a) => cmd_bench(&a),
     }
+}
+
+/// `sim pingpong`.
+fn cmd_pingpong(a: &PingpongArgs) -> Result<()> {
+    if let Some(p) = &a.peer {
+        return pingpong::serve_peer(&Instance::new(p)?, a.wait);
+    }
+    let exe = match &a.exe {
+        Some(e) => e.clone(),
+        None => std::env::current_exe()?,
+    };
+    let r = pingpong::measure(&exe, a.n, a.wait)?;
+    if a.json {
+        println!("{}", serde_json::to_string_pretty(&r)?);
+    } else {
+        println!(
+            "pingpong wait {}  n {}  {:.0} round trips/s  RTT µs p50 {:.1} p99 {:.1} p99.9 {:.1} max {:.1}",
+            r.wait,
+            r.n,
+            r.round_trips_per_second,
+            r.rtt_us.p50,
+            r.rtt_us.p99,
+            r.rtt_us.p999,
+            r.rtt_us.max
+        );
+    }
+    Ok(())
 }
 
 fn cmd_plant(a: &PlantArgs) -> Result<()> {
@@ -631,7 +659,7 @@ fn cmd_bench(a: &BenchArgs) -> Result<()> {
 
 /// One raw ping-pong and one lockstep run of `a.ticks`, back to back.
 fn bench_round(exe: &Path, a: &BenchArgs) -> Result<serde_json::Value> {
-    let pp = crate::pingpong::measure(exe, a.ticks, a.wait)?;
+    let pp = pingpong::measure(exe, a.ticks, a.wait)?;
     let log = std::env::temp_dir().join(format!("eo-bench-{}.csv", std::process::id()));
     let run = RunArgs {
         instance: None,

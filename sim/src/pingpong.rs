@@ -9,7 +9,6 @@ use anyhow::{Context, Result, bail};
 use eigenorbit_firmware::wire::{Command, SensorFrame, status};
 use serde::Serialize;
 
-use crate::cli::PingpongArgs;
 use crate::plant_node::Latency;
 use crate::runner::{Guard, wait_line};
 use crate::transport::{self, Instance, PlantEndpoint, TargetEndpoint, Wait};
@@ -27,7 +26,9 @@ pub struct PingpongResult {
     pub rtt_us: Latency,
 }
 
-fn peer(inst: &Instance, wait: Wait) -> Result<()> {
+/// The echoing peer: answers every frame on `inst` with a command for its tick, until a
+/// shutdown frame (or 10 s without one). `sim pingpong --peer` runs it in the spawned process.
+pub fn serve_peer(inst: &Instance, wait: Wait) -> Result<()> {
     let ep = TargetEndpoint::new(inst, wait)?;
     println!("READY");
     loop {
@@ -103,31 +104,4 @@ pub fn measure(exe: &std::path::Path, n: u64, wait: Wait) -> Result<PingpongResu
     child.kill();
     let _ = transport::cleanup(&inst);
     r
-}
-
-/// `sim pingpong`.
-pub fn cmd(a: &PingpongArgs) -> Result<()> {
-    if let Some(p) = &a.peer {
-        return peer(&Instance::new(p)?, a.wait);
-    }
-    let exe = match &a.exe {
-        Some(e) => e.clone(),
-        None => std::env::current_exe()?,
-    };
-    let r = measure(&exe, a.n, a.wait)?;
-    if a.json {
-        println!("{}", serde_json::to_string_pretty(&r)?);
-    } else {
-        println!(
-            "pingpong wait {}  n {}  {:.0} round trips/s  RTT µs p50 {:.1} p99 {:.1} p99.9 {:.1} max {:.1}",
-            r.wait,
-            r.n,
-            r.round_trips_per_second,
-            r.rtt_us.p50,
-            r.rtt_us.p99,
-            r.rtt_us.p999,
-            r.rtt_us.max
-        );
-    }
-    Ok(())
 }
