@@ -4,9 +4,9 @@
 //!
 //! The real board, the SIL virtual target (`eigenorbit-sim`, frames over iceoryx2) and fault
 //! injectors implement [`Board`]; the controller never sees which. Non-volatile storage (the
-//! orbit-table slots) is deliberately not part of this trait: it is the separate `Flash` trait
-//! of the flash store, so a board that stores tables is `Board + Flash` and a test board need
-//! not fake a flash chip.
+//! orbit-table slots) is deliberately not part of this trait: it is the separate `Flash` device
+//! trait (`flash::nor`) under the flash store, so a board that stores tables is `Board + Flash`
+//! and a test board need not fake a flash chip.
 
 use crate::control::Controller;
 use crate::wire::{Command, SensorFrame, Telemetry};
@@ -40,8 +40,9 @@ pub enum Serviced {
 }
 
 /// One pass of the firmware's control loop: wait for a frame; answer it with the controller's
-/// telemetry first and command second (so whoever waits for the command also has the telemetry of
-/// that tick); with no frame, let the controller's watchdog judge the silence.
+/// command first and its telemetry second (the plant waits for the command, so the telemetry's
+/// send is off its critical path; it picks the telemetry up while the next tick runs,
+/// `docs/sil.md`); with no frame, let the controller's watchdog judge the silence.
 pub fn service<B: Board, const N: usize>(
     board: &mut B,
     controller: &mut Controller<N>,
