@@ -6,6 +6,8 @@
 //! a test in another package could only guess `target/<profile>/eigenorbit` and might run a
 //! stale build. They use this crate for everything else.
 
+pub mod layering;
+
 use std::path::{Path, PathBuf};
 use std::sync::mpsc;
 use std::time::{Duration, Instant};
