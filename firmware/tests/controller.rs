@@ -280,29 +280,9 @@ fn late_frame_in_idle_goes_safe_like_check_watchdog() {
 
 #[test]
 fn excessive_deviation_in_track_goes_safe() {
-    let m = model();
     // Lock on energy alone is not possible on a synthetic ellipse (its energy varies), so the
     // lock energy band is opened wide for this test of the deviation bound.
-    let cfg = ControllerConfig {
-        lock_energy: 100.0,
-        lock_ticks: 20,
-        max_energy_ratio: 100.0,
-        ..ControllerConfig::default()
-    };
-    let mut c = Controller::new(m, cfg);
-    c.load_table(table(&m));
-    c.start();
-    let mut k = 0u64;
-    while c.mode() != Mode::Track && k < 2000 {
-        let x = ellipse_at(k as f64 * 1e-3);
-        c.step(&frame(k, x.q));
-        k += 1;
-    }
-    assert_eq!(
-        (c.mode(), c.reason()),
-        (Mode::Track, Reason::Locked),
-        "after {k} ticks"
-    );
+    let (mut c, k) = locked(open_bands());
     // The arm is found far from the orbit (a collision, a slipped encoder).
     let (_, tel) = c.step(&frame(k, [2.5, -2.0]));
     assert_eq!(c.mode(), Mode::Safe);
@@ -378,8 +358,8 @@ fn idle_commands_zero_torque() {
     }
 }
 
-/// Locked in Track on the synthetic ellipse (energy bands opened: its energy varies), `k` ticks in.
-fn tracking(cfg: ControllerConfig) -> (Controller<2>, u64) {
+/// Steps the ellipse from rest until the controller locks; the controller and the next tick.
+fn locked(cfg: ControllerConfig) -> (Controller<2>, u64) {
     let m = model();
     let mut c = Controller::new(m, cfg);
     c.load_table(table(&m));
@@ -390,8 +370,18 @@ fn tracking(cfg: ControllerConfig) -> (Controller<2>, u64) {
         c.step(&frame(k, x.q));
         k += 1;
     }
-    assert_eq!((c.mode(), c.reason()), (Mode::Track, Reason::Locked));
-    // A few ticks more, so the adaptation window and the tracker are mid-way.
+    assert_eq!(
+        (c.mode(), c.reason()),
+        (Mode::Track, Reason::Locked),
+        "after {k} ticks"
+    );
+    (c, k)
+}
+
+/// Locked in Track on the synthetic ellipse (energy bands opened: its energy varies), and 50
+/// ticks further, so the adaptation window and the tracker are mid-way.
+fn tracking(cfg: ControllerConfig) -> (Controller<2>, u64) {
+    let (mut c, mut k) = locked(cfg);
     for _ in 0..50 {
         let x = ellipse_at(k as f64 * 1e-3);
         c.step(&frame(k, x.q));

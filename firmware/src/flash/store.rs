@@ -88,6 +88,18 @@ impl StateRecord {
         b
     }
 
+    /// What the record says about its slot, in `state` (the table fields are filled in once
+    /// the slot's bytes have been checked).
+    fn slot_info(&self, state: SlotState) -> SlotInfo {
+        SlotInfo {
+            state: state as u32,
+            seq: self.seq,
+            len: self.len,
+            crc: self.crc,
+            ..SlotInfo::default()
+        }
+    }
+
     /// Parses a record; `None` if the magic, version, slot, reserved bytes or CRC are wrong.
     pub fn from_bytes(b: &[u8]) -> Option<StateRecord> {
         if b.len() < RECORD_LEN || b[0..4] != RECORD_MAGIC || b[9] != RECORD_VERSION {
@@ -310,13 +322,7 @@ impl<F: Flash, B: AsMut<[u8]>, const N: usize> SlotStore<F, B, N> {
         let Some(r) = self.records[s] else {
             return Ok((SlotInfo::default(), None));
         };
-        let mut info = SlotInfo {
-            state: SlotState::Invalid as u32,
-            seq: r.seq,
-            len: r.len,
-            crc: r.crc,
-            ..SlotInfo::default()
-        };
+        let mut info = r.slot_info(SlotState::Invalid);
         if r.len == 0 || r.len > self.layout.slot_capacity() {
             info.reason = UpdateError::TooLarge {
                 size: r.len,
@@ -655,13 +661,7 @@ impl<F: Flash, B: AsMut<[u8]>, const N: usize> SlotStore<F, B, N> {
             fingerprint: table.fingerprint(),
         };
         self.append_record(&rec)?;
-        let mut info = SlotInfo {
-            state: SlotState::Valid as u32,
-            seq: rec.seq,
-            len: rec.len,
-            crc: rec.crc,
-            ..SlotInfo::default()
-        };
+        let mut info = rec.slot_info(SlotState::Valid);
         info.describe(&table);
         Ok((info, rec))
     }
