@@ -350,7 +350,10 @@ mod tests {
         );
         assert_eq!(ct.model_free, model.frictionless());
         let qd = Vector::<f32, 2>::new(0.01, -0.02);
-        assert_eq!(ct.model_free.friction_torque(&qd), Vector::<f32, 2>::zeros());
+        assert_eq!(
+            ct.model_free.friction_torque(&qd),
+            Vector::<f32, 2>::zeros()
+        );
         assert!(ct.model.friction_torque(&qd).amax() > 0.0);
     }
 }
