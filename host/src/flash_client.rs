@@ -9,11 +9,12 @@
 use std::path::{Path, PathBuf};
 use std::time::Duration;
 
-use eigenorbit_firmware::flash::{Layout, SlotStore};
-use eigenorbit_firmware::flash::{SlotState, UpdateError, update_requests};
+use eigenorbit_firmware::flash::{
+    FlashOp, FlashRequest, FlashResponse, Layout, SlotInfo, SlotState, SlotStore, UpdateError,
+    update_requests,
+};
 use eigenorbit_firmware::model::Fingerprint;
-use eigenorbit_firmware::table::{self, Header, OrbitTable, TableError};
-use eigenorbit_firmware::wire::{FlashRequest, FlashResponse, SlotInfo};
+use eigenorbit_firmware::table::{self, Header, OrbitKind, OrbitTable, TableError};
 use eigenorbit_sim::flash_image::FileFlash;
 use eigenorbit_sim::flash_service::{
     FlashLink, IoxFlashClient, LinkError, LocalLink, SerialFlashClient, target_geometry,
@@ -175,9 +176,11 @@ pub fn flash_over(
     let total = image.bytes.len();
     let mut last = st;
     for req in update_requests(&image.bytes, image.fingerprint, 1) {
-        let step = match req.op {
-            1 => "begin".to_string(),
-            2 => format!("chunk at offset {}", req.offset),
+        let op = FlashOp::from_code(req.op);
+        let chunk = op == Some(FlashOp::Chunk);
+        let step = match op {
+            Some(FlashOp::Begin) => "begin".to_string(),
+            Some(FlashOp::Chunk) => format!("chunk at offset {}", req.offset),
             _ => "commit".to_string(),
         };
         let r = link.request(&req);
@@ -188,13 +191,13 @@ pub fn flash_over(
             Ok(r) => r,
             Err(e) => {
                 // Leave the target clean for the next try; its active table is untouched anyway.
-                if req.op == 2 {
+                if chunk {
                     let _ = link.request(&FlashRequest::abort(0));
                 }
                 return Err(e);
             }
         };
-        if req.op == 2 {
+        if chunk {
             progress(req.offset as usize + req.len as usize, total);
         }
         last = r;
@@ -299,11 +302,10 @@ pub fn abort_over(link: &mut dyn FlashLink) -> Result<FlashResponse, FlashClient
 }
 
 fn kind_name(k: u32) -> &'static str {
-    match k {
-        0 => "brake",
-        1 => "disk",
-        _ => "toroidal",
-    }
+    u8::try_from(k)
+        .ok()
+        .and_then(OrbitKind::from_code)
+        .map_or("unknown kind", OrbitKind::name)
 }
 
 /// One slot as text.

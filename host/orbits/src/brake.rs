@@ -34,7 +34,6 @@ use crate::floquet::{FloquetError, energy_gradient, floquet};
 use crate::modes::{ModesError, linear_modes};
 use crate::ode::{
     self, Dynamics, IntegrateError, OdeSystem, Options, Phase, Variational, VariationalDynamics,
-    conservative,
 };
 use crate::orbit::PeriodicOrbit;
 
@@ -447,7 +446,7 @@ pub fn brake_family<const N: usize>(
     opts: &BrakeOptions,
     progress: &mut dyn FnMut(usize, usize),
 ) -> Result<BrakeFamily<N>, BrakeError> {
-    let m = conservative(model);
+    let m = model.frictionless();
     if mode == 0 || mode > N {
         return Err(BrakeError::UnknownMode { mode, n: N });
     }

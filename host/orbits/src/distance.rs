@@ -11,9 +11,10 @@
 //!
 //! # Angles
 //! For segment k from sample a to the next sample b the state is compared in a's chart,
-//! d = (wrap(q − q_a), q̇/ω − v_a), and the segment runs along (wrap(q_b − q_a), v_b − v_a), so
-//! the closing segment of a toroidal table (whose angles are stored unwrapped,
-//! q(T) = q(0) + 2πα) is a short step like every other, not a chord across the torus.
+//! d = (wrap(q − q_a), q̇/ω − v_a), and the segment runs along (wrap(q_b − q_a), v_b − v_a), with
+//! wrap the firmware's [`wrap_angle`] (to (−π, π]); so the closing segment of a toroidal table
+//! (whose angles are stored unwrapped, q(T) = q(0) + 2πα) is a short step like every other, not
+//! a chord across the torus.
 //!
 //! # Cost
 //! A brute-force scan is O(S) per state. The segments are grouped in blocks of [`BLOCK`]
@@ -24,6 +25,7 @@
 
 use std::f64::consts::TAU;
 
+use eigenorbit_firmware::angle::wrap_angle;
 use eigenorbit_firmware::table::OrbitTable;
 
 /// Segments per block of the search.
@@ -32,11 +34,6 @@ pub const BLOCK: usize = 32;
 /// A block is skipped only when its lower bound exceeds the best distance by this much, rad: far
 /// above the rounding of the bound, far below any distance that matters.
 const SKIP_MARGIN: f64 = 1e-9;
-
-/// `x` modulo 2π into [−π, π].
-fn wrap(x: f64) -> f64 {
-    x - TAU * (x / TAU).round()
-}
 
 /// A point of the scaled state space (q, q̇/ω), or a difference of two.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -50,7 +47,7 @@ impl<const N: usize> Point<N> {
     #[inline]
     fn from(&self, origin: &Point<N>) -> Point<N> {
         Point {
-            q: core::array::from_fn(|i| wrap(self.q[i] - origin.q[i])),
+            q: core::array::from_fn(|i| wrap_angle(self.q[i] - origin.q[i])),
             v: core::array::from_fn(|i| self.v[i] - origin.v[i]),
         }
     }

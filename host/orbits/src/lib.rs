@@ -7,7 +7,7 @@
 //!   matrix, gravity, Coriolis, energy and their derivatives. This crate never has a second copy.
 //! - [`ode`]: the integrator — DOP853 with step-size control, dense output and event location
 //!   — for the chain's unforced dynamics ([`ode::Phase`]) alone or with their variational
-//!   equations ([`ode::Variational`]); the conservative (frictionless) part of a model.
+//!   equations ([`ode::Variational`]), of the conservative chain (`Model::frictionless`).
 //! - [`modes`]: linear normal modes at the hanging rest, which seed the brake families.
 //! - [`floquet`] and [`shooting`]: Floquet multipliers from a monodromy matrix, and Newton
 //!   shooting for a periodic orbit at a given energy (period unknown, phase and energy fixed).

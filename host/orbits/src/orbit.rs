@@ -16,9 +16,7 @@ use eigenorbit_firmware::table::{self, OrbitKind, OrbitTable, Sample, TableError
 use serde::{Deserialize, Serialize};
 
 use crate::floquet::{Floquet, STABILITY_TOL};
-use crate::ode::{
-    self, DenseSolution, Dynamics, IntegrateError, Options, Phase, conservative, drive,
-};
+use crate::ode::{self, DenseSolution, Dynamics, IntegrateError, Options, Phase, drive};
 
 /// Default number of table samples.
 pub const DEFAULT_SAMPLES: usize = 512;
@@ -83,7 +81,7 @@ pub fn verify<const N: usize>(
     class: &[i16; N],
     energy: f64,
 ) -> Result<Verification<N>, IntegrateError> {
-    let m = conservative(model);
+    let m = model.frictionless();
     let sys = Dynamics { model: &m };
     let o = Options::scaled(VERIFY_TOL, state_scale(x0));
     let scale = energy.abs().max(f64::MIN_POSITIVE);
@@ -263,7 +261,7 @@ pub fn to_table<const N: usize>(
             got: samples as i64,
         });
     }
-    let m = conservative(model);
+    let m = model.frictionless();
     let fresh;
     let sol: &DenseSolution<Phase<N>> = match &orbit.trajectory {
         Some(t) if trajectory_matches(t, orbit) => t,

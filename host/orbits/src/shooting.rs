@@ -22,7 +22,6 @@ use nalgebra::{DMatrix, DVector};
 use crate::floquet::{FloquetError, energy_gradient, floquet};
 use crate::ode::{
     self, Dynamics, IntegrateError, OdeSystem, Options, Phase, Variational, VariationalDynamics,
-    conservative,
 };
 use crate::orbit::PeriodicOrbit;
 
@@ -132,7 +131,7 @@ pub fn shoot_periodic<const N: usize>(
     if !ode::OdeVector::is_finite(&guess) {
         return Err(ShootingError::InvalidRequest("initial guess is not finite"));
     }
-    let m = conservative(model);
+    let m = model.frictionless();
     let dyn_sys = Dynamics { model: &m };
     let f_ref = dyn_sys
         .rhs(0.0, &guess)
@@ -276,7 +275,7 @@ pub fn to_orbit<const N: usize>(
     energy: f64,
     sol: &ShootingSolution<N>,
 ) -> Result<PeriodicOrbit<N>, ShootingError> {
-    let m = conservative(model);
+    let m = model.frictionless();
     let f0 = Dynamics { model: &m }
         .rhs(0.0, &sol.initial)
         .ok_or(IntegrateError::RhsFailed { t: 0.0 })?;

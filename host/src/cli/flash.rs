@@ -4,7 +4,7 @@
 use std::path::PathBuf;
 
 use clap::Args;
-use eigenorbit_firmware::wire::FlashResponse;
+use eigenorbit_firmware::flash::FlashResponse;
 use eigenorbit_sim::flash_service::FlashLink;
 
 use crate::flash_client::{

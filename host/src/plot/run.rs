@@ -3,6 +3,7 @@
 
 use std::path::{Path, PathBuf};
 
+use eigenorbit_firmware::angle::wrap_angle;
 use eigenorbit_firmware::table::OrbitTable;
 use eigenorbit_sim::runlog::RunLog;
 use plotters::coord::Shift;
@@ -11,11 +12,6 @@ use plotters::prelude::*;
 use super::style::{
     DrawResult, Figure, PlotError, axes, closed, frame, legend_box, legend_line, png,
 };
-
-fn wrap(x: f64) -> f64 {
-    let t = std::f64::consts::TAU;
-    x - t * (x / t).round()
-}
 
 /// The three figures of a run.
 #[derive(Clone, Copy, Debug)]
@@ -64,7 +60,8 @@ impl<const N: usize> RunPlot<'_, N> {
             .build_cartesian_2d(-lim..lim, -lim..lim)?;
         axes(&mut ch, "q1 / rad", "q2 / rad")?;
         let s = ch.draw_series(LineSeries::new(
-            rows.iter().map(|r| (wrap(r.q[0]), wrap(r.q[1]))),
+            rows.iter()
+                .map(|r| (wrap_angle(r.q[0]), wrap_angle(r.q[1]))),
             BLUE.mix(0.5).stroke_width(1),
         ))?;
         legend_line(s, "actual", BLUE);

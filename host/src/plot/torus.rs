@@ -7,6 +7,7 @@
 use std::f64::consts::PI;
 use std::path::{Path, PathBuf};
 
+use eigenorbit_firmware::angle::wrap_angle;
 use plotters::coord::Shift;
 use plotters::prelude::*;
 
@@ -21,18 +22,14 @@ const AREAS: (u32, u32) = (45, 60);
 /// Height of the top chart of the relaxation history, px.
 const H_SPLIT: u32 = 330;
 
-fn wrap(x: f64) -> f64 {
-    (x + PI).rem_euclid(2.0 * PI) - PI
-}
-
-/// Splits an unwrapped closed path (q1, q2) into pieces inside [−π, π)², breaking where an
+/// Splits an unwrapped closed path (q1, q2) into pieces inside (−π, π]², breaking where an
 /// angle wraps, so the fundamental square shows the orbit without stray chords.
 fn wrapped_pieces(q: &[Vec<f64>]) -> Vec<Vec<(f64, f64)>> {
     let mut pieces: Vec<Vec<(f64, f64)>> = Vec::new();
     let mut cur: Vec<(f64, f64)> = Vec::new();
     let mut prev: Option<(f64, f64)> = None;
     for p in q.iter().chain(q.first()) {
-        let w = (wrap(p[0]), wrap(p[1]));
+        let w = (wrap_angle(p[0]), wrap_angle(p[1]));
         if let Some(pr) = prev
             && ((w.0 - pr.0).abs() > PI || (w.1 - pr.1).abs() > PI)
         {
@@ -62,7 +59,7 @@ impl Figure for Unrolled<'_> {
         for p in &self.pieces {
             chart.draw_series(LineSeries::new(p.clone(), col.stroke_width(2)))?;
         }
-        let start = (wrap(self.q[0][0]), wrap(self.q[0][1]));
+        let start = (wrap_angle(self.q[0][0]), wrap_angle(self.q[0][1]));
         chart.draw_series(std::iter::once(Circle::new(start, 5, col.filled())))?;
         chart.draw_series(std::iter::once(Cross::new(
             (0.0, 0.0),
@@ -158,7 +155,7 @@ impl Figure for Torus3d<'_> {
 }
 
 /// The path of a toroidal orbit twice: on the unrolled torus, (q1, q2) modulo 2π in the
-/// fundamental square [−π, π)² with the hanging rest (0, 0) and the top (π, π) ≡ (−π, −π)
+/// fundamental square (−π, π]² with the hanging rest (0, 0) and the top (π, π) ≡ (−π, −π)
 /// marked (`PREFIX-unrolled`); and on a 3-D torus, a wireframe of the parametrised surface (ring
 /// angle q1, tube angle q2), far side faint, the orbit solid where it is on the visible side
 /// (`PREFIX-torus3d`).

@@ -21,7 +21,7 @@ use crate::jacobi::metric::{JacobiError, JacobiMetric};
 use crate::jacobi::string::{
     DiscreteString, RelaxOptions, RelaxRecord, Scheme, StringError, class_offset, relax,
 };
-use crate::ode::{self, Dynamics, Options, Phase, conservative};
+use crate::ode::{self, Dynamics, Options, Phase};
 use crate::orbit::PeriodicOrbit;
 use crate::shooting::{ShootingError, ShootingOptions, shoot_periodic, to_orbit};
 
@@ -380,7 +380,7 @@ pub fn action_and_length<const N: usize>(
     orbit: &PeriodicOrbit<N>,
     samples: usize,
 ) -> Result<(f64, f64), TorusError> {
-    let m = conservative(model);
+    let m = model.frictionless();
     let sys = Dynamics { model: &m };
     let sol = ode::integrate_dense(
         &sys,
@@ -409,7 +409,7 @@ pub fn winding<const N: usize>(
     orbit: &PeriodicOrbit<N>,
     model: &Model<f64, N>,
 ) -> Result<Vector<f64, N>, TorusError> {
-    let m = conservative(model);
+    let m = model.frictionless();
     let end = ode::integrate(
         &Dynamics { model: &m },
         0.0,
@@ -533,7 +533,7 @@ pub fn same_orbit<const N: usize>(
     if (a.period - b.period).abs() > tol * a.period.max(1.0) * 10.0 {
         return false;
     }
-    let m = conservative(model);
+    let m = model.frictionless();
     let Ok(sol) = ode::integrate_dense(
         &Dynamics { model: &m },
         0.0,
