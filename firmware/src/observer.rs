@@ -8,7 +8,7 @@
 //! tick; any low-pass that removes it (tens of ms of lag) shifts the velocity against the
 //! position and the energy estimate, and the controller then spends torque fighting its own
 //! estimation error. A prototype measured effort ratios ρ ≈ 5–12 with low-passed differences
-//! against ρ ≈ 1.000 with this observer (ARCHITECTURE.md §6).
+//! against ρ ≈ 1.000 with this observer (docs/architecture.md §6).
 //!
 //! The observer knows the dynamics: it predicts the state one tick ahead with the shared
 //! rigid-body model (one evaluation of q̈ at the estimate per tick, [`Model::taylor_step`] with

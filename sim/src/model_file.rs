@@ -1,7 +1,7 @@
 //! Loading robot models: the TOML model file, the built-in presets, and [`AnyModel`], which
 //! carries a model of any supported link count N to the generic solvers.
 //!
-//! The file format is in ARCHITECTURE.md §3: `gravity`, then one `[[link]]` table per link from
+//! The file format is in docs/architecture.md §3: `gravity`, then one `[[link]]` table per link from
 //! the base outward. Unknown keys, missing required keys, non-finite or out-of-range values are
 //! errors that name the field.
 

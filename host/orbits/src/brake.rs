@@ -2,7 +2,7 @@
 //! come to rest again after half a period, grown from the linear modes by pseudo-arclength
 //! continuation in energy.
 //!
-//! # Symmetric quarter-period shooting (ARCHITECTURE.md §9)
+//! # Symmetric quarter-period shooting (docs/architecture.md §9)
 //! The chain is symmetric under q → −q and reversible, so G: (q, q̇) → (−q, q̇) is a reversor
 //! (φ_t ∘ G = G ∘ φ_{−t}). An orbit started at rest at q₀ that passes q = 0 at τ is a brake
 //! orbit of period T = 4τ with second turning point −q₀. The unknowns are (q₀, τ) and the

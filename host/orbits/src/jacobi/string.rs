@@ -8,7 +8,7 @@
 //! ∂γ/∂t = γ'' + Γ(γ)(γ', γ'),
 //!
 //! whose fixed points are geodesics parametrised proportionally to Jacobi arc length (so the nodes
-//! of a converged string are already equally spaced in the metric; see ARCHITECTURE.md §9). It is
+//! of a converged string are already equally spaced in the metric; see docs/architecture.md §9). It is
 //! the g-gradient flow of the energy ½∫ g(γ', γ') ds, so the energy — and with it, once spacing
 //! evens out, the Jacobi length — decreases along it.
 //!
@@ -276,7 +276,7 @@ impl<const N: usize> DiscreteString<N> {
 
     /// Resamples the string at equal Jacobi arc length (node 0 stays), by linear interpolation
     /// along the polyline. Optional: a converged string is already equally spaced, and doing this
-    /// every step stalls convergence (ARCHITECTURE.md §9).
+    /// every step stalls convergence (docs/architecture.md §9).
     pub fn redistribute(&mut self, metric: &JacobiMetric<'_, N>) {
         let p = self.polyline();
         let mut cum = Vec::with_capacity(p.len());
