@@ -118,7 +118,7 @@ use crate::model::{Matrix, Model, Vector};
 use crate::observer::{Observer, ObserverConfig, ObserverState};
 use crate::table::{OrbitKind, OrbitTable, TableError};
 use crate::tracker::{PhaseEstimate, Tracker, TrackerConfig, TrackerState};
-use crate::wire::{Command, MAX_LINKS, Mode, SensorFrame, Telemetry};
+use crate::wire::{Command, MAX_LINKS, Mode, SensorFrame, Telemetry, flags};
 
 /// Why the controller changed mode; reported in [`Telemetry::reason`].
 #[repr(u32)]
@@ -175,7 +175,8 @@ impl Reason {
 }
 
 /// Controller parameters. Units in the field docs.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(default)]
 pub struct ControllerConfig {
     /// Control period, ns (1 kHz: 1_000_000).
     pub period_ns: u64,
@@ -198,16 +199,61 @@ pub struct ControllerConfig {
     pub max_torque: f32,
     /// Friction compensation fades to zero below this joint speed, rad/s (0: no fade).
     pub friction_fade_speed: f32,
-    /// Energy gain while acquiring, N·m per (J·rad/s).
-    pub acquire_gain: f32,
-    /// Bound on the norm of the energy-pumping torque while acquiring, N·m.
-    pub acquire_torque: f32,
+    /// In Track (after the blend), the friction estimate at the orbit's velocity q̇*(s) instead
+    /// of the estimate q̇̂.
+    pub friction_at_reference: bool,
+    /// Friction compensated at the mid-tick velocity.
+    pub friction_mid_tick: bool,
+    /// Residual of the dynamics along the reference, `M(q̂) q̈*(s) + C(q̂, q̇̂) q̇̂ + G(q̂)`, taken
+    /// into the transverse pull in Track (0: none, 1: all): it cancels the orbit's own
+    /// transverse instability, so the pull's gains need not outrun it.
+    pub feedforward: f32,
+    /// Transverse stiffness added per unit of the orbit's instability, dimensionless: k_p
+    /// grows by k_μp ln|μ_max| (μ_max the largest Floquet multiplier in the table; nothing on a
+    /// stable orbit, where the weak pull alone costs the least torque).
+    pub instability_stiffness: f32,
+    /// Transverse damping added per unit of instability: k_d grows by k_μd ln|μ_max|.
+    pub instability_damping: f32,
+    /// While acquiring, the energy pump's torque is `acquire_torque` until the energy is
+    /// within this fraction of E*, and in proportion within it.
+    pub pump_band: f32,
+    /// Norm of the energy-pumping torque while acquiring, as a fraction of the robot's gravity
+    /// torque scale ‖G(q_h)‖ (the chain held horizontal: 31 N·m on the point masses, 8.1 N·m on
+    /// the rods), so a light arm is not pumped with a heavy arm's torque.
+    pub pump_torque: f32,
+    /// Bound on the norm of the capture pull while acquiring, as the same fraction.
+    pub capture_torque: f32,
+    /// Neither the pump nor the capture pull gets more than this fraction of the smallest
+    /// joint torque limit.
+    pub acquire_share: f32,
+    /// On a toroidal orbit the path constraint is off below this fraction of E* and comes in
+    /// linearly up to `path_full`·E* (below, the pump works along the state's momentum).
+    pub path_from: f32,
+    /// See `path_from`.
+    pub path_full: f32,
+    /// Below `path_full`·E* pump along q̇̂ itself (the most power for the torque) rather than
+    /// along the momentum.
+    pub pump_free_velocity: bool,
+    /// On a toroidal orbit, moving backward along its path, the pump adds energy only up to
+    /// this fraction of the path's highest potential (so the state goes over the top forward).
+    pub pump_backward: f32,
+    /// Fraction of the dynamics' residual along the reference in the capture pull.
+    pub capture_feedforward: f32,
+    /// Remove the capture pull's component along the orbit path while acquiring.
+    pub path_free_acquire: bool,
     /// Seed speed that starts the swing from rest, rad/s.
     pub seed_speed: f32,
     /// Smallest amplitude scale a of the acquisition reference (dimensionless).
     pub acquire_min_scale: f32,
-    /// Fraction of the transverse gains used while acquiring (dimensionless).
-    pub acquire_transverse: f32,
+    /// Bandwidth of the capture pull while acquiring, relative to Ω = 2π/T ...
+    pub acquire_bandwidth: f32,
+    /// ... and at least this, rad/s ...
+    pub acquire_bandwidth_min: f32,
+    /// ... with this damping ratio.
+    pub acquire_damping: f32,
+    /// After the lock the law blends from the acquisition law to the tracking law over this
+    /// long, s (no torque step).
+    pub blend_s: f32,
     /// Lock when the distance is below this, rad ...
     pub lock_distance: f32,
     /// ... and the relative energy error below this (fraction of E*) ...
@@ -220,8 +266,11 @@ pub struct ControllerConfig {
     pub lost_ticks: u32,
     /// In Track, a distance beyond this (rad) is a fault (Safe).
     pub deviation_distance: f32,
-    /// A joint speed beyond this (rad/s) is a fault (Safe).
+    /// A joint speed beyond this (rad/s) is a fault (Safe) ...
     pub max_speed: f32,
+    /// ... or beyond this multiple of the fastest the active orbit moves that joint, whichever
+    /// is larger (the rods' toroidal orbits turn joint 2 at up to 48 rad/s).
+    pub speed_margin: f32,
     /// An energy beyond `max_energy_ratio·E* + 1 J` is a fault (Safe).
     pub max_energy_ratio: f32,
     /// Friction adaptation rate per period, in [0, 1] (0: off).
@@ -230,18 +279,25 @@ pub struct ControllerConfig {
     pub scale_min: f32,
     /// Upper bound of the friction scale.
     pub scale_max: f32,
+    /// An adaptation window with a tick farther than this from the orbit (rad) is discarded:
+    /// a push's work is not friction's (one push at 5 N·m × 0.1 s moved the scale from 1.00 to
+    /// 1.57, measured).
+    pub adapt_distance: f32,
     /// Add half a count to the encoder angles (they report the last edge passed, i.e. floor).
     pub encoder_half_count: bool,
     /// Remove the transverse torque's component along the orbit path in Track, so that it does
     /// no work against the orbit motion (`τ⊥ᵀ q̇* = 0`).
     pub path_free_transverse: bool,
-    /// ... in Acquire as well.
-    pub path_free_acquire: bool,
     /// In Track, above E* lower the friction compensation (down to zero) so friction takes the
     /// excess out at the rate the energy term asks for, instead of braking with the motors ...
     pub coast_above_energy: bool,
     /// ... and brake actively only on the excess beyond `coast_band·E*` (fraction of E*).
     pub coast_band: f32,
+    /// In Track, an RMS distance beyond this (rad) over `mismatch_periods` consecutive periods
+    /// reports [`flags::MODEL_MISMATCH`]: the orbit is not one of the robot's own (0: never).
+    pub mismatch_distance: f32,
+    /// See `mismatch_distance`.
+    pub mismatch_periods: u32,
 }
 
 impl Default for ControllerConfig {
@@ -257,11 +313,27 @@ impl Default for ControllerConfig {
             transverse_damping: 0.8,
             max_torque: 10.0,
             friction_fade_speed: 0.0,
-            acquire_gain: 2.0,
-            acquire_torque: 2.0,
+            friction_at_reference: true,
+            friction_mid_tick: true,
+            feedforward: 0.0,
+            instability_stiffness: 1.0,
+            instability_damping: 0.6,
+            pump_band: 0.2,
+            pump_torque: 0.25,
+            capture_torque: 0.3,
+            acquire_share: 1.0,
+            pump_backward: 0.85,
+            path_from: 0.0,
+            path_full: 0.5,
+            pump_free_velocity: true,
+            capture_feedforward: 1.0,
+            path_free_acquire: false,
             seed_speed: 0.3,
             acquire_min_scale: 0.1,
-            acquire_transverse: 1.0,
+            acquire_bandwidth: 2.0,
+            acquire_bandwidth_min: 5.0,
+            acquire_damping: 1.0,
+            blend_s: 0.5,
             lock_distance: 0.05,
             lock_energy: 0.05,
             lock_ticks: 100,
@@ -269,15 +341,18 @@ impl Default for ControllerConfig {
             lost_ticks: 50,
             deviation_distance: 1.5,
             max_speed: 30.0,
+            speed_margin: 2.0,
             max_energy_ratio: 2.5,
-            adapt_rate: 0.3,
+            adapt_rate: 0.5,
             scale_min: 0.2,
             scale_max: 5.0,
+            adapt_distance: 0.05,
             encoder_half_count: true,
             path_free_transverse: true,
-            path_free_acquire: false,
             coast_above_energy: true,
             coast_band: 0.02,
+            mismatch_distance: 0.005,
+            mismatch_periods: 3,
         }
     }
 }
@@ -331,17 +406,71 @@ fn remove_path_component<const N: usize>(
     tau - mt * (t.dot(&tau) / tmt)
 }
 
+/// The deviation from the (scaled) orbit point without its component along the flow, and
+/// the flow there: `(e_q⊥, e_q̇⊥, a q̇*, a q̈*)`, with `e⊥ = e − λ f`, `λ = ⟨e, f⟩/⟨f, f⟩` in the
+/// tracker's metric (`c2` = c², s²), so the pull never pushes along the orbit (that would fight
+/// the phase).
+fn transverse_error<const N: usize>(
+    p: &PhaseEstimate<N>,
+    scale: f32,
+    c2: f32,
+) -> (
+    Vector<f32, N>,
+    Vector<f32, N>,
+    Vector<f32, N>,
+    Vector<f32, N>,
+) {
+    let eq = p.e_q * scale;
+    let ev = p.e_qd * scale;
+    let fq = p.qd_ref * scale;
+    let fv = p.qdd_ref * scale;
+    let ff = fq.dot(&fq) + c2 * fv.dot(&fv);
+    let lambda = if ff > 0.0 {
+        (eq.dot(&fq) + c2 * ev.dot(&fv)) / ff
+    } else {
+        0.0
+    };
+    (eq - fq * lambda, ev - fv * lambda, fq, fv)
+}
+
+/// `v` scaled down to norm `max` if it is longer (NaN `max`: unchanged).
+fn bound<const N: usize>(v: Vector<f32, N>, max: f32) -> Vector<f32, N> {
+    let n = v.norm();
+    if n > max && n > 0.0 { v * (max / n) } else { v }
+}
+
+/// The estimated state the law works from (one tick's terms, shared with the energy and the
+/// observer's next prediction).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct LawInput<const N: usize> {
+    /// q̇̂, rad/s.
+    pub qd: Vector<f32, N>,
+    /// M(q̂), kg·m².
+    pub mass: Matrix<f32, N>,
+    /// C(q̂, q̇̂) q̇̂ + G(q̂), N·m.
+    pub bias: Vector<f32, N>,
+    /// E(q̂, q̇̂), J.
+    pub energy: f32,
+    /// The model's friction torque τ̂_f(q̇̂) at scale 1, N·m.
+    pub friction_nominal: Vector<f32, N>,
+}
+
 /// The law's gains on the active table (zero without one).
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 struct Gains {
-    /// K_p = k_p Ω², 1/s².
+    /// Tracking: K_p = (k_p + k_μp ln|μ_max|) Ω², 1/s².
     kp: f32,
-    /// K_d = k_d Ω, 1/s.
+    /// Tracking: K_d = (k_d + k_μd ln|μ_max|) Ω, 1/s.
     kd: f32,
-    /// k_E = κ_E Ω / ⟨|q̇*|²⟩, s/rad².
+    /// Tracking: k_E = κ_E Ω / ⟨|q̇*|²⟩, s/rad².
     ke: f32,
+    /// Acquisition: K_p = ω_a², 1/s².
+    kp_acq: f32,
+    /// Acquisition: K_d = 2ζ ω_a, 1/s.
+    kd_acq: f32,
+    /// Blend step per nominal tick (1 / blend ticks).
+    blend_step: f32,
 }
-
 /// Energy books of the running adaptation window.
 #[derive(Clone, Copy, Debug, Default)]
 struct AdaptWindow {
@@ -349,6 +478,9 @@ struct AdaptWindow {
     work: f32,
     friction_work: f32,
     energy_start: f32,
+    /// The window saw a tick off the orbit (beyond `adapt_distance`) or on the blend: its
+    /// books say nothing about friction alone.
+    disturbed: bool,
 }
 
 /// The controller's parameters: the configuration, the controller's model (and its frictionless
@@ -368,8 +500,21 @@ pub struct ControllerParams<const N: usize> {
     table: Option<OrbitTable<N>>,
     /// Unit direction of the orbit's fastest velocity (acquisition seed).
     seed_dir: Vector<f32, N>,
+    /// The highest potential on the active orbit's path, J (U_top of the path capture).
+    path_top: f32,
+    /// The pump's and the capture pull's torque norms while acquiring, N·m: their fractions of
+    /// `torque_scale`, and at most `acquire_share` of the smallest joint limit each (so under a
+    /// binding limit neither starves the other).
+    pump_bound: f32,
+    /// See `pump_bound`.
+    capture_bound: f32,
+    /// ‖G(q_h)‖, N·m: the gravity torque of the chain held horizontal (q₁ = π/2, the others
+    /// 0), the scale of the acquisition torques.
+    torque_scale: f32,
     /// The gains on the active table.
     gains: Gains,
+    /// Per-joint speed bound on the active table, rad/s.
+    speed_limit: Vector<f32, N>,
 }
 
 /// The controller's state: the mode machine, the observer's estimate, the tracker's position,
@@ -397,6 +542,19 @@ pub struct ControllerState<const N: usize> {
     lost_count: u32,
     last_phase: Option<PhaseEstimate<N>>,
     last_energy: f32,
+    /// Weight of the acquisition law: 1 while acquiring, then down to 0 over `blend_s`.
+    blend: f32,
+    mismatch: MismatchWindow,
+}
+
+/// Distance books of the running model-mismatch window (one period in Track).
+#[derive(Clone, Copy, Debug, Default)]
+struct MismatchWindow {
+    ticks: u32,
+    d2: f32,
+    /// Consecutive periods beyond the bound.
+    bad: u32,
+    flagged: bool,
 }
 
 /// The controller for a chain of `N` links: its [`ControllerParams`] and its
@@ -433,6 +591,8 @@ impl<const N: usize> ControllerState<N> {
             lost_count: 0,
             last_phase: None,
             last_energy: 0.0,
+            blend: 1.0,
+            mismatch: MismatchWindow::default(),
         }
     }
 
@@ -478,6 +638,8 @@ impl<const N: usize> ControllerState<N> {
         };
         self.lock_count = 0;
         self.lost_count = 0;
+        self.blend = 1.0;
+        self.mismatch = MismatchWindow::default();
     }
 
     fn transition(&mut self, mode: Mode, reason: Reason) {
@@ -487,6 +649,9 @@ impl<const N: usize> ControllerState<N> {
             self.transitions = self.transitions.wrapping_add(1);
             self.lock_count = 0;
             self.lost_count = 0;
+            self.blend = 1.0;
+            self.mismatch.d2 = 0.0;
+            self.mismatch.ticks = 0;
             self.adapt = AdaptWindow {
                 energy_start: self.last_energy,
                 ..AdaptWindow::default()
@@ -511,7 +676,16 @@ impl<const N: usize> ControllerParams<N> {
             tracker: Tracker::new(config.tracker),
             table: None,
             seed_dir: Vector::zeros(),
+            path_top: 0.0,
+            pump_bound: 0.0,
+            capture_bound: 0.0,
+            torque_scale: {
+                let mut q = Vector::zeros();
+                q[0] = core::f32::consts::FRAC_PI_2;
+                model.gravity_torque(&q).norm()
+            },
             gains: Gains::default(),
+            speed_limit: Vector::repeat(config.max_speed),
         }
     }
 
@@ -562,6 +736,11 @@ impl<const N: usize> ControllerParams<N> {
         let p = table.sample(best.0);
         let norm = libm::sqrtf(best.1.max(0.0));
         self.seed_dir = Vector::from_fn(|i, _| if norm > 0.0 { p.qd[i] / norm } else { 0.0 });
+        self.path_top = table
+            .samples()
+            .iter()
+            .map(|p| self.model.potential_energy(&Vector::from_fn(|i, _| p.q[i])))
+            .fold(0.0f32, f32::max);
         self.table = Some(table);
         self.update_gains();
     }
@@ -574,26 +753,64 @@ impl<const N: usize> ControllerParams<N> {
     /// Recomputes the gains on the active table from the configuration (one pass over the
     /// table for ⟨|q̇*|²⟩; only on a table or configuration change).
     fn update_gains(&mut self) {
+        let cfg = &self.config;
+        let lim = (0..N).map(|i| self.limit(i)).fold(f32::INFINITY, f32::min);
+        self.pump_bound = (cfg.pump_torque * self.torque_scale).min(cfg.acquire_share * lim);
+        self.capture_bound = (cfg.capture_torque * self.torque_scale).min(cfg.acquire_share * lim);
+        self.speed_limit = Vector::repeat(cfg.max_speed);
+        if let Some(t) = self.table.as_ref() {
+            for p in t.samples() {
+                for i in 0..N {
+                    let v = cfg.speed_margin * libm::fabsf(p.qd[i]);
+                    if v > self.speed_limit[i] {
+                        self.speed_limit[i] = v;
+                    }
+                }
+            }
+        }
         self.gains = match self.table.as_ref() {
             Some(t) => {
-                let omega = core::f32::consts::TAU / t.period() as f32;
+                let period = t.period() as f32;
+                let omega = core::f32::consts::TAU / period;
                 let sum: f32 = t
                     .samples()
                     .iter()
                     .map(|p| p.qd.iter().map(|v| v * v).sum::<f32>())
                     .sum();
                 let mean_speed2 = sum / t.len().max(1) as f32;
-                Gains {
-                    kp: self.config.transverse_stiffness * omega * omega,
-                    kd: self.config.transverse_damping * omega,
-                    ke: if mean_speed2 > 0.0 {
-                        self.config.energy_gain * omega / mean_speed2
+                let per_speed2 = |k: f32| {
+                    if mean_speed2 > 0.0 {
+                        k * omega / mean_speed2
                     } else {
                         0.0
-                    },
+                    }
+                };
+                // The fastest growth of a deviation per second: ln |μ_max| / T.
+                let mu = t
+                    .floquet()
+                    .iter()
+                    .map(|m| libm::sqrtf(m[0] * m[0] + m[1] * m[1]))
+                    .fold(1.0f32, f32::max);
+                let log_mu = libm::logf(mu);
+                let rate = log_mu / period;
+                let w_a = (cfg.acquire_bandwidth * omega)
+                    .max(cfg.acquire_bandwidth_min)
+                    .max(rate);
+                let kp = cfg.transverse_stiffness + cfg.instability_stiffness * log_mu;
+                let kd = cfg.transverse_damping + cfg.instability_damping * log_mu;
+                Gains {
+                    kp: kp * omega * omega,
+                    kd: kd * omega,
+                    ke: per_speed2(cfg.energy_gain),
+                    kp_acq: w_a * w_a,
+                    kd_acq: 2.0 * cfg.acquire_damping * w_a,
+                    blend_step: blend_step(cfg),
                 }
             }
-            None => Gains::default(),
+            None => Gains {
+                blend_step: blend_step(cfg),
+                ..Gains::default()
+            },
         };
     }
 
@@ -632,104 +849,222 @@ impl<const N: usize> ControllerParams<N> {
         if l < m { l } else { m }
     }
 
-    /// The law's three terms at an estimated state, with friction scale `friction_scale`.
-    /// `scale` is the acquisition amplitude a (1 in Track), `acquiring` bounds the energy term
-    /// and adds the seed.
-    ///
-    /// `qd` is q̇̂ (rad/s), `mass` is M(q̂), `energy` is E (J), `friction_nominal` is the
-    /// model's friction torque τ̂_f(q̇̂) at scale 1 (N·m).
-    #[allow(clippy::too_many_arguments)]
+    /// The law's three terms at an estimated state, with friction scale `friction_scale`:
+    /// the acquisition law (`blend` = 1), the tracking law (`blend` = 0) or the mix of the two
+    /// between them (after a lock the blend runs from 1 to 0 over `blend_s`). `scale` is the
+    /// acquisition amplitude a of brake and disk orbits (1 on a toroidal orbit and in Track).
     pub fn law(
         &self,
         friction_scale: f32,
-        qd: &Vector<f32, N>,
-        mass: &Matrix<f32, N>,
-        energy: f32,
-        friction_nominal: &Vector<f32, N>,
+        x: &LawInput<N>,
         phase: Option<&PhaseEstimate<N>>,
         scale: f32,
-        acquiring: bool,
+        blend: f32,
     ) -> LawTerms<N> {
         let cfg = &self.config;
-        let mut friction = *friction_nominal;
+        let mut friction = x.friction_nominal;
         if cfg.friction_fade_speed > 0.0 {
             let vf2 = cfg.friction_fade_speed * cfg.friction_fade_speed;
             for i in 0..N {
-                let v2 = qd[i] * qd[i];
+                let v2 = x.qd[i] * x.qd[i];
                 friction[i] *= v2 / (v2 + vf2);
             }
         }
         friction *= friction_scale;
-        let e_star = self.table.as_ref().map_or(energy, |t| t.energy() as f32);
-        let de = e_star - energy;
-        let energy_term = if acquiring {
-            // Pump along the orbit's fastest direction d only: τ = k (E* − E) d (dᵀ q̇), power
-            // k (E* − E)(dᵀ q̇)², so the swing grows in the orbit's mode and not in the others.
-            let along = qd.dot(&self.seed_dir);
-            let speed = libm::fabsf(along);
-            let sign = if along < 0.0 { -1.0 } else { 1.0 };
-            let v = self.seed_dir * (sign * speed.max(cfg.seed_speed));
-            let mut t = v * (cfg.acquire_gain * de);
-            let n = t.norm();
-            if n > cfg.acquire_torque && n > 0.0 {
-                t *= cfg.acquire_torque / n;
-            }
-            t
-        } else if cfg.coast_above_energy && de < 0.0 {
+        if blend <= 0.0 {
+            return self.tracking_law(friction, x, phase, scale);
+        }
+        let acq = self.acquisition_law(friction, x, phase, scale);
+        if blend >= 1.0 {
+            return acq;
+        }
+        let tr = self.tracking_law(friction, x, phase, scale);
+        let (b, c) = (blend, 1.0 - blend);
+        LawTerms {
+            friction: acq.friction * b + tr.friction * c,
+            energy: acq.energy * b + tr.energy * c,
+            transverse: acq.transverse * b + tr.transverse * c,
+        }
+    }
+
+    /// The tracking law: friction compensation (coasting above E*), energy regulation and the
+    /// weak path-free transverse pull with the dynamics' residual along the reference.
+    fn tracking_law(
+        &self,
+        mut friction: Vector<f32, N>,
+        x: &LawInput<N>,
+        phase: Option<&PhaseEstimate<N>>,
+        scale: f32,
+    ) -> LawTerms<N> {
+        let cfg = &self.config;
+        let qd = &x.qd;
+        let e_star = self.table.as_ref().map_or(x.energy, |t| t.energy() as f32);
+        let de = e_star - x.energy;
+        let ke = self.gains.ke;
+        let energy = if cfg.coast_above_energy && de < 0.0 {
             // Above E*: the energy term would brake at the rate r = k_E |q̇|² (E − E*). Let
             // friction do it instead: compensate only the part of its power f̂ᵀq̇ beyond r.
-            let r = self.energy_gain_on_table() * -de * qd.norm_squared();
+            let r = ke * -de * qd.norm_squared();
             let fp = friction.dot(qd);
             if fp > 0.0 {
                 friction *= (1.0 - r / fp).clamp(0.0, 1.0);
             }
-            let beyond = e_star * (1.0 + cfg.coast_band) - energy;
+            let beyond = e_star * (1.0 + cfg.coast_band) - x.energy;
             if beyond < 0.0 {
-                qd * (self.energy_gain_on_table() * beyond)
+                qd * (ke * beyond)
             } else {
                 Vector::zeros()
             }
         } else {
-            qd * (self.energy_gain_on_table() * de)
+            qd * (ke * de)
         };
         let mut transverse = Vector::zeros();
         if let (Some(p), Some(t)) = (phase, self.table.as_ref()) {
             let c = self.tracker.velocity_scale(t);
-            let c2 = c * c;
-            // Error to the (scaled) reference, and the flow there.
-            let gain = if acquiring {
-                cfg.acquire_transverse
-            } else {
-                1.0
-            };
-            let eq = p.e_q * (scale * gain);
-            let ev = p.e_qd * (scale * gain);
-            let fq = p.qd_ref;
-            let fv = p.qdd_ref;
-            let ff = fq.dot(&fq) + c2 * fv.dot(&fv);
-            let lambda = if ff > 0.0 {
-                (eq.dot(&fq) + c2 * ev.dot(&fv)) / ff
-            } else {
-                0.0
-            };
-            let eq_t = eq - fq * lambda;
-            let ev_t = ev - fv * lambda;
-            let (kp, kd) = self.transverse_gains();
-            transverse = -(mass * (eq_t * kp + ev_t * kd));
-            let path_free = if acquiring {
-                cfg.path_free_acquire
-            } else {
-                cfg.path_free_transverse
-            };
-            if path_free {
-                transverse = remove_path_component(transverse, mass, &fq, &fv, c);
+            let (eq, ev, fq, fv) = transverse_error(p, scale, c * c);
+            let (kp, kd) = (self.gains.kp, self.gains.kd);
+            transverse = -(x.mass * (eq * kp + ev * kd));
+            if cfg.feedforward != 0.0 {
+                transverse += (x.mass * fv + x.bias) * cfg.feedforward;
+            }
+            if cfg.path_free_transverse {
+                transverse = remove_path_component(transverse, &x.mass, &fq, &fv, c);
             }
         }
         LawTerms {
             friction,
-            energy: energy_term,
+            energy,
             transverse,
         }
+    }
+
+    /// The acquisition law: friction compensation, bounded energy pumping and a bounded
+    /// computed-torque capture pull. A brake or disk orbit is captured in the amplitude-scaled
+    /// state space ([`Self::scaled_capture`]); a toroidal orbit, which does not shrink toward
+    /// rest, is captured on its path ([`Self::path_capture`]).
+    fn acquisition_law(
+        &self,
+        friction: Vector<f32, N>,
+        x: &LawInput<N>,
+        phase: Option<&PhaseEstimate<N>>,
+        scale: f32,
+    ) -> LawTerms<N> {
+        let (energy, transverse) = match (self.table.as_ref(), phase) {
+            (Some(t), Some(p)) if t.kind() == OrbitKind::Toroidal => self.path_capture(t, x, p),
+            (Some(t), _) => self.scaled_capture(t, x, phase, scale),
+            (None, _) => (Vector::zeros(), Vector::zeros()),
+        };
+        LawTerms {
+            friction,
+            energy,
+            transverse,
+        }
+    }
+
+    /// The pump's torque factor in [−1, 1]: full until the energy is within `pump_band`·E*
+    /// of E*, then in proportion.
+    fn pump_factor(&self, e_star: f32, energy: f32) -> f32 {
+        let band = self.config.pump_band * e_star;
+        if band > 0.0 {
+            ((e_star - energy) / band).clamp(-1.0, 1.0)
+        } else {
+            0.0
+        }
+    }
+
+    /// Brake and disk orbits: pump along the momentum M q̇̂ (in the linear regime no force on
+    /// the other modes, which are M-orthogonal; at rest along M d, d the orbit's fastest
+    /// direction), and pull with computed torque toward the nearest point of the orbit scaled
+    /// by a = √(E/E*) (near rest an orbit shrinks like a linear mode): `(pump, pull)`.
+    fn scaled_capture(
+        &self,
+        t: &OrbitTable<N>,
+        x: &LawInput<N>,
+        phase: Option<&PhaseEstimate<N>>,
+        scale: f32,
+    ) -> (Vector<f32, N>, Vector<f32, N>) {
+        let cfg = &self.config;
+        let along = if x.qd.norm() >= cfg.seed_speed {
+            x.qd
+        } else {
+            let s = x.qd.dot(&self.seed_dir);
+            self.seed_dir * if s < 0.0 { -1.0 } else { 1.0 }
+        };
+        let u = self.pump_factor(t.energy() as f32, x.energy);
+        let pump = bound(x.mass * along * 1e9, self.pump_bound) * u;
+        let Some(p) = phase else {
+            return (pump, Vector::zeros());
+        };
+        let c = self.tracker.velocity_scale(t);
+        let (eq, ev, _, fv) = transverse_error(p, scale, c * c);
+        let (kp, kd) = (self.gains.kp_acq, self.gains.kd_acq);
+        let pull = (x.mass * fv + x.bias) * cfg.capture_feedforward - x.mass * (eq * kp + ev * kd);
+        (pump, bound(pull, self.capture_bound))
+    }
+
+    /// Toroidal orbits: follow the orbit's path like a bead on a wire and pump the energy up
+    /// along it, `(pump, pull)`. With the path tangent t = q̇*(s) at the nearest point of the
+    /// path (configuration only, [`Tracker::update_path`]) and the speed along it
+    /// σ = tᵀMq̇̂ / tᵀMt, the pull is computed torque on the constraint — the angle error and
+    /// the velocity off the path, with the path's curvature σ² q̈*(s) as feedforward — without
+    /// its component along the path, so gravity moves the state along the wire as it would; the
+    /// pump pushes along M t in the direction of motion. At E* on the path the motion is the
+    /// orbit (the speed along the path is then the orbit's). Backward it pumps only up to
+    /// `pump_backward`·U_top (U_top the path's highest potential), so the state goes over the top
+    /// forward, in the orbit's direction.
+    fn path_capture(
+        &self,
+        t: &OrbitTable<N>,
+        x: &LawInput<N>,
+        p: &PhaseEstimate<N>,
+    ) -> (Vector<f32, N>, Vector<f32, N>) {
+        let cfg = &self.config;
+        let tan = p.qd_ref;
+        let mt = x.mass * tan;
+        let tmt = tan.dot(&mt);
+        if !(tmt > 0.0) {
+            return (Vector::zeros(), Vector::zeros());
+        }
+        let sigma = mt.dot(&x.qd) / tmt;
+        let e_v = x.qd - tan * sigma;
+        let (kp, kd) = (self.gains.kp_acq, self.gains.kd_acq);
+        let mut pull = (x.mass * (p.qdd_ref * (sigma * sigma)) + x.bias) * cfg.capture_feedforward
+            - x.mass * (p.e_q * kp + e_v * kd);
+        pull -= mt * (tan.dot(&pull) / tmt);
+        let u = self.pump_factor(t.energy() as f32, x.energy);
+        let u = if sigma >= 0.0 {
+            u
+        } else if x.energy < cfg.pump_backward * self.path_top {
+            -u
+        } else {
+            // Too close to going over backward: push forward, so it swings back and goes
+            // over the top the right way.
+            libm::fabsf(u)
+        };
+        // Far below E* the path is out of reach (it runs over the top): the constraint comes in
+        // with the energy, and until then the pump works along the state's own momentum.
+        let e_star = t.energy() as f32;
+        let g = if e_star > 0.0 {
+            let span = cfg.path_full - cfg.path_from;
+            ((x.energy / e_star - cfg.path_from) / span.max(1e-6)).clamp(0.0, 1.0)
+        } else {
+            1.0
+        };
+        let own = if cfg.pump_free_velocity {
+            x.qd
+        } else {
+            x.mass * x.qd
+        };
+        let own_n = libm::sqrtf(own.dot(&own));
+        let own_dir = if own_n > 0.0 && x.qd.norm() >= cfg.seed_speed {
+            own / own_n
+        } else {
+            mt / libm::sqrtf(mt.dot(&mt))
+        };
+        let own_u = self.pump_factor(e_star, x.energy);
+        let path_dir = mt / libm::sqrtf(mt.dot(&mt));
+        let pump = (path_dir * (u * g) + own_dir * (own_u * (1.0 - g))) * self.pump_bound;
+        (pump, bound(pull * g, self.capture_bound))
     }
 
     /// One control tick of `state`: sensor frame in, torque command and telemetry out. Bounded
@@ -796,7 +1131,7 @@ impl<const N: usize> ControllerParams<N> {
         let e_star = self.table.as_ref().map(|t| t.energy() as f32);
 
         // Energy books of the adaptation window (the last torque acted over Δq̂).
-        if finite && st.mode == Mode::Track {
+        if finite && st.active() {
             let dq = q - st.last_q;
             st.adapt.work += st.last_tau.dot(&dq);
             st.adapt.friction_work += st.last_fric_nominal.dot(&dq);
@@ -810,7 +1145,7 @@ impl<const N: usize> ControllerParams<N> {
         }
         if st.active() {
             let e_star = e_star.unwrap_or(0.0);
-            if qd.amax() > self.config.max_speed {
+            if (0..N).any(|i| libm::fabsf(qd[i]) > self.speed_limit[i]) {
                 st.transition(Mode::Safe, Reason::Overspeed);
             } else if energy > self.config.max_energy_ratio * e_star + 1.0 {
                 st.transition(Mode::Safe, Reason::Overenergy);
@@ -820,30 +1155,54 @@ impl<const N: usize> ControllerParams<N> {
         let mut phase = None;
         let mut scale = 1.0f32;
         let mut tau = Vector::<f32, N>::zeros();
-        let fric_nominal = if finite {
-            self.model.friction_torque(&qd)
-        } else {
-            Vector::zeros()
-        };
+        let mut flags = 0u32;
+        let mut fric_nominal = Vector::zeros();
+        let mut fric_done = !finite;
         if let (true, Some(table)) = (st.active(), self.table.as_ref()) {
             let e_star = table.energy() as f32;
-            let acquiring = st.mode == Mode::Acquire;
-            if acquiring && table.kind() != OrbitKind::Toroidal && e_star > 0.0 {
+            if st.mode == Mode::Acquire {
+                st.blend = 1.0;
+            }
+            if st.blend > 0.0 && table.kind() != OrbitKind::Toroidal && e_star > 0.0 {
                 scale = libm::sqrtf((energy / e_star).max(0.0))
                     .clamp(self.config.acquire_min_scale, 1.0);
             }
-            let p = if scale < 1.0 {
+            let toroidal_acquire = st.mode == Mode::Acquire && table.kind() == OrbitKind::Toroidal;
+            let p = if toroidal_acquire {
+                self.tracker.update_path(&mut st.tracker, table, &q, &qd)
+            } else if scale < 1.0 {
                 self.tracker
                     .update(&mut st.tracker, table, &(q / scale), &(qd / scale), dt)
             } else {
                 self.tracker.update(&mut st.tracker, table, &q, &qd, dt)
             };
-            let distance = p.distance * scale;
+            let distance = if toroidal_acquire {
+                // The lock is judged in the state metric all the same.
+                let c = self.tracker.velocity_scale(table);
+                libm::sqrtf(p.e_q.norm_squared() + c * c * p.e_qd.norm_squared())
+            } else {
+                p.distance * scale
+            };
             let rel_e = if e_star > 0.0 {
                 libm::fabsf(energy - e_star) / e_star
             } else {
                 libm::fabsf(energy - e_star)
             };
+            if self.config.friction_at_reference && st.mode == Mode::Track && st.blend <= 0.0 {
+                // On the orbit the plant's velocity is the reference's, without the estimate's
+                // noise (the Coulomb term's tanh amplifies it near the turning points); at
+                // mid-tick, as below.
+                fric_nominal = self.model.friction_torque(
+                    &(p.qd_ref
+                        + p.qdd_ref
+                            * if self.config.friction_mid_tick {
+                                0.5 * period_s(&self.config)
+                            } else {
+                                0.0
+                            }),
+                );
+                fric_done = true;
+            }
             phase = Some(p);
             match st.mode {
                 Mode::Acquire => {
@@ -867,38 +1226,70 @@ impl<const N: usize> ControllerParams<N> {
                     } else {
                         st.lost_count = 0;
                     }
+                    if st.blend <= 0.0 {
+                        st.mismatch.d2 += distance * distance;
+                        st.mismatch.ticks += 1;
+                    }
+                    if st.blend > 0.0 || distance > self.config.adapt_distance {
+                        st.adapt.disturbed = true;
+                    }
                 }
                 _ => {}
             }
-            if st.active() {
-                tau = self
-                    .law(
-                        st.friction_scale,
-                        &qd,
-                        &mass,
-                        energy,
-                        &fric_nominal,
-                        phase.as_ref(),
-                        scale,
-                        st.mode == Mode::Acquire,
-                    )
-                    .total();
+            if !fric_done {
+                fric_nominal = self.mid_tick_friction(&qd, &st.last_qdd);
+                fric_done = true;
             }
+            if st.active() {
+                let input = LawInput {
+                    qd,
+                    mass,
+                    bias: terms.bias,
+                    energy,
+                    friction_nominal: fric_nominal,
+                };
+                tau = self
+                    .law(st.friction_scale, &input, phase.as_ref(), scale, st.blend)
+                    .total();
+                if st.mode == Mode::Track && st.blend > 0.0 {
+                    flags |= flags::BLENDING;
+                    st.blend = (st.blend - self.gains.blend_step).max(0.0);
+                }
+            }
+        }
+        if !fric_done {
+            fric_nominal = self.mid_tick_friction(&qd, &st.last_qdd);
         }
         if st.mode == Mode::Safe && finite {
             tau = -qd * self.config.safe_damping;
         }
+        // Saturate keeping the direction: the capture pull is a computed-torque law, and
+        // clipping one joint alone turns its torque somewhere else.
+        let mut k = 1.0f32;
         for i in 0..N {
-            let lim = self.limit(i);
-            tau[i] = tau[i].clamp(-lim, lim);
             if !tau[i].is_finite() {
                 tau[i] = 0.0;
             }
+            let lim = self.limit(i);
+            let a = libm::fabsf(tau[i]);
+            if a > lim {
+                k = k.min(lim / a);
+            }
+        }
+        if k < 1.0 {
+            tau *= k;
+            flags |= flags::SATURATED;
         }
 
-        // Close the adaptation window once per period.
-        if st.mode == Mode::Track {
+        // Close the adaptation and mismatch windows once per period.
+        if st.active() {
             self.close_adapt_window(st, energy);
+        }
+        if st.mode == Mode::Track {
+            self.close_mismatch_window(st);
+        }
+        if st.mismatch.flagged {
+            flags |= flags::MODEL_MISMATCH;
         }
 
         st.last_tau = tau;
@@ -924,6 +1315,7 @@ impl<const N: usize> ControllerParams<N> {
             transitions: st.transitions,
             energy,
             friction_scale: st.friction_scale,
+            flags,
             ..Telemetry::default()
         };
         if let Some(t) = &self.table {
@@ -944,13 +1336,66 @@ impl<const N: usize> ControllerParams<N> {
         (cmd, tel)
     }
 
+    /// Once per period of tracking on the tracking law: is the RMS distance beyond
+    /// `mismatch_distance`? The flag is set when it is and cleared when it is below 80 % of it.
+    fn close_mismatch_window(&self, st: &mut ControllerState<N>) {
+        let n = self.period_ticks();
+        if st.mismatch.ticks < n {
+            return;
+        }
+        let rms = libm::sqrtf(st.mismatch.d2 / st.mismatch.ticks as f32);
+        let limit = self.config.mismatch_distance;
+        if limit > 0.0 {
+            if rms > limit {
+                st.mismatch.bad = st.mismatch.bad.saturating_add(1);
+                if st.mismatch.bad >= self.config.mismatch_periods {
+                    st.mismatch.flagged = true;
+                }
+            } else {
+                st.mismatch.bad = 0;
+                if rms < 0.8 * limit {
+                    st.mismatch.flagged = false;
+                }
+            }
+        }
+        st.mismatch.d2 = 0.0;
+        st.mismatch.ticks = 0;
+    }
+
+    /// The friction estimate at the velocity the plant passes mid-tick, q̇̂ + q̈ Δt/2 (q̈ the
+    /// last prediction): the torque is held over the tick while friction follows the motion, and
+    /// compensating at its start leaves a residue ∝ q̈ Δt/2 that acts like extra inertia. It
+    /// cost 2.3 mrad of transverse error on the rods' mode-1 orbit at 5 J with viscous friction
+    /// (0.57 mrad at 4 kHz, 0.23 mrad at 10 kHz: ∝ Δt; measured).
+    fn mid_tick_friction(&self, qd: &Vector<f32, N>, qdd: &Vector<f32, N>) -> Vector<f32, N> {
+        let h = if self.config.friction_mid_tick {
+            0.5 * period_s(&self.config)
+        } else {
+            0.0
+        };
+        self.model.friction_torque(&(qd + qdd * h))
+    }
+
+    /// Ticks of one period of the active table (1 without one).
+    fn period_ticks(&self) -> u32 {
+        let Some(t) = self.table.as_ref() else {
+            return 1;
+        };
+        let tick_s = self.config.period_ns as f32 * 1e-9;
+        libm::roundf(t.period() as f32 / tick_s).max(1.0) as u32
+    }
+
     fn close_adapt_window(&self, st: &mut ControllerState<N>, energy: f32) {
+        // A brake (or disk) orbit retraces its path mirrored every half period, so half a
+        // period balances like a whole one: twice the measurements per second.
         let Some(t) = self.table.as_ref() else {
             return;
         };
-        let period_s = t.period() as f32;
-        let tick_s = self.config.period_ns as f32 * 1e-9;
-        let n = libm::roundf(period_s / tick_s).max(1.0) as u32;
+        let n = if t.kind() == OrbitKind::Toroidal {
+            self.period_ticks()
+        } else {
+            self.period_ticks().div_ceil(2)
+        };
         if st.adapt.ticks < n {
             return;
         }
@@ -960,7 +1405,12 @@ impl<const N: usize> ControllerParams<N> {
             ..AdaptWindow::default()
         };
         let rate = self.config.adapt_rate;
-        if rate.is_nan() || rate <= 0.0 || w.friction_work.is_nan() || w.friction_work <= 1e-6 {
+        if w.disturbed
+            || rate.is_nan()
+            || rate <= 0.0
+            || w.friction_work.is_nan()
+            || w.friction_work <= 1e-6
+        {
             return;
         }
         let measured = (w.work - (energy - w.energy_start)) / w.friction_work;
@@ -975,6 +1425,16 @@ impl<const N: usize> ControllerParams<N> {
 /// The control period of `config`, s.
 fn period_s(config: &ControllerConfig) -> f32 {
     config.period_ns as f32 * 1e-9
+}
+
+/// The blend's decrement per nominal tick: `period / blend_s` (all at once without a blend).
+fn blend_step(config: &ControllerConfig) -> f32 {
+    let b = period_s(config) / config.blend_s;
+    if b.is_finite() && b > 0.0 {
+        b.min(1.0)
+    } else {
+        1.0
+    }
 }
 
 impl<const N: usize> Controller<N> {
@@ -1129,27 +1589,21 @@ impl<const N: usize> Controller<N> {
 
     /// The law's three terms at an estimated state, with the current friction scale (see
     /// [`ControllerParams::law`]).
-    #[allow(clippy::too_many_arguments)]
     pub fn law(
         &self,
-        qd: &Vector<f32, N>,
-        mass: &Matrix<f32, N>,
-        energy: f32,
-        friction_nominal: &Vector<f32, N>,
+        x: &LawInput<N>,
         phase: Option<&PhaseEstimate<N>>,
         scale: f32,
-        acquiring: bool,
+        blend: f32,
     ) -> LawTerms<N> {
-        self.params.law(
-            self.state.friction_scale,
-            qd,
-            mass,
-            energy,
-            friction_nominal,
-            phase,
-            scale,
-            acquiring,
-        )
+        self.params
+            .law(self.state.friction_scale, x, phase, scale, blend)
+    }
+
+    /// Weight of the acquisition law in this tick's torque: 1 while acquiring, falling to 0
+    /// over `blend_s` after the lock, 0 when tracking on the tracking law alone.
+    pub fn blend(&self) -> f32 {
+        self.state.blend
     }
 
     /// One control tick: sensor frame in, torque command and telemetry out. Bounded work,

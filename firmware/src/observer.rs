@@ -37,7 +37,8 @@
 use crate::model::{Model, Vector};
 
 /// Observer parameters.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(default)]
 pub struct ObserverConfig {
     /// Error-dynamics bandwidth ω_o, rad/s (both poles at `exp(−ω_o Δt)`).
     pub bandwidth: f32,

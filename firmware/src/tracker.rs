@@ -39,7 +39,8 @@ use crate::table::OrbitTable;
 pub const GLOBAL_POINTS: usize = 128;
 
 /// Tracker parameters.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(default)]
 pub struct TrackerConfig {
     /// Half-width of the tracking window, samples. The window is centred on the predicted
     /// position, so it only has to cover the phase-rate error of one tick: ±2 samples is 5× the
@@ -143,13 +144,43 @@ impl Tracker {
         qd: &Vector<f32, N>,
         dt: f32,
     ) -> PhaseEstimate<N> {
-        let s = table.len();
         let c = self.velocity_scale(table);
-        let c2 = c * c;
+        self.update_metric(state, table, q, qd, dt, c * c, 1.0)
+    }
+
+    /// [`Tracker::update`] on the orbit's *path*: the nearest point in configuration alone
+    /// (velocity weight zero), and no advance predicted (the state may move along the path at
+    /// any speed, or stand). For following the path of an orbit the state cannot fly yet (a
+    /// toroidal orbit from below its energy). The estimate's velocity error is still
+    /// `q̇ − q̇*(s)`; its distance is the angle part alone.
+    pub fn update_path<const N: usize>(
+        &self,
+        state: &mut TrackerState,
+        table: &OrbitTable<N>,
+        q: &Vector<f32, N>,
+        qd: &Vector<f32, N>,
+    ) -> PhaseEstimate<N> {
+        self.update_metric(state, table, q, qd, 0.0, 0.0, 0.0)
+    }
+
+    /// The tick of [`Tracker::update`] with the metric's velocity weight `c2` (s²) and the
+    /// predicted advance at `rate` times the orbit's own.
+    #[allow(clippy::too_many_arguments)]
+    fn update_metric<const N: usize>(
+        &self,
+        state: &mut TrackerState,
+        table: &OrbitTable<N>,
+        q: &Vector<f32, N>,
+        qd: &Vector<f32, N>,
+        dt: f32,
+        c2: f32,
+        rate: f32,
+    ) -> PhaseEstimate<N> {
+        let s = table.len();
         let mut global = !state.valid;
         let mut best = (0usize, f32::INFINITY);
         if state.valid {
-            let pred = state.position + dt * s as f32 / table.period() as f32;
+            let pred = state.position + rate * dt * s as f32 / table.period() as f32;
             let centre = libm::floorf(pred + 0.5) as i64;
             best = search(table, q, qd, c2, centre, i64::from(self.config.window), 1);
             let limit = self.config.reacquire_distance * self.config.reacquire_distance;

@@ -59,6 +59,19 @@ impl SensorFrame {
     }
 }
 
+/// Status bits of a [`Telemetry`] record, set by the controller.
+pub mod flags {
+    /// The controller cannot hold the orbit within its tolerances with its model: over its
+    /// last judged period in Track the orbit needed more than friction compensation (the
+    /// transverse pull's share of the torque or the distance stayed beyond the configured
+    /// bounds). The table was computed on a model the robot does not match; recompute it.
+    pub const MODEL_MISMATCH: u32 = 1 << 0;
+    /// This tick's torque was clipped to the torque limits.
+    pub const SATURATED: u32 = 1 << 1;
+    /// The gains are still blending from the acquisition schedule to the tracking gains.
+    pub const BLENDING: u32 = 1 << 2;
+}
+
 /// The controller's mode, as reported in [`Command`] and [`Telemetry`].
 #[repr(u32)]
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash)]
@@ -133,6 +146,6 @@ pub struct Telemetry {
     pub reason: u32,
     /// Number of mode transitions so far.
     pub transitions: u32,
-    /// Reserved, zero.
-    pub reserved: u32,
+    /// The controller's [`flags`] bits.
+    pub flags: u32,
 }

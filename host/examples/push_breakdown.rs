@@ -2,16 +2,15 @@
 //! torque over the steady window, and the absolute work of each term of the law.
 //!
 //! `CARGO_PROFILE_DEV_OPT_LEVEL=2 cargo run -p eigenorbit-host --example push_breakdown`
-//! (scenario from `SC`, default `mode1-impulses`; the dimensionless gains k_p, k_d, κ_E from `KP`,
-//! `KD`, `KE`; `PFT`/`PFA` = 0 turn the path projection off in Track/Acquire, `CO` = 0 coasting,
-//! `CB` the coast band, `AR` the adaptation rate).
+//! (scenario from `SC`, default `pm-mode1-5J-impulses`; window `[A, B)` s, default [12, 29); the
+//! dimensionless gains k_p, k_d, κ_E from `KP`, `KD`, `KE`; `PFT` = 0 turns the path projection
+//! off in Track, `CO` = 0 coasting, `CB` the coast band, `AR` the adaptation rate).
 //! The per-term figures use the plant's true velocity and the law re-evaluated at the
 //! controller's estimate, so they are a breakdown, not the plant's books (ρ and RMS torque are).
 
-use eigenorbit_firmware::control::{Controller, ControllerConfig};
+use eigenorbit_firmware::control::{Controller, ControllerConfig, LawInput};
 use eigenorbit_firmware::model::Vector;
-use eigenorbit_firmware::wire::Mode;
-use eigenorbit_host::eval::{estimate_model, orbit_table, scenario, scenario_plant};
+use eigenorbit_host::eval::{Tables, scenario, scenario_plant};
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let env = |k: &str, d: f32| {
@@ -20,16 +19,15 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             .and_then(|v| v.parse().ok())
             .unwrap_or(d)
     };
-    let s = scenario(&std::env::var("SC").unwrap_or_else(|_| "mode1-impulses".into()))?;
-    let table = orbit_table(&s)?;
-    let est = estimate_model(s.friction_estimate)?;
+    let s = scenario(&std::env::var("SC").unwrap_or_else(|_| "pm-mode1-5J-impulses".into()))?;
+    let table = Tables::of(&s)?.first;
+    let est = s.estimate_model()?;
     let d = ControllerConfig::default();
     let cfg = ControllerConfig {
         transverse_stiffness: env("KP", d.transverse_stiffness),
         transverse_damping: env("KD", d.transverse_damping),
         energy_gain: env("KE", d.energy_gain),
         path_free_transverse: env("PFT", f32::from(u8::from(d.path_free_transverse))) != 0.0,
-        path_free_acquire: env("PFA", f32::from(u8::from(d.path_free_acquire))) != 0.0,
         coast_above_energy: env("CO", f32::from(u8::from(d.coast_above_energy))) != 0.0,
         coast_band: env("CB", d.coast_band),
         adapt_rate: env("AR", d.adapt_rate),
@@ -39,7 +37,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     c.load_table(table.clone());
     let mut plant = scenario_plant(&s, &table)?;
     c.start();
-    let (a, b) = s.steady;
+    let (a, b) = (f64::from(env("A", 12.0)), f64::from(env("B", 29.0)));
     let (ka, kb) = ((a * 1e3).round() as usize, (b * 1e3).round() as usize);
     let mut work = [0.0f64; 3];
     let mut sq = [0.0f64; 3]; // Σ ‖τ_term‖² // |τ_term · q̇| dt: friction, energy, transverse
@@ -70,15 +68,15 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         }
         let tau = [f64::from(cmd.torque[0]), f64::from(cmd.torque[1])];
         let (qh, qdh) = c.estimate();
-        let terms = c.law(
-            &qdh,
-            &est.mass_matrix(&qh),
-            est.energy(&qh, &qdh),
-            &est.friction_torque(&qdh),
-            c.phase(),
-            1.0,
-            tel.mode == Mode::Acquire as u32,
-        );
+        let st = est.state_terms(&qh, &qdh);
+        let input = LawInput {
+            qd: qdh,
+            mass: st.mass,
+            bias: st.bias,
+            energy: st.energy(&qdh),
+            friction_nominal: est.friction_torque(&qdh),
+        };
+        let terms = c.law(&input, c.phase(), 1.0, c.blend());
         plant.step(&tau)?;
         if k >= ka {
             let qd = plant.qd();

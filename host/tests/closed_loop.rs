@@ -1,131 +1,175 @@
 //! Closed loop in-process: the firmware controller on the sim's plant (true friction, 4096-count
-//! encoders, lockstep, no transport) with a real brake orbit of the point-mass preset.
+//! encoders, lockstep, no transport) with the orbits of the evaluation. Every bound is in
+//! simulated time (ticks), never wall time.
 
 use eigenorbit_firmware::control::{Controller, ControllerConfig, Reason};
-use eigenorbit_firmware::model::point_mass_preset;
-use eigenorbit_firmware::table::OrbitTable;
-use eigenorbit_firmware::wire::Mode;
+use eigenorbit_firmware::wire::{Mode, flags};
 use eigenorbit_host::eval::{
-    Metrics, Scenario, Trace, brake_orbit_table, controllers, estimate_model, metrics, orbit_table,
-    run_trace, scenario,
+    ControllerKind, LinkParam, Metrics, ModelError, Scenario, Tables, Trace, controller, metrics,
+    orbit_controller_config, run_trace, scenario,
 };
 use eigenorbit_sim::plant::Impulse;
-
-fn orbit() -> OrbitTable<2> {
-    brake_orbit_table(&point_mass_preset::<f64>(), 1, 5.0, 512).expect("brake orbit")
-}
 
 /// A push that never comes (after every run here).
 fn no_push() -> Impulse {
     Impulse {
-        start_s: 100.0,
+        start_s: 1e3,
         duration_s: 0.1,
         torque: vec![0.0, 0.0],
     }
 }
 
-/// The orbit controller (estimate `s.friction_estimate` × the truth, configuration `cfg`) on
-/// scenario `s` with `table`: the controller after the run, the trace and the figures.
+/// The orbit controller with configuration `cfg` on scenario `s`: the controller after the
+/// run, the trace and the figures.
 fn run_orbit_controller(
     s: &Scenario,
-    table: &OrbitTable<2>,
+    tables: &Tables,
     cfg: ControllerConfig,
 ) -> (Controller<2>, Trace, Metrics) {
-    let mut c = Controller::new(estimate_model(s.friction_estimate).unwrap(), cfg);
-    c.load_table(table.clone());
-    let tr = run_trace(s, table, &mut c, s.duration_s).unwrap();
-    let m = metrics(s, "eigenorbit", table, &tr);
+    let mut c = Controller::new(s.estimate_model().unwrap(), cfg);
+    c.load_table(tables.first.clone());
+    let tr = run_trace(s, tables, &mut c, s.duration_s).unwrap();
+    let m = metrics(s, "eigenorbit", &s.truth_model(), tables, &tr);
     println!("{m:?}");
     (c, tr, m)
 }
 
-/// The target: true friction 2× the estimate. Locks from rest, converges (transverse
-/// RMS ≤ 0.01 rad, energy error ≤ 1 %, ρ ≤ 1.05), adapts the friction scale toward 2 and
-/// recovers from a push.
+/// `s` shortened to `duration` s without its recovery push, judged over `window` s after lock
+/// plus `settle` s.
+fn short(mut s: Scenario, duration: f64, settle: f64, window: f64) -> Scenario {
+    s.duration_s = duration;
+    s.settle_s = settle;
+    s.window_s = window;
+    s.push = no_push();
+    s
+}
+
+/// Ticks of a trace whose controller mode is `mode`.
+fn ticks_in(tr: &Trace, mode: Mode) -> usize {
+    tr.mode.iter().filter(|&&m| m == mode as u32).count()
+}
+
+/// The targets on the 5 J brake orbit of the point masses: lock from rest within 2 s
+/// (2,000 ticks) of simulated time, then transverse ≤ 2 mrad, energy ≤ 0.1 %, ρ_joint ≤ 1.005.
 #[test]
-fn locks_from_rest_converges_adapts_and_recovers_with_true_friction_twice_the_estimate() {
-    let mut s = Scenario::base("target");
-    s.friction_estimate = 0.5;
-    s.duration_s = 45.0;
-    s.steady = (25.0, 35.0);
-    s.push = Impulse {
-        start_s: 35.0,
-        duration_s: 0.1,
-        torque: vec![5.0, 0.0],
-    };
-    let (c, _, m) = run_orbit_controller(&s, &orbit(), ControllerConfig::default());
+fn locks_from_rest_within_two_seconds_and_tracks_at_the_physical_limit() {
+    let s = short(scenario("pm-mode1-5J-nominal").unwrap(), 14.0, 4.0, 8.0);
+    let tables = Tables::of(&s).unwrap();
+    let (c, tr, m) = run_orbit_controller(&s, &tables, orbit_controller_config(&s));
     let lock = m.lock_time_s.expect("locks from rest");
-    assert!(lock < 15.0, "lock time {lock} s");
+    assert!(lock <= 2.0, "lock {lock} s");
+    // The controller's own mode machine agrees: it tracked well before the window.
+    let first_track = tr
+        .mode
+        .iter()
+        .position(|&m| m == Mode::Track as u32)
+        .unwrap();
+    assert!(first_track < 2_500, "Track from tick {first_track}");
+    assert!(m.transverse_rms <= 2e-3, "transverse {}", m.transverse_rms);
+    assert!(m.energy_error_rel <= 1e-3, "energy {}", m.energy_error_rel);
     assert!(
-        m.transverse_rms <= 0.01,
-        "transverse RMS {}",
-        m.transverse_rms
+        m.effort_ratio_joint <= 1.005 && m.effort_ratio_net >= 1.0 - 1e-9,
+        "rho_joint {} rho_net {}",
+        m.effort_ratio_joint,
+        m.effort_ratio_net
     );
-    assert!(
-        m.energy_error_rel <= 0.01,
-        "energy error {}",
-        m.energy_error_rel
-    );
-    assert!(
-        m.effort_ratio <= 1.05 && m.effort_ratio > 0.9,
-        "rho {}",
-        m.effort_ratio
-    );
-    assert!(
-        (m.friction_scale - 2.0).abs() < 0.1,
-        "friction scale {}",
-        m.friction_scale
-    );
-    let rec = m.recovery_time_s.expect("recovers from the push");
-    assert!(rec < 5.0, "recovery {rec} s");
+    assert!(!m.refused);
     assert_eq!(c.mode(), Mode::Track);
 }
 
-/// Adaptation from the other side: the estimate is twice the truth, the scale goes to 0.5.
+/// The acquisition law hands over to the tracking law without a torque step: over the blend
+/// after the lock no tick's torque differs from the last by more than the acquisition's own
+/// tick-to-tick change before the lock, and the blend ends in `blend_s`.
 #[test]
-fn friction_adaptation_converges_from_twice_the_true_coefficients() {
-    let mut s = Scenario::base("adapt-2x");
-    s.friction_estimate = 2.0;
-    s.duration_s = 35.0;
-    s.steady = (25.0, 35.0);
-    s.push = no_push();
-    let (_, _, m) = run_orbit_controller(&s, &orbit(), ControllerConfig::default());
+fn the_blend_from_acquisition_to_tracking_has_no_torque_step() {
+    let s = short(scenario("pm-mode1-5J-nominal").unwrap(), 5.0, 1.0, 1.0);
+    let tables = Tables::of(&s).unwrap();
+    let cfg = orbit_controller_config(&s);
+    let mut c = Controller::new(s.estimate_model().unwrap(), cfg);
+    c.load_table(tables.first.clone());
+    let mut plant = eigenorbit_host::eval::scenario_plant(&s, &tables.first).unwrap();
+    c.start();
+    let mut taus: Vec<[f32; 2]> = Vec::new();
+    let mut modes = Vec::new();
+    let mut blending = Vec::new();
+    for _ in 0..5_000 {
+        let (cmd, tel) = c.step(&plant.sense(0));
+        taus.push([cmd.torque[0], cmd.torque[1]]);
+        modes.push(tel.mode);
+        blending.push(tel.flags & flags::BLENDING != 0);
+        plant
+            .step(&[f64::from(cmd.torque[0]), f64::from(cmd.torque[1])])
+            .unwrap();
+    }
+    let lock = modes
+        .iter()
+        .position(|&m| m == Mode::Track as u32)
+        .expect("locks");
+    let step = |k: usize| {
+        let (a, b) = (taus[k - 1], taus[k]);
+        (a[0] - b[0]).hypot(a[1] - b[1])
+    };
+    // The acquisition's torque change per tick in the 50 ticks before the lock.
+    let before = (lock - 50..lock).map(step).fold(0.0f32, f32::max);
+    let across = (lock..lock + 600).map(step).fold(0.0f32, f32::max);
     assert!(
-        (m.friction_scale - 0.5).abs() < 0.025,
-        "friction scale {}",
-        m.friction_scale
+        across <= before.max(0.02),
+        "largest torque step across the blend {across} N·m, before it {before} N·m"
     );
+    let blend_ticks = blending[lock..].iter().take_while(|&&b| b).count();
+    let expected = (cfg.blend_s * 1e3).round() as usize;
     assert!(
-        m.energy_error_rel <= 0.01,
-        "energy error {}",
-        m.energy_error_rel
+        blend_ticks.abs_diff(expected) <= 1,
+        "blend lasted {blend_ticks} ticks, {expected} expected"
     );
-    assert!(m.effort_ratio <= 1.05, "rho {}", m.effort_ratio);
+    assert!(blending[..lock].iter().all(|&b| !b));
+}
+
+/// Adaptation from both sides: with the estimate at half and at twice the true friction, the
+/// friction scale goes to 2 and 0.5 and the orbit is held within the targets after lock.
+#[test]
+fn friction_adaptation_converges_from_half_and_twice_the_true_coefficients() {
+    for (name, expect) in [
+        ("pm-mode1-5J-friction-0.5x", 2.0),
+        ("pm-mode1-5J-friction-2x", 0.5),
+    ] {
+        let s = short(scenario(name).unwrap(), 30.0, 5.0, 20.0);
+        let tables = Tables::of(&s).unwrap();
+        let (_, _, m) = run_orbit_controller(&s, &tables, orbit_controller_config(&s));
+        assert!(
+            (m.friction_scale / expect - 1.0).abs() < 0.08,
+            "{name}: friction scale {}",
+            m.friction_scale
+        );
+        assert!(
+            m.energy_error_rel <= 1e-3,
+            "{name}: energy {}",
+            m.energy_error_rel
+        );
+        assert!(
+            m.transverse_rms <= 2e-3,
+            "{name}: transverse {}",
+            m.transverse_rms
+        );
+    }
 }
 
 /// Started on the orbit with the exact friction estimate, the controller's torque is the
-/// friction compensation: the energy and transverse terms stay small.
+/// friction compensation: ρ = 1 and the deviation stays at the encoder's level.
 #[test]
 fn on_the_orbit_with_exact_friction_the_torque_is_the_friction_estimate() {
-    let mut s = Scenario::base("on-orbit");
-    s.start_on_orbit = true;
-    s.duration_s = 6.0;
-    s.steady = (2.0, 6.0);
-    s.push = no_push();
-    let cfg = ControllerConfig {
-        adapt_rate: 0.0,
-        ..ControllerConfig::default()
-    };
-    let (c, _, m) = run_orbit_controller(&s, &orbit(), cfg);
+    let mut s = short(scenario("pm-mode1-5J-on-orbit").unwrap(), 8.0, 2.0, 6.0);
+    s.adapt = false;
+    let tables = Tables::of(&s).unwrap();
+    let (c, _, m) = run_orbit_controller(&s, &tables, orbit_controller_config(&s));
     assert_eq!(c.mode(), Mode::Track);
-    // ρ = 1 means every joule the motors put in went to friction.
     assert!(
-        (m.effort_ratio - 1.0).abs() < 0.03,
+        (m.effort_ratio - 1.0).abs() < 0.01,
         "rho {}",
         m.effort_ratio
     );
     assert!(
-        m.transverse_rms < 0.005 && m.energy_error_rel < 0.005,
+        m.transverse_rms < 1e-3 && m.energy_error_rel < 1e-3,
         "{m:?}"
     );
 }
@@ -133,16 +177,14 @@ fn on_the_orbit_with_exact_friction_the_torque_is_the_friction_estimate() {
 /// A push far beyond the safety bounds ends in Safe, which then damps the swing.
 #[test]
 fn excessive_push_goes_safe_and_damps() {
-    let mut s = Scenario::base("big-push");
-    s.start_on_orbit = true;
-    s.duration_s = 8.0;
-    s.steady = (0.0, 1.0);
+    let mut s = short(scenario("pm-mode1-5J-on-orbit").unwrap(), 8.0, 1.0, 1.0);
     s.push = Impulse {
         start_s: 2.0,
         duration_s: 0.3,
         torque: vec![40.0, -40.0],
     };
-    let (c, tr, _) = run_orbit_controller(&s, &orbit(), ControllerConfig::default());
+    let tables = Tables::of(&s).unwrap();
+    let (c, tr, _) = run_orbit_controller(&s, &tables, orbit_controller_config(&s));
     assert_eq!(c.mode(), Mode::Safe);
     assert!(
         matches!(
@@ -161,69 +203,210 @@ fn excessive_push_goes_safe_and_damps() {
     );
 }
 
-/// A toroidal orbit (class (0, 1) at 45 J: joint 2 turns once per period, unstable with
-/// multipliers −1.65, −0.61): pumped up from rest over the top, locked, and held with the
-/// torque at the friction compensation.
+/// The strongly unstable toroidal orbit, class (1, 1) at U_max + 5 J (|μ| ≈ 6.8e3 per period):
+/// swung up from rest over the top, captured on its path, locked and held within the targets.
 #[test]
-fn locks_onto_an_unstable_toroidal_orbit_from_rest_and_holds_it() {
-    let mut s = scenario("torus01-nominal").unwrap();
-    s.duration_s = 16.0;
-    s.steady = (8.0, 16.0);
-    s.push.start_s = 100.0;
-    let (c, _, m) =
-        run_orbit_controller(&s, &orbit_table(&s).unwrap(), ControllerConfig::default());
+fn locks_onto_the_strongly_unstable_toroidal_orbit_from_rest_and_holds_it() {
+    let s = short(scenario("pm-torus11-nominal").unwrap(), 16.0, 4.0, 8.0);
+    let tables = Tables::of(&s).unwrap();
+    let mu = tables
+        .first
+        .floquet()
+        .iter()
+        .map(|m| m[0].hypot(m[1]))
+        .fold(0.0f32, f32::max);
+    assert!(mu > 1e3, "the orbit is strongly unstable: |μ| = {mu}");
+    let (c, _, m) = run_orbit_controller(&s, &tables, orbit_controller_config(&s));
     assert_eq!(c.mode(), Mode::Track);
     let lock = m.lock_time_s.expect("locks from rest");
-    assert!(lock < 10.0, "lock time {lock} s");
+    assert!(lock <= 6.0, "lock {lock} s");
+    assert!(m.transverse_rms <= 2e-3, "transverse {}", m.transverse_rms);
+    assert!(m.energy_error_rel <= 1e-3, "energy {}", m.energy_error_rel);
     assert!(
-        m.transverse_rms < 0.005,
-        "transverse RMS {}",
-        m.transverse_rms
-    );
-    assert!(
-        m.energy_error_rel < 0.005,
-        "energy error {}",
-        m.energy_error_rel
-    );
-    assert!(
-        m.effort_ratio_net >= 1.0 - 1e-9 && m.effort_ratio_net < 1.01,
-        "rho_net {}",
-        m.effort_ratio_net
+        m.effort_ratio_net >= 1.0 - 1e-9 && m.effort_ratio_joint <= 1.01,
+        "rho_net {} rho_joint {}",
+        m.effort_ratio_net,
+        m.effort_ratio_joint
     );
 }
 
-/// Eight pushes inside the steady window: the orbit controller stays on the orbit and spends
-/// less than the computed-torque tracker on the same orbit, in ρ and in RMS torque (the path
-/// projection of the transverse pull, and coasting above E*).
+/// A torque limit that binds during acquisition (2 N·m on the rods' unstable 10 J mode-2 orbit,
+/// which the acquisition would pump with more): the torque stays within it, saturation is
+/// reported, nothing winds up (the energy never overshoots E* by more than 5 % after the lock,
+/// the friction scale stays near its true value) and the lock still happens.
+#[test]
+fn a_binding_torque_limit_slows_the_lock_without_wind_up() {
+    let s = short(
+        scenario("rods-mode2-10J-limit-2Nm").unwrap(),
+        30.0,
+        4.0,
+        8.0,
+    );
+    let tables = Tables::of(&s).unwrap();
+    let mut c = Controller::new(s.estimate_model().unwrap(), orbit_controller_config(&s));
+    c.load_table(tables.first.clone());
+    let mut plant = eigenorbit_host::eval::scenario_plant(&s, &tables.first).unwrap();
+    c.start();
+    let (mut saturated, mut worst, mut peak_e) = (0usize, 0.0f32, 0.0f64);
+    let e_star = tables.first.energy();
+    for _ in 0..30_000 {
+        let (cmd, tel) = c.step(&plant.sense(0));
+        if tel.flags & flags::SATURATED != 0 {
+            saturated += 1;
+        }
+        worst = worst.max(cmd.torque[0].abs()).max(cmd.torque[1].abs());
+        plant
+            .step(&[f64::from(cmd.torque[0]), f64::from(cmd.torque[1])])
+            .unwrap();
+        if c.mode() == Mode::Track {
+            peak_e = peak_e.max(plant.books().energy);
+        }
+    }
+    assert!(
+        worst <= 2.0 + 1e-6,
+        "torque {worst} N·m beyond the 2 N·m limit"
+    );
+    assert!(
+        saturated > 200,
+        "the limit must bind: {saturated} saturated ticks"
+    );
+    assert_eq!(c.mode(), Mode::Track, "locks in the end");
+    assert!(
+        peak_e <= e_star * 1.05,
+        "energy overshoot after lock: {peak_e} J for E* = {e_star} J"
+    );
+    assert!(
+        (c.friction_scale() - 1.0).abs() < 0.15,
+        "friction scale {}",
+        c.friction_scale()
+    );
+}
+
+/// With the controller's model 5 % off (link 2's mass), the flashed orbit is not the robot's
+/// own: the controller keeps tracking but reports it (MODEL_MISMATCH in telemetry), and its
+/// friction estimate stays unbiased (a conservative error does no work over a closed orbit).
+/// With the right model the flag stays clear.
+#[test]
+fn a_model_error_is_reported_and_does_not_bias_the_friction_estimate() {
+    let base = short(scenario("pm-mode1-5J-nominal").unwrap(), 20.0, 4.0, 10.0);
+    for (err, refused) in [
+        (None, false),
+        (
+            Some(ModelError {
+                link: 1,
+                param: LinkParam::Mass,
+                factor: 1.05,
+            }),
+            true,
+        ),
+    ] {
+        let mut s = base.clone();
+        s.model_error = err;
+        let tables = Tables::of(&s).unwrap();
+        let (c, tr, m) = run_orbit_controller(&s, &tables, orbit_controller_config(&s));
+        assert_eq!(c.mode(), Mode::Track, "{err:?}");
+        assert_eq!(m.refused, refused, "{err:?}: {m:?}");
+        let flagged = tr
+            .flags
+            .iter()
+            .filter(|&&f| f & flags::MODEL_MISMATCH != 0)
+            .count();
+        assert_eq!(flagged > 0, refused, "{err:?}: {flagged} flagged ticks");
+        assert!(
+            (c.friction_scale() - 1.0).abs() < 0.1,
+            "{err:?}: friction scale {}",
+            c.friction_scale()
+        );
+    }
+}
+
+/// A table switch in flight (mode 1 → mode 2 at 5 J, as a flash commit hands it over): the
+/// controller re-acquires and locks on the new orbit within 3 s, with bounded torque.
+#[test]
+fn a_table_switch_in_flight_locks_on_the_new_orbit_within_three_seconds() {
+    let s = short(
+        scenario("pm-mode1-5J-switch-mode2").unwrap(),
+        18.0,
+        2.0,
+        4.0,
+    );
+    let tables = Tables::of(&s).unwrap();
+    let (c, tr, m) = run_orbit_controller(&s, &tables, orbit_controller_config(&s));
+    let sw = m.switch.as_ref().expect("the run switched");
+    assert_eq!(tr.switched_at, Some(10_000));
+    let lock = sw.lock_time_s.expect("locks on the new orbit");
+    assert!(lock <= 3.0, "switch lock {lock} s");
+    // Each joint within the controller's 10 N·m bound: ‖τ‖ ≤ 10 √2.
+    assert!(
+        sw.peak_torque <= 10.0 * 2f64.sqrt() + 1e-6,
+        "peak {}",
+        sw.peak_torque
+    );
+    assert_eq!(c.mode(), Mode::Track);
+    assert_eq!(c.reason(), Reason::Locked);
+    assert!(ticks_in(&tr, Mode::Acquire) > 0);
+    assert!(
+        m.transverse_rms <= 2e-3,
+        "after the switch: {}",
+        m.transverse_rms
+    );
+}
+
+/// Eight pushes inside the window: the orbit controller stays on the orbit and spends less
+/// than both computed-torque trackers on the same orbit, in ρ and in RMS torque.
 #[test]
 fn pushes_cost_less_than_computed_torque_on_the_same_orbit() {
-    let mut s = scenario("mode1-impulses").unwrap();
-    s.duration_s = 50.0;
-    s.push.start_s = 100.0;
-    let table = orbit_table(&s).unwrap();
+    let mut s = scenario("pm-mode1-5J-impulses").unwrap();
+    s.duration_s = 30.0;
+    s.push = no_push();
+    let tables = Tables::of(&s).unwrap();
     let mut rows = Vec::new();
-    for mut c in controllers(&s, &table).unwrap().into_iter().take(2) {
-        let tr = run_trace(&s, &table, c.as_mut(), s.duration_s).unwrap();
-        rows.push(metrics(&s, c.name(), &table, &tr));
+    for kind in [
+        ControllerKind::Eigenorbit,
+        ControllerKind::ComputedTorque,
+        ControllerKind::ComputedTorquePhase,
+    ] {
+        let mut c = controller(kind, &s, &tables.first).unwrap();
+        let tr = run_trace(&s, &tables, c.as_mut(), s.duration_s).unwrap();
+        rows.push(metrics(&s, c.name(), &s.truth_model(), &tables, &tr));
     }
     println!("{rows:#?}");
-    let (eo, ct) = (&rows[0], &rows[1]);
-    assert_eq!(
-        (eo.controller.as_str(), ct.controller.as_str()),
-        ("eigenorbit", "computed-torque")
-    );
+    let eo = &rows[0];
+    assert_eq!(eo.controller, "eigenorbit");
     assert_eq!(eo.final_mode, Mode::Track as u32);
-    assert!(
-        eo.effort_ratio < ct.effort_ratio,
-        "rho {} vs {}",
-        eo.effort_ratio,
-        ct.effort_ratio
-    );
-    assert!(
-        eo.torque_rms < ct.torque_rms,
-        "tau_rms {} vs {}",
-        eo.torque_rms,
-        ct.torque_rms
-    );
-    assert!(eo.effort_ratio < 1.3, "rho {}", eo.effort_ratio);
+    for ct in &rows[1..] {
+        assert!(
+            eo.effort_ratio_joint < ct.effort_ratio_joint,
+            "rho_joint {} vs {} {}",
+            eo.effort_ratio_joint,
+            ct.controller,
+            ct.effort_ratio_joint
+        );
+        assert!(
+            eo.torque_rms < ct.torque_rms,
+            "tau_rms {} vs {} {}",
+            eo.torque_rms,
+            ct.controller,
+            ct.torque_rms
+        );
+    }
+}
+
+/// The energy-only baseline holds a stable brake orbit it starts on at the friction's price,
+/// and loses an unstable one: the comparison the baselines are there for.
+#[test]
+fn energy_only_holds_a_stable_orbit_and_loses_an_unstable_one() {
+    let run = |name: &str| {
+        let mut s = short(scenario(name).unwrap(), 12.0, 0.0, 10.0);
+        s.start_on_orbit = true;
+        let tables = Tables::of(&s).unwrap();
+        let mut c = controller(ControllerKind::EnergyOnly, &s, &tables.first).unwrap();
+        let tr = run_trace(&s, &tables, c.as_mut(), s.duration_s).unwrap();
+        metrics(&s, c.name(), &s.truth_model(), &tables, &tr)
+    };
+    let stable = run("pm-mode1-5J-nominal");
+    assert!(stable.transverse_rms < 0.02, "{stable:?}");
+    assert!(stable.effort_ratio_joint < 1.01, "{stable:?}");
+    let unstable = run("pm-torus11-nominal");
+    assert!(unstable.transverse_rms > 0.1, "{unstable:?}");
 }

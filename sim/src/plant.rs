@@ -101,8 +101,11 @@ pub struct Books {
     pub energy: f64,
     /// Work done by the motors, ∫ τ_mᵀ q̇ dt, J.
     pub motor_work: f64,
-    /// ∫ |τ_mᵀ q̇| dt, J (the numerator of the effort ratio).
+    /// ∫ |τ_mᵀ q̇| dt, J (the numerator of the effort ratio ρ).
     pub motor_work_abs: f64,
+    /// ∫ Σ_i |τ_m,i q̇_i| dt, J: what the motors pay joint by joint, where one joint's work cannot
+    /// cancel another's (the numerator of ρ_joint).
+    pub motor_work_joint_abs: f64,
     /// Energy dissipated by friction, ∫ P_f(q̇) dt ≥ 0, J.
     pub friction_dissipation: f64,
     /// Work done by scheduled disturbances, J.
@@ -332,7 +335,8 @@ impl<const N: usize> Plant<N> {
         let mut disturbed = false;
         let model = &self.model;
         let (mut q, mut qd) = (self.q, self.qd);
-        let (mut work, mut work_d, mut diss, mut abs_work) = (0.0, 0.0, 0.0, 0.0);
+        let (mut work, mut work_d, mut diss, mut abs_work, mut joint_work) =
+            (0.0, 0.0, 0.0, 0.0, 0.0);
         for j in 0..n {
             let tau_d = if pushes {
                 self.disturbance_at(t0 + (f64::from(j) + 0.5) * h)
@@ -346,6 +350,11 @@ impl<const N: usize> Plant<N> {
                 .rk4_step_friction(&q, &qd, &tau, h, |w, v, f| {
                     diss += w * f.dot(v);
                     abs_work += w * tau_m.dot(v).abs();
+                    joint_work += w * tau_m
+                        .iter()
+                        .zip(v.iter())
+                        .map(|(t, v)| (t * v).abs())
+                        .sum::<f64>();
                 })
                 .ok_or(PlantError::NonFinite { tick: self.tick })?;
             if qn.iter().chain(vn.iter()).any(|x| !x.is_finite()) {
@@ -363,6 +372,7 @@ impl<const N: usize> Plant<N> {
         self.books.disturbance_work += work_d;
         self.books.friction_dissipation += diss;
         self.books.motor_work_abs += abs_work;
+        self.books.motor_work_joint_abs += joint_work;
         self.books.energy = self.model.energy(&self.q, &self.qd);
         self.tick += 1;
         self.last_saturated = saturated;
@@ -418,6 +428,7 @@ mod tests {
         assert!(b.friction_dissipation > 0.01);
         assert!(b.motor_work.abs() > 1e-3);
         assert!(b.motor_work_abs >= b.motor_work.abs());
+        assert!(b.motor_work_joint_abs >= b.motor_work_abs);
         assert!(
             b.balance_residual().abs() < 1e-9 * b.energy_start,
             "residual {}",

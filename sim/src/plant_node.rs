@@ -202,6 +202,9 @@ pub struct PlantSummary {
     /// ∫|τᵀq̇| dt, J.
     #[serde(deserialize_with = "f64_or_nan")]
     pub motor_work_abs: f64,
+    /// ∫Σ_i|τ_i q̇_i| dt, J.
+    #[serde(default, deserialize_with = "f64_or_nan")]
+    pub motor_work_joint_abs: f64,
     /// Friction dissipation, J.
     #[serde(deserialize_with = "f64_or_nan")]
     pub friction_dissipation: f64,
@@ -476,6 +479,7 @@ pub fn run_plant<const N: usize>(
                 energy: b.energy,
                 motor_work: b.motor_work,
                 motor_work_abs: b.motor_work_abs,
+                motor_work_joint_abs: b.motor_work_joint_abs,
                 friction_dissipation: b.friction_dissipation,
                 disturbance_work: b.disturbance_work,
                 latency_us: f64::NAN,
@@ -607,6 +611,7 @@ pub fn run_plant<const N: usize>(
         energy_end: b.energy,
         motor_work: b.motor_work,
         motor_work_abs: b.motor_work_abs,
+        motor_work_joint_abs: b.motor_work_joint_abs,
         friction_dissipation: b.friction_dissipation,
         disturbance_work: b.disturbance_work,
         balance_residual: b.balance_residual(),

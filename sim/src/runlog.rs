@@ -32,6 +32,8 @@ pub struct Row {
     pub motor_work: f64,
     /// Cumulative ∫|τᵀq̇| dt, J.
     pub motor_work_abs: f64,
+    /// Cumulative ∫Σ_i|τ_i q̇_i| dt, J.
+    pub motor_work_joint_abs: f64,
     /// Cumulative friction dissipation, J.
     pub friction_dissipation: f64,
     /// Cumulative disturbance work, J.
@@ -87,6 +89,7 @@ fn header(n: usize) -> String {
             "energy",
             "motor_work",
             "motor_work_abs",
+            "motor_work_joint_abs",
             "friction_dissipation",
             "disturbance_work",
             "latency_us",
@@ -118,12 +121,13 @@ impl RunLog {
                 line += &format!(",{v}");
             }
             line += &format!(
-                ",{},{},{},{},{},{},{},{},{}",
+                ",{},{},{},{},{},{},{},{},{},{}",
                 r.phase,
                 r.mode,
                 r.energy,
                 r.motor_work,
                 r.motor_work_abs,
+                r.motor_work_joint_abs,
                 r.friction_dissipation,
                 r.disturbance_work,
                 r.latency_us,
@@ -157,7 +161,7 @@ impl RunLog {
         let n = (1..=MAX_LINKS)
             .find(|&n| header(n) == head.trim())
             .ok_or_else(|| fmt(1, "not a run-log header".into()))?;
-        let cols = 1 + 3 * n + 9;
+        let cols = 1 + 3 * n + 10;
         let mut rows = Vec::new();
         for (i, line) in lines.enumerate() {
             let line = line.map_err(|source| LogError::Io {
@@ -194,10 +198,11 @@ impl RunLog {
             r.energy = f(b + 2)?;
             r.motor_work = f(b + 3)?;
             r.motor_work_abs = f(b + 4)?;
-            r.friction_dissipation = f(b + 5)?;
-            r.disturbance_work = f(b + 6)?;
-            r.latency_us = f(b + 7)?;
-            r.status = u(b + 8)?;
+            r.motor_work_joint_abs = f(b + 5)?;
+            r.friction_dissipation = f(b + 6)?;
+            r.disturbance_work = f(b + 7)?;
+            r.latency_us = f(b + 8)?;
+            r.status = u(b + 9)?;
             rows.push(r);
         }
         Ok(Self { n, rows })

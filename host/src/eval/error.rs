@@ -28,6 +28,9 @@ pub enum EvalError {
     /// The model does not fit `f32`.
     #[error("model cast: {0}")]
     Model(String),
+    /// A scenario's evaluation did not deliver its result (its worker stopped).
+    #[error("the evaluation of this scenario did not finish")]
+    Aborted,
     /// No scenario has that name.
     #[error("unknown scenario `{0}` (see `eigenorbit eval --list`)")]
     UnknownScenario(String),

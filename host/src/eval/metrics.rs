@@ -1,36 +1,87 @@
 //! The figures that judge a run (module docs of [`crate::eval`]): from an in-process trace
 //! ([`Metrics`]) and from a SIL run log ([`RunFigures`]). Both measure the transverse error with
-//! the one metric, [`OrbitDistance`] (scaled state space (q, q̇·T/2π)).
+//! the one metric, [`OrbitDistance`] (scaled state space (q, q̇·T/2π)), find the lock with the
+//! one criterion ([`LOCK_DISTANCE`], [`LOCK_ENERGY`], [`LOCK_HOLD_S`]) and judge a window that
+//! starts after lock plus settling.
 
+use eigenorbit_firmware::model::{Model, Vector};
 use eigenorbit_firmware::table::OrbitTable;
-use eigenorbit_firmware::wire::MAX_LINKS;
-use eigenorbit_firmware::wire::Mode;
+use eigenorbit_firmware::wire::{MAX_LINKS, Mode, flags};
 use eigenorbit_orbits::distance::OrbitDistance;
 use eigenorbit_sim::runlog::{RunLog, percentile};
 use serde::Serialize;
 
-use super::scenario::Scenario;
+use super::scenario::{Scenario, Tables};
+
+/// Lock criterion: the true state's distance from the orbit below this, rad …
+pub const LOCK_DISTANCE: f64 = 0.02;
+/// … and its relative energy error below this …
+pub const LOCK_ENERGY: f64 = 0.02;
+/// … for this long without a break, s; the lock time is the start of that stretch.
+pub const LOCK_HOLD_S: f64 = 2.0;
 
 /// Per-tick record of a run (true state, applied torque, controller telemetry).
 #[derive(Clone, Debug, Default)]
 pub struct Trace {
-    /// Time, s.
+    /// Time at the end of the tick, s.
     pub t: Vec<f64>,
-    /// Transverse error of the true state: its distance from the orbit in (q, q̇·T/2π)
-    /// ([`OrbitDistance`]), rad.
+    /// Transverse error of the true state: its distance from the active orbit in
+    /// (q, q̇·T/2π) ([`OrbitDistance`]), rad.
     pub transverse: Vec<f64>,
     /// True energy, J.
     pub energy: Vec<f64>,
-    /// ‖τ‖ applied, N·m.
-    pub torque: Vec<f64>,
+    /// ‖τ‖² applied over the tick, N²·m².
+    pub torque_sq: Vec<f64>,
     /// Controller mode.
     pub mode: Vec<u32>,
+    /// Controller telemetry flags ([`flags`]).
+    pub flags: Vec<u32>,
     /// Friction scale reported.
     pub friction_scale: Vec<f64>,
+    /// Cumulative motor work ∫τᵀq̇ dt, J.
+    pub work: Vec<f64>,
     /// Cumulative ∫|τᵀq̇| dt, J.
     pub work_abs: Vec<f64>,
+    /// Cumulative ∫Σ_i|τ_i q̇_i| dt, J.
+    pub work_joint_abs: Vec<f64>,
     /// Cumulative friction dissipation, J.
     pub dissipated: Vec<f64>,
+    /// Index of the first tick on the switched-to table, if the run switched.
+    pub switched_at: Option<usize>,
+}
+
+impl Trace {
+    /// An empty trace with room for `ticks` ticks.
+    pub fn with_capacity(ticks: usize) -> Self {
+        let v = || Vec::with_capacity(ticks);
+        Self {
+            t: v(),
+            transverse: v(),
+            energy: v(),
+            torque_sq: v(),
+            mode: Vec::with_capacity(ticks),
+            flags: Vec::with_capacity(ticks),
+            friction_scale: v(),
+            work: v(),
+            work_abs: v(),
+            work_joint_abs: v(),
+            dissipated: v(),
+            switched_at: None,
+        }
+    }
+}
+
+/// What a switch in flight cost: from the switch to the lock on the new orbit.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct SwitchFigures {
+    /// From the switch to the lock on the new orbit (criterion of [`LOCK_DISTANCE`] …), s.
+    pub lock_time_s: Option<f64>,
+    /// Largest ‖τ‖ from the switch to that lock (to the end without one), N·m.
+    pub peak_torque: f64,
+    /// Net motor work ∫τᵀq̇ dt over the same stretch, J.
+    pub energy_injected: f64,
+    /// ∫Σ_i|τ_i q̇_i| dt over the same stretch, J.
+    pub work_joint_abs: f64,
 }
 
 /// The figures of one run.
@@ -38,23 +89,40 @@ pub struct Trace {
 pub struct Metrics {
     /// Scenario name.
     pub scenario: String,
-    /// `eigenorbit`, `computed-torque` or `computed-torque-sinusoid`.
+    /// `eigenorbit`, `computed-torque`, `computed-torque-phase`, `energy-only` or
+    /// `computed-torque-sinusoid`.
     pub controller: String,
-    /// RMS over the steady window of the true state's distance from the orbit in the scaled
-    /// state space (q, q̇·T/2π) ([`OrbitDistance`]), rad.
-    pub transverse_rms: f64,
-    /// RMS relative energy error.
-    pub energy_error_rel: f64,
-    /// Effort ratio ρ.
-    pub effort_ratio: f64,
-    /// Effort ratio against the net work the motors had to do, ρ_net (see the module docs).
-    pub effort_ratio_net: f64,
-    /// RMS torque, N·m.
-    pub torque_rms: f64,
-    /// Time to lock from rest, s.
+    /// Time to lock from the start, s (`None`: never within the run).
     pub lock_time_s: Option<f64>,
+    /// The judged window [start, end), s: from lock (on the switched-to orbit after a switch)
+    /// plus the scenario's settling time, at most its window length, ending before the push.
+    /// Without a lock it is the last window length before that end.
+    pub window: (f64, f64),
+    /// RMS over the window of the true state's distance from the orbit in the scaled state
+    /// space (q, q̇·T/2π) ([`OrbitDistance`]), rad.
+    pub transverse_rms: f64,
+    /// RMS of (E − Ē*)/Ē* over the window, with Ē* the true model's mean energy over the
+    /// orbit's samples (E* itself without a model error).
+    pub energy_error_rel: f64,
+    /// Effort ratio ρ = ∫|τᵀq̇| dt / ∫P_f dt over the window.
+    pub effort_ratio: f64,
+    /// Per-joint effort ratio ρ_joint = ∫Σ_i|τ_i q̇_i| dt / ∫P_f dt over the window.
+    pub effort_ratio_joint: f64,
+    /// ρ_net = ∫|τᵀq̇| dt / (∫P_f dt + ΔE) over the window (see the module docs).
+    pub effort_ratio_net: f64,
+    /// RMS of ‖τ‖ over the window, N·m.
+    pub torque_rms: f64,
+    /// ∫‖τ‖² dt over the window, N²·m²·s (copper losses ∝ it).
+    pub torque_sq_integral: f64,
+    /// Largest ‖τ‖ of the whole run, N·m.
+    pub torque_peak: f64,
     /// Recovery time after the push, s.
     pub recovery_time_s: Option<f64>,
+    /// The switch in flight, if the scenario has one.
+    pub switch: Option<SwitchFigures>,
+    /// The orbit controller reported that it cannot hold the orbit with its model
+    /// ([`flags::MODEL_MISMATCH`] at the end of the run).
+    pub refused: bool,
     /// Friction scale at the end (orbit controller; 1 otherwise).
     #[serde(skip)]
     pub friction_scale: f64,
@@ -63,21 +131,34 @@ pub struct Metrics {
     pub final_mode: u32,
 }
 
-/// First time ≥ `from` at which the lock criterion starts holding for `hold` seconds.
-fn settle_time(tr: &Trace, e_star: f64, from: f64, until: f64, hold: f64) -> Option<f64> {
-    let mut start: Option<f64> = None;
-    for i in 0..tr.t.len() {
-        let t = tr.t[i];
-        if t < from {
-            continue;
-        }
-        if t > until {
-            break;
-        }
-        let ok = tr.transverse[i] < 0.02 && ((tr.energy[i] - e_star) / e_star).abs() < 0.02;
+/// The true model's mean energy over `table`'s samples, J: what the robot's energy is on the
+/// flashed orbit (E* itself when the table was computed on the true model).
+pub fn true_orbit_energy(truth: &Model<f64, 2>, table: &OrbitTable<2>) -> f64 {
+    let sum: f64 = table
+        .samples()
+        .iter()
+        .map(|p| {
+            let q = Vector::<f64, 2>::from_fn(|i, _| f64::from(p.q[i]));
+            let qd = Vector::<f64, 2>::from_fn(|i, _| f64::from(p.qd[i]));
+            truth.energy(&q, &qd)
+        })
+        .sum();
+    sum / table.len().max(1) as f64
+}
+
+/// First index ≥ `from` at which the lock criterion starts holding for [`LOCK_HOLD_S`] (ending
+/// before index `until`), as a time from `t[from]`'s tick start.
+fn lock_time(tr: &Trace, e_star: f64, from: usize, until: usize) -> Option<(f64, usize)> {
+    let mut start: Option<usize> = None;
+    let t0 = tr.t.get(from).copied()? - tick_of(tr);
+    for i in from..until.min(tr.t.len()) {
+        let ok = tr.transverse[i] < LOCK_DISTANCE
+            && ((tr.energy[i] - e_star) / e_star).abs() < LOCK_ENERGY;
         match (ok, start) {
-            (true, None) => start = Some(t),
-            (true, Some(s)) if t - s >= hold => return Some(s - from),
+            (true, None) => start = Some(i),
+            (true, Some(s)) if tr.t[i] - tr.t[s] >= LOCK_HOLD_S => {
+                return Some((tr.t[s] - tick_of(tr) - t0, s));
+            }
             (false, _) => start = None,
             _ => {}
         }
@@ -85,48 +166,135 @@ fn settle_time(tr: &Trace, e_star: f64, from: f64, until: f64, hold: f64) -> Opt
     None
 }
 
-/// The figures of a trace.
+/// Tick length of a trace, s.
+fn tick_of(tr: &Trace) -> f64 {
+    match (tr.t.first(), tr.t.get(1)) {
+        (Some(a), Some(b)) => b - a,
+        (Some(a), None) => *a,
+        _ => 0.0,
+    }
+}
+
+/// Index of the first tick ending after time `t`.
+fn index_at(tr: &Trace, t: f64) -> usize {
+    tr.t.partition_point(|&x| x <= t)
+}
+
+/// The figures of a trace: lock, the judged window, recovery, the switch.
 pub fn metrics(
     scenario: &Scenario,
     controller: &str,
-    table: &OrbitTable<2>,
+    truth: &Model<f64, 2>,
+    tables: &Tables,
     tr: &Trace,
 ) -> Metrics {
-    let e_star = table.energy();
-    let (a, b) = scenario.steady;
-    let idx: Vec<usize> = (0..tr.t.len())
-        .filter(|&i| tr.t[i] >= a && tr.t[i] < b)
-        .collect();
+    let n = tr.t.len();
+    let limit = index_at(tr, scenario.window_limit());
+    let first_e = true_orbit_energy(truth, &tables.first);
+    let first_end = tr.switched_at.unwrap_or(limit).min(limit);
+    let lock = lock_time(tr, first_e, 0, first_end);
+    // After a switch the window is on the new orbit, up to the push.
+    let (anchor, e_star, win_limit, switch) = match (tr.switched_at, &tables.switch) {
+        (Some(sw), Some(table)) => {
+            let e = true_orbit_energy(truth, table);
+            let end = index_at(tr, scenario.push.start_s.min(scenario.duration_s));
+            let l = lock_time(tr, e, sw, end);
+            let stop = l.map_or(n, |(_, i)| i);
+            let peak = tr.torque_sq[sw..stop.max(sw)]
+                .iter()
+                .fold(0.0f64, |a, &b| a.max(b))
+                .sqrt();
+            let at =
+                |v: &[f64], i: usize| v.get(i.min(n.saturating_sub(1))).copied().unwrap_or(0.0);
+            let before = sw.saturating_sub(1);
+            let injected = at(&tr.work, stop.saturating_sub(1)) - at(&tr.work, before);
+            let joint =
+                at(&tr.work_joint_abs, stop.saturating_sub(1)) - at(&tr.work_joint_abs, before);
+            let figures = SwitchFigures {
+                lock_time_s: l.map(|(t, _)| t),
+                peak_torque: peak,
+                energy_injected: injected,
+                work_joint_abs: joint,
+            };
+            (l.map(|(_, i)| i), e, end, Some(figures))
+        }
+        _ => (lock.map(|(_, i)| i), first_e, limit, None),
+    };
+    let tick = tick_of(tr);
+    let limit_t = win_limit
+        .checked_sub(1)
+        .and_then(|i| tr.t.get(i))
+        .copied()
+        .unwrap_or(0.0);
+    let (a, b) = match anchor {
+        Some(i) => {
+            let a = tr.t[i] - tick + scenario.settle_s;
+            (a, (a + scenario.window_s).min(limit_t))
+        }
+        None => ((limit_t - scenario.window_s).max(0.5 * limit_t), limit_t),
+    };
+    let (i0, i1) = (index_at(tr, a), index_at(tr, b).min(n));
+    let idx = i0..i1.max(i0);
+    let count = idx.len();
     let rms = |f: &dyn Fn(usize) -> f64| -> f64 {
-        if idx.is_empty() {
+        if count == 0 {
             return f64::NAN;
         }
-        (idx.iter().map(|&i| f(i).powi(2)).sum::<f64>() / idx.len() as f64).sqrt()
+        (idx.clone().map(|i| f(i).powi(2)).sum::<f64>() / count as f64).sqrt()
     };
-    let (i0, i1) = (
-        idx.first().copied().unwrap_or(0),
-        idx.last().copied().unwrap_or(0),
+    // Books at the window's edges: the value before its first tick and at its last.
+    let edge = |v: &[f64]| -> f64 {
+        if count == 0 {
+            return f64::NAN;
+        }
+        let start = if i0 == 0 { 0.0 } else { v[i0 - 1] };
+        v[i1 - 1] - start
+    };
+    let (dw, dj, dd) = (
+        edge(&tr.work_abs),
+        edge(&tr.work_joint_abs),
+        edge(&tr.dissipated),
     );
-    let dw =
-        tr.work_abs.get(i1).copied().unwrap_or(0.0) - tr.work_abs.get(i0).copied().unwrap_or(0.0);
-    let dd = tr.dissipated.get(i1).copied().unwrap_or(0.0)
-        - tr.dissipated.get(i0).copied().unwrap_or(0.0);
-    let de = tr.energy.get(i1).copied().unwrap_or(0.0) - tr.energy.get(i0).copied().unwrap_or(0.0);
+    let de = if count == 0 {
+        f64::NAN
+    } else {
+        tr.energy[i1 - 1]
+            - if i0 == 0 {
+                tr.energy[0]
+            } else {
+                tr.energy[i0 - 1]
+            }
+    };
+    let ratio = |w: f64, d: f64| if d > 0.0 { w / d } else { f64::NAN };
     let push_end = scenario.push.start_s + scenario.push.duration_s;
+    let recovery = if push_end < scenario.duration_s {
+        let from = index_at(tr, push_end);
+        lock_time(tr, e_star, from, n).map(|(t, _)| t)
+    } else {
+        None
+    };
+    let refused = i1 > 0
+        && i1 > i0
+        && tr
+            .flags
+            .get(i1 - 1)
+            .is_some_and(|f| f & flags::MODEL_MISMATCH != 0);
     Metrics {
         scenario: scenario.name.clone(),
         controller: controller.to_string(),
+        lock_time_s: lock.map(|(t, _)| t),
+        window: (a, b),
         transverse_rms: rms(&|i| tr.transverse[i]),
         energy_error_rel: rms(&|i| (tr.energy[i] - e_star) / e_star),
-        effort_ratio: if dd > 0.0 { dw / dd } else { f64::NAN },
-        effort_ratio_net: if dd + de > 0.0 {
-            dw / (dd + de)
-        } else {
-            f64::NAN
-        },
-        torque_rms: rms(&|i| tr.torque[i]),
-        lock_time_s: settle_time(tr, e_star, 0.0, scenario.steady.1, 2.0),
-        recovery_time_s: settle_time(tr, e_star, push_end, f64::INFINITY, 2.0),
+        effort_ratio: ratio(dw, dd),
+        effort_ratio_joint: ratio(dj, dd),
+        effort_ratio_net: ratio(dw, dd + de),
+        torque_rms: rms(&|i| tr.torque_sq[i].sqrt()),
+        torque_sq_integral: idx.clone().map(|i| tr.torque_sq[i]).sum::<f64>() * tick,
+        torque_peak: tr.torque_sq.iter().fold(0.0f64, |a, &b| a.max(b)).sqrt(),
+        recovery_time_s: recovery,
+        switch,
+        refused,
         friction_scale: tr.friction_scale.last().copied().unwrap_or(1.0),
         final_mode: tr.mode.last().copied().unwrap_or(Mode::Idle as u32),
     }
@@ -148,8 +316,15 @@ pub struct RunFigures {
     pub energy_error_rel: f64,
     /// ∫|τᵀq̇| dt / ∫P_f dt over the window (physical limit 1; NaN if no friction loss).
     pub effort_ratio: f64,
+    /// ∫Σ_i|τ_i q̇_i| dt / ∫P_f dt over the window (NaN if no friction loss).
+    pub effort_ratio_joint: f64,
     /// RMS motor torque over the window, N·m.
     pub torque_rms: f64,
+    /// ∫‖τ‖² dt over the window, N²·m²·s.
+    pub torque_sq_integral: f64,
+    /// Time to lock from the log's start (criterion of [`LOCK_DISTANCE`] …), s (`None`: never,
+    /// or no table).
+    pub lock_time_s: Option<f64>,
     /// Energy at the first row, J.
     pub energy_start: f64,
     /// Energy at the last row, J.
@@ -186,6 +361,7 @@ pub fn figures<const N: usize>(
         transverse_rms: f64::NAN,
         energy_error_rel: f64::NAN,
         effort_ratio: f64::NAN,
+        effort_ratio_joint: f64::NAN,
         ..RunFigures::default()
     };
     let (Some(first), Some(last)) = (rows.first(), rows.last()) else {
@@ -225,27 +401,90 @@ pub fn figures<const N: usize>(
     let diss = w1.friction_dissipation - w0.friction_dissipation;
     if diss > 0.0 {
         f.effort_ratio = (w1.motor_work_abs - w0.motor_work_abs) / diss;
+        f.effort_ratio_joint = (w1.motor_work_joint_abs - w0.motor_work_joint_abs) / diss;
     }
     let n = log.n;
-    f.torque_rms = (win
+    let tau2: f64 = win
         .iter()
         .map(|r| r.tau[..n].iter().map(|t| t * t).sum::<f64>())
-        .sum::<f64>()
-        / win.len() as f64)
-        .sqrt();
+        .sum();
+    f.torque_rms = (tau2 / win.len() as f64).sqrt();
+    let tick = match (rows.first(), rows.get(1)) {
+        (Some(a), Some(b)) => b.t - a.t,
+        _ => 0.0,
+    };
+    f.torque_sq_integral = tau2 * tick;
     // The table's figures need rows of the table's N links.
     if let Some(t) = table.filter(|_| n == N && N <= MAX_LINKS) {
         let distance = OrbitDistance::new(t);
         let e_star = t.energy();
         let (mut d2, mut e2) = (0.0, 0.0);
         for r in &win {
-            let q: [f64; N] = core::array::from_fn(|i| r.q[i]);
-            let qd: [f64; N] = core::array::from_fn(|i| r.qd[i]);
-            d2 += distance.distance(&q, &qd).powi(2);
+            d2 += row_distance(&distance, r).powi(2);
             e2 += ((r.energy - e_star) / e_star).powi(2);
         }
         f.transverse_rms = (d2 / win.len() as f64).sqrt();
         f.energy_error_rel = (e2 / win.len() as f64).sqrt();
+        f.lock_time_s = log_lock_time(log, &distance, e_star);
     }
+    f
+}
+
+/// The distance of a log row's true state from the orbit.
+fn row_distance<const N: usize>(
+    distance: &OrbitDistance<N>,
+    r: &eigenorbit_sim::runlog::Row,
+) -> f64 {
+    let q: [f64; N] = core::array::from_fn(|i| r.q[i]);
+    let qd: [f64; N] = core::array::from_fn(|i| r.qd[i]);
+    distance.distance(&q, &qd)
+}
+
+/// Time from the log's first row to the start of the first [`LOCK_HOLD_S`] during which the
+/// true state stays within [`LOCK_DISTANCE`] of the orbit and [`LOCK_ENERGY`] of E*.
+fn log_lock_time<const N: usize>(
+    log: &RunLog,
+    distance: &OrbitDistance<N>,
+    e_star: f64,
+) -> Option<f64> {
+    let t0 = log.rows.first()?.t;
+    let mut start: Option<f64> = None;
+    for r in &log.rows {
+        let ok = row_distance(distance, r) < LOCK_DISTANCE
+            && ((r.energy - e_star) / e_star).abs() < LOCK_ENERGY;
+        match (ok, start) {
+            (true, None) => start = Some(r.t),
+            (true, Some(s)) if r.t - s >= LOCK_HOLD_S => return Some(s - t0),
+            (false, _) => start = None,
+            _ => {}
+        }
+    }
+    None
+}
+
+/// [`figures`] over the window that starts `settle_s` after the lock (the same criterion as
+/// `eigenorbit eval`), so a short and a long run judge the same stretch of tracking: from rest
+/// the first seconds are acquisition, whose effort is not the tracking's. Without a lock the
+/// window is the second half of the log, and `lock_time_s` says `None`.
+pub fn figures_after_lock<const N: usize>(
+    log: &RunLog,
+    table: &OrbitTable<N>,
+    settle_s: f64,
+) -> RunFigures {
+    let (t0, t1) = match (log.rows.first(), log.rows.last()) {
+        (Some(a), Some(b)) => (a.t, b.t),
+        _ => (0.0, 0.0),
+    };
+    let lock = if log.n == N {
+        log_lock_time(log, &OrbitDistance::new(table), table.energy())
+    } else {
+        None
+    };
+    let start = match lock {
+        Some(l) => t0 + l + settle_s,
+        None => 0.5 * (t0 + t1),
+    };
+    let mut f = figures(log, Some(table), start);
+    f.lock_time_s = lock;
     f
 }
