@@ -305,6 +305,15 @@ fn a_model_error_is_reported_and_does_not_bias_the_friction_estimate() {
         let tables = Tables::of(&s).unwrap();
         let (c, tr, m) = run_orbit_controller(&s, &tables, orbit_controller_config(&s));
         assert_eq!(c.mode(), Mode::Track, "{err:?}");
+        let last: Vec<u32> = tr
+            .flags
+            .iter()
+            .rev()
+            .step_by(500)
+            .take(20)
+            .copied()
+            .collect();
+        println!("{err:?}: flags every 0.5 s from the end {last:?}");
         assert_eq!(m.refused, refused, "{err:?}: {m:?}");
         let flagged = tr
             .flags

@@ -273,12 +273,10 @@ pub fn metrics(
     } else {
         None
     };
-    let refused = i1 > 0
-        && i1 > i0
-        && tr
-            .flags
-            .get(i1 - 1)
-            .is_some_and(|f| f & flags::MODEL_MISMATCH != 0);
+    let refused = tr
+        .flags
+        .last()
+        .is_some_and(|f| f & flags::MODEL_MISMATCH != 0);
     Metrics {
         scenario: scenario.name.clone(),
         controller: controller.to_string(),
