@@ -223,6 +223,8 @@ pub struct ControllerConfig {
     pub pump_torque: f32,
     /// Bound on the norm of the capture pull while acquiring, as the same fraction.
     pub capture_torque: f32,
+    /// Bound the path capture's feedforward and its PD part each on its own.
+    pub capture_split: bool,
     /// Neither the pump nor the capture pull gets more than this fraction of the smallest
     /// joint torque limit.
     pub acquire_share: f32,
@@ -322,6 +324,7 @@ impl Default for ControllerConfig {
             pump_torque: 0.25,
             capture_torque: 0.3,
             acquire_share: 1.0,
+            capture_split: false,
             pump_backward: 0.85,
             path_from: 0.0,
             path_full: 0.5,
@@ -1028,9 +1031,17 @@ impl<const N: usize> ControllerParams<N> {
         let sigma = mt.dot(&x.qd) / tmt;
         let e_v = x.qd - tan * sigma;
         let (kp, kd) = (self.gains.kp_acq, self.gains.kd_acq);
-        let mut pull = (x.mass * (p.qdd_ref * (sigma * sigma)) + x.bias) * cfg.capture_feedforward
-            - x.mass * (p.e_q * kp + e_v * kd);
-        pull -= mt * (tan.dot(&pull) / tmt);
+        let off_path = |v: Vector<f32, N>| v - mt * (tan.dot(&v) / tmt);
+        let ff =
+            off_path((x.mass * (p.qdd_ref * (sigma * sigma)) + x.bias) * cfg.capture_feedforward);
+        let pd = off_path(-(x.mass * (p.e_q * kp + e_v * kd)));
+        // Bounded apart: far from the path the feedforward (Coriolis at speed) alone would
+        // fill the bound and leave nothing to pull with.
+        let pull = if cfg.capture_split {
+            bound(ff, self.capture_bound) + bound(pd, self.capture_bound)
+        } else {
+            ff + pd
+        };
         let u = self.pump_factor(t.energy() as f32, x.energy);
         let u = if sigma >= 0.0 {
             u

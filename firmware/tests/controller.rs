@@ -3,11 +3,11 @@
 
 use core::f32::consts::TAU;
 
-use eigenorbit_firmware::control::{Controller, ControllerConfig, Reason};
+use eigenorbit_firmware::control::{Controller, ControllerConfig, LawInput, Reason};
 use eigenorbit_firmware::model::{Link, Model, Vector, point_mass_preset};
 use eigenorbit_firmware::table::{OrbitKind, OrbitTable, Sample};
 use eigenorbit_firmware::tracker::{Tracker, TrackerConfig};
-use eigenorbit_firmware::wire::{Mode, SensorFrame};
+use eigenorbit_firmware::wire::{Mode, SensorFrame, flags};
 
 const PERIOD: f64 = 2.0;
 
@@ -48,6 +48,24 @@ fn v(a: [f32; 2]) -> Vector<f32, 2> {
     Vector::<f32, 2>::new(a[0], a[1])
 }
 
+/// The law's input at (q, q̇) with energy `energy` and friction torque `fric`.
+fn input(
+    m: &Model<f32, 2>,
+    q: &Vector<f32, 2>,
+    qd: &Vector<f32, 2>,
+    energy: f32,
+    fric: &Vector<f32, 2>,
+) -> LawInput<2> {
+    let st = m.state_terms(q, qd);
+    LawInput {
+        qd: *qd,
+        mass: st.mass,
+        bias: st.bias,
+        energy,
+        friction_nominal: *fric,
+    }
+}
+
 fn frame(tick: u64, q: [f32; 2]) -> SensorFrame {
     let cpr = 1u32 << 20;
     let c = |x: f32| (x / TAU * cpr as f32).round() as i32;
@@ -72,16 +90,12 @@ fn on_the_orbit_at_target_energy_only_friction_compensation_acts() {
         let x = t.sample(k);
         let (q, qd) = (v(x.q), v(x.qd));
         let phase = tr.locate(&t, &q, &qd);
-        let mass = m.mass_matrix(&q);
         let fric = m.friction_torque(&qd);
         let terms = c.law(
-            &qd,
-            &mass,
-            t.energy() as f32,
-            &fric,
+            &input(&m, &q, &qd, t.energy() as f32, &fric),
             Some(&phase),
             1.0,
-            false,
+            0.0,
         );
         assert_eq!(terms.energy, Vector::<f32, 2>::zeros(), "k {k}");
         assert!(
@@ -116,7 +130,7 @@ fn transverse_pull_has_no_component_along_the_flow() {
         p.e_q = v(x.qd) * eps;
         p.e_qd = v(x.qdd) * eps;
         let along = c
-            .law(&v(x.qd), &mass, 1.0, &z, Some(&p), 1.0, false)
+            .law(&input(&m, &v(x.q), &v(x.qd), 1.0, &z), Some(&p), 1.0, 0.0)
             .transverse;
         assert!(along.amax() < 1e-6, "k {k}: along {along:?}");
         // An error orthogonal to f in the tracker's metric: the full PD pull.
@@ -126,7 +140,7 @@ fn transverse_pull_has_no_component_along_the_flow() {
         p.e_q = eq - fq * lam;
         p.e_qd = -fv * lam;
         let across = c
-            .law(&v(x.qd), &mass, 1.0, &z, Some(&p), 1.0, false)
+            .law(&input(&m, &v(x.q), &v(x.qd), 1.0, &z), Some(&p), 1.0, 0.0)
             .transverse;
         let (kp, kd) = c.transverse_gains();
         let omega = core::f32::consts::TAU / t.period() as f32;
@@ -163,11 +177,10 @@ fn path_free_pull_does_no_work_along_the_path() {
         for k in (0..256).step_by(8) {
             let x = t.sample(k);
             let mut p = tr.locate(&t, &v(x.q), &v(x.qd));
-            let mass = m.mass_matrix(&v(x.q));
             p.e_q = Vector::<f32, 2>::new(0.01, -0.02);
             p.e_qd = Vector::<f32, 2>::new(0.03, 0.05);
             let tau = c
-                .law(&v(x.qd), &mass, 1.0, &z, Some(&p), 1.0, false)
+                .law(&input(&m, &v(x.q), &v(x.qd), 1.0, &z), Some(&p), 1.0, 0.0)
                 .transverse;
             assert!(
                 tau.amax() > 1e-3,
@@ -341,6 +354,146 @@ fn torque_is_saturated() {
             cmd.torque.iter().all(|t| t.abs() <= 0.05 + 1e-7),
             "{:?}",
             cmd.torque
+        );
+    }
+}
+
+/// Saturation keeps the torque's direction: in Safe the law is damping −c q̇̂, and with a
+/// bound far below it the command is that torque scaled down (one joint at the bound, the two
+/// joints in the same ratio), reported in telemetry.
+#[test]
+fn saturation_scales_the_torque_and_keeps_its_direction() {
+    let m = model();
+    let cfg = ControllerConfig {
+        max_torque: 0.05,
+        safe_damping: 10.0,
+        ..ControllerConfig::default()
+    };
+    let mut c = Controller::new(m, cfg);
+    c.load_table(table(&m));
+    c.start();
+    c.stop();
+    let mut checked = 0;
+    for k in 0..300u64 {
+        let t = k as f32 * 1e-3;
+        let (cmd, tel) = c.step(&frame(k, [1.0 * t, -0.5 * t]));
+        let tau = Vector::<f32, 2>::new(cmd.torque[0], cmd.torque[1]);
+        let want = -Vector::<f32, 2>::new(tel.qd[0], tel.qd[1]) * cfg.safe_damping;
+        if want.amax() > 0.05 {
+            assert!(tel.flags & flags::SATURATED != 0, "tick {k}");
+            assert!((tau.amax() - 0.05).abs() < 1e-6, "tick {k}: {tau:?}");
+            let cross = tau[0] * want[1] - tau[1] * want[0];
+            assert!(
+                cross.abs() <= 1e-5 * tau.norm() * want.norm() && tau.dot(&want) > 0.0,
+                "tick {k}: {tau:?} is not along {want:?}"
+            );
+            checked += 1;
+        }
+    }
+    assert!(
+        checked > 100,
+        "the damping must exceed the bound: {checked} ticks"
+    );
+}
+
+/// The tracking gains grow with the orbit's instability: K_p = (k_p + k_μp ln|μ|) Ω² and
+/// K_d = (k_d + k_μd ln|μ|) Ω, so a stable table keeps the weak pull and a table whose largest
+/// multiplier is e³ gets three steps more.
+#[test]
+fn tracking_gains_grow_with_the_largest_floquet_multiplier() {
+    let m = model();
+    let cfg = ControllerConfig::default();
+    let omega = TAU / PERIOD as f32;
+    // A stable pair on the unit circle, and an unstable one of largest multiplier e³.
+    let e3 = libm::expf(3.0);
+    for (pair, log_mu) in [
+        ([[0.6f32, 0.8], [0.6, -0.8]], 0.0f32),
+        ([[e3, 0.0], [1.0 / e3, 0.0]], 3.0),
+    ] {
+        let t = table(&m);
+        let unstable = OrbitTable::new(
+            OrbitKind::Brake,
+            [0, 0],
+            t.energy(),
+            t.period(),
+            t.fingerprint(),
+            &pair,
+            t.samples(),
+        )
+        .unwrap();
+        let mut c = Controller::new(m, cfg);
+        c.load_table(unstable);
+        let (kp, kd) = c.transverse_gains();
+        let want_kp =
+            (cfg.transverse_stiffness + cfg.instability_stiffness * log_mu) * omega * omega;
+        let want_kd = (cfg.transverse_damping + cfg.instability_damping * log_mu) * omega;
+        assert!(
+            (kp - want_kp).abs() <= 1e-4 * want_kp,
+            "{pair:?}: K_p {kp} vs {want_kp}"
+        );
+        assert!(
+            (kd - want_kd).abs() <= 1e-4 * want_kd,
+            "{pair:?}: K_d {kd} vs {want_kd}"
+        );
+    }
+}
+
+/// The path capture of a toroidal orbit (acquisition law, blend 1) pulls only across the
+/// orbit's path: its pull has no component along the path tangent q̇*(s) in the mass metric,
+/// so gravity and the pump alone move the state along the path; and the pump pushes along M t.
+#[test]
+fn the_path_capture_pulls_across_the_path_and_pumps_along_it() {
+    let m = model();
+    let s = 256;
+    let period = 0.8f64;
+    // A toroidal table of class (1, 0): joint 1 turns once per period, joint 2 wobbles.
+    let w = TAU as f64 / period;
+    let samples: Vec<_> = (0..s)
+        .map(|k| {
+            let t = period * k as f64 / s as f64;
+            Sample {
+                q: [(w * t) as f32, (0.2 * (w * t).sin()) as f32],
+                qd: [w as f32, (0.2 * w * (w * t).cos()) as f32],
+                qdd: [0.0, (-0.2 * w * w * (w * t).sin()) as f32],
+            }
+        })
+        .collect();
+    let t = OrbitTable::new(
+        OrbitKind::Toroidal,
+        [1, 0],
+        70.0,
+        period,
+        m.fingerprint(),
+        &[[50.0, 0.0], [0.02, 0.0]],
+        &samples,
+    )
+    .unwrap();
+    let mut c = Controller::new(m, ControllerConfig::default());
+    c.load_table(t.clone());
+    let tr = Tracker::new(TrackerConfig::default());
+    let z = Vector::<f32, 2>::zeros();
+    for k in (0..s).step_by(16) {
+        let x = t.sample(k);
+        // Off the path in angle and velocity, at 60 J (the constraint fully in).
+        let q = v(x.q) + Vector::<f32, 2>::new(-0.05, 0.1);
+        let qd = v(x.qd) * 0.7 + Vector::<f32, 2>::new(0.3, -0.4);
+        let p = tr.locate(&t, &q, &qd);
+        let terms = c.law(&input(&m, &q, &qd, 60.0, &z), Some(&p), 1.0, 1.0);
+        let tan = p.qd_ref;
+        let mt = m.mass_matrix(&q) * tan;
+        assert!(terms.transverse.amax() > 1e-3, "k {k}: the pull acts");
+        assert!(
+            tan.dot(&terms.transverse).abs() <= 1e-4 * tan.norm() * terms.transverse.norm(),
+            "k {k}: pull along the path"
+        );
+        let cross = terms.energy[0] * mt[1] - terms.energy[1] * mt[0];
+        assert!(
+            cross.abs() <= 1e-4 * terms.energy.norm() * mt.norm(),
+            "k {k}: the pump is not along M t"
+        );
+        assert!(
+            terms.energy.dot(&qd) > 0.0,
+            "k {k}: the pump adds energy below E*"
         );
     }
 }
