@@ -4,8 +4,9 @@
 //! `valgrind --tool=callgrind --toggle-collect='*bench_tick*' target/release/examples/bench_controller track`
 //! (or `reacquire`): only `bench_tick` (one controller step) is counted; divide the inclusive
 //! instruction count by the number of ticks printed. `track` steps a controller locked on the
-//! orbit (window search); `reacquire` sets the re-acquisition distance to zero, so every tick
-//! runs the global search over the whole table (S = 1024).
+//! orbit (window search) after the blend; `reacquire` sets the re-acquisition distance to zero,
+//! so every tick runs the global search over the whole table (S = 1024); `acquire` steps it in
+//! Acquire (lock disabled), where the acquisition law runs and the phase search is global.
 
 use core::f32::consts::TAU;
 
@@ -48,7 +49,9 @@ fn bench_tick(c: &mut Controller<2>, f: &SensorFrame) -> (Command, Telemetry) {
 }
 
 fn main() {
-    let reacquire = std::env::args().nth(1).as_deref() == Some("reacquire");
+    let arg = std::env::args().nth(1);
+    let reacquire = arg.as_deref() == Some("reacquire");
+    let acquire = arg.as_deref() == Some("acquire");
     let model = point_mass_preset::<f32>().with_friction([0.05; 2], [0.02; 2]);
     let samples: Vec<_> = (0..S)
         .map(|k| ellipse_at(PERIOD * k as f64 / S as f64))
@@ -79,12 +82,35 @@ fn main() {
     let mut c = Controller::new(model, cfg);
     c.load_table(table);
     c.start();
+    if acquire {
+        // Never lock: every tick is an acquisition tick.
+        c.set_config(ControllerConfig {
+            lock_distance: 0.0,
+            tracker: TrackerConfig {
+                reacquire_distance: 0.0,
+                ..TrackerConfig::default()
+            },
+            ..cfg
+        });
+        let n = 10_000u64;
+        let mut sum = 0.0f32;
+        for j in 0..n {
+            let (cmd, _) = bench_tick(&mut c, &frame(j));
+            sum += cmd.torque[0];
+        }
+        assert_eq!(c.mode(), Mode::Acquire);
+        println!("ticks {n} mode {:?} (checksum {sum})", c.mode());
+        return;
+    }
+    // Locked, and past the blend from the acquisition law (a tracking tick runs the tracking
+    // law alone).
     let mut k = 0u64;
-    while c.mode() != Mode::Track && k < 5000 {
+    while (c.mode() != Mode::Track || c.blend() > 0.0) && k < 5000 {
         c.step(&frame(k));
         k += 1;
     }
     assert_eq!(c.mode(), Mode::Track, "bench needs a locked controller");
+    assert_eq!(c.blend(), 0.0, "bench needs the tracking law alone");
     let n = 10_000u64;
     let (mut global, mut sum) = (0u64, 0.0f32);
     for j in 0..n {
