@@ -2,7 +2,10 @@
 //! point-mass preset, writes its table, starts the virtual target on a fresh (erased) flash
 //! image, flashes the table over `sil:<instance>` with the same client as `eigenorbit flash`,
 //! then starts the plant (lockstep, plant friction, 4096-count encoders) with the robot at rest,
-//! and measures transverse error, energy error, effort ratio and deadline misses, with PNG plots.
+//! and measures the lock time, then transverse error, energy error, effort ratios and RMS torque
+//! over the window that starts [`SETTLE_S`] after the lock (the criterion of `eigenorbit eval`),
+//! and deadline misses, with PNG plots. Judging from the lock, not from half the run, is what
+//! makes `demo --seconds 10` and `--seconds 60` tell the same story: acquisition is not tracking.
 //!
 //! The target gets no table file: it boots the empty image Idle and starts acquisition on the
 //! committed table (start rule, `docs/sil.md`), so the run is driven by what came through flash.
@@ -22,7 +25,7 @@ use eigenorbit_sim::runlog::RunLog;
 use eigenorbit_sim::runner::RunSummary;
 use eigenorbit_sim::transport::Wait;
 
-use crate::eval::{RunFigures, brake_orbit_table, figures};
+use crate::eval::{RunFigures, brake_orbit_table, figures_after_lock};
 use crate::flash_client::{self, FlashClientError, Image, Target, slot_name};
 use crate::model_file;
 use crate::plot::plot_run;
@@ -56,13 +59,16 @@ pub struct DemoReport {
     pub run: RunSummary,
     /// The run log.
     pub log_path: PathBuf,
-    /// Start of the judged window, s (the first half is acquisition from rest).
+    /// Start of the judged window, s: the lock plus [`SETTLE_S`] (half the run without a lock).
     pub window_start: f64,
     /// The figures of the log over the window, against the table.
     pub figures: RunFigures,
     /// The PNG plots of the run.
     pub plots: Vec<PathBuf>,
 }
+
+/// Settling time between the lock and the judged window, s.
+pub const SETTLE_S: f64 = 3.0;
 
 /// The plant's "true" robot in the demo: the point-mass preset with joint friction
 /// (viscous, Coulomb, Stribeck) and 5 N·m motors.
@@ -220,9 +226,9 @@ pub fn run_demo(a: &DemoOptions) -> Result<DemoReport> {
         ),
     }
     let log = RunLog::read_csv(&log_path)?;
-    // Judge the second half: the first half is acquisition from rest.
-    let window_start = 0.5 * a.seconds;
-    let figures = figures(&log, Some(&table), window_start);
+    // Judge the tracking after the lock: the first seconds are acquisition from rest.
+    let figures = figures_after_lock(&log, &table, SETTLE_S);
+    let window_start = figures.window_start;
     let plots = plot_run(&log, Some(&table), &a.out)?;
     Ok(DemoReport {
         table,

@@ -84,12 +84,17 @@ fn assert_nothing_left(inst: &Instance) {
 }
 
 fn write_table(dir: &Path) -> PathBuf {
-    let t = brake_orbit_table(&point_mass_preset(), 1, 5.0, 512).unwrap();
+    write_brake_table(dir, 1, "orbit.eorb").1
+}
+
+/// The point-mass brake orbit of `mode` at 5 J, 512 samples, written to `dir/name`.
+fn write_brake_table(dir: &Path, mode: usize, name: &str) -> (OrbitTable<2>, PathBuf) {
+    let t = brake_orbit_table(&point_mass_preset(), mode, 5.0, 512).unwrap();
     let mut buf = vec![0u8; OrbitTable::<2>::MAX_ENCODED_LEN];
     let n = t.encode(&mut buf).unwrap();
-    let p = dir.join("orbit.eorb");
+    let p = dir.join(name);
     std::fs::write(&p, &buf[..n]).unwrap();
-    p
+    (t, p)
 }
 
 #[test]
@@ -667,4 +672,141 @@ fn sim_bench_reports_every_round_and_the_medians() {
     ratios.sort_by(f64::total_cmp);
     assert_eq!(v["median_pingpong_over_lockstep"].as_f64(), Some(ratios[1]));
     assert!(v["plant_tick_us"].as_f64().unwrap() > 0.0);
+}
+
+/// Orbit switching in flight over `sil:`: the target boots the mode-1 orbit from its flash
+/// image and tracks it on a lockstep plant; the mode-2 orbit at the same energy is flashed with
+/// `eigenorbit flash --target sil:` while it tracks (the target serves flash requests between
+/// control steps, so the plant runs on while the table comes in). The controller switches at a
+/// tick boundary, re-acquires and locks on the new orbit within 3,000 ticks, within its torque
+/// limits, and then holds it (its telemetry names the new table). Every bound is on ticks; the
+/// run is long in simulated time so that it is still going when the flash lands.
+#[test]
+fn flashing_a_second_orbit_while_tracking_switches_and_locks_within_three_seconds() {
+    use eigenorbit_host::eval::figures_after_lock;
+    use eigenorbit_sim::target::ModeEvent;
+    let dir = scratch("switch");
+    let inst = instance("sw");
+    let (_, a) = write_brake_table(&dir, 1, "mode1.eorb");
+    let (tb, b) = write_brake_table(&dir, 2, "mode2.eorb");
+    let img = dir.join("flash.img");
+    // The evaluation's motors (10 N·m, the controller's own bound; with the 5 N·m of
+    // FRICTION_MODEL the capture takes longer, BENCHMARKS.md).
+    let plant_text = FRICTION_MODEL.replace("torque_limit = 5.0", "torque_limit = 10.0");
+    let plant_model = dir.join("plant.toml");
+    std::fs::write(&plant_model, &plant_text).unwrap();
+    // The controller's estimate: the plant without its Stribeck term.
+    let ctrl_model = dir.join("ctrl.toml");
+    let ctrl: String = plant_text
+        .lines()
+        .filter(|l| !l.starts_with("stribeck"))
+        .map(|l| format!("{l}\n"))
+        .collect();
+    std::fs::write(&ctrl_model, ctrl).unwrap();
+    let file_target = format!("file:{}", img.display());
+    let mut fl = spawn(
+        exe(),
+        &["flash", a.to_str().unwrap(), "--target", &file_target],
+    );
+    fl.expect_success(HARD);
+    let log = dir.join("run.csv");
+    let psum = dir.join("plant.json");
+    let mut target = spawn(
+        exe(),
+        &[
+            "sim",
+            "target",
+            "--instance",
+            inst.as_str(),
+            "--model",
+            ctrl_model.to_str().unwrap(),
+            "--flash",
+            img.to_str().unwrap(),
+            "--max-idle-s",
+            "30",
+        ],
+    );
+    target.expect_line("READY", HARD);
+    let mut plant = spawn(
+        exe(),
+        &[
+            "sim",
+            "plant",
+            "--instance",
+            inst.as_str(),
+            "--seconds",
+            "40",
+            "--plant-model",
+            plant_model.to_str().unwrap(),
+            "--log",
+            log.to_str().unwrap(),
+            "--summary",
+            psum.to_str().unwrap(),
+        ],
+    );
+    let event = |line: String| -> ModeEvent { serde_json::from_str(&line).unwrap() };
+    let locked = event(target.expect_line("\"mode\":\"Track\"", HARD));
+    let mut fl = spawn(
+        exe(),
+        &[
+            "flash",
+            b.to_str().unwrap(),
+            "--target",
+            &format!("sil:{inst}"),
+        ],
+    );
+    fl.expect_success(HARD);
+    let switched = event(target.expect_line("\"mode\":\"Acquire\"", HARD));
+    let relocked = event(target.expect_line("\"mode\":\"Track\"", HARD));
+    plant.expect_success(HARD);
+    target.expect_success(HARD);
+    assert!(switched.tick > locked.tick, "{locked:?} {switched:?}");
+    let lock_ticks = relocked.tick - switched.tick;
+    assert!(
+        lock_ticks <= 3_000,
+        "locked on the new orbit {lock_ticks} ticks after the switch"
+    );
+    // The telemetry names the new table to the end.
+    let s = json(&psum);
+    let tt = &s["telemetry_table"];
+    assert!(
+        (tt["period"].as_f64().unwrap() - tb.period()).abs() < 1e-6,
+        "{tt}"
+    );
+    // From the plant's books: torque within the motors' 10 N·m from the switch to the lock,
+    // and the energy injected is what the books say (E − E₀ = W − D at every row).
+    let rows = RunLog::read_csv(&log).unwrap().rows;
+    let (k0, k1) = (switched.tick as usize, relocked.tick as usize);
+    let peak = rows[k0..k1]
+        .iter()
+        .map(|r| r.tau[0].abs().max(r.tau[1].abs()))
+        .fold(0.0, f64::max);
+    assert!(peak <= 10.0 + 1e-9, "peak torque {peak} N·m");
+    println!(
+        "switch at tick {k0}, locked at {k1} ({lock_ticks} ticks), peak torque {peak:.2} N·m, energy injected {:.3} J",
+        rows[k1].motor_work - rows[k0].motor_work
+    );
+    let injected = rows[k1].motor_work - rows[k0].motor_work;
+    let de = rows[k1].energy - rows[k0].energy;
+    let dd = rows[k1].friction_dissipation - rows[k0].friction_dissipation;
+    assert!(
+        (de - (injected - dd)).abs() < 1e-9,
+        "books: ΔE {de} = W {injected} − D {dd}"
+    );
+    // On the new orbit after the lock: held close (mode 2 at 5 J, the switched-to table).
+    let after = RunLog {
+        n: 2,
+        rows: rows[k1..].to_vec(),
+    };
+    let f = figures_after_lock(&after, &tb, 1.0);
+    assert!(f.lock_time_s.is_some(), "{f:?}");
+    assert!(
+        f.transverse_rms < 5e-3,
+        "transverse on the new orbit {}",
+        f.transverse_rms
+    );
+    let c = cleanup(&inst).unwrap();
+    assert_eq!(c.alive, 0);
+    assert_nothing_left(&inst);
+    std::fs::remove_dir_all(&dir).unwrap();
 }

@@ -47,7 +47,10 @@ pub fn run(a: &DemoArgs) -> Result<()> {
         "transverse_rms": f.transverse_rms,
         "energy_error_rel": f.energy_error_rel,
         "effort_ratio": f.effort_ratio,
+        "effort_ratio_joint": f.effort_ratio_joint,
         "torque_rms": f.torque_rms,
+        "torque_sq_integral": f.torque_sq_integral,
+        "lock_time_s": f.lock_time_s,
         "motor_work": p.motor_work,
         "motor_work_abs": p.motor_work_abs,
         "friction_dissipation": p.friction_dissipation,
@@ -99,13 +102,26 @@ pub fn run(a: &DemoArgs) -> Result<()> {
             p.ticks, p.wall_seconds, p.ticks_per_second, p.deadline_misses
         );
         println!("final controller mode {}", r.run.target.mode);
-        println!("over t ≥ {window:.1} s:");
+        match f.lock_time_s {
+            Some(l) => println!(
+                "locked {l:.2} s after the start from rest; over t ≥ {window:.1} s (lock + {} s):",
+                crate::demo::SETTLE_S
+            ),
+            None => println!("no lock within the run; over t ≥ {window:.1} s (the second half):"),
+        }
         println!("  transverse RMS   {:.4} rad", f.transverse_rms);
         println!(
             "  energy error     {:.4} (relative RMS)",
             f.energy_error_rel
         );
-        println!("  effort ratio     {:.4}", f.effort_ratio);
+        println!(
+            "  effort ratio     {:.4}  (per joint {:.4})",
+            f.effort_ratio, f.effort_ratio_joint
+        );
+        println!(
+            "  RMS torque       {:.4} N·m  (∫‖τ‖² dt {:.4} N²m²s)",
+            f.torque_rms, f.torque_sq_integral
+        );
         println!(
             "energy {:.4} → {:.4} J, motor work {:.4} J, friction {:.4} J, book residual {:.2e} J",
             p.energy_start, p.energy_end, p.motor_work, p.friction_dissipation, p.balance_residual
