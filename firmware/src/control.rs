@@ -202,8 +202,6 @@ pub struct ControllerConfig {
     /// In Track (after the blend), the friction estimate at the orbit's velocity q̇*(s) instead
     /// of the estimate q̇̂.
     pub friction_at_reference: bool,
-    /// Friction compensated at the mid-tick velocity.
-    pub friction_mid_tick: bool,
     /// Residual of the dynamics along the reference, `M(q̂) q̈*(s) + C(q̂, q̇̂) q̇̂ + G(q̂)`, taken
     /// into the transverse pull in Track (0: none, 1: all): it cancels the orbit's own
     /// transverse instability, so the pull's gains need not outrun it.
@@ -223,8 +221,6 @@ pub struct ControllerConfig {
     pub pump_torque: f32,
     /// Bound on the norm of the capture pull while acquiring, as the same fraction.
     pub capture_torque: f32,
-    /// Bound the path capture's feedforward and its PD part each on its own.
-    pub capture_split: bool,
     /// Neither the pump nor the capture pull gets more than this fraction of the smallest
     /// joint torque limit.
     pub acquire_share: f32,
@@ -233,16 +229,11 @@ pub struct ControllerConfig {
     pub path_from: f32,
     /// See `path_from`.
     pub path_full: f32,
-    /// Below `path_full`·E* pump along q̇̂ itself (the most power for the torque) rather than
-    /// along the momentum.
-    pub pump_free_velocity: bool,
     /// On a toroidal orbit, moving backward along its path, the pump adds energy only up to
     /// this fraction of the path's highest potential (so the state goes over the top forward).
     pub pump_backward: f32,
     /// Fraction of the dynamics' residual along the reference in the capture pull.
     pub capture_feedforward: f32,
-    /// Remove the capture pull's component along the orbit path while acquiring.
-    pub path_free_acquire: bool,
     /// Seed speed that starts the swing from rest, rad/s.
     pub seed_speed: f32,
     /// Smallest amplitude scale a of the acquisition reference (dimensionless).
@@ -316,7 +307,6 @@ impl Default for ControllerConfig {
             max_torque: 10.0,
             friction_fade_speed: 0.0,
             friction_at_reference: true,
-            friction_mid_tick: true,
             feedforward: 0.0,
             instability_stiffness: 1.0,
             instability_damping: 0.6,
@@ -324,13 +314,10 @@ impl Default for ControllerConfig {
             pump_torque: 0.25,
             capture_torque: 0.3,
             acquire_share: 1.0,
-            capture_split: false,
             pump_backward: 0.85,
             path_from: 0.0,
             path_full: 0.5,
-            pump_free_velocity: true,
             capture_feedforward: 1.0,
-            path_free_acquire: false,
             seed_speed: 0.3,
             acquire_min_scale: 0.1,
             acquire_bandwidth: 2.0,
@@ -1032,16 +1019,10 @@ impl<const N: usize> ControllerParams<N> {
         let e_v = x.qd - tan * sigma;
         let (kp, kd) = (self.gains.kp_acq, self.gains.kd_acq);
         let off_path = |v: Vector<f32, N>| v - mt * (tan.dot(&v) / tmt);
-        let ff =
-            off_path((x.mass * (p.qdd_ref * (sigma * sigma)) + x.bias) * cfg.capture_feedforward);
-        let pd = off_path(-(x.mass * (p.e_q * kp + e_v * kd)));
-        // Bounded apart: far from the path the feedforward (Coriolis at speed) alone would
-        // fill the bound and leave nothing to pull with.
-        let pull = if cfg.capture_split {
-            bound(ff, self.capture_bound) + bound(pd, self.capture_bound)
-        } else {
-            ff + pd
-        };
+        let pull = off_path(
+            (x.mass * (p.qdd_ref * (sigma * sigma)) + x.bias) * cfg.capture_feedforward
+                - x.mass * (p.e_q * kp + e_v * kd),
+        );
         let u = self.pump_factor(t.energy() as f32, x.energy);
         let u = if sigma >= 0.0 {
             u
@@ -1061,11 +1042,7 @@ impl<const N: usize> ControllerParams<N> {
         } else {
             1.0
         };
-        let own = if cfg.pump_free_velocity {
-            x.qd
-        } else {
-            x.mass * x.qd
-        };
+        let own = x.qd;
         let own_n = libm::sqrtf(own.dot(&own));
         let own_dir = if own_n > 0.0 && x.qd.norm() >= cfg.seed_speed {
             own / own_n
@@ -1203,15 +1180,9 @@ impl<const N: usize> ControllerParams<N> {
                 // On the orbit the plant's velocity is the reference's, without the estimate's
                 // noise (the Coulomb term's tanh amplifies it near the turning points); at
                 // mid-tick, as below.
-                fric_nominal = self.model.friction_torque(
-                    &(p.qd_ref
-                        + p.qdd_ref
-                            * if self.config.friction_mid_tick {
-                                0.5 * period_s(&self.config)
-                            } else {
-                                0.0
-                            }),
-                );
+                fric_nominal = self
+                    .model
+                    .friction_torque(&(p.qd_ref + p.qdd_ref * (0.5 * period_s(&self.config))));
                 fric_done = true;
             }
             phase = Some(p);
@@ -1379,12 +1350,8 @@ impl<const N: usize> ControllerParams<N> {
     /// cost 2.3 mrad of transverse error on the rods' mode-1 orbit at 5 J with viscous friction
     /// (0.57 mrad at 4 kHz, 0.23 mrad at 10 kHz: ∝ Δt; measured).
     fn mid_tick_friction(&self, qd: &Vector<f32, N>, qdd: &Vector<f32, N>) -> Vector<f32, N> {
-        let h = if self.config.friction_mid_tick {
-            0.5 * period_s(&self.config)
-        } else {
-            0.0
-        };
-        self.model.friction_torque(&(qd + qdd * h))
+        self.model
+            .friction_torque(&(qd + qdd * (0.5 * period_s(&self.config))))
     }
 
     /// Ticks of one period of the active table (1 without one).
