@@ -1,15 +1,15 @@
 //! The fixed-rate orbit controller: one pure `step` per sensor frame, time in, command out.
-//! It keeps the chain on a flashed periodic orbit of its own dynamics and injects only the
-//! energy friction takes out.
+//! It brings the chain onto a flashed periodic orbit of its own dynamics, keeps it there and
+//! injects only the energy friction takes out.
 //!
-//! # The law
+//! # The tracking law (Track)
 //! Every tick, from the observer's state estimate x̂ = (q̂, q̇̂) ([`crate::observer`]), its energy
 //! `E = ½ q̇̂ᵀ M(q̂) q̇̂ + U(q̂)` and the phase tracker's orbit point x*(s) ([`crate::tracker`]):
 //!
 //! ```text
-//! τ = ŝ·τ̂_f(q̇̂)                      friction compensation (the controller's model, scaled)
+//! τ = ŝ·τ̂_f(v_f)                     friction compensation (the controller's model, scaled)
 //!   + k_E (E* − E) q̇̂                 energy regulation along the motion
-//!   + P_t(−M(q̂) (K_p e_q⊥ + K_d e_q̇⊥))  weak transverse pull toward the orbit
+//!   + P_t(−M(q̂) (K_p e_q⊥ + K_d e_q̇⊥) + β (M(q̂) q̈*(s) + C q̇̂ + G))   transverse pull
 //! ```
 //!
 //! with `e = (wrap(q̂ − q*), q̇̂ − q̇*)` and `e⊥ = e − λ f`, `f = (q̇*, q̈*)` the orbit's flow at
@@ -22,6 +22,24 @@
 //! paid in |τᵀq̇| every half cycle (measured: ρ 2.93 → 1.13 on four pushes 4 s apart, BENCHMARKS.md).
 //! Energy along the path is the energy term's job.
 //!
+//! The friction compensation is evaluated at the velocity the plant passes mid-tick,
+//! `v_f = q̇* + q̈* Δt/2` at the orbit point (`friction_at_reference`) or `q̇̂ + q̈ Δt/2` from the
+//! estimate: the torque is held over the tick while friction follows the motion, and
+//! compensating at the tick's start leaves a residue ∝ q̈ Δt/2 that acts like extra inertia.
+//! On the rods' mode-1 orbit at 5 J it was 2.3 mrad of transverse error, ∝ Δt (0.57 mrad at
+//! 4 kHz, 0.23 mrad at 10 kHz), and 0.04 mrad at mid-tick (measured).
+//!
+//! The transverse gains are set from the orbit: K_p = (k_p + k_μp ln|μ_max|) Ω²,
+//! K_d = (k_d + k_μd ln|μ_max|) Ω with Ω = 2π/T and μ_max the largest Floquet multiplier in the
+//! table. A stable orbit keeps the weak pull (k_p 0.3, k_d 0.8: on the point masses' mode-2
+//! orbit at 5 J stronger gains cost 8 % RMS torque and 2 % ρ_joint), an unstable one gets the
+//! stiffness it needs: the toroidal orbit of class (1, 1) at U_max + 5 J (|μ| = 6.8e3) is held at
+//! 0.3 mrad, the rods' mode-1 orbit at 10 J (|μ| = 17) was lost with the weak gains alone
+//! (measured, BENCHMARKS.md). β (`feedforward`, default 0) adds the dynamics' residual along the
+//! reference, which cancels the orbit's own transverse instability; with the instability-scaled
+//! gains it was not needed and cost transverse error on the stable orbits (1.05 against 0.47
+//! mrad on the point masses' mode-1 orbit).
+//!
 //! Above E* (in Track, `coast_above_energy`) the law does not brake: it lowers the friction
 //! compensation by the braking rate the energy term asks for, `ŝτ̂_f ← γ ŝτ̂_f` with
 //! `γ = clamp(1 − k_E |q̇̂|² (E − E*) / (ŝτ̂_fᵀ q̇̂), 0, 1)`, so friction takes the excess out and
@@ -30,89 +48,101 @@
 //! or 1 mrad noise (the energy estimate's noise was half braked, half paid back).
 //!
 //! On the orbit at E* the last two terms vanish and the torque is exactly the friction
-//! estimate: that is what "minimal" means here. The sum is
-//! saturated per joint to `min(max_torque, torque_limit)`. The friction estimate is smooth
-//! through q̇ = 0 (the model's `tanh` Coulomb term) and can be faded near turning points
-//! (`friction_fade_speed`, off by default: with the observer it is not needed).
+//! estimate: that is what "minimal" means here. k_E = κ_E Ω / ⟨|q̇*|²⟩ (mean over the table's
+//! samples) sets how fast an energy error decays (`dE/dt ≈ −k_E |q̇|² (E − E*)`): κ_E Ω.
 //!
-//! | parameter | symbol | unit | default |
-//! |---|---|---|---|
-//! | `energy_gain` | κ_E: k_E = κ_E Ω / ⟨\|q̇*\|²⟩ | 1 | 0.8 |
-//! | `transverse_stiffness` | k_p: K_p = k_p Ω² | 1 | 0.3 |
-//! | `transverse_damping` | k_d: K_d = k_d Ω | 1 | 0.8 |
-//! | `coast_band` | | fraction of E* | 0.02 |
-//! | `max_torque` | | N·m | 10.0 |
+//! # The acquisition law (Acquire) and the blend
+//! From rest, or from another orbit after a table switch, the law pumps energy and captures the
+//! orbit with its own gain schedule (ω_a = max(2Ω, 5 rad/s, ln|μ_max|/T), K_p = ω_a², K_d = 2ζω_a),
+//! its torques bounded relative to the robot's gravity torque scale ‖G(q_h)‖ (the chain held
+//! horizontal: 31 N·m on the point masses, 8.1 N·m on the rods; `pump_torque`,
+//! `capture_torque`), so a light arm is not pumped with a heavy arm's torque:
+//! - **Brake and disk orbits** ([`ControllerParams::law`] → scaled capture): a pump of norm
+//!   `pump_torque`·‖G‖ along the momentum M q̇̂ (in the linear regime no force on the other
+//!   modes, which are M-orthogonal; along M d at rest, d the orbit's fastest direction) until the
+//!   energy is within `pump_band`·E*, in proportion inside it; and a computed-torque pull
+//!   `M (a q̈* − K_p e − K_d ė) + C q̇̂ + G` toward the nearest point of the orbit scaled by
+//!   a = √(E/E*) (near rest an orbit shrinks like a linear mode).
+//! - **Toroidal orbits** (path capture): they do not shrink toward rest, so the state is held on
+//!   the orbit's *path* like a bead on a wire while the pump raises the energy along it. The
+//!   path's nearest point is found in configuration alone ([`Tracker::update_path`]); with the
+//!   tangent t = q̇*(s) and the speed along it σ = tᵀMq̇̂/tᵀMt, the pull is computed torque on the
+//!   constraint (angle error, velocity off the path, curvature σ²q̈*(s) as feedforward) without
+//!   its component along the path, so gravity moves the state along the wire as it would. At E*
+//!   on the path the motion is the orbit. Backward the pump adds energy only up to
+//!   `pump_backward` of the path's highest potential, so the state goes over the top forward;
+//!   below `path_full`·E* the constraint ramps in and the pump works along q̇̂ (the most power
+//!   for the torque). Pumping along the state's momentum instead spun the rods' light outer
+//!   link up to the speed bound (measured).
 //!
-//! The transverse gains scale with the orbit's own frequency Ω = 2π/T, so "weak" means weak
-//! on the orbit's time scale: K_p = 1.65 /s², K_d = 1.88 /s on the mode-1 brake orbit at 5 J
-//! (T = 2.68 s), 26.7 /s² and 7.5 /s on the toroidal (0, 1) orbit at 45 J (T = 0.67 s), which is
-//! unstable (multiplier −1.65 per period) and diverged with fixed gains of K_p = 4 /s²,
-//! K_d = 3 /s (measured). The pull does almost no work (it is orthogonal to the path) but its
-//! torque still counts in the RMS torque: k_p 0.75, k_d 1.25 cost 0.5762 N·m on that orbit
-//! against 0.5730 N·m with these (BENCHMARKS.md, controller section).
+//! The lock (`lock_ticks` ticks within `lock_distance` and `lock_energy`) starts the blend:
+//! the torque is `b·τ_acq + (1 − b)·τ_track` with b falling from 1 to 0 over `blend_s`, so the
+//! hand-over has no torque step ([`flags::BLENDING`] meanwhile). Measured lock from rest
+//! (BENCHMARKS.md): 1.9 s on the point masses' mode-1 orbit at 5 J (was 7.2 s with the old
+//! acquisition), 0.25 s on mode 2, 2.4–4 s on the toroidal orbits.
 //!
-//! k_E (s/rad²) sets how fast an energy error decays (`dE/dt ≈ −k_E |q̇|² (E − E*)`) and the
-//! steady offset a friction error leaves (≈ error / k_E); larger costs effort on every
-//! estimation error. It is set from the orbit so that the mean decay rate `k_E ⟨|q̇*|²⟩` (mean
-//! over the table's samples) is κ_E Ω: k_E = 2.0 on the mode-1 brake orbit at 5 J, 0.18 on
-//! mode 2, 0.063 on the toroidal (0, 1) orbit at 45 J, whose ⟨|q̇*|²⟩ = 120 rad²/s² turned the
-//! old fixed k_E = 2 into a 240 /s energy loop that fed the energy estimate's noise into the
-//! torque (RMS torque 0.611 N·m against 0.576 N·m, measured).
+//! The torque is saturated as a vector: scaled down until every joint is within
+//! `min(max_torque, torque_limit)`, keeping its direction ([`flags::SATURATED`]); clipping one
+//! joint of a computed-torque pull alone turns it somewhere else.
 //!
 //! # Friction adaptation
-//! The controller's friction coefficients are never exactly right. Over each period T of the
-//! orbit (in Track) it books the work of its own torque `W = Σ τᵀ Δq̂`, the work the nominal
-//! friction model would dissipate `D = Σ τ̂_f(q̇̂)ᵀ Δq̂` and the energy change ΔE. Energy balance
-//! `ΔE = W − s·D` gives the measured scale `s_m = (W − ΔE)/D`; the estimate moves a fraction
-//! `adapt_rate` toward it, bounded to `[scale_min, scale_max]` (windows whose `s_m` is outside
-//! that range, e.g. a push, are discarded). One scale multiplies viscous and Coulomb terms
-//! alike: along one periodic orbit every period sees the same velocity profile, so their separate
-//! contributions are collinear and only their combination along the orbit is observable.
-//! `adapt_rate = 0` turns adaptation off.
+//! The controller's friction coefficients are never exactly right. Over each window (a period
+//! of a toroidal orbit; half a period of a brake or disk orbit, which retraces its path
+//! mirrored every half period) it books the work of its own torque `W = Σ τᵀ Δq̂`, the work the
+//! nominal friction model would dissipate `D = Σ τ̂_f(v_f)ᵀ Δq̂` and the energy change ΔE. Energy
+//! balance `ΔE = W − s·D` gives the measured scale `s_m = (W − ΔE)/D`; the estimate moves a
+//! fraction `adapt_rate` toward it, bounded to `[scale_min, scale_max]`. It runs in Acquire too
+//! (the balance holds anywhere: on the light rods an unadapted 2× friction error kept the capture
+//! from converging); in Track a window with a tick beyond `adapt_distance` from the orbit or on
+//! the blend is discarded (one 5 N·m × 0.1 s push moved the scale from 1.00 to 1.57, measured).
+//! One scale multiplies viscous and Coulomb terms alike: along one periodic orbit every period
+//! sees the same velocity profile, so their separate contributions are collinear and only their
+//! combination along the orbit is observable. `adapt_rate = 0` turns adaptation off.
+//!
+//! # Model error
+//! A mass or length of the controller's model off by 5 % makes the flashed orbit (computed on
+//! that model) not one of the robot's own, and no torque that only replaces friction holds it.
+//! The controller keeps tracking it as best its pull can and reports it: an RMS distance beyond
+//! `mismatch_distance` over `mismatch_periods` consecutive periods in Track sets
+//! [`flags::MODEL_MISMATCH`] in telemetry (the table should be recomputed on a corrected
+//! model). The friction estimate stays unbiased: a conservative model error does no work over a
+//! closed orbit, so it drops out of the balance above (scale within a few % of 1 in every ±5 %
+//! scenario, BENCHMARKS.md).
 //!
 //! # Modes
 //! `Idle` (zero torque) → `Acquire` → `Track`, and `Safe` from anywhere; every transition is
 //! counted and its [`Reason`] reported in telemetry.
-//! - **Acquire** pumps energy from rest or from wherever the chain is: the same law with the
-//!   energy term replaced by `k_acq (E* − E) d (dᵀ q̇̂)`, bounded to `acquire_torque`, where d is
-//!   the unit direction of the orbit's fastest velocity (pumping along d grows the swing in the
-//!   orbit's mode; pumping along q̇ let the other mode grow and never locked in a prototype run),
-//!   and the transverse pull (times `acquire_transverse`) toward the orbit scaled by
-//!   `a = √(E/E*)` (brake and disk orbits: near rest the orbit shrinks like a linear mode). At rest
-//!   a seed speed `seed_speed` along d starts the swing. Measured: lock from rest in 5.6 s (mode 1)
-//!   and 1.3 s (mode 2) at 5 J with `acquire_torque` = 2 N·m.
 //! - **Lock**: `lock_ticks` consecutive ticks with distance < `lock_distance` and
 //!   `|E − E*| < lock_energy·E*`. **Lost**: `lost_ticks` ticks with distance > `lost_distance`
-//!   (back to Acquire).
+//!   (back to Acquire). A table switch ([`Controller::load_table`]) re-acquires.
 //! - **Safe** is bounded damping to rest, `τ = −safe_damping·q̇̂` saturated, entered on NaN/Inf
 //!   (input or estimate), watchdog (no frame for `watchdog_ns`: from [`Controller::check_watchdog`]
 //!   or from a late frame in `step`, both in every mode except Safe), a deviation (distance beyond
-//!   `deviation_distance` in Track, speed beyond `max_speed`, energy beyond
-//!   `max_energy_ratio·E* + 1 J`) or no valid table. Only [`Controller::start`] leaves it.
+//!   `deviation_distance` in Track, a joint speed beyond `max(max_speed, speed_margin × the
+//!   orbit's fastest on that joint)`, energy beyond `max_energy_ratio·E* + 1 J`) or no valid
+//!   table. Only [`Controller::start`] leaves it.
 //!
 //! # Parameters and state
 //! [`ControllerParams`] (the [`ControllerConfig`], the controller's model, the active table and
-//! what is derived from them: observer gains, law gains, the seed direction) are kept apart from
-//! [`ControllerState`] (mode, estimate, tracker position, last torque, friction scale, adaptation
-//! window), as `params.step(&mut state, frame)`; a [`Controller`] holds one of each. So gains can
-//! be reloaded ([`Controller::set_config`]) without touching the state, and a state reset
-//! without touching the parameters. The observer and the tracker are split the same way.
+//! what is derived from them: observer gains, law gains, torque bounds, speed bounds, the seed
+//! direction) are kept apart from [`ControllerState`] (mode, blend, estimate, tracker position,
+//! last torque, friction scale, adaptation and mismatch windows), as
+//! `params.step(&mut state, frame)`; a [`Controller`] holds one of each. So gains can be
+//! reloaded ([`Controller::set_config`]) without touching the state, and a state reset without
+//! touching the parameters. The observer and the tracker are split the same way.
 //!
-//! Work per tick is bounded: one set of
-//! absolute-angle sin/cos ([`Model::state_terms`]) shared by the energy, the law and the
-//! observer's next prediction (q̈ at this tick's estimate under this tick's torque, consumed by
-//! [`Observer::update_with_acceleration`]), one mass-matrix solve, a tracking window of
-//! `2·window+1` samples, or a global search of at most [`crate::tracker::GLOBAL_POINTS`] +
-//! 2·stride + 1 samples. Measured (callgrind, N = 2, S = 1024): ≈ 1,958 instructions per
-//! tracking tick, ≈ 7,088 per re-acquisition tick (`examples/bench_controller.rs`).
+//! Work per tick is bounded: one set of absolute-angle sin/cos ([`Model::state_terms`]) shared
+//! by the energy, the law and the observer's next prediction (q̈ at this tick's estimate under
+//! this tick's torque, consumed by [`Observer::update_with_acceleration`]), one mass-matrix
+//! solve, a tracking window of `2·window+1` samples, or a global search of at most
+//! [`crate::tracker::GLOBAL_POINTS`] + 2·stride + 1 samples. Measured (callgrind, N = 2,
+//! S = 1024, `examples/bench_controller.rs`): ≈ 1,868 instructions per tracking tick, ≈ 7,001
+//! per re-acquisition tick, ≈ 6,939 per acquisition tick.
 //!
 //! # Pushes
 //! After a push the controller stays in Track (the tracker re-acquires the phase; no drop to
 //! Acquire). The transverse pull then damps the push-excited oscillation through its power
-//! against the deviation only (the path projection P_t above), and the energy term restores E*:
-//! on eight 2 N·m × 50 ms pushes ρ = 0.91 and RMS torque 0.091 N·m, against 1.62 and 0.196 N·m
-//! for computed torque on the same orbit (BENCHMARKS.md, controller section; ρ < 1 because
-//! coasting lets the energy a push put in pay the friction).
+//! against the deviation only (the path projection P_t above), and the energy term restores E*.
 
 use crate::model::{Matrix, Model, Vector};
 use crate::observer::{Observer, ObserverConfig, ObserverState};
@@ -286,8 +316,9 @@ pub struct ControllerConfig {
     pub coast_above_energy: bool,
     /// ... and brake actively only on the excess beyond `coast_band·E*` (fraction of E*).
     pub coast_band: f32,
-    /// In Track, an RMS distance beyond this (rad) over `mismatch_periods` consecutive periods
-    /// reports [`flags::MODEL_MISMATCH`]: the orbit is not one of the robot's own (0: never).
+    /// In Track, an RMS distance beyond this (rad) over `mismatch_periods` consecutive periods,
+    /// each within 25 % of the one before (steady, unlike the recovery from a push), reports
+    /// [`flags::MODEL_MISMATCH`]: the orbit is not one of the robot's own (0: never).
     pub mismatch_distance: f32,
     /// See `mismatch_distance`.
     pub mismatch_periods: u32,
@@ -341,7 +372,7 @@ impl Default for ControllerConfig {
             path_free_transverse: true,
             coast_above_energy: true,
             coast_band: 0.02,
-            mismatch_distance: 0.005,
+            mismatch_distance: 0.008,
             mismatch_periods: 3,
         }
     }
@@ -542,8 +573,10 @@ pub struct ControllerState<const N: usize> {
 struct MismatchWindow {
     ticks: u32,
     d2: f32,
-    /// Consecutive periods beyond the bound.
+    /// Consecutive steady periods beyond the bound.
     bad: u32,
+    /// RMS distance of the last period, rad.
+    last_rms: f32,
     flagged: bool,
 }
 
@@ -1327,8 +1360,13 @@ impl<const N: usize> ControllerParams<N> {
         }
         let rms = libm::sqrtf(st.mismatch.d2 / st.mismatch.ticks as f32);
         let limit = self.config.mismatch_distance;
+        // A mismatched orbit is held at a steady distance, period after period; the recovery
+        // from a push decays. Only a steady period beyond the bound counts (after a 5 N·m push
+        // the unsteady count flagged two stable orbits whose recovery took > 3 periods).
+        let steady = libm::fabsf(rms - st.mismatch.last_rms) <= 0.25 * rms;
+        st.mismatch.last_rms = rms;
         if limit > 0.0 {
-            if rms > limit {
+            if rms > limit && steady {
                 st.mismatch.bad = st.mismatch.bad.saturating_add(1);
                 if st.mismatch.bad >= self.config.mismatch_periods {
                     st.mismatch.flagged = true;
