@@ -126,7 +126,8 @@ fn the_blend_from_acquisition_to_tracking_has_no_torque_step() {
 }
 
 /// Adaptation from both sides: with the estimate at half and at twice the true friction, the
-/// friction scale goes to 2 and 0.5 and the orbit is held within the targets after lock.
+/// friction scale goes to 2 and 0.5 (its mean over the last 10 s: each half-period measurement
+/// moves it a little) and the orbit is held within the targets after lock.
 #[test]
 fn friction_adaptation_converges_from_half_and_twice_the_true_coefficients() {
     for (name, expect) in [
@@ -135,11 +136,12 @@ fn friction_adaptation_converges_from_half_and_twice_the_true_coefficients() {
     ] {
         let s = short(scenario(name).unwrap(), 30.0, 5.0, 20.0);
         let tables = Tables::of(&s).unwrap();
-        let (_, _, m) = run_orbit_controller(&s, &tables, orbit_controller_config(&s));
+        let (_, tr, m) = run_orbit_controller(&s, &tables, orbit_controller_config(&s));
+        let last = &tr.friction_scale[tr.friction_scale.len() - 10_000..];
+        let mean = last.iter().sum::<f64>() / last.len() as f64;
         assert!(
-            (m.friction_scale / expect - 1.0).abs() < 0.08,
-            "{name}: friction scale {}",
-            m.friction_scale
+            (mean / expect - 1.0).abs() < 0.05,
+            "{name}: friction scale {mean} over the last 10 s"
         );
         assert!(
             m.energy_error_rel <= 1e-3,
