@@ -61,10 +61,10 @@ impl SensorFrame {
 
 /// Status bits of a [`Telemetry`] record, set by the controller.
 pub mod flags {
-    /// The controller cannot hold the orbit within its tolerances with its model: over its
-    /// last judged period in Track the orbit needed more than friction compensation (the
-    /// transverse pull's share of the torque or the distance stayed beyond the configured
-    /// bounds). The table was computed on a model the robot does not match; recompute it.
+    /// The controller cannot hold the orbit within its tolerances with its model: in Track its
+    /// distance from the orbit stayed beyond `mismatch_distance` for `mismatch_periods` steady
+    /// periods (`control::ControllerConfig`). The table was computed on a model the robot does
+    /// not match; recompute it.
     pub const MODEL_MISMATCH: u32 = 1 << 0;
     /// This tick's torque was clipped to the torque limits.
     pub const SATURATED: u32 = 1 << 1;

@@ -52,27 +52,26 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         merge(&mut v, &serde_json::from_str(&over)?);
         cfg = serde_json::from_value::<ControllerConfig>(v)?;
     }
-    let kinds = [
-        ControllerKind::Eigenorbit,
-        ControllerKind::ComputedTorque,
-        ControllerKind::ComputedTorquePhase,
-        ControllerKind::EnergyOnly,
-        ControllerKind::Sinusoid,
-    ];
-    let mut c: Box<dyn LoopController<2> + Send> = if which == "eigenorbit" {
-        let mut eo = Controller::new(s.estimate_model()?, cfg);
-        eo.load_table(table.clone());
-        Box::new(eo)
-    } else {
-        let mut found = None;
-        for k in kinds {
+    let make = || -> Result<Box<dyn LoopController<2> + Send>, Box<dyn std::error::Error>> {
+        if which == "eigenorbit" {
+            let mut eo = Controller::new(s.estimate_model()?, cfg);
+            eo.load_table(table.clone());
+            return Ok(Box::new(eo));
+        }
+        for k in [
+            ControllerKind::ComputedTorque,
+            ControllerKind::ComputedTorquePhase,
+            ControllerKind::EnergyOnly,
+            ControllerKind::Sinusoid,
+        ] {
             let c = controller(k, &s, table)?;
             if c.name() == which {
-                found = Some(c);
+                return Ok(c);
             }
         }
-        found.ok_or("unknown controller")?
+        Err(format!("unknown controller `{which}`").into())
     };
+    let mut c = make()?;
     // The time series: re-run tick by tick beside the figures' run (same plant, same start).
     let mut plant = scenario_plant(&s, table)?;
     let mut d = OrbitDistance::new(table);
@@ -115,20 +114,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         }
     }
     // The figures, from a fresh run of the same controller.
-    let mut c2: Box<dyn LoopController<2> + Send> = if which == "eigenorbit" {
-        let mut eo = Controller::new(s.estimate_model()?, cfg);
-        eo.load_table(table.clone());
-        Box::new(eo)
-    } else {
-        let mut found = None;
-        for k in kinds {
-            let c = controller(k, &s, table)?;
-            if c.name() == which {
-                found = Some(c);
-            }
-        }
-        found.ok_or("unknown controller")?
-    };
+    let mut c2 = make()?;
     let tr = run_trace(&s, &tables, c2.as_mut(), s.duration_s)?;
     let m = metrics(&s, which, &s.truth_model(), &tables, &tr);
     let at = |t: f64| tr.dissipated[((t * 1e3) as usize).min(tr.dissipated.len() - 1)];

@@ -124,10 +124,8 @@ pub struct Metrics {
     /// ([`flags::MODEL_MISMATCH`] at the end of the run).
     pub refused: bool,
     /// Friction scale at the end (orbit controller; 1 otherwise).
-    #[serde(skip)]
     pub friction_scale: f64,
-    /// Mode at the end.
-    #[serde(skip)]
+    /// Mode at the end (`wire::Mode` code).
     pub final_mode: u32,
 }
 
@@ -485,4 +483,77 @@ pub fn figures_after_lock<const N: usize>(
     let mut f = figures(log, Some(table), start);
     f.lock_time_s = lock;
     f
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::eval::scenario::Scenario;
+
+    /// A synthetic trace of `secs` s at 1 kHz: off the orbit until `lock_at` s, on it after;
+    /// energy at `e`; |τ| = 0.1 N·m; the motors' absolute work twice the friction's, per joint
+    /// three times.
+    fn trace(secs: f64, lock_at: f64, e: f64) -> Trace {
+        let n = (secs * 1e3) as usize;
+        let mut tr = Trace::with_capacity(n);
+        for k in 0..n {
+            let t = (k + 1) as f64 * 1e-3;
+            tr.t.push(t);
+            tr.transverse.push(if t <= lock_at { 0.5 } else { 1e-3 });
+            tr.energy.push(e);
+            tr.torque_sq.push(0.01);
+            tr.mode.push(Mode::Track as u32);
+            tr.flags.push(0);
+            tr.friction_scale.push(1.0);
+            tr.work.push(t);
+            tr.work_abs.push(2.0 * t);
+            tr.work_joint_abs.push(3.0 * t);
+            tr.dissipated.push(t);
+        }
+        tr
+    }
+
+    /// The lock is the start of the first 2 s within the bounds, the window starts the settling
+    /// time after it and ends before the push, and the ratios and integrals come from the books
+    /// over exactly that window.
+    #[test]
+    fn lock_window_and_ratios_follow_the_definitions() {
+        let mut s = Scenario::base("synthetic");
+        s.duration_s = 30.0;
+        s.settle_s = 5.0;
+        s.window_s = 20.0;
+        s.push.start_s = 20.0;
+        let truth = s.truth_model();
+        let table = s.table().unwrap();
+        let e = true_orbit_energy(&truth, &table);
+        let tables = Tables {
+            first: table,
+            switch: None,
+        };
+        let m = metrics(&s, "x", &truth, &tables, &trace(30.0, 1.5, e));
+        let lock = m.lock_time_s.unwrap();
+        assert!((lock - 1.5).abs() < 2e-3, "lock {lock}");
+        // Window: lock + 5 s, ending at the push (20 s) rather than 20 s later.
+        assert!((m.window.0 - (lock + 5.0)).abs() < 1e-9, "{:?}", m.window);
+        assert!((m.window.1 - 20.0).abs() < 2e-3, "{:?}", m.window);
+        assert!((m.effort_ratio - 2.0).abs() < 1e-9);
+        assert!((m.effort_ratio_joint - 3.0).abs() < 1e-9);
+        assert!((m.transverse_rms - 1e-3).abs() < 1e-12);
+        assert!(m.energy_error_rel.abs() < 1e-12);
+        let len = m.window.1 - m.window.0;
+        assert!(
+            (m.torque_sq_integral - 0.01 * len).abs() < 1e-4,
+            "{}",
+            m.torque_sq_integral
+        );
+        assert!((m.torque_rms - 0.1).abs() < 1e-12);
+        // Never within the bounds: no lock, and the window is the last 20 s before the push,
+        // or the second half when that is longer.
+        let m = metrics(&s, "x", &truth, &tables, &trace(30.0, 1e9, e));
+        assert_eq!(m.lock_time_s, None);
+        assert!((m.window.0 - 10.0).abs() < 2e-3 && (m.window.1 - 20.0).abs() < 2e-3);
+        // An energy 5 % off the orbit's is no lock either.
+        let m = metrics(&s, "x", &truth, &tables, &trace(30.0, 1.5, 1.05 * e));
+        assert_eq!(m.lock_time_s, None);
+    }
 }
