@@ -114,6 +114,9 @@
 //! for computed torque on the same orbit (BENCHMARKS.md, controller section; ρ < 1 because
 //! coasting lets the energy a push put in pay the friction).
 
+use crate::frame_check::{
+    Action, Claims, Fault, FrameCheck, FrameCheckConfig, FrameCheckState, faults,
+};
 use crate::model::{Matrix, Model, Vector};
 use crate::observer::{Observer, ObserverConfig, ObserverState};
 use crate::table::{OrbitKind, OrbitTable, TableError};
@@ -150,6 +153,39 @@ pub enum Reason {
     Overspeed = 10,
     /// The energy exceeded the safety bound.
     Overenergy = 11,
+    /// A sensor frame's link count is not the controller's N.
+    LinkCount = 12,
+    /// A sensor frame's encoder resolution is 0 or changed.
+    Resolution = 13,
+    /// Repeated or stale frames (ticks not advancing) for `max_dropped` frames in a row.
+    StaleFrames = 14,
+    /// Frames whose time did not advance with the tick, `max_dropped` in a row.
+    TimeBackwards = 15,
+    /// Frames whose time step disagreed with the tick step, `max_dropped` in a row.
+    TimeJump = 16,
+    /// A joint angle jumped further than `max_speed` allows.
+    AngleJump = 17,
+    /// A joint's encoder froze while the joint was moving.
+    EncoderFrozen = 18,
+    /// The offered table was refused and no table is loaded
+    /// ([`Controller::try_load_table`]).
+    TableRefused = 19,
+}
+
+impl Reason {
+    /// The reason a fatal frame fault is reported with (`crate::frame_check`).
+    pub const fn of_fault(f: Fault) -> Reason {
+        match f {
+            Fault::NonFinite => Reason::NonFinite,
+            Fault::LinkCount => Reason::LinkCount,
+            Fault::Resolution => Reason::Resolution,
+            Fault::Repeated | Fault::Stale => Reason::StaleFrames,
+            Fault::TimeBackwards => Reason::TimeBackwards,
+            Fault::TimeJump => Reason::TimeJump,
+            Fault::AngleJump => Reason::AngleJump,
+            Fault::Frozen => Reason::EncoderFrozen,
+        }
+    }
 }
 
 impl Reason {
@@ -169,6 +205,14 @@ impl Reason {
             9 => TableSwitched,
             10 => Overspeed,
             11 => Overenergy,
+            12 => LinkCount,
+            13 => Resolution,
+            14 => StaleFrames,
+            15 => TimeBackwards,
+            16 => TimeJump,
+            17 => AngleJump,
+            18 => EncoderFrozen,
+            19 => TableRefused,
             _ => return Option::None,
         })
     }
@@ -183,6 +227,8 @@ pub struct ControllerConfig {
     pub watchdog_ns: u64,
     /// Damping in the safe state, N·m·s/rad (bounded by the torque limits).
     pub safe_damping: f32,
+    /// Sensor-frame checks (`crate::frame_check`).
+    pub frames: FrameCheckConfig,
     /// Velocity observer.
     pub observer: ObserverConfig,
     /// Phase tracker.
@@ -250,6 +296,7 @@ impl Default for ControllerConfig {
             period_ns: 1_000_000,
             watchdog_ns: 20_000_000,
             safe_damping: 0.5,
+            frames: FrameCheckConfig::default(),
             observer: ObserverConfig::default(),
             tracker: TrackerConfig::default(),
             energy_gain: 0.8,
@@ -363,6 +410,7 @@ pub struct ControllerParams<const N: usize> {
     model: Model<f32, N>,
     /// The same model without friction: the observer's predictor.
     model_free: Model<f32, N>,
+    frames: FrameCheck,
     observer: Observer,
     tracker: Tracker,
     table: Option<OrbitTable<N>>,
@@ -380,7 +428,10 @@ pub struct ControllerState<const N: usize> {
     mode: Mode,
     reason: Reason,
     transitions: u32,
-    last_time_ns: Option<u64>,
+    /// The frame checks' memory: the last used frame (its time is the watchdog's reference).
+    frames: FrameCheckState<N>,
+    /// The last table offered was refused (reported as `faults::TABLE_REFUSED`).
+    table_refused: bool,
     observer: ObserverState<N>,
     tracker: TrackerState,
     /// Last commanded torque, N·m (held by the plant over the tick).
@@ -396,6 +447,8 @@ pub struct ControllerState<const N: usize> {
     lock_count: u32,
     lost_count: u32,
     last_phase: Option<PhaseEstimate<N>>,
+    /// The acquisition amplitude scale a of the last tick (1 in Track).
+    last_scale: f32,
     last_energy: f32,
 }
 
@@ -420,7 +473,8 @@ impl<const N: usize> ControllerState<N> {
             mode: Mode::Idle,
             reason: Reason::None,
             transitions: 0,
-            last_time_ns: None,
+            frames: FrameCheckState::new(),
+            table_refused: false,
             observer: ObserverState::new(),
             tracker: TrackerState::default(),
             last_tau: Vector::zeros(),
@@ -432,6 +486,7 @@ impl<const N: usize> ControllerState<N> {
             lock_count: 0,
             lost_count: 0,
             last_phase: None,
+            last_scale: 1.0,
             last_energy: 0.0,
         }
     }
@@ -464,6 +519,11 @@ impl<const N: usize> ControllerState<N> {
     /// The tracker's state (its last position on the table).
     pub fn tracker(&self) -> &TrackerState {
         &self.tracker
+    }
+
+    /// The frame checks' state (the last frame used).
+    pub fn frames(&self) -> &FrameCheckState<N> {
+        &self.frames
     }
 
     /// The last phase estimate, if the last tick tracked.
@@ -507,6 +567,7 @@ impl<const N: usize> ControllerParams<N> {
             config,
             model,
             model_free: model.frictionless(),
+            frames: frame_check(&config),
             observer: Observer::new(config.observer, period_s(&config)),
             tracker: Tracker::new(config.tracker),
             table: None,
@@ -544,6 +605,7 @@ impl<const N: usize> ControllerParams<N> {
     /// configuration, law gains on the active table).
     pub fn set_config(&mut self, config: ControllerConfig) {
         self.config = config;
+        self.frames = frame_check(&config);
         self.observer = Observer::new(config.observer, period_s(&config));
         self.tracker = Tracker::new(config.tracker);
         self.update_gains();
@@ -617,12 +679,38 @@ impl<const N: usize> ControllerParams<N> {
 
     /// The watchdog on `state`: no sensor frame arrived by `now_ns`.
     pub fn check_watchdog(&self, state: &mut ControllerState<N>, now_ns: u64) {
-        if let Some(t) = state.last_time_ns
+        if let Some(t) = state.frames.last_time_ns()
             && now_ns.saturating_sub(t) > self.config.watchdog_ns
             && state.mode != Mode::Safe
         {
             state.transition(Mode::Safe, Reason::Watchdog);
         }
+    }
+
+    /// Whether this controller can fly `table`: the table's checks against the controller's
+    /// model ([`OrbitTable::check_model`]: fingerprint, energy, the model's torque limits), the
+    /// torque that following it takes against this controller's limits (`max_torque` too,
+    /// [`TableError::TorqueLimit`]), and its speeds against `max_speed`
+    /// ([`TableError::SpeedLimit`]: flying it would trip the overspeed fault).
+    pub fn check_table(&self, table: &OrbitTable<N>) -> Result<(), TableError> {
+        table.check_model(&self.model)?;
+        let limits: [f32; N] = core::array::from_fn(|i| self.limit(i));
+        table.check_torque(&self.model, &limits)?;
+        let limit = self.config.max_speed;
+        for (sample, x) in table.samples().iter().enumerate() {
+            for (joint, &v) in x.qd.iter().enumerate() {
+                let speed = libm::fabsf(v);
+                if !(speed <= limit) {
+                    return Err(TableError::SpeedLimit {
+                        sample,
+                        joint,
+                        speed,
+                        limit,
+                    });
+                }
+            }
+        }
+        Ok(())
     }
 
     /// Per-joint torque bound, N·m.
@@ -751,7 +839,11 @@ impl<const N: usize> ControllerParams<N> {
         for i in 0..N {
             q[i] = frame.angle(i) + half;
         }
-        self.step_angles(state, frame.tick, frame.time_ns, &q)
+        let claims = Claims {
+            n_links: frame.n_links,
+            counts_per_rev: frame.counts_per_rev,
+        };
+        self.step_checked(state, frame.tick, frame.time_ns, &q, Some(claims))
     }
 
     /// [`ControllerParams::step`] from joint angles (rad) instead of encoder counts: for boards
@@ -763,20 +855,43 @@ impl<const N: usize> ControllerParams<N> {
         time_ns: u64,
         q_meas: &Vector<f32, N>,
     ) -> (Command, Telemetry) {
+        self.step_checked(state, tick, time_ns, q_meas, None)
+    }
+
+    /// The step behind [`ControllerParams::step`] and [`ControllerParams::step_angles`]: the
+    /// frame checks first (`crate::frame_check`; `claims` are an encoder frame's header
+    /// fields), then the law on a frame they let through.
+    fn step_checked(
+        &self,
+        state: &mut ControllerState<N>,
+        tick: u64,
+        time_ns: u64,
+        q_meas: &Vector<f32, N>,
+        claims: Option<Claims>,
+    ) -> (Command, Telemetry) {
         let st = state;
-        let dt = match st.last_time_ns {
-            Some(t) if time_ns > t => {
+        let qd_before = st.observer.estimate().qd;
+        let verdict = self
+            .frames
+            .check(&mut st.frames, tick, time_ns, q_meas, claims, &qd_before);
+        let dt = match verdict.action {
+            Action::Use { dt_ns: Some(d) } => {
                 // A late frame is the watchdog seen from the frame side: same rule as
                 // `check_watchdog` (every mode except Safe).
-                if time_ns - t > self.config.watchdog_ns && st.mode != Mode::Safe {
+                if d > self.config.watchdog_ns && st.mode != Mode::Safe {
                     st.transition(Mode::Safe, Reason::Watchdog);
                 }
-                (time_ns - t) as f32 * 1e-9
+                d as f32 * 1e-9
             }
-            Some(_) => 0.0,
-            None => period_s(&self.config),
+            Action::Use { dt_ns: None } => period_s(&self.config),
+            Action::Hold(_) => return self.dropped(st, tick, verdict.faults, false),
+            Action::Safe(f) => {
+                if st.mode != Mode::Safe {
+                    st.transition(Mode::Safe, Reason::of_fault(f));
+                }
+                return self.dropped(st, tick, verdict.faults, true);
+            }
         };
-        st.last_time_ns = Some(time_ns);
         // Prediction: q̈ at the last estimate under the torque the plant applied over the last
         // tick minus the friction we believe in (computed at the end of the last tick).
         let ok = self
@@ -911,7 +1026,39 @@ impl<const N: usize> ControllerParams<N> {
             Vector::zeros()
         };
         st.last_phase = phase;
+        st.last_scale = scale;
+        self.report(st, tick, verdict.faults)
+    }
 
+    /// The answer to a frame the checks dropped: the last command again (`safe`: the safe
+    /// state's damping on the estimate as it stands, which the dropped frame did not change).
+    #[cold]
+    fn dropped(
+        &self,
+        st: &mut ControllerState<N>,
+        tick: u64,
+        faults: u32,
+        safe: bool,
+    ) -> (Command, Telemetry) {
+        if safe {
+            let qd = st.observer.estimate().qd;
+            let mut tau = -qd * self.config.safe_damping;
+            for i in 0..N {
+                let lim = self.limit(i);
+                tau[i] = tau[i].clamp(-lim, lim);
+                if !tau[i].is_finite() {
+                    tau[i] = 0.0;
+                }
+            }
+            st.last_tau = tau;
+        }
+        self.report(st, tick, faults)
+    }
+
+    /// Command and telemetry of `tick` from the state the tick left: the last torque, the
+    /// estimate, energy and phase.
+    fn report(&self, st: &ControllerState<N>, tick: u64, faults: u32) -> (Command, Telemetry) {
+        let est = st.observer.estimate();
         let mut cmd = Command {
             tick,
             mode: st.mode as u32,
@@ -922,8 +1069,9 @@ impl<const N: usize> ControllerParams<N> {
             mode: st.mode as u32,
             reason: st.reason as u32,
             transitions: st.transitions,
-            energy,
+            energy: st.last_energy,
             friction_scale: st.friction_scale,
+            faults: faults | if st.table_refused { faults::TABLE_REFUSED } else { 0 },
             ..Telemetry::default()
         };
         if let Some(t) = &self.table {
@@ -931,15 +1079,15 @@ impl<const N: usize> ControllerParams<N> {
             tel.period = t.period() as f32;
             tel.energy_target = t.energy() as f32;
         }
-        if let Some(p) = &phase {
+        if let Some(p) = &st.last_phase {
             tel.phase = p.phase;
-            tel.distance = p.distance * scale;
+            tel.distance = p.distance * st.last_scale;
         }
         for i in 0..N.min(MAX_LINKS) {
-            cmd.torque[i] = tau[i];
-            tel.torque[i] = tau[i];
-            tel.q[i] = q[i];
-            tel.qd[i] = qd[i];
+            cmd.torque[i] = st.last_tau[i];
+            tel.torque[i] = st.last_tau[i];
+            tel.q[i] = est.q[i];
+            tel.qd[i] = est.qd[i];
         }
         (cmd, tel)
     }
@@ -970,6 +1118,16 @@ impl<const N: usize> ControllerParams<N> {
         let s = st.friction_scale + rate.min(1.0) * (measured - st.friction_scale);
         st.friction_scale = s.clamp(self.config.scale_min, self.config.scale_max);
     }
+}
+
+/// The frame checks of `config`.
+fn frame_check(config: &ControllerConfig) -> FrameCheck {
+    FrameCheck::new(
+        config.frames,
+        config.period_ns,
+        config.watchdog_ns,
+        config.max_speed,
+    )
 }
 
 /// The control period of `config`, s.
@@ -1084,12 +1242,20 @@ impl<const N: usize> Controller<N> {
         }
     }
 
-    /// [`Controller::load_table`] after checking the table's model fingerprint against this
-    /// controller's model; a mismatching table is refused and the old one kept.
+    /// [`Controller::load_table`] after the checks that decide whether this controller can fly
+    /// `table` ([`ControllerParams::check_table`]). A refused table is not installed: the old
+    /// one (if any) stays and the controller goes on with it; telemetry reports
+    /// `faults::TABLE_REFUSED` until a table is accepted, and a controller left without any
+    /// table goes to Safe with [`Reason::TableRefused`] (from any mode but Safe).
     pub fn try_load_table(&mut self, table: OrbitTable<N>) -> Result<(), TableError> {
-        table.check_fingerprint(self.params.model.fingerprint())?;
-        self.load_table(table);
-        Ok(())
+        let checked = self.params.check_table(&table);
+        self.state.table_refused = checked.is_err();
+        if checked.is_ok() {
+            self.load_table(table);
+        } else if self.params.table.is_none() && self.state.mode != Mode::Safe {
+            self.state.transition(Mode::Safe, Reason::TableRefused);
+        }
+        checked
     }
 
     /// Drops the active table (e.g. it failed validation); a running controller goes to Safe.

@@ -11,6 +11,9 @@
 //!   compensation, energy regulation, transverse pull, friction adaptation, mode machine.
 //!   Its parameters (configuration, model, table and derived gains) are kept apart from its
 //!   state (mode, estimate, phase, friction scale).
+//! - [`frame_check`]: what a sensor frame may claim and what it may do after the last one
+//!   (NaN angles, link count, resolution, repeated, stale and backward ticks, time jumps, angle
+//!   jumps, frozen encoders), judged at the top of every controller step.
 //! - [`observer`]: velocity estimation from quantised angles (model-based predictor–corrector).
 //! - [`tracker`]: the phase on the flashed orbit nearest to the estimated state.
 //! - [`flash`]: flashing tables, in three rooms: [`flash::store`] (the A/B slot store, its journal,
@@ -37,6 +40,7 @@ pub mod angle;
 pub mod board;
 pub mod control;
 pub mod flash;
+pub mod frame_check;
 pub mod model;
 pub mod observer;
 pub mod table;

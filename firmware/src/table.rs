@@ -1,8 +1,11 @@
 //! The orbit-table format v1: the file that is flashed. A 16-byte header (magic, version, N,
 //! payload length, CRC-32) and a postcard payload; `docs/orbit-table.md` is the specification.
 //!
-//! A table is checked once, by [`OrbitTable::from_bytes`] or [`OrbitTable::new`]; every
-//! accessor of a checked table is infallible and cannot panic.
+//! A table is checked once, by [`OrbitTable::from_bytes`] or [`OrbitTable::new`] (what any table
+//! may claim: finite, physically sized values, a closed orbit whose samples are uniform in time)
+//! and, with the model it is for, by [`OrbitTable::from_bytes_for`] /
+//! [`OrbitTable::check_model`] (fingerprint, energy, torque); every accessor of a checked table
+//! is infallible and cannot panic. No other way makes an `OrbitTable` (it has no `Deserialize`).
 
 use core::fmt;
 use core::marker::PhantomData;
@@ -11,7 +14,9 @@ use serde::de::{self, Deserializer, SeqAccess, Visitor};
 use serde::ser::{SerializeTuple, Serializer};
 use serde::{Deserialize, Serialize};
 
-use crate::model::Fingerprint;
+use nalgebra::RealField;
+
+use crate::model::{Fingerprint, Model, Vector};
 
 /// The four bytes every table starts with.
 pub const MAGIC: [u8; 4] = *b"EORB";
@@ -31,6 +36,30 @@ pub const CLOSURE_TOL_POSITION: f32 = 0.02;
 /// Seam tolerance on velocity: this fraction of the largest velocity step between two samples,
 /// plus 1e-3 rad/s.
 pub const CLOSURE_TOL_VELOCITY: f32 = 0.05;
+
+/// Shortest period a table may claim, s.
+pub const MIN_PERIOD: f64 = 1e-3;
+/// Longest period a table may claim, s.
+pub const MAX_PERIOD: f64 = 1e3;
+/// Largest energy a table may claim, J.
+pub const MAX_ENERGY: f64 = 1e6;
+/// Most net turns per period a joint may make (|α_i|).
+pub const MAX_TURNS: i16 = 64;
+/// Largest |q| a sample may claim, rad: room for [`MAX_TURNS`] unwrapped turns and a start
+/// angle. Beyond it an `f32` angle has lost the precision a controller needs (ulp ≥ 6e-5 rad).
+pub const MAX_ANGLE: f32 = 512.0;
+/// Largest |q̇| a sample may claim, rad/s.
+pub const MAX_SPEED: f32 = 1e3;
+/// Largest |q̈| a sample may claim, rad/s².
+pub const MAX_ACCELERATION: f32 = 1e6;
+/// A table whose largest |q̇| is below this (rad/s) does not move: no orbit to track.
+pub const MIN_SPEED: f32 = 1e-6;
+/// Energy tolerance of the model check, relative to E (see [`TableError::EnergyMismatch`]).
+pub const ENERGY_TOL_RELATIVE: f32 = 1e-3;
+/// Energy tolerance of the model check, absolute, as a fraction of the model's U_max: the
+/// floor for small orbits, where `f32` evaluates U = Σ g m l (1 − cos q) with an error of about
+/// 1e-7 U_max (6e-5 J on the point-mass preset).
+pub const ENERGY_TOL_POTENTIAL: f32 = 1e-6;
 
 /// CRC-32 used for the payload (ISO-HDLC, the zlib/PNG polynomial).
 pub const CRC: crc::Crc<u32> = crc::Crc::<u32>::new(&crc::CRC_32_ISO_HDLC);
@@ -102,7 +131,12 @@ pub struct Sample<const N: usize> {
 }
 
 /// A checked orbit table for a chain of `N` links.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+///
+/// It serialises (the payload of [`OrbitTable::encode`]) but deliberately does not implement
+/// `Deserialize`: only the checked decoders ([`OrbitTable::from_bytes`],
+/// [`OrbitTable::from_bytes_for`]) and [`OrbitTable::new`] produce one, so every table in hand
+/// has passed [`OrbitTable::check`]'s rules and no accessor can fail.
+#[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct OrbitTable<const N: usize> {
     kind: OrbitKind,
     #[serde(with = "fixed_array")]
@@ -112,6 +146,36 @@ pub struct OrbitTable<const N: usize> {
     fingerprint: u64,
     floquet: heapless::Vec<[f32; 2], MAX_MULTIPLIERS>,
     samples: heapless::Vec<Sample<N>, MAX_SAMPLES>,
+}
+
+/// The payload as postcard reads it, before any check: private, so an unchecked table never
+/// leaves this module (the same fields, in the same order, as [`OrbitTable`]).
+#[derive(Deserialize)]
+struct Unchecked<const N: usize> {
+    kind: OrbitKind,
+    #[serde(with = "fixed_array")]
+    class: [i16; N],
+    energy: f64,
+    period: f64,
+    fingerprint: u64,
+    floquet: heapless::Vec<[f32; 2], MAX_MULTIPLIERS>,
+    samples: heapless::Vec<Sample<N>, MAX_SAMPLES>,
+}
+
+impl<const N: usize> Unchecked<N> {
+    fn check(self) -> Result<OrbitTable<N>, TableError> {
+        let t = OrbitTable {
+            kind: self.kind,
+            class: self.class,
+            energy: self.energy,
+            period: self.period,
+            fingerprint: self.fingerprint,
+            floquet: self.floquet,
+            samples: self.samples,
+        };
+        t.check()?;
+        Ok(t)
+    }
 }
 
 /// Which value of a table is not finite.
@@ -126,6 +190,40 @@ pub enum TableField {
     Multiplier(usize),
     /// A sample (index).
     Sample(usize),
+}
+
+/// Which quantity of a sample is out of its physical range ([`TableError::OutOfRange`]).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[non_exhaustive]
+pub enum Quantity {
+    /// An angle beyond [`MAX_ANGLE`].
+    Angle,
+    /// A speed beyond [`MAX_SPEED`].
+    Speed,
+    /// An acceleration beyond [`MAX_ACCELERATION`].
+    Acceleration,
+}
+
+impl Quantity {
+    /// The quantity's code (its detail word in the flash protocol): 0 angle, 1 speed,
+    /// 2 acceleration.
+    pub const fn code(self) -> u8 {
+        match self {
+            Quantity::Angle => 0,
+            Quantity::Speed => 1,
+            Quantity::Acceleration => 2,
+        }
+    }
+
+    /// Decodes a quantity code; unknown codes are `None`.
+    pub const fn from_code(code: u8) -> Option<Quantity> {
+        match code {
+            0 => Some(Quantity::Angle),
+            1 => Some(Quantity::Speed),
+            2 => Some(Quantity::Acceleration),
+            _ => None,
+        }
+    }
 }
 
 /// Why a table was rejected. Every check of [`OrbitTable::from_bytes`] has its own variant.
@@ -180,18 +278,75 @@ pub enum TableError {
     TooManyMultipliers,
     /// A value is NaN or infinite.
     NonFinite(TableField),
-    /// Period ≤ 0.
+    /// Period outside [`MIN_PERIOD`]`..=`[`MAX_PERIOD`] (≤ 0 included).
     BadPeriod,
-    /// Energy < 0 (the energy zero is the hanging rest, so E ≥ 0).
+    /// Energy < 0 (the energy zero is the hanging rest, so E ≥ 0) or beyond [`MAX_ENERGY`].
     BadEnergy,
-    /// Class does not fit the kind (brake/disk need α = 0, toroidal α ≠ 0).
+    /// Class does not fit the kind (brake/disk need α = 0, toroidal α ≠ 0), or a joint makes
+    /// more than [`MAX_TURNS`] turns per period.
     BadClass,
+    /// A sample claims an angle, speed or acceleration beyond its physical bound
+    /// ([`MAX_ANGLE`], [`MAX_SPEED`], [`MAX_ACCELERATION`]).
+    OutOfRange {
+        /// Index of the first offending sample.
+        sample: usize,
+        /// What is out of range.
+        quantity: Quantity,
+    },
+    /// No sample moves faster than [`MIN_SPEED`]: a rest point, not an orbit to track.
+    NoMotion,
     /// The last sample does not lead back to the first (plus 2π·α) over one sample step.
     NotClosed {
         /// Position defect at the seam, rad.
         position: f32,
         /// Velocity defect at the seam, rad/s.
         velocity: f32,
+    },
+    /// Sample k does not lead to sample k + 1 over one step T/S: the samples are not uniform
+    /// in time with this period, or q̇ (q̈) is not the derivative of q (q̇). Same relations and
+    /// tolerances as the seam ([`TableError::NotClosed`]), applied to every consecutive pair.
+    NotSmooth {
+        /// Index k of the first sample of the pair.
+        sample: usize,
+        /// Position defect, rad.
+        position: f32,
+        /// Velocity defect, rad/s.
+        velocity: f32,
+    },
+    /// With the model ([`OrbitTable::check_model`]): the energy E(q_k, q̇_k) of sample k differs
+    /// from the table's E by more than [`ENERGY_TOL_RELATIVE`]·E +
+    /// [`ENERGY_TOL_POTENTIAL`]·U_max: the claimed energy is not the samples' energy on this
+    /// model (or the samples are not one level set).
+    EnergyMismatch {
+        /// Index of the first offending sample.
+        sample: usize,
+        /// That sample's energy on the model, J.
+        energy: f32,
+    },
+    /// Following the samples takes more torque than a joint has: the inverse dynamics
+    /// M q̈ + C q̇ + G + friction at sample k (≈ the friction alone on a natural orbit) exceeds the
+    /// joint's limit (the model's `torque_limit`; in the controller, also its `max_torque`).
+    TorqueLimit {
+        /// Index of the first offending sample.
+        sample: usize,
+        /// The joint.
+        joint: usize,
+        /// Torque needed there, N·m.
+        torque: f32,
+        /// The joint's limit, N·m.
+        limit: f32,
+    },
+    /// In the controller ([`crate::control::Controller::try_load_table`]): a sample is faster
+    /// than the controller's `max_speed`, so flying it would trip its overspeed fault.
+    SpeedLimit {
+        /// Index of the first offending sample.
+        sample: usize,
+        /// The joint.
+        joint: usize,
+        /// The sample's speed, rad/s.
+        speed: f32,
+        /// The controller's limit, rad/s.
+        limit: f32,
     },
     /// The table was computed for another model.
     FingerprintMismatch {
@@ -247,9 +402,60 @@ impl fmt::Display for TableError {
                 write!(f, "more than {MAX_MULTIPLIERS} Floquet multipliers")
             }
             TableError::NonFinite(field) => write!(f, "non-finite value in {field:?}"),
-            TableError::BadPeriod => write!(f, "period must be > 0"),
-            TableError::BadEnergy => write!(f, "energy must be >= 0"),
-            TableError::BadClass => write!(f, "class does not fit the orbit kind"),
+            TableError::BadPeriod => {
+                write!(f, "period must be within {MIN_PERIOD}..={MAX_PERIOD} s")
+            }
+            TableError::BadEnergy => write!(f, "energy must be within 0..={MAX_ENERGY} J"),
+            TableError::BadClass => write!(
+                f,
+                "class does not fit the orbit kind or exceeds {MAX_TURNS} turns per period"
+            ),
+            TableError::OutOfRange { sample, quantity } => {
+                let (what, bound, unit) = match quantity {
+                    Quantity::Angle => ("an angle", MAX_ANGLE, "rad"),
+                    Quantity::Speed => ("a speed", MAX_SPEED, "rad/s"),
+                    Quantity::Acceleration => ("an acceleration", MAX_ACCELERATION, "rad/s^2"),
+                };
+                write!(f, "sample {sample} claims {what} beyond {bound:e} {unit}")
+            }
+            TableError::NoMotion => write!(
+                f,
+                "no sample moves faster than {MIN_SPEED:e} rad/s: a rest point, not an orbit"
+            ),
+            TableError::NotSmooth {
+                sample,
+                position,
+                velocity,
+            } => write!(
+                f,
+                "sample {sample} does not lead to the next over T/S: defect {position:.3e} rad, \
+                 {velocity:.3e} rad/s (period or derivatives wrong)"
+            ),
+            TableError::EnergyMismatch { sample, energy } => write!(
+                f,
+                "sample {sample} has energy {energy:.6e} J on this model, not the table's"
+            ),
+            TableError::TorqueLimit {
+                sample,
+                joint,
+                torque,
+                limit,
+            } => write!(
+                f,
+                "sample {sample} needs {torque:.3e} N m at joint {}, beyond its limit {limit:.3e} N m",
+                joint + 1
+            ),
+            TableError::SpeedLimit {
+                sample,
+                joint,
+                speed,
+                limit,
+            } => write!(
+                f,
+                "sample {sample} moves joint {} at {speed:.3e} rad/s, beyond the controller's \
+                 {limit:.3e} rad/s",
+                joint + 1
+            ),
             TableError::NotClosed { position, velocity } => write!(
                 f,
                 "orbit does not close: seam defect {position:.3e} rad, {velocity:.3e} rad/s"
@@ -337,7 +543,7 @@ impl<const N: usize> OrbitTable<N> {
         let samples = heapless::Vec::from_slice(samples).map_err(|_| TableError::SampleCount {
             count: samples.len(),
         })?;
-        let t = OrbitTable {
+        Unchecked {
             kind,
             class,
             energy,
@@ -345,9 +551,8 @@ impl<const N: usize> OrbitTable<N> {
             fingerprint: fingerprint.0,
             floquet,
             samples,
-        };
-        t.check()?;
-        Ok(t)
+        }
+        .check()
     }
 
     /// Decodes and checks a table: header, length, CRC, payload, values, closure.
@@ -380,20 +585,95 @@ impl<const N: usize> OrbitTable<N> {
                 computed,
             });
         }
-        let (t, rest): (Self, _) =
+        let (t, rest): (Unchecked<N>, _) =
             postcard::take_from_bytes(payload).map_err(|_| TableError::Malformed)?;
         if !rest.is_empty() {
             return Err(TableError::Malformed);
         }
-        t.check()?;
+        t.check()
+    }
+
+    /// [`OrbitTable::from_bytes`], then the checks against the model the table is for
+    /// ([`OrbitTable::check_model`]: fingerprint, energy, torque).
+    pub fn from_bytes_for<T: RealField + Copy>(
+        bytes: &[u8],
+        model: &Model<T, N>,
+    ) -> Result<Self, TableError> {
+        let t = Self::from_bytes(bytes)?;
+        t.check_model(model)?;
         Ok(t)
     }
 
-    /// [`OrbitTable::from_bytes`], then the table's model fingerprint against `expected`.
-    pub fn from_bytes_for(bytes: &[u8], expected: Fingerprint) -> Result<Self, TableError> {
-        let t = Self::from_bytes(bytes)?;
-        t.check_fingerprint(expected)?;
-        Ok(t)
+    /// The checks that need the model, in this order: the fingerprint
+    /// ([`TableError::FingerprintMismatch`]); every sample's energy E(q_k, q̇_k) against the
+    /// table's E ([`TableError::EnergyMismatch`]); the torque that following the samples takes
+    /// against each joint's `torque_limit` ([`TableError::TorqueLimit`], see
+    /// [`OrbitTable::peak_torque`]).
+    pub fn check_model<T: RealField + Copy>(&self, model: &Model<T, N>) -> Result<(), TableError> {
+        self.check_fingerprint(model.fingerprint())?;
+        let to_f32 = |x: T| -> f32 { nalgebra::try_convert::<T, f64>(x).unwrap_or(f64::NAN) as f32 };
+        let u_max = to_f32(model.potential_max());
+        let e = self.energy as f32;
+        let tol = ENERGY_TOL_RELATIVE * e + ENERGY_TOL_POTENTIAL * u_max;
+        for (k, x) in self.samples.iter().enumerate() {
+            let (q, qd) = (vector::<T, N>(&x.q), vector::<T, N>(&x.qd));
+            let ek = to_f32(model.energy(&q, &qd));
+            // Written so that NaN fails the check.
+            if !(libm::fabsf(ek - e) <= tol) {
+                return Err(TableError::EnergyMismatch {
+                    sample: k,
+                    energy: ek,
+                });
+            }
+        }
+        let limits: [f32; N] = core::array::from_fn(|i| to_f32(model.links()[i].torque_limit));
+        self.check_torque(model, &limits)
+    }
+
+    /// The largest |τ_i| over the samples of the inverse dynamics M q̈ + C q̇ + G + friction on
+    /// `model`, per joint, with the sample where it occurs: the torque a controller needs to
+    /// follow the table. On an orbit of the model's conservative dynamics it is the friction
+    /// alone; the residual of anything else adds to it.
+    pub fn peak_torque<T: RealField + Copy>(&self, model: &Model<T, N>) -> [(usize, f32); N] {
+        let mut peak = [(0usize, 0.0f32); N];
+        for (k, x) in self.samples.iter().enumerate() {
+            let tau = model.inverse_dynamics(
+                &vector::<T, N>(&x.q),
+                &vector::<T, N>(&x.qd),
+                &vector::<T, N>(&x.qdd),
+            );
+            for (i, p) in peak.iter_mut().enumerate() {
+                let t = nalgebra::try_convert::<T, f64>(tau[i]).unwrap_or(f64::NAN) as f32;
+                let a = libm::fabsf(t);
+                // NaN is the worst torque of all: it is kept, and fails every limit.
+                if a > p.1 || a.is_nan() && !p.1.is_nan() {
+                    *p = (k, a);
+                }
+            }
+        }
+        peak
+    }
+
+    /// [`TableError::TorqueLimit`] if following the samples on `model` takes more than
+    /// `limits[i]` N·m at a joint i ([`OrbitTable::peak_torque`]).
+    pub fn check_torque<T: RealField + Copy>(
+        &self,
+        model: &Model<T, N>,
+        limits: &[f32; N],
+    ) -> Result<(), TableError> {
+        for (joint, ((sample, torque), &limit)) in
+            self.peak_torque(model).into_iter().zip(limits).enumerate()
+        {
+            if !(torque <= limit) {
+                return Err(TableError::TorqueLimit {
+                    sample,
+                    joint,
+                    torque,
+                    limit,
+                });
+            }
+        }
+        Ok(())
     }
 
     /// Checks that the table was computed for the model with fingerprint `expected`.
@@ -427,6 +707,9 @@ impl<const N: usize> OrbitTable<N> {
         Ok(HEADER_LEN + used)
     }
 
+    /// The model-free checks of [`OrbitTable::from_bytes`] and [`OrbitTable::new`], in the
+    /// order of `docs/orbit-table.md`: counts, finite values, physical bounds, class, motion,
+    /// the seam, then every consecutive pair of samples.
     fn check(&self) -> Result<(), TableError> {
         let s = self.samples.len();
         if !(MIN_SAMPLES..=MAX_SAMPLES).contains(&s) {
@@ -438,10 +721,10 @@ impl<const N: usize> OrbitTable<N> {
         if !self.period.is_finite() {
             return Err(TableError::NonFinite(TableField::Period));
         }
-        if self.period <= 0.0 {
+        if !(MIN_PERIOD..=MAX_PERIOD).contains(&self.period) {
             return Err(TableError::BadPeriod);
         }
-        if self.energy < 0.0 {
+        if !(0.0..=MAX_ENERGY).contains(&self.energy) {
             return Err(TableError::BadEnergy);
         }
         for (i, m) in self.floquet.iter().enumerate() {
@@ -455,6 +738,34 @@ impl<const N: usize> OrbitTable<N> {
                 return Err(TableError::NonFinite(TableField::Sample(i)));
             }
         }
+        let zero_class = self.class.iter().all(|&a| a == 0);
+        let turns_ok = self.class.iter().all(|&a| a.unsigned_abs() <= MAX_TURNS as u16);
+        match self.kind {
+            _ if !turns_ok => return Err(TableError::BadClass),
+            OrbitKind::Brake | OrbitKind::Disk if !zero_class => return Err(TableError::BadClass),
+            OrbitKind::Toroidal if zero_class => return Err(TableError::BadClass),
+            _ => {}
+        }
+        let mut fastest = 0.0f32;
+        for (k, x) in self.samples.iter().enumerate() {
+            let bounds = [
+                (&x.q, MAX_ANGLE, Quantity::Angle),
+                (&x.qd, MAX_SPEED, Quantity::Speed),
+                (&x.qdd, MAX_ACCELERATION, Quantity::Acceleration),
+            ];
+            for (v, bound, quantity) in bounds {
+                if v.iter().any(|a| libm::fabsf(*a) > bound) {
+                    return Err(TableError::OutOfRange {
+                        sample: k,
+                        quantity,
+                    });
+                }
+            }
+            fastest = x.qd.iter().fold(fastest, |m, v| m.max(libm::fabsf(*v)));
+        }
+        if fastest < MIN_SPEED {
+            return Err(TableError::NoMotion);
+        }
         // Largest step between consecutive samples: the scale the seam is judged against.
         let (mut step_q, mut step_v) = (0.0f32, 0.0f32);
         for w in self.samples.windows(2) {
@@ -463,33 +774,31 @@ impl<const N: usize> OrbitTable<N> {
                 step_v = step_v.max(libm::fabsf(w[1].qd[i] - w[0].qd[i]));
             }
         }
-        let zero_class = self.class.iter().all(|&a| a == 0);
-        match self.kind {
-            OrbitKind::Brake | OrbitKind::Disk if !zero_class => return Err(TableError::BadClass),
-            OrbitKind::Toroidal if zero_class => return Err(TableError::BadClass),
-            _ => {}
-        }
-        // Seam: from the last sample, one step dt leads to the first sample shifted by 2π·α.
-        // Hermite relations keep the check accurate to O(dt⁵) in position and O(dt³) in velocity.
-        let dt = (self.period / s as f64) as f32;
-        let (last, first) = (&self.samples[s - 1], &self.samples[0]);
-        let (mut dp, mut dv) = (0.0f32, 0.0f32);
-        for i in 0..N {
-            let shift = core::f32::consts::TAU * f32::from(self.class[i]);
-            let pos = (first.q[i] + shift - last.q[i])
-                - dt * 0.5 * (last.qd[i] + first.qd[i])
-                - dt * dt / 12.0 * (last.qdd[i] - first.qdd[i]);
-            let vel = (first.qd[i] - last.qd[i]) - dt * 0.5 * (last.qdd[i] + first.qdd[i]);
-            dp = dp.max(libm::fabsf(pos));
-            dv = dv.max(libm::fabsf(vel));
-        }
         let tol_p = CLOSURE_TOL_POSITION * step_q + 1e-4;
         let tol_v = CLOSURE_TOL_VELOCITY * step_v + 1e-3;
-        if !(dp <= tol_p && dv <= tol_v) {
+        let within = |(dp, dv): (f32, f32)| dp <= tol_p && dv <= tol_v;
+        // Seam: from the last sample, one step dt leads to the first sample shifted by 2π·α.
+        let dt = (self.period / s as f64) as f32;
+        let shift: [f32; N] =
+            core::array::from_fn(|i| core::f32::consts::TAU * f32::from(self.class[i]));
+        let seam = hermite_defect(&self.samples[s - 1], &self.samples[0], &shift, dt);
+        if !within(seam) {
             return Err(TableError::NotClosed {
-                position: dp,
-                velocity: dv,
+                position: seam.0,
+                velocity: seam.1,
             });
+        }
+        // Every consecutive pair, by the same relations: the samples are uniform in time with
+        // this period and their derivatives are each other's.
+        for (k, w) in self.samples.windows(2).enumerate() {
+            let d = hermite_defect(&w[0], &w[1], &[0.0; N], dt);
+            if !within(d) {
+                return Err(TableError::NotSmooth {
+                    sample: k,
+                    position: d.0,
+                    velocity: d.1,
+                });
+            }
         }
         Ok(())
     }
@@ -550,6 +859,34 @@ impl<const N: usize> OrbitTable<N> {
     pub fn dt(&self) -> f64 {
         self.period / self.samples.len() as f64
     }
+}
+
+/// The largest defect of one sample step dt from `a` to `b` (shifted back by `shift`) against
+/// the Hermite relations, position (rad) and velocity (rad/s):
+///
+/// Δq = dt·(q̇_a + q̇_b)/2 + dt²·(q̈_a − q̈_b)/12 (error O(dt⁵)), Δq̇ = dt·(q̈_a + q̈_b)/2 (O(dt³)).
+fn hermite_defect<const N: usize>(
+    a: &Sample<N>,
+    b: &Sample<N>,
+    shift: &[f32; N],
+    dt: f32,
+) -> (f32, f32) {
+    let (mut dp, mut dv) = (0.0f32, 0.0f32);
+    for i in 0..N {
+        let pos = (b.q[i] + shift[i] - a.q[i])
+            - dt * 0.5 * (a.qd[i] + b.qd[i])
+            - dt * dt / 12.0 * (a.qdd[i] - b.qdd[i]);
+        let vel = (b.qd[i] - a.qd[i]) - dt * 0.5 * (a.qdd[i] + b.qdd[i]);
+        // Finite: the samples passed the finite and range checks before this runs.
+        dp = dp.max(libm::fabsf(pos));
+        dv = dv.max(libm::fabsf(vel));
+    }
+    (dp, dv)
+}
+
+/// A sample's `f32` values as a vector of the model's scalar.
+fn vector<T: RealField + Copy, const N: usize>(v: &[f32; N]) -> Vector<T, N> {
+    Vector::<T, N>::from_fn(|i, _| nalgebra::convert(f64::from(v[i])))
 }
 
 /// serde for `[T; N]` with generic N, as a fixed-length tuple (postcard: elements back to back).

@@ -44,17 +44,18 @@ pub struct SensorFrame {
 }
 
 impl SensorFrame {
-    /// Joint angle i in rad from the encoder counts.
+    /// Joint angle i in rad from the encoder counts; finite for every frame (a resolution of 0
+    /// reads as 1 count per turn, a joint past [`MAX_LINKS`] as 0).
+    ///
+    /// Every field may be hostile (a frame comes from another process or a UART), so the
+    /// arithmetic is done in `i64`, where no `u32` resolution or `i32` count can overflow or
+    /// change sign; what a frame may claim is judged by `crate::frame_check`.
     pub fn angle(&self, i: usize) -> f32 {
-        let cpr = if self.counts_per_rev == 0 {
-            1
-        } else {
-            self.counts_per_rev
-        };
+        let cpr = i64::from(self.counts_per_rev.max(1));
         // Split into whole turns and remainder so large multi-turn counts keep f32 precision.
-        let c = self.encoder_counts.get(i).copied().unwrap_or(0);
-        let turns = c.div_euclid(cpr as i32);
-        let rem = c.rem_euclid(cpr as i32);
+        let c = i64::from(self.encoder_counts.get(i).copied().unwrap_or(0));
+        let turns = c.div_euclid(cpr);
+        let rem = c.rem_euclid(cpr);
         core::f32::consts::TAU * (turns as f32 + rem as f32 / cpr as f32)
     }
 }
@@ -133,6 +134,7 @@ pub struct Telemetry {
     pub reason: u32,
     /// Number of mode transitions so far.
     pub transitions: u32,
-    /// Reserved, zero.
-    pub reserved: u32,
+    /// Fault bits of this tick (`frame_check::faults`: the sensor-frame checks that failed,
+    /// and whether the last table offered was refused); 0 on a clean tick.
+    pub faults: u32,
 }

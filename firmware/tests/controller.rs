@@ -5,9 +5,13 @@ use core::f32::consts::TAU;
 
 use eigenorbit_firmware::control::{Controller, ControllerConfig, Reason};
 use eigenorbit_firmware::model::{Link, Model, Vector, point_mass_preset};
-use eigenorbit_firmware::table::{OrbitKind, OrbitTable, Sample};
+use eigenorbit_firmware::frame_check::FrameCheckConfig;
+use eigenorbit_firmware::table::{OrbitKind, OrbitTable, Sample, TableError};
 use eigenorbit_firmware::tracker::{Tracker, TrackerConfig};
 use eigenorbit_firmware::wire::{Mode, SensorFrame};
+
+mod common;
+use common::physical::linear_mode;
 
 const PERIOD: f64 = 2.0;
 
@@ -282,11 +286,26 @@ fn late_frame_in_idle_goes_safe_like_check_watchdog() {
 fn excessive_deviation_in_track_goes_safe() {
     // Lock on energy alone is not possible on a synthetic ellipse (its energy varies), so the
     // lock energy band is opened wide for this test of the deviation bound.
-    let (mut c, k) = locked(open_bands());
-    // The arm is found far from the orbit (a collision, a slipped encoder).
+    // A jump of the reading straight there is itself a fault of the sensor frames (faster than
+    // any motion, `frame_check`), so for this test of the deviation bound their jump check is
+    // opened wide.
+    let cfg = ControllerConfig {
+        frames: FrameCheckConfig {
+            jump_margin: 10.0,
+            ..FrameCheckConfig::default()
+        },
+        ..open_bands()
+    };
+    let (mut c, k) = locked(cfg);
+    let mut jumped = c.clone();
+    // The arm is found far from the orbit (a collision).
     let (_, tel) = c.step(&frame(k, [2.5, -2.0]));
     assert_eq!(c.mode(), Mode::Safe);
     assert_eq!(Reason::from_u32(tel.reason), Some(Reason::Deviation));
+    // With the default frame checks the same reading is an angle jump.
+    jumped.set_config(open_bands());
+    jumped.step(&frame(k, [2.5, -2.0]));
+    assert_eq!((jumped.mode(), jumped.reason()), (Mode::Safe, Reason::AngleJump));
 }
 
 #[test]
@@ -322,7 +341,18 @@ fn mismatching_table_is_refused() {
     .unwrap();
     assert!(c.try_load_table(table(&other)).is_err());
     assert!(c.table().is_none());
-    assert!(c.try_load_table(table(&m)).is_ok());
+    // The synthetic ellipse is for this model but no orbit of it (its energy is not its
+    // samples'): refused too; a physical orbit of the model is taken.
+    assert!(matches!(
+        c.try_load_table(table(&m)),
+        Err(TableError::EnergyMismatch { .. })
+    ));
+    let mut samples = vec![table(&m).samples()[0]; 64];
+    let period = linear_mode(&point_mass_preset(), 0, 2e-3, &mut samples);
+    let orbit =
+        OrbitTable::new(OrbitKind::Brake, [0, 0], 2e-3, period, m.fingerprint(), &[], &samples)
+            .unwrap();
+    assert!(c.try_load_table(orbit).is_ok());
 }
 
 #[test]

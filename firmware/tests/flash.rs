@@ -8,30 +8,20 @@ use eigenorbit_firmware::flash::{
     SlotState, SlotStore, UpdateError, update_requests,
 };
 use eigenorbit_firmware::model::{Fingerprint, point_mass_preset};
-use eigenorbit_firmware::table::{CRC, OrbitKind, OrbitTable, TableError, TableField};
+use eigenorbit_firmware::table::{CRC, Quantity, Sample, TableError, TableField};
 
 mod common;
-use common::spec_table::{Parts, ellipse, spec_payload, with_header};
+use common::labelled::{label_of, labelled_table};
+use common::physical::linear_mode;
+use common::spec_table::{Parts, spec_payload, with_header};
 
 fn fp() -> Fingerprint {
     point_mass_preset::<f64>().fingerprint()
 }
 
-fn table(period: f64, s: usize, fingerprint: Fingerprint) -> Vec<u8> {
-    let t = OrbitTable::<2>::new(
-        OrbitKind::Brake,
-        [0, 0],
-        0.5,
-        period,
-        fingerprint,
-        &[[0.5, 0.5]],
-        &ellipse(s, [0.2, 0.1], period),
-    )
-    .unwrap();
-    let mut buf = vec![0u8; OrbitTable::<2>::MAX_ENCODED_LEN];
-    let n = t.encode(&mut buf).unwrap();
-    buf.truncate(n);
-    buf
+/// A valid table told apart by its label (its energy in mJ, `common::labelled`).
+fn table(label: f64, s: usize, fingerprint: Fingerprint) -> Vec<u8> {
+    labelled_table(label, s, fingerprint)
 }
 
 fn table_a() -> Vec<u8> {
@@ -49,7 +39,8 @@ fn geometry() -> Geometry {
 
 fn store(mem: &mut [u8]) -> Store<'_> {
     let g = geometry();
-    SlotStore::open(RamFlash::new(mem, g).unwrap(), vec![0; 32 * 1024], fp()).unwrap()
+    let model = point_mass_preset::<f32>();
+    SlotStore::open(RamFlash::new(mem, g).unwrap(), vec![0; 32 * 1024], &model).unwrap()
 }
 
 /// Runs a whole update; the first failing response's error, or the commit response.
@@ -68,8 +59,9 @@ fn update(
     Ok(last.unwrap())
 }
 
-fn period_of(s: &mut Store<'_>) -> Option<f64> {
-    s.active_table().unwrap().map(|t| t.period())
+/// The label of the active table.
+fn label_active(s: &mut Store<'_>) -> Option<f64> {
+    s.active_table().unwrap().map(|t| label_of(t.energy()))
 }
 
 #[test]
@@ -77,13 +69,13 @@ fn clean_updates_alternate_slots_and_survive_reboot() {
     let mut mem = vec![0xFF; geometry().capacity() as usize];
     let mut s = store(&mut mem);
     assert_eq!(s.active_slot(), None, "blank flash boots no table");
-    assert_eq!(period_of(&mut s), None);
+    assert_eq!(label_active(&mut s), None);
 
     let r = update(&mut s, &table_a(), fp()).unwrap();
     assert_eq!(r.active_slot(), Some(0));
     assert_eq!(r.slots[0].slot_state(), SlotState::Valid);
     assert_eq!(r.slots[0].seq, 1);
-    assert_eq!(r.slots[0].period, 2.0);
+    assert_eq!(label_of(r.slots[0].energy), 2.0);
     assert_eq!(r.slots[0].samples, 64);
     assert!(s.take_committed());
     assert!(!s.take_committed(), "the commit event is reported once");
@@ -96,13 +88,13 @@ fn clean_updates_alternate_slots_and_survive_reboot() {
         SlotState::Valid,
         "the old table stays as fallback"
     );
-    assert_eq!(period_of(&mut s), Some(1.5));
+    assert_eq!(label_active(&mut s), Some(1.5));
 
     // Reboot from the same bytes.
     drop(s);
     let mut s = store(&mut mem);
     assert_eq!(s.active_slot(), Some(1));
-    assert_eq!(period_of(&mut s), Some(1.5));
+    assert_eq!(label_active(&mut s), Some(1.5));
     // The third update goes to A again (the inactive slot).
     let r = update(&mut s, &table(3.0, 32, fp()), fp()).unwrap();
     assert_eq!(r.active_slot(), Some(0));
@@ -149,16 +141,33 @@ fn slot_bytes_are_the_image_and_the_record_is_the_spec() {
 
 // --- Bad tables: payloads written from the spec, as in tests/table.rs -------------------------
 
+/// A valid table's parts: the physical orbit of `common::physical` (32 samples at 2 mJ).
 fn parts() -> Parts {
+    let (period, samples) = mode_samples(32);
     Parts {
         kind: 0,
         class: [0, 0],
-        energy: 0.5,
-        period: 2.0,
+        energy: ENERGY,
+        period,
         fingerprint: fp().0,
         floquet: vec![[0.5, 0.5]],
-        samples: ellipse(32, [0.2, 0.1], 2.0),
+        samples,
     }
+}
+
+const ENERGY: f64 = 2e-3;
+
+fn mode_samples(s: usize) -> (f64, Vec<Sample<2>>) {
+    let mut samples = vec![
+        Sample {
+            q: [0.0; 2],
+            qd: [0.0; 2],
+            qdd: [0.0; 2],
+        };
+        s
+    ];
+    let period = linear_mode(&point_mass_preset(), 0, ENERGY, &mut samples);
+    (period, samples)
 }
 
 fn good() -> Vec<u8> {
@@ -213,7 +222,7 @@ fn bad_tables() -> Vec<BadTable> {
         *e == TableError::Malformed
     }));
     let p = Parts {
-        samples: ellipse(8, [0.2, 0.1], 2.0),
+        samples: mode_samples(8).1,
         ..parts()
     };
     v.push(("sample count", with_header(&spec_payload(&p), 2), |e| {
@@ -248,9 +257,43 @@ fn bad_tables() -> Vec<BadTable> {
         *e == TableError::BadClass
     }));
     let mut p = parts();
+    p.samples[3].q[0] = 1000.0;
+    v.push(("out of range", with_header(&spec_payload(&p), 2), |e| {
+        *e == TableError::OutOfRange {
+            sample: 3,
+            quantity: Quantity::Angle,
+        }
+    }));
+    // The "E = 0 at the upright rest": a table that does not move.
+    let mut p = parts();
+    p.energy = 0.0;
+    for x in &mut p.samples {
+        *x = Sample {
+            q: [core::f32::consts::PI, 0.0],
+            qd: [0.0; 2],
+            qdd: [0.0; 2],
+        };
+    }
+    v.push(("no motion", with_header(&spec_payload(&p), 2), |e| {
+        *e == TableError::NoMotion
+    }));
+    let mut p = parts();
     p.samples[31].q[0] += 0.1;
     v.push(("not closed", with_header(&spec_payload(&p), 2), |e| {
         matches!(e, TableError::NotClosed { .. })
+    }));
+    let mut p = parts();
+    p.samples[10].q[0] += 1e-3;
+    v.push(("not smooth", with_header(&spec_payload(&p), 2), |e| {
+        matches!(e, TableError::NotSmooth { sample: 9, .. })
+    }));
+    // Correct CRC, plausible samples, but the claimed energy is not theirs on the model.
+    let p = Parts {
+        energy: 2.0 * ENERGY,
+        ..parts()
+    };
+    v.push(("energy mismatch", with_header(&spec_payload(&p), 2), |e| {
+        matches!(e, TableError::EnergyMismatch { sample: 0, .. })
     }));
     // The begin request announces the target's model, the table inside is for another one.
     let p = Parts {
@@ -268,7 +311,7 @@ fn bad_tables() -> Vec<BadTable> {
 fn active_state(s: &mut Store<'_>) -> (Option<usize>, Option<f64>, u32) {
     let a = s.active_slot();
     let seq = a.map_or(0, |i| s.slots()[i].seq);
-    (a, period_of(s), seq)
+    (a, label_active(s), seq)
 }
 
 #[test]
@@ -298,14 +341,14 @@ fn every_bad_table_is_rejected_with_its_own_error_and_nothing_active_changes() {
         assert_eq!(st.slots[1].reason, err.code().0, "{name}");
         assert_eq!(st.updating, 0, "{name}: the failed update is over");
     }
-    assert_eq!(codes.len(), 16);
+    assert_eq!(codes.len(), 20);
     // And after a reboot.
     drop(s);
     let mut s = store(&mut mem);
     assert_eq!(active_state(&mut s), before);
     // A good table still goes in afterwards.
     update(&mut s, &table_b(), fp()).unwrap();
-    assert_eq!(period_of(&mut s), Some(1.5));
+    assert_eq!(label_active(&mut s), Some(1.5));
 }
 
 #[test]
@@ -415,7 +458,7 @@ fn every_protocol_error_is_its_own_and_changes_nothing_active() {
         assert_eq!(s.handle(&chunk(off, n)).result(), Ok(()));
     }
     assert_eq!(s.handle(&FlashRequest::commit(3)).result(), Ok(()));
-    assert_eq!(period_of(&mut s), Some(1.5));
+    assert_eq!(label_active(&mut s), Some(1.5));
     let before = active_state(&mut s);
 
     // A begin CRC that does not match the bytes: the transfer is refused at commit.
@@ -500,6 +543,22 @@ fn error_codes_round_trip() {
             position: 0.25,
             velocity: -1.5,
         }),
+        UpdateError::Table(TableError::TorqueLimit {
+            sample: 1023,
+            joint: 1,
+            torque: 12.5,
+            limit: 5.0,
+        }),
+        UpdateError::Table(TableError::SpeedLimit {
+            sample: 7,
+            joint: 0,
+            speed: 31.0,
+            limit: 30.0,
+        }),
+        UpdateError::Table(TableError::OutOfRange {
+            sample: 2,
+            quantity: Quantity::Acceleration,
+        }),
     ];
     let mut mem = vec![0xFF; geometry().capacity() as usize];
     let mut s = store(&mut mem);
@@ -537,11 +596,11 @@ fn error_codes_round_trip() {
         );
         assert!(!e.to_string().is_empty());
     }
-    assert_eq!(names.len(), 40, "{} codes", names.len());
+    assert_eq!(names.len(), 46, "{} codes", names.len());
     assert_eq!(UpdateError::from_code(0, [0; 2]), None);
     // An unknown code is its own variant (not `UnknownOp`, which is a known code), and it
     // encodes back to itself.
-    for code in [18, 99, 118, 199, 205, 999, u32::MAX] {
+    for code in [18, 99, 124, 199, 205, 999, u32::MAX] {
         let e = UpdateError::from_code(code, [3, 4]).unwrap();
         assert_eq!(
             e,
@@ -612,7 +671,7 @@ fn postcard_encoding_of_the_messages_round_trips() {
         let back: FlashResponse = postcard::from_bytes(&bytes).unwrap();
         assert_eq!(back, resp);
     }
-    assert_eq!(period_of(&mut s), Some(2.0));
+    assert_eq!(label_active(&mut s), Some(2.0));
 }
 
 #[test]
@@ -620,25 +679,25 @@ fn journal_wraps_around_its_two_pages() {
     // 256-byte pages hold 8 records: 30 commits wrap the journal several times.
     let g = Geometry::for_table::<2>(256, 8);
     let mut mem = vec![0xFF; g.capacity() as usize];
-    let periods = [2.0, 1.5, 2.5];
+    let labels = [2.0, 1.5, 2.5];
     for i in 0..30u32 {
         let mut s: Store<'_> = SlotStore::open(
             RamFlash::new(&mut mem, g).unwrap(),
             vec![0; 32 * 1024],
-            fp(),
+            &point_mass_preset(),
         )
         .unwrap();
-        let p = periods[i as usize % 3];
+        let p = labels[i as usize % 3];
         let r = update(&mut s, &table(p, 32, fp()), fp()).unwrap();
         assert_eq!(r.slots[r.active_slot().unwrap()].seq, i + 1);
         drop(s);
         let mut s: Store<'_> = SlotStore::open(
             RamFlash::new(&mut mem, g).unwrap(),
             vec![0; 32 * 1024],
-            fp(),
+            &point_mass_preset(),
         )
         .unwrap();
-        assert_eq!(period_of(&mut s), Some(p), "after commit {}", i + 1);
+        assert_eq!(label_active(&mut s), Some(p), "after commit {}", i + 1);
     }
 }
 
@@ -680,6 +739,6 @@ fn nor_rules_are_enforced() {
     // Geometry the store cannot use.
     let mut mem = vec![0xFF; 256];
     let r: Result<Store<'_>, _> =
-        SlotStore::open(RamFlash::new(&mut mem, g).unwrap(), vec![0; 64], fp());
+        SlotStore::open(RamFlash::new(&mut mem, g).unwrap(), vec![0; 64], &point_mass_preset());
     assert_eq!(r.unwrap_err(), UpdateError::Geometry);
 }

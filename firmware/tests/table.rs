@@ -1,12 +1,14 @@
 //! The orbit-table format against its specification (docs/orbit-table.md): golden bytes from an
 //! independent encoder written from the spec, round trips, and one test per rejection.
 
-use eigenorbit_firmware::model::{Fingerprint, point_mass_preset};
+use eigenorbit_firmware::model::{Fingerprint, Link, Model, point_mass_preset};
 use eigenorbit_firmware::table::{
-    HEADER_LEN, MAX_MULTIPLIERS, OrbitKind, OrbitTable, Sample, TableError, TableField,
+    HEADER_LEN, MAX_ACCELERATION, MAX_ANGLE, MAX_ENERGY, MAX_MULTIPLIERS, MAX_PERIOD, MAX_SPEED,
+    MAX_TURNS, MIN_PERIOD, OrbitKind, OrbitTable, Quantity, Sample, TableError, TableField,
 };
 
 mod common;
+use common::physical::linear_mode;
 use common::spec_table::{Parts, ellipse, spec_payload, with_header};
 
 fn example() -> Parts {
@@ -348,17 +350,6 @@ fn constructor_errors_and_fingerprint() {
         TableError::SampleCount { count: 1025 }
     );
     let t = build(&example()).unwrap();
-    let bytes = encode(&t);
-    let pm = point_mass_preset::<f32>().fingerprint();
-    assert!(OrbitTable::<2>::from_bytes_for(&bytes, pm).is_ok());
-    let other = Fingerprint(pm.0 ^ 1);
-    assert_eq!(
-        OrbitTable::<2>::from_bytes_for(&bytes, other).unwrap_err(),
-        TableError::FingerprintMismatch {
-            table: pm,
-            expected: other
-        }
-    );
     let mut small = [0u8; 100];
     assert!(matches!(
         t.encode(&mut small),
@@ -377,4 +368,190 @@ fn header_len_constant_matches_layout() {
     let bytes = encode(&build(&example()).unwrap());
     let len = u32::from_le_bytes(bytes[8..12].try_into().unwrap()) as usize;
     assert_eq!(len + HEADER_LEN, bytes.len());
+}
+
+/// The worked example's ellipse is not an orbit of the point-mass model; this is: mode 1 at
+/// 2 mJ (`common::physical`), 64 samples.
+fn physical() -> Parts {
+    let mut samples = vec![
+        Sample {
+            q: [0.0; 2],
+            qd: [0.0; 2],
+            qdd: [0.0; 2],
+        };
+        64
+    ];
+    let energy = 2e-3;
+    let period = linear_mode(&point_mass_preset(), 0, energy, &mut samples);
+    Parts {
+        energy,
+        period,
+        floquet: vec![],
+        samples,
+        ..example()
+    }
+}
+
+/// Tables with a correct CRC but absurd claims (issue 12): each bound has its error, checked
+/// behind the CRC like the other payload errors.
+#[test]
+fn absurd_values_behind_a_valid_crc_are_rejected() {
+    assert!(OrbitTable::<2>::from_bytes(&with_header(&spec_payload(&physical()), 2)).is_ok());
+    let bad_period = [MIN_PERIOD / 2.0, MAX_PERIOD * 2.0, 1e300];
+    for period in bad_period {
+        let p = Parts {
+            period,
+            ..physical()
+        };
+        assert_eq!(payload_error(&p), TableError::BadPeriod, "T = {period}");
+    }
+    for energy in [MAX_ENERGY * 2.0, 1e300] {
+        let p = Parts {
+            energy,
+            ..physical()
+        };
+        assert_eq!(payload_error(&p), TableError::BadEnergy, "E = {energy}");
+    }
+    // More turns per period than a table may claim.
+    let w = core::f32::consts::TAU * f32::from(MAX_TURNS + 1);
+    let turning: Vec<Sample<2>> = (0..64)
+        .map(|k| Sample {
+            q: [w * k as f32 / 64.0, 0.0],
+            qd: [w, 0.0],
+            qdd: [0.0, 0.0],
+        })
+        .collect();
+    let p = Parts {
+        kind: 2,
+        class: [MAX_TURNS + 1, 0],
+        period: 1.0,
+        samples: turning,
+        ..physical()
+    };
+    assert_eq!(payload_error(&p), TableError::BadClass);
+    // Angles of 3e38 (finite, absurd), a speed and an acceleration beyond their bounds.
+    let cases = [
+        (0usize, 3e38f32, Quantity::Angle),
+        (0, MAX_ANGLE * 1.01, Quantity::Angle),
+        (1, MAX_SPEED * 1.01, Quantity::Speed),
+        (2, MAX_ACCELERATION * 1.01, Quantity::Acceleration),
+    ];
+    for (what, value, quantity) in cases {
+        let mut p = physical();
+        let x = &mut p.samples[7];
+        match what {
+            0 => x.q[1] = value,
+            1 => x.qd[0] = -value,
+            _ => x.qdd[1] = value,
+        }
+        assert_eq!(
+            payload_error(&p),
+            TableError::OutOfRange {
+                sample: 7,
+                quantity
+            },
+            "{quantity:?} {value}"
+        );
+    }
+    // The upright rest claimed as an orbit of energy 0: nothing moves.
+    let mut p = physical();
+    p.energy = 0.0;
+    for x in &mut p.samples {
+        *x = Sample {
+            q: [core::f32::consts::PI, 0.0],
+            qd: [0.0; 2],
+            qdd: [0.0; 2],
+        };
+    }
+    assert_eq!(payload_error(&p), TableError::NoMotion);
+    // One sample off its neighbours (the seam intact): not uniform in time with this period.
+    let mut p = physical();
+    p.samples[20].q[0] += 1e-3;
+    assert!(
+        matches!(payload_error(&p), TableError::NotSmooth { sample: 19, .. }),
+        "{:?}",
+        payload_error(&p)
+    );
+    let mut p = physical();
+    p.samples[20].qd[1] *= 1.5;
+    assert!(matches!(payload_error(&p), TableError::NotSmooth { .. }));
+    // All samples consistent with another period (a stretched table) fail at the seam already;
+    // a table with the derivatives scaled does not fail it there but between the samples.
+    let mut p = physical();
+    for x in &mut p.samples {
+        for i in 0..2 {
+            x.qd[i] *= 2.0;
+        }
+    }
+    assert!(matches!(
+        payload_error(&p),
+        TableError::NotClosed { .. } | TableError::NotSmooth { .. }
+    ));
+}
+
+fn limited(limit: f32) -> Model<f32, 2> {
+    let mut links = [Link::point_mass(1.0f32, 1.0); 2];
+    for l in &mut links {
+        l.torque_limit = limit;
+    }
+    Model::new(9.81, links).unwrap()
+}
+
+/// The checks against the model (`from_bytes_for`, `check_model`): fingerprint, the energy the
+/// samples have on the model, the torque following them takes; each its own error.
+#[test]
+fn model_checks_are_distinct() {
+    let p = physical();
+    let bytes = with_header(&spec_payload(&p), 2);
+    let pm = point_mass_preset::<f32>();
+    let t = OrbitTable::<2>::from_bytes_for(&bytes, &pm).unwrap();
+    // The f64 model gives the same verdict.
+    assert_eq!(
+        OrbitTable::<2>::from_bytes_for(&bytes, &point_mass_preset::<f64>()).unwrap(),
+        t
+    );
+    let other = Model::<f32, 2>::new(
+        9.81,
+        [Link::point_mass(2.0, 1.0), Link::point_mass(1.0, 1.0)],
+    )
+    .unwrap();
+    assert_eq!(
+        OrbitTable::<2>::from_bytes_for(&bytes, &other).unwrap_err(),
+        TableError::FingerprintMismatch {
+            table: pm.fingerprint(),
+            expected: other.fingerprint()
+        }
+    );
+    // The worked example passes the model-free checks but is no orbit of the model: its
+    // samples' energy on it is not its E.
+    let example = encode(&build(&example()).unwrap());
+    assert!(OrbitTable::<2>::from_bytes(&example).is_ok());
+    assert!(matches!(
+        OrbitTable::<2>::from_bytes_for(&example, &pm).unwrap_err(),
+        TableError::EnergyMismatch { sample: 0, .. }
+    ));
+    // A claimed energy off by 10 % of this small orbit's 2 mJ is refused (the tolerance is
+    // 1e-3 E + 1e-6 U_max = 6e-5 J here); within the tolerance it is kept.
+    for (scale, ok) in [(1.1, false), (0.9, false), (1.01, true)] {
+        let q = Parts {
+            energy: p.energy * scale,
+            ..physical()
+        };
+        let r = OrbitTable::<2>::from_bytes_for(&with_header(&spec_payload(&q), 2), &pm);
+        assert_eq!(r.is_ok(), ok, "E × {scale}: {r:?}");
+    }
+    // The same orbit on a model whose motors cannot hold what the samples need: the point-mass
+    // preset with torque limits (its fingerprint does not include them). The samples are an
+    // orbit, so only the tiny nonlinear residual is needed: a limit of 1e-9 N m is exceeded.
+    let weak = limited(1e-9);
+    assert_eq!(weak.fingerprint(), pm.fingerprint());
+    assert!(matches!(
+        OrbitTable::<2>::from_bytes_for(&bytes, &weak).unwrap_err(),
+        TableError::TorqueLimit { limit, .. } if limit == 1e-9
+    ));
+    assert!(OrbitTable::<2>::from_bytes_for(&bytes, &limited(1.0)).is_ok());
+    // The peak torque of a non-orbit: the example ellipse needs real torque.
+    let ex = OrbitTable::<2>::from_bytes(&example).unwrap();
+    let peak = ex.peak_torque(&pm);
+    assert!(peak.iter().all(|(k, t)| *k < 16 && *t > 0.1), "{peak:?}");
 }

@@ -337,7 +337,7 @@ fn inspect_table<const N: usize>(
             if m.links().len() != N {
                 Some(json!({ "ok": false, "error": format!("model has {} links, table {N}", m.links().len()) }))
             } else {
-                Some(match t.check_fingerprint(m.fingerprint()) {
+                Some(match check_against(&t, m) {
                     Ok(()) => json!({ "ok": true }),
                     Err(e) => json!({ "ok": false, "error": e.to_string() }),
                 })
@@ -487,8 +487,20 @@ pub fn run_plot_orbit(a: &PlotOrbitArgs) -> Result<()> {
     })
 }
 
+/// The table's checks against model `m` (`OrbitTable::check_model`: fingerprint, energy,
+/// torque limits); the caller has checked that M = N.
+fn check_against<const N: usize, const M: usize>(
+    t: &OrbitTable<N>,
+    m: &Model<f64, M>,
+) -> std::result::Result<(), String> {
+    let links: [_; N] = std::array::from_fn(|i| m.links()[i.min(M - 1)]);
+    let mut same = Model::new(m.gravity(), links).map_err(|e| e.to_string())?;
+    same.set_coulomb_smoothing(m.coulomb_smoothing());
+    t.check_model(&same).map_err(|e| e.to_string())
+}
+
 fn table_for<const N: usize>(m: &Model<f64, N>, bytes: &[u8]) -> Result<OrbitTable<N>> {
-    Ok(OrbitTable::<N>::from_bytes_for(bytes, m.fingerprint())?)
+    Ok(OrbitTable::<N>::from_bytes_for(bytes, m)?)
 }
 
 /// `eigenorbit plot family`.

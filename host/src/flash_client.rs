@@ -11,9 +11,10 @@ use std::time::Duration;
 use eigenorbit_firmware::flash::{FlashRequest, FlashResponse, SlotInfo};
 use eigenorbit_firmware::flash::{Layout, SlotStore};
 use eigenorbit_firmware::flash::{SlotState, UpdateError, update_requests};
-use eigenorbit_firmware::model::Fingerprint;
+use eigenorbit_firmware::model::{Fingerprint, Model, ModelError};
 use eigenorbit_firmware::table::{self, Header, OrbitKind, OrbitTable, TableError};
 use eigenorbit_sim::flash_image::FileFlash;
+use eigenorbit_sim::model_file::AnyModel;
 use eigenorbit_sim::flash_service::{
     FlashLink, IoxFlashClient, LinkError, LocalLink, SerialFlashClient, target_geometry,
 };
@@ -87,6 +88,9 @@ pub enum FlashClientError {
     /// After commit the target does not report the table as active.
     #[error("verification failed: {0}")]
     Verify(String),
+    /// The target model does not convert to the target's `f32`.
+    #[error("target model: {0}")]
+    Model(ModelError),
 }
 
 /// Per-request answer timeout.
@@ -259,31 +263,30 @@ pub fn connect(target: &Target) -> Result<Box<dyn FlashLink>, FlashClientError> 
     }
 }
 
-/// Runs `f` with a link to a `file:` image for tables of `n_links` links, whose target model
-/// has fingerprint `model`.
+/// Runs `f` with a link to a `file:` image of a target running `model` (tables of its N links;
+/// the image's store checks every table against it).
 pub fn with_file_link<R>(
     path: &Path,
-    n_links: u8,
-    model: Fingerprint,
+    model: &AnyModel,
     f: impl FnOnce(&mut dyn FlashLink) -> Result<R, FlashClientError>,
 ) -> Result<R, FlashClientError> {
     fn run<const N: usize, R>(
         path: &Path,
-        model: Fingerprint,
+        model: &Model<f64, N>,
         f: impl FnOnce(&mut dyn FlashLink) -> Result<R, FlashClientError>,
     ) -> Result<R, FlashClientError> {
+        let model: Model<f32, N> = model.cast().map_err(FlashClientError::Model)?;
         let g = target_geometry::<N>();
         let flash = FileFlash::open_or_create(path, g).map_err(LinkError::from)?;
         let layout = Layout::new::<N>(g).map_err(LinkError::Store)?;
         let mut store: SlotStore<FileFlash, Vec<u8>, N> =
-            SlotStore::open(flash, vec![0; layout.slot_capacity() as usize], model)
+            SlotStore::open(flash, vec![0; layout.slot_capacity() as usize], &model)
                 .map_err(LinkError::Store)?;
         f(&mut LocalLink(&mut store))
     }
-    match n_links {
-        2 => run::<2, R>(path, model, f),
-        3 => run::<3, R>(path, model, f),
-        n => Err(FlashClientError::UnsupportedLinks(n)),
+    match model {
+        AnyModel::N2(m) => run::<2, R>(path, m, f),
+        AnyModel::N3(m) => run::<3, R>(path, m, f),
     }
 }
 
@@ -432,7 +435,6 @@ pub fn run(a: &FlashArgs) -> anyhow::Result<()> {
     let r = match &a.target {
         Target::File(path) => {
             let model = crate::model_file::load(&a.model)?;
-            let fp = crate::with_model!(&model, m => m.fingerprint());
             let n = match &image {
                 Some(i) => i.n_links,
                 None => image_links(path).ok_or_else(|| {
@@ -449,7 +451,7 @@ pub fn run(a: &FlashArgs) -> anyhow::Result<()> {
                     model.n_links()
                 );
             }
-            with_file_link(path, n, fp, |l| act(a, l, image.as_ref()))?
+            with_file_link(path, &model, |l| act(a, l, image.as_ref()))?
         }
         t => act(a, connect(t)?.as_mut(), image.as_ref())?,
     };

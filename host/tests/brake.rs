@@ -266,7 +266,7 @@ fn tables_sample_the_orbit_uniformly() {
     assert!((a[0] - f64::from(s.qdd[0])).abs() < 1e-3 * (1.0 + a[0].abs()));
     // Round trip through the file format, checked against the model.
     let bytes = encode_table(&t).unwrap();
-    let back = OrbitTable::<2>::from_bytes_for(&bytes, m.fingerprint()).unwrap();
+    let back = OrbitTable::<2>::from_bytes_for(&bytes, &m).unwrap();
     assert_eq!(back, t);
     assert_eq!(back.floquet().len(), 2);
 }

@@ -11,12 +11,12 @@ use std::time::{Duration, Instant};
 use eigenorbit_firmware::control::{Controller, ControllerConfig, Reason};
 use eigenorbit_firmware::flash::{SlotState, SlotStore, UpdateError};
 use eigenorbit_firmware::model::{Fingerprint, point_mass_preset};
-use eigenorbit_firmware::table::{OrbitKind, OrbitTable, Sample};
 use eigenorbit_firmware::wire::{Mode, SensorFrame, Telemetry};
 use eigenorbit_host::flash_client::{
     FlashClientError, Image, flash_over, status_over, with_file_link,
 };
 use eigenorbit_sim::flash_image::FileFlash;
+use eigenorbit_sim::model_file::AnyModel;
 use eigenorbit_sim::flash_service::{
     FlashService, IoxFlashClient, SerialFlashClient, SerialFlashServer, target_geometry,
 };
@@ -26,38 +26,27 @@ fn fp() -> Fingerprint {
     point_mass_preset::<f64>().fingerprint()
 }
 
-fn table_bytes(period: f64, s: usize, fingerprint: Fingerprint) -> Vec<u8> {
-    let w = std::f64::consts::TAU / period;
-    let samples: Vec<Sample<2>> = (0..s)
-        .map(|k| {
-            let t = period * k as f64 / s as f64;
-            let (sn, cs) = ((w * t).sin() as f32, (w * t).cos() as f32);
-            let w = w as f32;
-            Sample {
-                q: [0.3 * cs, 0.2 * cs],
-                qd: [-0.3 * w * sn, -0.2 * w * sn],
-                qdd: [-0.3 * w * w * cs, -0.2 * w * w * cs],
-            }
-        })
-        .collect();
-    let t = OrbitTable::<2>::new(
-        OrbitKind::Brake,
-        [0, 0],
-        0.8,
-        period,
-        fingerprint,
-        &[],
-        &samples,
-    )
-    .unwrap();
-    let mut buf = vec![0u8; OrbitTable::<2>::MAX_ENCODED_LEN];
-    let n = t.encode(&mut buf).unwrap();
-    buf.truncate(n);
-    buf
+/// A valid table told apart by its label: the energy in mJ of a physical orbit
+/// (`firmware/tests/common/labelled.rs`; all valid tables of the model have one period).
+fn table_bytes(label: f64, s: usize, fingerprint: Fingerprint) -> Vec<u8> {
+    labelled::labelled_table(label, s, fingerprint)
 }
 
-fn image(period: f64, s: usize) -> Image {
-    Image::from_bytes(table_bytes(period, s, fp()), Path::new("test.eorb")).unwrap()
+/// The physical test orbits of the firmware's tests (one copy, shared by path).
+#[path = "../../firmware/tests/common/physical.rs"]
+#[allow(dead_code)]
+mod physical;
+#[path = "../../firmware/tests/common/labelled.rs"]
+#[allow(dead_code)]
+mod labelled;
+use labelled::label_of;
+
+fn pm() -> AnyModel {
+    AnyModel::N2(point_mass_preset())
+}
+
+fn image(label: f64, s: usize) -> Image {
+    Image::from_bytes(table_bytes(label, s, fp()), Path::new("test.eorb")).unwrap()
 }
 
 struct Dir(PathBuf);
@@ -83,10 +72,10 @@ fn file_target_writes_the_inactive_slot_and_reports_both() {
     let dir = Dir::new("file");
     let img = dir.file("t.img");
     let (a, b) = (image(2.0, 64), image(1.5, 300));
-    let r = with_file_link(&img, 2, fp(), |l| flash_over(l, &a, false, |_, _| {})).unwrap();
+    let r = with_file_link(&img, &pm(), |l| flash_over(l, &a, false, |_, _| {})).unwrap();
     assert_eq!(r.active_slot(), Some(0));
     let mut seen = Vec::new();
-    let r = with_file_link(&img, 2, fp(), |l| {
+    let r = with_file_link(&img, &pm(), |l| {
         flash_over(l, &b, false, |s, t| seen.push((s, t)))
     })
     .unwrap();
@@ -107,12 +96,12 @@ fn file_target_writes_the_inactive_slot_and_reports_both() {
     let (sa, sb) = (layout.slot_addr(0) as usize, layout.slot_addr(1) as usize);
     assert_eq!(&bytes[sa..sa + a.bytes.len()], &a.bytes[..]);
     assert_eq!(&bytes[sb..sb + b.bytes.len()], &b.bytes[..]);
-    let st = with_file_link(&img, 2, fp(), status_over).unwrap();
+    let st = with_file_link(&img, &pm(), status_over).unwrap();
     assert_eq!(st.slots[0].slot_state(), SlotState::Valid);
-    assert_eq!(st.slots[1].period, 1.5);
+    assert_eq!(label_of(st.slots[1].energy), 1.5);
     // A table for another model is refused at begin and nothing changes.
     let other = Image::from_bytes(table_bytes(1.0, 64, Fingerprint(7)), Path::new("x")).unwrap();
-    let e = with_file_link(&img, 2, fp(), |l| flash_over(l, &other, false, |_, _| {})).unwrap_err();
+    let e = with_file_link(&img, &pm(), |l| flash_over(l, &other, false, |_, _| {})).unwrap_err();
     assert!(
         matches!(&e, FlashClientError::Rejected { step, error: UpdateError::WrongModel { .. } } if step == "begin"),
         "{e}"
@@ -126,7 +115,7 @@ fn serial_over_a_pty_flashes_the_same_bytes_as_file() {
     let (a, b) = (image(2.0, 64), image(1.5, 300));
     let file_img = dir.file("file.img");
     for t in [&a, &b] {
-        with_file_link(&file_img, 2, fp(), |l| flash_over(l, t, false, |_, _| {})).unwrap();
+        with_file_link(&file_img, &pm(), |l| flash_over(l, t, false, |_, _| {})).unwrap();
     }
 
     let serial_img = dir.file("serial.img");
@@ -137,7 +126,7 @@ fn serial_over_a_pty_flashes_the_same_bytes_as_file() {
     let target = std::thread::spawn(move || {
         let flash = FileFlash::open_or_create(&path2, target_geometry::<2>()).unwrap();
         let mut store: SlotStore<FileFlash, Vec<u8>, 2> =
-            SlotStore::open(flash, vec![0; 32 * 1024], fp()).unwrap();
+            SlotStore::open(flash, vec![0; 32 * 1024], &point_mass_preset()).unwrap();
         let mut served = 0;
         while !stop2.load(Ordering::Relaxed) {
             served += server.serve(|r| store.handle(r), Default::default).unwrap();
@@ -169,7 +158,7 @@ fn run_target(
     tel: Arc<Mutex<Option<Telemetry>>>,
 ) -> std::thread::JoinHandle<u32> {
     std::thread::spawn(move || {
-        let mut svc = FlashService::<2>::open(&img, fp()).unwrap();
+        let mut svc = FlashService::<2>::open(&img, &point_mass_preset()).unwrap();
         svc.serve_iox(&instance, &iceoryx2::prelude::Config::default())
             .unwrap();
         let mut ctl = Controller::new(point_mass_preset::<f32>(), ControllerConfig::default());
@@ -222,12 +211,12 @@ fn sil_round_trip_switches_the_running_controller_to_the_new_table() {
     let img = dir.file("target.img");
     let (a, b) = (image(2.0, 64), image(1.25, 400));
     // The target boots with table A.
-    with_file_link(&img, 2, fp(), |l| flash_over(l, &a, false, |_, _| {})).unwrap();
+    with_file_link(&img, &pm(), |l| flash_over(l, &a, false, |_, _| {})).unwrap();
     let instance = format!("flashtest{}", std::process::id());
     let stop = Arc::new(AtomicBool::new(false));
     let tel = Arc::new(Mutex::new(None));
     let h = run_target(instance.clone(), img.clone(), stop.clone(), tel.clone());
-    let t = wait_for(&tel, "table A", |t| t.period == 2.0);
+    let t = wait_for(&tel, "table A", |t| label_of(f64::from(t.energy_target)) == 2.0);
     assert_eq!(t.table_fingerprint, fp().0);
     assert_eq!(Mode::from_u32(t.mode), Some(Mode::Acquire));
 
@@ -241,7 +230,7 @@ fn sil_round_trip_switches_the_running_controller_to_the_new_table() {
     assert_eq!(st.active_slot(), Some(0));
     let r = flash_over(&mut link, &b, false, |_, _| {}).unwrap();
     assert_eq!(r.active_slot(), Some(1));
-    let t = wait_for(&tel, "table B", |t| t.period == 1.25);
+    let t = wait_for(&tel, "table B", |t| label_of(f64::from(t.energy_target)) == 1.25);
     assert_eq!(t.table_fingerprint, fp().0);
     assert_eq!(
         t.reason,
@@ -267,14 +256,14 @@ fn sil_round_trip_switches_the_running_controller_to_the_new_table() {
         "{e}"
     );
     std::thread::sleep(Duration::from_millis(20));
-    assert_eq!(tel.lock().unwrap().unwrap().period, 1.25);
+    assert_eq!(label_of(f64::from(tel.lock().unwrap().unwrap().energy_target)), 1.25);
     stop.store(true, Ordering::Relaxed);
     assert_eq!(h.join().unwrap(), 1, "exactly one switch");
     drop(link);
     cleanup(&Instance::new(&instance).unwrap()).unwrap();
     // The switch survives a reboot.
-    let mut svc = FlashService::<2>::open(&img, fp()).unwrap();
-    assert_eq!(svc.boot_table().unwrap().unwrap().period(), 1.25);
+    let mut svc = FlashService::<2>::open(&img, &point_mass_preset()).unwrap();
+    assert_eq!(label_of(svc.boot_table().unwrap().unwrap().energy()), 1.25);
 }
 
 fn eigenorbit(args: &[&str]) -> (bool, String, String) {
@@ -306,7 +295,7 @@ fn cli_flashes_a_file_image_and_shows_status() {
     assert!(ok);
     let v: serde_json::Value = serde_json::from_str(&out).unwrap();
     assert_eq!(v["active"], "A");
-    assert_eq!(v["slots"]["A"]["period"], 2.0);
+    assert_eq!(label_of(v["slots"]["A"]["energy"].as_f64().unwrap()), 2.0);
 
     // Clear errors.
     let (ok, _, err) = eigenorbit(&["flash", eorb.to_str().unwrap(), "--target", "usb:x"]);
@@ -367,7 +356,7 @@ fn bench_flash_transports() {
     let reps = 5;
     let t0 = Instant::now();
     for i in 0..reps {
-        with_file_link(&dir.file(&format!("f{i}.img")), 2, fp(), |l| {
+        with_file_link(&dir.file(&format!("f{i}.img")), &pm(), |l| {
             flash_over(l, &big, false, |_, _| {})
         })
         .unwrap();
@@ -381,7 +370,7 @@ fn bench_flash_transports() {
     let target = std::thread::spawn(move || {
         let flash = FileFlash::open_or_create(&path2, target_geometry::<2>()).unwrap();
         let mut store: SlotStore<FileFlash, Vec<u8>, 2> =
-            SlotStore::open(flash, vec![0; 32 * 1024], fp()).unwrap();
+            SlotStore::open(flash, vec![0; 32 * 1024], &point_mass_preset()).unwrap();
         while !stop2.load(Ordering::Relaxed) {
             server.serve(|r| store.handle(r), Default::default).unwrap();
             std::thread::sleep(Duration::from_micros(200));
@@ -464,9 +453,9 @@ fn cli_flashes_a_running_target_process_over_sil() {
     assert!(ok2, "{err2}");
     let v: serde_json::Value = serde_json::from_str(&status).unwrap();
     assert_eq!(v["active"], "B");
-    assert_eq!(v["slots"]["B"]["period"], 1.25);
-    assert_eq!(v["slots"]["A"]["period"], 2.0);
+    assert_eq!(label_of(v["slots"]["B"]["energy"].as_f64().unwrap()), 1.25);
+    assert_eq!(label_of(v["slots"]["A"]["energy"].as_f64().unwrap()), 2.0);
     // The target wrote its image: after the process is gone, the image boots B.
-    let mut svc = FlashService::<2>::open(&img, fp()).unwrap();
-    assert_eq!(svc.boot_table().unwrap().unwrap().period(), 1.25);
+    let mut svc = FlashService::<2>::open(&img, &point_mass_preset()).unwrap();
+    assert_eq!(label_of(svc.boot_table().unwrap().unwrap().energy()), 1.25);
 }

@@ -540,7 +540,7 @@ fn demo_json_has_the_figures_and_writes_plots() {
     );
     assert!(fl["seconds"].as_f64().unwrap() > 0.0);
     let img = PathBuf::from(fl["image"].as_str().unwrap());
-    let mut svc = FlashService::<2>::open(&img, image.fingerprint).unwrap();
+    let mut svc = FlashService::<2>::open(&img, &point_mass_preset()).unwrap();
     let store = svc.store();
     let a = store.active_slot().expect("the image has an active slot");
     assert_eq!(a, 0);

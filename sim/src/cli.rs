@@ -436,10 +436,12 @@ fn target_for<const N: usize>(
     let mut ctrl = make_controller(model, cc, &table)?;
     let mut flash = match &a.flash {
         Some(p) => {
-            let mut svc = crate::flash_service::FlashService::<N>::open(p, m.fingerprint())?;
+            let mut svc = crate::flash_service::FlashService::<N>::open(p, &model)?;
             svc.serve_iox(&a.instance, &Instance::new(&a.instance)?.config()?)?;
             if let (Some(t), None) = (svc.boot_table()?, &a.opts.table) {
-                ctrl.load_table(t);
+                // Refused (this controller cannot fly it): Safe with Reason::TableRefused, in
+                // telemetry and the mode events; a later flash can bring a table it flies.
+                let _ = ctrl.try_load_table(t);
             }
             Some(svc)
         }

@@ -20,8 +20,8 @@ use eigenorbit_firmware::control::Controller;
 use eigenorbit_firmware::flash::{
     FLASH_CHUNK, Flash, FlashRequest, FlashResponse, Geometry, Layout, SlotStore, UpdateError,
 };
-use eigenorbit_firmware::model::Fingerprint;
-use eigenorbit_firmware::table::OrbitTable;
+use eigenorbit_firmware::model::Model;
+use eigenorbit_firmware::table::{OrbitTable, TableError};
 use eigenorbit_firmware::wire::Mode;
 use iceoryx2::port::client::Client;
 use iceoryx2::port::server::Server;
@@ -493,12 +493,15 @@ impl SwitchPolicy {
 }
 
 /// What one [`FlashService::poll`] did.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct PollReport {
     /// Requests answered.
     pub served: usize,
     /// A new table was handed to the controller.
     pub switched: bool,
+    /// The controller refused the committed table (it keeps its old one; telemetry reports
+    /// `faults::TABLE_REFUSED`).
+    pub refused: Option<TableError>,
 }
 
 /// The target's flash subsystem: store, transports, switch rule. Self-contained; the target
@@ -515,19 +518,19 @@ pub struct FlashService<const N: usize> {
 
 impl<const N: usize> FlashService<N> {
     /// Opens (or creates, erased) the image at `path` with the target geometry and boots the
-    /// store for a target whose model has fingerprint `target`.
-    pub fn open(path: &Path, target: Fingerprint) -> Result<Self, LinkError> {
+    /// store for a target running `model` (every table is checked against it).
+    pub fn open(path: &Path, model: &Model<f32, N>) -> Result<Self, LinkError> {
         Self::open_with(
             FileFlash::open_or_create(path, target_geometry::<N>())?,
-            target,
+            model,
         )
     }
 
     /// Boots the store on a device.
-    pub fn open_with(flash: FileFlash, target: Fingerprint) -> Result<Self, LinkError> {
+    pub fn open_with(flash: FileFlash, model: &Model<f32, N>) -> Result<Self, LinkError> {
         let layout = Layout::new::<N>(flash.geometry()).map_err(LinkError::Store)?;
         let scratch = vec![0u8; layout.slot_capacity() as usize];
-        let store = SlotStore::open(flash, scratch, target).map_err(LinkError::Store)?;
+        let store = SlotStore::open(flash, scratch, model).map_err(LinkError::Store)?;
         Ok(FlashService {
             store,
             iox: None,
@@ -595,10 +598,15 @@ impl<const N: usize> FlashService<N> {
         if self.pending && self.policy.allows(ctl.mode()) {
             self.pending = false;
             if let Some(t) = self.store.active_table().map_err(LinkError::Store)? {
-                // A running controller re-acquires on the new table (Reason::TableSwitched).
-                ctl.load_table(t);
-                self.switches += 1;
-                report.switched = true;
+                // A running controller re-acquires on the new table (Reason::TableSwitched);
+                // one it cannot fly is refused and the old table kept.
+                match ctl.try_load_table(t) {
+                    Ok(()) => {
+                        self.switches += 1;
+                        report.switched = true;
+                    }
+                    Err(e) => report.refused = Some(e),
+                }
             }
         }
         Ok(report)

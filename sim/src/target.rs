@@ -83,7 +83,7 @@ impl TableSource {
                     path: path.clone(),
                     source,
                 })?;
-                OrbitTable::from_bytes_for(&bytes, model.fingerprint())
+                OrbitTable::from_bytes_for(&bytes, model)
                     .map(Some)
                     .map_err(|error| TargetError::TableRejected { path, error })
             }
@@ -421,7 +421,12 @@ pub fn make_controller<const N: usize>(
     let t = table.load(&model)?;
     let mut c = Controller::new(model, config);
     if let Some(t) = t {
-        c.load_table(t);
+        let path = match table {
+            TableSource::File(p) => p.display().to_string(),
+            TableSource::None => String::new(),
+        };
+        c.try_load_table(t)
+            .map_err(|error| TargetError::TableRejected { path, error })?;
     }
     Ok(c)
 }

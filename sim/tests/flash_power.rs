@@ -7,34 +7,29 @@
 use std::path::{Path, PathBuf};
 
 use eigenorbit_firmware::flash::{FlashError, Geometry, SlotStore, UpdateError, update_requests};
-use eigenorbit_firmware::model::{Fingerprint, point_mass_preset};
-use eigenorbit_firmware::table::{OrbitKind, OrbitTable, Sample};
+use eigenorbit_firmware::model::{Fingerprint, Model, point_mass_preset};
 use eigenorbit_sim::flash_image::{Faults, FileFlash};
 
 fn fp() -> Fingerprint {
     point_mass_preset::<f64>().fingerprint()
 }
 
-fn table(period: f64, s: usize) -> Vec<u8> {
-    let w = std::f64::consts::TAU / period;
-    let samples: Vec<Sample<2>> = (0..s)
-        .map(|k| {
-            let t = period * k as f64 / s as f64;
-            let (sn, cs) = ((w * t).sin() as f32, (w * t).cos() as f32);
-            let w = w as f32;
-            Sample {
-                q: [0.2 * cs, 0.1 * cs],
-                qd: [-0.2 * w * sn, -0.1 * w * sn],
-                qdd: [-0.2 * w * w * cs, -0.1 * w * w * cs],
-            }
-        })
-        .collect();
-    let t =
-        OrbitTable::<2>::new(OrbitKind::Brake, [0, 0], 0.5, period, fp(), &[], &samples).unwrap();
-    let mut buf = vec![0u8; OrbitTable::<2>::MAX_ENCODED_LEN];
-    let n = t.encode(&mut buf).unwrap();
-    buf.truncate(n);
-    buf
+/// A valid table told apart by its label (the "period" of the old synthetic tables is now the
+/// label: the energy in mJ of a physical orbit, `firmware/tests/common/labelled.rs`).
+fn table(label: f64, s: usize) -> Vec<u8> {
+    labelled::labelled_table(label, s, fp())
+}
+
+/// The physical test orbits of the firmware's tests (one copy, shared by path).
+#[path = "../../firmware/tests/common/physical.rs"]
+#[allow(dead_code)]
+mod physical;
+#[path = "../../firmware/tests/common/labelled.rs"]
+#[allow(dead_code)]
+mod labelled;
+
+fn model() -> Model<f32, 2> {
+    point_mass_preset()
 }
 
 type Store = SlotStore<FileFlash, Vec<u8>, 2>;
@@ -64,7 +59,7 @@ fn geometry() -> Geometry {
 
 fn boot(path: &Path) -> Store {
     let f = FileFlash::open(path, geometry()).unwrap();
-    SlotStore::open(f, vec![0; 32 * 1024], fp()).unwrap()
+    SlotStore::open(f, vec![0; 32 * 1024], &model()).unwrap()
 }
 
 /// Drives an update until the first error.
@@ -75,8 +70,12 @@ fn update(s: &mut Store, image: &[u8]) -> Result<(), UpdateError> {
     Ok(())
 }
 
+/// The label of the table that boots.
 fn booted_period(path: &Path) -> Option<f64> {
-    boot(path).active_table().unwrap().map(|t| t.period())
+    boot(path)
+        .active_table()
+        .unwrap()
+        .map(|t| labelled::label_of(t.energy()))
 }
 
 /// The sweep: `prior` clean commits first (so the journal is at a different place each time),
@@ -91,7 +90,7 @@ fn sweep(dir: &Dir, prior: usize, torn: bool) -> u64 {
         let mut s = SlotStore::<_, _, 2>::open(
             FileFlash::open_or_create(&base, geometry()).unwrap(),
             vec![0; 32 * 1024],
-            fp(),
+            &model(),
         )
         .unwrap();
         for i in 0..prior {
@@ -180,7 +179,7 @@ fn transient_read_bit_flips_never_boot_garbage() {
         let mut s = SlotStore::<_, _, 2>::open(
             FileFlash::open_or_create(&img, geometry()).unwrap(),
             vec![0; 32 * 1024],
-            fp(),
+            &model(),
         )
         .unwrap();
         update(&mut s, &old).unwrap();
@@ -195,8 +194,11 @@ fn transient_read_bit_flips_never_boot_garbage() {
             seed,
             ..Faults::default()
         });
-        let mut s: Store = SlotStore::open(f, vec![0; 32 * 1024], fp()).unwrap();
-        let p = s.active_table().unwrap().map(|t| t.period());
+        let mut s: Store = SlotStore::open(f, vec![0; 32 * 1024], &model()).unwrap();
+        let p = s
+            .active_table()
+            .unwrap()
+            .map(|t| labelled::label_of(t.energy()));
         flips += s.flash().flips();
         match p {
             Some(1.25) => {}
@@ -225,7 +227,7 @@ fn transient_read_bit_flips_never_boot_garbage() {
             seed,
             ..Faults::default()
         });
-        let mut s: Store = SlotStore::open(f, vec![0; 32 * 1024], fp()).unwrap();
+        let mut s: Store = SlotStore::open(f, vec![0; 32 * 1024], &model()).unwrap();
         let r = update(&mut s, &table(3.0, 48));
         if let Err(e) = r {
             assert!(
@@ -258,7 +260,7 @@ fn stored_bit_flips_fall_back_to_the_other_valid_slot() {
         let mut s = SlotStore::<_, _, 2>::open(
             FileFlash::open_or_create(&img, geometry()).unwrap(),
             vec![0; 32 * 1024],
-            fp(),
+            &model(),
         )
         .unwrap();
         update(&mut s, &old).unwrap();

@@ -16,6 +16,10 @@ use eigenorbit_firmware::model::{Vector, point_mass_preset};
 use eigenorbit_firmware::table::{OrbitKind, OrbitTable, Sample};
 use eigenorbit_firmware::wire::{Mode, SensorFrame};
 
+/// The physical test orbit of the firmware's tests (one copy, shared by path).
+#[path = "../../tests/common/physical.rs"]
+mod physical;
+
 /// The checks; returns the process exit code (0 = all passed).
 fn run() -> i32 {
     // Model: energy and forward dynamics in f32, the target's scalar.
@@ -32,21 +36,14 @@ fn run() -> i32 {
     if !qdd[0].is_finite() {
         return 3;
     }
-    // Table: build a small closed orbit (a linear-mode ellipse), encode, decode with checks.
+    // Table: a small linear-mode orbit of the model, encode, decode with every check against
+    // the model (fingerprint, energy, torque).
     const S: usize = 64;
-    let w = 3.0f32;
-    let samples: [Sample<2>; S] = core::array::from_fn(|k| {
-        let t = k as f32 * core::f32::consts::TAU / (w * S as f32);
-        let (s, c) = (libm::sinf(w * t), libm::cosf(w * t));
-        Sample {
-            q: [0.1 * c, 0.14 * c],
-            qd: [-0.1 * w * s, -0.14 * w * s],
-            qdd: [-0.1 * w * w * c, -0.14 * w * w * c],
-        }
-    });
+    let mut samples = [Sample { q: [0.0; 2], qd: [0.0; 2], qdd: [0.0; 2] }; S];
+    let energy = 2e-3;
+    let period = physical::linear_mode(&point_mass_preset::<f64>(), 0, energy, &mut samples);
     let fp = model.fingerprint();
-    let period = f64::from(core::f32::consts::TAU / w);
-    let Ok(table) = OrbitTable::new(OrbitKind::Brake, [0, 0], 0.2, period, fp, &[], &samples)
+    let Ok(table) = OrbitTable::new(OrbitKind::Brake, [0, 0], energy, period, fp, &[], &samples)
     else {
         return 4;
     };
@@ -54,7 +51,7 @@ fn run() -> i32 {
     let Ok(n) = table.encode(&mut buf) else {
         return 5;
     };
-    match OrbitTable::<2>::from_bytes_for(&buf[..n], fp) {
+    match OrbitTable::<2>::from_bytes_for(&buf[..n], &model) {
         Ok(back) if back == table => {}
         _ => return 6,
     }
@@ -64,7 +61,9 @@ fn run() -> i32 {
     }
     // Controller: one step of the full law (observer, tracker, mode machine) in f32.
     let mut ctl = Controller::new(model, ControllerConfig::default());
-    ctl.load_table(table);
+    if ctl.try_load_table(table).is_err() {
+        return 9;
+    }
     ctl.start();
     let frame = SensorFrame {
         tick: 0,

@@ -12,7 +12,7 @@ use core::fmt;
 
 use crate::flash::nor::FlashError;
 use crate::model::Fingerprint;
-use crate::table::{self, OrbitKind, OrbitTable, TableError, TableField};
+use crate::table::{self, OrbitKind, OrbitTable, Quantity, TableError, TableField};
 
 /// Payload bytes of one [`FlashRequest`] chunk. Every chunk but the last carries exactly this many.
 pub const FLASH_CHUNK: usize = 512;
@@ -495,6 +495,24 @@ impl From<TableError> for UpdateError {
 
 /// Codes of [`TableError`] inside [`UpdateError::Table`]: `TABLE_BASE + variant`.
 const TABLE_BASE: u32 = 100;
+/// Number of [`TableError`] codes (`TABLE_BASE..TABLE_BASE + TABLE_CODES`).
+const TABLE_CODES: u32 = 24;
+/// Two `f32` in one detail word, the first in the high half.
+fn pair(hi: f32, lo: f32) -> u64 {
+    (u64::from(hi.to_bits()) << 32) | u64::from(lo.to_bits())
+}
+/// The first `f32` of [`pair`].
+fn pair_hi(x: u64) -> f32 {
+    f32::from_bits((x >> 32) as u32)
+}
+/// The second `f32` of [`pair`].
+fn pair_lo(x: u64) -> f32 {
+    f32::from_bits(x as u32)
+}
+/// A sample index (high half) and a joint (low half) in one detail word.
+fn at(sample: usize, joint: usize) -> u64 {
+    ((sample as u64) << 32) | (joint as u64 & 0xFFFF_FFFF)
+}
 /// Codes of [`FlashError`] inside [`UpdateError::Flash`]: `FLASH_BASE + variant`.
 const FLASH_BASE: u32 = 200;
 
@@ -562,6 +580,30 @@ impl UpdateError {
                     }
                     T::FingerprintMismatch { table, expected } => (16, d(table.0, expected.0)),
                     T::BufferTooSmall { needed } => (17, d(needed as u64, 0)),
+                    T::OutOfRange { sample, quantity } => {
+                        (18, d(sample as u64, quantity.code().into()))
+                    }
+                    T::NoMotion => (19, d(0, 0)),
+                    T::NotSmooth {
+                        sample,
+                        position,
+                        velocity,
+                    } => (20, d(sample as u64, pair(position, velocity))),
+                    T::EnergyMismatch { sample, energy } => {
+                        (21, d(sample as u64, energy.to_bits().into()))
+                    }
+                    T::TorqueLimit {
+                        sample,
+                        joint,
+                        torque,
+                        limit,
+                    } => (22, d(at(sample, joint), pair(torque, limit))),
+                    T::SpeedLimit {
+                        sample,
+                        joint,
+                        speed,
+                        limit,
+                    } => (23, d(at(sample, joint), pair(speed, limit))),
                 };
                 (TABLE_BASE + v, det)
             }
@@ -630,8 +672,10 @@ impl UpdateError {
             15 => U::Geometry,
             16 => U::ScratchTooSmall { needed: lo(a) },
             17 => U::BadFrame,
-            c if (TABLE_BASE..TABLE_BASE + 18).contains(&c) => {
+            c if (TABLE_BASE..TABLE_BASE + TABLE_CODES).contains(&c) => {
                 use TableError as T;
+                let (hi, lo_f) = (pair_hi, pair_lo);
+                let (sample, joint) = ((a >> 32) as usize, (a as u32) as usize);
                 U::Table(match c - TABLE_BASE {
                     0 => T::TooShort { len: a as usize },
                     1 => T::BadMagic,
@@ -670,7 +714,36 @@ impl UpdateError {
                         table: Fingerprint(a),
                         expected: Fingerprint(b),
                     },
-                    _ => T::BufferTooSmall { needed: a as usize },
+                    17 => T::BufferTooSmall { needed: a as usize },
+                    18 => match Quantity::from_code(b as u8) {
+                        Some(quantity) => T::OutOfRange {
+                            sample: a as usize,
+                            quantity,
+                        },
+                        None => return Some(U::UnknownCode { code, detail }),
+                    },
+                    19 => T::NoMotion,
+                    20 => T::NotSmooth {
+                        sample: a as usize,
+                        position: hi(b),
+                        velocity: lo_f(b),
+                    },
+                    21 => T::EnergyMismatch {
+                        sample: a as usize,
+                        energy: f32::from_bits(lo(b)),
+                    },
+                    22 => T::TorqueLimit {
+                        sample,
+                        joint,
+                        torque: hi(b),
+                        limit: lo_f(b),
+                    },
+                    _ => T::SpeedLimit {
+                        sample,
+                        joint,
+                        speed: hi(b),
+                        limit: lo_f(b),
+                    },
                 })
             }
             c if (FLASH_BASE..FLASH_BASE + 5).contains(&c) => {

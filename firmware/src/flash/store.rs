@@ -24,7 +24,7 @@ use crate::flash::protocol::{
     FLASH_CHUNK, FlashCommand, FlashRequest, FlashResponse, NO_SLOT, SlotInfo, SlotState,
     UpdateError,
 };
-use crate::model::Fingerprint;
+use crate::model::{Fingerprint, Model};
 use crate::table::{self, OrbitTable};
 
 /// Magic of a state record.
@@ -207,7 +207,8 @@ pub struct SlotStore<F: Flash, B: AsMut<[u8]>, const N: usize> {
     flash: F,
     layout: Layout,
     scratch: B,
-    target: Fingerprint,
+    /// The target's model: every slot is decoded against it (`OrbitTable::from_bytes_for`).
+    model: Model<f32, N>,
     /// Newest valid record per slot.
     records: [Option<StateRecord>; 2],
     newest_seq: u32,
@@ -221,9 +222,11 @@ pub struct SlotStore<F: Flash, B: AsMut<[u8]>, const N: usize> {
 }
 
 impl<F: Flash, B: AsMut<[u8]>, const N: usize> SlotStore<F, B, N> {
-    /// Opens the store on `flash` for a target running the model with fingerprint `target`,
-    /// and boots (scans the journal, validates both slots). A blank device has no active slot.
-    pub fn open(flash: F, mut scratch: B, target: Fingerprint) -> Result<Self, UpdateError> {
+    /// Opens the store on `flash` for a target running `model`, and boots (scans the journal,
+    /// validates both slots). A blank device has no active slot. A slot is valid only if its
+    /// table passes every check against the model (`OrbitTable::from_bytes_for`: fingerprint,
+    /// energy, torque limits), at boot and at commit alike.
+    pub fn open(flash: F, mut scratch: B, model: &Model<f32, N>) -> Result<Self, UpdateError> {
         let layout = Layout::new::<N>(flash.geometry())?;
         if scratch.as_mut().len() < layout.slot_capacity() as usize {
             return Err(UpdateError::ScratchTooSmall {
@@ -234,7 +237,7 @@ impl<F: Flash, B: AsMut<[u8]>, const N: usize> SlotStore<F, B, N> {
             flash,
             layout,
             scratch,
-            target,
+            model: *model,
             records: [None; 2],
             newest_seq: 0,
             journal_page: 0,
@@ -354,7 +357,7 @@ impl<F: Flash, B: AsMut<[u8]>, const N: usize> SlotStore<F, B, N> {
             .0;
             return Ok((info, None));
         }
-        match OrbitTable::<N>::from_bytes_for(&self.scratch.as_mut()[..len], self.target) {
+        match OrbitTable::<N>::from_bytes_for(&self.scratch.as_mut()[..len], &self.model) {
             Ok(t) => {
                 info.describe(&t);
                 Ok((info, Some(t)))
@@ -400,7 +403,12 @@ impl<F: Flash, B: AsMut<[u8]>, const N: usize> SlotStore<F, B, N> {
     }
     /// The target model's fingerprint.
     pub fn target(&self) -> Fingerprint {
-        self.target
+        self.model.fingerprint()
+    }
+
+    /// The target's model, which every table is checked against.
+    pub fn model(&self) -> &Model<f32, N> {
+        &self.model
     }
     /// The flash device.
     pub fn flash(&self) -> &F {
@@ -491,10 +499,10 @@ impl<F: Flash, B: AsMut<[u8]>, const N: usize> SlotStore<F, B, N> {
         if size > capacity {
             return Err(UpdateError::TooLarge { size, capacity });
         }
-        if fingerprint != self.target {
+        if fingerprint != self.target() {
             return Err(UpdateError::WrongModel {
                 table: fingerprint,
-                target: self.target,
+                target: self.target(),
             });
         }
         if self.newest_seq == u32::MAX {
@@ -652,7 +660,7 @@ impl<F: Flash, B: AsMut<[u8]>, const N: usize> SlotStore<F, B, N> {
         if !ok {
             return Err(UpdateError::VerifyFailed { offset: 0 });
         }
-        let table = OrbitTable::<N>::from_bytes_for(&self.scratch.as_mut()[..len], self.target)?;
+        let table = OrbitTable::<N>::from_bytes_for(&self.scratch.as_mut()[..len], &self.model)?;
         let rec = StateRecord {
             seq: self.newest_seq + 1,
             slot: t.slot as u8,

@@ -20,3 +20,5 @@ impl Rng {
     }
 }
 pub mod spec_table;
+pub mod labelled;
+pub mod physical;
