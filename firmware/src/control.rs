@@ -883,7 +883,12 @@ impl<const N: usize> ControllerParams<N> {
                 }
                 d as f32 * 1e-9
             }
-            Action::Use { dt_ns: None } => period_s(&self.config),
+            Action::Use { dt_ns: None } => {
+                // The first frame, or the first after a fatal fault re-based the checks (a
+                // restarted source): the estimate starts over from it.
+                st.observer.reset();
+                period_s(&self.config)
+            }
             Action::Hold(_) => return self.dropped(st, tick, verdict.faults, false),
             Action::Safe(f) => {
                 if st.mode != Mode::Safe {
