@@ -80,10 +80,12 @@ fn main() {
     c.load_table(table);
     c.start();
     let mut k = 0u64;
+    let mut faulty = 0u32;
     while c.mode() != Mode::Track && k < 5000 {
-        c.step(&frame(k));
+        faulty += u32::from(c.step(&frame(k)).1.faults != 0);
         k += 1;
     }
+    assert_eq!(faulty, 0, "the bench's frames are clean");
     assert_eq!(c.mode(), Mode::Track, "bench needs a locked controller");
     let n = 10_000u64;
     let (mut global, mut sum) = (0u64, 0.0f32);

@@ -700,7 +700,7 @@ impl<const N: usize> ControllerParams<N> {
         for (sample, x) in table.samples().iter().enumerate() {
             for (joint, &v) in x.qd.iter().enumerate() {
                 let speed = libm::fabsf(v);
-                if !(speed <= limit) {
+                if speed.is_nan() || speed > limit {
                     return Err(TableError::SpeedLimit {
                         sample,
                         joint,
@@ -1076,7 +1076,12 @@ impl<const N: usize> ControllerParams<N> {
             transitions: st.transitions,
             energy: st.last_energy,
             friction_scale: st.friction_scale,
-            faults: faults | if st.table_refused { faults::TABLE_REFUSED } else { 0 },
+            faults: faults
+                | if st.table_refused {
+                    faults::TABLE_REFUSED
+                } else {
+                    0
+                },
             ..Telemetry::default()
         };
         if let Some(t) = &self.table {

@@ -168,6 +168,8 @@ pub struct Verdict {
 pub struct FrameCheck {
     config: FrameCheckConfig,
     period_ns: u64,
+    /// `time_tolerance · period_ns`, ns: the time check in integers.
+    tolerance_ns: u64,
     watchdog_ns: u64,
     max_speed: f32,
 }
@@ -223,9 +225,15 @@ impl<const N: usize> FrameCheckState<N> {
 impl FrameCheck {
     /// The checks for a controller with this period (ns), watchdog (ns) and speed bound (rad/s).
     pub fn new(config: FrameCheckConfig, period_ns: u64, watchdog_ns: u64, max_speed: f32) -> Self {
+        let tol = config.time_tolerance.max(0.0) * period_ns as f32;
         Self {
             config,
             period_ns,
+            tolerance_ns: if tol.is_finite() {
+                tol as u64
+            } else {
+                u64::MAX
+            },
             watchdog_ns,
             max_speed,
         }
@@ -331,9 +339,8 @@ impl FrameCheck {
         let mut bits = 0;
         // Later than the watchdog: used, and the controller's watchdog rule answers it.
         if dt <= self.watchdog_ns {
-            let expected = dtick.saturating_mul(self.period_ns) as f32;
-            let tol = self.config.time_tolerance * expected;
-            if !(libm::fabsf(dt as f32 - expected) <= tol) {
+            let expected = dtick.saturating_mul(self.period_ns);
+            if dt.abs_diff(expected) > dtick.saturating_mul(self.tolerance_ns) {
                 return hold(Fault::TimeJump);
             }
         }
@@ -348,7 +355,7 @@ impl FrameCheck {
             .max(self.config.frozen_counts * resolution);
         for i in 0..N {
             let step = libm::fabsf(q[i] - last_q[i]);
-            if !(step <= allow) {
+            if step.is_nan() || step > allow {
                 return fatal(Fault::AngleJump);
             }
             let (speed, still_ns) = &mut state.still[i];

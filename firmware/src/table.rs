@@ -611,7 +611,8 @@ impl<const N: usize> OrbitTable<N> {
     /// [`OrbitTable::peak_torque`]).
     pub fn check_model<T: RealField + Copy>(&self, model: &Model<T, N>) -> Result<(), TableError> {
         self.check_fingerprint(model.fingerprint())?;
-        let to_f32 = |x: T| -> f32 { nalgebra::try_convert::<T, f64>(x).unwrap_or(f64::NAN) as f32 };
+        let to_f32 =
+            |x: T| -> f32 { nalgebra::try_convert::<T, f64>(x).unwrap_or(f64::NAN) as f32 };
         let u_max = to_f32(model.potential_max());
         let e = self.energy as f32;
         let tol = ENERGY_TOL_RELATIVE * e + ENERGY_TOL_POTENTIAL * u_max;
@@ -619,7 +620,8 @@ impl<const N: usize> OrbitTable<N> {
             let (q, qd) = (vector::<T, N>(&x.q), vector::<T, N>(&x.qd));
             let ek = to_f32(model.energy(&q, &qd));
             // Written so that NaN fails the check.
-            if !(libm::fabsf(ek - e) <= tol) {
+            let off = libm::fabsf(ek - e);
+            if off.is_nan() || off > tol {
                 return Err(TableError::EnergyMismatch {
                     sample: k,
                     energy: ek,
@@ -664,7 +666,7 @@ impl<const N: usize> OrbitTable<N> {
         for (joint, ((sample, torque), &limit)) in
             self.peak_torque(model).into_iter().zip(limits).enumerate()
         {
-            if !(torque <= limit) {
+            if torque.is_nan() || torque > limit {
                 return Err(TableError::TorqueLimit {
                     sample,
                     joint,
@@ -739,7 +741,10 @@ impl<const N: usize> OrbitTable<N> {
             }
         }
         let zero_class = self.class.iter().all(|&a| a == 0);
-        let turns_ok = self.class.iter().all(|&a| a.unsigned_abs() <= MAX_TURNS as u16);
+        let turns_ok = self
+            .class
+            .iter()
+            .all(|&a| a.unsigned_abs() <= MAX_TURNS as u16);
         match self.kind {
             _ if !turns_ok => return Err(TableError::BadClass),
             OrbitKind::Brake | OrbitKind::Disk if !zero_class => return Err(TableError::BadClass),

@@ -4,8 +4,8 @@
 use core::f32::consts::TAU;
 
 use eigenorbit_firmware::control::{Controller, ControllerConfig, Reason};
-use eigenorbit_firmware::model::{Link, Model, Vector, point_mass_preset};
 use eigenorbit_firmware::frame_check::FrameCheckConfig;
+use eigenorbit_firmware::model::{Link, Model, Vector, point_mass_preset};
 use eigenorbit_firmware::table::{OrbitKind, OrbitTable, Sample, TableError};
 use eigenorbit_firmware::tracker::{Tracker, TrackerConfig};
 use eigenorbit_firmware::wire::{Mode, SensorFrame};
@@ -305,7 +305,10 @@ fn excessive_deviation_in_track_goes_safe() {
     // With the default frame checks the same reading is an angle jump.
     jumped.set_config(open_bands());
     jumped.step(&frame(k, [2.5, -2.0]));
-    assert_eq!((jumped.mode(), jumped.reason()), (Mode::Safe, Reason::AngleJump));
+    assert_eq!(
+        (jumped.mode(), jumped.reason()),
+        (Mode::Safe, Reason::AngleJump)
+    );
 }
 
 #[test]
@@ -349,9 +352,16 @@ fn mismatching_table_is_refused() {
     ));
     let mut samples = vec![table(&m).samples()[0]; 64];
     let period = linear_mode(&point_mass_preset(), 0, 2e-3, &mut samples);
-    let orbit =
-        OrbitTable::new(OrbitKind::Brake, [0, 0], 2e-3, period, m.fingerprint(), &[], &samples)
-            .unwrap();
+    let orbit = OrbitTable::new(
+        OrbitKind::Brake,
+        [0, 0],
+        2e-3,
+        period,
+        m.fingerprint(),
+        &[],
+        &samples,
+    )
+    .unwrap();
     assert!(c.try_load_table(orbit).is_ok());
 }
 

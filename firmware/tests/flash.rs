@@ -738,7 +738,10 @@ fn nor_rules_are_enforced() {
     assert!(RamFlash::new(&mut [0u8; 10], g).is_none());
     // Geometry the store cannot use.
     let mut mem = vec![0xFF; 256];
-    let r: Result<Store<'_>, _> =
-        SlotStore::open(RamFlash::new(&mut mem, g).unwrap(), vec![0; 64], &point_mass_preset());
+    let r: Result<Store<'_>, _> = SlotStore::open(
+        RamFlash::new(&mut mem, g).unwrap(),
+        vec![0; 64],
+        &point_mass_preset(),
+    );
     assert_eq!(r.unwrap_err(), UpdateError::Geometry);
 }

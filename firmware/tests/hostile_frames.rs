@@ -70,7 +70,15 @@ fn reason(tel: &Telemetry) -> Option<Reason> {
 
 #[test]
 fn the_known_panic_is_gone_every_resolution_reads_finite() {
-    for cpr in [0, 1, 3, 4096, i32::MAX as u32, i32::MAX as u32 + 1, u32::MAX] {
+    for cpr in [
+        0,
+        1,
+        3,
+        4096,
+        i32::MAX as u32,
+        i32::MAX as u32 + 1,
+        u32::MAX,
+    ] {
         for c in [i32::MIN, -1, 0, 1, i32::MAX] {
             let f = SensorFrame {
                 encoder_counts: [c; 4],
@@ -104,7 +112,10 @@ fn a_frame_for_another_chain_goes_safe() {
     let mut f = frame(10, swing(10));
     f.n_links = 3;
     let (cmd, tel) = c.step(&f);
-    assert_eq!((c.mode(), reason(&tel)), (Mode::Safe, Some(Reason::LinkCount)));
+    assert_eq!(
+        (c.mode(), reason(&tel)),
+        (Mode::Safe, Some(Reason::LinkCount))
+    );
     assert_eq!(tel.faults, faults::LINK_COUNT | faults::DROPPED);
     assert!(cmd.torque.iter().all(|t| t.is_finite()));
 }
@@ -116,7 +127,10 @@ fn a_zero_or_changing_resolution_goes_safe() {
     let mut f = frame(10, swing(10));
     f.counts_per_rev = 0;
     let (_, tel) = c.step(&f);
-    assert_eq!((c.mode(), reason(&tel)), (Mode::Safe, Some(Reason::Resolution)));
+    assert_eq!(
+        (c.mode(), reason(&tel)),
+        (Mode::Safe, Some(Reason::Resolution))
+    );
     assert!(tel.faults & faults::RESOLUTION != 0);
     let mut c = running();
     swing_until(&mut c, 10);
@@ -133,9 +147,16 @@ fn non_finite_angles_go_safe_and_the_estimate_is_untouched() {
         swing_until(&mut c, 30);
         let before = c.estimate();
         let (cmd, tel) = c.step_angles(30, 30 * PERIOD_NS, &Vector::<f32, 2>::new(0.1, bad));
-        assert_eq!((c.mode(), reason(&tel)), (Mode::Safe, Some(Reason::NonFinite)));
+        assert_eq!(
+            (c.mode(), reason(&tel)),
+            (Mode::Safe, Some(Reason::NonFinite))
+        );
         assert_eq!(tel.faults, faults::NON_FINITE | faults::DROPPED);
-        assert_eq!(c.estimate(), before, "the bad frame never reached the observer");
+        assert_eq!(
+            c.estimate(),
+            before,
+            "the bad frame never reached the observer"
+        );
         assert!(cmd.torque.iter().all(|t| t.is_finite()));
     }
 }
@@ -190,9 +211,16 @@ fn droppable_frames_hold_the_last_command_then_go_safe_when_they_persist() {
             assert!(tel.faults & faults::DROPPED != 0, "{name} #{n}");
             if n < max {
                 assert_eq!(c.mode(), mode, "{name} #{n}: a single drop changes no mode");
-                assert_eq!(cmd.torque, held.torque, "{name} #{n}: the last command is held");
+                assert_eq!(
+                    cmd.torque, held.torque,
+                    "{name} #{n}: the last command is held"
+                );
             } else {
-                assert_eq!((c.mode(), c.reason()), (Mode::Safe, why), "{name}: persisted");
+                assert_eq!(
+                    (c.mode(), c.reason()),
+                    (Mode::Safe, why),
+                    "{name}: persisted"
+                );
             }
         }
         // One good frame in between resets the run.
@@ -220,7 +248,10 @@ fn skipped_ticks_with_consistent_time_are_used_and_reported() {
     assert_eq!(c.mode(), Mode::Acquire);
     // A gap beyond the watchdog is the watchdog's.
     let (_, tel) = c.step(&frame(100, swing(100)));
-    assert_eq!((c.mode(), reason(&tel)), (Mode::Safe, Some(Reason::Watchdog)));
+    assert_eq!(
+        (c.mode(), reason(&tel)),
+        (Mode::Safe, Some(Reason::Watchdog))
+    );
 }
 
 #[test]
@@ -230,7 +261,10 @@ fn an_angle_jump_goes_safe() {
     let mut counts = swing(40);
     counts[1] += (0.2 / TAU * CPR as f32) as i32; // 0.2 rad in one tick: 200 rad/s
     let (cmd, tel) = c.step(&frame(40, counts));
-    assert_eq!((c.mode(), reason(&tel)), (Mode::Safe, Some(Reason::AngleJump)));
+    assert_eq!(
+        (c.mode(), reason(&tel)),
+        (Mode::Safe, Some(Reason::AngleJump))
+    );
     assert!(tel.faults & faults::ANGLE_JUMP != 0);
     assert!(cmd.torque.iter().all(|t| t.is_finite()));
     // The next frames (the encoder really is there now) are followed in Safe: the checker
@@ -294,7 +328,10 @@ fn a_restarted_source_is_followed_after_the_fault() {
     }
     c.start();
     let (_, tel) = c.step(&frame(max + 50, swing(max + 50)));
-    assert_eq!((tel.mode, reason(&tel)), (Mode::Acquire as u32, Some(Reason::Started)));
+    assert_eq!(
+        (tel.mode, reason(&tel)),
+        (Mode::Acquire as u32, Some(Reason::Started))
+    );
 }
 
 /// The controller refuses a table it cannot fly, says why, keeps an old table, and reports the
@@ -308,7 +345,10 @@ fn a_table_the_controller_cannot_fly_is_refused_with_a_reason() {
     };
     let mut c = Controller::new(model(), weak);
     let e = c.try_load_table(t.clone()).unwrap_err();
-    assert!(matches!(e, TableError::TorqueLimit { limit, .. } if limit == 1e-9), "{e:?}");
+    assert!(
+        matches!(e, TableError::TorqueLimit { limit, .. } if limit == 1e-9),
+        "{e:?}"
+    );
     assert!(c.table().is_none());
     assert_eq!((c.mode(), c.reason()), (Mode::Safe, Reason::TableRefused));
     let (_, tel) = c.step(&frame(0, [0, 0]));
@@ -328,8 +368,7 @@ fn a_table_the_controller_cannot_fly_is_refused_with_a_reason() {
     swing_until(&mut c, 20);
     let other = point_mass_preset::<f32>();
     let foreign = Model::<f32, 2>::new(9.0, *other.links()).unwrap();
-    let bad =
-        OrbitTable::from_bytes(&labelled_table(4.0, 128, foreign.fingerprint())).unwrap();
+    let bad = OrbitTable::from_bytes(&labelled_table(4.0, 128, foreign.fingerprint())).unwrap();
     assert!(c.try_load_table(bad).is_err());
     assert_eq!(c.table(), Some(&t));
     assert_eq!(c.mode(), Mode::Acquire);
@@ -450,12 +489,15 @@ proptest! {
                     }
                 }
                 Event::AngleJump(d) => {
-                    k += 1;
-                    t_ns += PERIOD_NS;
-                    f = frame(k, last.encoder_counts[..2].try_into().unwrap());
-                    f.time_ns = t_ns;
+                    // The last used frame (its resolution too), one tick on, joint 1 jumped.
+                    f.tick += 1;
+                    f.time_ns += PERIOD_NS;
                     f.encoder_counts[0] = f.encoder_counts[0].saturating_add(d);
-                    expect = Expect::Safe(&[Reason::AngleJump]);
+                    // A jump in radians beyond what 30 rad/s and the margin allow.
+                    let rad = f64::from(d) * core::f64::consts::TAU / f64::from(f.counts_per_rev.max(1));
+                    if rad.abs() > 0.1 {
+                        expect = Expect::Safe(&[Reason::AngleJump]);
+                    }
                 }
                 Event::NonFinite(which) => {
                     let bad = [f32::NAN, f32::INFINITY, f32::NEG_INFINITY][usize::from(which)];

@@ -35,5 +35,8 @@ pub fn store_with_table(mem: &mut [u8], label: f64) -> SlotStore<RamFlash<'_>, V
     for r in update_requests(&img, m.fingerprint(), 1) {
         s.handle(&r).result().expect("a clean update");
     }
+    // The set-up's own commit is not one of the requests under test (finding 1 of the first
+    // fuzz run was this flag, left set, reported at the first rejected request).
+    assert!(s.take_committed());
     s
 }

@@ -14,10 +14,10 @@ use eigenorbit_firmware::flash::{SlotState, UpdateError, update_requests};
 use eigenorbit_firmware::model::{Fingerprint, Model, ModelError};
 use eigenorbit_firmware::table::{self, Header, OrbitKind, OrbitTable, TableError};
 use eigenorbit_sim::flash_image::FileFlash;
-use eigenorbit_sim::model_file::AnyModel;
 use eigenorbit_sim::flash_service::{
     FlashLink, IoxFlashClient, LinkError, LocalLink, SerialFlashClient, target_geometry,
 };
+use eigenorbit_sim::model_file::AnyModel;
 use eigenorbit_sim::transport::Instance;
 
 /// Where to flash.

@@ -16,10 +16,10 @@ use eigenorbit_host::flash_client::{
     FlashClientError, Image, flash_over, status_over, with_file_link,
 };
 use eigenorbit_sim::flash_image::FileFlash;
-use eigenorbit_sim::model_file::AnyModel;
 use eigenorbit_sim::flash_service::{
     FlashService, IoxFlashClient, SerialFlashClient, SerialFlashServer, target_geometry,
 };
+use eigenorbit_sim::model_file::AnyModel;
 use eigenorbit_sim::transport::{Instance, cleanup};
 
 fn fp() -> Fingerprint {
@@ -32,13 +32,13 @@ fn table_bytes(label: f64, s: usize, fingerprint: Fingerprint) -> Vec<u8> {
     labelled::labelled_table(label, s, fingerprint)
 }
 
+#[path = "../../firmware/tests/common/labelled.rs"]
+#[allow(dead_code)]
+mod labelled;
 /// The physical test orbits of the firmware's tests (one copy, shared by path).
 #[path = "../../firmware/tests/common/physical.rs"]
 #[allow(dead_code)]
 mod physical;
-#[path = "../../firmware/tests/common/labelled.rs"]
-#[allow(dead_code)]
-mod labelled;
 use labelled::label_of;
 
 fn pm() -> AnyModel {
@@ -216,7 +216,9 @@ fn sil_round_trip_switches_the_running_controller_to_the_new_table() {
     let stop = Arc::new(AtomicBool::new(false));
     let tel = Arc::new(Mutex::new(None));
     let h = run_target(instance.clone(), img.clone(), stop.clone(), tel.clone());
-    let t = wait_for(&tel, "table A", |t| label_of(f64::from(t.energy_target)) == 2.0);
+    let t = wait_for(&tel, "table A", |t| {
+        label_of(f64::from(t.energy_target)) == 2.0
+    });
     assert_eq!(t.table_fingerprint, fp().0);
     assert_eq!(Mode::from_u32(t.mode), Some(Mode::Acquire));
 
@@ -230,7 +232,9 @@ fn sil_round_trip_switches_the_running_controller_to_the_new_table() {
     assert_eq!(st.active_slot(), Some(0));
     let r = flash_over(&mut link, &b, false, |_, _| {}).unwrap();
     assert_eq!(r.active_slot(), Some(1));
-    let t = wait_for(&tel, "table B", |t| label_of(f64::from(t.energy_target)) == 1.25);
+    let t = wait_for(&tel, "table B", |t| {
+        label_of(f64::from(t.energy_target)) == 1.25
+    });
     assert_eq!(t.table_fingerprint, fp().0);
     assert_eq!(
         t.reason,
@@ -256,7 +260,10 @@ fn sil_round_trip_switches_the_running_controller_to_the_new_table() {
         "{e}"
     );
     std::thread::sleep(Duration::from_millis(20));
-    assert_eq!(label_of(f64::from(tel.lock().unwrap().unwrap().energy_target)), 1.25);
+    assert_eq!(
+        label_of(f64::from(tel.lock().unwrap().unwrap().energy_target)),
+        1.25
+    );
     stop.store(true, Ordering::Relaxed);
     assert_eq!(h.join().unwrap(), 1, "exactly one switch");
     drop(link);

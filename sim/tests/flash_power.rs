@@ -20,13 +20,13 @@ fn table(label: f64, s: usize) -> Vec<u8> {
     labelled::labelled_table(label, s, fp())
 }
 
+#[path = "../../firmware/tests/common/labelled.rs"]
+#[allow(dead_code)]
+mod labelled;
 /// The physical test orbits of the firmware's tests (one copy, shared by path).
 #[path = "../../firmware/tests/common/physical.rs"]
 #[allow(dead_code)]
 mod physical;
-#[path = "../../firmware/tests/common/labelled.rs"]
-#[allow(dead_code)]
-mod labelled;
 
 fn model() -> Model<f32, 2> {
     point_mass_preset()

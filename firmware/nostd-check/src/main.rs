@@ -39,7 +39,11 @@ fn run() -> i32 {
     // Table: a small linear-mode orbit of the model, encode, decode with every check against
     // the model (fingerprint, energy, torque).
     const S: usize = 64;
-    let mut samples = [Sample { q: [0.0; 2], qd: [0.0; 2], qdd: [0.0; 2] }; S];
+    let mut samples = [Sample {
+        q: [0.0; 2],
+        qd: [0.0; 2],
+        qdd: [0.0; 2],
+    }; S];
     let energy = 2e-3;
     let period = physical::linear_mode(&point_mass_preset::<f64>(), 0, energy, &mut samples);
     let fp = model.fingerprint();

@@ -19,6 +19,6 @@ impl Rng {
         Vector::<f64, N>::from_fn(|_, _| self.range(a, b))
     }
 }
-pub mod spec_table;
 pub mod labelled;
 pub mod physical;
+pub mod spec_table;

@@ -20,7 +20,11 @@ pub fn linear_mode(model: &Model<f64, 2>, mode: usize, energy: f64, out: &mut [S
     let b = -(k[(0, 0)] * m[(1, 1)] + k[(1, 1)] * m[(0, 0)] - 2.0 * k[(0, 1)] * m[(0, 1)]);
     let c = k[(0, 0)] * k[(1, 1)] - k[(0, 1)] * k[(1, 0)];
     let disc = ComplexField::sqrt(b * b - 4.0 * a * c);
-    let lam = if mode == 0 { (-b - disc) / (2.0 * a) } else { (-b + disc) / (2.0 * a) };
+    let lam = if mode == 0 {
+        (-b - disc) / (2.0 * a)
+    } else {
+        (-b + disc) / (2.0 * a)
+    };
     // A null vector of K − λM from its first row.
     let r = [k[(0, 0)] - lam * m[(0, 0)], k[(0, 1)] - lam * m[(0, 1)]];
     let v = Vector::<f64, 2>::new(r[1], -r[0]).normalize();
