@@ -430,8 +430,9 @@ pub struct ControllerState<const N: usize> {
     transitions: u32,
     /// The frame checks' memory: the last used frame (its time is the watchdog's reference).
     frames: FrameCheckState<N>,
-    /// The last table offered was refused (reported as `faults::TABLE_REFUSED`).
-    table_refused: bool,
+    /// Fault bits reported on every tick until cleared: `faults::TABLE_REFUSED` while the last
+    /// table offered was refused.
+    standing_faults: u32,
     observer: ObserverState<N>,
     tracker: TrackerState,
     /// Last commanded torque, N·m (held by the plant over the tick).
@@ -474,7 +475,7 @@ impl<const N: usize> ControllerState<N> {
             reason: Reason::None,
             transitions: 0,
             frames: FrameCheckState::new(),
-            table_refused: false,
+            standing_faults: 0,
             observer: ObserverState::new(),
             tracker: TrackerState::default(),
             last_tau: Vector::zeros(),
@@ -875,15 +876,15 @@ impl<const N: usize> ControllerParams<N> {
             .frames
             .check(&mut st.frames, tick, time_ns, q_meas, claims, &qd_before);
         let dt = match verdict.action {
-            Action::Use { dt_ns: Some(d) } => {
+            Action::Use { dt_s } => {
                 // A late frame is the watchdog seen from the frame side: same rule as
                 // `check_watchdog` (every mode except Safe).
-                if d > self.config.watchdog_ns && st.mode != Mode::Safe {
+                if verdict.faults & faults::LATE != 0 && st.mode != Mode::Safe {
                     st.transition(Mode::Safe, Reason::Watchdog);
                 }
-                d as f32 * 1e-9
+                dt_s
             }
-            Action::Use { dt_ns: None } => {
+            Action::First => {
                 // The first frame, or the first after a fatal fault re-based the checks (a
                 // restarted source): the estimate starts over from it.
                 st.observer.reset();
@@ -1076,12 +1077,7 @@ impl<const N: usize> ControllerParams<N> {
             transitions: st.transitions,
             energy: st.last_energy,
             friction_scale: st.friction_scale,
-            faults: faults
-                | if st.table_refused {
-                    faults::TABLE_REFUSED
-                } else {
-                    0
-                },
+            faults: faults | st.standing_faults,
             ..Telemetry::default()
         };
         if let Some(t) = &self.table {
@@ -1259,7 +1255,11 @@ impl<const N: usize> Controller<N> {
     /// table goes to Safe with [`Reason::TableRefused`] (from any mode but Safe).
     pub fn try_load_table(&mut self, table: OrbitTable<N>) -> Result<(), TableError> {
         let checked = self.params.check_table(&table);
-        self.state.table_refused = checked.is_err();
+        self.state.standing_faults = if checked.is_err() {
+            faults::TABLE_REFUSED
+        } else {
+            0
+        };
         if checked.is_ok() {
             self.load_table(table);
         } else if self.params.table.is_none() && self.state.mode != Mode::Safe {

@@ -47,17 +47,37 @@ impl SensorFrame {
     /// Joint angle i in rad from the encoder counts; finite for every frame (a resolution of 0
     /// reads as 1 count per turn, a joint past [`MAX_LINKS`] as 0).
     ///
-    /// Every field may be hostile (a frame comes from another process or a UART), so the
-    /// arithmetic is done in `i64`, where no `u32` resolution or `i32` count can overflow or
-    /// change sign; what a frame may claim is judged by `crate::frame_check`.
+    /// Every field may be hostile (a frame comes from another process or a UART): a resolution
+    /// that is no positive `i32` is split in `i64` (`i32::MIN.div_euclid(-1)` would panic);
+    /// what a frame may claim is judged by `crate::frame_check`. The common resolution stays
+    /// in `i32` (in `i64` the split cost about 15 instructions more per tick, callgrind).
     pub fn angle(&self, i: usize) -> f32 {
-        let cpr = i64::from(self.counts_per_rev.max(1));
+        let c = self.encoder_counts.get(i).copied().unwrap_or(0);
         // Split into whole turns and remainder so large multi-turn counts keep f32 precision.
-        let c = i64::from(self.encoder_counts.get(i).copied().unwrap_or(0));
-        let turns = c.div_euclid(cpr);
-        let rem = c.rem_euclid(cpr);
-        core::f32::consts::TAU * (turns as f32 + rem as f32 / cpr as f32)
+        let (turns, rem, cpr) = match i32::try_from(self.counts_per_rev) {
+            Ok(cpr) if cpr > 0 => (
+                c.div_euclid(cpr) as f32,
+                c.rem_euclid(cpr) as f32,
+                cpr as f32,
+            ),
+            _ => wide_turns(c, self.counts_per_rev),
+        };
+        core::f32::consts::TAU * (turns + rem / cpr)
     }
+}
+
+/// [`SensorFrame::angle`]'s whole turns, remainder and resolution when `counts_per_rev` is 0
+/// (read as 1) or above `i32::MAX`: in `i64`, where no `u32` resolution or `i32` count can
+/// overflow or change sign.
+#[cold]
+fn wide_turns(c: i32, counts_per_rev: u32) -> (f32, f32, f32) {
+    let cpr = i64::from(counts_per_rev.max(1));
+    let c = i64::from(c);
+    (
+        c.div_euclid(cpr) as f32,
+        c.rem_euclid(cpr) as f32,
+        cpr as f32,
+    )
 }
 
 /// The controller's mode, as reported in [`Command`] and [`Telemetry`].

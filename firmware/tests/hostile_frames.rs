@@ -7,7 +7,7 @@
 use core::f32::consts::TAU;
 
 use eigenorbit_firmware::control::{Controller, ControllerConfig, Reason};
-use eigenorbit_firmware::frame_check::faults;
+use eigenorbit_firmware::frame_check::{FrameCheckConfig, faults};
 use eigenorbit_firmware::model::{Model, Vector, point_mass_preset};
 use eigenorbit_firmware::table::{OrbitTable, TableError};
 use eigenorbit_firmware::wire::{Mode, SensorFrame, Telemetry};
@@ -252,6 +252,84 @@ fn skipped_ticks_with_consistent_time_are_used_and_reported() {
         (c.mode(), reason(&tel)),
         (Mode::Safe, Some(Reason::Watchdog))
     );
+    assert_eq!(tel.faults, faults::TICKS_SKIPPED | faults::LATE);
+}
+
+/// Steps `(Δtick, Δt)` after the swing's tick 39 into a controller with `cfg`, each from the
+/// last used frame; the faults reported for each.
+fn faults_of_steps(cfg: ControllerConfig, steps: &[(u64, u64)]) -> Vec<u32> {
+    let mut c = Controller::new(model(), cfg);
+    c.try_load_table(table()).unwrap();
+    c.start();
+    swing_until(&mut c, 40);
+    let (mut k, mut t) = (39, 39 * PERIOD_NS);
+    let mut out = Vec::new();
+    for &(dtick, dt) in steps {
+        let mut f = frame(k + dtick, swing(k + dtick));
+        f.time_ns = t + dt;
+        let (cmd, tel) = c.step(&f);
+        assert!(cmd.torque.iter().all(|x| x.is_finite()));
+        if tel.faults & faults::DROPPED == 0 {
+            (k, t) = (f.tick, f.time_ns);
+        }
+        out.push(tel.faults);
+    }
+    out
+}
+
+/// A regular frame (the next tick, one period ± the tolerance later) takes the checks' short
+/// path; both edges of its window, the steps just outside and the steps over skipped ticks
+/// are judged as the general rule says.
+#[test]
+fn time_steps_at_the_edges_of_the_tolerance_are_judged_by_the_rule() {
+    let cfg = ControllerConfig::default();
+    let tol = (cfg.frames.time_tolerance * PERIOD_NS as f32) as u64;
+    let (lo, hi) = (PERIOD_NS - tol, PERIOD_NS + tol);
+    let jump = faults::TIME_JUMP | faults::DROPPED;
+    let skipped = faults::TICKS_SKIPPED;
+    let cases = [
+        ((1, lo), 0),
+        ((1, lo - 1), jump),
+        ((1, hi), 0),
+        ((1, hi + 1), jump),
+        ((1, PERIOD_NS), 0),
+        ((3, 3 * lo), skipped),
+        ((3, 3 * lo - 1), jump),
+        ((3, 3 * hi), skipped),
+        ((3, 3 * hi + 1), jump),
+        ((1, 0), faults::TIME_BACKWARDS | faults::DROPPED),
+        ((0, PERIOD_NS), faults::STALE | faults::DROPPED),
+        ((0, 0), faults::REPEATED | faults::DROPPED),
+    ];
+    let steps: Vec<_> = cases.iter().map(|c| c.0).collect();
+    let want: Vec<_> = cases.iter().map(|c| c.1).collect();
+    assert_eq!(faults_of_steps(cfg, &steps), want);
+}
+
+/// Configurations whose regular window is cut: a tolerance of a whole period (a step of 0 is
+/// still time going backwards) and a watchdog shorter than one period plus the tolerance (a
+/// step past the watchdog is late, not regular).
+#[test]
+fn a_cut_regular_window_still_refuses_what_the_rule_refuses() {
+    let wide = ControllerConfig {
+        frames: FrameCheckConfig {
+            time_tolerance: 2.0,
+            ..FrameCheckConfig::default()
+        },
+        ..ControllerConfig::default()
+    };
+    assert_eq!(
+        faults_of_steps(wide, &[(1, 1), (1, 0), (1, 3 * PERIOD_NS)]),
+        [0, faults::TIME_BACKWARDS | faults::DROPPED, 0]
+    );
+    let short = ControllerConfig {
+        watchdog_ns: 1_200_000,
+        ..ControllerConfig::default()
+    };
+    assert_eq!(
+        faults_of_steps(short, &[(1, 1_200_000), (1, 1_200_001)]),
+        [0, faults::LATE]
+    );
 }
 
 #[test]
@@ -308,6 +386,33 @@ fn a_frozen_encoder_goes_safe_and_a_resting_joint_does_not() {
         assert_eq!(tel.faults, 0);
     }
     assert_eq!(c.mode(), Mode::Idle);
+}
+
+/// A frame later than the watchdog whose reading has not changed is the watchdog's, not a
+/// frozen encoder: over so long a gap the joint's last speed says nothing (found by the
+/// 10,000-stream property run: a late frame after a freeze went Safe on `EncoderFrozen`).
+#[test]
+fn a_late_still_frame_is_the_watchdogs_not_a_freeze() {
+    let mut c = Controller::new(model(), ControllerConfig::default());
+    c.try_load_table(table()).unwrap();
+    let ramp = |k: u64| {
+        [
+            ((3.0 * k as f32 * 1e-3) / TAU * CPR as f32).floor() as i32,
+            0,
+        ]
+    };
+    for k in 0..300 {
+        c.step(&frame(k, ramp(k)));
+    }
+    c.start();
+    let mut f = frame(300, ramp(299));
+    f.time_ns = 299 * PERIOD_NS + 183 * PERIOD_NS;
+    let (_, tel) = c.step(&f);
+    assert_eq!(
+        (c.mode(), reason(&tel)),
+        (Mode::Safe, Some(Reason::Watchdog))
+    );
+    assert_eq!(tel.faults & (faults::LATE | faults::FROZEN), faults::LATE);
 }
 
 /// A restarted plant (ticks and time from zero) after a fault is followed in Safe, and
