@@ -143,6 +143,8 @@ pub enum Reason {
     Overspeed = 10,
     /// The energy exceeded the safety bound.
     Overenergy = 11,
+    /// The board's control steps overran their deadlines ([`Controller::board_fault`]).
+    Overrun = 12,
 }
 
 impl Reason {
@@ -162,6 +164,7 @@ impl Reason {
             9 => TableSwitched,
             10 => Overspeed,
             11 => Overenergy,
+            12 => Overrun,
             _ => return Option::None,
         })
     }
@@ -580,6 +583,12 @@ impl<const N: usize> Controller<N> {
     /// Stops on request: bounded damping to rest (Safe, reason `Stopped`).
     pub fn stop(&mut self) {
         self.transition(Mode::Safe, Reason::Stopped);
+    }
+
+    /// A fault the board detected (e.g. [`Reason::Overrun`]: steps past their deadlines): Safe
+    /// with that reason. Only [`Controller::start`] leaves it.
+    pub fn board_fault(&mut self, reason: Reason) {
+        self.transition(Mode::Safe, reason);
     }
 
     fn reset_windows(&mut self) {

@@ -17,6 +17,10 @@
 //!   control-loop body over it.
 //! - [`flash`]: the A/B table store on NOR flash and the updater behind the flash protocol
 //!   (`docs/flash.md`).
+//! - [`line`]: the serial line's frames (COBS, postcard, a tag per message) and the board's
+//!   control and report messages (`docs/serial.md`).
+//! - [`timing`]: fixed-memory step-time histograms (the target image's timing reports).
+//! - [`trig`]: sine and cosine of the model's scalar (a hard-float `f32` kernel on the target).
 //!
 //! Higher layers build on these.
 #![no_std]
@@ -26,10 +30,13 @@
 pub mod board;
 pub mod control;
 pub mod flash;
+pub mod line;
 pub mod model;
 pub mod observer;
 pub mod table;
+pub mod timing;
 pub mod tracker;
+pub mod trig;
 pub mod wire;
 
 pub use model::{Fingerprint, Link, Model, ModelError};

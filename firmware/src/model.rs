@@ -320,7 +320,7 @@ impl<T: RealField + Copy, const N: usize> AngleTrig<T, N> {
         let mut sin = Vector::<T, N>::zeros();
         let mut cos = Vector::<T, N>::zeros();
         for a in 0..N {
-            let (s, c) = th[a].sin_cos();
+            let (s, c) = crate::trig::sin_cos(th[a]);
             sin[a] = s;
             cos[a] = c;
         }
@@ -353,7 +353,7 @@ impl<T: RealField + Copy, const N: usize> AngleTrig<T, N> {
                 out.sin[a] = s + (s * cm1 + c * sd);
                 out.cos[a] = c + (c * cm1 - s * sd);
             } else {
-                let (s, c) = (th[a] + x).sin_cos();
+                let (s, c) = crate::trig::sin_cos(th[a] + x);
                 out.sin[a] = s;
                 out.cos[a] = c;
             }

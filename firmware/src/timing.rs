@@ -1,0 +1,137 @@
+//! Step-time statistics in fixed memory: a log-linear histogram of clock counts, exact below
+//! [`LINEAR`] counts and within 1/32 (3 %) of the value above, up to `u32::MAX`. The target
+//! image keeps one per kind of tick and sends its bins to the host
+//! ([`crate::line::TimingChunk`]), which rebuilds it and reads percentiles; both use this bin
+//! layout, so it has one definition.
+
+/// Values below this get one bin each.
+pub const LINEAR: u32 = 256;
+/// Sub-bins per power of two above [`LINEAR`] (5 bits of mantissa).
+const SUB: u32 = 32;
+/// Number of bins: 256 linear, then 32 per power of two from 2⁸ to 2³¹.
+pub const BINS: usize = (LINEAR + (32 - 8) * SUB) as usize;
+
+/// The bin of a value.
+pub fn bin_of(v: u32) -> usize {
+    if v < LINEAR {
+        return v as usize;
+    }
+    let e = 31 - v.leading_zeros(); // 8..=31
+    let sub = (v >> (e - 5)) & (SUB - 1);
+    (LINEAR + (e - 8) * SUB + sub) as usize
+}
+
+/// The smallest value of a bin (bins past the end map to the last one).
+pub fn bin_floor(bin: usize) -> u32 {
+    let b = bin.min(BINS - 1) as u32;
+    if b < LINEAR {
+        return b;
+    }
+    let e = 8 + (b - LINEAR) / SUB;
+    let sub = (b - LINEAR) % SUB;
+    (SUB + sub) << (e - 5)
+}
+
+/// A histogram of `u32` values with count, min, max and sum.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct Histogram {
+    bins: [u32; BINS],
+    count: u32,
+    min: u32,
+    max: u32,
+    sum: u64,
+}
+
+impl Default for Histogram {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+impl Histogram {
+    /// An empty histogram.
+    pub const fn new() -> Self {
+        Histogram {
+            bins: [0; BINS],
+            count: 0,
+            min: u32::MAX,
+            max: 0,
+            sum: 0,
+        }
+    }
+
+    /// Forgets every value.
+    pub fn clear(&mut self) {
+        *self = Self::new();
+    }
+
+    /// Adds one value.
+    pub fn record(&mut self, v: u32) {
+        let b = bin_of(v);
+        self.bins[b] = self.bins[b].saturating_add(1);
+        self.count = self.count.saturating_add(1);
+        self.min = self.min.min(v);
+        self.max = self.max.max(v);
+        self.sum = self.sum.saturating_add(u64::from(v));
+    }
+
+    /// Values recorded.
+    pub fn count(&self) -> u32 {
+        self.count
+    }
+    /// Smallest value (`u32::MAX` when empty).
+    pub fn min(&self) -> u32 {
+        self.min
+    }
+    /// Largest value (0 when empty).
+    pub fn max(&self) -> u32 {
+        self.max
+    }
+    /// Sum of the values.
+    pub fn sum(&self) -> u64 {
+        self.sum
+    }
+    /// The bins.
+    pub fn bins(&self) -> &[u32; BINS] {
+        &self.bins
+    }
+
+    /// Rebuilds a histogram from its parts (the host, from a report). Bins past [`BINS`] are
+    /// ignored.
+    pub fn from_parts(count: u32, min: u32, max: u32, sum: u64) -> Self {
+        Histogram {
+            count,
+            min,
+            max,
+            sum,
+            ..Self::new()
+        }
+    }
+
+    /// Sets bins `first ..` from a report chunk.
+    pub fn set_bins(&mut self, first: usize, counts: &[u32]) {
+        for (i, &c) in counts.iter().enumerate() {
+            if let Some(b) = self.bins.get_mut(first + i) {
+                *b = c;
+            }
+        }
+    }
+
+    /// The value at quantile `q` ∈ [0, 1]: the floor of the bin holding the ⌈q·count⌉-th
+    /// smallest value, clamped to [min, max] (exact below [`LINEAR`]). `None` when empty.
+    pub fn quantile(&self, q: f64) -> Option<u32> {
+        if self.count == 0 {
+            return None;
+        }
+        let q = if q.is_nan() { 1.0 } else { q.clamp(0.0, 1.0) };
+        let rank = libm::ceil(q * f64::from(self.count)).max(1.0) as u64;
+        let mut seen = 0u64;
+        for (b, &c) in self.bins.iter().enumerate() {
+            seen += u64::from(c);
+            if seen >= rank {
+                return Some(bin_floor(b).clamp(self.min, self.max));
+            }
+        }
+        Some(self.max)
+    }
+}

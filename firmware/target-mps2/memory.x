@@ -1,0 +1,8 @@
+/* QEMU mps2-an386: 4 MiB of code memory at 0 (the "flash" the image is loaded into) and
+   4 MiB of RAM at 0x2000_0000 (ARCHITECTURE.md §10). The image uses a small part of both;
+   BENCHMARKS.md states the budget. */
+MEMORY
+{
+  FLASH : ORIGIN = 0x00000000, LENGTH = 4M
+  RAM   : ORIGIN = 0x20000000, LENGTH = 4M
+}

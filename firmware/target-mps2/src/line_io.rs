@@ -1,0 +1,190 @@
+//! The UART as a line of frames (`firmware::line`): send a message under a tag, receive raw
+//! frames, and the [`Board`] of processor-in-the-loop runs over it (sensor frames in, commands
+//! and telemetry out), which sets aside every other frame for the main loop.
+
+use eigenorbit_firmware::board::Board;
+use eigenorbit_firmware::line::{self, Cmd, Deframer, Frame, MAX_FRAME, Sensor, Tag, Tele};
+use eigenorbit_firmware::wire::{Command, SensorFrame, Telemetry};
+use serde::Serialize;
+
+use crate::hw::{Clock, Uart};
+
+/// The UART with its deframer.
+#[derive(Debug)]
+pub struct Line {
+    uart: Uart,
+    deframer: Deframer<MAX_FRAME>,
+    /// Frames that did not decode (COBS, tag or payload) or overflowed.
+    pub bad_frames: u32,
+}
+
+impl Line {
+    /// The line on `uart`.
+    pub fn new(uart: Uart) -> Line {
+        Line {
+            uart,
+            deframer: Deframer::new(),
+            bad_frames: 0,
+        }
+    }
+
+    /// Sends `msg` as one frame under `tag` (a message too large for a frame is counted bad
+    /// and not sent: every message type of the protocol fits).
+    pub fn send<T: Serialize + ?Sized>(&mut self, tag: Tag, msg: &T) {
+        let mut buf = [0u8; MAX_FRAME];
+        match line::encode(tag, msg, &mut buf) {
+            Ok(n) => self.uart.write(&buf[..n]),
+            Err(_) => self.bad_frames += 1,
+        }
+    }
+
+    /// Reads what has arrived until a frame is complete; copies its COBS-decoded bytes into
+    /// `out` and returns their length. `None`: no complete frame waiting.
+    pub fn poll(&mut self, out: &mut [u8; MAX_FRAME]) -> Option<usize> {
+        while let Some(b) = self.uart.try_read() {
+            match self.deframer.feed(b) {
+                None => {}
+                Some(Err(_)) => self.bad_frames += 1,
+                Some(Ok(raw)) => match Frame::decode(raw) {
+                    Ok(f) => {
+                        let n = 1 + f.payload.len();
+                        out[0] = f.tag as u8;
+                        out[1..n].copy_from_slice(f.payload);
+                        return Some(n);
+                    }
+                    Err(_) => self.bad_frames += 1,
+                },
+            }
+        }
+        None
+    }
+}
+
+/// A decoded frame held by value: tag byte then payload, as [`Line::poll`] leaves it.
+#[derive(Debug)]
+pub struct Held {
+    /// Tag and payload bytes.
+    pub bytes: [u8; MAX_FRAME],
+    /// Bytes in use.
+    pub len: usize,
+}
+
+impl Held {
+    /// The tag and payload.
+    pub fn frame(&self) -> Option<(Tag, &[u8])> {
+        let (&t, p) = self.bytes[..self.len].split_first()?;
+        Some((Tag::from_u8(t)?, p))
+    }
+
+    /// The payload as `T` if the tag is `tag`.
+    pub fn message<'a, T: serde::Deserialize<'a>>(&'a self, tag: Tag) -> Option<T> {
+        let (t, p) = self.frame()?;
+        if t != tag {
+            return None;
+        }
+        match postcard::take_from_bytes::<T>(p) {
+            Ok((m, rest)) if rest.is_empty() => Some(m),
+            _ => None,
+        }
+    }
+}
+
+/// The board of a processor-in-the-loop run: the plant's sensor frames arrive over the UART,
+/// commands and telemetry go back; any other frame is held for the main loop
+/// ([`UartBoard::take_held`]). Its clock is the SysTick clock; in lockstep the plant may pause,
+/// so silence counts only after a grace, as on the SIL's virtual board.
+#[derive(Debug)]
+pub struct UartBoard<'a> {
+    line: &'a mut Line,
+    clock: &'a Clock,
+    held: Option<Held>,
+    buf: [u8; MAX_FRAME],
+    /// Last frame: its time stamp and the board clock (counts) when it arrived.
+    last: Option<(u64, u64)>,
+    grace_counts: u64,
+    /// When the last sensor frame was complete and when its command was written, counts.
+    pub frame_at: u64,
+    /// See `frame_at`.
+    pub command_at: u64,
+}
+
+/// Nanoseconds per SysTick count on the 25 MHz clock.
+pub const NS_PER_COUNT: u64 = 1_000_000_000 / crate::hw::SYSTICK_HZ as u64;
+
+impl<'a> UartBoard<'a> {
+    /// A board over the line; plant silence up to `grace_ns` is not counted by the watchdog.
+    pub fn new(line: &'a mut Line, clock: &'a Clock, grace_ns: u64) -> Self {
+        UartBoard {
+            line,
+            clock,
+            held: None,
+            buf: [0; MAX_FRAME],
+            last: None,
+            grace_counts: grace_ns / NS_PER_COUNT,
+            frame_at: 0,
+            command_at: 0,
+        }
+    }
+
+    /// The non-sensor frame read last, if any (one at a time: reading stops at it).
+    pub fn take_held(&mut self) -> Option<Held> {
+        self.held.take()
+    }
+
+    /// The line, to answer held frames.
+    pub fn line(&mut self) -> &mut Line {
+        self.line
+    }
+}
+
+impl Board for UartBoard<'_> {
+    type Error = core::convert::Infallible;
+
+    fn read_sensors(&mut self) -> Result<Option<SensorFrame>, Self::Error> {
+        if self.held.is_some() {
+            return Ok(None);
+        }
+        let Some(n) = self.line.poll(&mut self.buf) else {
+            // Nothing complete: sleep until a byte or the next SysTick arrives.
+            cortex_m::asm::wfi();
+            return Ok(None);
+        };
+        let held = Held {
+            bytes: self.buf,
+            len: n,
+        };
+        if let Some(Sensor(f)) = held.message::<Sensor>(Tag::Sensor) {
+            let now = self.clock.now();
+            self.frame_at = now;
+            self.last = Some((f.time_ns, now));
+            return Ok(Some(f));
+        }
+        self.held = Some(held);
+        Ok(None)
+    }
+
+    fn write_command(&mut self, command: &Command) -> Result<(), Self::Error> {
+        self.command_at = self.clock.now();
+        self.line.send(Tag::Command, &Cmd(*command));
+        Ok(())
+    }
+
+    fn write_telemetry(&mut self, telemetry: &Telemetry) -> Result<(), Self::Error> {
+        self.line.send(Tag::Telemetry, &Tele(*telemetry));
+        Ok(())
+    }
+
+    fn now_ns(&self) -> u64 {
+        match self.last {
+            None => 0,
+            Some((t, at)) => {
+                let beyond = self
+                    .clock
+                    .now()
+                    .saturating_sub(at)
+                    .saturating_sub(self.grace_counts);
+                t.saturating_add(beyond.saturating_mul(NS_PER_COUNT))
+            }
+        }
+    }
+}

@@ -1,0 +1,136 @@
+//! Fixed-rate timing runs (`Control::Timing`): SysTick ticks at the control rate with
+//! `core_hz / rate_hz` instructions per tick; each tick the board samples a sensor frame
+//! replayed from the active table's own orbit (quantised to 4096-count encoders), runs
+//! `firmware::board::service`, and measures the step on the clock. Deterministic under
+//! `-icount`: the schedule depends only on executed instructions.
+//!
+//! The replayed state ignores the torque (no plant on the board): it moves the controller
+//! through its tick kinds on purpose — tracking on the orbit, a jump a third of a period ahead
+//! every `jump_every` ticks (global re-acquisition), a table read from flash and switched in
+//! every `switch_every` ticks, Safe from `safe_from` on.
+
+use core::f32::consts::TAU;
+
+use eigenorbit_firmware::board::Board;
+use eigenorbit_firmware::table::OrbitTable;
+use eigenorbit_firmware::wire::{Command, SensorFrame, Telemetry};
+
+use crate::hw::Clock;
+
+/// Encoder resolution of the replayed frames.
+pub const COUNTS_PER_REV: u32 = 4096;
+
+/// The board of a timing run.
+#[derive(Debug)]
+pub struct ReplayBoard<'a> {
+    clock: &'a Clock,
+    /// Control period, ns.
+    period_ns: u64,
+    /// Replay position per tick and its offset, samples in 32.32 fixed point.
+    step_q32: u64,
+    offset_q32: u64,
+    samples: u64,
+    next: Option<SensorFrame>,
+    /// The tick being served, its start and its command time (counts).
+    pub tick: u32,
+    /// See `tick`.
+    pub started_at: u64,
+    /// See `tick`.
+    pub command_at: u64,
+    /// The tick counter when the command was written (more than `tick`: overrun).
+    pub ticks_at_command: u32,
+    /// Last torque written to the (simulated) motor drivers.
+    pub actuator: [f32; 4],
+}
+
+impl<'a> ReplayBoard<'a> {
+    /// A replay of `table` at `rate_hz`, starting at its sample 0.
+    pub fn new<const N: usize>(clock: &'a Clock, table: &OrbitTable<N>, rate_hz: u32) -> Self {
+        let s = table.len() as f64;
+        let per_tick = s / (f64::from(rate_hz.max(1)) * table.period());
+        ReplayBoard {
+            clock,
+            period_ns: 1_000_000_000 / u64::from(rate_hz.max(1)),
+            step_q32: (per_tick * 4_294_967_296.0) as u64,
+            offset_q32: 0,
+            samples: table.len() as u64,
+            next: None,
+            tick: 0,
+            started_at: 0,
+            command_at: 0,
+            ticks_at_command: 0,
+            actuator: [0.0; 4],
+        }
+    }
+
+    /// Jumps the replay a third of a period ahead.
+    pub fn jump(&mut self) {
+        self.offset_q32 = self.offset_q32.wrapping_add((self.samples / 3) << 32);
+    }
+
+    /// Waits for the next tick boundary (sleeping), records its start, and prepares its sensor
+    /// frame from `table`. Returns the tick index.
+    pub fn begin_tick<const N: usize>(&mut self, table: &OrbitTable<N>) -> u32 {
+        let last = self.tick;
+        loop {
+            let t = self.clock.ticks();
+            if t != last {
+                break;
+            }
+            cortex_m::asm::wfi();
+        }
+        self.started_at = self.clock.now();
+        let k = self.clock.ticks();
+        self.tick = k;
+        let pos = u64::from(k)
+            .wrapping_mul(self.step_q32)
+            .wrapping_add(self.offset_q32);
+        let (i, frac) = (
+            (pos >> 32) as i64,
+            (pos & 0xFFFF_FFFF) as f32 / 4_294_967_296.0,
+        );
+        let (a, b) = (table.sample_unwrapped(i), table.sample_unwrapped(i + 1));
+        let mut counts = [0i32; 4];
+        for j in 0..N.min(4) {
+            let q = a.q[j] + frac * (b.q[j] - a.q[j]);
+            counts[j] = libm::floorf(q / TAU * COUNTS_PER_REV as f32) as i32;
+        }
+        self.next = Some(SensorFrame {
+            tick: u64::from(k),
+            time_ns: u64::from(k) * self.period_ns,
+            encoder_counts: counts,
+            counts_per_rev: COUNTS_PER_REV,
+            n_links: N as u32,
+            status: 0,
+            reserved: 0,
+        });
+        k
+    }
+}
+
+impl Board for ReplayBoard<'_> {
+    type Error = core::convert::Infallible;
+
+    fn read_sensors(&mut self) -> Result<Option<SensorFrame>, Self::Error> {
+        Ok(self.next.take())
+    }
+
+    fn write_command(&mut self, command: &Command) -> Result<(), Self::Error> {
+        self.command_at = self.clock.now();
+        self.ticks_at_command = self.clock.ticks();
+        // Stands in for the motor drivers' registers (black_box: the store is not optimised away).
+        for (a, t) in self.actuator.iter_mut().zip(command.torque) {
+            *a = core::hint::black_box(t);
+        }
+        Ok(())
+    }
+
+    fn write_telemetry(&mut self, _telemetry: &Telemetry) -> Result<(), Self::Error> {
+        // Timing runs keep the UART quiet: its transmit time would depend on the host.
+        Ok(())
+    }
+
+    fn now_ns(&self) -> u64 {
+        u64::from(self.clock.ticks()) * self.period_ns
+    }
+}
