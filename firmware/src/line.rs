@@ -346,6 +346,14 @@ pub enum TimingChunk {
     },
     /// Command latency histogram (deadline to actuator write, counts), bins `first ..`.
     Latency {
+        /// Latencies recorded.
+        count: u32,
+        /// Shortest, counts.
+        min: u32,
+        /// Longest, counts.
+        max: u32,
+        /// Sum, counts.
+        sum: u64,
         /// First bin.
         first: u16,
         /// Bin counts.

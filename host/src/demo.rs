@@ -16,7 +16,7 @@ use anyhow::{Context, Result, bail};
 use clap::Args;
 use eigenorbit_firmware::model::{Model, point_mass_preset};
 use eigenorbit_firmware::table::OrbitTable;
-use eigenorbit_sim::cli::{PlantOpts, RunArgs, TargetOpts};
+use eigenorbit_sim::cli::{Board, PlantOpts, RunArgs, TargetOpts};
 use eigenorbit_sim::plant_node::Clock;
 use eigenorbit_sim::runlog::RunLog;
 use eigenorbit_sim::transport::Wait;
@@ -45,6 +45,13 @@ pub struct DemoArgs {
     /// Print one JSON object.
     #[arg(long)]
     pub json: bool,
+    /// Where the controller runs: `sil` (the virtual target) or `qemu` (the target image on the
+    /// emulated Cortex-M4F, processor in the loop; the table is flashed over its UART).
+    #[arg(long = "target", value_enum, default_value_t = Board::Sil)]
+    pub board: Board,
+    /// `--target qemu`: the target image (default: the release build of `firmware/target-mps2`).
+    #[arg(long)]
+    pub image: Option<PathBuf>,
 }
 
 /// The plant's "true" robot in the demo: the point-mass preset with joint friction
@@ -202,6 +209,8 @@ pub fn run_demo(a: &DemoArgs) -> Result<()> {
         timeout_s: None,
         json: false,
         flash: Some(flash_path.clone()),
+        board: a.board,
+        image: a.image.clone(),
     };
     let mut flashed: Option<FlashReport> = None;
     let s = eigenorbit_sim::cli::cmd_run_with(&run, &mut |inst| {
@@ -260,6 +269,8 @@ pub fn run_demo(a: &DemoArgs) -> Result<()> {
             "image": flash_path.display().to_string(),
         },
         "telemetry_table": p.telemetry_table,
+        "target": if a.board == Board::Qemu { "qemu" } else { "sil" },
+        "board": s.target.board,
     });
     if a.json {
         println!("{}", serde_json::to_string_pretty(&v)?);
@@ -271,8 +282,13 @@ pub fn run_demo(a: &DemoArgs) -> Result<()> {
             table.len(),
             table_path.display()
         );
+        let via = if a.board == Board::Qemu {
+            "over the emulated board's UART, via sil:"
+        } else {
+            "sil:"
+        };
         println!(
-            "flash sil:{}  {} bytes in {} chunks, {:.3} s, slot {} verified active → {}",
+            "flash {via}{}  {} bytes in {} chunks, {:.3} s, slot {} verified active → {}",
             p.instance,
             fl.bytes,
             fl.chunks,
@@ -281,9 +297,27 @@ pub fn run_demo(a: &DemoArgs) -> Result<()> {
             flash_path.display()
         );
         println!(
-            "SIL lockstep {} ticks in {:.2} s wall ({:.0} ticks/s), deadline misses {}",
-            p.ticks, p.wall_seconds, p.ticks_per_second, p.deadline_misses
+            "{} lockstep {} ticks in {:.2} s wall ({:.0} ticks/s), deadline misses {}",
+            if a.board == Board::Qemu {
+                "PIL (qemu mps2-an386)"
+            } else {
+                "SIL"
+            },
+            p.ticks,
+            p.wall_seconds,
+            p.ticks_per_second,
+            p.deadline_misses
         );
+        if let Some(b) = &s.target.board {
+            let t = &b["steps"]["steps"]["tracking"];
+            println!(
+                "board: tracking step p50 {} / max {} instructions ({} ticks), stack used {} B",
+                t["instructions"]["p50"],
+                t["instructions"]["max"],
+                t["count"],
+                b["end"]["stack_used"]
+            );
+        }
         println!("final controller mode {}", s.target.mode);
         println!("over t ≥ {window:.1} s:");
         println!("  transverse RMS   {:.4} rad", f.transverse_rms);

@@ -28,6 +28,9 @@ pub enum Target {
     File(PathBuf),
     /// A serial device.
     Serial(String),
+    /// The emulated board booted on this flash file (`firmware/target-mps2` under QEMU), flashed
+    /// over its UART and powered off again.
+    Qemu(PathBuf),
 }
 
 impl std::str::FromStr for Target {
@@ -42,6 +45,7 @@ impl std::str::FromStr for Target {
             "sil" => Ok(Target::Sil(rest.to_owned())),
             "file" => Ok(Target::File(PathBuf::from(rest))),
             "serial" => Ok(Target::Serial(rest.to_owned())),
+            "qemu" => Ok(Target::Qemu(PathBuf::from(rest))),
             _ => Err(bad()),
         }
     }
@@ -51,9 +55,14 @@ impl std::str::FromStr for Target {
 #[derive(Debug, thiserror::Error)]
 #[non_exhaustive]
 pub enum FlashClientError {
-    /// The `--target` argument is not `sil:NAME`, `file:PATH` or `serial:DEV`.
-    #[error("bad target `{0}`: expected sil:<instance>, file:<image> or serial:<device>")]
+    /// The `--target` argument is not `sil:NAME`, `file:PATH`, `serial:DEV` or `qemu:IMG`.
+    #[error(
+        "bad target `{0}`: expected sil:<instance>, file:<image>, serial:<device> or qemu:<flash image>"
+    )]
     BadTarget(String),
+    /// The emulated board could not be started.
+    #[error(transparent)]
+    Qemu(#[from] eigenorbit_sim::qemu::QemuError),
     /// The table file could not be read.
     #[error("cannot read {path}: {source}")]
     Read {
@@ -253,6 +262,9 @@ pub fn connect(target: &Target) -> Result<Box<dyn FlashLink>, FlashClientError> 
             }
         }
         Target::Serial(dev) => Ok(Box::new(SerialFlashClient::open(dev, TIMEOUT)?)),
+        Target::Qemu(flash) => Ok(Box::new(eigenorbit_sim::qemu::QemuLink::start(
+            flash, TIMEOUT,
+        )?)),
         Target::File(_) => Err(FlashClientError::BadTarget(
             "file: targets are served in-process".into(),
         )),
@@ -390,7 +402,7 @@ pub struct FlashArgs {
     /// The table to flash (`.eorb`); not needed with --status or --abort.
     #[arg(required_unless_present_any = ["status", "abort"])]
     pub file: Option<PathBuf>,
-    /// sil:<instance> | file:<image> | serial:<device>
+    /// sil:<instance> | file:<image> | serial:<device> | qemu:<flash image>
     #[arg(long, short)]
     pub target: Target,
     /// Show both slots instead of flashing.

@@ -287,6 +287,23 @@ pub struct TargetArgs {
     /// for `eigenorbit flash --target sil:<instance>`; its active table boots unless --table is given.
     #[arg(long)]
     pub flash: Option<PathBuf>,
+    /// The board that runs the controller: `sil` (the virtual target in this process) or `qemu`
+    /// (the target image on the emulated Cortex-M4F, processor in the loop; `crate::pil`).
+    #[arg(long, value_enum, default_value_t = Board::Sil)]
+    pub board: Board,
+    /// `--board qemu`: the target image (default: the release build of `firmware/target-mps2`).
+    #[arg(long)]
+    pub image: Option<PathBuf>,
+}
+
+/// Which board runs the controller.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, clap::ValueEnum)]
+pub enum Board {
+    /// The virtual target (the firmware's controller in a host process).
+    #[default]
+    Sil,
+    /// The target image on the emulated Cortex-M4F board (QEMU mps2-an386).
+    Qemu,
 }
 
 /// `sim run`
@@ -315,6 +332,13 @@ pub struct RunArgs {
     /// boots unless --table is given; an empty image boots Idle and starts on the first commit.
     #[arg(long)]
     pub flash: Option<PathBuf>,
+    /// The board that runs the controller: `sil` or `qemu` (processor in the loop on the
+    /// emulated Cortex-M4F; lockstep over its UART).
+    #[arg(long = "target", value_enum, default_value_t = Board::Sil)]
+    pub board: Board,
+    /// `--target qemu`: the target image (default: the release build of `firmware/target-mps2`).
+    #[arg(long)]
+    pub image: Option<PathBuf>,
 }
 
 /// `sim cleanup`
@@ -437,10 +461,14 @@ fn target_for<const N: usize>(
 fn cmd_target(a: &TargetArgs) -> Result<()> {
     let inst = Instance::new(&a.instance)?;
     let model = model_file::load(&a.opts.model)?;
-    let ep = TargetEndpoint::new(&inst, a.wait)?;
-    let s = match model {
-        AnyModel::N2(m) => target_for(m, a, &ep)?,
-        AnyModel::N3(m) => target_for(m, a, &ep)?,
+    let s = if a.board == Board::Qemu {
+        pil_target(a, &inst, &model)?
+    } else {
+        let ep = TargetEndpoint::new(&inst, a.wait)?;
+        match model {
+            AnyModel::N2(m) => target_for(m, a, &ep)?,
+            AnyModel::N3(m) => target_for(m, a, &ep)?,
+        }
     };
     let text = serde_json::to_string_pretty(&s)?;
     match &a.summary {
@@ -448,6 +476,53 @@ fn cmd_target(a: &TargetArgs) -> Result<()> {
         None => println!("{text}"),
     }
     Ok(())
+}
+
+/// `sim target --board qemu`: the emulated board as the target (processor in the loop).
+fn pil_target(
+    a: &TargetArgs,
+    inst: &Instance,
+    model: &AnyModel,
+) -> Result<crate::target::TargetSummary> {
+    let AnyModel::N2(m) = model else {
+        bail!("the target image controls a 2-link chain; the model has 3 links");
+    };
+    let image = a.image.clone().unwrap_or_else(crate::qemu::default_image);
+    let dir = std::env::temp_dir();
+    let (flash, scratch) = match &a.flash {
+        Some(p) => (p.clone(), None),
+        None => {
+            let p = dir.join(format!("eo-pil-{}.img", inst.as_str()));
+            let _ = std::fs::remove_file(&p);
+            (p.clone(), Some(p))
+        }
+    };
+    let mut q = crate::qemu::QemuOptions::new(&image, &flash);
+    q.serial = crate::qemu::Serial::Socket(dir.join(format!("eo-pil-{}.sock", inst.as_str())));
+    q.start = !a.opts.no_start;
+    q.grace_ms = match a.clock {
+        Clock::Lockstep => a.opts.grace_ms,
+        Clock::Realtime => 0,
+    };
+    let table = match &a.opts.table {
+        Some(p) => Some((
+            std::fs::read(p).with_context(|| format!("read {}", p.display()))?,
+            m.fingerprint(),
+        )),
+        None => None,
+    };
+    let cfg = crate::pil::PilConfig {
+        qemu: q,
+        table,
+        exit_on_shutdown: !a.stay,
+        max_idle: Duration::from_secs_f64(a.max_idle_s.max(0.0)),
+        reply_timeout: Duration::from_secs(5),
+    };
+    let r = crate::pil::run_pil_target(inst, a.wait, &cfg, &mut std::io::stdout());
+    if let Some(p) = scratch {
+        let _ = std::fs::remove_file(p);
+    }
+    Ok(r?)
 }
 
 /// Runs `sim run` and returns the summary.
@@ -475,6 +550,12 @@ pub fn cmd_run_with(
     target_args.extend(["--wait".into(), a.plant.wait.to_string()]);
     if let Some(f) = &a.flash {
         target_args.extend(["--flash".into(), f.display().to_string()]);
+    }
+    if a.board == Board::Qemu {
+        target_args.extend(["--board".into(), "qemu".into()]);
+        if let Some(i) = &a.image {
+            target_args.extend(["--image".into(), i.display().to_string()]);
+        }
     }
     let timeout = a.timeout_s.unwrap_or(60.0 + 3.0 * a.plant.seconds);
     let work_dir = a
@@ -665,6 +746,8 @@ fn bench_round(exe: &Path, a: &BenchArgs) -> Result<serde_json::Value> {
         timeout_s: None,
         flash: None,
         json: false,
+        board: Board::Sil,
+        image: None,
     };
     let s = cmd_run(&run)?;
     let _ = std::fs::remove_file(&log);

@@ -1,6 +1,6 @@
 //! The target side of flashing: the A/B store on a file-backed image, served over iceoryx2
-//! request–response (`eigenorbit/<instance>/flash`) and over a serial line (COBS-framed
-//! postcard), polled once per tick by the virtual target; plus the matching client ends that
+//! request–response (`eigenorbit/<instance>/flash`) and over a serial line (the tagged frames
+//! of `firmware::line`), polled once per tick by the virtual target; plus the matching client ends that
 //! `eigenorbit flash` drives.
 //!
 //! **Switch rule.** A committed table is handed to the controller only between two control
@@ -18,16 +18,16 @@ use std::time::{Duration, Instant};
 
 use eigenorbit_firmware::control::Controller;
 use eigenorbit_firmware::flash::{Flash, Geometry, Layout, SlotStore, UpdateError};
+use eigenorbit_firmware::line::{self, Deframer, Frame, MAX_FRAME, Tag};
 use eigenorbit_firmware::model::Fingerprint;
 use eigenorbit_firmware::table::OrbitTable;
-use eigenorbit_firmware::wire::{FLASH_CHUNK, FlashRequest, FlashResponse, Mode};
+use eigenorbit_firmware::wire::{FlashRequest, FlashResponse, Mode};
 use iceoryx2::port::client::Client;
 use iceoryx2::port::server::Server;
 use iceoryx2::prelude::*;
-use serde::Serialize;
-use serde::de::DeserializeOwned;
 
 use crate::flash_image::{FileFlash, ImageError};
+use crate::line_link::LineLink;
 
 /// Page size of the simulated target's flash, bytes (4 KiB erase sectors, as on many MCUs).
 pub const PAGE_SIZE: u32 = 4096;
@@ -253,52 +253,6 @@ impl FlashLink for IoxFlashClient {
     }
 }
 
-/// Longest COBS frame of the flash protocol, bytes (a full chunk request plus overhead).
-pub const MAX_FRAME: usize = FLASH_CHUNK + 128;
-
-/// Encodes a message as one COBS frame (postcard, then COBS, then the `0x00` delimiter).
-pub fn encode_frame<T: Serialize>(msg: &T) -> Vec<u8> {
-    // postcard into a Vec cannot fail for these types (no maps, no unsized data).
-    postcard::to_stdvec_cobs(msg).unwrap_or_default()
-}
-
-/// Splits a byte stream into COBS frames.
-#[derive(Debug, Default)]
-pub struct Deframer {
-    buf: Vec<u8>,
-    overflow: bool,
-}
-
-impl Deframer {
-    /// Feeds bytes; calls `frame` with every complete frame (delimiter stripped, still COBS).
-    /// A frame longer than [`MAX_FRAME`] is dropped whole and reported as an empty frame.
-    pub fn feed(&mut self, bytes: &[u8], mut frame: impl FnMut(&mut [u8])) {
-        for &b in bytes {
-            if b == 0 {
-                if self.overflow {
-                    frame(&mut []);
-                } else if !self.buf.is_empty() {
-                    frame(&mut self.buf);
-                }
-                self.buf.clear();
-                self.overflow = false;
-            } else if self.buf.len() < MAX_FRAME {
-                self.buf.push(b);
-            } else {
-                self.overflow = true;
-            }
-        }
-    }
-}
-
-/// Decodes one COBS frame (as passed by [`Deframer::feed`]).
-pub fn decode_frame<T: DeserializeOwned>(frame: &mut [u8]) -> Result<T, LinkError> {
-    if frame.is_empty() {
-        return Err(LinkError::Frame);
-    }
-    postcard::from_bytes_cobs(frame).map_err(|_| LinkError::Frame)
-}
-
 fn serial_err(dev: &str) -> impl Fn(std::io::Error) -> LinkError + '_ {
     move |e| LinkError::Serial(dev.to_owned(), e.to_string())
 }
@@ -311,10 +265,12 @@ pub fn open_serial(dev: &str, baud: u32) -> Result<Box<dyn serialport::SerialPor
         .map_err(|e| LinkError::Serial(dev.to_owned(), e.to_string()))
 }
 
-/// The target's serial flash port: reads request frames, answers each with a response frame.
+/// The target's serial flash port: reads the line's frames (`firmware::line`, `docs/serial.md`)
+/// and answers each flash request frame with a flash response frame; frames of other tags are
+/// not for it and are ignored.
 pub struct SerialFlashServer {
     port: Box<dyn serialport::SerialPort>,
-    deframer: Deframer,
+    deframer: Deframer<MAX_FRAME>,
     name: String,
 }
 
@@ -334,7 +290,7 @@ impl SerialFlashServer {
             .map_err(|e| LinkError::Serial(name.clone(), e.to_string()))?;
         Ok(SerialFlashServer {
             port,
-            deframer: Deframer::default(),
+            deframer: Deframer::new(),
             name,
         })
     }
@@ -350,8 +306,9 @@ impl SerialFlashServer {
         Ok((Self::new(Box::new(master))?, path, slave))
     }
 
-    /// Reads what has arrived and answers every complete frame with `handle`. A frame that does
-    /// not decode is answered with [`UpdateError::BadFrame`] (sequence 0). Returns frames served.
+    /// Reads what has arrived and answers every complete flash request frame with `handle`. A
+    /// frame that does not decode (COBS, or a flash request payload) is answered with
+    /// [`UpdateError::BadFrame`] (sequence 0). Returns frames served.
     pub fn serve(
         &mut self,
         mut handle: impl FnMut(&FlashRequest) -> FlashResponse,
@@ -374,14 +331,29 @@ impl SerialFlashServer {
                 }
                 Err(e) => return Err(serial_err(&self.name)(e)),
             };
-            self.deframer.feed(&buf[..n], |frame| {
-                let resp = match decode_frame::<FlashRequest>(frame) {
-                    Ok(req) => handle(&req),
-                    Err(_) => bad_frame(),
+            for &b in &buf[..n] {
+                let Some(raw) = self.deframer.feed(b) else {
+                    continue;
                 };
-                out.extend(encode_frame(&resp));
+                let resp = match raw
+                    .map_err(|_| ())
+                    .and_then(|r| Frame::decode(r).map_err(|_| ()))
+                {
+                    Ok(f) if f.tag == Tag::FlashRequest => {
+                        match f.message::<FlashRequest>(Tag::FlashRequest) {
+                            Ok(req) => handle(&req),
+                            Err(_) => bad_frame(),
+                        }
+                    }
+                    Ok(_) => continue,
+                    Err(()) => bad_frame(),
+                };
+                let mut frame = [0u8; MAX_FRAME];
+                if let Ok(k) = line::encode(Tag::FlashResponse, &resp, &mut frame) {
+                    out.extend_from_slice(&frame[..k]);
+                }
                 served += 1;
-            });
+            }
         }
         if !out.is_empty() {
             self.port.set_timeout(Duration::from_secs(1)).ok();
@@ -393,80 +365,24 @@ impl SerialFlashServer {
     }
 }
 
-/// The host's serial flash port.
-pub struct SerialFlashClient {
-    port: Box<dyn serialport::SerialPort>,
-    deframer: Deframer,
-    name: String,
-    timeout: Duration,
-}
-
-impl Debug for SerialFlashClient {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("SerialFlashClient")
-            .field("name", &self.name)
-            .finish_non_exhaustive()
-    }
-}
+/// The host's serial flash port: the line's host end ([`LineLink`]) on a serial device.
+#[derive(Debug)]
+pub struct SerialFlashClient(LineLink);
 
 impl SerialFlashClient {
     /// Opens `dev` (115200 8N1, raw).
     pub fn open(dev: &str, timeout: Duration) -> Result<Self, LinkError> {
-        Ok(Self::new(open_serial(dev, 115_200)?, dev, timeout))
+        Ok(SerialFlashClient(LineLink::open_serial(dev, timeout)?))
     }
     /// Uses an open port.
     pub fn new(port: Box<dyn serialport::SerialPort>, name: &str, timeout: Duration) -> Self {
-        SerialFlashClient {
-            port,
-            deframer: Deframer::default(),
-            name: name.to_owned(),
-            timeout,
-        }
+        SerialFlashClient(LineLink::new(Box::new(port), name, timeout))
     }
 }
 
 impl FlashLink for SerialFlashClient {
     fn request(&mut self, req: &FlashRequest) -> Result<FlashResponse, LinkError> {
-        let frame = encode_frame(req);
-        self.port
-            .set_timeout(self.timeout)
-            .map_err(|e| LinkError::Serial(self.name.clone(), e.to_string()))?;
-        self.port
-            .write_all(&frame)
-            .map_err(serial_err(&self.name))?;
-        let t0 = Instant::now();
-        let mut buf = [0u8; 1024];
-        loop {
-            let left = self
-                .timeout
-                .checked_sub(t0.elapsed())
-                .filter(|d| !d.is_zero())
-                .ok_or(LinkError::Timeout(self.timeout))?;
-            self.port.set_timeout(left).ok();
-            let n = match self.port.read(&mut buf) {
-                Ok(n) => n,
-                Err(e) if e.kind() == ErrorKind::TimedOut => {
-                    return Err(LinkError::Timeout(self.timeout));
-                }
-                Err(e) => return Err(serial_err(&self.name)(e)),
-            };
-            let mut got: Option<Result<FlashResponse, LinkError>> = None;
-            self.deframer.feed(&buf[..n], |f| {
-                if got.is_none() {
-                    got = Some(decode_frame::<FlashResponse>(f));
-                }
-            });
-            if let Some(r) = got {
-                let r = r?;
-                if r.seq != req.seq {
-                    return Err(LinkError::SeqMismatch {
-                        expected: req.seq,
-                        got: r.seq,
-                    });
-                }
-                return Ok(r);
-            }
-        }
+        self.0.request(req)
     }
 }
 

@@ -14,16 +14,25 @@
 //!   orbit controller.
 //! - [`flash_image`]: the target's file-backed NOR flash image, with fault injection.
 //! - [`flash_service`]: the target's flash protocol service (iceoryx2, serial) and client ends.
+//! - [`line_link`]: the host end of the serial line (tagged frames over a serial device or the
+//!   emulated board's UART socket).
+//! - [`board_report`]: the target image's timing reports rebuilt on the host.
+//! - [`qemu`]: the emulated Cortex-M4F board (QEMU `mps2-an386`) running the target image.
+//! - [`pil`]: processor in the loop: the plant's frames relayed to the emulated board.
 
 pub mod baselines;
+pub mod board_report;
 pub mod cli;
 pub mod flash_image;
 pub mod flash_service;
+pub mod line_link;
 pub mod model_file;
 pub mod payload;
+pub mod pil;
 pub mod pingpong;
 pub mod plant;
 pub mod plant_node;
+pub mod qemu;
 pub mod rng;
 pub mod runlog;
 pub mod runner;

@@ -321,6 +321,10 @@ pub struct TargetSummary {
     /// Whether the controller's start waited for a flashed table (empty image at boot).
     #[serde(default)]
     pub start_deferred: bool,
+    /// Processor in the loop (`sim target --board qemu`): the emulated board's own report
+    /// (boot status, step times per kind of tick; `crate::pil`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub board: Option<serde_json::Value>,
 }
 
 fn mode_name(m: Mode) -> String {

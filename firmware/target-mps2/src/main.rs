@@ -312,39 +312,54 @@ fn handle(
             };
             line.send(Tag::FlashResponse, &resp);
         }
-        Some((Tag::Control, _)) => match h.message::<Control>(Tag::Control) {
-            Some(Control::Status) | None => {}
-            Some(Control::Start) => ctrl.start(),
-            Some(Control::Stop) => ctrl.stop(),
-            Some(Control::Halt(code)) => hw::exit(code == 0),
-            Some(Control::Report) => {
-                let s = TimingSummary {
-                    rate_hz: st.rate_hz,
-                    core_hz: 0,
-                    period_counts: clock.period(),
-                    instructions_per_kilocount: st.ipk,
-                    ticks: stats.ticks(),
-                    latency_max: stats.latency_max(),
-                    mode: ctrl.mode() as u32,
-                    reason: ctrl.reason() as u32,
-                    overrun_safe_tick: u32::MAX,
-                    stack_used: hw::stack_used() as u32,
-                    ..TimingSummary::default()
-                };
-                stats.send(&s, line);
-            }
-            Some(Control::Timing(run)) => {
-                let s = timing_run(&run, st, ctrl, store, stats, clock);
-                stats.send(&s, line);
-                stats.clear();
-                clock.set_period(native_period(st.rate_hz));
-            }
-            Some(_) => {}
-        },
+        Some((Tag::Control, _)) => {
+            control(h, st, ctrl, store, stats, line, clock);
+            line.send(Tag::Status, &status(st, ctrl, store, bad_frames));
+        }
         // Frames a board never expects (commands, responses): counted, not answered.
         _ => {}
     }
-    line.send(Tag::Status, &status(st, ctrl, store, bad_frames));
+}
+
+/// Serves one control message (the caller answers with the status).
+fn control(
+    h: &Held,
+    st: &mut State,
+    ctrl: &mut Controller<N>,
+    store: &mut Store,
+    stats: &mut Stats,
+    line: &mut Line,
+    clock: &Clock,
+) {
+    match h.message::<Control>(Tag::Control) {
+        Some(Control::Status) | None => {}
+        Some(Control::Start) => ctrl.start(),
+        Some(Control::Stop) => ctrl.stop(),
+        Some(Control::Halt(code)) => hw::exit(code == 0),
+        Some(Control::Report) => {
+            let s = TimingSummary {
+                rate_hz: st.rate_hz,
+                core_hz: 0,
+                period_counts: clock.period(),
+                instructions_per_kilocount: st.ipk,
+                ticks: stats.ticks(),
+                latency_max: stats.latency_max(),
+                mode: ctrl.mode() as u32,
+                reason: ctrl.reason() as u32,
+                overrun_safe_tick: u32::MAX,
+                stack_used: hw::stack_used() as u32,
+                ..TimingSummary::default()
+            };
+            stats.send(&s, line);
+        }
+        Some(Control::Timing(run)) => {
+            let s = timing_run(&run, st, ctrl, store, stats, clock);
+            stats.send(&s, line);
+            stats.clear();
+            clock.set_period(native_period(st.rate_hz));
+        }
+        Some(_) => {}
+    }
 }
 
 /// A fixed-rate timing run ([`replay`]); returns its summary (ticks = 0: refused, no table or

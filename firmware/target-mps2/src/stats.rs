@@ -80,13 +80,18 @@ impl Stats {
                 }
             }
         }
+        let h = &self.latency;
         for first in (0..BINS).step_by(CHUNK_BINS) {
             let mut bins = [0u32; CHUNK_BINS];
-            bins.copy_from_slice(&self.latency.bins()[first..first + CHUNK_BINS]);
-            if bins.iter().any(|&c| c != 0) {
+            bins.copy_from_slice(&h.bins()[first..first + CHUNK_BINS]);
+            if first == 0 || bins.iter().any(|&c| c != 0) {
                 line.send(
                     Tag::Timing,
                     &TimingChunk::Latency {
+                        count: h.count(),
+                        min: h.min(),
+                        max: h.max(),
+                        sum: h.sum(),
                         first: first as u16,
                         bins,
                     },

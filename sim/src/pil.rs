@@ -1,0 +1,215 @@
+//! Processor in the loop: the plant runs on the host as in the SIL, the controller on the
+//! emulated Cortex-M4F board ([`crate::qemu`]). This is the target end of a run
+//! (`sim target --board qemu`, which `sim run --target qemu` starts in place of the virtual
+//! target): it boots the board, relays each sensor frame over the UART and the board's command
+//! and telemetry back (lockstep: the plant waits for every command), serves the instance's
+//! iceoryx2 flash port by forwarding the requests over the UART, and at the end collects the
+//! board's step-time report and halts it.
+//!
+//! A frame the plant re-sends (no answer yet) is answered from the cache, as the virtual target
+//! does, so the board steps once per tick.
+
+use std::io::Write;
+use std::time::{Duration, Instant};
+
+use eigenorbit_firmware::flash::{FlashError, UpdateError, update_requests};
+use eigenorbit_firmware::line::{Cmd, Control, Sensor, Status, Tag, Tele};
+use eigenorbit_firmware::model::Fingerprint;
+use eigenorbit_firmware::wire::{Command, FlashResponse, Mode, Telemetry, status};
+
+use crate::board_report::BoardTiming;
+use crate::flash_service::{FlashLink, IoxFlashServer, LinkError};
+use crate::line_link::LineLink;
+use crate::qemu::{Qemu, QemuError, QemuOptions};
+use crate::target::{ModeEvent, TargetSummary};
+use crate::transport::{Instance, TargetEndpoint, TransportError, Wait};
+
+/// Why a PIL run failed.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum PilError {
+    /// The emulated board could not be started or reached.
+    #[error(transparent)]
+    Qemu(#[from] QemuError),
+    /// The line to the board failed (or it did not answer in time).
+    #[error("board line: {0}")]
+    Link(#[from] LinkError),
+    /// The iceoryx2 side failed.
+    #[error(transparent)]
+    Transport(#[from] TransportError),
+    /// Flashing the start-up table failed.
+    #[error("flash over the UART: {0}")]
+    Flash(UpdateError),
+    /// No plant frame for the idle limit.
+    #[error("no sensor frame for {0:?}; giving up")]
+    Idle(Duration),
+}
+
+/// How the PIL target end runs.
+#[derive(Clone, Debug)]
+pub struct PilConfig {
+    /// The board.
+    pub qemu: QemuOptions,
+    /// A table image flashed over the UART before READY (the board then boots on it).
+    pub table: Option<(Vec<u8>, Fingerprint)>,
+    /// Exit after the plant's shutdown frame.
+    pub exit_on_shutdown: bool,
+    /// Exit with an error after this long without frames.
+    pub max_idle: Duration,
+    /// How long one sensor frame may wait for its answer from the board.
+    pub reply_timeout: Duration,
+}
+
+fn mode_name(code: u32) -> String {
+    Mode::from_u32(code).map_or_else(|| format!("mode {code}"), |m| format!("{m:?}"))
+}
+
+/// Flashes `image` over the board's line (begin, chunks, commit; each answer checked).
+pub fn flash_over_line(
+    link: &mut LineLink,
+    image: &[u8],
+    fingerprint: Fingerprint,
+) -> Result<FlashResponse, PilError> {
+    let mut last = link.request(&eigenorbit_firmware::wire::FlashRequest::status(0))?;
+    for req in update_requests(image, fingerprint, 1) {
+        last = link.request(&req)?;
+        last.result().map_err(PilError::Flash)?;
+    }
+    Ok(last)
+}
+
+/// Runs the target end of a PIL run on `instance` until the plant's shutdown frame; prints
+/// `READY` and one JSON line per mode change to `out`.
+pub fn run_pil_target(
+    instance: &Instance,
+    wait: Wait,
+    cfg: &PilConfig,
+    out: &mut dyn Write,
+) -> Result<TargetSummary, PilError> {
+    let mut qemu = Qemu::spawn(&cfg.qemu)?;
+    let mut link = qemu.connect(Duration::from_secs(10), Duration::from_secs(5))?;
+    let boot: Status = link.expect(Tag::Status)?;
+    let mut flashed = false;
+    if let Some((image, fp)) = &cfg.table {
+        flash_over_line(&mut link, image, *fp)?;
+        flashed = true;
+    }
+    let ep = TargetEndpoint::new(instance, wait)?;
+    let mut flash_port = IoxFlashServer::new(instance.as_str(), &instance.config()?)?;
+    let _ = writeln!(out, "READY");
+    let _ = out.flush();
+
+    let mut summary = TargetSummary {
+        table_loaded: boot.table_loaded,
+        start_deferred: !boot.table_loaded,
+        ..TargetSummary::default()
+    };
+    let mut mode = boot.mode;
+    let mut cache: Option<(u64, u64, Command, Telemetry)> = None;
+    let mut last_frame = Instant::now();
+    let mut passes = 0u64;
+    loop {
+        // Flash requests from the host, forwarded over the UART between two ticks.
+        flash_port.serve(8, |req| {
+            link.request(req).unwrap_or_else(|_| FlashResponse {
+                seq: req.seq,
+                code: UpdateError::Flash(FlashError::Io).code().0,
+                ..FlashResponse::default()
+            })
+        })?;
+        passes += 1;
+        let Some(f) = ep.sensors.recv_timeout(Duration::from_millis(5))? else {
+            if passes.is_multiple_of(8) && ep.check_termination(Duration::ZERO).is_err() {
+                break;
+            }
+            if last_frame.elapsed() > cfg.max_idle {
+                return Err(PilError::Idle(cfg.max_idle));
+            }
+            continue;
+        };
+        last_frame = Instant::now();
+        if f.status & status::SHUTDOWN != 0 {
+            if cfg.exit_on_shutdown {
+                break;
+            }
+            continue;
+        }
+        if let Some((tick, time, c, t)) = cache
+            && tick == f.tick
+            && time == f.time_ns
+        {
+            summary.repeats += 1;
+            ep.telemetry.send(t)?;
+            ep.command.send(c)?;
+            continue;
+        }
+        link.send(Tag::Sensor, &Sensor(f))?;
+        let deadline = Instant::now() + cfg.reply_timeout;
+        let c: Cmd = link
+            .wait_for(Tag::Command, deadline, &mut |_| {})?
+            .message(Tag::Command)
+            .map_err(|_| LinkError::Frame)?;
+        let t: Tele = link
+            .wait_for(Tag::Telemetry, deadline, &mut |_| {})?
+            .message(Tag::Telemetry)
+            .map_err(|_| LinkError::Frame)?;
+        // Telemetry first: whoever waits for the command then has the tick's telemetry too.
+        ep.telemetry.send(t.0)?;
+        ep.command.send(c.0)?;
+        cache = Some((f.tick, f.time_ns, c.0, t.0));
+        summary.frames += 1;
+        if t.0.table_fingerprint != 0 && !summary.table_loaded && summary.flash_switches == 0 {
+            summary.flash_switches = 1;
+        }
+        if c.0.mode != mode {
+            mode = c.0.mode;
+            let ev = ModeEvent {
+                frames: summary.frames,
+                tick: f.tick,
+                mode: mode_name(mode),
+            };
+            let _ = writeln!(out, "{}", serde_json::to_string(&ev).unwrap_or_default());
+            let _ = out.flush();
+            summary.mode_events.push(ev);
+        }
+    }
+    summary.mode = mode_name(mode);
+    let (chunks, end) = link.report(&Control::Report, Duration::from_secs(10))?;
+    summary.flash_switches = end.switches;
+    let timing = BoardTiming::from_chunks(&chunks);
+    summary.board = Some(serde_json::json!({
+        "boot": status_json(&boot),
+        "end": status_json(&end),
+        "flashed_at_start": flashed,
+        "steps": timing.map(|t| t.to_json(168e6)),
+        "bad_frames_host": link.bad_frames,
+    }));
+    let _ = link.send(Tag::Control, &Control::Halt(0));
+    if qemu.wait(Duration::from_secs(2)).is_none() {
+        qemu.kill();
+    }
+    Ok(summary)
+}
+
+/// A board status as JSON.
+pub fn status_json(s: &Status) -> serde_json::Value {
+    serde_json::json!({
+        "protocol": s.protocol,
+        "n_links": s.n_links,
+        "model_fingerprint": Fingerprint(s.model_fingerprint).to_string(),
+        "active_slot": (s.active_slot < 2).then_some(s.active_slot),
+        "table_loaded": s.table_loaded,
+        "mode": mode_name(s.mode),
+        "reason": s.reason,
+        "frames": s.frames,
+        "switches": s.switches,
+        "bad_frames": s.bad_frames,
+        "instructions_per_kilocount": s.instructions_per_kilocount,
+        "systick_hz": s.systick_hz,
+        "stack_used": s.stack_used,
+        "stack_size": s.stack_size,
+        "last_step_counts": s.last_step_counts,
+        "max_step_counts": s.max_step_counts,
+        "boot_counts": s.boot_counts,
+    })
+}
