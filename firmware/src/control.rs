@@ -529,6 +529,20 @@ impl<const N: usize> Controller<N> {
     /// Installs a checked table (the caller checked it against this model's fingerprint).
     /// While acquiring or tracking, the controller re-acquires on the new table.
     pub fn load_table(&mut self, table: OrbitTable<N>) {
+        let mut t = Some(table);
+        self.swap_table(&mut t);
+    }
+
+    /// [`Controller::load_table`] without moving a table through the stack: the controller's
+    /// table and `table` are swapped (the old table, if any, comes back in `table`). A board
+    /// that keeps tables in statics installs one this way. `None` drops the active table as
+    /// [`Controller::clear_table`] does.
+    pub fn swap_table(&mut self, table: &mut Option<OrbitTable<N>>) {
+        core::mem::swap(&mut self.table, table);
+        let Some(table) = self.table.as_ref() else {
+            self.clear_table();
+            return;
+        };
         // Fastest point of the orbit: the seed direction that starts a swing from rest.
         let mut best = (0usize, -1.0f32);
         for (k, p) in table.samples().iter().enumerate() {
@@ -540,7 +554,6 @@ impl<const N: usize> Controller<N> {
         let p = table.sample(best.0);
         let norm = libm::sqrtf(best.1.max(0.0));
         self.seed_dir = Vector::from_fn(|i, _| if norm > 0.0 { p.qd[i] / norm } else { 0.0 });
-        self.table = Some(table);
         self.update_gains();
         self.tracker.reset();
         self.reset_windows();

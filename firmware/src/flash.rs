@@ -21,7 +21,7 @@
 use core::fmt;
 
 use crate::model::Fingerprint;
-use crate::table::{self, OrbitKind, OrbitTable, TableError, TableField};
+use crate::table::{self, OrbitKind, OrbitTable, TableError, TableField, TableInfo};
 use crate::wire::{FLASH_CHUNK, FlashCommand, FlashRequest, FlashResponse, NO_SLOT, SlotInfo};
 
 /// Why a flash device operation failed.
@@ -885,9 +885,11 @@ impl<F: Flash, B: AsMut<[u8]>, const N: usize> SlotStore<F, B, N> {
         Ok(())
     }
 
-    /// Reads slot `s` against its newest record; `Ok((info, table))` where the table is decoded
-    /// only if valid. Device errors are returned; everything else is a slot state.
-    fn validate(&mut self, s: usize) -> Result<(SlotInfo, Option<OrbitTable<N>>), UpdateError> {
+    /// Reads slot `s` against its newest record into the scratch buffer and checks it
+    /// (`OrbitTable::check_bytes_for`: no table is built); `Ok((info, Some(len)))` if valid, the
+    /// image then in `scratch[..len]`. Device errors are returned; everything else is a slot
+    /// state.
+    fn validate(&mut self, s: usize) -> Result<(SlotInfo, Option<usize>), UpdateError> {
         let Some(r) = self.records[s] else {
             return Ok((SlotInfo::default(), None));
         };
@@ -929,10 +931,10 @@ impl<F: Flash, B: AsMut<[u8]>, const N: usize> SlotStore<F, B, N> {
             .0;
             return Ok((info, None));
         }
-        match OrbitTable::<N>::from_bytes_for(&self.scratch.as_mut()[..len], self.target) {
+        match OrbitTable::<N>::check_bytes_for(&self.scratch.as_mut()[..len], self.target) {
             Ok(t) => {
                 describe(&mut info, &t);
-                Ok((info, Some(t)))
+                Ok((info, Some(len)))
             }
             Err(e) => {
                 info.reason = UpdateError::Table(e).code().0;
@@ -941,19 +943,46 @@ impl<F: Flash, B: AsMut<[u8]>, const N: usize> SlotStore<F, B, N> {
         }
     }
 
-    /// Reads and decodes the active table (the boot rule's winner); `None` if no slot is valid.
-    /// A slot that stopped validating since boot (retention failure) is marked invalid and the
-    /// other slot is tried.
-    pub fn active_table(&mut self) -> Result<Option<OrbitTable<N>>, UpdateError> {
+    /// Reads and checks the active slot (the boot rule's winner), its image left in the scratch
+    /// buffer; `None` if no slot is valid. A slot that stopped validating since boot (retention
+    /// failure) is marked invalid and the other slot is tried.
+    fn active_image(&mut self) -> Result<Option<usize>, UpdateError> {
         while let Some(s) = self.active {
-            let (info, t) = self.validate(s)?;
-            if t.is_some() {
-                return Ok(t);
+            let (info, len) = self.validate(s)?;
+            if len.is_some() {
+                return Ok(len);
             }
             self.slots[s] = info;
             self.active = self.pick_active();
         }
         Ok(None)
+    }
+
+    /// Reads and decodes the active table (the boot rule's winner); `None` if no slot is valid.
+    /// A slot that stopped validating since boot (retention failure) is marked invalid and the
+    /// other slot is tried.
+    pub fn active_table(&mut self) -> Result<Option<OrbitTable<N>>, UpdateError> {
+        let Some(len) = self.active_image()? else {
+            return Ok(None);
+        };
+        Ok(Some(OrbitTable::<N>::from_bytes_for(
+            &self.scratch.as_mut()[..len],
+            self.target,
+        )?))
+    }
+
+    /// [`SlotStore::active_table`] decoded into `place` ([`OrbitTable::decode_into`]: no
+    /// table-sized temporary, for boards that keep the table in a static). `Ok(false)`: no
+    /// valid slot, `place` untouched.
+    pub fn active_table_into(
+        &mut self,
+        place: &mut Option<OrbitTable<N>>,
+    ) -> Result<bool, UpdateError> {
+        let Some(len) = self.active_image()? else {
+            return Ok(false);
+        };
+        OrbitTable::<N>::decode_into(place, &self.scratch.as_mut()[..len], self.target)?;
+        Ok(true)
     }
 
     /// True once after each successful commit: the board hands the new table to the controller.
@@ -1227,13 +1256,13 @@ impl<F: Flash, B: AsMut<[u8]>, const N: usize> SlotStore<F, B, N> {
         if !ok {
             return Err(UpdateError::VerifyFailed { offset: 0 });
         }
-        let table = OrbitTable::<N>::from_bytes_for(&self.scratch.as_mut()[..len], self.target)?;
+        let table = OrbitTable::<N>::check_bytes_for(&self.scratch.as_mut()[..len], self.target)?;
         let rec = StateRecord {
             seq: self.newest_seq + 1,
             slot: t.slot as u8,
             len: t.size,
             crc: t.crc,
-            fingerprint: table.fingerprint(),
+            fingerprint: table.fingerprint,
         };
         self.append_record(&rec)?;
         let mut info = SlotInfo {
@@ -1273,18 +1302,18 @@ impl<F: Flash, B: AsMut<[u8]>, const N: usize> SlotStore<F, B, N> {
     }
 }
 
-fn describe<const N: usize>(info: &mut SlotInfo, t: &OrbitTable<N>) {
+fn describe(info: &mut SlotInfo, t: &TableInfo) {
     info.state = SlotState::Valid as u32;
     info.reason = 0;
-    info.kind = match t.kind() {
+    info.kind = match t.kind {
         OrbitKind::Brake => 0,
         OrbitKind::Disk => 1,
         OrbitKind::Toroidal => 2,
     };
-    info.fingerprint = t.fingerprint().0;
-    info.period = t.period();
-    info.energy = t.energy();
-    info.samples = t.len() as u32;
+    info.fingerprint = t.fingerprint.0;
+    info.period = t.period;
+    info.energy = t.energy;
+    info.samples = t.samples as u32;
 }
 
 /// Reads `buf.len()` bytes at `addr` in page-sized pieces (drivers may limit a read to a page).

@@ -323,33 +323,7 @@ impl<const N: usize> OrbitTable<N> {
     /// Decodes and checks a table: header, length, CRC, payload, values, closure.
     /// The model fingerprint is checked by [`OrbitTable::from_bytes_for`].
     pub fn from_bytes(bytes: &[u8]) -> Result<Self, TableError> {
-        let h = Header::parse(bytes)?;
-        if h.version != VERSION {
-            return Err(TableError::UnsupportedVersion(h.version));
-        }
-        if usize::from(h.n_links) != N {
-            return Err(TableError::LinkCountMismatch {
-                table: h.n_links,
-                expected: N as u8,
-            });
-        }
-        if h.payload_len as usize > Self::MAX_PAYLOAD_LEN {
-            return Err(TableError::PayloadTooLarge { len: h.payload_len });
-        }
-        let payload = &bytes[HEADER_LEN..];
-        if payload.len() != h.payload_len as usize {
-            return Err(TableError::LengthMismatch {
-                header: h.payload_len,
-                actual: payload.len(),
-            });
-        }
-        let computed = CRC.checksum(payload);
-        if computed != h.crc {
-            return Err(TableError::CrcMismatch {
-                stored: h.crc,
-                computed,
-            });
-        }
+        let payload = Self::checked_payload(bytes)?;
         let (t, rest): (Self, _) =
             postcard::take_from_bytes(payload).map_err(|_| TableError::Malformed)?;
         if !rest.is_empty() {
@@ -398,70 +372,123 @@ impl<const N: usize> OrbitTable<N> {
     }
 
     fn check(&self) -> Result<(), TableError> {
-        let s = self.samples.len();
-        if !(MIN_SAMPLES..=MAX_SAMPLES).contains(&s) {
-            return Err(TableError::SampleCount { count: s });
+        let mut c = SampleCheck::new();
+        for x in self.samples.iter() {
+            c.push(x);
         }
-        if !self.energy.is_finite() {
-            return Err(TableError::NonFinite(TableField::Energy));
+        c.finish(&self.head())
+    }
+
+    /// The table's fields other than the samples.
+    fn head(&self) -> Head<N> {
+        Head {
+            kind: self.kind,
+            class: self.class,
+            energy: self.energy,
+            period: self.period,
+            fingerprint: self.fingerprint,
+            floquet: self.floquet.clone(),
         }
-        if !self.period.is_finite() {
-            return Err(TableError::NonFinite(TableField::Period));
-        }
-        if self.period <= 0.0 {
-            return Err(TableError::BadPeriod);
-        }
-        if self.energy < 0.0 {
-            return Err(TableError::BadEnergy);
-        }
-        for (i, m) in self.floquet.iter().enumerate() {
-            if !m[0].is_finite() || !m[1].is_finite() {
-                return Err(TableError::NonFinite(TableField::Multiplier(i)));
-            }
-        }
-        for (i, x) in self.samples.iter().enumerate() {
-            let mut all = x.q.iter().chain(x.qd.iter()).chain(x.qdd.iter());
-            if all.any(|v| !v.is_finite()) {
-                return Err(TableError::NonFinite(TableField::Sample(i)));
-            }
-        }
-        // Largest step between consecutive samples: the scale the seam is judged against.
-        let (mut step_q, mut step_v) = (0.0f32, 0.0f32);
-        for w in self.samples.windows(2) {
-            for i in 0..N {
-                step_q = step_q.max(libm::fabsf(w[1].q[i] - w[0].q[i]));
-                step_v = step_v.max(libm::fabsf(w[1].qd[i] - w[0].qd[i]));
-            }
-        }
-        let zero_class = self.class.iter().all(|&a| a == 0);
-        match self.kind {
-            OrbitKind::Brake | OrbitKind::Disk if !zero_class => return Err(TableError::BadClass),
-            OrbitKind::Toroidal if zero_class => return Err(TableError::BadClass),
-            _ => {}
-        }
-        // Seam: from the last sample, one step dt leads to the first sample shifted by 2π·α.
-        // Hermite relations keep the check accurate to O(dt⁵) in position and O(dt³) in velocity.
-        let dt = (self.period / s as f64) as f32;
-        let (last, first) = (&self.samples[s - 1], &self.samples[0]);
-        let (mut dp, mut dv) = (0.0f32, 0.0f32);
-        for i in 0..N {
-            let shift = core::f32::consts::TAU * f32::from(self.class[i]);
-            let pos = (first.q[i] + shift - last.q[i])
-                - dt * 0.5 * (last.qd[i] + first.qd[i])
-                - dt * dt / 12.0 * (last.qdd[i] - first.qdd[i]);
-            let vel = (first.qd[i] - last.qd[i]) - dt * 0.5 * (last.qdd[i] + first.qdd[i]);
-            dp = dp.max(libm::fabsf(pos));
-            dv = dv.max(libm::fabsf(vel));
-        }
-        let tol_p = CLOSURE_TOL_POSITION * step_q + 1e-4;
-        let tol_v = CLOSURE_TOL_VELOCITY * step_v + 1e-3;
-        if !(dp <= tol_p && dv <= tol_v) {
-            return Err(TableError::NotClosed {
-                position: dp,
-                velocity: dv,
+    }
+
+    /// Checks encoded table bytes exactly as [`OrbitTable::from_bytes_for`] does, without
+    /// building the table: the samples are checked as they are decoded and dropped, so the
+    /// check needs a few hundred bytes of stack instead of a 25 KB table (the flash store's
+    /// boot rule and commit use it on the target).
+    pub fn check_bytes_for(bytes: &[u8], expected: Fingerprint) -> Result<TableInfo, TableError> {
+        let payload = Self::checked_payload(bytes)?;
+        let mut check = SampleCheck::<N>::new();
+        let mut sink = CheckOnly { count: 0 };
+        let head = decode_fields(payload, &mut sink, &mut check)?;
+        check.finish(&head)?;
+        if head.fingerprint != expected.0 {
+            return Err(TableError::FingerprintMismatch {
+                table: Fingerprint(head.fingerprint),
+                expected,
             });
         }
-        Ok(())
+        Ok(TableInfo {
+            kind: head.kind,
+            energy: head.energy,
+            period: head.period,
+            fingerprint: Fingerprint(head.fingerprint),
+            samples: sink.count,
+        })
+    }
+
+    /// [`OrbitTable::from_bytes_for`] into `place` without a table-sized temporary: an existing
+    /// table is overwritten field by field and sample by sample; `None` is first filled with an
+    /// empty table in place. On an error `place` is left `None` (never a half-decoded table).
+    pub fn decode_into(
+        place: &mut Option<Self>,
+        bytes: &[u8],
+        expected: Fingerprint,
+    ) -> Result<(), TableError> {
+        let r = Self::decode_into_inner(place, bytes, expected);
+        if r.is_err() {
+            *place = None;
+        }
+        r
+    }
+
+    fn decode_into_inner(
+        place: &mut Option<Self>,
+        bytes: &[u8],
+        expected: Fingerprint,
+    ) -> Result<(), TableError> {
+        let payload = Self::checked_payload(bytes)?;
+        let t = place.get_or_insert_with(|| OrbitTable {
+            kind: OrbitKind::Brake,
+            class: [0; N],
+            energy: 0.0,
+            period: 0.0,
+            fingerprint: 0,
+            floquet: heapless::Vec::new(),
+            samples: heapless::Vec::new(),
+        });
+        t.samples.clear();
+        let mut check = SampleCheck::<N>::new();
+        let head = decode_fields(payload, &mut t.samples, &mut check)?;
+        check.finish(&head)?;
+        t.kind = head.kind;
+        t.class = head.class;
+        t.energy = head.energy;
+        t.period = head.period;
+        t.fingerprint = head.fingerprint;
+        t.floquet = head.floquet;
+        t.check_fingerprint(expected)
+    }
+
+    /// Header, version, N, length and CRC checks; the payload.
+    fn checked_payload(bytes: &[u8]) -> Result<&[u8], TableError> {
+        let h = Header::parse(bytes)?;
+        if h.version != VERSION {
+            return Err(TableError::UnsupportedVersion(h.version));
+        }
+        if usize::from(h.n_links) != N {
+            return Err(TableError::LinkCountMismatch {
+                table: h.n_links,
+                expected: N as u8,
+            });
+        }
+        if h.payload_len as usize > Self::MAX_PAYLOAD_LEN {
+            return Err(TableError::PayloadTooLarge { len: h.payload_len });
+        }
+        let payload = &bytes[HEADER_LEN..];
+        if payload.len() != h.payload_len as usize {
+            return Err(TableError::LengthMismatch {
+                header: h.payload_len,
+                actual: payload.len(),
+            });
+        }
+        let computed = CRC.checksum(payload);
+        if computed != h.crc {
+            return Err(TableError::CrcMismatch {
+                stored: h.crc,
+                computed,
+            });
+        }
+        Ok(payload)
     }
 
     /// Orbit kind.
@@ -562,4 +589,237 @@ mod fixed_array {
         }
         d.deserialize_tuple(N, ArrayVisitor::<T, N>(PhantomData))
     }
+}
+
+/// What [`OrbitTable::check_bytes_for`] learns about a valid table.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct TableInfo {
+    /// Orbit kind.
+    pub kind: OrbitKind,
+    /// Energy, J.
+    pub energy: f64,
+    /// Period, s.
+    pub period: f64,
+    /// Model fingerprint.
+    pub fingerprint: Fingerprint,
+    /// Sample count.
+    pub samples: usize,
+}
+
+/// A table's fields other than the samples, in payload order.
+#[derive(Clone, Debug)]
+struct Head<const N: usize> {
+    kind: OrbitKind,
+    class: [i16; N],
+    energy: f64,
+    period: f64,
+    fingerprint: u64,
+    floquet: heapless::Vec<[f32; 2], MAX_MULTIPLIERS>,
+}
+
+/// The sample checks of a table, fed one sample at a time: the one definition of the
+/// table's value and closure rules (see [`TableError`]), used on a built table and while
+/// decoding.
+struct SampleCheck<const N: usize> {
+    count: usize,
+    non_finite: Option<usize>,
+    step_q: f32,
+    step_v: f32,
+    first: Option<Sample<N>>,
+    last: Option<Sample<N>>,
+}
+
+impl<const N: usize> SampleCheck<N> {
+    fn new() -> Self {
+        SampleCheck {
+            count: 0,
+            non_finite: None,
+            step_q: 0.0,
+            step_v: 0.0,
+            first: None,
+            last: None,
+        }
+    }
+
+    fn push(&mut self, x: &Sample<N>) {
+        let mut all = x.q.iter().chain(x.qd.iter()).chain(x.qdd.iter());
+        if self.non_finite.is_none() && all.any(|v| !v.is_finite()) {
+            self.non_finite = Some(self.count);
+        }
+        // Largest step between consecutive samples: the scale the seam is judged against.
+        if let Some(p) = &self.last {
+            for i in 0..N {
+                self.step_q = self.step_q.max(libm::fabsf(x.q[i] - p.q[i]));
+                self.step_v = self.step_v.max(libm::fabsf(x.qd[i] - p.qd[i]));
+            }
+        }
+        if self.first.is_none() {
+            self.first = Some(*x);
+        }
+        self.last = Some(*x);
+        self.count += 1;
+    }
+
+    fn finish(&self, h: &Head<N>) -> Result<(), TableError> {
+        let s = self.count;
+        if !(MIN_SAMPLES..=MAX_SAMPLES).contains(&s) {
+            return Err(TableError::SampleCount { count: s });
+        }
+        if !h.energy.is_finite() {
+            return Err(TableError::NonFinite(TableField::Energy));
+        }
+        if !h.period.is_finite() {
+            return Err(TableError::NonFinite(TableField::Period));
+        }
+        if h.period <= 0.0 {
+            return Err(TableError::BadPeriod);
+        }
+        if h.energy < 0.0 {
+            return Err(TableError::BadEnergy);
+        }
+        for (i, m) in h.floquet.iter().enumerate() {
+            if !m[0].is_finite() || !m[1].is_finite() {
+                return Err(TableError::NonFinite(TableField::Multiplier(i)));
+            }
+        }
+        if let Some(i) = self.non_finite {
+            return Err(TableError::NonFinite(TableField::Sample(i)));
+        }
+        let zero_class = h.class.iter().all(|&a| a == 0);
+        match h.kind {
+            OrbitKind::Brake | OrbitKind::Disk if !zero_class => return Err(TableError::BadClass),
+            OrbitKind::Toroidal if zero_class => return Err(TableError::BadClass),
+            _ => {}
+        }
+        let (Some(first), Some(last)) = (&self.first, &self.last) else {
+            return Err(TableError::SampleCount { count: s });
+        };
+        // Seam: from the last sample, one step dt leads to the first sample shifted by 2π·α.
+        // Hermite relations keep the check accurate to O(dt⁵) in position and O(dt³) in velocity.
+        let dt = (h.period / s as f64) as f32;
+        let (mut dp, mut dv) = (0.0f32, 0.0f32);
+        for i in 0..N {
+            let shift = core::f32::consts::TAU * f32::from(h.class[i]);
+            let pos = (first.q[i] + shift - last.q[i])
+                - dt * 0.5 * (last.qd[i] + first.qd[i])
+                - dt * dt / 12.0 * (last.qdd[i] - first.qdd[i]);
+            let vel = (first.qd[i] - last.qd[i]) - dt * 0.5 * (last.qdd[i] + first.qdd[i]);
+            dp = dp.max(libm::fabsf(pos));
+            dv = dv.max(libm::fabsf(vel));
+        }
+        let tol_p = CLOSURE_TOL_POSITION * self.step_q + 1e-4;
+        let tol_v = CLOSURE_TOL_VELOCITY * self.step_v + 1e-3;
+        if !(dp <= tol_p && dv <= tol_v) {
+            return Err(TableError::NotClosed {
+                position: dp,
+                velocity: dv,
+            });
+        }
+        Ok(())
+    }
+}
+
+/// Where decoded samples go: kept in a table, or only counted.
+trait SampleSink<const N: usize> {
+    /// Takes one sample; false when full.
+    fn take(&mut self, x: Sample<N>) -> bool;
+}
+
+impl<const N: usize> SampleSink<N> for heapless::Vec<Sample<N>, MAX_SAMPLES> {
+    fn take(&mut self, x: Sample<N>) -> bool {
+        self.push(x).is_ok()
+    }
+}
+
+/// Counts the samples and drops them.
+struct CheckOnly {
+    count: usize,
+}
+
+impl<const N: usize> SampleSink<N> for CheckOnly {
+    fn take(&mut self, _: Sample<N>) -> bool {
+        self.count += 1;
+        self.count <= MAX_SAMPLES
+    }
+}
+
+/// Decodes a payload (its layout is the derived serde order of [`OrbitTable`]'s fields,
+/// `docs/orbit-table.md`) with the samples going to `sink` and through `check`; returns the
+/// other fields. A payload with bytes left over is malformed, as for `from_bytes`.
+fn decode_fields<const N: usize, S: SampleSink<N>>(
+    payload: &[u8],
+    sink: &mut S,
+    check: &mut SampleCheck<N>,
+) -> Result<Head<N>, TableError> {
+    use serde::de::DeserializeSeed;
+
+    struct Fields<'s, S, const N: usize> {
+        sink: &'s mut S,
+        check: &'s mut SampleCheck<N>,
+    }
+    struct Samples<'s, S, const N: usize> {
+        sink: &'s mut S,
+        check: &'s mut SampleCheck<N>,
+    }
+    #[derive(Deserialize)]
+    struct Class<const N: usize>(#[serde(with = "fixed_array")] [i16; N]);
+
+    impl<'de, S: SampleSink<N>, const N: usize> Visitor<'de> for Samples<'_, S, N> {
+        type Value = ();
+        fn expecting(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+            write!(f, "at most {MAX_SAMPLES} samples")
+        }
+        fn visit_seq<A: SeqAccess<'de>>(self, mut seq: A) -> Result<(), A::Error> {
+            while let Some(x) = seq.next_element::<Sample<N>>()? {
+                self.check.push(&x);
+                if !self.sink.take(x) {
+                    return Err(de::Error::invalid_length(MAX_SAMPLES + 1, &self));
+                }
+            }
+            Ok(())
+        }
+    }
+    impl<'de, S: SampleSink<N>, const N: usize> DeserializeSeed<'de> for Samples<'_, S, N> {
+        type Value = ();
+        fn deserialize<D: Deserializer<'de>>(self, d: D) -> Result<(), D::Error> {
+            d.deserialize_seq(self)
+        }
+    }
+    impl<'de, S: SampleSink<N>, const N: usize> Visitor<'de> for Fields<'_, S, N> {
+        type Value = Head<N>;
+        fn expecting(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+            f.write_str("an orbit table")
+        }
+        fn visit_seq<A: SeqAccess<'de>>(self, mut seq: A) -> Result<Head<N>, A::Error> {
+            let missing = |i: usize| de::Error::invalid_length(i, &"7 fields");
+            let kind = seq.next_element()?.ok_or_else(|| missing(0))?;
+            let Class(class) = seq.next_element()?.ok_or_else(|| missing(1))?;
+            let energy = seq.next_element()?.ok_or_else(|| missing(2))?;
+            let period = seq.next_element()?.ok_or_else(|| missing(3))?;
+            let fingerprint = seq.next_element()?.ok_or_else(|| missing(4))?;
+            let floquet = seq.next_element()?.ok_or_else(|| missing(5))?;
+            seq.next_element_seed(Samples {
+                sink: self.sink,
+                check: self.check,
+            })?
+            .ok_or_else(|| missing(6))?;
+            Ok(Head {
+                kind,
+                class,
+                energy,
+                period,
+                fingerprint,
+                floquet,
+            })
+        }
+    }
+
+    let mut d = postcard::Deserializer::from_bytes(payload);
+    let head = d
+        .deserialize_tuple(7, Fields { sink, check })
+        .map_err(|_| TableError::Malformed)?;
+    if !d.finalize().map_err(|_| TableError::Malformed)?.is_empty() {
+        return Err(TableError::Malformed);
+    }
+    Ok(head)
 }

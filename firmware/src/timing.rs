@@ -32,7 +32,8 @@ pub fn bin_floor(bin: usize) -> u32 {
     (SUB + sub) << (e - 5)
 }
 
-/// A histogram of `u32` values with count, min, max and sum.
+/// A histogram of `u32` values with count, min, max and sum. All zero when empty, so a static
+/// one costs no initialised data.
 #[derive(Clone, Debug, PartialEq, Eq)]
 pub struct Histogram {
     bins: [u32; BINS],
@@ -54,7 +55,7 @@ impl Histogram {
         Histogram {
             bins: [0; BINS],
             count: 0,
-            min: u32::MAX,
+            min: 0,
             max: 0,
             sum: 0,
         }
@@ -62,15 +63,20 @@ impl Histogram {
 
     /// Forgets every value.
     pub fn clear(&mut self) {
-        *self = Self::new();
+        // Field by field: no histogram-sized temporary on the stack.
+        self.bins.fill(0);
+        self.count = 0;
+        self.min = 0;
+        self.max = 0;
+        self.sum = 0;
     }
 
     /// Adds one value.
     pub fn record(&mut self, v: u32) {
         let b = bin_of(v);
         self.bins[b] = self.bins[b].saturating_add(1);
+        self.min = if self.count == 0 { v } else { self.min.min(v) };
         self.count = self.count.saturating_add(1);
-        self.min = self.min.min(v);
         self.max = self.max.max(v);
         self.sum = self.sum.saturating_add(u64::from(v));
     }
@@ -81,7 +87,7 @@ impl Histogram {
     }
     /// Smallest value (`u32::MAX` when empty).
     pub fn min(&self) -> u32 {
-        self.min
+        if self.count == 0 { u32::MAX } else { self.min }
     }
     /// Largest value (0 when empty).
     pub fn max(&self) -> u32 {

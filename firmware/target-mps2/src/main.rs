@@ -200,6 +200,10 @@ fn main() -> ! {
     static mut SCRATCH: [u8; SLOT_BYTES] = [0; SLOT_BYTES];
     static mut CONTROLLER: MaybeUninit<Controller<N>> = MaybeUninit::uninit();
     static mut STATS: Stats = Stats::new();
+    // The table being switched in is decoded here (in place) and swapped into the controller;
+    // the old one comes back here. No table ever travels through the stack.
+    // (MaybeUninit: a `None` static would be 25 KB of initialised data.)
+    static mut INCOMING: MaybeUninit<Option<OrbitTable<N>>> = MaybeUninit::uninit();
 
     hw::paint_stack();
     let Some(cp) = cortex_m::Peripherals::take() else {
@@ -225,8 +229,9 @@ fn main() -> ! {
         ..ControllerConfig::default()
     };
     let ctrl: &mut Controller<N> = CONTROLLER.write(Controller::new(model, config));
-    if let Ok(Some(t)) = store.active_table() {
-        ctrl.load_table(t);
+    let incoming: &'static mut Option<OrbitTable<N>> = INCOMING.write(None);
+    if let Ok(true) = store.active_table_into(incoming) {
+        ctrl.swap_table(incoming);
     }
     // Start rule (docs/sil.md): with a table, acquisition now; without one, Idle until the
     // first committed table.
@@ -270,6 +275,7 @@ fn main() -> ! {
                 &mut st,
                 ctrl,
                 &mut store,
+                incoming,
                 stats,
                 board.line(),
                 &clock,
@@ -279,8 +285,8 @@ fn main() -> ! {
         if store.take_committed() {
             // Switch rule: between two steps; the next step counts as a table-switch tick.
             let t0 = clock.now();
-            if let Ok(Some(t)) = store.active_table() {
-                ctrl.load_table(t);
+            if let Ok(true) = store.active_table_into(incoming) {
+                ctrl.swap_table(incoming);
                 st.switches += 1;
                 if start_pending {
                     start_pending = false;
@@ -299,6 +305,7 @@ fn handle(
     st: &mut State,
     ctrl: &mut Controller<N>,
     store: &mut Store,
+    incoming: &mut Option<OrbitTable<N>>,
     stats: &mut Stats,
     line: &mut Line,
     clock: &Clock,
@@ -313,7 +320,7 @@ fn handle(
             line.send(Tag::FlashResponse, &resp);
         }
         Some((Tag::Control, _)) => {
-            control(h, st, ctrl, store, stats, line, clock);
+            control(h, st, ctrl, store, incoming, stats, line, clock);
             line.send(Tag::Status, &status(st, ctrl, store, bad_frames));
         }
         // Frames a board never expects (commands, responses): counted, not answered.
@@ -322,11 +329,13 @@ fn handle(
 }
 
 /// Serves one control message (the caller answers with the status).
+#[allow(clippy::too_many_arguments)]
 fn control(
     h: &Held,
     st: &mut State,
     ctrl: &mut Controller<N>,
     store: &mut Store,
+    incoming: &mut Option<OrbitTable<N>>,
     stats: &mut Stats,
     line: &mut Line,
     clock: &Clock,
@@ -353,7 +362,7 @@ fn control(
             stats.send(&s, line);
         }
         Some(Control::Timing(run)) => {
-            let s = timing_run(&run, st, ctrl, store, stats, clock);
+            let s = timing_run(&run, st, ctrl, store, incoming, stats, clock);
             stats.send(&s, line);
             stats.clear();
             clock.set_period(native_period(st.rate_hz));
@@ -369,6 +378,7 @@ fn timing_run(
     st: &State,
     ctrl: &mut Controller<N>,
     store: &mut Store,
+    incoming: &mut Option<OrbitTable<N>>,
     stats: &mut Stats,
     clock: &Clock,
 ) -> TimingSummary {
@@ -426,9 +436,9 @@ fn timing_run(
         let mut switched = false;
         if run.switch_every > 0
             && k.is_multiple_of(run.switch_every)
-            && let Ok(Some(t)) = store.active_table()
+            && let Ok(true) = store.active_table_into(incoming)
         {
-            ctrl.load_table(t);
+            ctrl.swap_table(incoming);
             switched = true;
         }
         #[cfg(feature = "test-hooks")]
