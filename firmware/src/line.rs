@@ -221,9 +221,9 @@ pub struct TimingRun {
     pub core_hz: u32,
     /// Ticks to run.
     pub ticks: u32,
-    /// Every this many ticks (0: never) the replayed state jumps a third of a period ahead,
-    /// which makes the tracker search the whole table (re-acquisition ticks).
-    pub jump_every: u32,
+    /// Every this many ticks (0: never) the controller is restarted, so the tracker forgets its
+    /// phase and that step searches the whole table (re-acquisition ticks).
+    pub reacquire_every: u32,
     /// Every this many ticks (0: never) the active table is read from flash, checked and
     /// switched in between two steps (table-switch ticks).
     pub switch_every: u32,
@@ -384,8 +384,8 @@ pub struct TimingSummary {
     pub start_min: u32,
     /// See `start_min`.
     pub start_max: u32,
-    /// Drift check: the last tick's start minus `ticks × period` on a second, free-running
-    /// timer (CMSDK TIMER0), counts; stays within the start jitter when deadlines are absolute.
+    /// Drift check: how much later after its deadline the last tick started than the first
+    /// (counts); stays within the start jitter when deadlines are absolute (k × period).
     pub drift_counts: i64,
     /// Longest command latency, counts.
     pub latency_max: u32,

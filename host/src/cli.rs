@@ -35,9 +35,9 @@ pub enum Command {
     /// Software-in-the-loop simulator: plant, virtual target, runner.
     #[command(subcommand)]
     Sim(Box<eigenorbit_sim::cli::SimCommand>),
-    /// The end-to-end demo: brake orbit → table → flash over sil: → SIL run → figures and plots.
+    /// The end-to-end demo: brake orbit → table → flash → SIL (or PIL on qemu) run → figures and plots.
     Demo(crate::demo::DemoArgs),
-    /// Flash an orbit table to a target (sil:, file:, serial:), or show its slots (--status).
+    /// Flash an orbit table to a target (sil:, file:, serial:, qemu:), or show its slots (--status).
     Flash(crate::flash_client::FlashArgs),
     /// Compute one periodic orbit and optionally write its table.
     #[command(subcommand)]
@@ -52,6 +52,12 @@ pub enum Command {
     Plot(engine_cli::PlotCommand),
     /// The motion of energy E from q_A through q_B (a geodesic of the Jacobi metric).
     Geodesic(crate::torus_cli::GeodesicArgs),
+    /// The target image on an emulated board: `target qemu` boots it and prints its UART.
+    #[command(subcommand)]
+    Target(crate::target_cli::TargetCommand),
+    /// Fixed-rate timing of the control loop: deterministic on the emulated board (qemu), or
+    /// the host's real-time SIL run (sil).
+    Timing(crate::timing::TimingArgs),
 }
 
 /// `eigenorbit model ...`
@@ -132,6 +138,8 @@ pub fn run(cli: Cli) -> Result<()> {
             crate::torus_cli::run_family_torus(&a)
         }
         Command::Plot(engine_cli::PlotCommand::Torus(a)) => crate::torus_cli::run_plot_torus(&a),
+        Command::Target(c) => crate::target_cli::run(&c),
+        Command::Timing(a) => crate::timing::run(&a),
     }
 }
 

@@ -22,6 +22,8 @@ pub mod periodic;
 pub mod plot;
 pub mod runplot;
 pub mod string;
+pub mod target_cli;
+pub mod timing;
 pub mod torus;
 pub mod torus_cli;
 pub mod torus_plot;

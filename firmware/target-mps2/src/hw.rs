@@ -2,7 +2,6 @@
 //! above it is safe code over these few functions.
 //!
 //! - UART0, a CMSDK APB UART at `0x4000_4000` (DATA, STATE, CTRL, INTSTATUS/INTCLEAR, BAUDDIV).
-//! - TIMER0, a CMSDK APB timer at `0x4000_0000`, free-running: the second clock of the drift check.
 //! - SysTick on the 25 MHz core clock, with a tick counter incremented by its interrupt.
 //! - Semihosting (the emulator's host calls): file I/O for the NOR image, the command line,
 //!   exit with a status.
@@ -30,14 +29,9 @@ const CTRL_RX_EN: u32 = 1 << 1;
 const CTRL_RX_INT_EN: u32 = 1 << 3;
 const INT_RX: u32 = 1 << 1;
 
-const TIMER0: usize = 0x4000_0000;
-const TIMER_CTRL: usize = TIMER0;
-const TIMER_VALUE: usize = TIMER0 + 0x04;
-const TIMER_RELOAD: usize = TIMER0 + 0x08;
-
 fn read_reg(addr: usize) -> u32 {
-    // SAFETY: only called with the fixed, aligned addresses of the board's UART0 and TIMER0
-    // registers above, which are always mapped on mps2-an386; reading them has no side effect
+    // SAFETY: only called with the fixed, aligned addresses of the board's UART0 registers
+    // above, which are always mapped on mps2-an386; reading them has no side effect
     // beyond the device's own (documented) register semantics.
     unsafe { core::ptr::read_volatile(addr as *const u32) }
 }
@@ -101,19 +95,6 @@ unsafe fn DefaultHandler(irqn: i16) {
     }
 }
 
-/// TIMER0 as a free-running 32-bit down-counter on the 25 MHz peripheral clock.
-pub fn timer0_start() {
-    write_reg(TIMER_CTRL, 0);
-    write_reg(TIMER_RELOAD, u32::MAX);
-    write_reg(TIMER_VALUE, u32::MAX);
-    write_reg(TIMER_CTRL, 1);
-}
-
-/// TIMER0's counter (counts down).
-pub fn timer0_value() -> u32 {
-    read_reg(TIMER_VALUE)
-}
-
 static TICKS: AtomicU32 = AtomicU32::new(0);
 static RELOAD: AtomicU32 = AtomicU32::new(SYSTICK_HZ / 1000 - 1);
 
@@ -171,14 +152,20 @@ impl Clock {
     }
 
     /// Counts since the last (re)start (ticks × period + the count within the tick).
+    ///
+    /// A tick boundary is the count at which the counter reaches 0 (and the interrupt is
+    /// raised); it reloads one count later. So the count within the tick is 0 at `VAL = 0` and
+    /// `period − VAL` otherwise; a boundary whose interrupt is still pending counts already.
     pub fn now(&self) -> u64 {
         let p = u64::from(self.period());
         loop {
             let t = TICKS.load(Ordering::Acquire);
-            let v = SYST::get_current();
-            // A wrap between the two reads shows as a changed tick count: read again.
+            let v = u64::from(SYST::get_current());
+            let pending = cortex_m::peripheral::SCB::is_pendst_pending();
+            // The interrupt ran between the reads: read again.
             if TICKS.load(Ordering::Acquire) == t {
-                return u64::from(t) * p + (p - 1 - u64::from(v));
+                let within = if v == 0 { 0 } else { p - v };
+                return (u64::from(t) + u64::from(pending)) * p + within;
             }
         }
     }

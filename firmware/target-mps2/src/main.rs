@@ -41,7 +41,7 @@ use eigenorbit_firmware::table::OrbitTable;
 use eigenorbit_firmware::wire::{FlashRequest, Mode, NO_SLOT};
 
 use crate::hw::{Clock, SYSTICK_HZ};
-use crate::line_io::{Held, Line, NS_PER_COUNT, UartBoard};
+use crate::line_io::{Held, Line, UartBoard};
 use crate::nor::HostNor;
 use crate::replay::ReplayBoard;
 use crate::stats::{Stats, kind_of};
@@ -146,8 +146,8 @@ fn panic(_: &core::panic::PanicInfo<'_>) -> ! {
     fail("panic")
 }
 
-/// Instructions per 1000 SysTick counts: a delay loop of 2·10⁶ instructions (10⁶ iterations of
-/// `subs` + `bne`) measured on the clock.
+/// Clock calibration: instructions per 1000 SysTick counts from a delay loop of 2·10⁶
+/// instructions (10⁶ iterations of `subs` + `bne`) measured on the clock.
 fn calibrate(clock: &Clock) -> u32 {
     const ITERATIONS: u32 = 1_000_000;
     let t0 = clock.now();
@@ -411,27 +411,30 @@ fn timing_run(
         ctrl.start();
     }
     clock.set_period(period);
-    hw::timer0_start();
     sum.period_counts = period;
-    let (mut first, mut last_k) = (None::<(u32, u32)>, 0u32);
+    let (mut first, mut last_k) = (None::<u64>, 0u32);
     let mut consecutive = 0u32;
     let mut done = 0u32;
     while done < run.ticks {
-        let next = board.tick + 1;
-        if run.jump_every > 0 && done > 0 && next.is_multiple_of(run.jump_every) {
-            board.jump();
-        }
         let Some(table) = ctrl.table() else { break };
         let k = board.begin_tick(table);
-        let timer = hw::timer0_value();
+        let deadline = u64::from(k) * u64::from(period);
+        let start = board.started_at.saturating_sub(deadline);
         if first.is_none() {
-            first = Some((k, timer));
+            first = Some(start);
         } else if k > last_k + 1 {
             sum.skipped += k - last_k - 1;
         }
         last_k = k;
-        if run.safe_from > 0 && k == run.safe_from {
+        if run.safe_from > 0 && k >= run.safe_from && ctrl.mode() != Mode::Safe {
             ctrl.stop();
+        } else if run.reacquire_every > 0
+            && k.is_multiple_of(run.reacquire_every)
+            && (run.safe_from == 0 || k < run.safe_from)
+        {
+            // Restart: the tracker forgets its phase and this step searches the whole table.
+            ctrl.stop();
+            ctrl.start();
         }
         let mut switched = false;
         if run.switch_every > 0
@@ -446,15 +449,13 @@ fn timing_run(
             cortex_m::asm::delay(run.slow_instructions / 2);
         }
         let Ok(_) = service(&mut board, ctrl);
-        let deadline = u64::from(k) * u64::from(period);
         stats.step(
             kind_of(ctrl, switched),
             board.command_at.saturating_sub(board.started_at),
         );
         stats.latency(board.command_at.saturating_sub(deadline));
-        let start = board.started_at.saturating_sub(deadline) as u32;
-        sum.start_min = sum.start_min.min(start);
-        sum.start_max = sum.start_max.max(start);
+        sum.start_min = sum.start_min.min(start as u32);
+        sum.start_max = sum.start_max.max(start as u32);
         if board.ticks_at_command != k {
             sum.overruns += 1;
             consecutive += 1;
@@ -466,11 +467,10 @@ fn timing_run(
             consecutive = 0;
         }
         done += 1;
-        if done == run.ticks
-            && let Some((k0, t0)) = first
-        {
-            let elapsed = i64::from(t0.wrapping_sub(timer));
-            sum.drift_counts = elapsed - i64::from(k - k0) * i64::from(period);
+        if let Some(s0) = first {
+            // Deadlines are absolute (k·period from the start): the last tick starts as far
+            // after its deadline as the first did, up to the jitter, however long the run.
+            sum.drift_counts = start as i64 - s0 as i64;
         }
     }
     sum.ticks = done;
@@ -478,6 +478,5 @@ fn timing_run(
     sum.mode = ctrl.mode() as u32;
     sum.reason = ctrl.reason() as u32;
     sum.stack_used = hw::stack_used() as u32;
-    let _ = NS_PER_COUNT;
     sum
 }

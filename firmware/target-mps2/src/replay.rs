@@ -4,10 +4,12 @@
 //! `firmware::board::service`, and measures the step on the clock. Deterministic under
 //! `-icount`: the schedule depends only on executed instructions.
 //!
-//! The replayed state ignores the torque (no plant on the board): it moves the controller
-//! through its tick kinds on purpose — tracking on the orbit, a jump a third of a period ahead
-//! every `jump_every` ticks (global re-acquisition), a table read from flash and switched in
-//! every `switch_every` ticks, Safe from `safe_from` on.
+//! The replayed state ignores the torque (no plant on the board); the run moves the controller
+//! through its tick kinds on purpose — tracking on the orbit, a restart every
+//! `reacquire_every` ticks (the tracker forgets its phase: a global re-acquisition step), a
+//! table read from flash and switched in every `switch_every` ticks, Safe from `safe_from` on.
+//! (Jumping the replayed state instead would be seen by the velocity observer as an impossible
+//! speed, and the controller would rightly go Safe.)
 
 use core::f32::consts::TAU;
 
@@ -26,10 +28,8 @@ pub struct ReplayBoard<'a> {
     clock: &'a Clock,
     /// Control period, ns.
     period_ns: u64,
-    /// Replay position per tick and its offset, samples in 32.32 fixed point.
+    /// Replay position per tick, samples in 32.32 fixed point.
     step_q32: u64,
-    offset_q32: u64,
-    samples: u64,
     next: Option<SensorFrame>,
     /// The tick being served, its start and its command time (counts).
     pub tick: u32,
@@ -52,8 +52,6 @@ impl<'a> ReplayBoard<'a> {
             clock,
             period_ns: 1_000_000_000 / u64::from(rate_hz.max(1)),
             step_q32: (per_tick * 4_294_967_296.0) as u64,
-            offset_q32: 0,
-            samples: table.len() as u64,
             next: None,
             tick: 0,
             started_at: 0,
@@ -61,11 +59,6 @@ impl<'a> ReplayBoard<'a> {
             ticks_at_command: 0,
             actuator: [0.0; 4],
         }
-    }
-
-    /// Jumps the replay a third of a period ahead.
-    pub fn jump(&mut self) {
-        self.offset_q32 = self.offset_q32.wrapping_add((self.samples / 3) << 32);
     }
 
     /// Waits for the next tick boundary (sleeping), records its start, and prepares its sensor
@@ -82,9 +75,7 @@ impl<'a> ReplayBoard<'a> {
         self.started_at = self.clock.now();
         let k = self.clock.ticks();
         self.tick = k;
-        let pos = u64::from(k)
-            .wrapping_mul(self.step_q32)
-            .wrapping_add(self.offset_q32);
+        let pos = u64::from(k).wrapping_mul(self.step_q32);
         let (i, frac) = (
             (pos >> 32) as i64,
             (pos & 0xFFFF_FFFF) as f32 / 4_294_967_296.0,

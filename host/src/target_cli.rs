@@ -1,0 +1,78 @@
+//! `eigenorbit target qemu`: boots the target image on the emulated Cortex-M4F board and keeps
+//! it running, its UART on a new pseudo-terminal (printed: open it as `serial:PATH`, e.g.
+//! `eigenorbit flash T.eorb --target serial:PATH`) and its NOR flash in a file that survives
+//! restarts. Ends when the emulator exits (the board halted) or after `--seconds`; the
+//! emulator is killed on every way out.
+
+use std::path::PathBuf;
+use std::time::{Duration, Instant};
+
+use anyhow::{Result, bail};
+use clap::{Args, Subcommand};
+use eigenorbit_sim::qemu::{Qemu, QemuOptions, Serial, default_image};
+
+/// `eigenorbit target …`
+#[derive(Debug, Subcommand)]
+pub enum TargetCommand {
+    /// Boot the target image under QEMU (mps2-an386) and print its serial endpoint.
+    Qemu(QemuArgs),
+}
+
+/// `eigenorbit target qemu`
+#[derive(Debug, Args)]
+pub struct QemuArgs {
+    /// The target image (default: the release build of `firmware/target-mps2`; build it with
+    /// `cd firmware/target-mps2 && cargo build --release`).
+    #[arg(long)]
+    pub image: Option<PathBuf>,
+    /// The board's NOR flash image (created erased if missing; `file:` format).
+    #[arg(long, default_value = "eigenorbit-flash.img")]
+    pub flash: PathBuf,
+    /// Control rate, Hz.
+    #[arg(long, default_value_t = 1000)]
+    pub rate: u32,
+    /// Do not start the controller at boot.
+    #[arg(long)]
+    pub no_start: bool,
+    /// Stop the board after this long (wall time, s; default: run until it halts or Ctrl-C).
+    #[arg(long)]
+    pub seconds: Option<f64>,
+}
+
+/// Runs `eigenorbit target …`.
+pub fn run(cmd: &TargetCommand) -> Result<()> {
+    let TargetCommand::Qemu(a) = cmd;
+    if a.rate == 0 {
+        bail!("--rate must be ≥ 1");
+    }
+    let image = a.image.clone().unwrap_or_else(default_image);
+    let mut opts = QemuOptions::new(&image, &a.flash);
+    opts.serial = Serial::Pty;
+    opts.rate_hz = a.rate;
+    opts.start = !a.no_start;
+    let mut q = Qemu::spawn(&opts)?;
+    let pty = q.pty.clone().unwrap_or_default();
+    println!(
+        "board     qemu mps2-an386 (Cortex-M4F), image {}",
+        image.display()
+    );
+    println!("flash     {}", a.flash.display());
+    println!("serial    {pty}");
+    println!("          eigenorbit flash TABLE.eorb --target serial:{pty}");
+    let deadline = a
+        .seconds
+        .filter(|s| s.is_finite() && *s >= 0.0)
+        .map(|s| Instant::now() + Duration::from_secs_f64(s));
+    loop {
+        if let Some(st) = q.try_wait() {
+            println!("board halted ({st})");
+            return Ok(());
+        }
+        if deadline.is_some_and(|d| Instant::now() >= d) {
+            q.kill();
+            println!("board stopped after {:.1} s", a.seconds.unwrap_or(0.0));
+            return Ok(());
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    }
+}
