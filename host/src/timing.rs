@@ -266,6 +266,7 @@ fn plot_steps(t: &BoardTiming, core_hz: f64, path: &Path) -> Result<()> {
     let ipc = t.instructions_per_count();
     let mut series = Vec::new();
     let mut xmax = 1.0f64;
+    let mut xmin = f64::MAX;
     let mut ymax = 1u32;
     for k in TickKind::ALL {
         let h = t.steps_of(k);
@@ -273,8 +274,9 @@ fn plot_steps(t: &BoardTiming, core_hz: f64, path: &Path) -> Result<()> {
             .filter(|&b| h.bins()[b] > 0)
             .map(|b| (f64::from(bin_floor(b)) * ipc, h.bins()[b]))
             .collect();
-        if let Some(&(x, _)) = pts.last() {
-            xmax = xmax.max(x * 1.1);
+        if let (Some(&(a, _)), Some(&(b, _))) = (pts.first(), pts.last()) {
+            xmin = xmin.min(a * 0.8);
+            xmax = xmax.max(b * 1.25);
         }
         ymax = ymax.max(pts.iter().map(|p| p.1).max().unwrap_or(1));
         series.push((k, pts));
@@ -294,7 +296,10 @@ fn plot_steps(t: &BoardTiming, core_hz: f64, path: &Path) -> Result<()> {
         .margin(15)
         .x_label_area_size(45)
         .y_label_area_size(60)
-        .build_cartesian_2d((1.0f64..xmax).log_scale(), (1u32..ymax * 2).log_scale())
+        .build_cartesian_2d(
+            (xmin.clamp(1.0, xmax / 2.0)..xmax).log_scale(),
+            (1u32..ymax * 2).log_scale(),
+        )
         .map_err(|e| err(&e))?;
     chart
         .configure_mesh()

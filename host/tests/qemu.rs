@@ -1,0 +1,435 @@
+//! The target image on the emulated Cortex-M4F (QEMU mps2-an386): flashing over its UART and
+//! NOR persistence across emulator restarts, power cuts during a flash, deterministic
+//! fixed-rate timing (step budget, slowed steps and the mode machine, no drift over 10⁵ ticks),
+//! and a processor-in-the-loop lockstep run.
+//!
+//! Needs `qemu-system-arm` and the built image (`cd firmware/target-mps2 && cargo build
+//! --release`; `rustup target add thumbv7em-none-eabihf`). Without them every test here prints
+//! `SKIPPED` with the reason and returns — never a silent pass. Every emulator is killed on
+//! every path (`Qemu` kills on drop), every wait has a hard timeout.
+//!
+//! `EIGENORBIT_POWER_CUTS=all` runs every power-cut point (`scripts/qemu_power_cuts.sh`); the
+//! default runs a few.
+
+use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
+
+use eigenorbit_firmware::control::Reason;
+use eigenorbit_firmware::flash::{Layout, SlotStore, update_requests};
+use eigenorbit_firmware::line::{Control, Tag, TickKind, TimingRun};
+use eigenorbit_firmware::model::{Fingerprint, Model, point_mass_preset};
+use eigenorbit_firmware::table::{self, OrbitTable};
+use eigenorbit_firmware::wire::{FlashRequest, Mode, NO_SLOT};
+use eigenorbit_host::eval::brake_orbit_table;
+use eigenorbit_host::timing::run_on_board;
+use eigenorbit_sim::flash_image::FileFlash;
+use eigenorbit_sim::flash_service::{FlashLink, target_geometry};
+use eigenorbit_sim::qemu::{QemuLink, QemuOptions, Serial, check_available, default_image};
+
+const EXE: &str = env!("CARGO_BIN_EXE_eigenorbit");
+
+/// The image, or `None` after printing why the test is skipped.
+fn board_image(test: &str) -> Option<PathBuf> {
+    let image = default_image();
+    match check_available(&image) {
+        Ok(()) => Some(image),
+        Err(e) => {
+            println!("SKIPPED {test}: {e}");
+            eprintln!("SKIPPED {test}: {e}");
+            None
+        }
+    }
+}
+
+fn scratch(test: &str) -> PathBuf {
+    eigenorbit_tests::scratch(test)
+}
+
+fn fp() -> Fingerprint {
+    point_mass_preset::<f64>().fingerprint()
+}
+
+/// A brake orbit table of the point-mass preset (the image's model) at `energy`.
+fn table(energy: f64, samples: usize) -> Vec<u8> {
+    let m: Model<f64, 2> = point_mass_preset();
+    let t = brake_orbit_table(&m, 1, energy, samples).expect("brake orbit");
+    let mut buf = vec![0u8; OrbitTable::<2>::MAX_ENCODED_LEN];
+    let n = t.encode(&mut buf).expect("encode");
+    buf.truncate(n);
+    buf
+}
+
+fn board(dir: &Path, flash: &Path) -> QemuLink {
+    let mut o = QemuOptions::new(&default_image(), flash);
+    o.serial = Serial::Socket(dir.join(format!("uart-{}.sock", rand_tag())));
+    o.start = false;
+    o.log = Some(dir.join("qemu.log"));
+    QemuLink::start_with(&o, Duration::from_secs(5)).expect("boot the board")
+}
+
+fn rand_tag() -> String {
+    eigenorbit_sim::transport::Instance::unique("q")
+        .as_str()
+        .to_string()
+}
+
+/// The CRC of the table the flash file boots (the host's own store on the file: the same boot
+/// rule the board runs), or `None` if no slot is valid.
+fn booted_crc(flash: &Path) -> Option<u32> {
+    let g = target_geometry::<2>();
+    let f = FileFlash::open(flash, g).expect("open flash file");
+    let layout = Layout::new::<2>(g).unwrap();
+    let mut s: SlotStore<FileFlash, Vec<u8>, 2> =
+        SlotStore::open(f, vec![0; layout.slot_capacity() as usize], fp()).expect("boot rule");
+    let t = s.active_table().expect("read")?;
+    let mut buf = vec![0u8; OrbitTable::<2>::MAX_ENCODED_LEN];
+    let n = t.encode(&mut buf).unwrap();
+    Some(table::CRC.checksum(&buf[..n]))
+}
+
+fn flash_all(link: &mut dyn FlashLink, image: &[u8]) {
+    for req in update_requests(image, fp(), 1) {
+        let r = link.request(&req).expect("answer");
+        r.result().expect("accepted");
+    }
+}
+
+#[test]
+fn flash_over_the_uart_persists_across_emulator_restarts() {
+    let Some(_) = board_image("flash_over_the_uart_persists_across_emulator_restarts") else {
+        return;
+    };
+    let dir = scratch("qemu-flash");
+    let flash = dir.join("flash.img");
+    let t = table(5.0, 256);
+    {
+        let mut b = board(&dir, &flash);
+        assert_eq!(
+            b.boot.active_slot, NO_SLOT,
+            "a new image boots without a table"
+        );
+        assert!(!b.boot.table_loaded);
+        assert_eq!(b.boot.model_fingerprint, fp().0);
+        flash_all(&mut b, &t);
+        let st = b.link.status().expect("status");
+        assert_eq!(st.active_slot, 0);
+        assert!(st.table_loaded, "the committed table was switched in");
+        assert_eq!(st.switches, 1);
+    }
+    // Power off and on: the board boots the table from the NOR file.
+    let b = board(&dir, &flash);
+    assert_eq!(b.boot.active_slot, 0);
+    assert!(b.boot.table_loaded);
+    drop(b);
+    assert_eq!(booted_crc(&flash), Some(table::CRC.checksum(&t)));
+    // The NOR file is the `file:` image format.
+    let out = std::process::Command::new(EXE)
+        .args(["flash", "--status", "--json", "--target"])
+        .arg(format!("file:{}", flash.display()))
+        .output()
+        .unwrap();
+    assert!(out.status.success());
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(v["active"], "A");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn flash_cli_over_qemu_target_and_bad_frames_get_typed_answers() {
+    let Some(_) = board_image("flash_cli_over_qemu_target_and_bad_frames_get_typed_answers") else {
+        return;
+    };
+    let dir = scratch("qemu-cli");
+    let flash = dir.join("flash.img");
+    let tpath = dir.join("t.eorb");
+    std::fs::write(&tpath, table(4.0, 128)).unwrap();
+    let out = std::process::Command::new(EXE)
+        .arg("flash")
+        .arg(&tpath)
+        .arg("--target")
+        .arg(format!("qemu:{}", flash.display()))
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(String::from_utf8_lossy(&out.stdout).contains("verified, active"));
+    // A wrong-model table is refused by the board with its typed error; the old one stays.
+    let mut b = board(&dir, &flash);
+    let r = b
+        .link
+        .request(&FlashRequest::begin(1, 100, 0, Fingerprint(1)))
+        .unwrap();
+    assert!(matches!(
+        r.result(),
+        Err(eigenorbit_firmware::flash::UpdateError::WrongModel { .. })
+    ));
+    // A control frame whose payload does not decode is not fatal: the board still answers.
+    b.link.send(Tag::Control, &[0xEEu8; 3]).unwrap();
+    let st = b.link.status().unwrap();
+    assert_eq!(st.active_slot, 0);
+    assert!(st.table_loaded);
+    drop(b);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// The power-cut points: after `k` answered requests, and (`inside`) with request `k` sent but
+/// its answer not awaited (the cut lands while the board works on it).
+fn power_cut_points(n_requests: usize, all: bool) -> Vec<(usize, bool)> {
+    let mut v = Vec::new();
+    for k in 0..=n_requests {
+        v.push((k, false));
+        if k < n_requests {
+            v.push((k, true));
+        }
+    }
+    if all {
+        v
+    } else {
+        // Before anything, inside begin, inside a chunk, after the last chunk, inside commit.
+        let pick = [0, 1, 5, 2 * n_requests - 2, 2 * n_requests - 1];
+        pick.iter().filter_map(|&i| v.get(i).copied()).collect()
+    }
+}
+
+#[test]
+fn power_cuts_during_a_uart_flash_boot_the_old_or_the_new_table() {
+    let Some(_) = board_image("power_cuts_during_a_uart_flash_boot_the_old_or_the_new_table")
+    else {
+        return;
+    };
+    let all = std::env::var("EIGENORBIT_POWER_CUTS").as_deref() == Ok("all");
+    let dir = scratch("qemu-power");
+    let old = table(3.0, 256);
+    let new = table(6.0, 1024);
+    let (old_crc, new_crc) = (table::CRC.checksum(&old), table::CRC.checksum(&new));
+    let base = dir.join("base.img");
+    {
+        let mut b = board(&dir, &base);
+        flash_all(&mut b, &old);
+    }
+    assert_eq!(booted_crc(&base), Some(old_crc));
+    let reqs: Vec<FlashRequest> = update_requests(&new, fp(), 1).collect();
+    let points = power_cut_points(reqs.len(), all);
+    assert!(!all || points.len() >= 20, "{} points", points.len());
+    let (mut olds, mut news) = (0, 0);
+    for (i, &(k, inside)) in points.iter().enumerate() {
+        let flash = dir.join(format!("cut-{i}.img"));
+        std::fs::copy(&base, &flash).unwrap();
+        let mut b = board(&dir, &flash);
+        for r in &reqs[..k] {
+            b.link
+                .request(r)
+                .expect("answer")
+                .result()
+                .expect("accepted");
+        }
+        if inside {
+            b.link.send(Tag::FlashRequest, &reqs[k]).unwrap();
+            // Spread the cut over the board's work on the request (its flash writes go
+            // through the emulator to the file in real time).
+            std::thread::sleep(Duration::from_micros(300 * (i as u64 % 5)));
+        }
+        b.qemu().kill(); // the power cut
+        drop(b);
+        // Restart on the same file: the board boots the old or the new table, never none or a
+        // mix (the host's store on the file reads exactly what the board's boot rule reads).
+        let b = board(&dir, &flash);
+        let crc = booted_crc(&flash);
+        assert!(
+            b.boot.table_loaded,
+            "point {i} (k {k}, inside {inside}): no table"
+        );
+        drop(b);
+        match crc {
+            Some(c) if c == old_crc => olds += 1,
+            Some(c) if c == new_crc => news += 1,
+            other => panic!("point {i} (k {k}, inside {inside}): booted {other:?}"),
+        }
+        let _ = std::fs::remove_file(&flash);
+    }
+    println!(
+        "power cuts: {} points, {olds} booted the old table, {news} the new one, 0 none, 0 torn",
+        points.len()
+    );
+    assert!(olds > 0);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+fn run_of(rate_hz: u32, ticks: u32) -> TimingRun {
+    TimingRun {
+        rate_hz,
+        core_hz: 168_000_000,
+        ticks,
+        reacquire_every: 0,
+        switch_every: 0,
+        safe_from: 0,
+        slow_from: 0,
+        slow_count: 0,
+        slow_instructions: 0,
+    }
+}
+
+#[test]
+fn step_stays_within_its_instruction_budget_and_runs_are_deterministic() {
+    let Some(image) =
+        board_image("step_stays_within_its_instruction_budget_and_runs_are_deterministic")
+    else {
+        return;
+    };
+    let t = table(5.0, 1024);
+    let run = TimingRun {
+        reacquire_every: 500,
+        safe_from: 2700,
+        ..run_of(1000, 3000)
+    };
+    let a = run_on_board(&image, &t, &run).expect("timing run");
+    let b = run_on_board(&image, &t, &run).expect("timing run");
+    // Deterministic: -icount ties the clock to instructions.
+    assert_eq!(a.summary, b.summary);
+    assert_eq!(a.steps, b.steps);
+    let ipc = a.instructions_per_count();
+    assert!((39.0..=41.0).contains(&ipc), "calibration {ipc}");
+    let max_instr = |k| f64::from(a.steps_of(k).max()) * ipc;
+    // Today's budget (phase B tightens it to 2,000 tracking / 20,000 re-acquisition).
+    assert!(a.steps_of(TickKind::Tracking).count() > 2000);
+    assert!(
+        max_instr(TickKind::Tracking) <= 4_000.0,
+        "tracking {}",
+        max_instr(TickKind::Tracking)
+    );
+    assert!(a.steps_of(TickKind::Reacquire).count() >= 5);
+    assert!(
+        max_instr(TickKind::Reacquire) <= 20_000.0,
+        "re-acquisition {}",
+        max_instr(TickKind::Reacquire)
+    );
+    assert!(a.steps_of(TickKind::Safe).count() >= 290);
+    assert_eq!(a.summary.overruns, 0);
+    assert_eq!(a.summary.mode, Mode::Safe as u32);
+    assert!(
+        a.summary.stack_used < 16 * 1024,
+        "stack {}",
+        a.summary.stack_used
+    );
+}
+
+#[test]
+fn slowed_steps_overrun_as_expected_and_the_controller_goes_safe() {
+    let Some(image) = board_image("slowed_steps_overrun_as_expected_and_the_controller_goes_safe")
+    else {
+        return;
+    };
+    let t = table(5.0, 512);
+    // 1.5 ticks of extra work per slowed step: every slowed tick either overruns or is skipped.
+    let run = TimingRun {
+        slow_from: 1000,
+        slow_count: 10,
+        slow_instructions: 252_000,
+        ..run_of(1000, 2000)
+    };
+    let r = run_on_board(&image, &t, &run).expect("timing run");
+    let s = r.summary;
+    assert!(s.overruns >= 3, "{s:?}");
+    assert_eq!(s.overruns + s.skipped, run.slow_count, "{s:?}");
+    assert!(
+        (run.slow_from..run.slow_from + run.slow_count).contains(&s.overrun_safe_tick),
+        "{s:?}"
+    );
+    assert_eq!(s.mode, Mode::Safe as u32);
+    assert_eq!(s.reason, Reason::Overrun as u32);
+    // Without the hook: no overrun.
+    let calm = run_on_board(&image, &t, &run_of(1000, 2000)).expect("timing run");
+    assert_eq!(calm.summary.overruns, 0);
+    assert_eq!(calm.summary.skipped, 0);
+    assert_ne!(calm.summary.mode, Mode::Safe as u32);
+}
+
+#[test]
+fn deadlines_do_not_drift_over_100k_ticks_at_10_khz() {
+    let Some(image) = board_image("deadlines_do_not_drift_over_100k_ticks_at_10_khz") else {
+        return;
+    };
+    let t = table(5.0, 1024);
+    let r = run_on_board(&image, &t, &run_of(10_000, 100_000)).expect("timing run");
+    let s = r.summary;
+    assert_eq!(s.ticks, 100_000);
+    assert_eq!(s.overruns, 0, "tracking at 10 kHz on 168 MHz: {s:?}");
+    assert_eq!(s.skipped, 0);
+    let jitter = i64::from(s.start_max - s.start_min);
+    assert!(s.drift_counts.abs() <= jitter, "{s:?}");
+    assert!(s.start_max < s.period_counts / 10, "{s:?}");
+}
+
+#[test]
+fn pil_lockstep_run_answers_every_tick_and_leaves_nothing_behind() {
+    let Some(_) = board_image("pil_lockstep_run_answers_every_tick_and_leaves_nothing_behind")
+    else {
+        return;
+    };
+    let dir = scratch("qemu-pil");
+    let tpath = dir.join("t.eorb");
+    std::fs::write(&tpath, table(5.0, 512)).unwrap();
+    let inst = eigenorbit_tests::instance("pil");
+    let summary = dir.join("run.json");
+    let mut p = eigenorbit_tests::spawn(
+        Path::new(EXE),
+        &[
+            "sim",
+            "run",
+            "--target",
+            "qemu",
+            "--instance",
+            inst.as_str(),
+            "--table",
+            tpath.to_str().unwrap(),
+            "--seconds",
+            "1",
+            "--summary",
+            summary.to_str().unwrap(),
+            "--timeout-s",
+            "120",
+        ],
+    );
+    p.expect_success(Duration::from_secs(150));
+    let v = eigenorbit_tests::json(&summary);
+    assert_eq!(v["plant"]["ticks"], 1000);
+    assert_eq!(v["plant"]["deadline_misses"], 0);
+    assert_eq!(v["target"]["frames"], 1000);
+    assert_eq!(v["shm_left"].as_array().map(Vec::len), Some(0));
+    let b = &v["target"]["board"];
+    assert_eq!(b["end"]["frames"], 1000);
+    assert_eq!(b["end"]["table_loaded"], true);
+    assert!(b["end"]["stack_used"].as_u64().unwrap() < 16 * 1024);
+    // No emulator outlives the run.
+    let deadline = Instant::now() + Duration::from_secs(5);
+    while !eigenorbit_tests::processes_mentioning(inst.as_str()).is_empty() {
+        assert!(Instant::now() < deadline, "processes of the run left");
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn board_reports_status_and_halts_on_request() {
+    let Some(_) = board_image("board_reports_status_and_halts_on_request") else {
+        return;
+    };
+    let dir = scratch("qemu-halt");
+    let mut b = board(&dir, &dir.join("flash.img"));
+    let st = b.link.status().unwrap();
+    assert_eq!(st.protocol, eigenorbit_firmware::line::PROTOCOL_VERSION);
+    assert_eq!(st.n_links, 2);
+    assert!((39_000..=41_000).contains(&st.instructions_per_kilocount));
+    // Start without a table: Safe (no table), as on the SIL target.
+    let st = b.link.control(&Control::Start).unwrap();
+    assert_eq!(st.mode, Mode::Safe as u32);
+    assert_eq!(st.reason, Reason::NoTable as u32);
+    b.link.send(Tag::Control, &Control::Halt(0)).unwrap();
+    let exited = b.qemu().wait(Duration::from_secs(5));
+    assert!(exited.is_some_and(|s| s.success()), "{exited:?}");
+    drop(b);
+    let _ = std::fs::remove_dir_all(&dir);
+}
