@@ -124,13 +124,17 @@ impl Histogram {
     }
 
     /// The value at quantile `q` ∈ [0, 1]: the floor of the bin holding the ⌈q·count⌉-th
-    /// smallest value, clamped to [min, max] (exact below [`LINEAR`]). `None` when empty.
+    /// smallest value, clamped to [min, max] (exact below [`LINEAR`]); the largest value is the
+    /// max itself. `None` when empty.
     pub fn quantile(&self, q: f64) -> Option<u32> {
         if self.count == 0 {
             return None;
         }
         let q = if q.is_nan() { 1.0 } else { q.clamp(0.0, 1.0) };
         let rank = libm::ceil(q * f64::from(self.count)).max(1.0) as u64;
+        if rank >= u64::from(self.count) {
+            return Some(self.max);
+        }
         let mut seen = 0u64;
         for (b, &c) in self.bins.iter().enumerate() {
             seen += u64::from(c);

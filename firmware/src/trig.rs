@@ -64,6 +64,9 @@ pub fn sin_cos_f32(x: f32) -> (f32, f32) {
 /// `sin_cos` otherwise (module doc).
 #[inline]
 pub fn sin_cos<T: RealField + Copy>(x: T) -> (T, T) {
+    if cfg!(feature = "libm-trig") {
+        return x.sin_cos();
+    }
     if let Some(&v) = (&x as &dyn Any).downcast_ref::<f32>() {
         let (s, c) = sin_cos_f32(v);
         if let (Some(&s), Some(&c)) = (

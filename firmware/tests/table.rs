@@ -343,3 +343,48 @@ fn header_len_constant_matches_layout() {
     let len = u32::from_le_bytes(bytes[8..12].try_into().unwrap()) as usize;
     assert_eq!(len + HEADER_LEN, bytes.len());
 }
+
+/// The in-place decoder and the check-only decoder (the flash store's, on the target) give
+/// exactly `from_bytes_for`'s verdict on the example, every single-byte corruption and a wrong
+/// model; the in-place one builds the same table and leaves `None` after an error.
+#[test]
+fn check_only_and_in_place_decoders_agree_with_from_bytes() {
+    let fp = Fingerprint(example().fingerprint);
+    let good = encode(&build(&example()).unwrap());
+    let mut cases = vec![good.clone()];
+    for i in 0..good.len() {
+        for flip in [0x01u8, 0x80] {
+            let mut b = good.clone();
+            b[i] ^= flip;
+            cases.push(b);
+        }
+    }
+    let reference = OrbitTable::<2>::from_bytes_for(&good, fp).unwrap();
+    for (n, b) in cases.iter().enumerate() {
+        for expect_fp in [fp, Fingerprint(fp.0 ^ 1)] {
+            let full = OrbitTable::<2>::from_bytes_for(b, expect_fp);
+            let check = OrbitTable::<2>::check_bytes_for(b, expect_fp);
+            assert_eq!(
+                full.as_ref().map(|_| ()).map_err(|e| *e),
+                check.map(|_| ()),
+                "case {n}"
+            );
+            if let (Ok(t), Ok(info)) = (&full, check) {
+                assert_eq!(info.samples, t.len());
+                assert_eq!(info.period, t.period());
+                assert_eq!(info.energy, t.energy());
+                assert_eq!(info.kind, t.kind());
+                assert_eq!(info.fingerprint, t.fingerprint());
+            }
+            for start in [None, Some(reference.clone())] {
+                let mut place = start;
+                let r = OrbitTable::<2>::decode_into(&mut place, b, expect_fp);
+                assert_eq!(full.as_ref().map(|_| ()).map_err(|e| *e), r, "case {n}");
+                match &full {
+                    Ok(t) => assert_eq!(place.as_ref(), Some(t)),
+                    Err(_) => assert!(place.is_none(), "case {n}: half-decoded table kept"),
+                }
+            }
+        }
+    }
+}
