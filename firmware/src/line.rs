@@ -38,6 +38,8 @@ pub enum Tag {
     Status = 7,
     /// Board → host: one [`TimingChunk`] of a timing report.
     Timing = 8,
+    /// Board → host: a [`Profile`] of the controller's parts.
+    Profile = 9,
 }
 
 impl Tag {
@@ -52,6 +54,7 @@ impl Tag {
             6 => Tag::Control,
             7 => Tag::Status,
             8 => Tag::Timing,
+            9 => Tag::Profile,
             _ => return None,
         })
     }
@@ -207,6 +210,34 @@ pub enum Control {
     /// Report the step times of the steps served over the line so far ([`TimingChunk`]s, then
     /// a [`Status`]).
     Report,
+    /// Time the controller's parts one by one on the active table ([`Profile`], then a
+    /// [`Status`]).
+    Profile,
+}
+
+/// Where a control step's time goes ([`Tag::Profile`]): each part of
+/// `Controller::step` called `calls` times on a state of the active table's orbit, its mean in
+/// milli-counts of SysTick per call (the loop's own overhead subtracted).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct Profile {
+    /// Calls per part.
+    pub calls: u32,
+    /// Instructions per 1000 SysTick counts (the boot calibration).
+    pub instructions_per_kilocount: u32,
+    /// The observer's predictor–corrector update.
+    pub observer: u32,
+    /// `Model::state_terms` (the tick's sin/cos, M(q), U, C q̇ + G).
+    pub state_terms: u32,
+    /// The model's friction torque.
+    pub friction: u32,
+    /// The tracker with its window search.
+    pub tracker_window: u32,
+    /// The tracker with the global search.
+    pub tracker_global: u32,
+    /// The law (friction, energy and transverse terms) in Track.
+    pub law: u32,
+    /// q̈ for the next prediction (`StateTerms::acceleration`).
+    pub acceleration: u32,
 }
 
 /// A fixed-rate timing run on the board (`eigenorbit timing --target qemu`): SysTick ticks at

@@ -21,7 +21,7 @@ use std::time::Duration;
 
 use anyhow::{Context, Result, bail};
 use clap::Args;
-use eigenorbit_firmware::line::{Control, TickKind, TimingRun};
+use eigenorbit_firmware::line::{Control, Profile, Tag, TickKind, TimingRun};
 use eigenorbit_firmware::model::{Model, point_mass_preset};
 use eigenorbit_firmware::table::OrbitTable;
 use eigenorbit_firmware::timing::{BINS, bin_floor};
@@ -136,13 +136,23 @@ pub fn timing_run(a: &TimingArgs) -> Result<TimingRun> {
 
 /// Runs `run` on a fresh emulated board with `table` flashed over its UART; the report.
 pub fn run_on_board(image: &Path, table: &[u8], run: &TimingRun) -> Result<BoardTiming> {
+    Ok(run_and_profile(image, table, run, false)?.0)
+}
+
+/// [`run_on_board`], then (with `profile`) the board's profile of the controller's parts.
+pub fn run_and_profile(
+    image: &Path,
+    table: &[u8],
+    run: &TimingRun,
+    profile: bool,
+) -> Result<(BoardTiming, Option<Profile>)> {
     let dir = std::env::temp_dir().join(format!(
         "eo-timing-{}-{}",
         std::process::id(),
         eigenorbit_sim::transport::Instance::unique("t").as_str()
     ));
     std::fs::create_dir_all(&dir)?;
-    let r = (|| -> Result<BoardTiming> {
+    let r = (|| -> Result<(BoardTiming, Option<Profile>)> {
         let mut opts = QemuOptions::new(image, &dir.join("flash.img"));
         opts.serial = eigenorbit_sim::qemu::Serial::Socket(dir.join("uart.sock"));
         opts.start = false;
@@ -162,7 +172,13 @@ pub fn run_on_board(image: &Path, table: &[u8], run: &TimingRun) -> Result<Board
                 run.core_hz
             );
         }
-        Ok(t)
+        let p = if profile {
+            q.link.send(Tag::Control, &Control::Profile)?;
+            Some(q.link.expect::<Profile>(Tag::Profile)?)
+        } else {
+            None
+        };
+        Ok((t, p))
     })();
     let _ = std::fs::remove_dir_all(&dir);
     r
@@ -180,9 +196,11 @@ fn run_qemu(a: &TimingArgs) -> Result<()> {
     let run = timing_run(a)?;
     let table = table_bytes(a)?;
     let image = a.image.clone().unwrap_or_else(default_image);
-    let t = run_on_board(&image, &table, &run)?;
+    let (t, profile) = run_and_profile(&image, &table, &run, true)?;
     let core = f64::from(a.core_hz);
     let mut v = t.to_json(core);
+    let parts = profile.map(|p| profile_parts(&p)).unwrap_or_default();
+    v["profile_instructions"] = json!(parts.iter().cloned().collect::<serde_json::Map<_, _>>());
     v["target"] = json!("qemu");
     v["image"] = json!(image.display().to_string());
     if let Some(p) = &a.plot {
@@ -244,6 +262,16 @@ fn run_qemu(a: &TimingArgs) -> Result<()> {
                 s.overrun_safe_tick
             );
         }
+        if !parts.is_empty() {
+            let list: Vec<String> = parts
+                .iter()
+                .map(|(k, v)| format!("{k} {:.0}", v.as_f64().unwrap_or(0.0)))
+                .collect();
+            println!(
+                "parts of a step, instructions per call: {}",
+                list.join(", ")
+            );
+        }
         println!("stack used {} bytes", s.stack_used);
         if let Some(p) = &a.plot {
             println!("plot {}", p.display());
@@ -259,6 +287,21 @@ fn run_qemu(a: &TimingArgs) -> Result<()> {
         );
     }
     Ok(())
+}
+
+/// The profile's parts in instructions per call.
+fn profile_parts(p: &Profile) -> Vec<(String, serde_json::Value)> {
+    let ipc = f64::from(p.instructions_per_kilocount) / 1000.0;
+    let i = |mc: u32| json!(f64::from(mc) / 1000.0 * ipc);
+    vec![
+        ("observer".into(), i(p.observer)),
+        ("state_terms".into(), i(p.state_terms)),
+        ("friction".into(), i(p.friction)),
+        ("tracker_window".into(), i(p.tracker_window)),
+        ("tracker_global".into(), i(p.tracker_global)),
+        ("law".into(), i(p.law)),
+        ("acceleration".into(), i(p.acceleration)),
+    ]
 }
 
 /// Step-time histograms per kind of tick (instructions, log count).

@@ -26,6 +26,7 @@
 mod hw;
 mod line_io;
 mod nor;
+mod profile;
 mod replay;
 mod stats;
 
@@ -360,6 +361,10 @@ fn control(
                 ..TimingSummary::default()
             };
             stats.send(&s, line);
+        }
+        Some(Control::Profile) => {
+            let p = profile::profile(clock, ctrl, st.ipk).unwrap_or_default();
+            line.send(Tag::Profile, &p);
         }
         Some(Control::Timing(run)) => {
             let s = timing_run(&run, st, ctrl, store, incoming, stats, clock);
