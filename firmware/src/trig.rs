@@ -39,8 +39,8 @@ const DP3: f32 = 3.774_895e-8;
 #[inline]
 pub fn sin_cos_f32(x: f32) -> (f32, f32) {
     let ax = libm::fabsf(x);
-    if !(ax <= KERNEL_MAX) {
-        // Out of the kernel's range, or NaN (which the comparison sends here too).
+    if ax.is_nan() || ax > KERNEL_MAX {
+        // NaN, or out of the kernel's range.
         return (libm::sinf(x), libm::cosf(x));
     }
     // j = the even integer nearest to |x|·4/π (in [0, 10431], so exact in f32).

@@ -1,5 +1,6 @@
-//! Register access of the emulated mps2-an386 board: the one module with `unsafe`. Everything
-//! above it is safe code over these few functions.
+//! Register access of the emulated mps2-an386 board: the one module with `unsafe` (the crate
+//! denies it everywhere else). Everything above it is safe code over these few functions.
+#![allow(unsafe_code)]
 //!
 //! - UART0, a CMSDK APB UART at `0x4000_4000` (DATA, STATE, CTRL, INTSTATUS/INTCLEAR, BAUDDIV).
 //! - SysTick on the 25 MHz core clock, with a tick counter incremented by its interrupt.
@@ -222,6 +223,8 @@ impl HostFile {
 }
 
 /// The emulator's command line (`-semihosting-config …,arg=…`) into `buf`; its length.
+// The host writes the length used back into the block, so it is passed mutably.
+#[allow(clippy::unnecessary_mut_passed)]
 pub fn cmdline(buf: &mut [u8]) -> usize {
     let mut block = [buf.as_mut_ptr() as usize, buf.len()];
     // SAFETY: SYS_GET_CMDLINE writes at most `block[1]` bytes into the live buffer and the

@@ -83,7 +83,7 @@ impl Held {
             return None;
         }
         match postcard::take_from_bytes::<T>(p) {
-            Ok((m, rest)) if rest.is_empty() => Some(m),
+            Ok((m, [])) => Some(m),
             _ => None,
         }
     }

@@ -82,9 +82,9 @@ impl<'a> ReplayBoard<'a> {
         );
         let (a, b) = (table.sample_unwrapped(i), table.sample_unwrapped(i + 1));
         let mut counts = [0i32; 4];
-        for j in 0..N.min(4) {
+        for (j, c) in counts.iter_mut().enumerate().take(N) {
             let q = a.q[j] + frac * (b.q[j] - a.q[j]);
-            counts[j] = libm::floorf(q / TAU * COUNTS_PER_REV as f32) as i32;
+            *c = libm::floorf(q / TAU * COUNTS_PER_REV as f32) as i32;
         }
         self.next = Some(SensorFrame {
             tick: u64::from(k),
