@@ -10,6 +10,7 @@
 
 use serde::{Deserialize, Serialize};
 
+use crate::timing::HistChunk;
 use crate::wire::{Command, FLASH_CHUNK, MAX_LINKS, SensorFrame, Telemetry};
 
 /// Longest frame on the line, bytes, delimiter included: a full flash chunk request with its
@@ -348,48 +349,22 @@ impl TickKind {
     }
 }
 
-/// Bins of a timing histogram per [`TimingChunk`].
-pub const CHUNK_BINS: usize = 32;
-
 /// One piece of a timing report ([`Tag::Timing`]): a summary, or a run of histogram bins.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 #[non_exhaustive]
 pub enum TimingChunk {
     /// The run's totals; sent first.
     Summary(TimingSummary),
-    /// Step-time histogram of one tick kind: bins `first .. first + CHUNK_BINS`
-    /// ([`crate::timing::Histogram`] bin layout, SysTick counts).
+    /// A piece of the step-time histogram of one tick kind ([`crate::timing::Histogram`] bin
+    /// layout, SysTick counts).
     Steps {
         /// Kind.
         kind: TickKind,
-        /// Ticks of this kind.
-        count: u32,
-        /// Shortest step, counts.
-        min: u32,
-        /// Longest step, counts.
-        max: u32,
-        /// Sum of the steps, counts.
-        sum: u64,
-        /// First bin.
-        first: u16,
-        /// Bin counts.
-        bins: [u32; CHUNK_BINS],
+        /// Bins and totals.
+        chunk: HistChunk,
     },
-    /// Command latency histogram (deadline to actuator write, counts), bins `first ..`.
-    Latency {
-        /// Latencies recorded.
-        count: u32,
-        /// Shortest, counts.
-        min: u32,
-        /// Longest, counts.
-        max: u32,
-        /// Sum, counts.
-        sum: u64,
-        /// First bin.
-        first: u16,
-        /// Bin counts.
-        bins: [u32; CHUNK_BINS],
-    },
+    /// A piece of the command latency histogram (deadline to actuator write, counts).
+    Latency(HistChunk),
     /// Last piece.
     End,
 }

@@ -32,6 +32,27 @@ pub fn bin_floor(bin: usize) -> u32 {
     (SUB + sub) << (e - 5)
 }
 
+/// Bins per [`HistChunk`].
+pub const CHUNK_BINS: usize = 32;
+
+/// A run of a histogram's bins with its totals: how a histogram travels in pieces of bounded
+/// size (the target image's timing reports). Every chunk repeats the totals.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+pub struct HistChunk {
+    /// Values recorded.
+    pub count: u32,
+    /// Smallest value.
+    pub min: u32,
+    /// Largest value.
+    pub max: u32,
+    /// Sum of the values.
+    pub sum: u64,
+    /// First bin of `bins`.
+    pub first: u16,
+    /// Counts of bins `first .. first + CHUNK_BINS`.
+    pub bins: [u32; CHUNK_BINS],
+}
+
 /// A histogram of `u32` values with count, min, max and sum. All zero when empty, so a static
 /// one costs no initialised data.
 #[derive(Clone, Debug, PartialEq, Eq)]
@@ -100,6 +121,32 @@ impl Histogram {
     /// The bins.
     pub fn bins(&self) -> &[u32; BINS] {
         &self.bins
+    }
+
+    /// The chunks that carry this histogram: the first always (it carries the totals of an
+    /// empty histogram too), the others when not all zero.
+    pub fn chunks(&self) -> impl Iterator<Item = HistChunk> + '_ {
+        (0..BINS).step_by(CHUNK_BINS).filter_map(move |first| {
+            let mut bins = [0u32; CHUNK_BINS];
+            bins.copy_from_slice(&self.bins[first..first + CHUNK_BINS]);
+            (first == 0 || bins.iter().any(|&c| c != 0)).then_some(HistChunk {
+                count: self.count,
+                min: self.min(),
+                max: self.max,
+                sum: self.sum,
+                first: first as u16,
+                bins,
+            })
+        })
+    }
+
+    /// Adds a chunk of [`Histogram::chunks`] (a histogram with other totals is restarted from
+    /// the chunk's): all the chunks of a histogram rebuild it exactly.
+    pub fn apply(&mut self, c: &HistChunk) {
+        if self.count != c.count || self.sum != c.sum {
+            *self = Self::from_parts(c.count, c.min, c.max, c.sum);
+        }
+        self.set_bins(usize::from(c.first), &c.bins);
     }
 
     /// Rebuilds a histogram from its parts (the host, from a report). Bins past [`BINS`] are

@@ -5,7 +5,7 @@ use eigenorbit_firmware::line::{
     Cmd, Control, Deframer, Frame, FrameError, MAX_FRAME, Sensor, Status, Tag, Tele, TickKind,
     TimingChunk, TimingRun, encode,
 };
-use eigenorbit_firmware::timing::{BINS, Histogram, LINEAR, bin_floor, bin_of};
+use eigenorbit_firmware::timing::{BINS, HistChunk, Histogram, LINEAR, bin_floor, bin_of};
 use eigenorbit_firmware::wire::{Command, FlashRequest, SensorFrame, Telemetry};
 
 fn frame_of<T: serde::Serialize>(tag: Tag, msg: &T) -> Vec<u8> {
@@ -125,12 +125,14 @@ fn every_message_round_trips() {
     assert_eq!(decode::<Status>(Tag::Status, &frame_of(Tag::Status, &s)), s);
     let ch = TimingChunk::Steps {
         kind: TickKind::Reacquire,
-        count: 3,
-        min: 1,
-        max: 900,
-        sum: 1000,
-        first: 32,
-        bins: [u32::MAX; 32],
+        chunk: HistChunk {
+            count: 3,
+            min: 1,
+            max: 900,
+            sum: 1000,
+            first: 32,
+            bins: [u32::MAX; 32],
+        },
     };
     let b = frame_of(Tag::Timing, &ch);
     assert!(b.len() <= MAX_FRAME);
@@ -227,12 +229,17 @@ fn histogram_quantiles_and_totals() {
     assert_eq!(h.quantile(0.5), Some(51));
     assert_eq!(h.quantile(0.99), Some(100));
     assert_eq!(h.quantile(1.0), Some(10_000));
-    // Rebuilt from its parts (as the host does from a report): the same histogram.
-    let mut r = Histogram::from_parts(h.count(), h.min(), h.max(), h.sum());
-    for first in (0..BINS).step_by(32) {
-        r.set_bins(first, &h.bins()[first..first + 32]);
+    // Rebuilt from its chunks (as the host does from a report): the same histogram.
+    let mut r = Histogram::new();
+    for c in h.chunks() {
+        r.apply(&c);
     }
     assert_eq!(r, h);
+    let mut e = Histogram::new();
+    for c in Histogram::new().chunks() {
+        e.apply(&c);
+    }
+    assert_eq!(e, Histogram::new());
     h.clear();
     assert_eq!(h, Histogram::new());
 }

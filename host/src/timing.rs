@@ -385,29 +385,16 @@ fn run_sil(a: &TimingArgs) -> Result<()> {
     let run = RunArgs {
         instance: None,
         plant: PlantOpts {
-            plant_model: "point-mass".into(),
             seconds: a.seconds,
             clock: Clock::Realtime,
             wait: Wait::Hybrid(Duration::from_micros(200)),
             rate: a.rate,
-            substeps: 10,
-            counts: 4096,
-            noise: 0.0,
-            seed: 1,
-            delay: false,
-            impulses: Vec::new(),
-            q0: String::new(),
-            qd0: String::new(),
-            timeout_ticks: 2,
-            lockstep_timeout_ms: 250,
-            log: None,
+            ..PlantOpts::default()
         },
         target: TargetOpts {
-            model: "point-mass".into(),
             table: Some(table_path.clone()),
-            no_start: false,
-            watchdog_ms: 20,
             grace_ms: 0,
+            ..TargetOpts::default()
         },
         summary: None,
         exe: None,

@@ -53,36 +53,10 @@ impl BoardTiming {
         let mut steps: Vec<Histogram> = (0..TICK_KINDS).map(|_| Histogram::new()).collect();
         let mut latency = Histogram::new();
         for c in chunks {
-            match *c {
-                TimingChunk::Summary(s) => summary = Some(s),
-                TimingChunk::Steps {
-                    kind,
-                    count,
-                    min,
-                    max,
-                    sum,
-                    first,
-                    bins,
-                } => {
-                    let h = &mut steps[kind as usize];
-                    if h.count() != count {
-                        *h = Histogram::from_parts(count, min, max, sum);
-                    }
-                    h.set_bins(usize::from(first), &bins);
-                }
-                TimingChunk::Latency {
-                    count,
-                    min,
-                    max,
-                    sum,
-                    first,
-                    bins,
-                } => {
-                    if latency.count() != count {
-                        latency = Histogram::from_parts(count, min, max, sum);
-                    }
-                    latency.set_bins(usize::from(first), &bins);
-                }
+            match c {
+                TimingChunk::Summary(s) => summary = Some(*s),
+                TimingChunk::Steps { kind, chunk } => steps[*kind as usize].apply(chunk),
+                TimingChunk::Latency(chunk) => latency.apply(chunk),
                 _ => {}
             }
         }

@@ -105,6 +105,30 @@ pub struct PlantOpts {
     pub log: Option<PathBuf>,
 }
 
+impl Default for PlantOpts {
+    /// The command line's defaults.
+    fn default() -> Self {
+        PlantOpts {
+            plant_model: "point-mass".into(),
+            seconds: 2.0,
+            clock: Clock::Lockstep,
+            wait: Wait::Block,
+            rate: 1000,
+            substeps: 10,
+            counts: 4096,
+            noise: 0.0,
+            seed: 1,
+            delay: false,
+            impulses: Vec::new(),
+            q0: String::new(),
+            qd0: String::new(),
+            timeout_ticks: 2,
+            lockstep_timeout_ms: 250,
+            log: None,
+        }
+    }
+}
+
 impl PlantOpts {
     /// These options as command-line arguments (for the runner to pass on).
     pub fn to_args(&self) -> Vec<String> {
@@ -236,6 +260,19 @@ pub struct TargetOpts {
     /// Lockstep: plant silence tolerated before the board clock runs on, ms (real time: 0).
     #[arg(long, default_value_t = 250)]
     pub grace_ms: u64,
+}
+
+impl Default for TargetOpts {
+    /// The command line's defaults.
+    fn default() -> Self {
+        TargetOpts {
+            model: "point-mass".into(),
+            table: None,
+            no_start: false,
+            watchdog_ms: 20,
+            grace_ms: 250,
+        }
+    }
 }
 
 impl TargetOpts {

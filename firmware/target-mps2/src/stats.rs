@@ -2,10 +2,8 @@
 //! (`firmware::line::TimingChunk`: a summary, the non-empty histogram chunks, an end mark).
 
 use eigenorbit_firmware::control::Controller;
-use eigenorbit_firmware::line::{
-    CHUNK_BINS, TICK_KINDS, Tag, TickKind, TimingChunk, TimingSummary,
-};
-use eigenorbit_firmware::timing::{BINS, Histogram};
+use eigenorbit_firmware::line::{TICK_KINDS, Tag, TickKind, TimingChunk, TimingSummary};
+use eigenorbit_firmware::timing::Histogram;
 use eigenorbit_firmware::wire::Mode;
 
 use crate::line_io::Line;
@@ -59,44 +57,12 @@ impl Stats {
     pub fn send(&self, summary: &TimingSummary, line: &mut Line) {
         line.send(Tag::Timing, &TimingChunk::Summary(*summary));
         for kind in TickKind::ALL {
-            let h = &self.steps[kind as usize];
-            for first in (0..BINS).step_by(CHUNK_BINS) {
-                let mut bins = [0u32; CHUNK_BINS];
-                bins.copy_from_slice(&h.bins()[first..first + CHUNK_BINS]);
-                // The first chunk always goes (it carries count, min, max and sum).
-                if first == 0 || bins.iter().any(|&c| c != 0) {
-                    line.send(
-                        Tag::Timing,
-                        &TimingChunk::Steps {
-                            kind,
-                            count: h.count(),
-                            min: h.min(),
-                            max: h.max(),
-                            sum: h.sum(),
-                            first: first as u16,
-                            bins,
-                        },
-                    );
-                }
+            for chunk in self.steps[kind as usize].chunks() {
+                line.send(Tag::Timing, &TimingChunk::Steps { kind, chunk });
             }
         }
-        let h = &self.latency;
-        for first in (0..BINS).step_by(CHUNK_BINS) {
-            let mut bins = [0u32; CHUNK_BINS];
-            bins.copy_from_slice(&h.bins()[first..first + CHUNK_BINS]);
-            if first == 0 || bins.iter().any(|&c| c != 0) {
-                line.send(
-                    Tag::Timing,
-                    &TimingChunk::Latency {
-                        count: h.count(),
-                        min: h.min(),
-                        max: h.max(),
-                        sum: h.sum(),
-                        first: first as u16,
-                        bins,
-                    },
-                );
-            }
+        for chunk in self.latency.chunks() {
+            line.send(Tag::Timing, &TimingChunk::Latency(chunk));
         }
         line.send(Tag::Timing, &TimingChunk::End);
     }
