@@ -311,7 +311,9 @@ fn cli_flashes_a_file_image_and_shows_status() {
     // Clear errors.
     let (ok, _, err) = eigenorbit(&["flash", eorb.to_str().unwrap(), "--target", "usb:x"]);
     assert!(
-        !ok && err.contains("expected sil:<instance>, file:<image> or serial:<device>"),
+        !ok && err.contains(
+            "expected sil:<instance>, file:<image>, serial:<device> or qemu:<flash image>"
+        ),
         "{err}"
     );
     let junk = dir.file("junk.eorb");

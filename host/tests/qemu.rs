@@ -433,3 +433,48 @@ fn board_reports_status_and_halts_on_request() {
     drop(b);
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn silent_plant_trips_the_board_watchdog_into_safe() {
+    let Some(_) = board_image("silent_plant_trips_the_board_watchdog_into_safe") else {
+        return;
+    };
+    use eigenorbit_firmware::line::Sensor;
+    use eigenorbit_firmware::wire::SensorFrame;
+    let dir = scratch("qemu-watchdog");
+    let flash = dir.join("flash.img");
+    {
+        let mut b = board(&dir, &flash);
+        flash_all(&mut b, &table(5.0, 256));
+    }
+    let mut o = QemuOptions::new(&default_image(), &flash);
+    o.serial = Serial::Socket(dir.join(format!("uart-{}.sock", rand_tag())));
+    o.grace_ms = 50;
+    let mut b = QemuLink::start_with(&o, Duration::from_secs(5)).expect("boot");
+    assert_eq!(
+        b.boot.mode,
+        Mode::Acquire as u32,
+        "a booted table starts acquisition"
+    );
+    // The plant answers 50 ticks at 1 kHz, then falls silent.
+    for k in 0..50u64 {
+        let f = SensorFrame {
+            tick: k,
+            time_ns: k * 1_000_000,
+            counts_per_rev: 4096,
+            n_links: 2,
+            ..SensorFrame::default()
+        };
+        b.link.send(Tag::Sensor, &Sensor(f)).unwrap();
+        let c: eigenorbit_firmware::line::Cmd = b.link.expect(Tag::Command).unwrap();
+        assert_eq!(c.0.tick, k);
+    }
+    // Silence beyond grace (50 ms) + watchdog (20 ms): Safe, reason Watchdog.
+    std::thread::sleep(Duration::from_millis(400));
+    let st = b.link.status().unwrap();
+    assert_eq!(st.mode, Mode::Safe as u32, "{st:?}");
+    assert_eq!(st.reason, Reason::Watchdog as u32, "{st:?}");
+    assert_eq!(st.frames, 50);
+    drop(b);
+    let _ = std::fs::remove_dir_all(&dir);
+}

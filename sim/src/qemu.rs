@@ -204,7 +204,8 @@ impl Qemu {
         cmd.args(&args).stdin(Stdio::null());
         match (&opts.log, &opts.serial) {
             (_, Serial::Pty) => {
-                cmd.stdout(Stdio::null()).stderr(Stdio::piped());
+                // QEMU names the terminal on stdout or stderr, depending on its version.
+                cmd.stdout(Stdio::piped()).stderr(Stdio::piped());
             }
             (Some(l), _) => {
                 let f = std::fs::File::create(l).map_err(io)?;
@@ -224,16 +225,23 @@ impl Qemu {
             pty: None,
         };
         if opts.serial == Serial::Pty {
-            let err = child.stderr.take();
+            let (out, err) = (child.stdout.take(), child.stderr.take());
             q.child = Some(child);
             let (tx, rx) = std::sync::mpsc::channel();
-            if let Some(err) = err {
+            let forward = |r: Box<dyn std::io::Read + Send>,
+                           tx: std::sync::mpsc::Sender<String>| {
                 std::thread::spawn(move || {
                     use std::io::BufRead;
-                    for l in std::io::BufReader::new(err).lines().map_while(Result::ok) {
+                    for l in std::io::BufReader::new(r).lines().map_while(Result::ok) {
                         let _ = tx.send(l);
                     }
                 });
+            };
+            if let Some(o) = out {
+                forward(Box::new(o), tx.clone());
+            }
+            if let Some(e) = err {
+                forward(Box::new(e), tx);
             }
             let deadline = Instant::now() + Duration::from_secs(10);
             while let Ok(l) = rx.recv_timeout(deadline.saturating_duration_since(Instant::now())) {
