@@ -34,8 +34,10 @@ fn board_image(test: &str) -> Option<PathBuf> {
     match check_available(&image) {
         Ok(()) => Some(image),
         Err(e) => {
-            println!("SKIPPED {test}: {e}");
-            eprintln!("SKIPPED {test}: {e}");
+            // Straight to the process's stderr: the test harness captures print!/eprint! of a
+            // passing test, and a skip must never pass silently.
+            use std::io::Write;
+            let _ = writeln!(std::io::stderr(), "SKIPPED {test}: {e}");
             None
         }
     }
