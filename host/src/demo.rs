@@ -17,7 +17,6 @@ use clap::Args;
 use eigenorbit_firmware::model::{Model, point_mass_preset};
 use eigenorbit_firmware::table::OrbitTable;
 use eigenorbit_sim::cli::{Board, PlantOpts, RunArgs, TargetOpts};
-use eigenorbit_sim::plant_node::Clock;
 use eigenorbit_sim::runlog::RunLog;
 use eigenorbit_sim::transport::Wait;
 use serde_json::json;
@@ -178,31 +177,19 @@ pub fn run_demo(a: &DemoArgs) -> Result<()> {
     }
     let run = RunArgs {
         instance: None,
+        // Lockstep at 1 kHz, 10 RK4 sub-steps, 4096-count encoders, no noise (the defaults).
         plant: PlantOpts {
             plant_model: plant_path.display().to_string(),
             seconds: a.seconds,
-            clock: Clock::Lockstep,
             wait: a.wait,
-            rate: 1000,
-            substeps: 10,
-            counts: 4096,
-            noise: 0.0,
-            seed: 1,
-            delay: false,
-            impulses: Vec::new(),
-            q0: String::new(),
-            qd0: String::new(),
-            timeout_ticks: 2,
-            lockstep_timeout_ms: 250,
             log: Some(log_path.clone()),
+            ..PlantOpts::default()
         },
         target: TargetOpts {
             model: ctrl_path.display().to_string(),
             // No table file: the table reaches the target through flash.
             table: None,
-            no_start: false,
-            watchdog_ms: 20,
-            grace_ms: 250,
+            ..TargetOpts::default()
         },
         summary: Some(a.out.join("run.json")),
         exe: None,

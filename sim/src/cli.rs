@@ -754,29 +754,15 @@ fn bench_round(exe: &Path, a: &BenchArgs) -> Result<serde_json::Value> {
     let run = RunArgs {
         instance: None,
         plant: PlantOpts {
-            plant_model: "point-mass".into(),
             seconds: a.ticks as f64 / 1000.0,
-            clock: Clock::Lockstep,
             wait: a.wait,
-            rate: 1000,
-            substeps: 10,
-            counts: 4096,
-            noise: 0.0,
-            seed: 1,
-            delay: false,
-            impulses: Vec::new(),
             q0: "1.0,-0.5".into(),
-            qd0: String::new(),
-            timeout_ticks: 2,
-            lockstep_timeout_ms: 250,
             log: Some(log.clone()),
+            ..PlantOpts::default()
         },
         target: TargetOpts {
-            model: "point-mass".into(),
-            table: None,
             no_start: true,
-            watchdog_ms: 20,
-            grace_ms: 250,
+            ..TargetOpts::default()
         },
         summary: None,
         exe: Some(exe.to_path_buf()),

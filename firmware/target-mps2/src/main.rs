@@ -271,17 +271,15 @@ fn main() -> ! {
         }
         if let Some(h) = board.take_held() {
             let bad = board.line().bad_frames;
-            handle(
-                &h,
-                &mut st,
+            let mut fw = Firmware {
+                st: &mut st,
                 ctrl,
-                &mut store,
+                store: &mut store,
                 incoming,
                 stats,
-                board.line(),
-                &clock,
-                bad,
-            );
+                clock: &clock,
+            };
+            handle(&h, &mut fw, board.line(), bad);
         }
         if store.take_committed() {
             // Switch rule: between two steps; the next step counts as a table-switch tick.
@@ -299,30 +297,29 @@ fn main() -> ! {
     }
 }
 
+/// The board's state that serving a frame or a timing run works on.
+struct Firmware<'a> {
+    st: &'a mut State,
+    ctrl: &'a mut Controller<N>,
+    store: &'a mut Store,
+    incoming: &'a mut Option<OrbitTable<N>>,
+    stats: &'a mut Stats,
+    clock: &'a Clock,
+}
+
 /// Serves one non-sensor frame.
-#[allow(clippy::too_many_arguments)]
-fn handle(
-    h: &Held,
-    st: &mut State,
-    ctrl: &mut Controller<N>,
-    store: &mut Store,
-    incoming: &mut Option<OrbitTable<N>>,
-    stats: &mut Stats,
-    line: &mut Line,
-    clock: &Clock,
-    bad_frames: u32,
-) {
+fn handle(h: &Held, fw: &mut Firmware<'_>, line: &mut Line, bad_frames: u32) {
     match h.frame() {
         Some((Tag::FlashRequest, _)) => {
             let resp = match h.message::<FlashRequest>(Tag::FlashRequest) {
-                Some(req) => store.handle(&req),
-                None => store.response(0, Err(UpdateError::BadFrame)),
+                Some(req) => fw.store.handle(&req),
+                None => fw.store.response(0, Err(UpdateError::BadFrame)),
             };
             line.send(Tag::FlashResponse, &resp);
         }
         Some((Tag::Control, _)) => {
-            control(h, st, ctrl, store, incoming, stats, line, clock);
-            line.send(Tag::Status, &status(st, ctrl, store, bad_frames));
+            control(h, fw, line);
+            line.send(Tag::Status, &status(fw.st, fw.ctrl, fw.store, bad_frames));
         }
         // Frames a board never expects (commands, responses): counted, not answered.
         _ => {}
@@ -330,98 +327,80 @@ fn handle(
 }
 
 /// Serves one control message (the caller answers with the status).
-#[allow(clippy::too_many_arguments)]
-fn control(
-    h: &Held,
-    st: &mut State,
-    ctrl: &mut Controller<N>,
-    store: &mut Store,
-    incoming: &mut Option<OrbitTable<N>>,
-    stats: &mut Stats,
-    line: &mut Line,
-    clock: &Clock,
-) {
+fn control(h: &Held, fw: &mut Firmware<'_>, line: &mut Line) {
     match h.message::<Control>(Tag::Control) {
         Some(Control::Status) | None => {}
-        Some(Control::Start) => ctrl.start(),
-        Some(Control::Stop) => ctrl.stop(),
+        Some(Control::Start) => fw.ctrl.start(),
+        Some(Control::Stop) => fw.ctrl.stop(),
         Some(Control::Halt(code)) => hw::exit(code == 0),
         Some(Control::Report) => {
             let s = TimingSummary {
-                rate_hz: st.rate_hz,
+                rate_hz: fw.st.rate_hz,
                 core_hz: 0,
-                period_counts: clock.period(),
-                instructions_per_kilocount: st.ipk,
-                ticks: stats.ticks(),
-                latency_max: stats.latency_max(),
-                mode: ctrl.mode() as u32,
-                reason: ctrl.reason() as u32,
+                period_counts: fw.clock.period(),
+                instructions_per_kilocount: fw.st.ipk,
+                ticks: fw.stats.ticks(),
+                latency_max: fw.stats.latency_max(),
+                mode: fw.ctrl.mode() as u32,
+                reason: fw.ctrl.reason() as u32,
                 overrun_safe_tick: u32::MAX,
                 stack_used: hw::stack_used() as u32,
                 ..TimingSummary::default()
             };
-            stats.send(&s, line);
+            fw.stats.send(&s, line);
         }
         Some(Control::Profile) => {
-            let p = profile::profile(clock, ctrl, st.ipk).unwrap_or_default();
+            let p = profile::profile(fw.clock, fw.ctrl, fw.st.ipk).unwrap_or_default();
             line.send(Tag::Profile, &p);
         }
         Some(Control::Timing(run)) => {
-            let s = timing_run(&run, st, ctrl, store, incoming, stats, clock);
-            stats.send(&s, line);
-            stats.clear();
-            clock.set_period(native_period(st.rate_hz));
+            let s = timing_run(&run, fw);
+            fw.stats.send(&s, line);
+            fw.stats.clear();
+            fw.clock.set_period(native_period(fw.st.rate_hz));
         }
         Some(_) => {}
     }
 }
 
 /// A fixed-rate timing run ([`replay`]); returns its summary (ticks = 0: refused, no table or
-/// a rate the clock cannot make).
-fn timing_run(
-    run: &TimingRun,
-    st: &State,
-    ctrl: &mut Controller<N>,
-    store: &mut Store,
-    incoming: &mut Option<OrbitTable<N>>,
-    stats: &mut Stats,
-    clock: &Clock,
-) -> TimingSummary {
+/// a rate the fw.clock cannot make).
+fn timing_run(run: &TimingRun, fw: &mut Firmware<'_>) -> TimingSummary {
     let mut sum = TimingSummary {
         rate_hz: run.rate_hz,
         core_hz: run.core_hz,
-        instructions_per_kilocount: st.ipk,
+        instructions_per_kilocount: fw.st.ipk,
         overrun_safe_tick: u32::MAX,
         start_min: u32::MAX,
         ..TimingSummary::default()
     };
     // Counts per tick: (core_hz / rate) instructions at ipk/1000 instructions per count.
-    let period = if run.rate_hz == 0 || st.ipk == 0 {
+    let period = if run.rate_hz == 0 || fw.st.ipk == 0 {
         0
     } else {
-        (u64::from(run.core_hz) * 1000 / (u64::from(run.rate_hz) * u64::from(st.ipk))) as u32
+        (u64::from(run.core_hz) * 1000 / (u64::from(run.rate_hz) * u64::from(fw.st.ipk))) as u32
     };
-    let Some(table) = ctrl.table() else {
+    let Some(table) = fw.ctrl.table() else {
         return sum;
     };
     if !(16..=1 << 24).contains(&period) {
         return sum;
     }
-    let mut board = ReplayBoard::new(clock, table, run.rate_hz);
-    stats.clear();
-    let mut cfg = *ctrl.config();
+    let mut board = ReplayBoard::new(fw.clock, table, run.rate_hz);
+    fw.stats.clear();
+    let mut cfg = *fw.ctrl.config();
     cfg.period_ns = 1_000_000_000 / u64::from(run.rate_hz);
-    ctrl.set_config(cfg);
-    if !matches!(ctrl.mode(), Mode::Acquire | Mode::Track) {
-        ctrl.start();
+    fw.ctrl.set_config(cfg);
+    if !matches!(fw.ctrl.mode(), Mode::Acquire | Mode::Track) {
+        fw.ctrl.start();
     }
-    clock.set_period(period);
+    fw.clock.set_period(period);
     sum.period_counts = period;
     let (mut first, mut last_k) = (None::<u64>, 0u32);
     let mut consecutive = 0u32;
     let mut done = 0u32;
     while done < run.ticks {
-        let Some(table) = ctrl.table() else { break };
+        let Some(table) = fw.ctrl.table() else { break };
         let k = board.begin_tick(table);
         let deadline = u64::from(k) * u64::from(period);
         let start = board.started_at.saturating_sub(deadline);
@@ -431,41 +410,41 @@ fn timing_run(
             sum.skipped += k - last_k - 1;
         }
         last_k = k;
-        if run.safe_from > 0 && k >= run.safe_from && ctrl.mode() != Mode::Safe {
-            ctrl.stop();
+        if run.safe_from > 0 && k >= run.safe_from && fw.ctrl.mode() != Mode::Safe {
+            fw.ctrl.stop();
         } else if run.reacquire_every > 0
             && k.is_multiple_of(run.reacquire_every)
             && (run.safe_from == 0 || k < run.safe_from)
         {
             // Restart: the tracker forgets its phase and this step searches the whole table.
-            ctrl.stop();
-            ctrl.start();
+            fw.ctrl.stop();
+            fw.ctrl.start();
         }
         let mut switched = false;
         if run.switch_every > 0
             && k.is_multiple_of(run.switch_every)
-            && let Ok(true) = store.active_table_into(incoming)
+            && let Ok(true) = fw.store.active_table_into(fw.incoming)
         {
-            ctrl.swap_table(incoming);
+            fw.ctrl.swap_table(fw.incoming);
             switched = true;
         }
         #[cfg(feature = "test-hooks")]
         if run.slow_count > 0 && (run.slow_from..run.slow_from + run.slow_count).contains(&k) {
             cortex_m::asm::delay(run.slow_instructions / 2);
         }
-        let Ok(_) = service(&mut board, ctrl);
-        stats.step(
-            kind_of(ctrl, switched),
+        let Ok(_) = service(&mut board, fw.ctrl);
+        fw.stats.step(
+            kind_of(fw.ctrl, switched),
             board.command_at.saturating_sub(board.started_at),
         );
-        stats.latency(board.command_at.saturating_sub(deadline));
+        fw.stats.latency(board.command_at.saturating_sub(deadline));
         sum.start_min = sum.start_min.min(start as u32);
         sum.start_max = sum.start_max.max(start as u32);
         if board.ticks_at_command != k {
             sum.overruns += 1;
             consecutive += 1;
-            if consecutive >= OVERRUN_LIMIT && ctrl.mode() != Mode::Safe {
-                ctrl.board_fault(Reason::Overrun);
+            if consecutive >= OVERRUN_LIMIT && fw.ctrl.mode() != Mode::Safe {
+                fw.ctrl.board_fault(Reason::Overrun);
                 sum.overrun_safe_tick = k;
             }
         } else {
@@ -479,9 +458,9 @@ fn timing_run(
         }
     }
     sum.ticks = done;
-    sum.latency_max = stats.latency_max();
-    sum.mode = ctrl.mode() as u32;
-    sum.reason = ctrl.reason() as u32;
+    sum.latency_max = fw.stats.latency_max();
+    sum.mode = fw.ctrl.mode() as u32;
+    sum.reason = fw.ctrl.reason() as u32;
     sum.stack_used = hw::stack_used() as u32;
     sum
 }
