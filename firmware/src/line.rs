@@ -10,8 +10,9 @@
 
 use serde::{Deserialize, Serialize};
 
+use crate::flash::protocol::FLASH_CHUNK;
 use crate::timing::HistChunk;
-use crate::wire::{Command, FLASH_CHUNK, MAX_LINKS, SensorFrame, Telemetry};
+use crate::wire::{Command, MAX_LINKS, SensorFrame, Telemetry};
 
 /// Longest frame on the line, bytes, delimiter included: a full flash chunk request with its
 /// fields, the tag and COBS overhead fit with room to spare. Longer frames are dropped whole.
@@ -29,9 +30,9 @@ pub enum Tag {
     Command = 2,
     /// Board → host: the controller's [`Telemetry`] of that tick.
     Telemetry = 3,
-    /// Host → board: a [`crate::wire::FlashRequest`].
+    /// Host → board: a [`crate::flash::FlashRequest`].
     FlashRequest = 4,
-    /// Board → host: a [`crate::wire::FlashResponse`].
+    /// Board → host: a [`crate::flash::FlashResponse`].
     FlashResponse = 5,
     /// Host → board: a [`Control`] message.
     Control = 6,

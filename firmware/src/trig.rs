@@ -2,8 +2,8 @@
 //! polynomial) for the target's `f32` model, the scalar's own `sin_cos` for everything else.
 //!
 //! Why: `libm::sinf` computes in `f64`, which the Cortex-M4F does in software: ≈ 1,200
-//! instructions per call on the emulated board (ARCHITECTURE.md §10), and the controller's tick
-//! needs N of them. The kernel here is all single-precision hard-float arithmetic.
+//! instructions per call on the emulated board (docs/architecture.md §10), and the controller's
+//! tick needs N of them. The kernel here is all single-precision hard-float arithmetic.
 //!
 //! # The `f32` kernel
 //! `x = j·π/4 + r` with `j` even (`j = 2·round(|x|·2/π)`) and `|r| ≤ π/4`, reduced in three

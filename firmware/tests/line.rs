@@ -1,12 +1,13 @@
 //! The serial line (docs/serial.md): golden frames, round trips of every message, the
 //! deframer's limits and errors; and the timing histogram's bin layout and quantiles.
 
+use eigenorbit_firmware::flash::FlashRequest;
 use eigenorbit_firmware::line::{
     Cmd, Control, Deframer, Frame, FrameError, MAX_FRAME, Sensor, Status, Tag, Tele, TickKind,
     TimingChunk, TimingRun, encode,
 };
 use eigenorbit_firmware::timing::{BINS, HistChunk, Histogram, LINEAR, bin_floor, bin_of};
-use eigenorbit_firmware::wire::{Command, FlashRequest, SensorFrame, Telemetry};
+use eigenorbit_firmware::wire::{Command, SensorFrame, Telemetry};
 
 fn frame_of<T: serde::Serialize>(tag: Tag, msg: &T) -> Vec<u8> {
     let mut buf = [0u8; MAX_FRAME];

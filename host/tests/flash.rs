@@ -18,8 +18,9 @@ use eigenorbit_host::flash_client::{
 };
 use eigenorbit_sim::flash_image::FileFlash;
 use eigenorbit_sim::flash_service::{
-    FlashService, IoxFlashClient, SerialFlashClient, SerialFlashServer, target_geometry,
+    FlashService, IoxFlashClient, SerialFlashServer, target_geometry,
 };
+use eigenorbit_sim::line_link::SerialFlashClient;
 use eigenorbit_sim::transport::{Instance, cleanup};
 
 fn fp() -> Fingerprint {

@@ -15,11 +15,11 @@ use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
 use eigenorbit_firmware::control::Reason;
-use eigenorbit_firmware::flash::{Layout, SlotStore, update_requests};
+use eigenorbit_firmware::flash::{FlashRequest, Layout, NO_SLOT, SlotStore, update_requests};
 use eigenorbit_firmware::line::{Control, Tag, TickKind, TimingRun};
 use eigenorbit_firmware::model::{Fingerprint, Model, point_mass_preset};
 use eigenorbit_firmware::table::{self, OrbitTable};
-use eigenorbit_firmware::wire::{FlashRequest, Mode, NO_SLOT};
+use eigenorbit_firmware::wire::Mode;
 use eigenorbit_host::eval::brake_orbit_table;
 use eigenorbit_host::timing::run_on_board;
 use eigenorbit_sim::flash_image::FileFlash;

@@ -1,7 +1,8 @@
 //! The target side of flashing: the A/B store on a file-backed image, served over iceoryx2
 //! request–response (`eigenorbit/<instance>/flash`) and over a serial line (the tagged frames
-//! of `firmware::line`), polled once per tick by the virtual target; plus the matching client ends that
-//! `eigenorbit flash` drives.
+//! of `firmware::line`), polled once per tick by the virtual target; plus the iceoryx2 and
+//! in-process client ends that `eigenorbit flash` drives (the serial one is
+//! `crate::line_link::SerialFlashClient`).
 //!
 //! **Switch rule.** A committed table is handed to the controller only between two control
 //! steps (in [`FlashService::poll`], which the target loop calls between ticks), never inside
@@ -17,17 +18,18 @@ use std::path::Path;
 use std::time::{Duration, Instant};
 
 use eigenorbit_firmware::control::Controller;
-use eigenorbit_firmware::flash::{Flash, Geometry, Layout, SlotStore, UpdateError};
+use eigenorbit_firmware::flash::{
+    Flash, FlashRequest, FlashResponse, Geometry, Layout, SlotStore, UpdateError,
+};
 use eigenorbit_firmware::line::{self, Deframer, Frame, MAX_FRAME, Tag};
 use eigenorbit_firmware::model::Fingerprint;
 use eigenorbit_firmware::table::OrbitTable;
-use eigenorbit_firmware::wire::{FlashRequest, FlashResponse, Mode};
+use eigenorbit_firmware::wire::Mode;
 use iceoryx2::port::client::Client;
 use iceoryx2::port::server::Server;
 use iceoryx2::prelude::*;
 
 use crate::flash_image::{FileFlash, ImageError};
-use crate::line_link::LineLink;
 
 /// Page size of the simulated target's flash, bytes (4 KiB erase sectors, as on many MCUs).
 pub const PAGE_SIZE: u32 = 4096;
@@ -55,8 +57,9 @@ pub struct IoxFlashRequest(pub FlashRequest);
 pub struct IoxFlashResponse(pub FlashResponse);
 
 // SAFETY: both wrap `#[repr(C)]` structs of integers, floats and byte arrays only (no pointers,
-// references or handles), identical in every process because `firmware::wire` is their one
-// definition; the explicit type names keep the identity independent of the crate path.
+// references or handles), identical in every process because `firmware::flash::protocol` is
+// their one definition; the explicit type names keep the identity independent of the crate path
+// (they still say `wire`, where the structs were first defined: the name is the identity).
 #[allow(unsafe_code)]
 unsafe impl ZeroCopySend for IoxFlashRequest {
     unsafe fn type_name() -> &'static str {
@@ -362,27 +365,6 @@ impl SerialFlashServer {
             r.map_err(serial_err(&self.name))?;
         }
         Ok(served)
-    }
-}
-
-/// The host's serial flash port: the line's host end ([`LineLink`]) on a serial device.
-#[derive(Debug)]
-pub struct SerialFlashClient(LineLink);
-
-impl SerialFlashClient {
-    /// Opens `dev` (115200 8N1, raw).
-    pub fn open(dev: &str, timeout: Duration) -> Result<Self, LinkError> {
-        Ok(SerialFlashClient(LineLink::open_serial(dev, timeout)?))
-    }
-    /// Uses an open port.
-    pub fn new(port: Box<dyn serialport::SerialPort>, name: &str, timeout: Duration) -> Self {
-        SerialFlashClient(LineLink::new(Box::new(port), name, timeout))
-    }
-}
-
-impl FlashLink for SerialFlashClient {
-    fn request(&mut self, req: &FlashRequest) -> Result<FlashResponse, LinkError> {
-        self.0.request(req)
     }
 }
 

@@ -2,15 +2,15 @@
 //! byte stream — a serial device or pseudo-terminal, or the emulated board's UART socket
 //! ([`crate::qemu`]). Sends messages, waits for frames of a tag (with a hard deadline), and is
 //! a [`FlashLink`], so `eigenorbit flash` drives a board over it with the same protocol as
-//! every other transport.
+//! every other transport ([`SerialFlashClient`] on a serial device, `serial:`).
 
 use std::io::{ErrorKind, Read, Write};
 use std::time::{Duration, Instant};
 
+use eigenorbit_firmware::flash::{FlashRequest, FlashResponse};
 use eigenorbit_firmware::line::{
     self, Control, Deframer, Frame, FrameError, MAX_FRAME, Status, Tag, TimingChunk,
 };
-use eigenorbit_firmware::wire::{FlashRequest, FlashResponse};
 use serde::Serialize;
 use serde::de::DeserializeOwned;
 
@@ -230,5 +230,26 @@ impl FlashLink for LineLink {
             });
         }
         Ok(r)
+    }
+}
+
+/// The host's serial flash port: the line's host end ([`LineLink`]) on a serial device.
+#[derive(Debug)]
+pub struct SerialFlashClient(LineLink);
+
+impl SerialFlashClient {
+    /// Opens `dev` (115200 8N1, raw).
+    pub fn open(dev: &str, timeout: Duration) -> Result<Self, LinkError> {
+        Ok(SerialFlashClient(LineLink::open_serial(dev, timeout)?))
+    }
+    /// Uses an open port.
+    pub fn new(port: Box<dyn serialport::SerialPort>, name: &str, timeout: Duration) -> Self {
+        SerialFlashClient(LineLink::new(Box::new(port), name, timeout))
+    }
+}
+
+impl FlashLink for SerialFlashClient {
+    fn request(&mut self, req: &FlashRequest) -> Result<FlashResponse, LinkError> {
+        self.0.request(req)
     }
 }

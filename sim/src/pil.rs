@@ -12,10 +12,10 @@
 use std::io::Write;
 use std::time::{Duration, Instant};
 
-use eigenorbit_firmware::flash::{FlashError, UpdateError, update_requests};
+use eigenorbit_firmware::flash::{FlashError, FlashResponse, UpdateError, update_requests};
 use eigenorbit_firmware::line::{Cmd, Control, Sensor, Status, Tag, Tele};
 use eigenorbit_firmware::model::Fingerprint;
-use eigenorbit_firmware::wire::{Command, FlashResponse, Mode, Telemetry, status};
+use eigenorbit_firmware::wire::{Command, Mode, Telemetry, status};
 
 use crate::board_report::BoardTiming;
 use crate::flash_service::{FlashLink, IoxFlashServer, LinkError};
@@ -70,7 +70,7 @@ pub fn flash_over_line(
     image: &[u8],
     fingerprint: Fingerprint,
 ) -> Result<FlashResponse, PilError> {
-    let mut last = link.request(&eigenorbit_firmware::wire::FlashRequest::status(0))?;
+    let mut last = link.request(&eigenorbit_firmware::flash::FlashRequest::status(0))?;
     for req in update_requests(image, fingerprint, 1) {
         last = link.request(&req)?;
         last.result().map_err(PilError::Flash)?;

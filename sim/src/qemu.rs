@@ -324,6 +324,21 @@ impl Qemu {
         }
     }
 
+    /// Runs until the board halts, or until `until` has passed (then kills it); the board runs
+    /// on without a deadline (`None`). An emulator already reaped counts as stopped.
+    pub fn run_until(&mut self, until: Option<Instant>) -> Ended {
+        loop {
+            if let Some(st) = self.try_wait() {
+                return Ended::Halted(st);
+            }
+            if self.child.is_none() || until.is_some_and(|d| Instant::now() >= d) {
+                self.kill();
+                return Ended::Stopped;
+            }
+            std::thread::sleep(Duration::from_millis(50));
+        }
+    }
+
     /// SIGKILLs and reaps the emulator: a power cut.
     pub fn kill(&mut self) {
         if let Some(mut c) = self.child.take() {
@@ -331,6 +346,15 @@ impl Qemu {
             let _ = c.wait();
         }
     }
+}
+
+/// How a run of the board ended ([`Qemu::run_until`]).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Ended {
+    /// The emulator exited (the board halted, or the emulator failed), with this status.
+    Halted(ExitStatus),
+    /// The deadline passed and the emulator was killed.
+    Stopped,
 }
 
 impl Drop for Qemu {
@@ -386,8 +410,8 @@ impl QemuLink {
 impl crate::flash_service::FlashLink for QemuLink {
     fn request(
         &mut self,
-        req: &eigenorbit_firmware::wire::FlashRequest,
-    ) -> Result<eigenorbit_firmware::wire::FlashResponse, crate::flash_service::LinkError> {
+        req: &eigenorbit_firmware::flash::FlashRequest,
+    ) -> Result<eigenorbit_firmware::flash::FlashResponse, crate::flash_service::LinkError> {
         self.link.request(req)
     }
 }

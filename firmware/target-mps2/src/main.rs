@@ -35,11 +35,11 @@ use core::mem::MaybeUninit;
 use cortex_m_rt::entry;
 use eigenorbit_firmware::board::{Serviced, service};
 use eigenorbit_firmware::control::{Controller, ControllerConfig, Reason};
-use eigenorbit_firmware::flash::{Geometry, SlotStore, UpdateError};
+use eigenorbit_firmware::flash::{FlashRequest, Geometry, NO_SLOT, SlotStore, UpdateError};
 use eigenorbit_firmware::line::{Control, PROTOCOL_VERSION, Status, Tag, TimingRun, TimingSummary};
 use eigenorbit_firmware::model::{Link, Model};
 use eigenorbit_firmware::table::OrbitTable;
-use eigenorbit_firmware::wire::{FlashRequest, Mode, NO_SLOT};
+use eigenorbit_firmware::wire::Mode;
 
 use crate::hw::{Clock, SYSTICK_HZ};
 use crate::line_io::{Held, Line, UartBoard};

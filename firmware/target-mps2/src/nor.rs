@@ -5,7 +5,7 @@
 //! host's `file:` target (`docs/flash.md`: no header, the device's bytes).
 //!
 //! On a real MCU this region would be internal flash read through the bus; semihosting stands in
-//! for it (ARCHITECTURE.md §10 checked that a host file survives emulator restarts).
+//! for it (`docs/architecture.md` §10: a host file survives emulator restarts).
 
 use eigenorbit_firmware::flash::{Flash, FlashError, Geometry};
 

@@ -9,8 +9,8 @@ use core::hint::black_box;
 use eigenorbit_firmware::control::Controller;
 use eigenorbit_firmware::line::Profile;
 use eigenorbit_firmware::model::{Model, Vector};
-use eigenorbit_firmware::observer::Observer;
-use eigenorbit_firmware::tracker::Tracker;
+use eigenorbit_firmware::observer::ObserverState;
+use eigenorbit_firmware::tracker::TrackerState;
 
 use crate::hw::Clock;
 
@@ -34,7 +34,7 @@ pub fn profile<const N: usize>(clock: &Clock, ctrl: &Controller<N>, ipk: u32) ->
     let q = Vector::<f32, N>::from_fn(|i, _| x.q[i]);
     let qd = Vector::<f32, N>::from_fn(|i, _| x.qd[i]);
     let model = ctrl.model();
-    let free: Model<f32, N> = model.with_friction([0.0; N], [0.0; N]);
+    let free: Model<f32, N> = model.frictionless();
     let dt = ctrl.config().period_ns as f32 * 1e-9;
     let overhead = u64::from(time(clock, 0, || {
         black_box(&q);
@@ -44,10 +44,12 @@ pub fn profile<const N: usize>(clock: &Clock, ctrl: &Controller<N>, ipk: u32) ->
         instructions_per_kilocount: ipk,
         ..Profile::default()
     };
-    let mut obs = Observer::<N>::new(ctrl.config().observer);
-    let _ = obs.update_with_acceleration(&free, &q, &Vector::zeros(), dt);
+    let obs = ctrl.params().observer();
+    let mut os = ObserverState::<N>::new();
+    let _ = obs.update_with_acceleration(&mut os, &free, &q, &Vector::zeros(), dt);
     p.observer = time(clock, overhead, || {
         let _ = black_box(obs.update_with_acceleration(
+            &mut os,
             &free,
             black_box(&q),
             black_box(&Vector::zeros()),
@@ -60,19 +62,20 @@ pub fn profile<const N: usize>(clock: &Clock, ctrl: &Controller<N>, ipk: u32) ->
     p.friction = time(clock, overhead, || {
         black_box(model.friction_torque(black_box(&qd)));
     });
-    let mut tr = Tracker::<N>::new(ctrl.config().tracker);
-    tr.update(table, &q, &qd, 0.0);
+    let tr = ctrl.params().tracker();
+    let mut ts = TrackerState::default();
+    tr.update(&mut ts, table, &q, &qd, 0.0);
     p.tracker_window = time(clock, overhead, || {
-        black_box(tr.update(table, black_box(&q), black_box(&qd), 0.0));
+        black_box(tr.update(&mut ts, table, black_box(&q), black_box(&qd), 0.0));
     });
     p.tracker_global = time(clock, overhead, || {
-        tr.reset();
-        black_box(tr.update(table, black_box(&q), black_box(&qd), 0.0));
+        ts.reset();
+        black_box(tr.update(&mut ts, table, black_box(&q), black_box(&qd), 0.0));
     });
     let terms = free.state_terms(&q, &qd);
     let fric = model.friction_torque(&qd);
     let energy = terms.energy(&qd);
-    let phase = tr.update(table, &q, &qd, 0.0);
+    let phase = tr.update(&mut ts, table, &q, &qd, 0.0);
     p.law = time(clock, overhead, || {
         black_box(ctrl.law(
             black_box(&qd),
