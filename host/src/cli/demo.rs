@@ -125,10 +125,11 @@ pub fn run(a: &DemoArgs) -> Result<()> {
         );
         if let Some(b) = &r.run.target.board {
             let t = &b["steps"]["steps"]["tracking"];
+            let instr = |q: &str| t["instructions"][q].as_f64().unwrap_or(f64::NAN);
             println!(
-                "board: tracking step p50 {} / max {} instructions ({} ticks), stack used {} B",
-                t["instructions"]["p50"],
-                t["instructions"]["max"],
+                "board: tracking step p50 {:.0} / max {:.0} instructions ({} ticks), stack used {} B",
+                instr("p50"),
+                instr("max"),
                 t["count"],
                 b["end"]["stack_used"]
             );
