@@ -13,9 +13,10 @@
 //! - [`baselines`]: conventional time-indexed trackers, measured in the same harness as the
 //!   orbit controller.
 //! - [`flash_image`]: the target's file-backed NOR flash image, with fault injection.
-//! - [`flash_service`]: the target's flash protocol service (iceoryx2, serial) and client ends.
+//! - [`flash_service`]: the target's flash protocol service (iceoryx2, serial) and its iceoryx2
+//!   and in-process client ends.
 //! - [`line_link`]: the host end of the serial line (tagged frames over a serial device or the
-//!   emulated board's UART socket).
+//!   emulated board's UART socket), and the `serial:` flash client on it.
 //! - [`board_report`]: the target image's timing reports rebuilt on the host.
 //! - [`qemu`]: the emulated Cortex-M4F board (QEMU `mps2-an386`) running the target image.
 //! - [`pil`]: processor in the loop: the plant's frames relayed to the emulated board.
