@@ -153,23 +153,25 @@ pub enum Reason {
     Overspeed = 10,
     /// The energy exceeded the safety bound.
     Overenergy = 11,
+    /// The board's control steps overran their deadlines ([`Controller::board_fault`]).
+    Overrun = 12,
     /// A sensor frame's link count is not the controller's N.
-    LinkCount = 12,
+    LinkCount = 13,
     /// A sensor frame's encoder resolution is 0 or changed.
-    Resolution = 13,
+    Resolution = 14,
     /// Repeated or stale frames (ticks not advancing) for `max_dropped` frames in a row.
-    StaleFrames = 14,
+    StaleFrames = 15,
     /// Frames whose time did not advance with the tick, `max_dropped` in a row.
-    TimeBackwards = 15,
+    TimeBackwards = 16,
     /// Frames whose time step disagreed with the tick step, `max_dropped` in a row.
-    TimeJump = 16,
+    TimeJump = 17,
     /// A joint angle jumped further than `max_speed` allows.
-    AngleJump = 17,
+    AngleJump = 18,
     /// A joint's encoder froze while the joint was moving.
-    EncoderFrozen = 18,
+    EncoderFrozen = 19,
     /// The offered table was refused and no table is loaded
     /// ([`Controller::try_load_table`]).
-    TableRefused = 19,
+    TableRefused = 20,
 }
 
 impl Reason {
@@ -205,14 +207,15 @@ impl Reason {
             9 => TableSwitched,
             10 => Overspeed,
             11 => Overenergy,
-            12 => LinkCount,
-            13 => Resolution,
-            14 => StaleFrames,
-            15 => TimeBackwards,
-            16 => TimeJump,
-            17 => AngleJump,
-            18 => EncoderFrozen,
-            19 => TableRefused,
+            12 => Overrun,
+            13 => LinkCount,
+            14 => Resolution,
+            15 => StaleFrames,
+            16 => TimeBackwards,
+            17 => TimeJump,
+            18 => AngleJump,
+            19 => EncoderFrozen,
+            20 => TableRefused,
             _ => return Option::None,
         })
     }
@@ -612,8 +615,14 @@ impl<const N: usize> ControllerParams<N> {
         self.update_gains();
     }
 
-    /// Installs a checked table and derives its gains and seed direction.
-    fn set_table(&mut self, table: OrbitTable<N>) {
+    /// Swaps `table` with the active one (the old table, if any, comes back in `table`) and
+    /// derives the new one's gains and seed direction; `None` drops the active table.
+    fn swap_table(&mut self, table: &mut Option<OrbitTable<N>>) {
+        core::mem::swap(&mut self.table, table);
+        let Some(table) = self.table.as_ref() else {
+            self.clear_table();
+            return;
+        };
         // Fastest point of the orbit: the seed direction that starts a swing from rest.
         let mut best = (0usize, -1.0f32);
         for (k, p) in table.samples().iter().enumerate() {
@@ -625,7 +634,6 @@ impl<const N: usize> ControllerParams<N> {
         let p = table.sample(best.0);
         let norm = libm::sqrtf(best.1.max(0.0));
         self.seed_dir = Vector::from_fn(|i, _| if norm > 0.0 { p.qd[i] / norm } else { 0.0 });
-        self.table = Some(table);
         self.update_gains();
     }
 
@@ -689,14 +697,14 @@ impl<const N: usize> ControllerParams<N> {
     }
 
     /// Whether this controller can fly `table`: the table's checks against the controller's
-    /// model ([`OrbitTable::check_model`]: fingerprint, energy, the model's torque limits), the
-    /// torque that following it takes against this controller's limits (`max_torque` too,
-    /// [`TableError::TorqueLimit`]), and its speeds against `max_speed`
-    /// ([`TableError::SpeedLimit`]: flying it would trip the overspeed fault).
+    /// model ([`OrbitTable::check_model_within`]: fingerprint, energy, and the torque that
+    /// following it takes against this controller's limits, the model's `torque_limit` and
+    /// `max_torque`, [`TableError::TorqueLimit`]), and its speeds against `max_speed`
+    /// ([`TableError::SpeedLimit`]: flying it would trip the overspeed fault). One pass of the
+    /// model over the samples.
     pub fn check_table(&self, table: &OrbitTable<N>) -> Result<(), TableError> {
-        table.check_model(&self.model)?;
         let limits: [f32; N] = core::array::from_fn(|i| self.limit(i));
-        table.check_torque(&self.model, &limits)?;
+        table.check_model_within(&self.model, &limits)?;
         let limit = self.config.max_speed;
         for (sample, x) in table.samples().iter().enumerate() {
             for (joint, &v) in x.qd.iter().enumerate() {
@@ -1126,7 +1134,10 @@ impl<const N: usize> ControllerParams<N> {
     }
 }
 
-/// The frame checks of `config`.
+/// The frame checks of `config`. Inline: out of line, the call inside `Controller::new` kept
+/// the target image from building its 25 KB controller in place in a static (it was built on
+/// the stack and copied: 53 KB of stack, `host/tests/qemu.rs` caught it).
+#[inline(always)]
 fn frame_check(config: &ControllerConfig) -> FrameCheck {
     FrameCheck::new(
         config.frames,
@@ -1238,7 +1249,20 @@ impl<const N: usize> Controller<N> {
     /// Installs a checked table (the caller checked it against this model's fingerprint).
     /// While acquiring or tracking, the controller re-acquires on the new table.
     pub fn load_table(&mut self, table: OrbitTable<N>) {
-        self.params.set_table(table);
+        let mut t = Some(table);
+        self.swap_table(&mut t);
+    }
+
+    /// [`Controller::load_table`] without moving a table through the stack: the controller's
+    /// table and `table` are swapped (the old table, if any, comes back in `table`). A board
+    /// that keeps tables in statics installs one this way. `None` drops the active table as
+    /// [`Controller::clear_table`] does.
+    pub fn swap_table(&mut self, table: &mut Option<OrbitTable<N>>) {
+        self.params.swap_table(table);
+        if self.params.table.is_none() {
+            self.clear_table();
+            return;
+        }
         let st = &mut self.state;
         st.tracker.reset();
         st.reset_windows();
@@ -1254,14 +1278,24 @@ impl<const N: usize> Controller<N> {
     /// `faults::TABLE_REFUSED` until a table is accepted, and a controller left without any
     /// table goes to Safe with [`Reason::TableRefused`] (from any mode but Safe).
     pub fn try_load_table(&mut self, table: OrbitTable<N>) -> Result<(), TableError> {
-        let checked = self.params.check_table(&table);
+        let mut t = Some(table);
+        self.try_swap_table(&mut t)
+    }
+
+    /// [`Controller::swap_table`] after the checks of [`Controller::try_load_table`], with its
+    /// answer to a refused table: refused, `table` keeps it and the controller its own. `None`
+    /// is no table to check: the active one is dropped, as [`Controller::swap_table`] does.
+    pub fn try_swap_table(&mut self, table: &mut Option<OrbitTable<N>>) -> Result<(), TableError> {
+        let checked = table
+            .as_ref()
+            .map_or(Ok(()), |t| self.params.check_table(t));
         self.state.standing_faults = if checked.is_err() {
             faults::TABLE_REFUSED
         } else {
             0
         };
         if checked.is_ok() {
-            self.load_table(table);
+            self.swap_table(table);
         } else if self.params.table.is_none() && self.state.mode != Mode::Safe {
             self.state.transition(Mode::Safe, Reason::TableRefused);
         }
@@ -1293,6 +1327,12 @@ impl<const N: usize> Controller<N> {
     /// Stops on request: bounded damping to rest (Safe, reason `Stopped`).
     pub fn stop(&mut self) {
         self.state.transition(Mode::Safe, Reason::Stopped);
+    }
+
+    /// A fault the board detected (e.g. [`Reason::Overrun`]: steps past their deadlines): Safe
+    /// with that reason. Only [`Controller::start`] leaves it.
+    pub fn board_fault(&mut self, reason: Reason) {
+        self.state.transition(Mode::Safe, reason);
     }
 
     /// Called by the board when no sensor frame arrived by `now_ns`: the watchdog.

@@ -299,6 +299,7 @@ impl<const N: usize> FrameCheckState<N> {
 
 impl FrameCheck {
     /// The checks for a controller with this period (ns), watchdog (ns) and speed bound (rad/s).
+    #[inline]
     pub fn new(config: FrameCheckConfig, period_ns: u64, watchdog_ns: u64, max_speed: f32) -> Self {
         let tol = config.time_tolerance.max(0.0) * period_ns as f32;
         let tolerance_ns = if tol.is_finite() {

@@ -558,33 +558,7 @@ impl<const N: usize> OrbitTable<N> {
     /// Decodes and checks a table: header, length, CRC, payload, values, closure.
     /// The model fingerprint is checked by [`OrbitTable::from_bytes_for`].
     pub fn from_bytes(bytes: &[u8]) -> Result<Self, TableError> {
-        let h = Header::parse(bytes)?;
-        if h.version != VERSION {
-            return Err(TableError::UnsupportedVersion(h.version));
-        }
-        if usize::from(h.n_links) != N {
-            return Err(TableError::LinkCountMismatch {
-                table: h.n_links,
-                expected: N as u8,
-            });
-        }
-        if h.payload_len as usize > Self::MAX_PAYLOAD_LEN {
-            return Err(TableError::PayloadTooLarge { len: h.payload_len });
-        }
-        let payload = &bytes[HEADER_LEN..];
-        if payload.len() != h.payload_len as usize {
-            return Err(TableError::LengthMismatch {
-                header: h.payload_len,
-                actual: payload.len(),
-            });
-        }
-        let computed = CRC.checksum(payload);
-        if computed != h.crc {
-            return Err(TableError::CrcMismatch {
-                stored: h.crc,
-                computed,
-            });
-        }
+        let payload = Self::checked_payload(bytes)?;
         let (t, rest): (Unchecked<N>, _) =
             postcard::take_from_bytes(payload).map_err(|_| TableError::Malformed)?;
         if !rest.is_empty() {
@@ -610,26 +584,23 @@ impl<const N: usize> OrbitTable<N> {
     /// against each joint's `torque_limit` ([`TableError::TorqueLimit`], see
     /// [`OrbitTable::peak_torque`]).
     pub fn check_model<T: RealField + Copy>(&self, model: &Model<T, N>) -> Result<(), TableError> {
+        self.check_model_within(model, &model_limits(model))
+    }
+
+    /// [`OrbitTable::check_model`] with the torque against `limits` (N·m per joint; a
+    /// controller's own, at most the model's) instead of the model's `torque_limit`s: one pass
+    /// of the model over the samples.
+    pub fn check_model_within<T: RealField + Copy>(
+        &self,
+        model: &Model<T, N>,
+        limits: &[f32; N],
+    ) -> Result<(), TableError> {
         self.check_fingerprint(model.fingerprint())?;
-        let to_f32 =
-            |x: T| -> f32 { nalgebra::try_convert::<T, f64>(x).unwrap_or(f64::NAN) as f32 };
-        let u_max = to_f32(model.potential_max());
-        let e = self.energy as f32;
-        let tol = ENERGY_TOL_RELATIVE * e + ENERGY_TOL_POTENTIAL * u_max;
-        for (k, x) in self.samples.iter().enumerate() {
-            let (q, qd) = (vector::<T, N>(&x.q), vector::<T, N>(&x.qd));
-            let ek = to_f32(model.energy(&q, &qd));
-            // Written so that NaN fails the check.
-            let off = libm::fabsf(ek - e);
-            if off.is_nan() || off > tol {
-                return Err(TableError::EnergyMismatch {
-                    sample: k,
-                    energy: ek,
-                });
-            }
+        let mut m = ModelCheck::new(model, self.energy);
+        for x in self.samples.iter() {
+            m.visit(x);
         }
-        let limits: [f32; N] = core::array::from_fn(|i| to_f32(model.links()[i].torque_limit));
-        self.check_torque(model, &limits)
+        m.finish(limits)
     }
 
     /// The largest |τ_i| over the samples of the inverse dynamics M q̈ + C q̇ + G + friction on
@@ -637,23 +608,11 @@ impl<const N: usize> OrbitTable<N> {
     /// follow the table. On an orbit of the model's conservative dynamics it is the friction
     /// alone; the residual of anything else adds to it.
     pub fn peak_torque<T: RealField + Copy>(&self, model: &Model<T, N>) -> [(usize, f32); N] {
-        let mut peak = [(0usize, 0.0f32); N];
-        for (k, x) in self.samples.iter().enumerate() {
-            let tau = model.inverse_dynamics(
-                &vector::<T, N>(&x.q),
-                &vector::<T, N>(&x.qd),
-                &vector::<T, N>(&x.qdd),
-            );
-            for (i, p) in peak.iter_mut().enumerate() {
-                let t = nalgebra::try_convert::<T, f64>(tau[i]).unwrap_or(f64::NAN) as f32;
-                let a = libm::fabsf(t);
-                // NaN is the worst torque of all: it is kept, and fails every limit.
-                if a > p.1 || a.is_nan() && !p.1.is_nan() {
-                    *p = (k, a);
-                }
-            }
+        let mut m = ModelCheck::new(model, self.energy);
+        for x in self.samples.iter() {
+            m.visit(x);
         }
-        peak
+        m.peak
     }
 
     /// [`TableError::TorqueLimit`] if following the samples on `model` takes more than
@@ -663,19 +622,7 @@ impl<const N: usize> OrbitTable<N> {
         model: &Model<T, N>,
         limits: &[f32; N],
     ) -> Result<(), TableError> {
-        for (joint, ((sample, torque), &limit)) in
-            self.peak_torque(model).into_iter().zip(limits).enumerate()
-        {
-            if torque.is_nan() || torque > limit {
-                return Err(TableError::TorqueLimit {
-                    sample,
-                    joint,
-                    torque,
-                    limit,
-                });
-            }
-        }
-        Ok(())
+        torque_within(&self.peak_torque(model), limits)
     }
 
     /// Checks that the table was computed for the model with fingerprint `expected`.
@@ -711,101 +658,144 @@ impl<const N: usize> OrbitTable<N> {
 
     /// The model-free checks of [`OrbitTable::from_bytes`] and [`OrbitTable::new`], in the
     /// order of `docs/orbit-table.md`: counts, finite values, physical bounds, class, motion,
-    /// the seam, then every consecutive pair of samples.
+    /// the seam (one pass over the samples, [`SampleCheck`]), then every consecutive pair of
+    /// samples (a second pass, [`PairCheck`]: its tolerance needs the first pass's steps).
     fn check(&self) -> Result<(), TableError> {
-        let s = self.samples.len();
-        if !(MIN_SAMPLES..=MAX_SAMPLES).contains(&s) {
-            return Err(TableError::SampleCount { count: s });
+        let mut c = SampleCheck::new();
+        for x in self.samples.iter() {
+            c.visit(x);
         }
-        if !self.energy.is_finite() {
-            return Err(TableError::NonFinite(TableField::Energy));
+        let mut pairs = c.finish(&self.head())?;
+        for x in self.samples.iter() {
+            pairs.visit(x);
         }
-        if !self.period.is_finite() {
-            return Err(TableError::NonFinite(TableField::Period));
+        pairs.finish()
+    }
+
+    /// The table's fields other than the samples.
+    fn head(&self) -> Head<N> {
+        Head {
+            kind: self.kind,
+            class: self.class,
+            energy: self.energy,
+            period: self.period,
+            fingerprint: self.fingerprint,
+            floquet: self.floquet.clone(),
         }
-        if !(MIN_PERIOD..=MAX_PERIOD).contains(&self.period) {
-            return Err(TableError::BadPeriod);
-        }
-        if !(0.0..=MAX_ENERGY).contains(&self.energy) {
-            return Err(TableError::BadEnergy);
-        }
-        for (i, m) in self.floquet.iter().enumerate() {
-            if !m[0].is_finite() || !m[1].is_finite() {
-                return Err(TableError::NonFinite(TableField::Multiplier(i)));
-            }
-        }
-        for (i, x) in self.samples.iter().enumerate() {
-            let mut all = x.q.iter().chain(x.qd.iter()).chain(x.qdd.iter());
-            if all.any(|v| !v.is_finite()) {
-                return Err(TableError::NonFinite(TableField::Sample(i)));
-            }
-        }
-        let zero_class = self.class.iter().all(|&a| a == 0);
-        let turns_ok = self
-            .class
-            .iter()
-            .all(|&a| a.unsigned_abs() <= MAX_TURNS as u16);
-        match self.kind {
-            _ if !turns_ok => return Err(TableError::BadClass),
-            OrbitKind::Brake | OrbitKind::Disk if !zero_class => return Err(TableError::BadClass),
-            OrbitKind::Toroidal if zero_class => return Err(TableError::BadClass),
-            _ => {}
-        }
-        let mut fastest = 0.0f32;
-        for (k, x) in self.samples.iter().enumerate() {
-            let bounds = [
-                (&x.q, MAX_ANGLE, Quantity::Angle),
-                (&x.qd, MAX_SPEED, Quantity::Speed),
-                (&x.qdd, MAX_ACCELERATION, Quantity::Acceleration),
-            ];
-            for (v, bound, quantity) in bounds {
-                if v.iter().any(|a| libm::fabsf(*a) > bound) {
-                    return Err(TableError::OutOfRange {
-                        sample: k,
-                        quantity,
-                    });
-                }
-            }
-            fastest = x.qd.iter().fold(fastest, |m, v| m.max(libm::fabsf(*v)));
-        }
-        if fastest < MIN_SPEED {
-            return Err(TableError::NoMotion);
-        }
-        // Largest step between consecutive samples: the scale the seam is judged against.
-        let (mut step_q, mut step_v) = (0.0f32, 0.0f32);
-        for w in self.samples.windows(2) {
-            for i in 0..N {
-                step_q = step_q.max(libm::fabsf(w[1].q[i] - w[0].q[i]));
-                step_v = step_v.max(libm::fabsf(w[1].qd[i] - w[0].qd[i]));
-            }
-        }
-        let tol_p = CLOSURE_TOL_POSITION * step_q + 1e-4;
-        let tol_v = CLOSURE_TOL_VELOCITY * step_v + 1e-3;
-        let within = |(dp, dv): (f32, f32)| dp <= tol_p && dv <= tol_v;
-        // Seam: from the last sample, one step dt leads to the first sample shifted by 2π·α.
-        let dt = (self.period / s as f64) as f32;
-        let shift: [f32; N] =
-            core::array::from_fn(|i| core::f32::consts::TAU * f32::from(self.class[i]));
-        let seam = hermite_defect(&self.samples[s - 1], &self.samples[0], &shift, dt);
-        if !within(seam) {
-            return Err(TableError::NotClosed {
-                position: seam.0,
-                velocity: seam.1,
+    }
+
+    /// Checks encoded table bytes exactly as [`OrbitTable::from_bytes_for`] does, without
+    /// building the table: the samples are checked as they are decoded and dropped, so the
+    /// check needs a few hundred bytes of stack instead of a 25 KB table (the flash store's
+    /// boot rule and commit use it on the target). The payload is decoded twice: the pair
+    /// and model checks come in a second pass, as on a built table.
+    pub fn check_bytes_for<T: RealField + Copy>(
+        bytes: &[u8],
+        model: &Model<T, N>,
+    ) -> Result<TableInfo, TableError> {
+        let payload = Self::checked_payload(bytes)?;
+        let mut check = SampleCheck::<N>::new();
+        let mut sink = CheckOnly { count: 0 };
+        let head = decode_fields(payload, &mut sink, &mut check)?;
+        let pairs = check.finish(&head)?;
+        let mut later = (pairs, ModelCheck::new(model, head.energy));
+        decode_fields(payload, &mut CheckOnly { count: 0 }, &mut later)?;
+        let (pairs, m) = later;
+        pairs.finish()?;
+        let expected = model.fingerprint();
+        if head.fingerprint != expected.0 {
+            return Err(TableError::FingerprintMismatch {
+                table: Fingerprint(head.fingerprint),
+                expected,
             });
         }
-        // Every consecutive pair, by the same relations: the samples are uniform in time with
-        // this period and their derivatives are each other's.
-        for (k, w) in self.samples.windows(2).enumerate() {
-            let d = hermite_defect(&w[0], &w[1], &[0.0; N], dt);
-            if !within(d) {
-                return Err(TableError::NotSmooth {
-                    sample: k,
-                    position: d.0,
-                    velocity: d.1,
-                });
-            }
+        m.finish(&model_limits(model))?;
+        Ok(TableInfo {
+            kind: head.kind,
+            energy: head.energy,
+            period: head.period,
+            fingerprint: Fingerprint(head.fingerprint),
+            samples: sink.count,
+        })
+    }
+
+    /// [`OrbitTable::from_bytes_for`] into `place` without a table-sized temporary: an existing
+    /// table is overwritten field by field and sample by sample; `None` is first filled with an
+    /// empty table in place. On an error `place` is left `None` (never a half-decoded table).
+    pub fn decode_into<T: RealField + Copy>(
+        place: &mut Option<Self>,
+        bytes: &[u8],
+        model: &Model<T, N>,
+    ) -> Result<(), TableError> {
+        let r = Self::decode_into_inner(place, bytes, model);
+        if r.is_err() {
+            *place = None;
         }
-        Ok(())
+        r
+    }
+
+    fn decode_into_inner<T: RealField + Copy>(
+        place: &mut Option<Self>,
+        bytes: &[u8],
+        model: &Model<T, N>,
+    ) -> Result<(), TableError> {
+        let payload = Self::checked_payload(bytes)?;
+        let t = place.get_or_insert_with(|| OrbitTable {
+            kind: OrbitKind::Brake,
+            class: [0; N],
+            energy: 0.0,
+            period: 0.0,
+            fingerprint: 0,
+            floquet: heapless::Vec::new(),
+            samples: heapless::Vec::new(),
+        });
+        t.samples.clear();
+        let mut check = SampleCheck::<N>::new();
+        let head = decode_fields(payload, &mut t.samples, &mut check)?;
+        let mut pairs = check.finish(&head)?;
+        for x in t.samples.iter() {
+            pairs.visit(x);
+        }
+        pairs.finish()?;
+        t.kind = head.kind;
+        t.class = head.class;
+        t.energy = head.energy;
+        t.period = head.period;
+        t.fingerprint = head.fingerprint;
+        t.floquet = head.floquet;
+        t.check_model(model)
+    }
+
+    /// Header, version, N, length and CRC checks; the payload.
+    fn checked_payload(bytes: &[u8]) -> Result<&[u8], TableError> {
+        let h = Header::parse(bytes)?;
+        if h.version != VERSION {
+            return Err(TableError::UnsupportedVersion(h.version));
+        }
+        if usize::from(h.n_links) != N {
+            return Err(TableError::LinkCountMismatch {
+                table: h.n_links,
+                expected: N as u8,
+            });
+        }
+        if h.payload_len as usize > Self::MAX_PAYLOAD_LEN {
+            return Err(TableError::PayloadTooLarge { len: h.payload_len });
+        }
+        let payload = &bytes[HEADER_LEN..];
+        if payload.len() != h.payload_len as usize {
+            return Err(TableError::LengthMismatch {
+                header: h.payload_len,
+                actual: payload.len(),
+            });
+        }
+        let computed = CRC.checksum(payload);
+        if computed != h.crc {
+            return Err(TableError::CrcMismatch {
+                stored: h.crc,
+                computed,
+            });
+        }
+        Ok(payload)
     }
 
     /// Orbit kind.
@@ -889,11 +879,6 @@ fn hermite_defect<const N: usize>(
     (dp, dv)
 }
 
-/// A sample's `f32` values as a vector of the model's scalar.
-fn vector<T: RealField + Copy, const N: usize>(v: &[f32; N]) -> Vector<T, N> {
-    Vector::<T, N>::from_fn(|i, _| nalgebra::convert(f64::from(v[i])))
-}
-
 /// serde for `[T; N]` with generic N, as a fixed-length tuple (postcard: elements back to back).
 mod fixed_array {
     use super::*;
@@ -934,4 +919,441 @@ mod fixed_array {
         }
         d.deserialize_tuple(N, ArrayVisitor::<T, N>(PhantomData))
     }
+}
+
+/// What [`OrbitTable::check_bytes_for`] learns about a valid table.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct TableInfo {
+    /// Orbit kind.
+    pub kind: OrbitKind,
+    /// Energy, J.
+    pub energy: f64,
+    /// Period, s.
+    pub period: f64,
+    /// Model fingerprint.
+    pub fingerprint: Fingerprint,
+    /// Sample count.
+    pub samples: usize,
+}
+
+/// A table's fields other than the samples, in payload order.
+#[derive(Clone, Debug)]
+struct Head<const N: usize> {
+    kind: OrbitKind,
+    class: [i16; N],
+    energy: f64,
+    period: f64,
+    fingerprint: u64,
+    floquet: heapless::Vec<[f32; 2], MAX_MULTIPLIERS>,
+}
+
+/// A check fed one sample at a time, on a built table or while decoding
+/// ([`decode_fields`]).
+trait Visit<const N: usize> {
+    /// Takes the next sample.
+    fn visit(&mut self, x: &Sample<N>);
+}
+
+/// Two checks fed the same samples.
+impl<const N: usize, A: Visit<N>, B: Visit<N>> Visit<N> for (A, B) {
+    fn visit(&mut self, x: &Sample<N>) {
+        self.0.visit(x);
+        self.1.visit(x);
+    }
+}
+
+/// The model-free sample checks of a table, first pass: the one definition of the table's
+/// value, bound, motion and closure rules (see [`TableError`]). Its [`SampleCheck::finish`]
+/// gives the second pass, [`PairCheck`].
+struct SampleCheck<const N: usize> {
+    count: usize,
+    non_finite: Option<usize>,
+    out_of_range: Option<(usize, Quantity)>,
+    /// Largest |q̇| so far, rad/s.
+    fastest: f32,
+    step_q: f32,
+    step_v: f32,
+    first: Option<Sample<N>>,
+    last: Option<Sample<N>>,
+}
+
+impl<const N: usize> SampleCheck<N> {
+    fn new() -> Self {
+        SampleCheck {
+            count: 0,
+            non_finite: None,
+            out_of_range: None,
+            fastest: 0.0,
+            step_q: 0.0,
+            step_v: 0.0,
+            first: None,
+            last: None,
+        }
+    }
+
+    /// The table's checks in the order of `docs/orbit-table.md` (the per-sample ones report the
+    /// first offending sample), up to the seam; the pair check for the second pass.
+    fn finish(&self, h: &Head<N>) -> Result<PairCheck<N>, TableError> {
+        let s = self.count;
+        if !(MIN_SAMPLES..=MAX_SAMPLES).contains(&s) {
+            return Err(TableError::SampleCount { count: s });
+        }
+        if !h.energy.is_finite() {
+            return Err(TableError::NonFinite(TableField::Energy));
+        }
+        if !h.period.is_finite() {
+            return Err(TableError::NonFinite(TableField::Period));
+        }
+        if !(MIN_PERIOD..=MAX_PERIOD).contains(&h.period) {
+            return Err(TableError::BadPeriod);
+        }
+        if !(0.0..=MAX_ENERGY).contains(&h.energy) {
+            return Err(TableError::BadEnergy);
+        }
+        for (i, m) in h.floquet.iter().enumerate() {
+            if !m[0].is_finite() || !m[1].is_finite() {
+                return Err(TableError::NonFinite(TableField::Multiplier(i)));
+            }
+        }
+        if let Some(i) = self.non_finite {
+            return Err(TableError::NonFinite(TableField::Sample(i)));
+        }
+        let zero_class = h.class.iter().all(|&a| a == 0);
+        let turns_ok = h
+            .class
+            .iter()
+            .all(|&a| a.unsigned_abs() <= MAX_TURNS as u16);
+        match h.kind {
+            _ if !turns_ok => return Err(TableError::BadClass),
+            OrbitKind::Brake | OrbitKind::Disk if !zero_class => return Err(TableError::BadClass),
+            OrbitKind::Toroidal if zero_class => return Err(TableError::BadClass),
+            _ => {}
+        }
+        if let Some((sample, quantity)) = self.out_of_range {
+            return Err(TableError::OutOfRange { sample, quantity });
+        }
+        if self.fastest < MIN_SPEED {
+            return Err(TableError::NoMotion);
+        }
+        let (Some(first), Some(last)) = (&self.first, &self.last) else {
+            return Err(TableError::SampleCount { count: s });
+        };
+        let pairs = PairCheck {
+            dt: (h.period / s as f64) as f32,
+            tol_p: CLOSURE_TOL_POSITION * self.step_q + 1e-4,
+            tol_v: CLOSURE_TOL_VELOCITY * self.step_v + 1e-3,
+            prev: None,
+            next: 0,
+            failed: None,
+        };
+        // Seam: from the last sample, one step dt leads to the first sample shifted by 2π·α.
+        let shift: [f32; N] =
+            core::array::from_fn(|i| core::f32::consts::TAU * f32::from(h.class[i]));
+        let seam = hermite_defect(last, first, &shift, pairs.dt);
+        if !pairs.within(seam) {
+            return Err(TableError::NotClosed {
+                position: seam.0,
+                velocity: seam.1,
+            });
+        }
+        Ok(pairs)
+    }
+}
+
+impl<const N: usize> Visit<N> for SampleCheck<N> {
+    fn visit(&mut self, x: &Sample<N>) {
+        let mut all = x.q.iter().chain(x.qd.iter()).chain(x.qdd.iter());
+        if self.non_finite.is_none() && all.any(|v| !v.is_finite()) {
+            self.non_finite = Some(self.count);
+        }
+        if self.out_of_range.is_none() {
+            let bounds = [
+                (&x.q, MAX_ANGLE, Quantity::Angle),
+                (&x.qd, MAX_SPEED, Quantity::Speed),
+                (&x.qdd, MAX_ACCELERATION, Quantity::Acceleration),
+            ];
+            for (v, bound, quantity) in bounds {
+                if v.iter().any(|a| libm::fabsf(*a) > bound) {
+                    self.out_of_range = Some((self.count, quantity));
+                    break;
+                }
+            }
+        }
+        self.fastest =
+            x.qd.iter()
+                .fold(self.fastest, |m, v| m.max(libm::fabsf(*v)));
+        // Largest step between consecutive samples: the scale the seam is judged against.
+        if let Some(p) = &self.last {
+            for i in 0..N {
+                self.step_q = self.step_q.max(libm::fabsf(x.q[i] - p.q[i]));
+                self.step_v = self.step_v.max(libm::fabsf(x.qd[i] - p.qd[i]));
+            }
+        }
+        if self.first.is_none() {
+            self.first = Some(*x);
+        }
+        self.last = Some(*x);
+        self.count += 1;
+    }
+}
+
+/// The second pass of the model-free checks: every consecutive pair of samples by the seam's
+/// relations and tolerances (the samples are uniform in time with the period, and their
+/// derivatives are each other's); [`TableError::NotSmooth`] names the first pair that fails.
+struct PairCheck<const N: usize> {
+    /// Sample step T/S, s.
+    dt: f32,
+    /// Position and velocity tolerances, from the first pass's largest steps.
+    tol_p: f32,
+    tol_v: f32,
+    prev: Option<Sample<N>>,
+    /// Index of the next sample.
+    next: usize,
+    failed: Option<TableError>,
+}
+
+impl<const N: usize> PairCheck<N> {
+    fn within(&self, (dp, dv): (f32, f32)) -> bool {
+        dp <= self.tol_p && dv <= self.tol_v
+    }
+
+    fn finish(&self) -> Result<(), TableError> {
+        self.failed.map_or(Ok(()), Err)
+    }
+}
+
+impl<const N: usize> Visit<N> for PairCheck<N> {
+    fn visit(&mut self, x: &Sample<N>) {
+        if let (None, Some(p)) = (&self.failed, &self.prev) {
+            let d = hermite_defect(p, x, &[0.0; N], self.dt);
+            if !self.within(d) {
+                self.failed = Some(TableError::NotSmooth {
+                    sample: self.next - 1,
+                    position: d.0,
+                    velocity: d.1,
+                });
+            }
+        }
+        self.prev = Some(*x);
+        self.next += 1;
+    }
+}
+
+/// The checks against a model, fed one sample at a time: each sample's energy against the
+/// table's E ([`TableError::EnergyMismatch`], the first sample off), and the peak torque per
+/// joint of following the samples ([`OrbitTable::peak_torque`]).
+///
+/// Evaluated in `f32`, the target's arithmetic, on the model cast to `f32` (the host's `f64`
+/// model gives the same verdict; one that does not fit `f32` has no finite energy), with one
+/// set of sines and cosines per sample ([`Model::state_terms`]): on the Cortex-M4F image,
+/// `Model::energy` and `Model::inverse_dynamics` each took their own trigonometry through
+/// libm, 14,500 instructions per sample, and a 1024-sample table switch 30.7 M instructions.
+struct ModelCheck<const N: usize> {
+    model: Option<Model<f32, N>>,
+    energy: f32,
+    tol: f32,
+    next: usize,
+    energy_off: Option<(usize, f32)>,
+    peak: [(usize, f32); N],
+}
+
+impl<const N: usize> ModelCheck<N> {
+    /// For a table of energy `energy` (J) on `model`.
+    fn new<T: RealField + Copy>(model: &Model<T, N>, energy: f64) -> Self {
+        let model = model.cast::<f32>().ok();
+        let e = energy as f32;
+        let u_max = model.map_or(f32::NAN, |m| m.potential_max());
+        ModelCheck {
+            model,
+            energy: e,
+            tol: ENERGY_TOL_RELATIVE * e + ENERGY_TOL_POTENTIAL * u_max,
+            next: 0,
+            energy_off: None,
+            peak: [(0, 0.0); N],
+        }
+    }
+
+    /// The energy check, then the peak torque against `limits` (N·m per joint).
+    fn finish(&self, limits: &[f32; N]) -> Result<(), TableError> {
+        if let Some((sample, energy)) = self.energy_off {
+            return Err(TableError::EnergyMismatch { sample, energy });
+        }
+        torque_within(&self.peak, limits)
+    }
+}
+
+impl<const N: usize> Visit<N> for ModelCheck<N> {
+    fn visit(&mut self, x: &Sample<N>) {
+        let k = self.next;
+        self.next += 1;
+        let Some(model) = &self.model else {
+            self.energy_off.get_or_insert((k, f32::NAN));
+            return;
+        };
+        let (q, qd, qdd) = (Vector::from(x.q), Vector::from(x.qd), Vector::from(x.qdd));
+        let terms = model.state_terms(&q, &qd);
+        if self.energy_off.is_none() {
+            let ek = terms.energy(&qd);
+            // Written so that NaN fails the check.
+            let off = libm::fabsf(ek - self.energy);
+            if off.is_nan() || off > self.tol {
+                self.energy_off = Some((k, ek));
+            }
+        }
+        // The inverse dynamics M q̈ + C q̇ + G + friction, from the same terms.
+        let tau = terms.mass * qdd + terms.bias + model.friction_torque(&qd);
+        for (i, p) in self.peak.iter_mut().enumerate() {
+            let a = libm::fabsf(tau[i]);
+            // NaN is the worst torque of all: it is kept, and fails every limit.
+            if a > p.1 || a.is_nan() && !p.1.is_nan() {
+                *p = (k, a);
+            }
+        }
+    }
+}
+
+/// A model scalar as `f32` (NaN if it does not convert).
+fn to_f32<T: RealField + Copy>(x: T) -> f32 {
+    nalgebra::try_convert::<T, f64>(x).unwrap_or(f64::NAN) as f32
+}
+
+/// The model's joint torque limits, N·m.
+fn model_limits<T: RealField + Copy, const N: usize>(model: &Model<T, N>) -> [f32; N] {
+    core::array::from_fn(|i| to_f32(model.links()[i].torque_limit))
+}
+
+/// [`TableError::TorqueLimit`] at the first joint whose peak torque (sample, N·m) exceeds its
+/// limit (NaN exceeds every limit).
+fn torque_within<const N: usize>(
+    peak: &[(usize, f32); N],
+    limits: &[f32; N],
+) -> Result<(), TableError> {
+    for (joint, (&(sample, torque), &limit)) in peak.iter().zip(limits).enumerate() {
+        if torque.is_nan() || torque > limit {
+            return Err(TableError::TorqueLimit {
+                sample,
+                joint,
+                torque,
+                limit,
+            });
+        }
+    }
+    Ok(())
+}
+
+/// Where decoded samples go: kept in a table, or only counted.
+trait SampleSink<const N: usize> {
+    /// Takes one sample; false when full.
+    fn take(&mut self, x: Sample<N>) -> bool;
+}
+
+impl<const N: usize> SampleSink<N> for heapless::Vec<Sample<N>, MAX_SAMPLES> {
+    fn take(&mut self, x: Sample<N>) -> bool {
+        self.push(x).is_ok()
+    }
+}
+
+/// Counts the samples and drops them.
+struct CheckOnly {
+    count: usize,
+}
+
+impl<const N: usize> SampleSink<N> for CheckOnly {
+    fn take(&mut self, _: Sample<N>) -> bool {
+        self.count += 1;
+        self.count <= MAX_SAMPLES
+    }
+}
+
+/// Decodes a payload (its layout is the derived serde order of [`OrbitTable`]'s fields,
+/// `docs/orbit-table.md`) with the samples going to `sink` and through `check`; returns the
+/// other fields. A payload with bytes left over is malformed, as for `from_bytes`.
+fn decode_fields<const N: usize, S: SampleSink<N>, C: Visit<N>>(
+    payload: &[u8],
+    sink: &mut S,
+    check: &mut C,
+) -> Result<Head<N>, TableError> {
+    use serde::de::DeserializeSeed;
+
+    struct Fields<'s, S, C, const N: usize> {
+        sink: &'s mut S,
+        check: &'s mut C,
+        n: PhantomData<Sample<N>>,
+    }
+    struct Samples<'s, S, C, const N: usize> {
+        sink: &'s mut S,
+        check: &'s mut C,
+        n: PhantomData<Sample<N>>,
+    }
+    #[derive(Deserialize)]
+    struct Class<const N: usize>(#[serde(with = "fixed_array")] [i16; N]);
+
+    impl<'de, S: SampleSink<N>, C: Visit<N>, const N: usize> Visitor<'de> for Samples<'_, S, C, N> {
+        type Value = ();
+        fn expecting(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+            write!(f, "at most {MAX_SAMPLES} samples")
+        }
+        fn visit_seq<A: SeqAccess<'de>>(self, mut seq: A) -> Result<(), A::Error> {
+            while let Some(x) = seq.next_element::<Sample<N>>()? {
+                self.check.visit(&x);
+                if !self.sink.take(x) {
+                    return Err(de::Error::invalid_length(MAX_SAMPLES + 1, &self));
+                }
+            }
+            Ok(())
+        }
+    }
+    impl<'de, S: SampleSink<N>, C: Visit<N>, const N: usize> DeserializeSeed<'de>
+        for Samples<'_, S, C, N>
+    {
+        type Value = ();
+        fn deserialize<D: Deserializer<'de>>(self, d: D) -> Result<(), D::Error> {
+            d.deserialize_seq(self)
+        }
+    }
+    impl<'de, S: SampleSink<N>, C: Visit<N>, const N: usize> Visitor<'de> for Fields<'_, S, C, N> {
+        type Value = Head<N>;
+        fn expecting(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+            f.write_str("an orbit table")
+        }
+        fn visit_seq<A: SeqAccess<'de>>(self, mut seq: A) -> Result<Head<N>, A::Error> {
+            let missing = |i: usize| de::Error::invalid_length(i, &"7 fields");
+            let kind = seq.next_element()?.ok_or_else(|| missing(0))?;
+            let Class(class) = seq.next_element()?.ok_or_else(|| missing(1))?;
+            let energy = seq.next_element()?.ok_or_else(|| missing(2))?;
+            let period = seq.next_element()?.ok_or_else(|| missing(3))?;
+            let fingerprint = seq.next_element()?.ok_or_else(|| missing(4))?;
+            let floquet = seq.next_element()?.ok_or_else(|| missing(5))?;
+            seq.next_element_seed(Samples {
+                sink: self.sink,
+                check: self.check,
+                n: PhantomData,
+            })?
+            .ok_or_else(|| missing(6))?;
+            Ok(Head {
+                kind,
+                class,
+                energy,
+                period,
+                fingerprint,
+                floquet,
+            })
+        }
+    }
+
+    let mut d = postcard::Deserializer::from_bytes(payload);
+    let head = d
+        .deserialize_tuple(
+            7,
+            Fields {
+                sink,
+                check,
+                n: PhantomData,
+            },
+        )
+        .map_err(|_| TableError::Malformed)?;
+    if !d.finalize().map_err(|_| TableError::Malformed)?.is_empty() {
+        return Err(TableError::Malformed);
+    }
+    Ok(head)
 }

@@ -555,3 +555,67 @@ fn model_checks_are_distinct() {
     let peak = ex.peak_torque(&pm);
     assert!(peak.iter().all(|(k, t)| *k < 16 && *t > 0.1), "{peak:?}");
 }
+
+/// The in-place decoder and the check-only decoder (the flash store's, on the target) give
+/// exactly `from_bytes_for`'s verdict on a physical table, every single-byte corruption of it
+/// and the models that refuse it (another fingerprint, too weak motors); the in-place one
+/// builds the same table and leaves `None` after an error.
+#[test]
+fn check_only_and_in_place_decoders_agree_with_from_bytes() {
+    let pm = point_mass_preset::<f32>();
+    let other = Model::<f32, 2>::new(
+        9.81,
+        [Link::point_mass(2.0, 1.0), Link::point_mass(1.0, 1.0)],
+    )
+    .unwrap();
+    let good = with_header(&spec_payload(&physical()), 2);
+    let mut cases = vec![good.clone()];
+    for i in 0..good.len() {
+        for flip in [0x01u8, 0x80] {
+            let mut b = good.clone();
+            b[i] ^= flip;
+            cases.push(b);
+        }
+    }
+    let reference = OrbitTable::<2>::from_bytes_for(&good, &pm).unwrap();
+    let mut verdicts = std::collections::BTreeSet::new();
+    for (n, b) in cases.iter().enumerate() {
+        for model in [pm, other, limited(1e-9)] {
+            let full = OrbitTable::<2>::from_bytes_for(b, &model);
+            let check = OrbitTable::<2>::check_bytes_for(b, &model);
+            assert_eq!(
+                full.as_ref().map(|_| ()).map_err(|e| *e),
+                check.map(|_| ()),
+                "case {n}"
+            );
+            verdicts.insert(match &full {
+                Ok(_) => "ok".to_string(),
+                Err(e) => format!("{e:?}")
+                    .split(|c: char| !c.is_alphanumeric())
+                    .next()
+                    .unwrap_or_default()
+                    .to_string(),
+            });
+            if let (Ok(t), Ok(info)) = (&full, check) {
+                assert_eq!(info.samples, t.len());
+                assert_eq!(info.period, t.period());
+                assert_eq!(info.energy, t.energy());
+                assert_eq!(info.kind, t.kind());
+                assert_eq!(info.fingerprint, t.fingerprint());
+            }
+            for start in [None, Some(reference.clone())] {
+                let mut place = start;
+                let r = OrbitTable::<2>::decode_into(&mut place, b, &model);
+                assert_eq!(full.as_ref().map(|_| ()).map_err(|e| *e), r, "case {n}");
+                match &full {
+                    Ok(t) => assert_eq!(place.as_ref(), Some(t)),
+                    Err(_) => assert!(place.is_none(), "case {n}: half-decoded table kept"),
+                }
+            }
+        }
+    }
+    // The cases reach the accepting path and the model checks, not only the CRC.
+    for v in ["ok", "FingerprintMismatch", "TorqueLimit", "CrcMismatch"] {
+        assert!(verdicts.contains(v), "{v}: {verdicts:?}");
+    }
+}

@@ -1,5 +1,7 @@
-//! `eigenorbit flash`: sends an orbit table to a target over `sil:`, `file:` or `serial:` with
-//! the flash protocol (docs/flash.md), shows progress, checks the result, and reports status.
+//! The flash client: sends an orbit table to a target over `sil:`, `file:`, `serial:` or
+//! `qemu:` (the emulated board, booted for the flash) with the flash protocol (docs/flash.md),
+//! checks the result, and describes a target's slots.
+//! `eigenorbit flash` ([`crate::cli::flash`]) and the demo use it.
 //!
 //! Every transport runs the same protocol against the same updater (`firmware::flash`): for
 //! `file:` the updater runs here, on the image, so the image ends up byte for byte as a real
@@ -8,15 +10,17 @@
 use std::path::{Path, PathBuf};
 use std::time::Duration;
 
-use eigenorbit_firmware::flash::{FlashRequest, FlashResponse, SlotInfo};
-use eigenorbit_firmware::flash::{Layout, SlotStore};
-use eigenorbit_firmware::flash::{SlotState, UpdateError, update_requests};
+use eigenorbit_firmware::flash::{
+    FlashOp, FlashRequest, FlashResponse, Layout, SlotInfo, SlotState, SlotStore, UpdateError,
+    update_requests,
+};
 use eigenorbit_firmware::model::{Fingerprint, Model, ModelError};
 use eigenorbit_firmware::table::{self, Header, OrbitKind, OrbitTable, TableError};
 use eigenorbit_sim::flash_image::FileFlash;
 use eigenorbit_sim::flash_service::{
-    FlashLink, IoxFlashClient, LinkError, LocalLink, SerialFlashClient, target_geometry,
+    FlashLink, IoxFlashClient, LinkError, LocalLink, target_geometry,
 };
+use eigenorbit_sim::line_link::SerialFlashClient;
 use eigenorbit_sim::model_file::AnyModel;
 use eigenorbit_sim::transport::Instance;
 
@@ -29,6 +33,9 @@ pub enum Target {
     File(PathBuf),
     /// A serial device.
     Serial(String),
+    /// The emulated board booted on this flash file (`firmware/target-mps2` under QEMU), flashed
+    /// over its UART and powered off again.
+    Qemu(PathBuf),
 }
 
 impl std::str::FromStr for Target {
@@ -43,6 +50,7 @@ impl std::str::FromStr for Target {
             "sil" => Ok(Target::Sil(rest.to_owned())),
             "file" => Ok(Target::File(PathBuf::from(rest))),
             "serial" => Ok(Target::Serial(rest.to_owned())),
+            "qemu" => Ok(Target::Qemu(PathBuf::from(rest))),
             _ => Err(bad()),
         }
     }
@@ -52,9 +60,14 @@ impl std::str::FromStr for Target {
 #[derive(Debug, thiserror::Error)]
 #[non_exhaustive]
 pub enum FlashClientError {
-    /// The `--target` argument is not `sil:NAME`, `file:PATH` or `serial:DEV`.
-    #[error("bad target `{0}`: expected sil:<instance>, file:<image> or serial:<device>")]
+    /// The `--target` argument is not `sil:NAME`, `file:PATH`, `serial:DEV` or `qemu:IMG`.
+    #[error(
+        "bad target `{0}`: expected sil:<instance>, file:<image>, serial:<device> or qemu:<flash image>"
+    )]
     BadTarget(String),
+    /// The emulated board could not be started.
+    #[error(transparent)]
+    Qemu(#[from] eigenorbit_sim::qemu::QemuError),
     /// The table file could not be read.
     #[error("cannot read {path}: {source}")]
     Read {
@@ -178,9 +191,11 @@ pub fn flash_over(
     let total = image.bytes.len();
     let mut last = st;
     for req in update_requests(&image.bytes, image.fingerprint, 1) {
-        let step = match req.op {
-            1 => "begin".to_string(),
-            2 => format!("chunk at offset {}", req.offset),
+        let op = FlashOp::from_code(req.op);
+        let chunk = op == Some(FlashOp::Chunk);
+        let step = match op {
+            Some(FlashOp::Begin) => "begin".to_string(),
+            Some(FlashOp::Chunk) => format!("chunk at offset {}", req.offset),
             _ => "commit".to_string(),
         };
         let r = link.request(&req);
@@ -191,13 +206,13 @@ pub fn flash_over(
             Ok(r) => r,
             Err(e) => {
                 // Leave the target clean for the next try; its active table is untouched anyway.
-                if req.op == 2 {
+                if chunk {
                     let _ = link.request(&FlashRequest::abort(0));
                 }
                 return Err(e);
             }
         };
-        if req.op == 2 {
+        if chunk {
             progress(req.offset as usize + req.len as usize, total);
         }
         last = r;
@@ -257,6 +272,9 @@ pub fn connect(target: &Target) -> Result<Box<dyn FlashLink>, FlashClientError> 
             }
         }
         Target::Serial(dev) => Ok(Box::new(SerialFlashClient::open(dev, TIMEOUT)?)),
+        Target::Qemu(flash) => Ok(Box::new(eigenorbit_sim::qemu::QemuLink::start(
+            flash, TIMEOUT,
+        )?)),
         Target::File(_) => Err(FlashClientError::BadTarget(
             "file: targets are served in-process".into(),
         )),
@@ -386,35 +404,9 @@ pub fn status_json(r: &FlashResponse) -> serde_json::Value {
     })
 }
 
-/// Arguments of `eigenorbit flash`.
-#[derive(Debug, clap::Args)]
-pub struct FlashArgs {
-    /// The table to flash (`.eorb`); not needed with --status or --abort.
-    #[arg(required_unless_present_any = ["status", "abort"])]
-    pub file: Option<PathBuf>,
-    /// sil:<instance> | file:<image> | serial:<device>
-    #[arg(long, short)]
-    pub target: Target,
-    /// Show both slots instead of flashing.
-    #[arg(long, conflicts_with = "abort")]
-    pub status: bool,
-    /// Abort an update left in progress on the target.
-    #[arg(long)]
-    pub abort: bool,
-    /// Abort an update left in progress before flashing.
-    #[arg(long)]
-    pub force: bool,
-    /// For file: targets, the model the target runs (file or preset), whose fingerprint tables
-    /// must match. sil: and serial: targets know their own model.
-    #[arg(long, short, default_value = "point-mass")]
-    pub model: String,
-    /// Print one JSON object instead of text.
-    #[arg(long)]
-    pub json: bool,
-}
-
-/// Links of the store a `file:` image was made for, from its size.
-fn image_links(path: &Path) -> Option<u8> {
+/// Links of the store a `file:` image was made for, from its size (`None`: missing, or not
+/// an image of this tool).
+pub fn image_links(path: &Path) -> Option<u8> {
     let len = std::fs::metadata(path).ok()?.len();
     [2u8, 3].into_iter().find(|&n| {
         let g = if n == 2 {
@@ -424,76 +416,4 @@ fn image_links(path: &Path) -> Option<u8> {
         };
         u64::from(g.capacity()) == len
     })
-}
-
-/// Runs `eigenorbit flash`.
-pub fn run(a: &FlashArgs) -> anyhow::Result<()> {
-    let image = match &a.file {
-        Some(p) if !a.status && !a.abort => Some(Image::read(p)?),
-        _ => None,
-    };
-    let r = match &a.target {
-        Target::File(path) => {
-            let model = crate::model_file::load(&a.model)?;
-            let n = match &image {
-                Some(i) => i.n_links,
-                None => image_links(path).ok_or_else(|| {
-                    anyhow::anyhow!(
-                        "{} is not a flash image of this tool (missing, or of unknown size)",
-                        path.display()
-                    )
-                })?,
-            };
-            if usize::from(n) != model.n_links() {
-                anyhow::bail!(
-                    "the table has {n} links but model `{}` has {}",
-                    a.model,
-                    model.n_links()
-                );
-            }
-            with_file_link(path, &model, |l| act(a, l, image.as_ref()))?
-        }
-        t => act(a, connect(t)?.as_mut(), image.as_ref())?,
-    };
-    if a.json {
-        println!("{}", serde_json::to_string_pretty(&status_json(&r))?);
-    } else {
-        if let Some(i) = &image {
-            let s = r.active_slot().map_or("?", slot_name);
-            println!(
-                "flashed {} bytes (crc {:08x}, T = {:.6} s) into slot {s}; verified, active",
-                i.bytes.len(),
-                i.crc,
-                i.period
-            );
-        }
-        print!("{}", format_status(&r));
-    }
-    Ok(())
-}
-
-fn act(
-    a: &FlashArgs,
-    link: &mut dyn FlashLink,
-    image: Option<&Image>,
-) -> Result<FlashResponse, FlashClientError> {
-    if a.status {
-        return status_over(link);
-    }
-    if a.abort {
-        return abort_over(link);
-    }
-    let Some(image) = image else {
-        return status_over(link);
-    };
-    let bar = indicatif::ProgressBar::new(image.bytes.len() as u64);
-    bar.set_style(
-        indicatif::ProgressStyle::with_template("{bar:40} {bytes}/{total_bytes} {msg}")
-            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
-    );
-    let r = flash_over(link, image, a.force, |sent, _| {
-        bar.set_position(sent as u64)
-    });
-    bar.finish_and_clear();
-    r
 }

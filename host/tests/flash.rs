@@ -17,8 +17,9 @@ use eigenorbit_host::flash_client::{
 };
 use eigenorbit_sim::flash_image::FileFlash;
 use eigenorbit_sim::flash_service::{
-    FlashService, IoxFlashClient, SerialFlashClient, SerialFlashServer, target_geometry,
+    FlashService, IoxFlashClient, SerialFlashServer, target_geometry,
 };
+use eigenorbit_sim::line_link::SerialFlashClient;
 use eigenorbit_sim::model_file::AnyModel;
 use eigenorbit_sim::transport::{Instance, cleanup};
 
@@ -307,7 +308,9 @@ fn cli_flashes_a_file_image_and_shows_status() {
     // Clear errors.
     let (ok, _, err) = eigenorbit(&["flash", eorb.to_str().unwrap(), "--target", "usb:x"]);
     assert!(
-        !ok && err.contains("expected sil:<instance>, file:<image> or serial:<device>"),
+        !ok && err.contains(
+            "expected sil:<instance>, file:<image>, serial:<device> or qemu:<flash image>"
+        ),
         "{err}"
     );
     let junk = dir.file("junk.eorb");

@@ -12,7 +12,7 @@ use core::fmt;
 
 use crate::flash::nor::FlashError;
 use crate::model::Fingerprint;
-use crate::table::{self, OrbitKind, OrbitTable, Quantity, TableError, TableField};
+use crate::table::{self, OrbitKind, Quantity, TableError, TableField, TableInfo};
 
 /// Payload bytes of one [`FlashRequest`] chunk. Every chunk but the last carries exactly this many.
 pub const FLASH_CHUNK: usize = 512;
@@ -228,16 +228,17 @@ impl SlotInfo {
         u8::try_from(self.kind).ok().and_then(OrbitKind::from_code)
     }
 
-    /// Marks the slot valid and describes `table` in it (kind, fingerprint, period, energy,
-    /// sample count); the record fields (`seq`, `len`, `crc`) are left as they are.
-    pub fn describe<const N: usize>(&mut self, table: &OrbitTable<N>) {
+    /// Marks the slot valid and describes the checked table `table` in it (kind, fingerprint,
+    /// period, energy, sample count); the record fields (`seq`, `len`, `crc`) are left as they
+    /// are.
+    pub fn describe(&mut self, table: &TableInfo) {
         self.state = SlotState::Valid as u32;
         self.reason = 0;
-        self.kind = u32::from(table.kind().code());
-        self.fingerprint = table.fingerprint().0;
-        self.period = table.period();
-        self.energy = table.energy();
-        self.samples = table.len() as u32;
+        self.kind = u32::from(table.kind.code());
+        self.fingerprint = table.fingerprint.0;
+        self.period = table.period;
+        self.energy = table.energy;
+        self.samples = table.samples as u32;
     }
 }
 
