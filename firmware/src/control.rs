@@ -390,6 +390,8 @@ struct Gains {
     kd: f32,
     /// k_E = κ_E Ω / ⟨|q̇*|²⟩, s/rad².
     ke: f32,
+    /// Ticks of one friction-adaptation window: the table's period in ticks (at least 1).
+    window_ticks: u32,
 }
 
 /// Energy books of the running adaptation window.
@@ -654,7 +656,9 @@ impl<const N: usize> ControllerParams<N> {
                     .map(|p| p.qd.iter().map(|v| v * v).sum::<f32>())
                     .sum();
                 let mean_speed2 = sum / t.len().max(1) as f32;
+                let tick_s = self.config.period_ns as f32 * 1e-9;
                 Gains {
+                    window_ticks: libm::roundf(t.period() as f32 / tick_s).max(1.0) as u32,
                     kp: self.config.transverse_stiffness * omega * omega,
                     kd: self.config.transverse_damping * omega,
                     ke: if mean_speed2 > 0.0 {
@@ -1106,14 +1110,11 @@ impl<const N: usize> ControllerParams<N> {
         (cmd, tel)
     }
 
+    /// Closes the adaptation window once it spans a period of the table (its length in ticks
+    /// is derived with the gains, not per tick: the division and rounding per tick, with the
+    /// register spills around them, cost the tracking tick 57 instructions, callgrind).
     fn close_adapt_window(&self, st: &mut ControllerState<N>, energy: f32) {
-        let Some(t) = self.table.as_ref() else {
-            return;
-        };
-        let period_s = t.period() as f32;
-        let tick_s = self.config.period_ns as f32 * 1e-9;
-        let n = libm::roundf(period_s / tick_s).max(1.0) as u32;
-        if st.adapt.ticks < n {
+        if self.table.is_none() || st.adapt.ticks < self.gains.window_ticks {
             return;
         }
         let w = st.adapt;
