@@ -4,6 +4,7 @@
 # found. Needs the nightly toolchain and cargo-fuzz (`cargo install cargo-fuzz`).
 #
 #   scripts/fuzz.sh [SECONDS]        JOBS=2 scripts/fuzz.sh 300   (two targets at a time)
+#   TARGETS=model_file scripts/fuzz.sh 330                       (some targets only)
 #
 # Built without a sanitizer (`-s none`: the code under test is safe Rust, where ASan finds
 # nothing a panic would not) and with debug assertions and overflow checks (`-a`), so an
@@ -13,7 +14,7 @@ set -euo pipefail
 secs=${1:-300}
 jobs=${JOBS:-1}
 cd "$(dirname "$0")/../fuzz"
-targets=(table_decode flash_protocol controller_frames cobs_frames model_file)
+read -r -a targets <<<"${TARGETS:-table_decode flash_protocol controller_frames cobs_frames model_file}"
 cargo +nightly fuzz build -s none -a >/dev/null
 mkdir -p logs
 run_one() {
