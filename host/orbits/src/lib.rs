@@ -21,7 +21,11 @@
 //! - [`distance`]: how far a state is from a tabulated orbit, in the scaled state space
 //!   (q, q̇·T/2π): the one transverse metric that judges runs (demo, eval, run plots).
 
+pub mod bifurcation;
 pub mod brake;
+pub mod bvp;
+pub mod classify;
+pub mod continuation;
 pub mod distance;
 pub mod floquet;
 pub mod jacobi;
