@@ -32,4 +32,5 @@ pub mod jacobi;
 pub mod modes;
 pub mod ode;
 pub mod orbit;
+pub mod search;
 pub mod shooting;
