@@ -131,7 +131,7 @@ impl std::fmt::Display for BifurcationKind {
 }
 
 /// One point of a family (at the corrector's tolerance).
-#[derive(Clone, Debug)]
+#[derive(Clone, Debug, PartialEq)]
 pub struct FamilyPoint<const N: usize> {
     /// Segment starts, T, E.
     pub point: BvpPoint<N>,
@@ -161,7 +161,7 @@ impl<const N: usize> FamilyPoint<N> {
 }
 
 /// A located bifurcation.
-#[derive(Clone, Debug)]
+#[derive(Clone, Debug, PartialEq)]
 pub struct Bifurcation<const N: usize> {
     /// Fold, branch point or period doubling.
     pub kind: BifurcationKind,

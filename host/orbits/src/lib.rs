@@ -15,6 +15,12 @@
 //!   symmetric quarter-period shooting and pseudo-arclength continuation), and [`jacobi`] —
 //!   the Jacobi metric g = 2(E − U)·M, string relaxation to its geodesics, toroidal orbits of
 //!   every winding class (string, then shooting) and point-to-point geodesics.
+//! - The general machinery every class shares: [`bvp`] (the periodic boundary-value problem
+//!   by multiple shooting, any N), [`continuation`] (pseudo-arclength families in (states, T, E)
+//!   with fold, branch-point and period-doubling detection), [`bifurcation`] (branch switching),
+//!   [`classify`] (kind and identity of an orbit up to phase and symmetry), [`search`] (orbits
+//!   at one energy from starts on a Poincaré section) and [`disk`] (disk orbits: the families
+//!   born at the brake families' bifurcations).
 //! - [`orbit`]: the result every solver returns, [`orbit::PeriodicOrbit`], its independent
 //!   re-integration, its JSON record and its conversion into the flashed orbit table
 //!   (`eigenorbit_firmware::table::OrbitTable`) — bytes in memory; writing files is the tool's.
@@ -26,6 +32,7 @@ pub mod brake;
 pub mod bvp;
 pub mod classify;
 pub mod continuation;
+pub mod disk;
 pub mod distance;
 pub mod floquet;
 pub mod jacobi;

@@ -303,3 +303,39 @@ pub fn of_kind<const N: usize>(report: &SearchReport<N>, kind: OrbitKind) -> Vec
         .filter(|f| f.orbit.kind == kind)
         .collect()
 }
+
+/// The period guess of a seed state: the time of its first return to the hyperplane through
+/// it normal to the flow (crossed in the flow's direction) within `near` of it, in the scaled
+/// state space, before `t_max`. `None` when it never comes back that close.
+pub fn seed_period<const N: usize>(
+    model: &Model<f64, N>,
+    x0: &Phase<N>,
+    near: f64,
+    t_max: f64,
+) -> Option<f64> {
+    let m = model.frictionless();
+    let sys = Dynamics { model: &m };
+    let f0 = ode::OdeSystem::rhs(&sys, 0.0, x0)?.to_dvector();
+    let x0v = x0.to_dvector();
+    let g = |x: &Phase<N>| f0.dot(&(x.to_dvector() - &x0v));
+    let mut found = None;
+    let _ = drive(&sys, 0.0, *x0, t_max, &Options::with_tol(1e-11), |s| {
+        let (g0, g1) = (g(s.x0), g(s.x1));
+        if s.t0 > 0.0 && g0 < 0.0 && g1 >= 0.0 {
+            let p = s.interpolant()?;
+            let t = ode::brent(|t| g(&p.eval(t)), s.t0, s.t1, g0, g1);
+            let x = p.eval(t);
+            let sc = t / TAU;
+            let d = (0..N)
+                .map(|i| wrap(x.q[i] - x0.q[i]).powi(2) + ((x.qd[i] - x0.qd[i]) * sc).powi(2))
+                .sum::<f64>()
+                .sqrt();
+            if d <= near {
+                found = Some(t);
+                return Ok(ControlFlow::Break(()));
+            }
+        }
+        Ok(ControlFlow::Continue(()))
+    });
+    found
+}

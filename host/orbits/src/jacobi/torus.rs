@@ -2,7 +2,7 @@
 //! geodesic of the Jacobi metric ([`crate::jacobi::string`]), turned into an initial state and period,
 //! refined by the engine's Newton shooting ([`crate::shooting`]) to closure ≤ 1e-10 modulo 2πα,
 //! and qualified by its Floquet multipliers; several strings per class find the distinct minima,
-//! and a found orbit is continued in energy.
+//! and a found orbit is continued in energy (pseudo-arclength, [`crate::continuation`]).
 //!
 //! # From string to initial state
 //! Toroidal orbits are strongly unstable (multipliers 10²–10⁴), so single shooting needs a good
@@ -17,6 +17,10 @@ use std::f64::consts::PI;
 use eigenorbit_firmware::model::{Model, Vector};
 use eigenorbit_firmware::table::OrbitKind;
 
+use crate::bvp::{BvpOptions, BvpPoint};
+use crate::continuation::{
+    self, Bifurcation, BifurcationKind, ContinuationError, ContinuationOptions, Heading,
+};
 use crate::jacobi::metric::{JacobiError, JacobiMetric};
 use crate::jacobi::string::{
     DiscreteString, RelaxOptions, RelaxRecord, Scheme, StringError, class_offset, relax,
@@ -95,6 +99,9 @@ pub enum TorusError {
     /// Newton shooting failed.
     #[error("shooting: {0}")]
     Shooting(#[from] ShootingError),
+    /// The continuation in energy could not start.
+    #[error("continuation: {0}")]
+    Continuation(#[from] ContinuationError),
     /// Integrating the refined orbit failed.
     #[error("integration: {0}")]
     Integrate(#[from] ode::IntegrateError),
@@ -596,16 +603,19 @@ pub fn toroidal_orbits<const N: usize>(
 pub enum TorusFamilyEnd {
     /// The target energy was reached.
     Reached,
-    /// Newton failed at ever smaller steps: a fold (a multiplier at 1, the Jacobian singular)
-    /// or the end of the family (e.g. the orbit runs into an equilibrium as E falls).
+    /// The family did not reach the target: it folded back (`singular`: a multiplier pair at
+    /// +1 where dE/ds = 0, located by bisection on the arclength; the continuation went on along
+    /// the branch until it left the energy interval on the start's side) or it ended (the
+    /// corrector failed at the smallest step, or the orbit became too unstable to resolve).
     Stopped {
-        /// Energy of the last orbit found, J.
+        /// For a fold: its energy, the family's extreme toward the target; otherwise the energy
+        /// of the last branch point, J.
         last_energy: f64,
-        /// Energy at which the smallest step failed, J.
+        /// The next requested energy beyond it (not reached), J.
         failed_energy: f64,
-        /// Whether the failure was a singular shooting Jacobian (a fold/bifurcation).
+        /// Whether the end is a fold.
         singular: bool,
-        /// The last error message.
+        /// What happened, in words.
         reason: String,
     },
 }
@@ -621,12 +631,8 @@ impl std::fmt::Display for TorusFamilyEnd {
                 reason,
             } => write!(
                 f,
-                "{} after E = {last_energy:.9} J (failed at {failed_energy:.9} J: {reason})",
-                if *singular {
-                    "fold (singular shooting Jacobian)"
-                } else {
-                    "family ends"
-                }
+                "{} at E = {last_energy:.9} J (not reached: {failed_energy:.9} J; {reason})",
+                if *singular { "fold" } else { "family ends" }
             ),
         }
     }
@@ -635,15 +641,19 @@ impl std::fmt::Display for TorusFamilyEnd {
 /// A toroidal family continued in energy.
 #[derive(Clone, Debug, PartialEq)]
 pub struct TorusFamily<const N: usize> {
-    /// Orbits in the order found (energies monotone from the start toward the target).
+    /// The first orbit, then the orbits at the requested energies in arclength order (after a
+    /// fold the energies turn back: the orbits stay on the one branch).
     pub orbits: Vec<ToroidalOrbit<N>>,
+    /// Folds, branch points and period doublings along the branch.
+    pub bifurcations: Vec<Bifurcation<N>>,
     /// How it ended.
     pub end: TorusFamilyEnd,
 }
 
-/// Natural-parameter continuation of a toroidal orbit in energy toward `target` (J), `steps`
-/// nominal steps, secant predictor on (x₀, T), step halving on failure down to 1/64 of the
-/// nominal step; a failure below that ends the family and is reported.
+/// Pseudo-arclength continuation ([`crate::continuation`]) of a toroidal orbit in energy toward
+/// `target` (J), with the orbits solved exactly at the `steps` energies E₀ + k(target − E₀)/steps.
+/// A fold does not switch branch: the continuation follows the family around it (and reports
+/// it); it stops when the energy leaves the interval between E₀ and the target.
 pub fn continue_family<const N: usize>(
     model: &Model<f64, N>,
     first: ToroidalOrbit<N>,
@@ -658,76 +668,113 @@ pub fn continue_family<const N: usize>(
     }
     let class = first.orbit.class;
     let e0 = first.orbit.energy;
-    let nominal = (target - e0) / steps as f64;
-    let mut h = nominal;
+    let h = (target - e0) / steps as f64;
+    let targets: Vec<f64> = (1..=steps)
+        .map(|k| {
+            if k == steps {
+                target
+            } else {
+                e0 + h * k as f64
+            }
+        })
+        .collect();
+    let (lo, hi) = (e0.min(target), e0.max(target));
+    let copts = ContinuationOptions {
+        e_min: lo - 1e-9 * lo.abs().max(1.0),
+        e_max: hi + 1e-9 * hi.abs().max(1.0),
+        exact: BvpOptions {
+            tol: opts.shooting.tol,
+            ..BvpOptions::default()
+        },
+        ..ContinuationOptions::default()
+    };
+    let start = BvpPoint::from_trajectory(
+        model,
+        first.orbit.initial,
+        first.orbit.period,
+        copts.corrector.segments,
+        1e-12,
+    )
+    .map_err(|e| TorusError::Continuation(ContinuationError::Start(e)))?;
+    let heading = if target >= e0 {
+        Heading::Up
+    } else {
+        Heading::Down
+    };
+    let fam = continuation::continue_family(
+        model,
+        class,
+        &start,
+        heading,
+        &targets,
+        &copts,
+        &mut |_, _| {},
+    )?;
     let mut orbits = vec![first];
-    let mut failures_in_row = 0;
-    loop {
-        let last = &orbits[orbits.len() - 1];
-        let e_last = last.orbit.energy;
-        if (target - e_last).abs() <= 1e-12 * target.abs().max(1.0) {
-            return Ok(TorusFamily {
-                orbits,
-                end: TorusFamilyEnd::Reached,
-            });
+    for o in fam.orbits {
+        if o.closure_residual > 1e-10 {
+            continue;
         }
-        let e_next = if (target - e_last).abs() < h.abs() * 1.0001 {
-            target
-        } else {
-            e_last + h
-        };
-        // Secant predictor through the last two orbits, scaled to the step.
-        let (mut x, mut t) = (last.orbit.initial, last.orbit.period);
-        if orbits.len() >= 2 {
-            let prev = &orbits[orbits.len() - 2];
-            let de = e_last - prev.orbit.energy;
-            if de.abs() > 0.0 {
-                let f = (e_next - e_last) / de;
-                x.q += (last.orbit.initial.q - prev.orbit.initial.q) * f;
-                x.qd += (last.orbit.initial.qd - prev.orbit.initial.qd) * f;
-                t += (last.orbit.period - prev.orbit.period) * f;
-            }
-        }
-        // Put the predicted state on the new energy level by scaling the velocity.
-        let u = model.potential_energy(&x.q);
-        let kin = model.kinetic_energy(&x.q, &x.qd);
-        if e_next > u && kin > 0.0 {
-            x.qd *= ((e_next - u) / kin).sqrt();
-        }
-        let guess = OrbitGuess {
-            initial: x,
-            period: t,
-            length: last.string_length,
-        };
-        match refine(model, e_next, class, guess, opts) {
-            Ok(o) => {
-                orbits.push(o);
-                failures_in_row = 0;
-                if h.abs() < nominal.abs() {
-                    h = (h * 2.0).clamp(-nominal.abs(), nominal.abs());
-                }
-            }
-            Err(err) => {
-                failures_in_row += 1;
-                if h.abs() <= nominal.abs() / 64.0 || failures_in_row > 12 {
-                    let singular = matches!(
-                        err,
-                        TorusError::Shooting(ShootingError::SingularJacobian { .. })
-                    );
-                    return Ok(TorusFamily {
-                        orbits,
-                        end: TorusFamilyEnd::Stopped {
-                            last_energy: e_last,
-                            failed_energy: e_next,
-                            singular,
-                            reason: err.to_string(),
-                        },
-                    });
-                }
-                h *= 0.5;
-            }
-        }
+        let (action, path_length) = action_and_length(model, &o, 2048)?;
+        orbits.push(ToroidalOrbit {
+            string_length: f64::NAN,
+            action,
+            path_length,
+            guess: OrbitGuess {
+                initial: o.initial,
+                period: o.period,
+                length: f64::NAN,
+            },
+            relax_iterations: Vec::new(),
+            newton_iterations: 0,
+            orbit: PeriodicOrbit {
+                kind: OrbitKind::Toroidal,
+                ..o
+            },
+        });
     }
+    let reached = orbits
+        .last()
+        .is_some_and(|o| (o.orbit.energy - target).abs() <= 1e-12 * target.abs().max(1.0));
+    let fold = fam
+        .bifurcations
+        .iter()
+        .find(|b| b.kind == BifurcationKind::Fold);
+    let end = if reached {
+        TorusFamilyEnd::Reached
+    } else {
+        let beyond = |e: f64| if target >= e0 { e } else { -e };
+        let extreme = match fold {
+            Some(b) => b.energy(),
+            None => fam
+                .points
+                .last()
+                .map_or(e0, crate::continuation::FamilyPoint::energy),
+        };
+        let failed = targets
+            .iter()
+            .copied()
+            .find(|&e| beyond(e) > beyond(extreme))
+            .unwrap_or(target);
+        TorusFamilyEnd::Stopped {
+            last_energy: extreme,
+            failed_energy: failed,
+            singular: fold.is_some(),
+            reason: match fold {
+                Some(b) => format!(
+                    "the family turns back at T = {:.6} s and was followed to {}",
+                    b.period(),
+                    fam.end
+                ),
+                None => fam.end.to_string(),
+            },
+        }
+    };
+    Ok(TorusFamily {
+        orbits,
+        bifurcations: fam.bifurcations,
+        end,
+    })
 }
 
 /// The lowest energy at which an orbit of class α can exist, J: a closed curve of class α
