@@ -2,6 +2,8 @@
 //! (`--model`, `--samples`, `--steps`, `--class`, comma-separated vectors) and the checks that
 //! turn them into the solvers' inputs with messages naming the option.
 
+use std::path::{Path, PathBuf};
+
 use anyhow::{Context, Result, bail};
 use clap::Args;
 use eigenorbit_firmware::model::{Model, Vector};
@@ -133,4 +135,20 @@ pub fn check_class_energy<const N: usize>(
         );
     }
     Ok(())
+}
+
+/// The k-th of several output files: FILE itself for k = 1, FILE-k.ext after it.
+pub fn numbered(path: &Path, k: usize) -> PathBuf {
+    if k == 1 {
+        return path.to_path_buf();
+    }
+    let stem = path
+        .file_stem()
+        .map(|s| s.to_string_lossy().to_string())
+        .unwrap_or_default();
+    let ext = path
+        .extension()
+        .map(|s| s.to_string_lossy().to_string())
+        .unwrap_or_else(|| "eorb".into());
+    path.with_file_name(format!("{stem}-{k}.{ext}"))
 }

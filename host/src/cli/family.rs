@@ -8,6 +8,8 @@ use anyhow::{Context, Result, bail};
 use clap::{Args, Subcommand};
 use eigenorbit_firmware::model::Model;
 use eigenorbit_orbits::brake::{BrakeFamily, BrakeOptions, brake_family, count_distinct};
+use eigenorbit_orbits::continuation::ContinuationOptions;
+use eigenorbit_orbits::disk::{Origin, families_from_brake};
 use eigenorbit_orbits::jacobi::torus::{
     TorusFamilyEnd, TorusOptions, class_threshold, continue_family,
 };
@@ -17,6 +19,7 @@ use serde_json::json;
 use super::args::{
     BrakeGridArgs, ModelArgs, check_class_energy, load_model, parse_class, samples_arg, steps_arg,
 };
+use super::disk::bifurcation_json;
 use super::orbit::{one_orbit, orbit_json, torus_json};
 use crate::table_file::write_table;
 use crate::with_model;
@@ -28,6 +31,8 @@ pub enum FamilyCommand {
     Brake(FamilyBrakeArgs),
     /// A toroidal family of class α continued in energy from E0 to E1 (fold/end reported).
     Torus(FamilyTorusArgs),
+    /// The disk families born at the brake families' bifurcations, over an energy grid.
+    Disk(super::disk::FamilyDiskArgs),
 }
 
 /// Arguments of `family brake`.
@@ -145,7 +150,9 @@ pub fn run_family_brake(a: &FamilyBrakeArgs) -> Result<()> {
             }))
             .collect();
         let orbits: Vec<_> = fams.iter().flat_map(|f| f.orbits.iter().map(orbit_json)).collect();
-        let doc = json!({ "model": a.model.model, "orbits": orbits, "families": fam_json, "counts": counts });
+        let e_top = energies.iter().copied().fold(0.0, f64::max);
+        let bifurcations = brake_bifurcations(m, &a.grid.modes(m.links().len()), e_top)?;
+        let doc = json!({ "model": a.model.model, "orbits": orbits, "families": fam_json, "counts": counts, "bifurcations": bifurcations });
         if let Some(dir) = &a.out_dir {
             std::fs::write(dir.join("family.json"), serde_json::to_string_pretty(&doc)?)
                 .with_context(|| format!("writing {}", dir.join("family.json").display()))?;
@@ -163,12 +170,46 @@ pub fn run_family_brake(a: &FamilyBrakeArgs) -> Result<()> {
                         o.floquet.max_modulus, o.stable);
                 }
             }
+            for b in &bifurcations {
+                println!("bifurcation of mode {}: {} at E = {:.6} J, T = {:.6} s", b["mode"], b["kind"], b["energy"].as_f64().unwrap_or(f64::NAN), b["period"].as_f64().unwrap_or(f64::NAN));
+            }
             let min = counts.iter().filter_map(|c| c["distinct"].as_u64()).min().unwrap_or(0);
             let max = counts.iter().filter_map(|c| c["distinct"].as_u64()).max().unwrap_or(0);
             println!("distinct brake orbits per energy: {min}..={max} (Seifert: at least N = {})", m.links().len());
         }
         Ok(())
     })
+}
+
+/// The folds, branch points and period doublings of the brake families of `modes` below
+/// `e_top` J, from the full-period continuation ([`families_from_brake`]), as JSON with the mode.
+fn brake_bifurcations<const N: usize>(
+    m: &Model<f64, N>,
+    modes: &[usize],
+    e_top: f64,
+) -> Result<Vec<serde_json::Value>> {
+    let fams = families_from_brake(
+        m,
+        e_top,
+        &[],
+        0,
+        &ContinuationOptions::default(),
+        &mut |_| {},
+    )?;
+    Ok(fams
+        .iter()
+        .filter_map(|f| match f.origin {
+            Origin::Brake { mode } if modes.contains(&mode) => Some((mode, f)),
+            _ => None,
+        })
+        .flat_map(|(mode, f)| {
+            f.family.bifurcations.iter().map(move |b| {
+                let mut v = bifurcation_json(b);
+                v["mode"] = json!(mode);
+                v
+            })
+        })
+        .collect())
 }
 
 fn end_json(end: &TorusFamilyEnd) -> serde_json::Value {
@@ -224,6 +265,7 @@ pub fn run_family_torus(a: &FamilyTorusArgs) -> Result<()> {
             "orbits": orbits,
             "end": end_json(&fam.end),
             "end_text": fam.end.to_string(),
+            "bifurcations": fam.bifurcations.iter().map(bifurcation_json).collect::<Vec<_>>(),
         });
         if let Some(dir) = &a.out_dir {
             let p = dir.join("family.json");
@@ -239,6 +281,9 @@ pub fn run_family_torus(a: &FamilyTorusArgs) -> Result<()> {
                 let o = &t.orbit;
                 println!("  {:<12.6} {:<14.9} {:<10.2e} {:<10.2e} {:<12.4e} {:.9}",
                     o.energy, o.period, o.closure_residual, o.energy_drift, o.floquet.max_modulus, t.action);
+            }
+            for b in &fam.bifurcations {
+                println!("  {} at E = {:.6} J, T = {:.6} s", b.kind, b.energy(), b.period());
             }
             for p in &tables {
                 println!("table {}", p.display());

@@ -3,7 +3,8 @@
 //! Results go to stdout (text, or one JSON object with `--json`), errors to stderr with a
 //! non-zero exit code. Layout, bottom to top: [`args`] (shared argument types and parsers, a
 //! leaf), the command groups ([`model`], [`orbit`], [`family`], [`inspect`], [`plot`],
-//! [`geodesic`], [`flash`], [`eval`], [`demo`], [`sim`]; `family` reuses `orbit`'s JSON forms
+//! [`geodesic`], [`flash`], [`eval`], [`demo`], [`sim`], [`disk`]; `family` reuses `orbit`'s JSON forms
+//! and `disk`'s bifurcation JSON,
 //! and `plot` the families of `family`), and this dispatcher, which only parses and routes.
 
 use std::process::ExitCode;
@@ -13,6 +14,7 @@ use clap::{Parser, Subcommand};
 
 pub mod args;
 pub mod demo;
+pub mod disk;
 pub mod eval;
 pub mod family;
 pub mod flash;
@@ -109,6 +111,8 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::Flash(a) => flash::run(&a),
         Command::Orbit(OrbitCommand::Brake(a)) => orbit::run_orbit_brake(&a),
         Command::Orbit(OrbitCommand::Torus(a)) => orbit::run_orbit_torus(&a),
+        Command::Orbit(OrbitCommand::Disk(a)) => disk::run_orbit_disk(&a),
+        Command::Family(FamilyCommand::Disk(a)) => disk::run_family_disk(&a),
         Command::Family(FamilyCommand::Brake(a)) => family::run_family_brake(&a),
         Command::Family(FamilyCommand::Torus(a)) => family::run_family_torus(&a),
         Command::Inspect(a) => inspect::run_inspect(&a),

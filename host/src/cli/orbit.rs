@@ -1,7 +1,7 @@
 //! `eigenorbit orbit brake|torus`: one periodic orbit, printed as text or JSON and optionally
 //! written as a table; the JSON forms of orbits that the family commands reuse.
 
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 
 use anyhow::{Result, bail};
 use clap::{Args, Subcommand};
@@ -13,7 +13,7 @@ use eigenorbit_orbits::jacobi::torus::{
 use eigenorbit_orbits::orbit::{DEFAULT_SAMPLES, PeriodicOrbit, to_table};
 use serde_json::json;
 
-use super::args::{ModelArgs, check_class_energy, load_model, parse_class, samples_arg};
+use super::args::{ModelArgs, check_class_energy, load_model, numbered, parse_class, samples_arg};
 use crate::table_file::write_table;
 use crate::with_model;
 
@@ -24,6 +24,8 @@ pub enum OrbitCommand {
     Brake(OrbitBrakeArgs),
     /// A toroidal orbit (rotating joints) of winding class α at energy E.
     Torus(OrbitTorusArgs),
+    /// A disk orbit (wraps no joint, never at rest) at energy E: search, branch switching or a seed.
+    Disk(super::disk::OrbitDiskArgs),
 }
 
 /// Arguments of `orbit brake`.
@@ -154,21 +156,6 @@ fn print_torus_text<const N: usize>(t: &ToroidalOrbit<N>) {
     );
     println!("max |λ|           {:.6e}", o.floquet.max_modulus);
     println!("stable            {}", o.stable);
-}
-
-fn numbered(path: &Path, k: usize) -> PathBuf {
-    if k == 1 {
-        return path.to_path_buf();
-    }
-    let stem = path
-        .file_stem()
-        .map(|s| s.to_string_lossy().to_string())
-        .unwrap_or_default();
-    let ext = path
-        .extension()
-        .map(|s| s.to_string_lossy().to_string())
-        .unwrap_or_else(|| "eorb".into());
-    path.with_file_name(format!("{stem}-{k}.{ext}"))
 }
 
 /// `eigenorbit orbit brake`.
