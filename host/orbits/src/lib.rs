@@ -21,12 +21,14 @@
 //!   [`classify`] (kind and identity of an orbit up to phase and symmetry), [`search`] (orbits
 //!   at one energy from starts on a Poincaré section) and [`disk`] (disk orbits: the families
 //!   born at the brake families' bifurcations).
+//! - [`atlas`]: every orbit the solvers find over an energy grid, in mergeable records.
 //! - [`orbit`]: the result every solver returns, [`orbit::PeriodicOrbit`], its independent
 //!   re-integration, its JSON record and its conversion into the flashed orbit table
 //!   (`eigenorbit_firmware::table::OrbitTable`) — bytes in memory; writing files is the tool's.
 //! - [`distance`]: how far a state is from a tabulated orbit, in the scaled state space
 //!   (q, q̇·T/2π): the one transverse metric that judges runs (demo, eval, run plots).
 
+pub mod atlas;
 pub mod bifurcation;
 pub mod brake;
 pub mod bvp;

@@ -3,7 +3,7 @@
 //! Results go to stdout (text, or one JSON object with `--json`), errors to stderr with a
 //! non-zero exit code. Layout, bottom to top: [`args`] (shared argument types and parsers, a
 //! leaf), the command groups ([`model`], [`orbit`], [`family`], [`inspect`], [`plot`],
-//! [`geodesic`], [`flash`], [`eval`], [`demo`], [`sim`], [`disk`]; `family` reuses `orbit`'s JSON forms
+//! [`geodesic`], [`flash`], [`eval`], [`demo`], [`sim`], [`disk`], [`atlas`]; `family` reuses `orbit`'s JSON forms
 //! and `disk`'s bifurcation JSON,
 //! and `plot` the families of `family`), and this dispatcher, which only parses and routes.
 
@@ -13,6 +13,7 @@ use anyhow::Result;
 use clap::{Parser, Subcommand};
 
 pub mod args;
+pub mod atlas;
 pub mod demo;
 pub mod disk;
 pub mod eval;
@@ -69,6 +70,8 @@ pub enum Command {
     Plot(PlotCommand),
     /// The motion of energy E from q_A through q_B (a geodesic of the Jacobi metric).
     Geodesic(geodesic::GeodesicArgs),
+    /// Every brake, disk and toroidal orbit over an energy grid, with families and bifurcations.
+    Atlas(atlas::AtlasArgs),
 }
 
 /// Parses the command line, runs it and maps errors to a message on stderr and exit code 1
@@ -121,6 +124,7 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::Plot(PlotCommand::Family(a)) => plot::run_plot_family(&a),
         Command::Plot(PlotCommand::Torus(a)) => plot::run_plot_torus(&a),
         Command::Geodesic(a) => geodesic::run_geodesic(&a),
+        Command::Atlas(a) => atlas::run_atlas(&a),
     }
 }
 

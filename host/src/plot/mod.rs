@@ -1,7 +1,8 @@
 //! Figures: orbits and families ([`orbit`]), toroidal orbits and string relaxation ([`torus`])
 //! as PNG and SVG, and SIL run logs ([`run`]) as PNG, all drawn in the one style of [`style`]
-//! (embedded font, frame, legend).
+//! (embedded font, frame, legend); the orbit atlas's bifurcation diagram and gallery ([`atlas`]).
 
+pub mod atlas;
 pub mod orbit;
 pub mod run;
 pub mod style;
