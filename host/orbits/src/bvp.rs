@@ -559,7 +559,10 @@ pub fn solve_periodic<const N: usize>(
 }
 
 /// The verified [`PeriodicOrbit`] of a solution: multipliers from its monodromy, then the
-/// independent single-period re-integration.
+/// independent single-period re-integration — or, when that does not close to
+/// [`SEGMENT_VERIFY_ABOVE`] (the rounding of x₀ grown by the largest multiplier) and the
+/// solution has several segments, the re-integration of every segment
+/// ([`crate::orbit::verify_segments`]).
 pub fn to_orbit<const N: usize>(
     model: &Model<f64, N>,
     kind: OrbitKind,
@@ -568,14 +571,30 @@ pub fn to_orbit<const N: usize>(
 ) -> Result<PeriodicOrbit<N>, BvpError> {
     let bvp = PeriodicBvp::new(model, class, &sol.point.states[0], 1e-13)?;
     let fl = bvp.floquet(&sol.point, &sol.monodromy)?;
-    Ok(PeriodicOrbit::verified(
+    let p = &sol.point;
+    let single = PeriodicOrbit::verified(
         model,
         kind,
         None,
         class,
-        sol.point.energy,
-        sol.point.period,
-        sol.point.states[0],
-        fl,
-    )?)
+        p.energy,
+        p.period,
+        p.states[0],
+        fl.clone(),
+    )?;
+    if single.closure_residual <= SEGMENT_VERIFY_ABOVE || p.segments() == 1 {
+        return Ok(single);
+    }
+    let by_segments = PeriodicOrbit::verified_segments(
+        model, kind, None, class, p.energy, p.period, &p.states, fl,
+    )?;
+    Ok(if by_segments.closure_residual < single.closure_residual {
+        by_segments
+    } else {
+        single
+    })
 }
+
+/// A single-period closure above this makes [`to_orbit`] verify by segments: the closure every
+/// solver must reach (1e-10).
+pub const SEGMENT_VERIFY_ABOVE: f64 = 1e-10;

@@ -7,8 +7,8 @@ use std::f64::consts::{PI, TAU};
 use eigenorbit_firmware::model::{Model, Vector};
 use eigenorbit_firmware::table::OrbitKind;
 
-use crate::ode::{self, DenseSolution, Dynamics, IntegrateError, Options, Phase};
-use crate::orbit::{PeriodicOrbit, VERIFY_TOL, state_scale};
+use crate::ode::{IntegrateError, Phase};
+use crate::orbit::PeriodicOrbit;
 
 /// An orbit whose slowest point has kinetic energy below this fraction of E counts as resting
 /// there (a brake orbit); disk orbits born from brake orbits start with a minimum ~ε², so the
@@ -27,8 +27,13 @@ pub struct Shape<const N: usize> {
     pub winding: Vector<f64, N>,
     /// Smallest kinetic energy over the samples, refined at the slowest sample, J.
     pub min_kinetic: f64,
+    /// When it is reached, s in [0, T) (a rest point of a brake orbit).
+    pub t_slowest: f64,
     /// Action ∫ 2T dt over one period (trapezoid on the samples), J·s.
     pub action: f64,
+    /// How many times one period retraces a shorter closed orbit (1: primitive; k: the orbit
+    /// of period T/k and class α/k traversed k times, e.g. a later return of a search start).
+    pub cover: usize,
 }
 
 /// The shape of `orbit` from its verification run (or a fresh integration).
@@ -37,21 +42,7 @@ pub fn shape<const N: usize>(
     orbit: &PeriodicOrbit<N>,
 ) -> Result<Shape<N>, IntegrateError> {
     let m = model.frictionless();
-    let fresh;
-    let sol: &DenseSolution<Phase<N>> = match &orbit.trajectory {
-        Some(t) if t.t0() == 0.0 && t.t1() == orbit.period && *t.x0() == orbit.initial => t,
-        _ => {
-            let o = Options::scaled(VERIFY_TOL, state_scale(&orbit.initial));
-            fresh = ode::integrate_dense(
-                &Dynamics { model: &m },
-                0.0,
-                orbit.initial,
-                orbit.period,
-                &o,
-            )?;
-            &fresh
-        }
-    };
+    let sol = orbit.dense(&m)?;
     let dt = orbit.period / PATH_SAMPLES as f64;
     let samples: Vec<Phase<N>> = (0..PATH_SAMPLES).map(|k| sol.eval(k as f64 * dt)).collect();
     let kin = |x: &Phase<N>| m.kinetic_energy(&x.q, &x.qd);
@@ -72,16 +63,44 @@ pub fn shape<const N: usize>(
             a = c;
         }
     }
-    min_kinetic = min_kinetic.min(f(0.5 * (a + b)));
+    let mut t_slowest = kmin as f64 * dt;
+    let t_refined = 0.5 * (a + b);
+    if f(t_refined) < min_kinetic {
+        min_kinetic = f(t_refined);
+        t_slowest = t_refined.rem_euclid(orbit.period);
+    }
     let winding = (sol.x1().q - orbit.initial.q) / TAU;
     let action = samples.iter().map(|x| 2.0 * kin(x)).sum::<f64>() * dt;
+    let scale = orbit.initial.q.amax().max(orbit.initial.qd.amax()).max(1.0);
+    let cover = (2..=MAX_COVER)
+        .rev()
+        .find(|&k| {
+            let k16 = k as i16;
+            if orbit.class.iter().any(|a| a % k16 != 0) {
+                return false;
+            }
+            let sub: [i16; N] = orbit.class.map(|a| a / k16);
+            let x = sol.eval(orbit.period / k as f64);
+            let back = Phase::new(x.q - crate::bvp::class_shift(&sub), x.qd);
+            back.max_diff(&orbit.initial) <= COVER_TOL * scale
+        })
+        .unwrap_or(1);
     Ok(Shape {
         samples,
         winding,
         min_kinetic,
+        t_slowest,
         action,
+        cover,
     })
 }
+
+/// Largest k of a k-fold traversal [`shape`] recognises.
+pub const MAX_COVER: usize = 6;
+
+/// A state at T/k this close (relative to the state's size) to the start makes a k-fold
+/// traversal: far above the closure of a verified orbit (1e-10), far below any distinct orbit.
+const COVER_TOL: f64 = 1e-6;
 
 /// The class α as integers when every joint's net turns are within 1e-6 of one.
 pub fn integer_class<const N: usize>(winding: &Vector<f64, N>) -> Option<[i16; N]> {

@@ -540,7 +540,8 @@ fn solve_target<const N: usize>(
     orbit_of(model, class, &sol).map_err(|e| e.to_string())
 }
 
-/// The verified orbit of a solution, its kind classified from its shape.
+/// The verified orbit of a solution, its kind classified from its shape; a brake orbit gets
+/// its two rest points (the slowest point and the one half a period later) as turning points.
 pub fn orbit_of<const N: usize>(
     model: &Model<f64, N>,
     class: [i16; N],
@@ -550,6 +551,15 @@ pub fn orbit_of<const N: usize>(
     let sh = shape(model, &o)?;
     let c = integer_class(&sh.winding).unwrap_or(class);
     o.kind = kind_of(&c, sh.min_kinetic, o.energy);
+    if o.kind == OrbitKind::Brake {
+        let m = model.frictionless();
+        let path = o.dense(&m)?;
+        let t = sh.t_slowest;
+        o.turning_points = vec![
+            path.eval(t).q,
+            path.eval((t + 0.5 * o.period).rem_euclid(o.period)).q,
+        ];
+    }
     Ok(o)
 }
 

@@ -49,6 +49,11 @@ pub struct PeriodicOrbit<const N: usize> {
     pub floquet: Floquet,
     /// Linearly stable (all non-trivial multipliers on the unit circle).
     pub stable: bool,
+    /// Segment starts x_j at t = jT/M (x₀ = `initial`) of a verification by segments
+    /// ([`verify_segments`]: a strongly unstable orbit, whose one-period re-integration loses
+    /// the closure to the growth of rounding by |λ|); empty when one full-period integration
+    /// from `initial` verified it.
+    pub segments: Vec<Phase<N>>,
     /// Dense output of the verification run over [0, T] (conservative model, tolerance
     /// [`VERIFY_TOL`]), which [`to_table`] samples. `None` (or a trajectory that does not start
     /// at `initial` or end at `period`) makes `to_table` integrate the period itself. Shared, so
@@ -110,6 +115,83 @@ pub fn verify<const N: usize>(
     })
 }
 
+/// Re-integrates each segment start `states[j]` over [jT/M, (j+1)T/M] (state only, tolerance
+/// [`VERIFY_TOL`], independent of the solver that produced them) and measures the closure as
+/// the 2-norm of all the junction defects φ(x_j) − x_{j+1} (the last against x₀ + (2πα, 0)),
+/// the energy drift over every segment; the dense outputs are joined into one over [0, T].
+/// For M = 1 this is [`verify`]. A multiplier λ of the orbit enters each segment as |λ|^(1/M)
+/// instead of |λ|, so orbits with |λ| of 10⁷ and more still verify to 1e-10.
+pub fn verify_segments<const N: usize>(
+    model: &Model<f64, N>,
+    states: &[Phase<N>],
+    period: f64,
+    class: &[i16; N],
+    energy: f64,
+) -> Result<Verification<N>, IntegrateError> {
+    let Some(&x0) = states.first() else {
+        return Err(IntegrateError::InvalidInput {
+            t0: 0.0,
+            t1: period,
+        });
+    };
+    if states.len() == 1 {
+        return verify(model, &x0, period, class, energy);
+    }
+    let m = model.frictionless();
+    let sys = Dynamics { model: &m };
+    let scale = energy.abs().max(f64::MIN_POSITIVE);
+    let shift = Vector::<f64, N>::from_fn(|i, _| std::f64::consts::TAU * f64::from(class[i]));
+    let segs = states.len();
+    let h = period / segs as f64;
+    let t_half = 0.5 * period;
+    let mut drift: f64 = 0.0;
+    let mut half = x0;
+    let mut steps = Vec::new();
+    let mut stats = ode::Stats::default();
+    let mut defect2 = 0.0;
+    let mut last = None;
+    for (j, x) in states.iter().enumerate() {
+        let (t0, t1) = (
+            h * j as f64,
+            if j + 1 == segs {
+                period
+            } else {
+                h * (j + 1) as f64
+            },
+        );
+        let o = Options::scaled(VERIFY_TOL, state_scale(x));
+        let end = drive(&sys, t0, *x, t1, &o, |s| {
+            drift = drift.max((m.energy(&s.x1.q, &s.x1.qd) - energy).abs() / scale);
+            let p = s.interpolant()?;
+            if s.t0 <= t_half && t_half <= s.t1 {
+                half = p.eval(t_half);
+            }
+            steps.push(p);
+            Ok(ControlFlow::Continue(()))
+        })?;
+        stats += end.stats;
+        let (next, sh) = if j + 1 == segs {
+            (x0, shift)
+        } else {
+            (states[j + 1], Vector::zeros())
+        };
+        defect2 += (end.x.q - next.q - sh).norm_squared() + (end.x.qd - next.qd).norm_squared();
+        last = Some(end);
+    }
+    let mut end = last.ok_or(IntegrateError::InvalidInput {
+        t0: 0.0,
+        t1: period,
+    })?;
+    end.stats = stats;
+    Ok(Verification {
+        closure_residual: defect2.sqrt(),
+        energy_drift: drift,
+        half,
+        stats,
+        trajectory: DenseSolution::from_steps(steps, 0.0, x0, end),
+    })
+}
+
 /// The size of a state for the absolute tolerance: its largest component (at least 1e-6, at
 /// most 1), so small-amplitude orbits are integrated to the same relative accuracy.
 pub fn state_scale<const N: usize>(x: &Phase<N>) -> f64 {
@@ -145,6 +227,9 @@ pub struct OrbitRecord {
     pub monodromy_determinant: f64,
     /// The trivial pair as computed (ideally [1, 0], [1, 0]).
     pub trivial_multipliers: Vec<[f64; 2]>,
+    /// Segment starts of a verification by segments (absent: verified over one period).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub segments: Vec<PhaseRecord>,
 }
 
 /// A phase-space state (q, q̇) in the JSON form.
@@ -188,8 +273,117 @@ impl<const N: usize> PeriodicOrbit<N> {
             energy_drift: v.energy_drift,
             stable: floquet.stable,
             floquet,
+            segments: Vec::new(),
             trajectory: Some(Arc::new(v.trajectory)),
         })
+    }
+
+    /// [`PeriodicOrbit::verified`] by segments ([`verify_segments`]) from the segment starts
+    /// `states` (x₀ = `states[0]`, at least one); one segment is the one-period verification.
+    #[allow(clippy::too_many_arguments)]
+    pub fn verified_segments(
+        model: &Model<f64, N>,
+        kind: OrbitKind,
+        mode: Option<usize>,
+        class: [i16; N],
+        energy: f64,
+        period: f64,
+        states: &[Phase<N>],
+        floquet: Floquet,
+    ) -> Result<Self, IntegrateError> {
+        let v = verify_segments(model, states, period, &class, energy)?;
+        let initial = *v.trajectory.x0();
+        let turning_points = if kind == OrbitKind::Brake {
+            vec![initial.q, v.half.q]
+        } else {
+            Vec::new()
+        };
+        Ok(Self {
+            kind,
+            mode,
+            class,
+            energy,
+            period,
+            initial,
+            turning_points,
+            closure_residual: v.closure_residual,
+            energy_drift: v.energy_drift,
+            stable: floquet.stable,
+            floquet,
+            segments: if states.len() > 1 {
+                states.to_vec()
+            } else {
+                Vec::new()
+            },
+            trajectory: Some(Arc::new(v.trajectory)),
+        })
+    }
+
+    /// The same closed curve traversed backward in time, y(t) = (q(−t), −q̇(−t)): class −α,
+    /// the same multipliers (the monodromy becomes its inverse, whose multipliers are the
+    /// reciprocals: the same set for a conservative chain), verified again (by segments
+    /// x'_j = (q_{M−j} − 2πα, −q̇_{M−j}) when this one was).
+    pub fn reversed(&self, model: &Model<f64, N>) -> Result<Self, IntegrateError> {
+        let class = self.class.map(|a| -a);
+        let shift =
+            Vector::<f64, N>::from_fn(|i, _| std::f64::consts::TAU * f64::from(self.class[i]));
+        let x0 = Phase::new(self.initial.q, -self.initial.qd);
+        let mut o = if self.segments.len() > 1 {
+            let mut states = vec![x0];
+            let m = self.segments.len();
+            states.extend((1..m).map(|j| {
+                let x = self.segments[m - j];
+                Phase::new(x.q - shift, -x.qd)
+            }));
+            Self::verified_segments(
+                model,
+                self.kind,
+                self.mode,
+                class,
+                self.energy,
+                self.period,
+                &states,
+                self.floquet.clone(),
+            )?
+        } else {
+            Self::verified(
+                model,
+                self.kind,
+                self.mode,
+                class,
+                self.energy,
+                self.period,
+                x0,
+                self.floquet.clone(),
+            )?
+        };
+        if self.kind == OrbitKind::Brake {
+            o.turning_points = self.turning_points.clone();
+        }
+        Ok(o)
+    }
+
+    /// The dense path over [0, T]: the verification run's ([`PeriodicOrbit::trajectory`]) when
+    /// it matches the orbit, else a fresh one at [`VERIFY_TOL`] (by segments when the orbit was
+    /// verified by segments).
+    pub fn dense(
+        &self,
+        model: &Model<f64, N>,
+    ) -> Result<std::borrow::Cow<'_, DenseSolution<Phase<N>>>, IntegrateError> {
+        if let Some(t) = &self.trajectory
+            && trajectory_matches(t, self)
+        {
+            return Ok(std::borrow::Cow::Borrowed(t.as_ref()));
+        }
+        let fresh = if self.segments.len() > 1 && self.segments[0] == self.initial {
+            verify_segments(model, &self.segments, self.period, &self.class, self.energy)?
+                .trajectory
+        } else {
+            let m = model.frictionless();
+            let o = Options::scaled(VERIFY_TOL, state_scale(&self.initial));
+            ode::integrate_dense(&Dynamics { model: &m }, 0.0, self.initial, self.period, &o)?
+        };
+        Ok(std::borrow::Cow::Owned(fresh))
     }
 
     /// The JSON record.
@@ -215,6 +409,14 @@ impl<const N: usize> PeriodicOrbit<N> {
             stable: self.stable,
             monodromy_determinant: self.floquet.determinant,
             trivial_multipliers: self.floquet.trivial.iter().map(|z| [z.re, z.im]).collect(),
+            segments: self
+                .segments
+                .iter()
+                .map(|x| PhaseRecord {
+                    q: x.q.iter().copied().collect(),
+                    qdot: x.qd.iter().copied().collect(),
+                })
+                .collect(),
         }
     }
 }
@@ -262,16 +464,7 @@ pub fn to_table<const N: usize>(
         });
     }
     let m = model.frictionless();
-    let fresh;
-    let sol: &DenseSolution<Phase<N>> = match &orbit.trajectory {
-        Some(t) if trajectory_matches(t, orbit) => t,
-        _ => {
-            let sys = Dynamics { model: &m };
-            let o = Options::scaled(VERIFY_TOL, state_scale(&orbit.initial));
-            fresh = ode::integrate_dense(&sys, 0.0, orbit.initial, orbit.period, &o)?;
-            &fresh
-        }
-    };
+    let sol = orbit.dense(&m)?;
     let dt = orbit.period / samples as f64;
     let mut out = Vec::with_capacity(samples);
     for k in 0..samples {
@@ -391,6 +584,7 @@ mod tests {
                 stable: true,
             },
             stable: true,
+            segments: Vec::new(),
             trajectory: None,
         };
         for s in [0, 15, 1025] {

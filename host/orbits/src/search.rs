@@ -108,7 +108,7 @@ pub struct SearchReport<const N: usize> {
 }
 
 /// The k-th element of the Halton sequence in base `b`.
-fn halton(mut k: usize, b: usize) -> f64 {
+pub fn halton(mut k: usize, b: usize) -> f64 {
     let (mut f, mut r) = (1.0, 0.0);
     while k > 0 {
         f /= b as f64;
@@ -194,7 +194,7 @@ fn best_return<const N: usize>(
 }
 
 /// Whether `x` lies on the path of `f` (within `tol` in the scaled state space).
-fn on_path<const N: usize>(x: &Phase<N>, f: &Found<N>, tol: f64) -> bool {
+pub fn on_path<const N: usize>(x: &Phase<N>, f: &Found<N>, tol: f64) -> bool {
     let s = f.orbit.period / TAU;
     f.shape.samples.iter().any(|p| {
         (0..N)
@@ -280,17 +280,8 @@ fn refine<const N: usize>(
     }
     let sh = shape(m, &orbit).ok()?;
     // A k-fold traversal of a shorter orbit (a later return of it) is not a new orbit.
-    let n = sh.samples.len();
-    for k in [2usize, 3, 4, 5] {
-        if n % k == 0 {
-            let x = &sh.samples[n / k];
-            let d = (0..N)
-                .map(|i| wrap(x.q[i] - x0.q[i]).abs() + (x.qd[i] - x0.qd[i]).abs())
-                .fold(0.0, f64::max);
-            if d < 1e-6 {
-                return None;
-            }
-        }
+    if sh.cover != 1 {
+        return None;
     }
     Some((orbit, sh))
 }
