@@ -43,3 +43,4 @@ pub mod ode;
 pub mod orbit;
 pub mod search;
 pub mod shooting;
+pub mod symmetric;

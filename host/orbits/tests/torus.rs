@@ -123,7 +123,8 @@ fn assert_in_class(
 /// Class (1,1) at U_max + 5 J has several distinct closed geodesics (issue 7, item 4). A
 /// subset of the default starts keeps the debug runtime modest: three starts that all reach the
 /// global minimum (T ≈ 1.798 s; must be deduplicated to one), one from the top corner (π, π)
-/// that reaches a second orbit (T ≈ 1.263 s), and one that fails (reported, not fatal).
+/// that reaches a second orbit (T ≈ 1.263 s), and one whose single shooting fails and whose
+/// multiple-shooting fallback from the string reaches one of those two again.
 /// `EO_TORUS_LONG=1` runs every default start (a third orbit, T ≈ 2.305 s, appears).
 #[test]
 fn several_distinct_orbits_per_class_deduplicated() {
@@ -152,7 +153,7 @@ fn several_distinct_orbits_per_class_deduplicated() {
             "periods {:?}",
             found.iter().map(|t| t.orbit.period).collect::<Vec<_>>()
         );
-        assert_eq!(errors.len(), 1);
+        assert!(errors.is_empty(), "{errors:?}");
     }
     // Sorted by action, pairwise distinct, each a verified orbit of the class.
     for w in found.windows(2) {

@@ -197,6 +197,33 @@ pub struct ToroidalOrbit<const N: usize> {
     pub newton_iterations: usize,
 }
 
+impl<const N: usize> ToroidalOrbit<N> {
+    /// A toroidal orbit that no string produced (continuation, symmetric shooting): its action
+    /// and path length measured, the string figures NaN, the guess its own initial state.
+    pub fn without_string(
+        model: &Model<f64, N>,
+        orbit: PeriodicOrbit<N>,
+    ) -> Result<Self, TorusError> {
+        let (action, path_length) = action_and_length(model, &orbit, 2048)?;
+        Ok(Self {
+            string_length: f64::NAN,
+            action,
+            path_length,
+            guess: OrbitGuess {
+                initial: orbit.initial,
+                period: orbit.period,
+                length: f64::NAN,
+            },
+            relax_iterations: Vec::new(),
+            newton_iterations: 0,
+            orbit: PeriodicOrbit {
+                kind: OrbitKind::Toroidal,
+                ..orbit
+            },
+        })
+    }
+}
+
 fn check_class<const N: usize>(class: &[i16; N]) -> Result<(), TorusError> {
     if class.iter().all(|&a| a == 0) {
         return Err(TorusError::InvalidRequest(
@@ -463,7 +490,101 @@ pub fn refine<const N: usize>(
     })
 }
 
-/// One toroidal orbit of class α at energy E from one starting string.
+/// The multiple-shooting guess along a relaxed string: `segments` states at equal times of
+/// its traversal (time by [`JacobiMetric::chord_time`] chord by chord, q and the tangent
+/// interpolated linearly between nodes, q̇ the tangent scaled to the energy) and its
+/// traversal time as the period. Unlike one initial state, it carries no growth of the
+/// guess's error by the orbit's multipliers over the period.
+pub fn string_segments<const N: usize>(
+    model: &Model<f64, N>,
+    energy: f64,
+    string: &DiscreteString<N>,
+    segments: usize,
+) -> Result<BvpPoint<N>, TorusError> {
+    if segments == 0 {
+        return Err(TorusError::InvalidRequest("at least one segment"));
+    }
+    let metric = JacobiMetric::new(model, energy);
+    let p = string.polyline();
+    let mut t = vec![0.0];
+    for (i, w) in p.windows(2).enumerate() {
+        let dt = metric
+            .chord_time(&w[0], &w[1])
+            .map_err(|source| StringError::Metric {
+                node: i,
+                iteration: 0,
+                source,
+            })?;
+        t.push(t[i] + dt);
+    }
+    let period = t[t.len() - 1];
+    let k = string.intervals();
+    let mut states = Vec::with_capacity(segments);
+    for j in 0..segments {
+        let tj = period * j as f64 / segments as f64;
+        let i = t.partition_point(|&x| x <= tj).clamp(1, k) - 1;
+        let w = if t[i + 1] > t[i] {
+            (tj - t[i]) / (t[i + 1] - t[i])
+        } else {
+            0.0
+        };
+        let q = string.node(i as isize) * (1.0 - w) + string.node(i as isize + 1) * w;
+        let i1 = (i + 1) % k;
+        let tangent = string.tangent(i) * (1.0 - w) + string.tangent(i1) * w;
+        states.push(Phase::new(q, metric.velocity_from_tangent(&q, &tangent)?));
+    }
+    Ok(BvpPoint {
+        states,
+        period,
+        energy,
+    })
+}
+
+/// Segments of the multiple-shooting fallback of [`toroidal_orbit`].
+pub const FALLBACK_SEGMENTS: usize = 8;
+
+/// Multiple shooting from the string's segments ([`string_segments`]), verified by segments
+/// when a one-period re-integration cannot close (see [`crate::bvp::to_orbit`]).
+fn refine_segments<const N: usize>(
+    model: &Model<f64, N>,
+    energy: f64,
+    class: [i16; N],
+    relaxed: &Relaxed<N>,
+    guess: OrbitGuess<N>,
+    opts: &TorusOptions,
+) -> Result<ToroidalOrbit<N>, TorusError> {
+    let start = string_segments(model, energy, &relaxed.fine, FALLBACK_SEGMENTS)?;
+    let bopts = BvpOptions {
+        segments: FALLBACK_SEGMENTS,
+        tol: opts.shooting.tol,
+        ..BvpOptions::default()
+    };
+    let sol = crate::bvp::solve_periodic(model, energy, class, &start, &bopts)
+        .map_err(|e| TorusError::Continuation(ContinuationError::Start(e)))?;
+    let orbit = crate::bvp::to_orbit(model, OrbitKind::Toroidal, class, &sol)
+        .map_err(|e| TorusError::Continuation(ContinuationError::Start(e)))?;
+    let w = winding(&orbit, model)?;
+    if (0..N).any(|i| (w[i] - f64::from(class[i])).abs() > 1e-6) {
+        return Err(TorusError::WrongClass {
+            want: class.to_vec(),
+            got: w.iter().copied().collect(),
+        });
+    }
+    let (action, path_length) = action_and_length(model, &orbit, 2048)?;
+    Ok(ToroidalOrbit {
+        orbit,
+        string_length: guess.length,
+        action,
+        path_length,
+        guess,
+        relax_iterations: Vec::new(),
+        newton_iterations: sol.iterations,
+    })
+}
+
+/// One toroidal orbit of class α at energy E from one starting string: single shooting from
+/// the extrapolated guess, and where that fails or does not verify (strongly unstable orbits,
+/// |λ| ≳ 10⁴), multiple shooting from segments along the string.
 pub fn toroidal_orbit<const N: usize>(
     model: &Model<f64, N>,
     energy: f64,
@@ -473,7 +594,18 @@ pub fn toroidal_orbit<const N: usize>(
 ) -> Result<ToroidalOrbit<N>, TorusError> {
     let relaxed = relax_class(model, energy, class, start, opts)?;
     let guess = guess_from_strings(model, energy, &relaxed)?;
-    let mut t = refine(model, energy, class, guess, opts)?;
+    let mut t = match refine(model, energy, class, guess, opts) {
+        Ok(t) if t.orbit.closure_residual <= crate::bvp::SEGMENT_VERIFY_ABOVE => t,
+        first => match (
+            refine_segments(model, energy, class, &relaxed, guess, opts),
+            first,
+        ) {
+            (Ok(t), _) => t,
+            // The one-period orbit that did not verify is still the better answer than none.
+            (Err(_), Ok(t)) => t,
+            (Err(_), Err(e)) => return Err(e),
+        },
+    };
     t.relax_iterations = relaxed.iterations;
     Ok(t)
 }
@@ -598,6 +730,54 @@ pub fn toroidal_orbits<const N: usize>(
     (found, errors)
 }
 
+/// Every distinct orbit of class α (or −α, reversed into α) at energy E that the solvers find:
+/// the strings from every default start ([`toroidal_orbits`]) and the symmetric shooting
+/// ([`crate::symmetric`]), which finds the time-reversal-symmetric orbits of higher action that
+/// no string relaxes to; sorted by action. The errors of the starts that failed alongside.
+pub fn class_orbits<const N: usize>(
+    model: &Model<f64, N>,
+    energy: f64,
+    class: [i16; N],
+    opts: &TorusOptions,
+) -> (Vec<ToroidalOrbit<N>>, Vec<TorusError>) {
+    let (mut found, mut errors) =
+        toroidal_orbits(model, energy, class, &default_starts(&class), opts);
+    let sym = crate::symmetric::SymmetricOptions {
+        max_winding: class.iter().map(|a| a.abs()).max().unwrap_or(0),
+        ..crate::symmetric::SymmetricOptions::default()
+    };
+    let rev = class.map(|a| -a);
+    if let Ok(rep) = crate::symmetric::symmetric_search(model, energy, &sym, &mut |_, _| {}) {
+        {
+            for f in rep.orbits {
+                // Reversed in time, an orbit of −α is one of α.
+                let o = if f.orbit.class == class {
+                    f.orbit
+                } else if f.orbit.class == rev {
+                    match f.orbit.reversed(model) {
+                        Ok(o) => o,
+                        Err(e) => {
+                            errors.push(e.into());
+                            continue;
+                        }
+                    }
+                } else {
+                    continue;
+                };
+                if found.iter().any(|t| same_orbit(model, &o, &t.orbit, 1e-6)) {
+                    continue;
+                }
+                match ToroidalOrbit::without_string(model, o) {
+                    Ok(t) => found.push(t),
+                    Err(e) => errors.push(e),
+                }
+            }
+        }
+    }
+    found.sort_by(|a, b| a.action.total_cmp(&b.action));
+    (found, errors)
+}
+
 /// How the energy continuation of a toroidal family ended.
 #[derive(Clone, Debug, PartialEq)]
 pub enum TorusFamilyEnd {
@@ -715,23 +895,7 @@ pub fn continue_family<const N: usize>(
         if o.closure_residual > 1e-10 {
             continue;
         }
-        let (action, path_length) = action_and_length(model, &o, 2048)?;
-        orbits.push(ToroidalOrbit {
-            string_length: f64::NAN,
-            action,
-            path_length,
-            guess: OrbitGuess {
-                initial: o.initial,
-                period: o.period,
-                length: f64::NAN,
-            },
-            relax_iterations: Vec::new(),
-            newton_iterations: 0,
-            orbit: PeriodicOrbit {
-                kind: OrbitKind::Toroidal,
-                ..o
-            },
-        });
+        orbits.push(ToroidalOrbit::without_string(model, o)?);
     }
     let reached = orbits
         .last()
