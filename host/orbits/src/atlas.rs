@@ -8,12 +8,23 @@
 //!    pseudo-arclength with their bifurcations, and the families born there by branch switching
 //!    ([`crate::disk::families_from_brake`]), with their orbits solved at every grid energy.
 //! 2. Slices (one per energy, independent): the toroidal classes with |α_i| ≤ `max_winding`
-//!    above their existence bound (one of α and −α, which are time reversals of each other:
-//!    [`crate::jacobi::torus::first_orbit`]), and the section search ([`crate::search`]), which
-//!    also finds the higher-action orbits of a class and orbits no family reaches.
+//!    (or the classes asked for) above their existence bound, one of α and −α, which are time
+//!    reversals of each other: the least-action orbit from the string relaxation
+//!    ([`crate::jacobi::torus::first_orbit`]); every time-reversal-symmetric orbit of every
+//!    class — brake, disk and toroidal, the higher-action ones included — by symmetric shooting
+//!    ([`crate::symmetric`]); and the section search ([`crate::search`]), which finds
+//!    asymmetric orbits no family reaches.
 //!
-//! Merging deduplicates by (kind, period, action) to 1e-6 relative: the symmetric images of an
-//! orbit (q → −q, time reversal, phase) share both.
+//! Only primitive orbits are kept (a k-fold traversal of a shorter orbit is not an orbit of its
+//! own: [`crate::classify::Shape::cover`]). Merging deduplicates by (kind, class up to sign,
+//! period, action) to 1e-6 relative: the symmetric images of an orbit (q → −q, time reversal,
+//! phase) share all of them.
+//!
+//! # The Seifert count
+//! Below the first critical energy (the lowest potential of an equilibrium other than the
+//! hanging rest: [`critical_energies`]) the energy surface is a sphere and an N-link chain has
+//! at least N distinct brake orbits (Seifert's conjecture, proven for this class of systems);
+//! [`Slice::brake_count`] is the count the atlas reports against that bound.
 
 use eigenorbit_firmware::model::Model;
 use eigenorbit_firmware::table::OrbitKind;
@@ -21,17 +32,19 @@ use serde::{Deserialize, Serialize};
 
 use nalgebra::Complex;
 
+use crate::bvp::BvpOptions;
 use crate::classify::shape;
 use crate::continuation::{BifurcationKind, ContinuationOptions};
-use crate::disk::{DiskError, Origin, Tagged, families_from_brake};
+use crate::disk::{DiskError, Tagged, families_from_brake};
 use crate::floquet::Floquet;
 use crate::jacobi::torus::{TorusOptions, class_threshold, first_orbit};
 use crate::ode::Phase;
 use crate::orbit::{OrbitRecord, PeriodicOrbit};
 use crate::search::{SearchOptions, search};
+use crate::symmetric::{SymmetricOptions, corners, symmetric_search};
 
 /// Settings of an atlas.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Debug, PartialEq)]
 pub struct AtlasOptions {
     /// Brake families (and the families born on them).
     pub brake: bool,
@@ -41,8 +54,13 @@ pub struct AtlasOptions {
     pub toroidal: bool,
     /// Largest |α_i| of the toroidal classes.
     pub max_winding: i16,
+    /// Only these toroidal classes (each one of ±α; empty: every class with |α_i| ≤
+    /// `max_winding`).
+    pub toroidal_classes: Vec<Vec<i16>>,
     /// Starts of the section search per energy (0: no search).
     pub search_starts: usize,
+    /// Directions per corner of the symmetric shooting (0: none).
+    pub symmetric_directions: usize,
     /// Generations of branch switching.
     pub depth: usize,
 }
@@ -54,10 +72,69 @@ impl Default for AtlasOptions {
             disk: true,
             toroidal: true,
             max_winding: 2,
+            toroidal_classes: Vec::new(),
             search_starts: 64,
+            symmetric_directions: SymmetricOptions::default().directions,
             depth: 1,
         }
     }
+}
+
+impl AtlasOptions {
+    /// The toroidal classes of an N-link atlas, each as the representative of ±α whose first
+    /// non-zero entry is positive; a requested class of another length is skipped.
+    pub fn classes<const N: usize>(&self) -> Vec<[i16; N]> {
+        if self.toroidal_classes.is_empty() {
+            return classes::<N>(self.max_winding);
+        }
+        let mut out: Vec<[i16; N]> = Vec::new();
+        for c in &self.toroidal_classes {
+            if let Ok(c) = <[i16; N]>::try_from(c.as_slice()) {
+                let c = canonical_class(&c);
+                if c.iter().any(|&a| a != 0) && !out.contains(&c) {
+                    out.push(c);
+                }
+            }
+        }
+        out
+    }
+
+    /// Whether an orbit of `kind` and `class` belongs in the atlas.
+    fn wants<const N: usize>(
+        &self,
+        kind: OrbitKind,
+        class: &[i16; N],
+        classes: &[[i16; N]],
+    ) -> bool {
+        match kind {
+            OrbitKind::Brake => self.brake,
+            OrbitKind::Disk => self.disk,
+            OrbitKind::Toroidal => self.toroidal && classes.contains(&canonical_class(class)),
+        }
+    }
+}
+
+/// The representative of ±α whose first non-zero entry is positive (α and −α are time
+/// reversals of each other).
+pub fn canonical_class<const N: usize>(class: &[i16; N]) -> [i16; N] {
+    if class.iter().find(|&&a| a != 0).is_some_and(|&a| a < 0) {
+        class.map(|a| -a)
+    } else {
+        *class
+    }
+}
+
+/// The potentials of the chain's equilibria other than the hanging rest, ascending, J: the
+/// configurations with every q_i ∈ {0, π} (each link vertical; the only critical points of U).
+/// The first is the first critical energy, below which the Seifert count holds.
+pub fn critical_energies<const N: usize>(model: &Model<f64, N>) -> Vec<f64> {
+    let mut u: Vec<f64> = corners(model, f64::INFINITY)
+        .iter()
+        .filter(|c| c.iter().any(|&q| q != 0.0))
+        .map(|c| model.potential_energy(c))
+        .collect();
+    u.sort_by(f64::total_cmp);
+    u
 }
 
 /// How an atlas orbit was found.
@@ -71,6 +148,8 @@ pub enum Source {
     },
     /// The toroidal solver (string relaxation, then shooting) for its class.
     Toroidal,
+    /// Symmetric shooting between fixed points of q → −q with time reversal.
+    Symmetric,
     /// The section search.
     Search,
 }
@@ -84,7 +163,8 @@ pub struct AtlasOrbit {
     pub action: f64,
     /// Largest multiplier modulus.
     pub max_modulus: f64,
-    /// Closure of the independent re-integration within 1e-10.
+    /// Closure of the independent re-integration (by segments for strongly unstable orbits)
+    /// within 1e-10.
     pub verified: bool,
     /// How it was found.
     pub source: Source,
@@ -93,13 +173,17 @@ pub struct AtlasOrbit {
 }
 
 impl AtlasOrbit {
-    /// The record of `o` with its shape figures.
+    /// The record of `o` with its shape figures; `None` when its shape cannot be computed or it
+    /// is a k-fold traversal of a shorter orbit (not an orbit of its own).
     pub fn of<const N: usize>(
         model: &Model<f64, N>,
         o: &PeriodicOrbit<N>,
         source: Source,
     ) -> Option<Self> {
         let sh = shape(model, o).ok()?;
+        if sh.cover != 1 {
+            return None;
+        }
         let step = (sh.samples.len() / 64).max(1);
         Some(Self {
             orbit: o.record(),
@@ -124,9 +208,11 @@ impl AtlasOrbit {
             .into_iter()
             .find(|k| k.to_string() == r.kind)?;
         let class: [i16; N] = r.class.clone().try_into().ok()?;
-        let x0 = Phase::<N>::from_slice(
-            &[r.initial_state.q.clone(), r.initial_state.qdot.clone()].concat(),
-        )?;
+        let state = |p: &crate::orbit::PhaseRecord| {
+            Phase::<N>::from_slice(&[p.q.clone(), p.qdot.clone()].concat())
+        };
+        let x0 = state(&r.initial_state)?;
+        let segments: Vec<Phase<N>> = r.segments.iter().map(state).collect::<Option<_>>()?;
         let fl = Floquet {
             multipliers: r.floquet.iter().map(|z| Complex::new(z[0], z[1])).collect(),
             trivial: [Complex::new(1.0, 0.0); 2],
@@ -134,7 +220,14 @@ impl AtlasOrbit {
             max_modulus: self.max_modulus,
             stable: r.stable,
         };
-        PeriodicOrbit::verified(model, kind, r.mode, class, r.energy, r.period, x0, fl).ok()
+        if segments.len() > 1 && segments[0] == x0 {
+            PeriodicOrbit::verified_segments(
+                model, kind, r.mode, class, r.energy, r.period, &segments, fl,
+            )
+            .ok()
+        } else {
+            PeriodicOrbit::verified(model, kind, r.mode, class, r.energy, r.period, x0, fl).ok()
+        }
     }
 
     /// Same orbit as `other` by (kind, class up to sign, period, action) to `rel`.
@@ -260,14 +353,7 @@ pub fn families_stage<const N: usize>(
         stage.families.push(AtlasFamily {
             index: k,
             kind: f.kind().to_string(),
-            origin: match &f.origin {
-                Origin::Brake { mode } => format!("brake mode {mode}"),
-                Origin::Switched {
-                    parent,
-                    kind,
-                    energy,
-                } => format!("{kind} of family {parent} at {energy:.6} J"),
-            },
+            origin: f.origin.to_string(),
             end: f.family.end.to_string(),
             branch: f
                 .family
@@ -303,7 +389,36 @@ pub fn families_stage<const N: usize>(
     Ok(stage)
 }
 
-/// The slice at one energy: toroidal classes and the search.
+/// The string settings of the atlas: the defaults with the relaxation of each level capped at
+/// [`ATLAS_RELAX_ITERATIONS`] — a string that converges does so in ≤ 150 iterations
+/// (BENCHMARKS.md, toroidal section); one that does not (a class just above its threshold, a
+/// string leaving U < E) would otherwise take the default 2000 before failing — and the single
+/// shooting capped at [`ATLAS_SHOOTING_ITERATIONS`]: an orbit it reaches it reaches in a few,
+/// and a strongly unstable one goes on to multiple shooting from the string
+/// ([`crate::jacobi::torus::toroidal_orbit`]) instead of spending 30 first.
+pub fn torus_options() -> TorusOptions {
+    let d = TorusOptions::default();
+    TorusOptions {
+        relax: crate::jacobi::string::RelaxOptions {
+            max_iterations: ATLAS_RELAX_ITERATIONS,
+            ..d.relax
+        },
+        shooting: crate::shooting::ShootingOptions {
+            max_iter: ATLAS_SHOOTING_ITERATIONS,
+            ..d.shooting
+        },
+        ..d
+    }
+}
+
+/// Iterations per relaxation level in the atlas ([`torus_options`]).
+pub const ATLAS_RELAX_ITERATIONS: usize = 300;
+
+/// Single-shooting iterations in the atlas ([`torus_options`]).
+pub const ATLAS_SHOOTING_ITERATIONS: usize = 8;
+
+/// The slice at one energy: the toroidal classes' least-action orbits, the symmetric shooting
+/// and the section search.
 pub fn slice<const N: usize>(model: &Model<f64, N>, energy: f64, opts: &AtlasOptions) -> Slice {
     let m = model.frictionless();
     let mut s = Slice {
@@ -312,43 +427,61 @@ pub fn slice<const N: usize>(model: &Model<f64, N>, energy: f64, opts: &AtlasOpt
         coverage: Vec::new(),
         failures: Vec::new(),
     };
-    let push = |r: AtlasOrbit, s: &mut Slice| {
-        if !s.orbits.iter().any(|x| x.same_as(&r, 1e-6)) {
+    let classes = opts.classes::<N>();
+    let push = |o: &PeriodicOrbit<N>, source: Source, s: &mut Slice| {
+        if opts.wants(o.kind, &o.class, &classes)
+            && let Some(r) = AtlasOrbit::of(&m, o, source)
+            && !s.orbits.iter().any(|x| x.same_as(&r, 1e-6))
+        {
             s.orbits.push(r);
         }
     };
     if opts.toroidal {
-        for c in classes::<N>(opts.max_winding) {
-            if energy <= class_threshold(&m, &c) {
+        for c in &classes {
+            if energy <= class_threshold(&m, c) {
                 continue;
             }
-            match first_orbit(&m, energy, c, &TorusOptions::default()) {
-                Ok(t) => {
-                    if let Some(r) = AtlasOrbit::of(&m, &t.orbit, Source::Toroidal) {
-                        push(r, &mut s);
-                    }
-                }
+            match first_orbit(&m, energy, *c, &torus_options()) {
+                Ok(t) => push(&t.orbit, Source::Toroidal, &mut s),
                 Err(e) => s.failures.push(format!("class {c:?}: {e}")),
             }
         }
     }
-    if opts.search_starts > 0 {
-        let so = SearchOptions {
-            starts: opts.search_starts,
-            ..SearchOptions::default()
+    if opts.symmetric_directions > 0 {
+        let so = SymmetricOptions {
+            directions: opts.symmetric_directions,
+            max_winding: classes.iter().flatten().map(|a| a.abs()).max().unwrap_or(0),
+            ..SymmetricOptions::default()
         };
-        if let Ok(rep) = search(&m, energy, &so, &mut |_, _| {}) {
-            s.coverage = rep.coverage.clone();
-            for f in &rep.orbits {
-                let keep = match f.orbit.kind {
-                    OrbitKind::Toroidal => opts.toroidal,
-                    OrbitKind::Disk => opts.disk,
-                    OrbitKind::Brake => opts.brake,
-                };
-                if keep && let Some(r) = AtlasOrbit::of(&m, &f.orbit, Source::Search) {
-                    push(r, &mut s);
+        match symmetric_search(&m, energy, &so, &mut |_, _| {}) {
+            Ok(rep) => {
+                for f in &rep.orbits {
+                    push(&f.orbit, Source::Symmetric, &mut s);
                 }
             }
+            Err(e) => s.failures.push(format!("symmetric shooting: {e}")),
+        }
+    }
+    if opts.search_starts > 0 {
+        let d = SearchOptions::default();
+        let so = SearchOptions {
+            starts: opts.search_starts,
+            // A near return that is an orbit converges in a few iterations; a budget of 12
+            // instead of 25 halves the cost of the candidates that are not.
+            bvp: BvpOptions {
+                max_iter: 12,
+                ..d.bvp
+            },
+            ..d
+        };
+        match search(&m, energy, &so, &mut |_, _| {}) {
+            Ok(rep) => {
+                s.coverage = rep.coverage.clone();
+                for f in &rep.orbits {
+                    push(&f.orbit, Source::Search, &mut s);
+                }
+            }
+            Err(e) => s.failures.push(format!("section search: {e}")),
         }
     }
     s

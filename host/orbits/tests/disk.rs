@@ -74,9 +74,9 @@ fn two_disk_families_are_born_on_the_brake_families_and_continued() {
     // Born on different brake families (mode 2 at 14.04 J, mode 1 at 39.63 J).
     let parents: Vec<usize> = disk
         .iter()
-        .map(|f| match f.origin {
-            Origin::Switched { parent, .. } => parent,
-            Origin::Brake { .. } => unreachable!(),
+        .filter_map(|f| match f.origin {
+            Origin::Switched { parent, .. } => Some(parent),
+            _ => None,
         })
         .collect();
     assert!(

@@ -4,18 +4,20 @@
 //! rerun with the same settings reads what is there and computes only the rest. Writes
 //! `atlas.json`, `atlas.csv`, the tables (`tables/`), the bifurcation diagram and the gallery.
 
-use std::io::{IsTerminal, Write};
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result, bail};
 use clap::Args;
 use eigenorbit_firmware::model::Model;
 use eigenorbit_firmware::table::OrbitKind;
-use eigenorbit_orbits::atlas::{AtlasOptions, FamiliesStage, Slice, families_stage, merge, slice};
+use eigenorbit_orbits::atlas::{
+    AtlasOptions, FamiliesStage, Slice, critical_energies, families_stage, merge, slice,
+};
 use rayon::prelude::*;
 use serde_json::json;
 
 use super::args::{ModelArgs, load_model};
+use super::out::{progress_bar, say};
 use crate::plot::atlas::{Diagram, DiagramPoint, Panel, plot_diagram, plot_gallery};
 use crate::with_model;
 
@@ -27,8 +29,14 @@ pub struct AtlasArgs {
     /// The energy grid E0:E1:n (J; n ≥ 1 energies from E0 to E1 inclusive, 0 < E0 ≤ E1).
     #[arg(long, allow_hyphen_values = true)]
     pub energies: String,
-    /// Orbit classes, comma-separated: brake, disk, toroidal.
-    #[arg(long, default_value = "brake,disk,toroidal")]
+    /// Orbit classes, comma-separated: `brake`, `disk`, `toroidal` (every class with
+    /// |α_i| ≤ --max-winding), or single toroidal classes written A1:A2[:…] instead of
+    /// `toroidal` (e.g. `brake,1:1,0:2`; α and −α are the same orbits reversed).
+    #[arg(
+        long,
+        default_value = "brake,disk,toroidal",
+        allow_hyphen_values = true
+    )]
     pub classes: String,
     /// Largest |α_i| of the toroidal classes.
     #[arg(long, default_value_t = 2, allow_negative_numbers = true)]
@@ -65,19 +73,61 @@ pub fn parse_energies(s: &str) -> Result<Vec<f64>> {
     if !(1..=10_000).contains(&n) {
         bail!("--energies: n must be in 1..=10000, got {n}");
     }
+    if e0 == e1 && n > 1 {
+        bail!("--energies: E0 = E1 = {e0} gives one energy; write {e0}:{e0}:1");
+    }
     Ok(super::disk::grid(e0, e1, n))
 }
 
-fn parse_classes(s: &str) -> Result<(bool, bool, bool)> {
-    let mut c = (false, false, false);
+/// What `--classes` asks for: brake, disk, toroidal, and the single toroidal classes.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct Classes {
+    /// Brake orbits.
+    pub brake: bool,
+    /// Disk orbits.
+    pub disk: bool,
+    /// Toroidal orbits.
+    pub toroidal: bool,
+    /// Only these toroidal classes (empty: every class up to --max-winding).
+    pub toroidal_classes: Vec<Vec<i16>>,
+}
+
+/// Parses `--classes`.
+pub fn parse_classes(s: &str) -> Result<Classes> {
+    let mut c = Classes::default();
+    let mut all_toroidal = false;
     for w in s.split(',').map(str::trim) {
         match w {
-            "brake" => c.0 = true,
-            "disk" => c.1 = true,
-            "toroidal" | "torus" => c.2 = true,
-            other => bail!("--classes: unknown class `{other}` (brake, disk, toroidal)"),
+            "brake" => c.brake = true,
+            "disk" => c.disk = true,
+            "toroidal" | "torus" => all_toroidal = true,
+            w if w.contains(':') => {
+                let class = w
+                    .split(':')
+                    .map(|a| {
+                        a.trim().parse::<i16>().ok().filter(|a| a.abs() <= 100).with_context(|| {
+                            format!("--classes: `{w}`: `{a}` is not an integer winding in -100..=100")
+                        })
+                    })
+                    .collect::<Result<Vec<i16>>>()?;
+                if class.iter().all(|&a| a == 0) {
+                    bail!(
+                        "--classes: `{w}` is the zero class (brake and disk orbits are `brake`, `disk`)"
+                    );
+                }
+                c.toroidal_classes.push(class);
+            }
+            other => bail!(
+                "--classes: unknown class `{other}` (brake, disk, toroidal, or a toroidal class A1:A2)"
+            ),
         }
     }
+    if all_toroidal && !c.toroidal_classes.is_empty() {
+        bail!(
+            "--classes: give `toroidal` (every class up to --max-winding) or single classes A1:A2, not both"
+        );
+    }
+    c.toroidal = all_toroidal || !c.toroidal_classes.is_empty();
     Ok(c)
 }
 
@@ -94,19 +144,10 @@ fn read_json<T: serde::de::DeserializeOwned>(path: &Path) -> Option<T> {
     serde_json::from_slice(&std::fs::read(path).ok()?).ok()
 }
 
-/// Prints a line to stdout; a closed pipe (`| head -1`) is not an error.
-fn say(line: &str) -> Result<()> {
-    let mut out = std::io::stdout().lock();
-    match writeln!(out, "{line}") {
-        Err(e) if e.kind() == std::io::ErrorKind::BrokenPipe => Ok(()),
-        r => Ok(r?),
-    }
-}
-
 /// `eigenorbit atlas`.
 pub fn run_atlas(a: &AtlasArgs) -> Result<()> {
     let energies = parse_energies(&a.energies)?;
-    let (brake, disk, toroidal) = parse_classes(&a.classes)?;
+    let classes = parse_classes(&a.classes)?;
     if !(0..=4).contains(&a.max_winding) {
         bail!("--max-winding must be in 0..=4, got {}", a.max_winding);
     }
@@ -119,14 +160,26 @@ pub fn run_atlas(a: &AtlasArgs) -> Result<()> {
         None => 0,
     };
     let opts = AtlasOptions {
-        brake,
-        disk,
-        toroidal,
+        brake: classes.brake,
+        disk: classes.disk,
+        toroidal: classes.toroidal,
         max_winding: a.max_winding as i16,
+        toroidal_classes: classes.toroidal_classes,
         search_starts: a.starts as usize,
-        depth: 1,
+        ..AtlasOptions::default()
     };
     let model = load_model(&a.model)?;
+    let n = model.n_links();
+    if let Some(c) = opts.toroidal_classes.iter().find(|c| c.len() != n) {
+        bail!(
+            "--classes: class {} has {} entries, the model has {n} links",
+            c.iter()
+                .map(ToString::to_string)
+                .collect::<Vec<_>>()
+                .join(":"),
+            c.len()
+        );
+    }
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(jobs)
         .build()
@@ -146,8 +199,10 @@ fn atlas<const N: usize>(
         "fingerprint": m.fingerprint().to_string(),
         "energies": energies,
         "classes": [opts.brake, opts.disk, opts.toroidal],
+        "toroidal_classes": opts.toroidal_classes,
         "max_winding": opts.max_winding,
         "starts": opts.search_starts,
+        "symmetric_directions": opts.symmetric_directions,
         "depth": opts.depth,
     });
     let cfg_path = parts.join("config.json");
@@ -163,18 +218,7 @@ fn atlas<const N: usize>(
     let todo: Vec<usize> = (0..energies.len())
         .filter(|&i| read_json::<Slice>(&parts.join(format!("slice-{i:05}.json"))).is_none())
         .collect();
-    let bar = if std::io::stderr().is_terminal() && !a.model.json {
-        let b = indicatif::ProgressBar::new(todo.len() as u64 + 1);
-        b.set_style(
-            indicatif::ProgressStyle::with_template(
-                "{msg} [{bar:40}] {pos}/{len} ({elapsed}, eta {eta})",
-            )
-            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
-        );
-        Some(b)
-    } else {
-        None
-    };
+    let bar = progress_bar(a.model.json, todo.len() as u64 + 1, "parts");
     if let Some(b) = &bar {
         b.set_message("families");
     }
@@ -238,15 +282,24 @@ fn write_outputs<const N: usize>(
     stage: &FamiliesStage,
     slices: &[Slice],
 ) -> Result<()> {
+    let critical = critical_energies(m);
+    let first_critical = critical.first().copied().unwrap_or(f64::INFINITY);
     let seifert: Vec<_> = slices
         .iter()
-        .filter(|s| s.energy < m.potential_max())
-        .map(|s| json!({ "energy": s.energy, "brake_orbits": s.brake_count() }))
+        .filter(|s| s.energy < first_critical)
+        .map(|s| {
+            json!({
+                "energy": s.energy, "brake_orbits": s.brake_count(), "bound": N,
+                "holds": s.brake_count() >= N,
+            })
+        })
         .collect();
     let doc = json!({
         "model": a.model.model,
         "fingerprint": m.fingerprint().to_string(),
         "u_max": m.potential_max(),
+        "critical_energies": critical,
+        "first_critical_energy": first_critical,
         "families": stage.families.iter().map(|f| json!({
             "index": f.index, "kind": f.kind, "origin": f.origin, "end": f.end,
             "energy_range": [
@@ -402,6 +455,17 @@ fn write_outputs<const N: usize>(
             say(&format!(
                 "  {} on family {} at E = {:.6} J (T = {:.6} s)",
                 b.kind, b.family, b.energy, b.period
+            ))?;
+        }
+        let below: Vec<usize> = slices
+            .iter()
+            .filter(|s| s.energy < first_critical)
+            .map(Slice::brake_count)
+            .collect();
+        if let (Some(lo), Some(hi)) = (below.iter().min(), below.iter().max()) {
+            say(&format!(
+                "  Seifert: {lo}..={hi} distinct brake orbits per energy below the first critical energy {first_critical:.6} J (at least N = {N}: {})",
+                if *lo >= N { "holds" } else { "NOT met" }
             ))?;
         }
         for s in slices.iter().step_by((slices.len() / 10).max(1)) {

@@ -3,23 +3,26 @@
 //! a seed state) and disk families over an energy range; the JSON of bifurcations that every
 //! `family` command prints.
 
-use std::io::IsTerminal;
 use std::path::PathBuf;
 
 use anyhow::{Context, Result, bail};
 use clap::Args;
 use eigenorbit_firmware::model::Model;
 use eigenorbit_firmware::table::OrbitKind;
-use eigenorbit_orbits::bvp::{BvpOptions, BvpPoint, solve_periodic};
+use eigenorbit_orbits::bvp::BvpOptions;
 use eigenorbit_orbits::classify::{Shape, same_curve, shape};
-use eigenorbit_orbits::continuation::{Bifurcation, ContinuationOptions, orbit_of};
-use eigenorbit_orbits::disk::{Origin, Tagged, families_from_brake};
+use eigenorbit_orbits::continuation::{Bifurcation, ContinuationOptions};
+use eigenorbit_orbits::disk::{
+    Origin, Tagged, disk_from_seed, families_from_brake, family_from_seed,
+};
 use eigenorbit_orbits::ode::Phase;
 use eigenorbit_orbits::orbit::{DEFAULT_SAMPLES, PeriodicOrbit, to_table};
-use eigenorbit_orbits::search::{SearchOptions, search, seed_period};
+use eigenorbit_orbits::search::{SearchOptions, search};
 use serde_json::json;
 
-use super::args::{ModelArgs, load_model, numbered, samples_arg, steps_arg};
+use super::args::{ModelArgs, load_model, samples_arg, steps_arg};
+use super::orbit::{stamped, write_tables};
+use super::out::{progress_bar, say, say_all};
 use crate::table_file::write_table;
 use crate::with_model;
 
@@ -73,6 +76,13 @@ pub struct FamilyDiskArgs {
     /// Generations of branch switching (1: the families born on the brake families).
     #[arg(long, default_value_t = 1, allow_negative_numbers = true)]
     pub depth: i64,
+    /// Continue the disk family through this state instead: q1,…,qN,q̇1,…,q̇N, refined at
+    /// --from (its energy moved there by the solver), continued up to --to.
+    #[arg(long, allow_hyphen_values = true)]
+    pub seed: Option<String>,
+    /// Period guess for --seed, s (default: found from the seed's first near return).
+    #[arg(long, allow_negative_numbers = true)]
+    pub period: Option<f64>,
     /// Samples per table (16..=1024).
     #[arg(long, default_value_t = DEFAULT_SAMPLES as i64, allow_negative_numbers = true)]
     pub samples: i64,
@@ -108,6 +118,7 @@ pub fn shaped_json<const N: usize>(o: &PeriodicOrbit<N>, sh: &Shape<N>) -> serde
 pub fn origin_json(o: &Origin) -> serde_json::Value {
     match o {
         Origin::Brake { mode } => json!({ "from": "brake", "mode": mode }),
+        Origin::Seed { energy } => json!({ "from": "seed", "energy": energy }),
         Origin::Switched {
             parent,
             kind,
@@ -135,18 +146,14 @@ fn parse_seed<const N: usize>(s: &str) -> Result<Phase<N>> {
     Phase::from_slice(&v).context("--seed")
 }
 
-fn progress_bar(quiet: bool, len: u64, what: &str) -> Option<indicatif::ProgressBar> {
-    if quiet || !std::io::stderr().is_terminal() {
-        return None;
+/// `--period` for a seed: finite and > 0 when given.
+fn period_arg(t: Option<f64>) -> Result<Option<f64>> {
+    if let Some(t) = t
+        && !(t.is_finite() && t > 0.0)
+    {
+        bail!("--period must be finite and > 0, got {t}");
     }
-    let b = indicatif::ProgressBar::new(len);
-    b.set_style(
-        indicatif::ProgressStyle::with_template(&format!(
-            "{{msg}} [{{bar:40}}] {{pos}}/{{len}} {what} ({{elapsed}})"
-        ))
-        .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
-    );
-    Some(b)
+    Ok(t)
 }
 
 /// Disk orbits at energy `e` from the search and from the brake families' first generation,
@@ -208,30 +215,14 @@ pub fn run_orbit_disk(a: &OrbitDiskArgs) -> Result<()> {
     if !(1..=100_000).contains(&a.starts) {
         bail!("--starts must be in 1..=100000, got {}", a.starts);
     }
-    if let Some(t) = a.period
-        && !(t.is_finite() && t > 0.0)
-    {
-        bail!("--period must be finite and > 0, got {t}");
-    }
+    let period = period_arg(a.period)?;
     let model = load_model(&a.model)?;
     with_model!(&model, m => {
         let orbits = match &a.seed {
             Some(s) => {
                 let x0 = parse_seed(s)?;
-                let t = match a.period {
-                    Some(t) => t,
-                    None => seed_period(m, &x0, 0.5, 60.0).context(
-                        "--seed: the state does not return near itself within 60 s; give --period",
-                    )?,
-                };
-                let opts = BvpOptions::default();
-                let guess = BvpPoint::from_trajectory(m, x0, t, opts.segments, 1e-12)?;
-                let sol = solve_periodic(m, a.energy, [0; _], &guess, &opts)
-                    .context("--seed: multiple shooting")?;
-                let o = orbit_of(m, [0; _], &sol)?;
-                if o.kind != OrbitKind::Disk {
-                    bail!("--seed converged to a {} orbit (T = {:.6} s), not a disk orbit", o.kind, o.period);
-                }
+                let (o, _) = disk_from_seed(m, a.energy, &x0, period, &BvpOptions::default())
+                    .context("--seed")?;
                 let sh = shape(m, &o)?;
                 vec![(o, sh)]
             }
@@ -244,49 +235,38 @@ pub fn run_orbit_disk(a: &OrbitDiskArgs) -> Result<()> {
             bail!("the orbit did not close to {CLOSURE_TOL:e}: closure {:.3e}", o.closure_residual);
         }
         let orbits = if a.all { orbits } else { orbits.into_iter().take(1).collect() };
-        let mut tables = Vec::new();
-        if let Some(path) = &a.out {
-            for (k, (o, _)) in orbits.iter().enumerate() {
-                let p = numbered(path, k + 1);
-                write_table(&p, &to_table(m, o, samples)?)?;
-                tables.push(p);
-            }
-        }
-        let docs: Vec<serde_json::Value> = orbits.iter().enumerate().map(|(k, (o, sh))| {
-            let mut v = shaped_json(o, sh);
-            v["model"] = json!(a.model.model);
-            v["fingerprint"] = json!(m.fingerprint().to_string());
-            if let Some(p) = tables.get(k) {
-                v["table"] = json!(p.display().to_string());
-            }
-            v
-        }).collect();
+        let tables = write_tables(m, a.out.as_deref(), orbits.iter().map(|(o, _)| o), samples)?;
+        let docs: Vec<serde_json::Value> = orbits
+            .iter()
+            .enumerate()
+            .map(|(k, (o, sh))| stamped(shaped_json(o, sh), &a.model.model, m, tables.get(k)))
+            .collect();
         if a.model.json {
             let doc = if a.all { json!({ "orbits": docs }) } else { docs[0].clone() };
-            println!("{}", serde_json::to_string_pretty(&doc)?);
-        } else {
-            if a.all {
-                println!("{} distinct disk orbits at E = {} J", orbits.len(), a.energy);
-            }
-            for (k, (o, sh)) in orbits.iter().enumerate() {
-                let f = |x: &[f64]| x.iter().map(|v| format!("{v:+.9}")).collect::<Vec<_>>().join(", ");
-                println!("disk orbit {}", k + 1);
-                println!("energy            {:.9} J", o.energy);
-                println!("period            {:.12} s", o.period);
-                println!("q(0)              [{}] rad", f(o.initial.q.as_slice()));
-                println!("q̇(0)              [{}] rad/s", f(o.initial.qd.as_slice()));
-                println!("closure residual  {:.3e}", o.closure_residual);
-                println!("energy drift      {:.3e} (relative)", o.energy_drift);
-                println!("action ∫2T dt     {:.9} J·s", sh.action);
-                println!("min kinetic       {:.6e} J (never at rest)", sh.min_kinetic);
-                println!("max |λ|           {:.6e}", o.floquet.max_modulus);
-                println!("stable            {}", o.stable);
-                if let Some(p) = tables.get(k) {
-                    println!("table             {} ({samples} samples)", p.display());
-                }
+            return say(&serde_json::to_string_pretty(&doc)?);
+        }
+        let mut lines = Vec::new();
+        if a.all {
+            lines.push(format!("{} distinct disk orbits at E = {} J", orbits.len(), a.energy));
+        }
+        let f = |x: &[f64]| x.iter().map(|v| format!("{v:+.9}")).collect::<Vec<_>>().join(", ");
+        for (k, (o, sh)) in orbits.iter().enumerate() {
+            lines.push(format!("disk orbit {}", k + 1));
+            lines.push(format!("energy            {:.9} J", o.energy));
+            lines.push(format!("period            {:.12} s", o.period));
+            lines.push(format!("q(0)              [{}] rad", f(o.initial.q.as_slice())));
+            lines.push(format!("q̇(0)              [{}] rad/s", f(o.initial.qd.as_slice())));
+            lines.push(format!("closure residual  {:.3e}", o.closure_residual));
+            lines.push(format!("energy drift      {:.3e} (relative)", o.energy_drift));
+            lines.push(format!("action ∫2T dt     {:.9} J·s", sh.action));
+            lines.push(format!("min kinetic       {:.6e} J (never at rest)", sh.min_kinetic));
+            lines.push(format!("max |λ|           {:.6e}", o.floquet.max_modulus));
+            lines.push(format!("stable            {}", o.stable));
+            if let Some(p) = tables.get(k) {
+                lines.push(format!("table             {} ({samples} samples)", p.display()));
             }
         }
-        Ok(())
+        say_all(lines)
     })
 }
 
@@ -338,6 +318,10 @@ pub fn run_family_disk(a: &FamilyDiskArgs) -> Result<()> {
     if !(1..=4).contains(&a.depth) {
         bail!("--depth must be in 1..=4, got {}", a.depth);
     }
+    let period = period_arg(a.period)?;
+    if period.is_some() && a.seed.is_none() {
+        bail!("--period needs --seed");
+    }
     let model = load_model(&a.model)?;
     with_model!(&model, m => {
         let energies = grid(a.from, a.to, steps);
@@ -346,19 +330,25 @@ pub fn run_family_disk(a: &FamilyDiskArgs) -> Result<()> {
             b.set_message("continuing");
         }
         let copts = ContinuationOptions::default();
-        let fams = families_from_brake(m, a.to, &energies, a.depth as usize, &copts, &mut |k| {
-            if let Some(b) = &bar {
-                b.set_length(k as u64);
-                b.set_position(k as u64);
+        let fams = match &a.seed {
+            Some(s) => {
+                let x0 = parse_seed(s)?;
+                vec![family_from_seed(m, &x0, period, a.from, a.to, &energies, &copts).context("--seed")?]
             }
-        })?;
+            None => families_from_brake(m, a.to, &energies, a.depth as usize, &copts, &mut |k| {
+                if let Some(b) = &bar {
+                    b.set_length(k as u64);
+                    b.set_position(k as u64);
+                }
+            })?,
+        };
         if let Some(b) = bar {
             b.finish_and_clear();
         }
         let disk: Vec<(usize, &Tagged<_>)> = fams
             .iter()
             .enumerate()
-            .filter(|(_, f)| f.kind() == OrbitKind::Disk && matches!(f.origin, Origin::Switched { .. }))
+            .filter(|(_, f)| f.kind() == OrbitKind::Disk && !matches!(f.origin, Origin::Brake { .. }))
             .collect();
         if disk.is_empty() {
             bail!("no disk family is born on the brake families below {} J", a.to);
@@ -388,24 +378,25 @@ pub fn run_family_disk(a: &FamilyDiskArgs) -> Result<()> {
             std::fs::write(&p, serde_json::to_string_pretty(&doc)?).with_context(|| format!("writing {}", p.display()))?;
         }
         if a.model.json {
-            println!("{}", serde_json::to_string_pretty(&doc)?);
-        } else {
-            for (k, f) in fams.iter().enumerate() {
-                let origin = match &f.origin {
-                    Origin::Brake { mode } => format!("brake family of mode {mode}"),
-                    Origin::Switched { parent, kind, energy } => format!("born at the {kind} of family {parent} at E = {energy:.6} J"),
-                };
-                println!("family {k}: {} ({origin}), {} orbits, {}", f.kind(), f.family.orbits.len(), f.family.end);
-                for b in &f.family.bifurcations {
-                    println!("  {} at E = {:.6} J, T = {:.6} s (stable {} → {})", b.kind, b.energy(), b.period(), b.stable_before, b.stable_after);
-                }
-                if f.kind() == OrbitKind::Disk {
-                    for o in f.family.orbits.iter().filter(|o| o.energy >= a.from) {
-                        println!("  E = {:<10.6} T = {:<12.9} closure {:.2e}  max|λ| {:<10.4e} stable {}", o.energy, o.period, o.closure_residual, o.floquet.max_modulus, o.stable);
-                    }
+            return say(&serde_json::to_string_pretty(&doc)?);
+        }
+        let mut lines = Vec::new();
+        for (k, f) in fams.iter().enumerate() {
+            let origin = match &f.origin {
+                Origin::Brake { mode } => format!("brake family of mode {mode}"),
+                Origin::Seed { energy } => format!("through the seed refined at E = {energy:.6} J"),
+                Origin::Switched { parent, kind, energy } => format!("born at the {kind} of family {parent} at E = {energy:.6} J"),
+            };
+            lines.push(format!("family {k}: {} ({origin}), {} orbits, {}", f.kind(), f.family.orbits.len(), f.family.end));
+            for b in &f.family.bifurcations {
+                lines.push(format!("  {} at E = {:.6} J, T = {:.6} s (stable {} → {})", b.kind, b.energy(), b.period(), b.stable_before, b.stable_after));
+            }
+            if f.kind() == OrbitKind::Disk {
+                for o in f.family.orbits.iter().filter(|o| o.energy >= a.from) {
+                    lines.push(format!("  E = {:<10.6} T = {:<12.9} closure {:.2e}  max|λ| {:<10.4e} stable {}", o.energy, o.period, o.closure_residual, o.floquet.max_modulus, o.stable));
                 }
             }
         }
-        Ok(())
+        say_all(lines)
     })
 }

@@ -1,7 +1,6 @@
 //! `eigenorbit family brake|torus`: families of orbits over an energy range, printed as text or
 //! JSON and optionally written as one table per orbit plus `family.json`.
 
-use std::io::IsTerminal;
 use std::path::PathBuf;
 
 use anyhow::{Context, Result, bail};
@@ -21,6 +20,7 @@ use super::args::{
 };
 use super::disk::bifurcation_json;
 use super::orbit::{one_orbit, orbit_json, torus_json};
+use super::out::progress_bar;
 use crate::table_file::write_table;
 use crate::with_model;
 
@@ -84,18 +84,7 @@ pub fn brake_families<const N: usize>(
     quiet: bool,
 ) -> Result<Vec<BrakeFamily<N>>> {
     let total = (modes.len() * energies.len()) as u64;
-    let bar = if !quiet && std::io::stderr().is_terminal() {
-        let b = indicatif::ProgressBar::new(total);
-        b.set_style(
-            indicatif::ProgressStyle::with_template(
-                "{msg} [{bar:40}] {pos}/{len} orbits ({elapsed})",
-            )
-            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
-        );
-        Some(b)
-    } else {
-        None
-    };
+    let bar = progress_bar(quiet, total, "orbits");
     let mut out = Vec::new();
     for (i, &k) in modes.iter().enumerate() {
         if let Some(b) = &bar {

@@ -2,7 +2,8 @@
 //!
 //! Results go to stdout (text, or one JSON object with `--json`), errors to stderr with a
 //! non-zero exit code. Layout, bottom to top: [`args`] (shared argument types and parsers, a
-//! leaf), the command groups ([`model`], [`orbit`], [`family`], [`inspect`], [`plot`],
+//! leaf) and [`out`] (stdout lines that survive a closed pipe, progress bars), the command
+//! groups ([`model`], [`orbit`], [`family`], [`inspect`], [`plot`],
 //! [`geodesic`], [`flash`], [`eval`], [`demo`], [`sim`], [`disk`], [`atlas`]; `family` reuses `orbit`'s JSON forms
 //! and `disk`'s bifurcation JSON,
 //! and `plot` the families of `family`), and this dispatcher, which only parses and routes.
@@ -23,6 +24,7 @@ pub mod geodesic;
 pub mod inspect;
 pub mod model;
 pub mod orbit;
+pub mod out;
 pub mod plot;
 pub mod sim;
 

@@ -1,15 +1,13 @@
 //! `eigenorbit orbit brake|torus`: one periodic orbit, printed as text or JSON and optionally
 //! written as a table; the JSON forms of orbits that the family commands reuse.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 use anyhow::{Result, bail};
 use clap::{Args, Subcommand};
 use eigenorbit_firmware::model::Model;
 use eigenorbit_orbits::brake::{BrakeOptions, brake_orbit};
-use eigenorbit_orbits::jacobi::torus::{
-    ToroidalOrbit, TorusOptions, default_starts, first_orbit, toroidal_orbits,
-};
+use eigenorbit_orbits::jacobi::torus::{ToroidalOrbit, TorusOptions, class_orbits, first_orbit};
 use eigenorbit_orbits::orbit::{DEFAULT_SAMPLES, PeriodicOrbit, to_table};
 use serde_json::json;
 
@@ -61,8 +59,10 @@ pub struct OrbitTorusArgs {
     #[arg(long, allow_negative_numbers = true)]
     pub energy: f64,
     /// Start from every default string (straight strings from each corner of {0, π}ᴺ,
-    /// unperturbed and perturbed) and list every distinct orbit as `{ "orbits": [...] }`,
-    /// lowest action first. Without it: one orbit from the straight string through q = 0.
+    /// unperturbed and perturbed), add the time-reversal-symmetric orbits of the class from
+    /// symmetric shooting (those of −α reversed), and list every distinct orbit as
+    /// `{ "orbits": [...] }`, lowest action first. Without it: one orbit from the straight
+    /// string through q = 0.
     #[arg(long)]
     pub all: bool,
     /// Samples S of the table (16..=1024).
@@ -92,6 +92,40 @@ pub fn torus_json<const N: usize>(t: &ToroidalOrbit<N>) -> serde_json::Value {
             .map(|&(k, it)| json!({ "nodes": k, "iterations": it }))
             .collect::<Vec<_>>()
     );
+    v
+}
+
+/// Writes the table of the k-th orbit (k = 1, 2, …) to [`numbered`]`(path, k)` when `path` is
+/// given; the paths written, in order.
+pub fn write_tables<'a, const N: usize>(
+    m: &Model<f64, N>,
+    path: Option<&Path>,
+    orbits: impl IntoIterator<Item = &'a PeriodicOrbit<N>>,
+    samples: usize,
+) -> Result<Vec<PathBuf>> {
+    let mut tables = Vec::new();
+    if let Some(path) = path {
+        for (k, o) in orbits.into_iter().enumerate() {
+            let p = numbered(path, k + 1);
+            write_table(&p, &to_table(m, o, samples)?)?;
+            tables.push(p);
+        }
+    }
+    Ok(tables)
+}
+
+/// A result orbit's JSON `v` with the model's name and fingerprint and its table, if written.
+pub fn stamped<const N: usize>(
+    mut v: serde_json::Value,
+    model_name: &str,
+    m: &Model<f64, N>,
+    table: Option<&PathBuf>,
+) -> serde_json::Value {
+    v["model"] = json!(model_name);
+    v["fingerprint"] = json!(m.fingerprint().to_string());
+    if let Some(p) = table {
+        v["table"] = json!(p.display().to_string());
+    }
     v
 }
 
@@ -164,17 +198,9 @@ pub fn run_orbit_brake(a: &OrbitBrakeArgs) -> Result<()> {
     let model = load_model(&a.model)?;
     with_model!(&model, m => {
         let o = brake_orbit(m, a.mode, a.energy, &BrakeOptions::default())?;
-        if let Some(path) = &a.out {
-            let t = to_table(m, &o, samples)?;
-            write_table(path, &t)?;
-        }
+        let tables = write_tables(m, a.out.as_deref(), [&o], samples)?;
         if a.model.json {
-            let mut v = orbit_json(&o);
-            v["model"] = json!(a.model.model);
-            v["fingerprint"] = json!(m.fingerprint().to_string());
-            if let Some(p) = &a.out {
-                v["table"] = json!(p.display().to_string());
-            }
+            let v = stamped(orbit_json(&o), &a.model.model, m, tables.first());
             println!("{}", serde_json::to_string_pretty(&v)?);
         } else {
             print_orbit_text(&o);
@@ -195,7 +221,7 @@ pub fn run_orbit_torus(a: &OrbitTorusArgs) -> Result<()> {
         check_class_energy(m, &class, a.energy)?;
         let opts = TorusOptions::default();
         let orbits = if a.all {
-            let (found, errors) = toroidal_orbits(m, a.energy, class, &default_starts(&class), &opts);
+            let (found, errors) = class_orbits(m, a.energy, class, &opts);
             if found.is_empty() {
                 let why = errors.first().map(ToString::to_string).unwrap_or_default();
                 bail!("no orbit of class {class:?} found at E = {} J from {} starting strings (first failure: {why})",
@@ -205,23 +231,12 @@ pub fn run_orbit_torus(a: &OrbitTorusArgs) -> Result<()> {
         } else {
             vec![one_orbit(m, a.energy, class, &opts)?]
         };
-        let mut tables = Vec::new();
-        if let Some(path) = &a.out {
-            for (k, t) in orbits.iter().enumerate() {
-                let p = numbered(path, k + 1);
-                write_table(&p, &to_table(m, &t.orbit, samples)?)?;
-                tables.push(p);
-            }
-        }
-        let docs: Vec<serde_json::Value> = orbits.iter().enumerate().map(|(k, t)| {
-            let mut v = torus_json(t);
-            v["model"] = json!(a.model.model);
-            v["fingerprint"] = json!(m.fingerprint().to_string());
-            if let Some(p) = tables.get(k) {
-                v["table"] = json!(p.display().to_string());
-            }
-            v
-        }).collect();
+        let tables = write_tables(m, a.out.as_deref(), orbits.iter().map(|t| &t.orbit), samples)?;
+        let docs: Vec<serde_json::Value> = orbits
+            .iter()
+            .enumerate()
+            .map(|(k, t)| stamped(torus_json(t), &a.model.model, m, tables.get(k)))
+            .collect();
         if a.model.json {
             let doc = if a.all { json!({ "orbits": docs }) } else { docs[0].clone() };
             println!("{}", serde_json::to_string_pretty(&doc)?);
