@@ -30,6 +30,7 @@ use eigenorbit_firmware::model::{Model, Vector};
 use eigenorbit_firmware::table::OrbitKind;
 use nalgebra::{DMatrix, DVector};
 
+use crate::bvp::{BvpOptions, BvpPoint, SEGMENT_VERIFY_ABOVE, solve_periodic, to_orbit};
 use crate::floquet::{FloquetError, energy_gradient, floquet};
 use crate::modes::{ModesError, linear_modes};
 use crate::ode::{
@@ -596,7 +597,7 @@ fn solve_at<const N: usize>(
         .map_err(|reason| BrakeError::Newton { energy: et, reason })?;
     let (q0, tau, _) = unpack::<N>(&z, p.tau_s, p.e_s);
     let fl = brake_floquet(p.m, &q0, monodromy_from_quarter::<N>(ev.a)?)?;
-    Ok(PeriodicOrbit::verified(
+    let o = PeriodicOrbit::verified(
         model,
         OrbitKind::Brake,
         Some(mode),
@@ -605,7 +606,40 @@ fn solve_at<const N: usize>(
         4.0 * tau,
         Phase::at_rest(q0),
         fl,
-    )?)
+    )?;
+    if o.closure_residual <= SEGMENT_VERIFY_ABOVE {
+        return Ok(o);
+    }
+    Ok(by_segments(model, mode, &o).unwrap_or(o))
+}
+
+/// Segments of [`by_segments`].
+const BRAKE_SEGMENTS: usize = 8;
+
+/// A brake orbit too unstable for its one-period verification (|λ| ≳ 10⁵ near U_max), polished
+/// by multiple shooting from its half period and the mirror x(T − s) = (q(s), −q̇(s)) and
+/// verified by segments ([`crate::bvp::to_orbit`]); `None` if that fails or does not close
+/// better.
+fn by_segments<const N: usize>(
+    model: &Model<f64, N>,
+    mode: usize,
+    o: &PeriodicOrbit<N>,
+) -> Option<PeriodicOrbit<N>> {
+    {
+        let guess = BvpPoint::from_half(model, &o.initial, o.period, BRAKE_SEGMENTS, |x| {
+            Phase::new(x.q, -x.qd)
+        })
+        .ok()?;
+        let opts = BvpOptions {
+            segments: guess.segments(),
+            ..BvpOptions::default()
+        };
+        let sol = solve_periodic(model, o.energy, [0; N], &guess, &opts).ok()?;
+        let mut b = to_orbit(model, OrbitKind::Brake, [0; N], &sol).ok()?;
+        b.mode = Some(mode);
+        b.turning_points = o.turning_points.clone();
+        (b.closure_residual < o.closure_residual).then_some(b)
+    }
 }
 
 /// Monodromy of the symmetric brake orbit from rest at `q0` with quarter period `tau`, from the

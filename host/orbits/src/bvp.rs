@@ -189,6 +189,48 @@ impl<const N: usize> BvpPoint<N> {
         })
     }
 
+    /// The segment starts (M made even) of an orbit of period `period` symmetric under a
+    /// reversor: the first half integrated from `x0` at its fixed point, the second from
+    /// x(T − s) = `mirror`(x(s)) — brake orbits (x(T − s) = (q(s), −q̇(s)) from rest) and the
+    /// orbits of [`crate::symmetric`]. Only half a period is integrated, so the guess's error
+    /// grows by √|λ| instead of |λ|.
+    pub fn from_half(
+        model: &Model<f64, N>,
+        x0: &Phase<N>,
+        period: f64,
+        segments: usize,
+        mirror: impl Fn(&Phase<N>) -> Phase<N>,
+    ) -> Result<Self, BvpError> {
+        if !(period.is_finite() && period > 0.0) {
+            return Err(BvpError::InvalidRequest("period must be finite and > 0"));
+        }
+        let m = model.frictionless();
+        let segs = segments.max(2).div_ceil(2) * 2;
+        let half = 0.5 * period;
+        let sol = ode::integrate_dense(
+            &Dynamics { model: &m },
+            0.0,
+            *x0,
+            half,
+            &Options::scaled(1e-12, state_scale(x0)),
+        )?;
+        let states = (0..segs)
+            .map(|j| {
+                let t = period * j as f64 / segs as f64;
+                if t <= half {
+                    sol.eval(t)
+                } else {
+                    mirror(&sol.eval(period - t))
+                }
+            })
+            .collect();
+        Ok(Self {
+            states,
+            period,
+            energy: m.energy(&x0.q, &x0.qd),
+        })
+    }
+
     /// The same orbit traversed twice: 2M segments over 2T, class 2α (the starting point of the
     /// period-doubled family at a period doubling).
     pub fn doubled(&self, class: &[i16; N]) -> Self {
@@ -439,29 +481,28 @@ pub fn newton<const N: usize>(
     stats += ev.stats;
     let (mut a, mut r) = system(&ev, &z, &c);
     let mut res = r.norm();
-    for it in 0..=opts.max_iter {
+    let mut it = 0;
+    // The iteration count at convergence, or why there is none.
+    let outcome = loop {
         if res <= opts.tol {
-            return Ok(Converged {
-                point,
-                eval: ev,
-                residual: res,
-                iterations: it,
-                stats,
-            });
+            break Ok(it);
         }
         if it == opts.max_iter {
-            break;
+            break Err(BvpError::NoConvergence {
+                iterations: opts.max_iter,
+                residual: res,
+            });
         }
         let svd = a.clone().svd(true, true);
         let smax = svd.singular_values.max();
         let smin = svd.singular_values.min();
         let ratio = smin / smax;
         if ratio.is_nan() || ratio <= opts.min_singular {
-            return Err(BvpError::SingularJacobian { ratio: smin / smax });
+            break Err(BvpError::SingularJacobian { ratio });
         }
-        let dz = svd
-            .solve(&(-&r), 0.0)
-            .map_err(|_| BvpError::SingularJacobian { ratio: 0.0 })?;
+        let Ok(dz) = svd.solve(&(-&r), 0.0) else {
+            break Err(BvpError::SingularJacobian { ratio: 0.0 });
+        };
         let mut alpha = 1.0;
         let mut accepted = false;
         while alpha >= 1.0 / 512.0 {
@@ -491,24 +532,23 @@ pub fn newton<const N: usize>(
         }
         if !accepted {
             // At the integration's noise floor a residual just above the tolerance is final.
-            if res <= 1e2 * opts.tol {
-                return Ok(Converged {
-                    point,
-                    eval: ev,
-                    residual: res,
+            break if res <= 1e2 * opts.tol {
+                Ok(it)
+            } else {
+                Err(BvpError::Stalled {
                     iterations: it,
-                    stats,
-                });
-            }
-            return Err(BvpError::Stalled {
-                iterations: it,
-                residual: res,
-            });
+                    residual: res,
+                })
+            };
         }
-    }
-    Err(BvpError::NoConvergence {
-        iterations: opts.max_iter,
+        it += 1;
+    };
+    Ok(Converged {
+        point,
+        eval: ev,
         residual: res,
+        iterations: outcome?,
+        stats,
     })
 }
 

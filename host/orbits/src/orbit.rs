@@ -86,40 +86,14 @@ pub fn verify<const N: usize>(
     class: &[i16; N],
     energy: f64,
 ) -> Result<Verification<N>, IntegrateError> {
-    let m = model.frictionless();
-    let sys = Dynamics { model: &m };
-    let o = Options::scaled(VERIFY_TOL, state_scale(x0));
-    let scale = energy.abs().max(f64::MIN_POSITIVE);
-    let mut drift: f64 = 0.0;
-    let mut half = *x0;
-    let t_half = 0.5 * period;
-    let mut steps = Vec::new();
-    let end = drive(&sys, 0.0, *x0, period, &o, |s| {
-        drift = drift.max((m.energy(&s.x1.q, &s.x1.qd) - energy).abs() / scale);
-        let p = s.interpolant()?;
-        if s.t0 <= t_half && t_half <= s.t1 {
-            half = p.eval(t_half);
-        }
-        steps.push(p);
-        Ok(ControlFlow::Continue(()))
-    })?;
-    let shift = Vector::<f64, N>::from_fn(|i, _| std::f64::consts::TAU * f64::from(class[i]));
-    let dq = end.x.q - x0.q - shift;
-    let dv = end.x.qd - x0.qd;
-    Ok(Verification {
-        closure_residual: (dq.norm_squared() + dv.norm_squared()).sqrt(),
-        energy_drift: drift,
-        half,
-        stats: end.stats,
-        trajectory: DenseSolution::from_steps(steps, 0.0, *x0, end),
-    })
+    verify_segments(model, std::slice::from_ref(x0), period, class, energy)
 }
 
 /// Re-integrates each segment start `states[j]` over [jT/M, (j+1)T/M] (state only, tolerance
 /// [`VERIFY_TOL`], independent of the solver that produced them) and measures the closure as
 /// the 2-norm of all the junction defects φ(x_j) − x_{j+1} (the last against x₀ + (2πα, 0)),
 /// the energy drift over every segment; the dense outputs are joined into one over [0, T].
-/// For M = 1 this is [`verify`]. A multiplier λ of the orbit enters each segment as |λ|^(1/M)
+/// M = 1 is [`verify`]. A multiplier λ of the orbit enters each segment as |λ|^(1/M)
 /// instead of |λ|, so orbits with |λ| of 10⁷ and more still verify to 1e-10.
 pub fn verify_segments<const N: usize>(
     model: &Model<f64, N>,
@@ -134,9 +108,6 @@ pub fn verify_segments<const N: usize>(
             t1: period,
         });
     };
-    if states.len() == 1 {
-        return verify(model, &x0, period, class, energy);
-    }
     let m = model.frictionless();
     let sys = Dynamics { model: &m };
     let scale = energy.abs().max(f64::MIN_POSITIVE);
@@ -255,27 +226,16 @@ impl<const N: usize> PeriodicOrbit<N> {
         initial: Phase<N>,
         floquet: Floquet,
     ) -> Result<Self, IntegrateError> {
-        let v = verify(model, &initial, period, &class, energy)?;
-        let turning_points = if kind == OrbitKind::Brake {
-            vec![initial.q, v.half.q]
-        } else {
-            Vec::new()
-        };
-        Ok(Self {
+        Self::verified_segments(
+            model,
             kind,
             mode,
             class,
             energy,
             period,
-            initial,
-            turning_points,
-            closure_residual: v.closure_residual,
-            energy_drift: v.energy_drift,
-            stable: floquet.stable,
+            &[initial],
             floquet,
-            segments: Vec::new(),
-            trajectory: Some(Arc::new(v.trajectory)),
-        })
+        )
     }
 
     /// [`PeriodicOrbit::verified`] by segments ([`verify_segments`]) from the segment starts
@@ -328,35 +288,22 @@ impl<const N: usize> PeriodicOrbit<N> {
         let shift =
             Vector::<f64, N>::from_fn(|i, _| std::f64::consts::TAU * f64::from(self.class[i]));
         let x0 = Phase::new(self.initial.q, -self.initial.qd);
-        let mut o = if self.segments.len() > 1 {
-            let mut states = vec![x0];
-            let m = self.segments.len();
-            states.extend((1..m).map(|j| {
-                let x = self.segments[m - j];
-                Phase::new(x.q - shift, -x.qd)
-            }));
-            Self::verified_segments(
-                model,
-                self.kind,
-                self.mode,
-                class,
-                self.energy,
-                self.period,
-                &states,
-                self.floquet.clone(),
-            )?
-        } else {
-            Self::verified(
-                model,
-                self.kind,
-                self.mode,
-                class,
-                self.energy,
-                self.period,
-                x0,
-                self.floquet.clone(),
-            )?
-        };
+        let m = self.segments.len();
+        let mut states = vec![x0];
+        states.extend((1..m).map(|j| {
+            let x = self.segments[m - j];
+            Phase::new(x.q - shift, -x.qd)
+        }));
+        let mut o = Self::verified_segments(
+            model,
+            self.kind,
+            self.mode,
+            class,
+            self.energy,
+            self.period,
+            &states,
+            self.floquet.clone(),
+        )?;
         if self.kind == OrbitKind::Brake {
             o.turning_points = self.turning_points.clone();
         }

@@ -31,7 +31,7 @@ use std::ops::ControlFlow;
 
 use eigenorbit_firmware::model::{Model, Vector};
 
-use crate::bvp::{BvpOptions, BvpPoint, class_shift, solve_periodic};
+use crate::bvp::{BvpError, BvpOptions, BvpPoint, class_shift, solve_periodic};
 use crate::classify::{same_curve, shape};
 use crate::continuation::orbit_of;
 use crate::ode::{self, Dynamics, Options, Phase, drive};
@@ -174,7 +174,7 @@ fn crossings<const N: usize>(
 
 /// The segment starts of the symmetric orbit of class `class` whose half from `x0` at corner
 /// `c` takes `tau`: the first half integrated, the second its mirror image
-/// x(T − s) = (2c + 2πα − q(s), q̇(s)).
+/// x(T − s) = (2c + 2πα − q(s), q̇(s)) ([`BvpPoint::from_half`]).
 pub fn symmetric_guess<const N: usize>(
     m: &Model<f64, N>,
     c: &Vector<f64, N>,
@@ -182,32 +182,10 @@ pub fn symmetric_guess<const N: usize>(
     tau: f64,
     class: &[i16; N],
     segments: usize,
-) -> Result<BvpPoint<N>, ode::IntegrateError> {
-    let segs = segments.max(2).div_ceil(2) * 2;
-    let period = 2.0 * tau;
-    let sol = ode::integrate_dense(
-        &Dynamics { model: m },
-        0.0,
-        *x0,
-        tau,
-        &Options::with_tol(1e-12),
-    )?;
+) -> Result<BvpPoint<N>, BvpError> {
     let shift = class_shift(class);
-    let states = (0..segs)
-        .map(|j| {
-            let t = period * j as f64 / segs as f64;
-            if t <= tau {
-                sol.eval(t)
-            } else {
-                let x = sol.eval(period - t);
-                Phase::new(c * 2.0 + shift - x.q, x.qd)
-            }
-        })
-        .collect();
-    Ok(BvpPoint {
-        states,
-        period,
-        energy: m.energy(&x0.q, &x0.qd),
+    BvpPoint::from_half(m, x0, 2.0 * tau, segments, |x| {
+        Phase::new(c * 2.0 + shift - x.q, x.qd)
     })
 }
 

@@ -53,6 +53,19 @@ fn assert_disk(m: &eigenorbit_firmware::model::Model<f64, 2>, o: &PeriodicOrbit<
     assert!(qd_min > 1e-2, "E = {}: |q̇| reaches {qd_min}", o.energy);
 }
 
+/// The section search at `e` from `starts` starts, otherwise default.
+fn search_at(
+    m: &eigenorbit_firmware::model::Model<f64, 2>,
+    e: f64,
+    starts: usize,
+) -> eigenorbit_orbits::search::SearchReport<2> {
+    let opts = SearchOptions {
+        starts,
+        ..SearchOptions::default()
+    };
+    search(m, e, &opts, &mut |_, _| {}).unwrap()
+}
+
 #[test]
 fn two_disk_families_are_born_on_the_brake_families_and_continued() {
     let m = point_mass_preset::<f64>();
@@ -227,16 +240,7 @@ fn a_toroidal_family_is_followed_around_its_fold_on_one_branch() {
 #[test]
 fn multiple_shooting_recovers_a_disk_orbit_and_reports_bad_requests() {
     let m = point_mass_preset::<f64>();
-    let rep = search(
-        &m,
-        5.0,
-        &SearchOptions {
-            starts: 32,
-            ..SearchOptions::default()
-        },
-        &mut |_, _| {},
-    )
-    .unwrap();
+    let rep = search_at(&m, 5.0, 32);
     let d = rep
         .orbits
         .iter()
@@ -296,16 +300,7 @@ fn multiple_shooting_recovers_a_disk_orbit_and_reports_bad_requests() {
 #[test]
 fn search_deduplicates_symmetric_images_and_reports_coverage() {
     let m = point_mass_preset::<f64>();
-    let rep = search(
-        &m,
-        15.0,
-        &SearchOptions {
-            starts: 48,
-            ..SearchOptions::default()
-        },
-        &mut |_, _| {},
-    )
-    .unwrap();
+    let rep = search_at(&m, 15.0, 48);
     assert_eq!(rep.coverage.len(), 48);
     assert!(
         rep.coverage

@@ -318,7 +318,8 @@ fn write_outputs<const N: usize>(
                 "kind": o.orbit.kind, "class": o.orbit.class, "energy": o.orbit.energy,
                 "period": o.orbit.period, "action": o.action, "stable": o.orbit.stable,
                 "max_modulus": o.max_modulus, "closure_residual": o.orbit.closure_residual,
-                "verified": o.verified, "source": o.source, "mode": o.orbit.mode,
+                "verified": o.verified, "verified_by_segments": o.orbit.segments.len(),
+                "source": o.source, "mode": o.orbit.mode,
                 "floquet": o.orbit.floquet, "initial_state": o.orbit.initial_state,
             })).collect::<Vec<_>>(),
         })).collect::<Vec<_>>(),
@@ -356,7 +357,7 @@ fn write_outputs<const N: usize>(
         }
     }
     write_atomic(&a.out.join("atlas.csv"), csv.as_bytes())?;
-    let tables = write_tables(m, a, slices)?;
+    let (tables, table_failures) = write_tables(m, a, slices)?;
     let diagram = Diagram {
         title: format!("orbit atlas of {}: period against energy", a.model.model),
         points: slices
@@ -394,13 +395,24 @@ fn write_outputs<const N: usize>(
     let mut figures = Vec::new();
     if !diagram.points.is_empty() {
         figures.extend(plot_diagram(&prefix, &diagram)?);
-        // Gallery: the lowest-action verified orbit of each (kind, class) at the middle energy
-        // that has orbits, at most 16 panels.
+        // Gallery: the lowest-action verified orbit of each (kind, class) at the energy with the
+        // most of them (the lowest such energy), at most 16 panels.
+        let variety = |s: &Slice| {
+            let mut kc: Vec<(&str, &[i16])> = s
+                .orbits
+                .iter()
+                .filter(|o| o.verified)
+                .map(|o| (o.orbit.kind.as_str(), o.orbit.class.as_slice()))
+                .collect();
+            kc.sort_unstable();
+            kc.dedup();
+            kc.len()
+        };
         let mid = slices
             .iter()
-            .filter(|s| !s.orbits.is_empty())
-            .nth(slices.len() / 2)
-            .or(slices.first());
+            .rev()
+            .max_by_key(|s| variety(s))
+            .filter(|s| variety(s) > 0);
         if let Some(s) = mid {
             let mut panels: Vec<Panel> = Vec::new();
             for o in s.orbits.iter().filter(|o| o.verified) {
@@ -438,6 +450,7 @@ fn write_outputs<const N: usize>(
             "bifurcations": stage.bifurcations,
             "seifert": doc["seifert"],
             "tables": tables,
+            "table_failures": table_failures,
             "figures": figures.iter().map(|p| p.display().to_string()).collect::<Vec<_>>(),
         });
         say(&serde_json::to_string_pretty(&summary)?)?;
@@ -451,6 +464,13 @@ fn write_outputs<const N: usize>(
             stage.bifurcations.len(),
             a.out.display()
         ))?;
+        say(&format!(
+            "  {tables} tables in {}",
+            a.out.join("tables").display()
+        ))?;
+        for f in &table_failures {
+            say(&format!("  no table: {f}"))?;
+        }
         for b in &stage.bifurcations {
             say(&format!(
                 "  {} on family {} at E = {:.6} J (T = {:.6} s)",
@@ -487,26 +507,47 @@ fn write_outputs<const N: usize>(
     Ok(())
 }
 
-/// One table per verified orbit into `DIR/tables/` (256 samples), from the record re-verified.
+/// Sample counts tried for an atlas table, in order: the table's seam check (Hermite, O(dt⁵))
+/// needs more samples on long orbits with large accelerations.
+const TABLE_SAMPLES: [usize; 3] = [256, 512, 1024];
+
+/// One table per verified orbit into `DIR/tables/` (256 samples, more when the seam check asks
+/// for them), from the record re-verified; the number written and why the others were not.
 fn write_tables<const N: usize>(
     m: &Model<f64, N>,
     a: &AtlasArgs,
     slices: &[Slice],
-) -> Result<usize> {
+) -> Result<(usize, Vec<String>)> {
     use eigenorbit_orbits::orbit::to_table;
     let dir = a.out.join("tables");
     std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
-    let written: Vec<PathBuf> = slices
+    let results: Vec<std::result::Result<PathBuf, String>> = slices
         .par_iter()
         .flat_map_iter(|s| s.orbits.iter().enumerate().map(move |(k, o)| (s, k, o)))
         .filter(|(_, _, o)| o.verified)
-        .filter_map(|(s, k, o)| {
-            let orbit = o.to_orbit(m)?;
-            let t = to_table(m, &orbit, 256).ok()?;
-            let p = dir.join(format!("{}-{:.6}J-{k:02}.eorb", o.orbit.kind, s.energy));
-            crate::table_file::write_table(&p, &t).ok()?;
-            Some(p)
+        .map(|(s, k, o)| {
+            let name = format!("{}-{:.6}J-{k:02}.eorb", o.orbit.kind, s.energy);
+            let orbit = o
+                .to_orbit(m)
+                .ok_or_else(|| format!("{name}: the record does not verify again"))?;
+            let mut last = String::new();
+            for n in TABLE_SAMPLES {
+                match to_table(m, &orbit, n) {
+                    Ok(t) => {
+                        let p = dir.join(&name);
+                        crate::table_file::write_table(&p, &t)
+                            .map_err(|e| format!("{name}: {e}"))?;
+                        return Ok(p);
+                    }
+                    Err(e) => last = e.to_string(),
+                }
+            }
+            Err(format!("{name}: {last}"))
         })
         .collect();
-    Ok(written.len())
+    let written = results.iter().filter(|r| r.is_ok()).count();
+    Ok((
+        written,
+        results.into_iter().filter_map(Result::err).collect(),
+    ))
 }

@@ -353,6 +353,11 @@ pub fn run_family_disk(a: &FamilyDiskArgs) -> Result<()> {
         if disk.is_empty() {
             bail!("no disk family is born on the brake families below {} J", a.to);
         }
+        let in_range = |f: &Tagged<_>| f.family.orbits.iter().any(|o| o.energy >= a.from && o.closure_residual <= CLOSURE_TOL);
+        if !disk.iter().any(|(_, f)| in_range(f)) {
+            let ends: Vec<String> = disk.iter().map(|(k, f)| format!("family {k}: {}", f.family.end)).collect();
+            bail!("no disk orbit of the families lies in [{}, {}] J ({})", a.from, a.to, ends.join("; "));
+        }
         if let Some(dir) = &a.out_dir {
             std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
             for (k, f) in &disk {

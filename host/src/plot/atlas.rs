@@ -7,7 +7,10 @@ use std::path::{Path, PathBuf};
 use plotters::coord::Shift;
 use plotters::prelude::*;
 
+use std::f64::consts::PI;
+
 use super::style::{DrawResult, Figure, PlotError, axes, closed, color, frame, png_and_svg, range};
+use super::torus::wrapped_pieces;
 
 /// One orbit point of the diagram.
 #[derive(Clone, Debug, PartialEq)]
@@ -127,8 +130,26 @@ impl Figure for Gallery<'_> {
         let rows = self.panels.len().div_ceil(cols);
         let areas = root.split_evenly((rows, cols));
         for (p, area) in self.panels.iter().zip(areas.iter()) {
-            let xr = range(p.q.iter().map(|q| q[0]));
-            let yr = range(p.q.iter().map(|q| q.get(1).copied().unwrap_or(0.0)));
+            // Toroidal orbits in the fundamental square (−π, π]², broken where an angle wraps;
+            // the others as the closed curves they are.
+            let toroidal = usize::from(p.kind) == KIND_NAMES.len() - 1;
+            let pieces = if toroidal {
+                wrapped_pieces(&p.q)
+            } else {
+                vec![closed(
+                    p.q.iter()
+                        .map(|q| (q[0], q.get(1).copied().unwrap_or(0.0)))
+                        .collect(),
+                )]
+            };
+            let (xr, yr) = if toroidal {
+                ((-PI, PI), (-PI, PI))
+            } else {
+                (
+                    range(p.q.iter().map(|q| q[0])),
+                    range(p.q.iter().map(|q| q.get(1).copied().unwrap_or(0.0))),
+                )
+            };
             let mut chart = ChartBuilder::on(area)
                 .caption(&p.label, ("sans-serif", 12))
                 .margin(6)
@@ -141,18 +162,18 @@ impl Figure for Gallery<'_> {
                 .y_labels(4)
                 .label_style(("sans-serif", 10))
                 .draw()?;
-            let pts = closed(
-                p.q.iter()
-                    .map(|q| (q[0], q.get(1).copied().unwrap_or(0.0)))
-                    .collect(),
-            );
-            chart.draw_series(LineSeries::new(pts, color(p.kind as usize).stroke_width(2)))?;
+            for piece in pieces {
+                chart.draw_series(LineSeries::new(
+                    piece,
+                    color(p.kind as usize).stroke_width(2),
+                ))?;
+            }
         }
         root.present()
     }
 }
 
-/// Writes PREFIX-gallery.{png,svg}: q2 against q1 of every panel.
+/// Writes PREFIX-gallery.{png,svg}: q2 against q1 of every panel (toroidal ones wrapped).
 pub fn plot_gallery(
     prefix: &Path,
     title: &str,

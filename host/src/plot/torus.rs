@@ -24,7 +24,7 @@ const H_SPLIT: u32 = 330;
 
 /// Splits an unwrapped closed path (q1, q2) into pieces inside (−π, π]², breaking where an
 /// angle wraps, so the fundamental square shows the orbit without stray chords.
-fn wrapped_pieces(q: &[Vec<f64>]) -> Vec<Vec<(f64, f64)>> {
+pub(crate) fn wrapped_pieces(q: &[Vec<f64>]) -> Vec<Vec<(f64, f64)>> {
     let mut pieces: Vec<Vec<(f64, f64)>> = Vec::new();
     let mut cur: Vec<(f64, f64)> = Vec::new();
     let mut prev: Option<(f64, f64)> = None;

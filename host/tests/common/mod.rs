@@ -2,17 +2,22 @@
 //! scratch directory, the JSON of a successful run.
 
 use std::path::PathBuf;
-use std::process::{Command, Output, Stdio};
+use std::process::{Child, Command, Output, Stdio};
 use std::time::{Duration, Instant};
 
-/// Runs the binary with a hard timeout (the child is killed and the test fails past it).
-pub fn eo(args: &[&str], timeout_s: u64) -> Output {
-    let mut child = Command::new(env!("CARGO_BIN_EXE_eigenorbit"))
+/// Starts the binary with `args`, stdout and stderr piped.
+pub fn spawn(args: &[&str]) -> Child {
+    Command::new(env!("CARGO_BIN_EXE_eigenorbit"))
         .args(args)
         .stdout(Stdio::piped())
         .stderr(Stdio::piped())
         .spawn()
-        .unwrap();
+        .unwrap()
+}
+
+/// Runs the binary with a hard timeout (the child is killed and the test fails past it).
+pub fn eo(args: &[&str], timeout_s: u64) -> Output {
+    let mut child = spawn(args);
     let t0 = Instant::now();
     loop {
         if child.try_wait().unwrap().is_some() {

@@ -238,18 +238,24 @@ impl<const N: usize> DiscreteString<N> {
 
     /// Traversal time at the metric's energy (s): Σ ‖Δq‖_M / sqrt(2(E − U)) at the chord midpoints.
     pub fn traversal_time(&self, metric: &JacobiMetric<'_, N>) -> Result<f64, StringError> {
-        let p = self.polyline();
-        let mut t = 0.0;
-        for (i, w) in p.windows(2).enumerate() {
-            t += metric
-                .chord_time(&w[0], &w[1])
-                .map_err(|source| StringError::Metric {
-                    node: i,
-                    iteration: 0,
-                    source,
-                })?;
-        }
-        Ok(t)
+        Ok(self.chord_times(metric)?.iter().sum())
+    }
+
+    /// The time to traverse each chord of the polyline at the metric's energy, s.
+    pub fn chord_times(&self, metric: &JacobiMetric<'_, N>) -> Result<Vec<f64>, StringError> {
+        self.polyline()
+            .windows(2)
+            .enumerate()
+            .map(|(i, w)| {
+                metric
+                    .chord_time(&w[0], &w[1])
+                    .map_err(|source| StringError::Metric {
+                        node: i,
+                        iteration: 0,
+                        source,
+                    })
+            })
+            .collect()
     }
 
     /// Central-difference tangent dγ/ds at node `i` (rad per unit s), second order. For fixed

@@ -99,6 +99,9 @@ pub enum TorusError {
     /// Newton shooting failed.
     #[error("shooting: {0}")]
     Shooting(#[from] ShootingError),
+    /// The multiple-shooting fallback from the string failed.
+    #[error("multiple shooting: {0}")]
+    MultipleShooting(#[from] crate::bvp::BvpError),
     /// The continuation in energy could not start.
     #[error("continuation: {0}")]
     Continuation(#[from] ContinuationError),
@@ -471,6 +474,17 @@ pub fn refine<const N: usize>(
         &opts.shooting,
     )?;
     let orbit = to_orbit(model, OrbitKind::Toroidal, class, energy, &sol)?;
+    qualified(model, class, orbit, guess, sol.iterations)
+}
+
+/// A refined orbit checked for its class, with its action and path length.
+fn qualified<const N: usize>(
+    model: &Model<f64, N>,
+    class: [i16; N],
+    orbit: PeriodicOrbit<N>,
+    guess: OrbitGuess<N>,
+    newton_iterations: usize,
+) -> Result<ToroidalOrbit<N>, TorusError> {
     let w = winding(&orbit, model)?;
     if (0..N).any(|i| (w[i] - f64::from(class[i])).abs() > 1e-6) {
         return Err(TorusError::WrongClass {
@@ -486,7 +500,7 @@ pub fn refine<const N: usize>(
         path_length,
         guess,
         relax_iterations: Vec::new(),
-        newton_iterations: sol.iterations,
+        newton_iterations,
     })
 }
 
@@ -505,17 +519,9 @@ pub fn string_segments<const N: usize>(
         return Err(TorusError::InvalidRequest("at least one segment"));
     }
     let metric = JacobiMetric::new(model, energy);
-    let p = string.polyline();
     let mut t = vec![0.0];
-    for (i, w) in p.windows(2).enumerate() {
-        let dt = metric
-            .chord_time(&w[0], &w[1])
-            .map_err(|source| StringError::Metric {
-                node: i,
-                iteration: 0,
-                source,
-            })?;
-        t.push(t[i] + dt);
+    for dt in string.chord_times(&metric)? {
+        t.push(t[t.len() - 1] + dt);
     }
     let period = t[t.len() - 1];
     let k = string.intervals();
@@ -559,27 +565,9 @@ fn refine_segments<const N: usize>(
         tol: opts.shooting.tol,
         ..BvpOptions::default()
     };
-    let sol = crate::bvp::solve_periodic(model, energy, class, &start, &bopts)
-        .map_err(|e| TorusError::Continuation(ContinuationError::Start(e)))?;
-    let orbit = crate::bvp::to_orbit(model, OrbitKind::Toroidal, class, &sol)
-        .map_err(|e| TorusError::Continuation(ContinuationError::Start(e)))?;
-    let w = winding(&orbit, model)?;
-    if (0..N).any(|i| (w[i] - f64::from(class[i])).abs() > 1e-6) {
-        return Err(TorusError::WrongClass {
-            want: class.to_vec(),
-            got: w.iter().copied().collect(),
-        });
-    }
-    let (action, path_length) = action_and_length(model, &orbit, 2048)?;
-    Ok(ToroidalOrbit {
-        orbit,
-        string_length: guess.length,
-        action,
-        path_length,
-        guess,
-        relax_iterations: Vec::new(),
-        newton_iterations: sol.iterations,
-    })
+    let sol = crate::bvp::solve_periodic(model, energy, class, &start, &bopts)?;
+    let orbit = crate::bvp::to_orbit(model, OrbitKind::Toroidal, class, &sol)?;
+    qualified(model, class, orbit, guess, sol.iterations)
 }
 
 /// One toroidal orbit of class α at energy E from one starting string: single shooting from
