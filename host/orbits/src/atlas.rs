@@ -15,6 +15,9 @@
 //!    ([`crate::symmetric`]); and the section search ([`crate::search`]), which finds
 //!    asymmetric orbits no family reaches.
 //!
+//! Brake orbits of the normal-mode families carry their mode; a brake orbit that the searches
+//! find off those families (a resonant one of longer period, say) has none.
+//!
 //! Only primitive orbits are kept (a k-fold traversal of a shorter orbit is not an orbit of its
 //! own: [`crate::classify::Shape::cover`]). Merging deduplicates by (kind, class up to sign,
 //! period, action) to 1e-6 relative: the symmetric images of an orbit (q → −q, time reversal,

@@ -229,12 +229,12 @@ pub fn symmetric_search<const N: usize>(
             .collect();
         let mut scans: Vec<Vec<Crossing<N>>> = Vec::with_capacity(thetas.len());
         for (k, &th) in thetas.iter().enumerate() {
-            let angles = angles_for::<N>(th, k, opts.directions);
-            let ev = match start_state(&m, energy, c, &direction::<N>(&angles)) {
+            let x0 = start_state(&m, energy, c, &direction::<N>(&angles_for::<N>(th, k)));
+            let ev = match &x0 {
                 Some(x0) => crossings(
                     &m,
                     c,
-                    &x0,
+                    x0,
                     opts.t_max,
                     opts.max_events,
                     opts.scan_tol,
@@ -242,15 +242,15 @@ pub fn symmetric_search<const N: usize>(
                 ),
                 None => Vec::new(),
             };
-            if N != 2 {
+            if N != 2
+                && let Some(x0) = &x0
+            {
                 for cr in ev
                     .iter()
                     .filter(|cr| keep(&cr.class) && cr.r.norm() <= opts.near)
                 {
-                    if let Some(x0) = start_state(&m, energy, c, &direction::<N>(&angles)) {
-                        report.candidates += 1;
-                        polish(&m, energy, c, &x0, cr.t, &cr.class, opts, &mut report, done);
-                    }
+                    report.candidates += 1;
+                    polish(&m, energy, c, x0, cr.t, &cr.class, opts, &mut report, done);
                 }
             }
             scans.push(ev);
@@ -306,7 +306,7 @@ pub fn symmetric_search<const N: usize>(
 }
 
 /// The direction angles of sample k: θ for N = 2; for N > 2, θ and Halton values for the rest.
-fn angles_for<const N: usize>(theta: f64, k: usize, _k_total: usize) -> Vec<f64> {
+fn angles_for<const N: usize>(theta: f64, k: usize) -> Vec<f64> {
     let mut a = vec![theta];
     for i in 1..N - 1 {
         a.push(PI * crate::search::halton(k + 1, [3, 5, 7, 11][(i - 1) % 4]));
