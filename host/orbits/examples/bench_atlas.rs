@@ -14,6 +14,7 @@ use eigenorbit_orbits::atlas::{AtlasOptions, slice};
 use eigenorbit_orbits::brake::{BrakeOptions, brake_orbit};
 use eigenorbit_orbits::bvp::{BvpOptions, BvpPoint, solve_periodic, to_orbit};
 use eigenorbit_orbits::orbit::verify;
+use eigenorbit_orbits::search::{SearchOptions, search};
 use eigenorbit_orbits::symmetric::{SymmetricOptions, symmetric_search};
 
 /// The smallest wall time of `runs` calls of `f`, s, and the last result.
@@ -54,29 +55,29 @@ fn main() {
         println!("  {c:?}: T = {} s", periods.join(", "));
     }
 
-    println!("one slice (min of 3): strings | symmetric | search | all, orbits kept");
+    println!(
+        "one slice (min of 3): strings (orbits kept) | symmetric shooting (found) | section search, 64 starts (found) | the whole slice (kept)"
+    );
     let base = AtlasOptions::default();
     for e in [5.0, 22.0, 30.0, 45.0, 60.0, 70.0] {
-        let part = |o: AtlasOptions| min_time(3, || slice(&m, e, &o).orbits.len());
-        let (ts, ns) = part(AtlasOptions {
-            search_starts: 0,
-            symmetric_directions: 0,
-            ..base.clone()
+        let (ts, ns) = min_time(3, || {
+            let o = AtlasOptions {
+                search_starts: 0,
+                symmetric_directions: 0,
+                ..base.clone()
+            };
+            slice(&m, e, &o).orbits.len()
         });
-        let (ty, ny) = part(AtlasOptions {
-            search_starts: 0,
-            toroidal: false,
-            ..base.clone()
+        let (ty, ny) = min_time(3, || {
+            symmetric_search(&m, e, &SymmetricOptions::default(), &mut |_, _| {})
+                .map_or(0, |r| r.orbits.len())
         });
-        let (tr, nr) = part(AtlasOptions {
-            symmetric_directions: 0,
-            toroidal: false,
-            ..base.clone()
+        let (tr, nr) = min_time(3, || {
+            search(&m, e, &SearchOptions::default(), &mut |_, _| {}).map_or(0, |r| r.orbits.len())
         });
-        let (ta, na) = part(base.clone());
+        let (ta, na) = min_time(3, || slice(&m, e, &base).orbits.len());
         println!(
-            "  E = {e:>4} J: {:>6.3} s ({ns:>2}) | {:>6.3} s ({ny:>2}) | {:>6.3} s ({nr:>2}) | {:>6.3} s ({na:>2})",
-            ts, ty, tr, ta
+            "  E = {e:>4} J: {ts:>6.3} s ({ns:>2}) | {ty:>6.3} s ({ny:>2}) | {tr:>6.3} s ({nr:>2}) | {ta:>6.3} s ({na:>2})"
         );
     }
 
