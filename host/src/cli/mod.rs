@@ -2,10 +2,11 @@
 //!
 //! Results go to stdout (text, or one JSON object with `--json`), errors to stderr with a
 //! non-zero exit code. Layout, bottom to top: [`args`] (shared argument types and parsers, a
-//! leaf), the command groups ([`model`], [`orbit`], [`family`], [`inspect`], [`plot`],
-//! [`geodesic`], [`flash`], [`eval`], [`demo`], [`sim`], [`target`], [`timing`]; `family` reuses
-//! `orbit`'s JSON forms and `plot` the families of `family`), and this dispatcher, which only
-//! parses and routes.
+//! leaf) and [`out`] (stdout lines that survive a closed pipe, progress bars), the command
+//! groups ([`model`], [`orbit`], [`family`], [`inspect`], [`plot`], [`geodesic`], [`flash`],
+//! [`eval`], [`demo`], [`sim`], [`target`], [`timing`], [`disk`], [`atlas`]; `family` reuses
+//! `orbit`'s JSON forms and `disk`'s bifurcation JSON, and `plot` the families of `family`), and
+//! this dispatcher, which only parses and routes.
 
 use std::process::ExitCode;
 
@@ -13,7 +14,9 @@ use anyhow::Result;
 use clap::{Parser, Subcommand};
 
 pub mod args;
+pub mod atlas;
 pub mod demo;
+pub mod disk;
 pub mod eval;
 pub mod family;
 pub mod flash;
@@ -21,6 +24,7 @@ pub mod geodesic;
 pub mod inspect;
 pub mod model;
 pub mod orbit;
+pub mod out;
 pub mod plot;
 pub mod sim;
 pub mod target;
@@ -76,6 +80,8 @@ pub enum Command {
     /// Fixed-rate timing of the control loop: deterministic on the emulated board (qemu), or
     /// the host's real-time SIL run (sil).
     Timing(timing::TimingArgs),
+    /// Every brake, disk and toroidal orbit over an energy grid, with families and bifurcations.
+    Atlas(atlas::AtlasArgs),
 }
 
 /// Parses the command line, runs it and maps errors to a message on stderr and exit code 1
@@ -118,6 +124,8 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::Flash(a) => flash::run(&a),
         Command::Orbit(OrbitCommand::Brake(a)) => orbit::run_orbit_brake(&a),
         Command::Orbit(OrbitCommand::Torus(a)) => orbit::run_orbit_torus(&a),
+        Command::Orbit(OrbitCommand::Disk(a)) => disk::run_orbit_disk(&a),
+        Command::Family(FamilyCommand::Disk(a)) => disk::run_family_disk(&a),
         Command::Family(FamilyCommand::Brake(a)) => family::run_family_brake(&a),
         Command::Family(FamilyCommand::Torus(a)) => family::run_family_torus(&a),
         Command::Inspect(a) => inspect::run_inspect(&a),
@@ -128,6 +136,7 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::Geodesic(a) => geodesic::run_geodesic(&a),
         Command::Target(c) => target::run(&c),
         Command::Timing(a) => timing::run(&a),
+        Command::Atlas(a) => atlas::run_atlas(&a),
     }
 }
 

@@ -1,7 +1,9 @@
 //! Figures: orbits and families ([`orbit`]), toroidal orbits and string relaxation ([`torus`])
 //! as PNG and SVG, SIL run logs ([`run`]) and the emulated board's step times ([`timing`]) as
-//! PNG, all drawn in the one style of [`style`] (embedded font, frame, legend).
+//! PNG, the orbit atlas's bifurcation diagram and gallery ([`atlas`]), all drawn in the one style
+//! of [`style`] (embedded font, frame, legend).
 
+pub mod atlas;
 pub mod orbit;
 pub mod run;
 pub mod style;
