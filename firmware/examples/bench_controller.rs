@@ -105,10 +105,12 @@ fn main() {
     // Locked, and past the blend from the acquisition law (a tracking tick runs the tracking
     // law alone).
     let mut k = 0u64;
+    let mut faulty = 0u32;
     while (c.mode() != Mode::Track || c.blend() > 0.0) && k < 5000 {
-        c.step(&frame(k));
+        faulty += u32::from(c.step(&frame(k)).1.faults != 0);
         k += 1;
     }
+    assert_eq!(faulty, 0, "the bench's frames are clean");
     assert_eq!(c.mode(), Mode::Track, "bench needs a locked controller");
     assert_eq!(c.blend(), 0.0, "bench needs the tracking law alone");
     let n = 10_000u64;

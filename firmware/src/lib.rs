@@ -7,10 +7,16 @@
 //!
 //! - [`board`]: the hardware as the firmware sees it (sensor frames in, commands and telemetry
 //!   out, a clock) and [`board::service`], the control loop's body over it.
+//! - [`line`]: the serial line's frames (COBS, postcard, a tag per message) and the board's
+//!   control and report messages (`docs/serial.md`), for a board on a UART.
+//! - [`timing`]: fixed-memory step-time histograms (the target image's timing reports).
 //! - [`control`]: the fixed-rate controller, one pure `step` per sensor frame: friction
 //!   compensation, energy regulation, transverse pull, friction adaptation, mode machine.
 //!   Its parameters (configuration, model, table and derived gains) are kept apart from its
 //!   state (mode, estimate, phase, friction scale).
+//! - [`frame_check`]: what a sensor frame may claim and what it may do after the last one
+//!   (NaN angles, link count, resolution, repeated, stale and backward ticks, time jumps, angle
+//!   jumps, frozen encoders), judged at the top of every controller step.
 //! - [`observer`]: velocity estimation from quantised angles (model-based predictor–corrector).
 //! - [`tracker`]: the phase on the flashed orbit nearest to the estimated state.
 //! - [`flash`]: flashing tables, in three rooms: [`flash::store`] (the A/B slot store, its journal,
@@ -26,6 +32,7 @@
 //!   forward dynamics). Generic over the scalar, so the `f32` target, the `f64` host solvers
 //!   and the `f64` plant share one definition.
 //! - [`angle`]: angles modulo a full turn ([`angle::wrap_angle`]), for every crate.
+//! - [`trig`]: sine and cosine of the model's scalar (a hard-float `f32` kernel on the target).
 //!
 //! Each module imports only modules listed below it (the flash rooms: store → protocol → nor),
 //! so there is no import circle. The host tool and the simulator build on these.
@@ -37,10 +44,14 @@ pub mod angle;
 pub mod board;
 pub mod control;
 pub mod flash;
+pub mod frame_check;
+pub mod line;
 pub mod model;
 pub mod observer;
 pub mod table;
+pub mod timing;
 pub mod tracker;
+pub mod trig;
 pub mod wire;
 
 pub use model::{Fingerprint, Link, Model, ModelError};

@@ -7,6 +7,10 @@
 //! and deadline misses, with PNG plots. Judging from the lock, not from half the run, is what
 //! makes `demo --seconds 10` and `--seconds 60` tell the same story: acquisition is not tracking.
 //!
+//! With [`Board::Qemu`] the controller is the target image on the emulated Cortex-M4F
+//! (processor in the loop): the target process relays the frames and the flash protocol to the
+//! board's UART (`eigenorbit_sim::pil`), and the run's summary carries the board's report.
+//!
 //! The target gets no table file: it boots the empty image Idle and starts acquisition on the
 //! committed table (start rule, `docs/sil.md`), so the run is driven by what came through flash.
 //!
@@ -19,8 +23,7 @@ use anyhow::{Context, Result, bail};
 use eigenorbit_firmware::model::{Model, point_mass_preset};
 use eigenorbit_firmware::table::OrbitTable;
 use eigenorbit_orbits::orbit::DEFAULT_SAMPLES;
-use eigenorbit_sim::cli::{PlantOpts, RunArgs, TargetOpts};
-use eigenorbit_sim::plant_node::Clock;
+use eigenorbit_sim::cli::{Board, PlantOpts, RunArgs, TargetOpts};
 use eigenorbit_sim::runlog::RunLog;
 use eigenorbit_sim::runner::RunSummary;
 use eigenorbit_sim::transport::Wait;
@@ -42,6 +45,13 @@ pub struct DemoOptions {
     pub out: PathBuf,
     /// How the plant and the target wait for each other.
     pub wait: Wait,
+    /// Where the controller runs: [`Board::Sil`] (the virtual target) or [`Board::Qemu`] (the
+    /// target image on the emulated Cortex-M4F, processor in the loop; the table is flashed
+    /// over its UART).
+    pub board: Board,
+    /// With [`Board::Qemu`]: the target image (`None`: the release build of
+    /// `firmware/target-mps2`).
+    pub image: Option<PathBuf>,
 }
 
 /// What the demo did and measured.
@@ -51,11 +61,12 @@ pub struct DemoReport {
     pub table: OrbitTable<2>,
     /// Where the table was written.
     pub table_path: PathBuf,
-    /// The flash over `sil:`.
+    /// The flash over `sil:` (with [`Board::Qemu`], relayed to the board's UART).
     pub flash: FlashReport,
     /// The target's flash image.
     pub flash_path: PathBuf,
-    /// The SIL run's summary (plant books, target modes, cleanup).
+    /// The run's summary (plant books, target modes and, with [`Board::Qemu`], the board's
+    /// report, cleanup).
     pub run: RunSummary,
     /// The run log.
     pub log_path: PathBuf,
@@ -175,37 +186,27 @@ pub fn run_demo(a: &DemoOptions) -> Result<DemoReport> {
     }
     let run = RunArgs {
         instance: None,
+        // Lockstep at 1 kHz, 10 RK4 sub-steps, 4096-count encoders, no noise (the defaults).
         plant: PlantOpts {
             plant_model: plant_path.display().to_string(),
             seconds: a.seconds,
-            clock: Clock::Lockstep,
             wait: a.wait,
-            rate: 1000,
-            substeps: 10,
-            counts: 4096,
-            noise: 0.0,
-            seed: 1,
-            delay: false,
-            impulses: Vec::new(),
-            q0: String::new(),
-            qd0: String::new(),
-            timeout_ticks: 2,
-            lockstep_timeout_ms: 250,
             log: Some(log_path.clone()),
+            ..PlantOpts::default()
         },
         target: TargetOpts {
             model: ctrl_path.display().to_string(),
             // No table file: the table reaches the target through flash.
             table: None,
-            no_start: false,
-            watchdog_ms: 20,
-            grace_ms: 250,
+            ..TargetOpts::default()
         },
         summary: Some(a.out.join("run.json")),
         exe: None,
         timeout_s: None,
         json: false,
         flash: Some(flash_path.clone()),
+        board: a.board,
+        image: a.image.clone(),
     };
     let mut flashed: Option<FlashReport> = None;
     let s = eigenorbit_sim::cli::cmd_run_with(&run, &mut |inst| {

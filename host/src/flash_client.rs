@@ -1,5 +1,6 @@
-//! The flash client: sends an orbit table to a target over `sil:`, `file:` or `serial:` with the
-//! flash protocol (docs/flash.md), checks the result, and describes a target's slots.
+//! The flash client: sends an orbit table to a target over `sil:`, `file:`, `serial:` or
+//! `qemu:` (the emulated board, booted for the flash) with the flash protocol (docs/flash.md),
+//! checks the result, and describes a target's slots.
 //! `eigenorbit flash` ([`crate::cli::flash`]) and the demo use it.
 //!
 //! Every transport runs the same protocol against the same updater (`firmware::flash`): for
@@ -13,12 +14,14 @@ use eigenorbit_firmware::flash::{
     FlashOp, FlashRequest, FlashResponse, Layout, SlotInfo, SlotState, SlotStore, UpdateError,
     update_requests,
 };
-use eigenorbit_firmware::model::Fingerprint;
+use eigenorbit_firmware::model::{Fingerprint, Model, ModelError};
 use eigenorbit_firmware::table::{self, Header, OrbitKind, OrbitTable, TableError};
 use eigenorbit_sim::flash_image::FileFlash;
 use eigenorbit_sim::flash_service::{
-    FlashLink, IoxFlashClient, LinkError, LocalLink, SerialFlashClient, target_geometry,
+    FlashLink, IoxFlashClient, LinkError, LocalLink, target_geometry,
 };
+use eigenorbit_sim::line_link::SerialFlashClient;
+use eigenorbit_sim::model_file::AnyModel;
 use eigenorbit_sim::transport::Instance;
 
 /// Where to flash.
@@ -30,6 +33,9 @@ pub enum Target {
     File(PathBuf),
     /// A serial device.
     Serial(String),
+    /// The emulated board booted on this flash file (`firmware/target-mps2` under QEMU), flashed
+    /// over its UART and powered off again.
+    Qemu(PathBuf),
 }
 
 impl std::str::FromStr for Target {
@@ -44,6 +50,7 @@ impl std::str::FromStr for Target {
             "sil" => Ok(Target::Sil(rest.to_owned())),
             "file" => Ok(Target::File(PathBuf::from(rest))),
             "serial" => Ok(Target::Serial(rest.to_owned())),
+            "qemu" => Ok(Target::Qemu(PathBuf::from(rest))),
             _ => Err(bad()),
         }
     }
@@ -53,9 +60,14 @@ impl std::str::FromStr for Target {
 #[derive(Debug, thiserror::Error)]
 #[non_exhaustive]
 pub enum FlashClientError {
-    /// The `--target` argument is not `sil:NAME`, `file:PATH` or `serial:DEV`.
-    #[error("bad target `{0}`: expected sil:<instance>, file:<image> or serial:<device>")]
+    /// The `--target` argument is not `sil:NAME`, `file:PATH`, `serial:DEV` or `qemu:IMG`.
+    #[error(
+        "bad target `{0}`: expected sil:<instance>, file:<image>, serial:<device> or qemu:<flash image>"
+    )]
     BadTarget(String),
+    /// The emulated board could not be started.
+    #[error(transparent)]
+    Qemu(#[from] eigenorbit_sim::qemu::QemuError),
     /// The table file could not be read.
     #[error("cannot read {path}: {source}")]
     Read {
@@ -89,6 +101,9 @@ pub enum FlashClientError {
     /// After commit the target does not report the table as active.
     #[error("verification failed: {0}")]
     Verify(String),
+    /// The target model does not convert to the target's `f32`.
+    #[error("target model: {0}")]
+    Model(ModelError),
 }
 
 /// Per-request answer timeout.
@@ -257,37 +272,39 @@ pub fn connect(target: &Target) -> Result<Box<dyn FlashLink>, FlashClientError> 
             }
         }
         Target::Serial(dev) => Ok(Box::new(SerialFlashClient::open(dev, TIMEOUT)?)),
+        Target::Qemu(flash) => Ok(Box::new(eigenorbit_sim::qemu::QemuLink::start(
+            flash, TIMEOUT,
+        )?)),
         Target::File(_) => Err(FlashClientError::BadTarget(
             "file: targets are served in-process".into(),
         )),
     }
 }
 
-/// Runs `f` with a link to a `file:` image for tables of `n_links` links, whose target model
-/// has fingerprint `model`.
+/// Runs `f` with a link to a `file:` image of a target running `model` (tables of its N links;
+/// the image's store checks every table against it).
 pub fn with_file_link<R>(
     path: &Path,
-    n_links: u8,
-    model: Fingerprint,
+    model: &AnyModel,
     f: impl FnOnce(&mut dyn FlashLink) -> Result<R, FlashClientError>,
 ) -> Result<R, FlashClientError> {
     fn run<const N: usize, R>(
         path: &Path,
-        model: Fingerprint,
+        model: &Model<f64, N>,
         f: impl FnOnce(&mut dyn FlashLink) -> Result<R, FlashClientError>,
     ) -> Result<R, FlashClientError> {
+        let model: Model<f32, N> = model.cast().map_err(FlashClientError::Model)?;
         let g = target_geometry::<N>();
         let flash = FileFlash::open_or_create(path, g).map_err(LinkError::from)?;
         let layout = Layout::new::<N>(g).map_err(LinkError::Store)?;
         let mut store: SlotStore<FileFlash, Vec<u8>, N> =
-            SlotStore::open(flash, vec![0; layout.slot_capacity() as usize], model)
+            SlotStore::open(flash, vec![0; layout.slot_capacity() as usize], &model)
                 .map_err(LinkError::Store)?;
         f(&mut LocalLink(&mut store))
     }
-    match n_links {
-        2 => run::<2, R>(path, model, f),
-        3 => run::<3, R>(path, model, f),
-        n => Err(FlashClientError::UnsupportedLinks(n)),
+    match model {
+        AnyModel::N2(m) => run::<2, R>(path, m, f),
+        AnyModel::N3(m) => run::<3, R>(path, m, f),
     }
 }
 

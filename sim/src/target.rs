@@ -83,7 +83,7 @@ impl TableSource {
                     path: path.clone(),
                     source,
                 })?;
-                OrbitTable::from_bytes_for(&bytes, model.fingerprint())
+                OrbitTable::from_bytes_for(&bytes, model)
                     .map(Some)
                     .map_err(|error| TargetError::TableRejected { path, error })
             }
@@ -321,6 +321,10 @@ pub struct TargetSummary {
     /// Whether the controller's start waited for a flashed table (empty image at boot).
     #[serde(default)]
     pub start_deferred: bool,
+    /// Processor in the loop (`sim target --board qemu`): the emulated board's own report
+    /// (boot status, step times per kind of tick; `crate::pil`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub board: Option<serde_json::Value>,
 }
 
 fn mode_name(m: Mode) -> String {
@@ -421,7 +425,12 @@ pub fn make_controller<const N: usize>(
     let t = table.load(&model)?;
     let mut c = Controller::new(model, config);
     if let Some(t) = t {
-        c.load_table(t);
+        let path = match table {
+            TableSource::File(p) => p.display().to_string(),
+            TableSource::None => String::new(),
+        };
+        c.try_load_table(t)
+            .map_err(|error| TargetError::TableRejected { path, error })?;
     }
     Ok(c)
 }

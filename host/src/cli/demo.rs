@@ -5,6 +5,7 @@ use std::path::PathBuf;
 
 use anyhow::Result;
 use clap::Args;
+use eigenorbit_sim::cli::Board;
 use eigenorbit_sim::transport::Wait;
 use serde_json::json;
 
@@ -28,6 +29,13 @@ pub struct DemoArgs {
     /// Print one JSON object.
     #[arg(long)]
     pub json: bool,
+    /// Where the controller runs: `sil` (the virtual target) or `qemu` (the target image on the
+    /// emulated Cortex-M4F, processor in the loop; the table is flashed over its UART).
+    #[arg(long = "target", value_enum, default_value_t = Board::Sil)]
+    pub board: Board,
+    /// `--target qemu`: the target image (default: the release build of `firmware/target-mps2`).
+    #[arg(long)]
+    pub image: Option<PathBuf>,
 }
 
 /// Runs the demo and prints its report.
@@ -37,6 +45,8 @@ pub fn run(a: &DemoArgs) -> Result<()> {
         energy: a.energy,
         out: a.out.clone(),
         wait: a.wait,
+        board: a.board,
+        image: a.image.clone(),
     })?;
     let p = &r.run.plant;
     let (f, fl, window, table) = (&r.figures, &r.flash, r.window_start, &r.table);
@@ -77,6 +87,8 @@ pub fn run(a: &DemoArgs) -> Result<()> {
             "image": flash_path.display().to_string(),
         },
         "telemetry_table": p.telemetry_table,
+        "target": if a.board == Board::Qemu { "qemu" } else { "sil" },
+        "board": r.run.target.board,
     });
     if a.json {
         println!("{}", serde_json::to_string_pretty(&v)?);
@@ -88,8 +100,13 @@ pub fn run(a: &DemoArgs) -> Result<()> {
             table.len(),
             table_path.display()
         );
+        let via = if a.board == Board::Qemu {
+            "over the emulated board's UART, via sil:"
+        } else {
+            "sil:"
+        };
         println!(
-            "flash sil:{}  {} bytes in {} chunks, {:.3} s, slot {} verified active → {}",
+            "flash {via}{}  {} bytes in {} chunks, {:.3} s, slot {} verified active → {}",
             p.instance,
             fl.bytes,
             fl.chunks,
@@ -98,9 +115,28 @@ pub fn run(a: &DemoArgs) -> Result<()> {
             flash_path.display()
         );
         println!(
-            "SIL lockstep {} ticks in {:.2} s wall ({:.0} ticks/s), deadline misses {}",
-            p.ticks, p.wall_seconds, p.ticks_per_second, p.deadline_misses
+            "{} lockstep {} ticks in {:.2} s wall ({:.0} ticks/s), deadline misses {}",
+            if a.board == Board::Qemu {
+                "PIL (qemu mps2-an386)"
+            } else {
+                "SIL"
+            },
+            p.ticks,
+            p.wall_seconds,
+            p.ticks_per_second,
+            p.deadline_misses
         );
+        if let Some(b) = &r.run.target.board {
+            let t = &b["steps"]["steps"]["tracking"];
+            let instr = |q: &str| t["instructions"][q].as_f64().unwrap_or(f64::NAN);
+            println!(
+                "board: tracking step p50 {:.0} / max {:.0} instructions ({} ticks), stack used {} B",
+                instr("p50"),
+                instr("max"),
+                t["count"],
+                b["end"]["stack_used"]
+            );
+        }
         println!("final controller mode {}", r.run.target.mode);
         match f.lock_time_s {
             Some(l) => println!(

@@ -50,6 +50,6 @@ pub use runner::{
 };
 pub use scenario::{
     ControllerKind, LinkParam, ModelError, OrbitSpec, Preset, Scenario, Switch, TRUE_COULOMB,
-    TRUE_VISCOUS, Tables, brake_orbit_table, scenario, toroidal_orbit_table,
+    TRUE_VISCOUS, Tables, brake_orbit_table, disk_orbit_table, scenario, toroidal_orbit_table,
 };
 pub use targets::verdict;

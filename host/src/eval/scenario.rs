@@ -3,10 +3,13 @@
 //! plant adds (encoder, noise, pushes) and what happens in flight (a table switch); the true plant
 //! model and the controllers' model of each scenario, and its orbit tables.
 
-use eigenorbit_firmware::model::{Model, point_mass_preset, rods_preset};
+use eigenorbit_firmware::model::{Model, Vector, point_mass_preset, rods_preset};
 use eigenorbit_firmware::table::OrbitTable;
 use eigenorbit_orbits::brake::{self, BrakeOptions};
+use eigenorbit_orbits::bvp::BvpOptions;
+use eigenorbit_orbits::disk::disk_from_seed;
 use eigenorbit_orbits::jacobi::torus::{self, TorusOptions};
+use eigenorbit_orbits::ode::Phase;
 use eigenorbit_orbits::orbit::to_table;
 use eigenorbit_sim::plant::Impulse;
 
@@ -67,6 +70,25 @@ impl Preset {
         }
     }
 
+    /// The matrix's disk orbit: the lowest-action one `eigenorbit orbit disk --model PRESET
+    /// --energy E` prints, seeded with its q(0), q̇(0) and period to three digits — on the
+    /// point masses at 20 J (the family born at the anti-phase brake family's branch point at
+    /// 14.04 J, stable there), on the rods at 10 J (|μ| ≈ 1.6e3).
+    pub fn disk_orbit(self) -> OrbitSpec {
+        match self {
+            Preset::PointMass => OrbitSpec::Disk {
+                energy: 20.0,
+                seed: [-1.120, 2.204, -1.670, -0.997],
+                period: 1.916,
+            },
+            Preset::Rods => OrbitSpec::Disk {
+                energy: 10.0,
+                seed: [-0.702, 2.912, -8.658, -1.433],
+                period: 1.267,
+            },
+        }
+    }
+
     /// Energy of the matrix's toroidal orbits: U_max + 5 J.
     pub fn torus_energy(self) -> f64 {
         self.model().potential_max() + 5.0
@@ -74,11 +96,6 @@ impl Preset {
 }
 
 /// The orbit a scenario flies, computed by the orbit library on the controllers' model.
-///
-/// Disk orbits are the one family not here yet: when the orbit library has their solver, they
-/// are one more variant, one arm in [`OrbitSpec::table`] and one loop in [`Scenario::matrix`]
-/// (the controller and the metrics need nothing new: a disk orbit is tracked like a brake
-/// orbit, `OrbitKind::Disk`).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub enum OrbitSpec {
     /// The brake orbit (nonlinear normal mode) continued from linear mode `mode` (1-based).
@@ -95,13 +112,26 @@ pub enum OrbitSpec {
         /// Energy E*, J.
         energy: f64,
     },
+    /// A disk orbit (wraps no joint, never at rest), refined by multiple shooting from a rough
+    /// state on it ([`eigenorbit_orbits::disk::disk_from_seed`]; the seeds of the matrix are
+    /// `eigenorbit orbit disk`'s orbit to three digits, so the scenario does not pay the search).
+    Disk {
+        /// Energy E*, J.
+        energy: f64,
+        /// A rough state on the orbit: q₁, q₂ (rad), q̇₁, q̇₂ (rad/s).
+        seed: [f64; 4],
+        /// Period guess, s.
+        period: f64,
+    },
 }
 
 impl OrbitSpec {
     /// Energy E*, J.
     pub fn energy(&self) -> f64 {
         match *self {
-            OrbitSpec::Brake { energy, .. } | OrbitSpec::Toroidal { energy, .. } => energy,
+            OrbitSpec::Brake { energy, .. }
+            | OrbitSpec::Toroidal { energy, .. }
+            | OrbitSpec::Disk { energy, .. } => energy,
         }
     }
 
@@ -110,6 +140,7 @@ impl OrbitSpec {
         match *self {
             OrbitSpec::Brake { mode, energy } => format!("mode{mode}-{energy}J"),
             OrbitSpec::Toroidal { class, .. } => format!("torus{}{}", class[0], class[1]),
+            OrbitSpec::Disk { energy, .. } => format!("disk-{energy}J"),
         }
     }
 
@@ -125,6 +156,7 @@ impl OrbitSpec {
                     class[0], class[1]
                 )
             }
+            OrbitSpec::Disk { energy, .. } => format!("disk orbit at {energy} J"),
         }
     }
 
@@ -135,6 +167,11 @@ impl OrbitSpec {
             OrbitSpec::Toroidal { class, energy } => {
                 toroidal_orbit_table(model, class, energy, samples)
             }
+            OrbitSpec::Disk {
+                energy,
+                seed,
+                period,
+            } => disk_orbit_table(model, energy, seed, period, samples),
         }
     }
 }
@@ -328,8 +365,9 @@ impl Scenario {
         end
     }
 
-    /// The scenario matrix: for both presets, brake orbits of both modes at low and high energy
-    /// and toroidal orbits of classes (1, 0), (0, 1), (1, 1), (1, −1) at U_max + 5 J, nominal;
+    /// The scenario matrix: for both presets, brake orbits of both modes at low and high energy,
+    /// toroidal orbits of classes (1, 0), (0, 1), (1, 1), (1, −1) at U_max + 5 J and a disk orbit
+    /// ([`Preset::disk_orbit`]; also started on it), nominal;
     /// friction 0.5×/2× and ±5 % mass and length errors on the low mode-1 brake orbit and on
     /// the (1, 1) torus; a binding torque limit on the high-energy orbits; and on the point
     /// masses the sensor and push variants of the mode-1 orbit and two switches in flight.
@@ -353,6 +391,7 @@ impl Scenario {
                 torus(0, 1),
                 torus(1, 1),
                 torus(1, -1),
+                preset.disk_orbit(),
             ];
             let named = |o: &OrbitSpec, suffix: &str| {
                 Scenario::new(&format!("{p}-{}-{suffix}", o.label()), preset, *o)
@@ -362,6 +401,10 @@ impl Scenario {
                 s.controllers.push(ControllerKind::Sinusoid);
                 v.push(s);
             }
+            // The disk orbit from a state on it as well: holding it apart from acquiring it.
+            let mut s = named(&preset.disk_orbit(), "on-orbit");
+            s.start_on_orbit = true;
+            v.push(s);
             for o in [brake(1, low), torus(1, 1)] {
                 for f in [0.5, 2.0] {
                     let mut s = named(&o, &format!("friction-{f}x"));
@@ -542,6 +585,24 @@ pub fn toroidal_orbit_table(
 ) -> Result<OrbitTable<2>, EvalError> {
     let t = torus::first_orbit(model, energy, class, &TorusOptions::default())?;
     Ok(to_table(model, &t.orbit, samples)?)
+}
+
+/// The disk orbit of a two-link `model` at `energy` J refined from `seed` (q₁, q₂, q̇₁, q̇₂)
+/// with the period guess `period` s ([`eigenorbit_orbits::disk::disk_from_seed`]), tabulated
+/// with `samples` points.
+pub fn disk_orbit_table(
+    model: &Model<f64, 2>,
+    energy: f64,
+    seed: [f64; 4],
+    period: f64,
+    samples: usize,
+) -> Result<OrbitTable<2>, EvalError> {
+    let x = Phase::new(
+        Vector::<f64, 2>::new(seed[0], seed[1]),
+        Vector::<f64, 2>::new(seed[2], seed[3]),
+    );
+    let (o, _) = disk_from_seed(model, energy, &x, Some(period), &BvpOptions::default())?;
+    Ok(to_table(model, &o, samples)?)
 }
 
 /// Finds a scenario of the matrix by name.
