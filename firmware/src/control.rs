@@ -839,10 +839,18 @@ impl<const N: usize> ControllerParams<N> {
         let p = table.sample(best.0);
         let norm = libm::sqrtf(best.1.max(0.0));
         self.seed_dir = Vector::from_fn(|i, _| if norm > 0.0 { p.qd[i] / norm } else { 0.0 });
+        // U through `state_terms`' f32 sine and cosine: `potential_energy`'s cosine goes through
+        // libm (f64 in software on the M4F), which made a table switch on the target image
+        // 3,846,104 instructions instead of 1.5 M (`eigenorbit timing --target qemu`).
+        let zero = Vector::zeros();
         self.path_top = table
             .samples()
             .iter()
-            .map(|p| self.model.potential_energy(&Vector::from_fn(|i, _| p.q[i])))
+            .map(|p| {
+                self.model
+                    .state_terms(&Vector::from_fn(|i, _| p.q[i]), &zero)
+                    .potential
+            })
             .fold(0.0f32, f32::max);
         self.update_gains();
     }

@@ -6,7 +6,7 @@
 
 use core::hint::black_box;
 
-use eigenorbit_firmware::control::Controller;
+use eigenorbit_firmware::control::{Controller, LawInput};
 use eigenorbit_firmware::line::Profile;
 use eigenorbit_firmware::model::{Model, Vector};
 use eigenorbit_firmware::observer::ObserverState;
@@ -76,16 +76,16 @@ pub fn profile<const N: usize>(clock: &Clock, ctrl: &Controller<N>, ipk: u32) ->
     let fric = model.friction_torque(&qd);
     let energy = terms.energy(&qd);
     let phase = tr.update(&mut ts, table, &q, &qd, 0.0);
+    let input = LawInput {
+        qd,
+        mass: terms.mass,
+        bias: terms.bias,
+        energy,
+        friction_nominal: fric,
+    };
+    // The tracking law alone (blend 0: past the hand-over from the acquisition law).
     p.law = time(clock, overhead, || {
-        black_box(ctrl.law(
-            black_box(&qd),
-            &terms.mass,
-            energy,
-            &fric,
-            Some(&phase),
-            1.0,
-            false,
-        ));
+        black_box(ctrl.law(black_box(&input), Some(&phase), 1.0, 0.0));
     });
     p.acceleration = time(clock, overhead, || {
         black_box(terms.acceleration(black_box(&fric)));
