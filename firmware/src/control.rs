@@ -1166,7 +1166,7 @@ impl<const N: usize> ControllerParams<N> {
         let tan = p.qd_ref;
         let mt = x.mass * tan;
         let tmt = tan.dot(&mt);
-        if !(tmt > 0.0) {
+        if tmt.is_nan() || tmt <= 0.0 {
             return (Vector::zeros(), Vector::zeros());
         }
         let sigma = mt.dot(&x.qd) / tmt;

@@ -154,11 +154,14 @@ pub fn run_scenario(scenario: &Scenario) -> Result<Vec<Metrics>, EvalError> {
     Ok(out)
 }
 
+/// One scenario's rows, or why it could not run.
+type ScenarioResult = Result<Vec<Metrics>, EvalError>;
+
 /// Runs `scenarios` on `threads` threads (at least one); the results come back in the order of
 /// `scenarios`, each scenario's own error in its place.
-pub fn run_matrix(scenarios: &[Scenario], threads: usize) -> Vec<Result<Vec<Metrics>, EvalError>> {
+pub fn run_matrix(scenarios: &[Scenario], threads: usize) -> Vec<ScenarioResult> {
     let next = AtomicUsize::new(0);
-    let results: Mutex<Vec<Option<Result<Vec<Metrics>, EvalError>>>> =
+    let results: Mutex<Vec<Option<ScenarioResult>>> =
         Mutex::new((0..scenarios.len()).map(|_| None).collect());
     std::thread::scope(|s| {
         for _ in 0..threads.max(1).min(scenarios.len().max(1)) {

@@ -17,6 +17,11 @@ pub const LOCK_TORUS: f64 = 3.0;
 /// Lock after a switch in flight within this, s.
 pub const LOCK_SWITCH: f64 = 3.0;
 
+/// `value ≤ bound`, and a NaN is never within.
+fn within(value: f64, bound: f64) -> bool {
+    value <= bound
+}
+
 /// The targets the orbit controller's row of `scenario` misses, one sentence each (empty: all
 /// met). A reported refusal (model error) replaces the tracking targets; pushes exempt a
 /// scenario from them; a torque limit from the lock times (the lock must still happen).
@@ -27,19 +32,19 @@ pub fn verdict(scenario: &Scenario, rows: &[Metrics]) -> Vec<String> {
     };
     let pushes = !scenario.extra_impulses.is_empty();
     if !pushes && !eo.refused {
-        if !(eo.effort_ratio_joint <= RHO_JOINT) {
+        if !within(eo.effort_ratio_joint, RHO_JOINT) {
             miss.push(format!(
                 "rho_joint {:.4} > {RHO_JOINT}",
                 eo.effort_ratio_joint
             ));
         }
-        if !(eo.transverse_rms <= TRANSVERSE) {
+        if !within(eo.transverse_rms, TRANSVERSE) {
             miss.push(format!(
                 "transverse {:.2e} > {TRANSVERSE:e} rad",
                 eo.transverse_rms
             ));
         }
-        if !(eo.energy_error_rel <= ENERGY) {
+        if !within(eo.energy_error_rel, ENERGY) {
             miss.push(format!(
                 "energy error {:.2e} > {ENERGY:e}",
                 eo.energy_error_rel
@@ -47,7 +52,7 @@ pub fn verdict(scenario: &Scenario, rows: &[Metrics]) -> Vec<String> {
         }
         for base in ["computed-torque", "computed-torque-phase"] {
             if let Some(b) = rows.iter().find(|r| r.controller == base)
-                && !(eo.torque_rms < b.torque_rms)
+                && (eo.torque_rms.is_nan() || eo.torque_rms >= b.torque_rms)
             {
                 miss.push(format!(
                     "RMS torque {:.4} not below {base} {:.4} N·m",
@@ -61,7 +66,7 @@ pub fn verdict(scenario: &Scenario, rows: &[Metrics]) -> Vec<String> {
         scenario.start_on_orbit,
         scenario.orbit,
     ) {
-        (None, false, OrbitSpec::Brake { energy, .. }) if energy == 5.0 => Some(LOCK_BRAKE_5J),
+        (None, false, OrbitSpec::Brake { energy: 5.0, .. }) => Some(LOCK_BRAKE_5J),
         (None, false, OrbitSpec::Toroidal { .. }) => Some(LOCK_TORUS),
         _ => None,
     };
