@@ -7,11 +7,16 @@
 
 use nalgebra::RealField;
 
-/// Wraps an angle to (−π, π]: `π` stays `π`, `−π` becomes `π`. Inputs already inside cost
-/// two compares (the tracker's hot path); others one `floor`. NaN stays NaN, ±∞ gives NaN.
+/// Wraps an angle to (−π, π]: `π` stays `π`, `−π` becomes `π`. Inputs strictly inside cost
+/// an absolute value and one compare (the tracker's hot path: 30 calls a tracking tick; two
+/// compares cost 2 instructions more each on Thumb-2); others one `floor`. NaN stays NaN, ±∞
+/// gives NaN.
 #[inline]
 pub fn wrap_angle<T: RealField + Copy>(d: T) -> T {
     let pi = T::pi();
+    if d.abs() < pi {
+        return d;
+    }
     if d > pi || d <= -pi {
         let tau = T::two_pi();
         let w = d - tau * (d / tau + nalgebra::convert(0.5)).floor();
@@ -47,5 +52,45 @@ mod tests {
             assert!((f64::from(w32) - want).abs() < 1e-5, "f32 {x} → {w32}");
         }
         assert!(wrap_angle(f64::NAN).is_nan());
+    }
+
+    /// The wrap as written before its fast path (two compares for inputs inside).
+    fn reference(d: f32) -> f32 {
+        let pi = core::f32::consts::PI;
+        if d > pi || d <= -pi {
+            let tau = core::f32::consts::TAU;
+            let w = d - tau * libm::floorf(d / tau + 0.5);
+            if w <= -pi { w + tau } else { w }
+        } else {
+            d
+        }
+    }
+
+    #[test]
+    fn fast_path_changes_no_bit() {
+        let pi = core::f32::consts::PI;
+        let special = [
+            pi,
+            -pi,
+            pi.next_up(),
+            pi.next_down(),
+            (-pi).next_up(),
+            (-pi).next_down(),
+            0.0,
+            -0.0,
+            f32::INFINITY,
+            f32::NEG_INFINITY,
+            f32::NAN,
+            f32::MIN_POSITIVE,
+        ];
+        let grid = (-40_000..=40_000).map(|k| k as f32 * 2.5e-4);
+        let wide = (-2000..=2000).map(|k| k as f32 * 0.0137);
+        for x in special.into_iter().chain(grid).chain(wide) {
+            let (w, r) = (wrap_angle(x), reference(x));
+            assert!(
+                w.to_bits() == r.to_bits() || (w.is_nan() && r.is_nan()),
+                "{x}: {w} vs {r}"
+            );
+        }
     }
 }

@@ -419,8 +419,7 @@ impl FrameCheck {
         let dtick = tick.wrapping_sub(state.last_tick);
         let dt = time_ns.wrapping_sub(state.last_time_ns);
         if dtick == 1 && dt.wrapping_sub(self.one_tick_lo) < self.one_tick_len {
-            // dt < 2^63 here: a signed conversion.
-            self.motion(state, q, qd, count, dt as i64 as f32 * 1e-9, 0)
+            self.motion(state, q, qd, count, seconds(dt), 0)
         } else {
             self.irregular(state, tick, time_ns, q, qd, count)
         }
@@ -531,6 +530,17 @@ impl FrameCheck {
             }
         }
         self.motion(state, q, qd, count, dt as f32 * 1e-9, bits)
+    }
+}
+
+/// `dt_ns` (below 2⁶³ here) in seconds. A period below 4.3 s converts from `u32`, one
+/// instruction on a Cortex-M4F (from 64 bits it is a software conversion, ≈ 35 instructions a
+/// tick, measured on the emulated board); the same value either way.
+#[inline(always)]
+fn seconds(dt_ns: u64) -> f32 {
+    match u32::try_from(dt_ns) {
+        Ok(d) => d as f32 * 1e-9,
+        Err(_) => dt_ns as i64 as f32 * 1e-9,
     }
 }
 

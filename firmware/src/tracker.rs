@@ -33,7 +33,7 @@
 
 use crate::angle::wrap_angle;
 use crate::model::Vector;
-use crate::table::OrbitTable;
+use crate::table::{OrbitTable, Sample};
 
 /// Coarse points of a global search (bounds the re-acquisition cost independently of S).
 pub const GLOBAL_POINTS: usize = 128;
@@ -186,16 +186,9 @@ impl Tracker {
     }
 }
 
-/// Squared metric distance of (q, q̇) to sample k.
-#[inline]
-fn dist2<const N: usize>(
-    table: &OrbitTable<N>,
-    q: &Vector<f32, N>,
-    qd: &Vector<f32, N>,
-    c2: f32,
-    k: usize,
-) -> f32 {
-    let p = &table.samples()[k];
+/// Squared metric distance of (q, q̇) to sample `p`.
+#[inline(always)]
+fn dist2<const N: usize>(p: &Sample<N>, q: &Vector<f32, N>, qd: &Vector<f32, N>, c2: f32) -> f32 {
     let mut d = 0.0;
     for i in 0..N {
         let a = wrap_angle(q[i] - p.q[i]);
@@ -205,8 +198,24 @@ fn dist2<const N: usize>(
     d
 }
 
+/// `k mod s` for `s > 0`: a compare or two for the window starts a tick produces (within a
+/// table length of [0, S)), the 64-bit division (software on a Cortex-M) only beyond.
+#[inline(always)]
+fn wrap_index(k: i64, s: i64) -> usize {
+    if (0..s).contains(&k) {
+        k as usize
+    } else if (-s..0).contains(&k) {
+        (k + s) as usize
+    } else {
+        k.rem_euclid(s) as usize
+    }
+}
+
 /// Best sample among `centre + j·step`, j = −half..=half when `step == 1`, or every `step`-th
 /// sample of the table when `half == 0`. Returns (index mod S, squared distance).
+///
+/// The window (the tracking tick's search) walks the samples in two runs, up to the end of the
+/// table and on from its start, so the loop has no wrap test and no bounds check.
 fn search<const N: usize>(
     table: &OrbitTable<N>,
     q: &Vector<f32, N>,
@@ -216,12 +225,13 @@ fn search<const N: usize>(
     half: i64,
     step: usize,
 ) -> (usize, f32) {
-    let s = table.len() as i64;
+    let samples = table.samples();
+    let s = samples.len() as i64;
     let mut best = (0usize, f32::INFINITY);
     if half == 0 {
         let mut k = 0usize;
-        while k < table.len() {
-            let d = dist2(table, q, qd, c2, k);
+        while let Some(p) = samples.get(k) {
+            let d = dist2(p, q, qd, c2);
             if d < best.1 {
                 best = (k, d);
             }
@@ -229,16 +239,21 @@ fn search<const N: usize>(
         }
     } else {
         let half = half.min(s / 2);
-        let n = table.len();
-        let mut k = (centre - half).rem_euclid(s) as usize;
-        for _ in 0..(2 * half + 1) {
-            let d = dist2(table, q, qd, c2, k);
+        let start = wrap_index(centre - half, s);
+        let len = (2 * half + 1) as usize;
+        let (tail, head) = samples.split_at(start);
+        let first = &head[..len.min(head.len())];
+        let second = &tail[..(len - first.len()).min(tail.len())];
+        for (j, p) in first.iter().enumerate() {
+            let d = dist2(p, q, qd, c2);
+            if d < best.1 {
+                best = (start + j, d);
+            }
+        }
+        for (k, p) in second.iter().enumerate() {
+            let d = dist2(p, q, qd, c2);
             if d < best.1 {
                 best = (k, d);
-            }
-            k += 1;
-            if k == n {
-                k = 0;
             }
         }
     }
@@ -321,4 +336,89 @@ fn refine<const N: usize>(
         est.position = 0.0;
     }
     est
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::model::Fingerprint;
+    use crate::table::OrbitKind;
+
+    /// A table of `s` samples of a closed curve (period 2π) through ±π, so angle differences
+    /// wrap.
+    fn table(s: usize) -> OrbitTable<2> {
+        let samples: heapless::Vec<Sample<2>, 256> = (0..s)
+            .map(|k| {
+                let t = core::f32::consts::TAU * k as f32 / s as f32;
+                Sample {
+                    q: [3.0 * libm::cosf(t), 0.5 * libm::sinf(2.0 * t)],
+                    qd: [-3.0 * libm::sinf(t), libm::cosf(2.0 * t)],
+                    qdd: [-3.0 * libm::cosf(t), -2.0 * libm::sinf(2.0 * t)],
+                }
+            })
+            .collect();
+        OrbitTable::new(
+            OrbitKind::Brake,
+            [0, 0],
+            1.0,
+            core::f64::consts::TAU,
+            Fingerprint(1),
+            &[],
+            &samples,
+        )
+        .unwrap()
+    }
+
+    /// The window search as it was written first: `centre + j`, j = −half..=half, each index
+    /// reduced by `rem_euclid`, the first minimum kept.
+    fn reference(
+        t: &OrbitTable<2>,
+        q: &Vector<f32, 2>,
+        qd: &Vector<f32, 2>,
+        c2: f32,
+        centre: i64,
+        half: i64,
+    ) -> (usize, f32) {
+        let s = t.len() as i64;
+        let half = half.min(s / 2);
+        let mut best = (0usize, f32::INFINITY);
+        for j in -half..=half {
+            let k = (centre + j).rem_euclid(s) as usize;
+            let d = dist2(&t.samples()[k], q, qd, c2);
+            if d < best.1 {
+                best = (k, d);
+            }
+        }
+        best
+    }
+
+    #[test]
+    fn window_search_is_the_wrapped_reference_for_every_centre() {
+        for s in [64usize, 65, 101, 256] {
+            let t = table(s);
+            let si = s as i64;
+            for probe in 0..12 {
+                let x = t.sample(probe * 5 + 1);
+                let q = Vector::<f32, 2>::new(x.q[0] + 0.01 * probe as f32, x.q[1] - 0.02);
+                let qd = Vector::<f32, 2>::new(x.qd[0], x.qd[1] + 0.05);
+                for half in [1i64, 2, 3, 7, 100] {
+                    for centre in (-3 * si..4 * si).chain([i64::MIN / 2, i64::MAX / 2]) {
+                        let got = search(&t, &q, &qd, 0.3, centre, half, 1);
+                        let want = reference(&t, &q, &qd, 0.3, centre, half);
+                        assert_eq!(got.0, want.0, "S {s} centre {centre} half {half}");
+                        assert_eq!(got.1.to_bits(), want.1.to_bits());
+                    }
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn wrap_index_is_rem_euclid() {
+        for s in [1i64, 16, 1024] {
+            for k in (-3 * s..3 * s).chain([i64::MIN, i64::MAX, i64::MIN + 1]) {
+                assert_eq!(wrap_index(k, s), k.rem_euclid(s) as usize, "{k} mod {s}");
+            }
+        }
+    }
 }

@@ -437,7 +437,7 @@ fn timing_run(run: &TimingRun, fw: &mut Firmware<'_>) -> TimingSummary {
         let Ok(_) = service(&mut board, fw.ctrl);
         fw.stats.step(
             kind_of(fw.ctrl, switched),
-            board.command_at.saturating_sub(board.started_at),
+            board.command_at.saturating_sub(board.ready_at),
         );
         fw.stats.latency(board.command_at.saturating_sub(deadline));
         sum.start_min = sum.start_min.min(start as u32);

@@ -31,10 +31,15 @@ pub struct ReplayBoard<'a> {
     /// Replay position per tick, samples in 32.32 fixed point.
     step_q32: u64,
     next: Option<SensorFrame>,
-    /// The tick being served, its start and its command time (counts).
+    /// The tick being served, its start, the time its sensor frame was ready and its command
+    /// time (counts).
     pub tick: u32,
     /// See `tick`.
     pub started_at: u64,
+    /// See `tick`. A step is timed from here (what a board's encoder read gives in a few
+    /// instructions, the replay synthesises from the table: ≈ 250 instructions, measured, which
+    /// are the sensor's and not the controller's).
+    pub ready_at: u64,
     /// See `tick`.
     pub command_at: u64,
     /// The tick counter when the command was written (more than `tick`: overrun).
@@ -55,6 +60,7 @@ impl<'a> ReplayBoard<'a> {
             next: None,
             tick: 0,
             started_at: 0,
+            ready_at: 0,
             command_at: 0,
             ticks_at_command: 0,
             actuator: [0.0; 4],
@@ -95,6 +101,7 @@ impl<'a> ReplayBoard<'a> {
             status: 0,
             reserved: 0,
         });
+        self.ready_at = self.clock.now();
         k
     }
 }
