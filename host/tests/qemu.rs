@@ -299,10 +299,12 @@ fn step_stays_within_its_instruction_budget_and_runs_are_deterministic() {
     let ipc = a.instructions_per_count();
     assert!((39.0..=41.0).contains(&ipc), "calibration {ipc}");
     let max_instr = |k| f64::from(a.steps_of(k).max()) * ipc;
-    // Today's budget (phase B tightens it to 2,000 tracking / 20,000 re-acquisition).
+    // The budget: what phase B reached (BENCHMARKS.md: tracking max 2,680 instructions in the
+    // 10 s run) plus one SysTick count, so a regression fails; issue 13's target is 2,000
+    // (the rest is in control.rs, BENCHMARKS.md) and 20,000 for re-acquisition.
     assert!(a.steps_of(TickKind::Tracking).count() > 2000);
     assert!(
-        max_instr(TickKind::Tracking) <= 4_000.0,
+        max_instr(TickKind::Tracking) <= 2_720.0,
         "tracking {}",
         max_instr(TickKind::Tracking)
     );
