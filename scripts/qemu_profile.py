@@ -69,8 +69,6 @@ def project(fns, locs):
             return f, l
     return fns[-1], locs[-1] if locs else "?"
 import subprocess as sp
-def dem(s):
-    return s
 for ad, blk in zip(addrs, blocks):
     ls = blk.split("\n")
     fns = ls[0::2]; locs = ls[1::2]
@@ -92,15 +90,13 @@ print(f"instructions in the window: {tot} ({tot / t:.0f} per tick over {t} ticks
 print("-- by innermost project function (inlined frames resolved), self / with library calls made from it, per tick")
 for f, n in by_proj_incl.most_common(a.top):
     print(f"{by_proj[f] / t:10.1f} {n / t:10.1f} {dm.get(f, f)[:140]}")
-print("-- by project source file, with library calls, per tick")
-for f, n in by_mod.most_common(a.top):
-    print(f"{n / t:10.1f} {f}")
-print("-- by innermost (inlined) function, per tick")
-for f, n in by_fn.most_common(a.top):
-    print(f"{n / t:10.1f} {dm.get(f, f)[:150]}")
-print("-- by outermost (real) function, per tick")
-for f, n in by_outer.most_common(a.top):
-    print(f"{n / t:10.1f} {dm.get(f, f)[:150]}")
+def table(title, counter, width=150):
+    print(f"-- {title}, per tick")
+    for f, n in counter.most_common(a.top):
+        print(f"{n / t:10.1f} {dm.get(f, f)[:width]}")
+table("by project source file, with library calls", by_mod)
+table("by innermost (inlined) function", by_fn)
+table("by outermost (real) function", by_outer)
 if a.lines:
     print("-- by project source line (innermost project frame), with library calls, per tick")
     for l, n in sorted(by_pline.items()):
