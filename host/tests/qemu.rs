@@ -3,8 +3,8 @@
 //! fixed-rate timing (step budget, slowed steps and the mode machine, no drift over 10⁵ ticks),
 //! and a processor-in-the-loop lockstep run.
 //!
-//! Needs `qemu-system-arm` and the built image (`cd firmware/target-mps2 && cargo build
-//! --release`; `rustup target add thumbv7em-none-eabihf`). Without them every test here prints
+//! Needs `qemu-system-arm` and the `thumbv7em-none-eabihf` target (`rustup target add
+//! thumbv7em-none-eabihf`); the tests build the image themselves ([`build_image`]). Without them every test here prints
 //! `SKIPPED` with the reason and returns — never a silent pass. Every emulator is killed on
 //! every path (`Qemu` kills on drop), every wait has a hard timeout.
 //!
@@ -24,14 +24,64 @@ use eigenorbit_host::eval::brake_orbit_table;
 use eigenorbit_host::timing::run_on_board;
 use eigenorbit_sim::flash_image::FileFlash;
 use eigenorbit_sim::flash_service::{FlashLink, target_geometry};
-use eigenorbit_sim::qemu::{QemuLink, QemuOptions, Serial, check_available, default_image};
+use eigenorbit_sim::qemu::{
+    QemuError, QemuLink, QemuOptions, Serial, check_available, default_image,
+};
 
 const EXE: &str = env!("CARGO_BIN_EXE_eigenorbit");
+
+/// Builds the image of this source tree once per test run, so the tests never run a stale
+/// image after a firmware change (`cargo build --release` in `firmware/target-mps2`, a no-op
+/// when it is up to date). `Err` when the Cortex-M4F target is not installed (a skip); a
+/// build that fails with the target installed is a failure of the tests, not a skip.
+/// `EIGENORBIT_TARGET_IMAGE` names a prebuilt image instead and nothing is built.
+fn build_image() -> Result<(), String> {
+    static BUILT: std::sync::OnceLock<Result<(), String>> = std::sync::OnceLock::new();
+    BUILT
+        .get_or_init(|| {
+            if std::env::var_os("EIGENORBIT_TARGET_IMAGE").is_some() {
+                return Ok(());
+            }
+            let sysroot = std::process::Command::new("rustc")
+                .args(["--print", "sysroot"])
+                .output()
+                .map_err(|e| format!("rustc --print sysroot: {e}"))?;
+            let sysroot = String::from_utf8_lossy(&sysroot.stdout).trim().to_owned();
+            let lib = Path::new(&sysroot).join("lib/rustlib/thumbv7em-none-eabihf");
+            if !lib.is_dir() {
+                return Err(
+                    "the thumbv7em-none-eabihf target is not installed (`rustup target add thumbv7em-none-eabihf`)"
+                        .into(),
+                );
+            }
+            let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../firmware/target-mps2");
+            let out = std::process::Command::new(env!("CARGO"))
+                .args(["build", "--release", "--quiet"])
+                .current_dir(&dir)
+                .env_remove("CARGO_TARGET_DIR")
+                .env_remove("CARGO_BUILD_TARGET")
+                .output()
+                .map_err(|e| format!("cargo build in {}: {e}", dir.display()))?;
+            assert!(
+                out.status.success(),
+                "the target image does not build ({}):\n{}",
+                out.status,
+                String::from_utf8_lossy(&out.stderr)
+            );
+            Ok(())
+        })
+        .clone()
+}
 
 /// The image, or `None` after printing why the test is skipped.
 fn board_image(test: &str) -> Option<PathBuf> {
     let image = default_image();
-    match check_available(&image) {
+    // No emulator: skip without building; else build (or find the prebuilt image) and look again.
+    let available = match check_available(&image) {
+        Err(e @ QemuError::NoEmulator(_)) => Err(e.to_string()),
+        _ => build_image().and_then(|()| check_available(&image).map_err(|e| e.to_string())),
+    };
+    match available {
         Ok(()) => Some(image),
         Err(e) => {
             // Straight to the process's stderr: the test harness captures print!/eprint! of a
