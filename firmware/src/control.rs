@@ -541,6 +541,12 @@ struct Gains {
     kd_acq: f32,
     /// Blend step per nominal tick (1 / blend ticks).
     blend_step: f32,
+    /// The table's E* and T in `f32` (0 without a table): converted once here, not per tick
+    /// (an `f64 → f32` conversion is software on the M4F; issue 13 measured −160 instructions a
+    /// tracking tick on the image for the five of them).
+    e_star: f32,
+    /// See `e_star`, s.
+    period: f32,
     /// Ticks of one period of the table (at least 1): the model-mismatch window.
     period_ticks: u32,
     /// Ticks of one friction-adaptation window (at least 1): a period of a toroidal orbit, half
@@ -914,6 +920,8 @@ impl<const N: usize> ControllerParams<N> {
                     kp: kp * omega * omega,
                     kd: kd * omega,
                     ke: per_speed2(cfg.energy_gain),
+                    e_star: t.energy() as f32,
+                    period,
                     period_ticks,
                     window_ticks: if t.kind() == OrbitKind::Toroidal {
                         period_ticks
@@ -1042,7 +1050,11 @@ impl<const N: usize> ControllerParams<N> {
     ) -> LawTerms<N> {
         let cfg = &self.config;
         let qd = &x.qd;
-        let e_star = self.table.as_ref().map_or(x.energy, |t| t.energy() as f32);
+        let e_star = if self.table.is_some() {
+            self.gains.e_star
+        } else {
+            x.energy
+        };
         let de = e_star - x.energy;
         let ke = self.gains.ke;
         let energy = if cfg.coast_above_energy && de < 0.0 {
@@ -1094,7 +1106,7 @@ impl<const N: usize> ControllerParams<N> {
         scale: f32,
     ) -> LawTerms<N> {
         let (energy, transverse) = match (self.table.as_ref(), phase) {
-            (Some(t), Some(p)) if t.kind() == OrbitKind::Toroidal => self.path_capture(t, x, p),
+            (Some(t), Some(p)) if t.kind() == OrbitKind::Toroidal => self.path_capture(x, p),
             (Some(t), _) => self.scaled_capture(t, x, phase, scale),
             (None, _) => (Vector::zeros(), Vector::zeros()),
         };
@@ -1134,7 +1146,7 @@ impl<const N: usize> ControllerParams<N> {
             let s = x.qd.dot(&self.seed_dir);
             self.seed_dir * if s < 0.0 { -1.0 } else { 1.0 }
         };
-        let u = self.pump_factor(t.energy() as f32, x.energy);
+        let u = self.pump_factor(self.gains.e_star, x.energy);
         let pump = bound(x.mass * along * 1e9, self.pump_bound) * u;
         let Some(p) = phase else {
             return (pump, Vector::zeros());
@@ -1158,7 +1170,6 @@ impl<const N: usize> ControllerParams<N> {
     /// forward, in the orbit's direction.
     fn path_capture(
         &self,
-        t: &OrbitTable<N>,
         x: &LawInput<N>,
         p: &PhaseEstimate<N>,
     ) -> (Vector<f32, N>, Vector<f32, N>) {
@@ -1177,7 +1188,7 @@ impl<const N: usize> ControllerParams<N> {
             (x.mass * (p.qdd_ref * (sigma * sigma)) + x.bias) * cfg.capture_feedforward
                 - x.mass * (p.e_q * kp + e_v * kd),
         );
-        let u = self.pump_factor(t.energy() as f32, x.energy);
+        let u = self.pump_factor(self.gains.e_star, x.energy);
         let u = if sigma >= 0.0 {
             u
         } else if x.energy < cfg.pump_backward * self.path_top {
@@ -1189,7 +1200,7 @@ impl<const N: usize> ControllerParams<N> {
         };
         // Far below E* the path is out of reach (it runs over the top): the constraint comes in
         // with the energy, and until then the pump works along the state's own momentum.
-        let e_star = t.energy() as f32;
+        let e_star = self.gains.e_star;
         let g = if e_star > 0.0 {
             let span = cfg.path_full - cfg.path_from;
             ((x.energy / e_star - cfg.path_from) / span.max(1e-6)).clamp(0.0, 1.0)
@@ -1302,7 +1313,7 @@ impl<const N: usize> ControllerParams<N> {
         let terms = self.model_free.state_terms(&q, &qd);
         let mass = terms.mass;
         let energy = if finite { terms.energy(&qd) } else { 0.0 };
-        let e_star = self.table.as_ref().map(|t| t.energy() as f32);
+        let e_star = self.table.as_ref().map(|_| self.gains.e_star);
 
         // Energy books of the adaptation window (the last torque acted over Δq̂).
         if finite && st.active() {
@@ -1333,7 +1344,7 @@ impl<const N: usize> ControllerParams<N> {
         let mut fric_nominal = Vector::zeros();
         let mut fric_done = !finite;
         if let (true, Some(table)) = (st.active(), self.table.as_ref()) {
-            let e_star = table.energy() as f32;
+            let e_star = self.gains.e_star;
             if st.mode == Mode::Acquire {
                 st.blend = 1.0;
             }
@@ -1526,8 +1537,8 @@ impl<const N: usize> ControllerParams<N> {
         };
         if let Some(t) = &self.table {
             tel.table_fingerprint = t.fingerprint().0;
-            tel.period = t.period() as f32;
-            tel.energy_target = t.energy() as f32;
+            tel.period = self.gains.period;
+            tel.energy_target = self.gains.e_star;
         }
         if let Some(p) = &st.last_phase {
             tel.phase = p.phase;
