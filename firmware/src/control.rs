@@ -136,8 +136,9 @@
 //! this tick's torque, consumed by [`Observer::update_with_acceleration`]), one mass-matrix
 //! solve, a tracking window of `2·window+1` samples, or a global search of at most
 //! [`crate::tracker::GLOBAL_POINTS`] + 2·stride + 1 samples. Measured (callgrind, N = 2,
-//! S = 1024, `examples/bench_controller.rs`): ≈ 1,868 instructions per tracking tick, ≈ 7,001
-//! per re-acquisition tick, ≈ 6,939 per acquisition tick.
+//! S = 1024, `examples/bench_controller.rs`): ≈ 1,801 instructions per tracking tick, ≈ 6,991
+//! per re-acquisition tick, ≈ 6,966 per acquisition tick (x86-64; on the Cortex-M4F image
+//! 2,120 at the tracking p50, BENCHMARKS.md).
 //!
 //! # Pushes
 //! After a push the controller stays in Track (the tracker re-acquires the phase; no drop to
