@@ -113,7 +113,8 @@ impl Fault {
 }
 
 /// Parameters of the frame checks (part of `control::ControllerConfig`).
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(default)]
 pub struct FrameCheckConfig {
     /// Accepted time step: within `(1 ± time_tolerance)·Δtick·period` (dimensionless).
     pub time_tolerance: f32,

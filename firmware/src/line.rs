@@ -448,6 +448,7 @@ struct TelemetryDef {
     reason: u32,
     transitions: u32,
     faults: u32,
+    flags: u32,
 }
 
 /// A wire message as a line message: [`SensorFrame`], [`Command`] and [`Telemetry`] are

@@ -66,6 +66,19 @@ impl SensorFrame {
     }
 }
 
+/// Status bits of a [`Telemetry`] record, set by the controller.
+pub mod flags {
+    /// The controller cannot hold the orbit within its tolerances with its model: in Track its
+    /// distance from the orbit stayed beyond `mismatch_distance` for `mismatch_periods` steady
+    /// periods (`control::ControllerConfig`). The table was computed on a model the robot does
+    /// not match; recompute it.
+    pub const MODEL_MISMATCH: u32 = 1 << 0;
+    /// This tick's torque was clipped to the torque limits.
+    pub const SATURATED: u32 = 1 << 1;
+    /// The gains are still blending from the acquisition schedule to the tracking gains.
+    pub const BLENDING: u32 = 1 << 2;
+}
+
 /// [`SensorFrame::angle`]'s whole turns, remainder and resolution when `counts_per_rev` is 0
 /// (read as 1) or above `i32::MAX`: in `i64`, where no `u32` resolution or `i32` count can
 /// overflow or change sign.
@@ -157,4 +170,6 @@ pub struct Telemetry {
     /// Fault bits of this tick (`frame_check::faults`: the sensor-frame checks that failed,
     /// and whether the last table offered was refused); 0 on a clean tick.
     pub faults: u32,
+    /// The controller's status bits of this tick ([`flags`]: model mismatch, saturation, blend).
+    pub flags: u32,
 }

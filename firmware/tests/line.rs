@@ -91,6 +91,8 @@ fn every_message_round_trips() {
         energy: 5.0,
         mode: 2,
         transitions: 4,
+        faults: 0x0101,
+        flags: 0b101,
         ..Telemetry::default()
     };
     assert_eq!(

@@ -2,11 +2,13 @@
 //! friction, 4096-count encoders, lockstep) holds a disk orbit of the point-mass preset — the
 //! family born at the anti-phase brake family's branch point, linearly stable at 20 J.
 
-use eigenorbit_firmware::control::{Controller, ControllerConfig};
+use eigenorbit_firmware::control::Controller;
 use eigenorbit_firmware::model::point_mass_preset;
 use eigenorbit_firmware::table::OrbitKind;
 use eigenorbit_firmware::wire::Mode;
-use eigenorbit_host::eval::{Scenario, estimate_model, metrics, run_trace};
+use eigenorbit_host::eval::{
+    Preset, Scenario, Tables, metrics, orbit_controller_config, run_trace,
+};
 use eigenorbit_orbits::bvp::{BvpOptions, BvpPoint, solve_periodic};
 use eigenorbit_orbits::continuation::orbit_of;
 use eigenorbit_orbits::ode::Phase;
@@ -26,23 +28,36 @@ fn the_controller_holds_a_disk_orbit() {
     let table = to_table(&m, &o, 1024).unwrap();
     assert_eq!(table.kind(), OrbitKind::Disk);
 
-    let mut s = Scenario::base("disk-20J");
-    s.energy = 20.0;
+    let mut s = Scenario::new(
+        "disk-20J",
+        Preset::PointMass,
+        Preset::PointMass.disk_orbit(),
+    );
     s.start_on_orbit = true;
     s.duration_s = 20.0;
-    s.steady = (8.0, 20.0);
+    // Judged over [8, 20) s: the window from the lock (at once, on the orbit) plus 8 s.
+    s.settle_s = 8.0;
+    s.window_s = 12.0;
     s.push = Impulse {
         start_s: 100.0,
         duration_s: 0.1,
         torque: vec![0.0, 0.0],
     };
-    let mut c = Controller::new(
-        estimate_model(s.friction_estimate).unwrap(),
-        ControllerConfig::default(),
+    // The matrix's seed refines to the same orbit.
+    let spec = s.table().unwrap();
+    assert!(
+        (spec.period() - table.period()).abs() < 1e-9,
+        "{}",
+        spec.period()
     );
+    let mut c = Controller::new(s.estimate_model().unwrap(), orbit_controller_config(&s));
     c.load_table(table.clone());
-    let tr = run_trace(&s, &table, &mut c, s.duration_s).unwrap();
-    let r = metrics(&s, "eigenorbit", &table, &tr);
+    let tables = Tables {
+        first: table,
+        switch: None,
+    };
+    let tr = run_trace(&s, &tables, &mut c, s.duration_s).unwrap();
+    let r = metrics(&s, "eigenorbit", &s.truth_model(), &tables, &tr);
     println!("{r:?}");
     assert_eq!(c.mode(), Mode::Track);
     assert!(
