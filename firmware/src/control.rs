@@ -151,6 +151,7 @@ use crate::frame_check::{
 use crate::model::{Matrix, Model, Vector};
 use crate::observer::{Observer, ObserverConfig, ObserverState};
 use crate::table::{OrbitKind, OrbitTable, TableError};
+use crate::table_load::ModelPass;
 use crate::tracker::{PhaseEstimate, Tracker, TrackerConfig, TrackerState};
 use crate::wire::{Command, MAX_LINKS, Mode, SensorFrame, Telemetry, flags};
 
@@ -828,8 +829,10 @@ impl<const N: usize> ControllerParams<N> {
     }
 
     /// Swaps `table` with the active one (the old table, if any, comes back in `table`) and
-    /// derives the new one's gains and seed direction; `None` drops the active table.
-    fn swap_table(&mut self, table: &mut Option<OrbitTable<N>>) {
+    /// derives the new one's gains and seed direction; `None` drops the active table. `top`:
+    /// the path's top U if already known (from a model pass on this model,
+    /// [`ModelPass::path_top`]), so the swap does not evaluate the model per sample again.
+    fn swap_table_topped(&mut self, table: &mut Option<OrbitTable<N>>, top: Option<f32>) {
         core::mem::swap(&mut self.table, table);
         let Some(table) = self.table.as_ref() else {
             self.clear_table();
@@ -850,15 +853,17 @@ impl<const N: usize> ControllerParams<N> {
         // libm (f64 in software on the M4F), which made a table switch on the target image
         // 3,846,104 instructions instead of 1.5 M (`eigenorbit timing --target qemu`).
         let zero = Vector::zeros();
-        self.path_top = table
-            .samples()
-            .iter()
-            .map(|p| {
-                self.model
-                    .state_terms(&Vector::from_fn(|i, _| p.q[i]), &zero)
-                    .potential
-            })
-            .fold(0.0f32, f32::max);
+        self.path_top = top.unwrap_or_else(|| {
+            table
+                .samples()
+                .iter()
+                .map(|p| {
+                    self.model
+                        .state_terms(&Vector::from_fn(|i, _| p.q[i]), &zero)
+                        .potential
+                })
+                .fold(0.0f32, f32::max)
+        });
         self.update_gains();
     }
 
@@ -1758,7 +1763,12 @@ impl<const N: usize> Controller<N> {
     /// that keeps tables in statics installs one this way. `None` drops the active table as
     /// [`Controller::clear_table`] does.
     pub fn swap_table(&mut self, table: &mut Option<OrbitTable<N>>) {
-        self.params.swap_table(table);
+        self.swap_table_topped(table, None);
+    }
+
+    /// [`Controller::swap_table`] with the path's top known (see `ControllerParams::swap_table_topped`).
+    fn swap_table_topped(&mut self, table: &mut Option<OrbitTable<N>>, top: Option<f32>) {
+        self.params.swap_table_topped(table, top);
         if self.params.table.is_none() {
             self.clear_table();
             return;
@@ -1789,13 +1799,49 @@ impl<const N: usize> Controller<N> {
         let checked = table
             .as_ref()
             .map_or(Ok(()), |t| self.params.check_table(t));
+        self.answer_table(table, checked, None)
+    }
+
+    /// [`Controller::try_swap_table`] for a table already checked and decoded with a model
+    /// pass (`firmware::table_load`, `SlotStore::load_step`): the same verdict from `pass`
+    /// (fingerprint, energy, the peak torque against this controller's limits, the speeds
+    /// against `max_speed`) and the same answer, without evaluating the model over the samples
+    /// again. A pass made on another model or speed bound is not trusted: the table is then
+    /// checked as `try_swap_table` does.
+    pub fn swap_checked_table(
+        &mut self,
+        table: &mut Option<OrbitTable<N>>,
+        pass: &ModelPass<N>,
+    ) -> Result<(), TableError> {
+        let p = &self.params;
+        if !pass.is_for(&p.model, p.config.max_speed) {
+            return self.try_swap_table(table);
+        }
+        let limits: [f32; N] = core::array::from_fn(|i| p.limit(i));
+        let checked = table.as_ref().map_or(Ok(()), |t| {
+            t.check_fingerprint(p.model.fingerprint())?;
+            pass.check_within(&limits)?;
+            pass.check_speed()
+        });
+        self.answer_table(table, checked, Some(pass.path_top()))
+    }
+
+    /// The controller's answer to a table offered with the verdict `checked`: accepted, it is
+    /// swapped in (`top`: its path top, if known); refused, the standing fault and, without
+    /// any table, Safe.
+    fn answer_table(
+        &mut self,
+        table: &mut Option<OrbitTable<N>>,
+        checked: Result<(), TableError>,
+        top: Option<f32>,
+    ) -> Result<(), TableError> {
         self.state.standing_faults = if checked.is_err() {
             faults::TABLE_REFUSED
         } else {
             0
         };
         if checked.is_ok() {
-            self.swap_table(table);
+            self.swap_table_topped(table, top);
         } else if self.params.table.is_none() && self.state.mode != Mode::Safe {
             self.state.transition(Mode::Safe, Reason::TableRefused);
         }

@@ -49,6 +49,7 @@ pub mod line;
 pub mod model;
 pub mod observer;
 pub mod table;
+pub mod table_load;
 pub mod timing;
 pub mod tracker;
 pub mod trig;

@@ -145,7 +145,7 @@ pub struct OrbitTable<const N: usize> {
     period: f64,
     fingerprint: u64,
     floquet: heapless::Vec<[f32; 2], MAX_MULTIPLIERS>,
-    samples: heapless::Vec<Sample<N>, MAX_SAMPLES>,
+    pub(crate) samples: heapless::Vec<Sample<N>, MAX_SAMPLES>,
 }
 
 /// The payload as postcard reads it, before any check: private, so an unchecked table never
@@ -740,6 +740,21 @@ impl<const N: usize> OrbitTable<N> {
         model: &Model<T, N>,
     ) -> Result<(), TableError> {
         let payload = Self::checked_payload(bytes)?;
+        let t = Self::emptied(place);
+        let mut check = SampleCheck::<N>::new();
+        let head = decode_fields(payload, &mut t.samples, &mut check)?;
+        let mut pairs = check.finish(&head)?;
+        for x in t.samples.iter() {
+            pairs.visit(x);
+        }
+        pairs.finish()?;
+        t.set_head(head);
+        t.check_model(model)
+    }
+
+    /// The table in `place` with its samples cleared, `None` first filled with an empty table
+    /// in place (no table-sized temporary): the start of a decode in place.
+    pub(crate) fn emptied(place: &mut Option<Self>) -> &mut Self {
         let t = place.get_or_insert_with(|| OrbitTable {
             kind: OrbitKind::Brake,
             class: [0; N],
@@ -750,24 +765,35 @@ impl<const N: usize> OrbitTable<N> {
             samples: heapless::Vec::new(),
         });
         t.samples.clear();
-        let mut check = SampleCheck::<N>::new();
-        let head = decode_fields(payload, &mut t.samples, &mut check)?;
-        let mut pairs = check.finish(&head)?;
-        for x in t.samples.iter() {
-            pairs.visit(x);
-        }
-        pairs.finish()?;
-        t.kind = head.kind;
-        t.class = head.class;
-        t.energy = head.energy;
-        t.period = head.period;
-        t.fingerprint = head.fingerprint;
-        t.floquet = head.floquet;
-        t.check_model(model)
+        t
+    }
+
+    /// Sets the fields other than the samples (after a decode in place has checked them).
+    pub(crate) fn set_head(&mut self, head: Head<N>) {
+        self.kind = head.kind;
+        self.class = head.class;
+        self.energy = head.energy;
+        self.period = head.period;
+        self.fingerprint = head.fingerprint;
+        self.floquet = head.floquet;
     }
 
     /// Header, version, N, length and CRC checks; the payload.
     fn checked_payload(bytes: &[u8]) -> Result<&[u8], TableError> {
+        let (h, payload) = Self::framed_payload(bytes)?;
+        let computed = CRC.checksum(payload);
+        if computed != h.crc {
+            return Err(TableError::CrcMismatch {
+                stored: h.crc,
+                computed,
+            });
+        }
+        Ok(payload)
+    }
+
+    /// [`OrbitTable::checked_payload`] but the CRC: header, version, N and length checks; the
+    /// header and the payload.
+    pub(crate) fn framed_payload(bytes: &[u8]) -> Result<(Header, &[u8]), TableError> {
         let h = Header::parse(bytes)?;
         if h.version != VERSION {
             return Err(TableError::UnsupportedVersion(h.version));
@@ -788,14 +814,7 @@ impl<const N: usize> OrbitTable<N> {
                 actual: payload.len(),
             });
         }
-        let computed = CRC.checksum(payload);
-        if computed != h.crc {
-            return Err(TableError::CrcMismatch {
-                stored: h.crc,
-                computed,
-            });
-        }
-        Ok(payload)
+        Ok((h, payload))
     }
 
     /// Orbit kind.
@@ -938,10 +957,10 @@ pub struct TableInfo {
 
 /// A table's fields other than the samples, in payload order.
 #[derive(Clone, Debug)]
-struct Head<const N: usize> {
+pub(crate) struct Head<const N: usize> {
     kind: OrbitKind,
     class: [i16; N],
-    energy: f64,
+    pub(crate) energy: f64,
     period: f64,
     fingerprint: u64,
     floquet: heapless::Vec<[f32; 2], MAX_MULTIPLIERS>,
@@ -949,7 +968,7 @@ struct Head<const N: usize> {
 
 /// A check fed one sample at a time, on a built table or while decoding
 /// ([`decode_fields`]).
-trait Visit<const N: usize> {
+pub(crate) trait Visit<const N: usize> {
     /// Takes the next sample.
     fn visit(&mut self, x: &Sample<N>);
 }
@@ -965,7 +984,8 @@ impl<const N: usize, A: Visit<N>, B: Visit<N>> Visit<N> for (A, B) {
 /// The model-free sample checks of a table, first pass: the one definition of the table's
 /// value, bound, motion and closure rules (see [`TableError`]). Its [`SampleCheck::finish`]
 /// gives the second pass, [`PairCheck`].
-struct SampleCheck<const N: usize> {
+#[derive(Clone, Debug)]
+pub(crate) struct SampleCheck<const N: usize> {
     count: usize,
     non_finite: Option<usize>,
     out_of_range: Option<(usize, Quantity)>,
@@ -978,7 +998,7 @@ struct SampleCheck<const N: usize> {
 }
 
 impl<const N: usize> SampleCheck<N> {
-    fn new() -> Self {
+    pub(crate) fn new() -> Self {
         SampleCheck {
             count: 0,
             non_finite: None,
@@ -993,7 +1013,7 @@ impl<const N: usize> SampleCheck<N> {
 
     /// The table's checks in the order of `docs/orbit-table.md` (the per-sample ones report the
     /// first offending sample), up to the seam; the pair check for the second pass.
-    fn finish(&self, h: &Head<N>) -> Result<PairCheck<N>, TableError> {
+    pub(crate) fn finish(&self, h: &Head<N>) -> Result<PairCheck<N>, TableError> {
         let s = self.count;
         if !(MIN_SAMPLES..=MAX_SAMPLES).contains(&s) {
             return Err(TableError::SampleCount { count: s });
@@ -1100,7 +1120,8 @@ impl<const N: usize> Visit<N> for SampleCheck<N> {
 /// The second pass of the model-free checks: every consecutive pair of samples by the seam's
 /// relations and tolerances (the samples are uniform in time with the period, and their
 /// derivatives are each other's); [`TableError::NotSmooth`] names the first pair that fails.
-struct PairCheck<const N: usize> {
+#[derive(Clone, Debug)]
+pub(crate) struct PairCheck<const N: usize> {
     /// Sample step T/S, s.
     dt: f32,
     /// Position and velocity tolerances, from the first pass's largest steps.
@@ -1117,7 +1138,7 @@ impl<const N: usize> PairCheck<N> {
         dp <= self.tol_p && dv <= self.tol_v
     }
 
-    fn finish(&self) -> Result<(), TableError> {
+    pub(crate) fn finish(&self) -> Result<(), TableError> {
         self.failed.map_or(Ok(()), Err)
     }
 }
@@ -1148,18 +1169,23 @@ impl<const N: usize> Visit<N> for PairCheck<N> {
 /// set of sines and cosines per sample ([`Model::state_terms`]): on the Cortex-M4F image,
 /// `Model::energy` and `Model::inverse_dynamics` each took their own trigonometry through
 /// libm, 14,500 instructions per sample, and a 1024-sample table switch 30.7 M instructions.
-struct ModelCheck<const N: usize> {
-    model: Option<Model<f32, N>>,
+#[derive(Clone, Debug)]
+pub(crate) struct ModelCheck<const N: usize> {
+    /// The model cast to `f32` (`None`: it does not fit).
+    pub(crate) model: Option<Model<f32, N>>,
     energy: f32,
     tol: f32,
     next: usize,
     energy_off: Option<(usize, f32)>,
-    peak: [(usize, f32); N],
+    pub(crate) peak: [(usize, f32); N],
+    /// Largest potential energy U(q_k) over the samples so far (from 0), J: the path's top,
+    /// which a controller derives from a new table.
+    pub(crate) path_top: f32,
 }
 
 impl<const N: usize> ModelCheck<N> {
     /// For a table of energy `energy` (J) on `model`.
-    fn new<T: RealField + Copy>(model: &Model<T, N>, energy: f64) -> Self {
+    pub(crate) fn new<T: RealField + Copy>(model: &Model<T, N>, energy: f64) -> Self {
         let model = model.cast::<f32>().ok();
         let e = energy as f32;
         let u_max = model.map_or(f32::NAN, |m| m.potential_max());
@@ -1170,11 +1196,12 @@ impl<const N: usize> ModelCheck<N> {
             next: 0,
             energy_off: None,
             peak: [(0, 0.0); N],
+            path_top: 0.0,
         }
     }
 
     /// The energy check, then the peak torque against `limits` (N·m per joint).
-    fn finish(&self, limits: &[f32; N]) -> Result<(), TableError> {
+    pub(crate) fn finish(&self, limits: &[f32; N]) -> Result<(), TableError> {
         if let Some((sample, energy)) = self.energy_off {
             return Err(TableError::EnergyMismatch { sample, energy });
         }
@@ -1192,6 +1219,7 @@ impl<const N: usize> Visit<N> for ModelCheck<N> {
         };
         let (q, qd, qdd) = (Vector::from(x.q), Vector::from(x.qd), Vector::from(x.qdd));
         let terms = model.state_terms(&q, &qd);
+        self.path_top = self.path_top.max(terms.potential);
         if self.energy_off.is_none() {
             let ek = terms.energy(&qd);
             // Written so that NaN fails the check.
@@ -1218,7 +1246,7 @@ fn to_f32<T: RealField + Copy>(x: T) -> f32 {
 }
 
 /// The model's joint torque limits, N·m.
-fn model_limits<T: RealField + Copy, const N: usize>(model: &Model<T, N>) -> [f32; N] {
+pub(crate) fn model_limits<T: RealField + Copy, const N: usize>(model: &Model<T, N>) -> [f32; N] {
     core::array::from_fn(|i| to_f32(model.links()[i].torque_limit))
 }
 
@@ -1356,4 +1384,122 @@ fn decode_fields<const N: usize, S: SampleSink<N>, C: Visit<N>>(
         return Err(TableError::Malformed);
     }
     Ok(head)
+}
+
+/// Bytes of one encoded sample: 3·N `f32`s, four bytes each (postcard writes an `f32` as its
+/// little-endian bits), so the samples after the head are a fixed-size array.
+pub(crate) const fn sample_len<const N: usize>() -> usize {
+    12 * N
+}
+
+/// The head of a payload and where its samples are: (head, sample count, offset of the first
+/// sample). Decoded by postcard exactly as [`decode_fields`] does up to the samples' length; a
+/// payload whose remaining bytes are not that many samples, or more than [`MAX_SAMPLES`], is
+/// [`TableError::Malformed`], as [`decode_fields`] finds it.
+pub(crate) fn decode_head<const N: usize>(
+    payload: &[u8],
+) -> Result<(Head<N>, usize, usize), TableError> {
+    use serde::de::DeserializeSeed;
+
+    struct Fields<const N: usize>;
+    struct Count;
+    #[derive(Deserialize)]
+    struct Class<const N: usize>(#[serde(with = "fixed_array")] [i16; N]);
+
+    impl<'de> Visitor<'de> for Count {
+        type Value = Option<usize>;
+        fn expecting(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+            f.write_str("the samples' length")
+        }
+        // postcard's length: `None` if fewer bytes are left than elements announced.
+        fn visit_seq<A: SeqAccess<'de>>(self, seq: A) -> Result<Option<usize>, A::Error> {
+            Ok(seq.size_hint())
+        }
+    }
+    impl<'de> DeserializeSeed<'de> for Count {
+        type Value = Option<usize>;
+        fn deserialize<D: Deserializer<'de>>(self, d: D) -> Result<Option<usize>, D::Error> {
+            d.deserialize_seq(self)
+        }
+    }
+    impl<'de, const N: usize> Visitor<'de> for Fields<N> {
+        type Value = (Head<N>, Option<usize>);
+        fn expecting(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+            f.write_str("an orbit table")
+        }
+        fn visit_seq<A: SeqAccess<'de>>(self, mut seq: A) -> Result<Self::Value, A::Error> {
+            let missing = |i: usize| de::Error::invalid_length(i, &"7 fields");
+            let kind = seq.next_element()?.ok_or_else(|| missing(0))?;
+            let Class(class) = seq.next_element()?.ok_or_else(|| missing(1))?;
+            let energy = seq.next_element()?.ok_or_else(|| missing(2))?;
+            let period = seq.next_element()?.ok_or_else(|| missing(3))?;
+            let fingerprint = seq.next_element()?.ok_or_else(|| missing(4))?;
+            let floquet = seq.next_element()?.ok_or_else(|| missing(5))?;
+            let count = seq.next_element_seed(Count)?.ok_or_else(|| missing(6))?;
+            let head = Head {
+                kind,
+                class,
+                energy,
+                period,
+                fingerprint,
+                floquet,
+            };
+            Ok((head, count))
+        }
+    }
+
+    let mut d = postcard::Deserializer::from_bytes(payload);
+    let (head, count) = d
+        .deserialize_tuple(7, Fields::<N>)
+        .map_err(|_| TableError::Malformed)?;
+    let rest = d.finalize().map_err(|_| TableError::Malformed)?.len();
+    match count {
+        Some(s) if s <= MAX_SAMPLES && rest == s * sample_len::<N>() => {
+            Ok((head, s, payload.len() - rest))
+        }
+        _ => Err(TableError::Malformed),
+    }
+}
+
+/// One encoded sample (`bytes.len() == sample_len::<N>()`), as postcard decodes it.
+pub(crate) fn sample_from_bytes<const N: usize>(bytes: &[u8]) -> Sample<N> {
+    let f = |i: usize| {
+        let b = [bytes[4 * i], bytes[4 * i + 1], bytes[4 * i + 2], bytes[4 * i + 3]];
+        f32::from_bits(u32::from_le_bytes(b))
+    };
+    Sample {
+        q: core::array::from_fn(f),
+        qd: core::array::from_fn(|i| f(N + i)),
+        qdd: core::array::from_fn(|i| f(2 * N + i)),
+    }
+}
+
+/// The CRC-32/ISO-HDLC lookup table (reflected polynomial 0xEDB8_8320).
+const CRC32_TABLE: [u32; 256] = {
+    let mut t = [0u32; 256];
+    let mut i = 0;
+    while i < 256 {
+        let mut c = i as u32;
+        let mut k = 0;
+        while k < 8 {
+            c = if c & 1 != 0 { (c >> 1) ^ 0xEDB8_8320 } else { c >> 1 };
+            k += 1;
+        }
+        t[i] = c;
+        i += 1;
+    }
+    t
+};
+
+/// The raw register of [`CRC`] before its first byte; the checksum is its complement.
+pub const CRC32_INIT: u32 = 0xFFFF_FFFF;
+
+/// [`CRC`] fed in pieces: the raw register after `data` from `state` (start with
+/// [`CRC32_INIT`]; the checksum of everything fed is `!state`). Table-driven, a few
+/// instructions a byte, so a 25 KB image is checked in bounded chunks.
+pub fn crc32_update(mut state: u32, data: &[u8]) -> u32 {
+    for &b in data {
+        state = CRC32_TABLE[((state ^ u32::from(b)) & 0xFF) as usize] ^ (state >> 8);
+    }
+    state
 }

@@ -22,6 +22,6 @@ pub use protocol::{
     FLASH_CHUNK, FlashCommand, FlashOp, FlashRequest, FlashResponse, NO_SLOT, SlotInfo, SlotState,
     UpdateError, update_requests,
 };
-pub use store::{
+pub use store::{ActiveLoad, Loaded, 
     Layout, READ_ATTEMPTS, RECORD_LEN, RECORD_MAGIC, RECORD_VERSION, SlotStore, StateRecord,
 };

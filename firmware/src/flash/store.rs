@@ -25,7 +25,8 @@ use crate::flash::protocol::{
     UpdateError,
 };
 use crate::model::{Fingerprint, Model};
-use crate::table::{self, OrbitTable};
+use crate::table::{self, CRC32_INIT, OrbitTable, crc32_update};
+use crate::table_load::{self, ModelPass, Progress, TableLoader};
 
 /// Magic of a state record.
 pub const RECORD_MAGIC: [u8; 4] = *b"EOSR";
@@ -187,18 +188,6 @@ struct Transfer {
     crc_state: u32,
 }
 
-/// Incremental CRC-32/ISO-HDLC without holding a borrow of the table (so the transfer is `Copy`).
-fn crc32_update(mut state: u32, data: &[u8]) -> u32 {
-    for &b in data {
-        state ^= u32::from(b);
-        for _ in 0..8 {
-            let mask = (state & 1).wrapping_neg();
-            state = (state >> 1) ^ (0xEDB8_8320 & mask);
-        }
-    }
-    state
-}
-const CRC32_INIT: u32 = 0xFFFF_FFFF;
 
 /// The A/B slot store and updater for tables of `N` links on flash `F`, with a scratch buffer `B`
 /// of at least one slot (lent by the board: a static on a target, a `Vec` in the simulator).
@@ -219,6 +208,9 @@ pub struct SlotStore<F: Flash, B: AsMut<[u8]>, const N: usize> {
     active: Option<usize>,
     transfer: Option<Transfer>,
     committed: bool,
+    /// Bumped whenever the scratch buffer or the slots may have changed under a load in
+    /// progress ([`SlotStore::load_step`] then starts over).
+    generation: u32,
 }
 
 impl<F: Flash, B: AsMut<[u8]>, const N: usize> SlotStore<F, B, N> {
@@ -246,6 +238,7 @@ impl<F: Flash, B: AsMut<[u8]>, const N: usize> SlotStore<F, B, N> {
             active: None,
             transfer: None,
             committed: false,
+            generation: 0,
         };
         s.boot()?;
         Ok(s)
@@ -253,6 +246,7 @@ impl<F: Flash, B: AsMut<[u8]>, const N: usize> SlotStore<F, B, N> {
 
     /// The boot rule: re-reads the journal and both slots. Drops any update in progress.
     pub fn boot(&mut self) -> Result<(), UpdateError> {
+        self.generation = self.generation.wrapping_add(1);
         self.transfer = None;
         self.scan_journal()?;
         for s in 0..2 {
@@ -345,19 +339,10 @@ impl<F: Flash, B: AsMut<[u8]>, const N: usize> SlotStore<F, B, N> {
     /// not checked yet), `Ok(Err(info))` with the slot's invalid state otherwise. Device errors
     /// are returned.
     fn read_slot(&mut self, s: usize) -> Result<Result<(SlotInfo, usize), SlotInfo>, UpdateError> {
-        let Some(r) = self.records[s] else {
-            return Ok(Err(SlotInfo::default()));
+        let (info, r) = match self.slot_record(s) {
+            Ok(x) => x,
+            Err(info) => return Ok(Err(info)),
         };
-        let mut info = r.slot_info(SlotState::Invalid);
-        if r.len == 0 || r.len > self.layout.slot_capacity() {
-            info.reason = UpdateError::TooLarge {
-                size: r.len,
-                capacity: self.layout.slot_capacity(),
-            }
-            .code()
-            .0;
-            return Ok(Err(info));
-        }
         let addr = self.layout.slot_addr(s);
         let len = r.len as usize;
         let mut computed = 0;
@@ -369,13 +354,152 @@ impl<F: Flash, B: AsMut<[u8]>, const N: usize> SlotStore<F, B, N> {
                 return Ok(Ok((info, len)));
             }
         }
-        info.reason = UpdateError::TransferCrc {
-            expected: r.crc,
-            computed,
+        Ok(Err(transfer_crc(info, r.crc, computed)))
+    }
+
+    /// Slot `s`'s newest record if its length fits the slot (the slot's state before its bytes
+    /// are read), or the slot's invalid state.
+    fn slot_record(&self, s: usize) -> Result<(SlotInfo, StateRecord), SlotInfo> {
+        let Some(r) = self.records[s] else {
+            return Err(SlotInfo::default());
+        };
+        let mut info = r.slot_info(SlotState::Invalid);
+        if r.len == 0 || r.len > self.layout.slot_capacity() {
+            info.reason = UpdateError::TooLarge {
+                size: r.len,
+                capacity: self.layout.slot_capacity(),
+            }
+            .code()
+            .0;
+            return Err(info);
         }
-        .code()
-        .0;
-        Ok(Err(info))
+        Ok((info, r))
+    }
+
+    /// A load of the active table in bounded steps ([`SlotStore::load_step`]), its speeds
+    /// also checked against `speed_limit` (the controller's `max_speed`, see
+    /// [`TableLoader::new`]).
+    pub fn begin_load(&self, speed_limit: f32) -> ActiveLoad<N> {
+        ActiveLoad {
+            generation: self.generation,
+            speed_limit,
+            stage: LoadStage::Start,
+            steps: 0,
+        }
+    }
+
+    /// One bounded step of [`SlotStore::active_table_into`]: at most one page read from the
+    /// flash, [`table_load::CRC_CHUNK`] bytes of the slot's CRC, or one [`TableLoader`] step.
+    /// The same slot reads, retries, verdicts and slot states as the one-shot load; a request
+    /// served or a boot in between starts the load over.
+    pub fn load_step(
+        &mut self,
+        load: &mut ActiveLoad<N>,
+        place: &mut Option<OrbitTable<N>>,
+    ) -> Result<Loaded<N>, UpdateError> {
+        load.steps += 1;
+        if load.generation != self.generation {
+            load.generation = self.generation;
+            load.stage = LoadStage::Start;
+        }
+        let page = self.layout.geometry.page_size as usize;
+        match &mut load.stage {
+            LoadStage::Start => {
+                let Some(s) = self.active else {
+                    return Ok(Loaded::NoTable);
+                };
+                match self.slot_record(s) {
+                    Ok((info, r)) => {
+                        load.stage = LoadStage::Read {
+                            slot: s,
+                            info,
+                            len: r.len as usize,
+                            stored: r.crc,
+                            pos: 0,
+                            state: CRC32_INIT,
+                            attempt: 0,
+                        }
+                    }
+                    Err(info) => self.drop_slot(s, info),
+                }
+            }
+            LoadStage::Read {
+                slot,
+                info,
+                len,
+                stored,
+                pos,
+                state,
+                attempt,
+            } => {
+                let (s, len) = (*slot, *len);
+                let buf = &mut self.scratch.as_mut()[..len];
+                if (*pos).is_multiple_of(page) {
+                    let end = (*pos + page).min(len);
+                    let addr = self.layout.slot_addr(s) + *pos as u32;
+                    self.flash.read(addr, &mut buf[*pos..end])?;
+                }
+                let end = (*pos + table_load::CRC_CHUNK).min(len);
+                *state = crc32_update(*state, &buf[*pos..end]);
+                *pos = end;
+                if end == len {
+                    let computed = !*state;
+                    if computed == *stored {
+                        load.stage = LoadStage::Check {
+                            slot: s,
+                            info: *info,
+                            len,
+                            loader: TableLoader::new(&self.model, load.speed_limit),
+                        };
+                    } else if *attempt + 1 < READ_ATTEMPTS {
+                        *attempt += 1;
+                        *pos = 0;
+                        *state = CRC32_INIT;
+                    } else {
+                        let info = transfer_crc(*info, *stored, computed);
+                        load.stage = LoadStage::Start;
+                        self.drop_slot(s, info);
+                    }
+                }
+            }
+            LoadStage::Check {
+                slot,
+                info,
+                len,
+                loader,
+            } => {
+                let bytes = &self.scratch.as_mut()[..*len];
+                match loader.step(bytes, place) {
+                    Ok(Progress::Pending) => {}
+                    Ok(Progress::Done) => {
+                        let pass = loader.pass().cloned();
+                        load.stage = LoadStage::Start;
+                        if let Some(pass) = pass {
+                            return Ok(Loaded::Table(pass));
+                        }
+                    }
+                    Err(e) => {
+                        let (s, info) = (*slot, *info);
+                        load.stage = LoadStage::Start;
+                        self.drop_slot(
+                            s,
+                            SlotInfo {
+                                reason: UpdateError::Table(e).code().0,
+                                ..info
+                            },
+                        );
+                    }
+                }
+            }
+        }
+        Ok(Loaded::Pending)
+    }
+
+    /// Slot `s` stopped validating: its state is `info`, and the other slot (if valid) is the
+    /// active one.
+    fn drop_slot(&mut self, s: usize, info: SlotInfo) {
+        self.slots[s] = info;
+        self.active = self.pick_active();
     }
 
     /// Reads and decodes the active table (the boot rule's winner); `None` if no slot is valid.
@@ -411,8 +535,7 @@ impl<F: Flash, B: AsMut<[u8]>, const N: usize> SlotStore<F, B, N> {
                 }
                 Err(info) => info,
             };
-            self.slots[s] = info;
-            self.active = self.pick_active();
+            self.drop_slot(s, info);
         }
         Ok(false)
     }
@@ -458,6 +581,7 @@ impl<F: Flash, B: AsMut<[u8]>, const N: usize> SlotStore<F, B, N> {
 
     /// Serves one request of the flash protocol. Bounded work: see the module doc.
     pub fn handle(&mut self, req: &FlashRequest) -> FlashResponse {
+        self.generation = self.generation.wrapping_add(1);
         let result = req.command().and_then(|c| self.execute(c));
         self.response(req.seq, result)
     }
@@ -731,6 +855,63 @@ impl<F: Flash, B: AsMut<[u8]>, const N: usize> SlotStore<F, B, N> {
         }
         Ok(())
     }
+}
+
+/// The slot state of a slot whose bytes did not match its record's CRC.
+fn transfer_crc(mut info: SlotInfo, expected: u32, computed: u32) -> SlotInfo {
+    info.reason = UpdateError::TransferCrc { expected, computed }.code().0;
+    info
+}
+
+/// A load of the active table in progress ([`SlotStore::begin_load`]).
+#[derive(Clone, Debug)]
+pub struct ActiveLoad<const N: usize> {
+    generation: u32,
+    speed_limit: f32,
+    stage: LoadStage<N>,
+    steps: u32,
+}
+
+impl<const N: usize> ActiveLoad<N> {
+    /// Steps taken so far.
+    pub fn steps(&self) -> u32 {
+        self.steps
+    }
+}
+
+#[derive(Clone, Debug)]
+enum LoadStage<const N: usize> {
+    /// At the active slot's record.
+    Start,
+    /// Reading the slot's bytes into the scratch buffer against its record's CRC.
+    Read {
+        slot: usize,
+        info: SlotInfo,
+        len: usize,
+        stored: u32,
+        pos: usize,
+        state: u32,
+        attempt: usize,
+    },
+    /// Checking and decoding the table in them.
+    Check {
+        slot: usize,
+        info: SlotInfo,
+        len: usize,
+        loader: TableLoader<N>,
+    },
+}
+
+/// What a [`SlotStore::load_step`] left.
+#[derive(Clone, Debug)]
+pub enum Loaded<const N: usize> {
+    /// More steps are needed.
+    Pending,
+    /// The active table is in place, checked against the store's model; the model pass for
+    /// the controller's verdict.
+    Table(ModelPass<N>),
+    /// No slot holds a valid table (`place` as [`SlotStore::active_table_into`] leaves it).
+    NoTable,
 }
 
 /// Reads `buf.len()` bytes at `addr` in page-sized pieces (drivers may limit a read to a page).
