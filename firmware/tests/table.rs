@@ -619,3 +619,154 @@ fn check_only_and_in_place_decoders_agree_with_from_bytes() {
         assert!(verdicts.contains(v), "{v}: {verdicts:?}");
     }
 }
+
+/// `table_load::TableLoader` run to the end on `bytes`: the verdict, the steps taken.
+fn load_stepwise(
+    place: &mut Option<OrbitTable<2>>,
+    bytes: &[u8],
+    model: &Model<f32, 2>,
+    speed: f32,
+) -> (Result<(), TableError>, u32) {
+    use eigenorbit_firmware::table_load::{Progress, TableLoader};
+    let mut l = TableLoader::new(model, speed);
+    loop {
+        match l.step(bytes, place) {
+            Ok(Progress::Pending) => assert!(l.steps() < 10_000, "a load that does not end"),
+            Ok(Progress::Done) => {
+                assert!(l.pass().is_some());
+                let steps = l.steps();
+                // A finished load stays finished.
+                assert_eq!(l.step(bytes, place), Ok(Progress::Done));
+                return (Ok(()), steps);
+            }
+            Err(e) => {
+                assert!(l.pass().is_none());
+                return (Err(e), l.steps());
+            }
+        }
+    }
+}
+
+/// The incremental loader gives exactly `decode_into`'s verdict and table on a physical table,
+/// every single-byte corruption of it behind a broken and behind a recomputed CRC, truncations
+/// and extensions, on the models that refuse it; a corrupt load leaves `None`; its chunks
+/// are bounded, so a 1024-sample table takes more than 80 steps.
+#[test]
+fn incremental_loader_agrees_with_decode_into() {
+    let pm = point_mass_preset::<f32>();
+    let other = Model::<f32, 2>::new(
+        9.81,
+        [Link::point_mass(2.0, 1.0), Link::point_mass(1.0, 1.0)],
+    )
+    .unwrap();
+    let payload = spec_payload(&physical());
+    let good = with_header(&payload, 2);
+    let mut cases = vec![good.clone(), good[..good.len() - 1].to_vec()];
+    let mut longer = payload.clone();
+    longer.extend([0u8; 24]);
+    cases.push(with_header(&longer, 2));
+    cases.push(with_header(&payload[..payload.len() - 24], 2));
+    for i in 0..good.len() {
+        let mut b = good.clone();
+        b[i] ^= 0x01;
+        cases.push(b);
+    }
+    for i in 0..payload.len() {
+        for flip in [0x01u8, 0x80] {
+            let mut p = payload.clone();
+            p[i] ^= flip;
+            cases.push(with_header(&p, 2));
+        }
+    }
+    let reference = OrbitTable::<2>::from_bytes_for(&good, &pm).unwrap();
+    let mut verdicts = std::collections::BTreeSet::new();
+    for (n, b) in cases.iter().enumerate() {
+        for model in [pm, other, limited(1e-9)] {
+            for start in [None, Some(reference.clone())] {
+                let mut one = start.clone();
+                let r1 = OrbitTable::<2>::decode_into(&mut one, b, &model);
+                let mut inc = start;
+                let (r2, _) = load_stepwise(&mut inc, b, &model, f32::INFINITY);
+                assert_eq!(r1, r2, "case {n}");
+                assert_eq!(one, inc, "case {n}");
+                verdicts.insert(format!("{r1:?}").chars().take(12).collect::<String>());
+            }
+        }
+    }
+    assert!(verdicts.len() >= 8, "{verdicts:?}");
+    // Chunks are bounded: a table of 1024 samples is not done in a few steps.
+    let big = physical_table_of(1024);
+    let mut place = None;
+    let (r, steps) = load_stepwise(&mut place, &big, &pm, f32::INFINITY);
+    assert_eq!(r, Ok(()));
+    let crc = (big.len() - HEADER_LEN).div_ceil(eigenorbit_firmware::table_load::CRC_CHUNK);
+    let decode = 1024usize.div_ceil(eigenorbit_firmware::table_load::DECODE_CHUNK);
+    let model = 1024usize.div_ceil(eigenorbit_firmware::table_load::MODEL_CHUNK);
+    assert_eq!(steps as usize, 1 + crc + 1 + decode + model);
+}
+
+fn physical_table_of(samples: usize) -> Vec<u8> {
+    let mut s = vec![
+        Sample {
+            q: [0.0; 2],
+            qd: [0.0; 2],
+            qdd: [0.0; 2],
+        };
+        samples
+    ];
+    let energy = 2e-3;
+    let period = linear_mode(&point_mass_preset(), 0, energy, &mut s);
+    with_header(
+        &spec_payload(&Parts {
+            energy,
+            period,
+            floquet: vec![],
+            samples: s,
+            ..example()
+        }),
+        2,
+    )
+}
+
+/// A controller's verdict from the loader's model pass (`Controller::swap_checked_table`) is
+/// `try_swap_table`'s, accepted and refused (speed bound, torque limit), and so is what the
+/// controller then holds and reports; a pass made for another speed bound falls back to the
+/// full check.
+#[test]
+fn checked_swap_answers_as_try_swap() {
+    use eigenorbit_firmware::control::{Controller, ControllerConfig};
+    use eigenorbit_firmware::table_load::{Progress, TableLoader};
+    let pm = point_mass_preset::<f32>();
+    let bytes = physical_table_of(256);
+    let fastest = OrbitTable::<2>::from_bytes(&bytes)
+        .unwrap()
+        .samples()
+        .iter()
+        .flat_map(|x| x.qd)
+        .fold(0.0f32, |m, v| m.max(v.abs()));
+    for (max_speed, torque, pass_speed) in [
+        (30.0, None, 30.0),
+        (fastest * 0.5, None, fastest * 0.5),
+        (30.0, Some(1e-9), 30.0),
+        (fastest * 0.5, None, 30.0),
+    ] {
+        let cfg = ControllerConfig {
+            max_speed,
+            max_torque: torque.unwrap_or(ControllerConfig::default().max_torque),
+            ..ControllerConfig::default()
+        };
+        let mut a = Controller::new(pm, cfg);
+        let mut b = Controller::new(pm, cfg);
+        let mut ta = Some(OrbitTable::<2>::from_bytes_for(&bytes, &pm).unwrap());
+        let ra = a.try_swap_table(&mut ta);
+        let mut tb = None;
+        let mut l = TableLoader::new(&pm, pass_speed);
+        while l.step(&bytes, &mut tb).unwrap() == Progress::Pending {}
+        let rb = b.swap_checked_table(&mut tb, l.pass().unwrap());
+        assert_eq!(ra, rb, "max_speed {max_speed}, torque {torque:?}");
+        assert_eq!(a.table(), b.table());
+        assert_eq!(ta, tb);
+        assert_eq!(a.mode(), b.mode());
+        assert_eq!(a.reason(), b.reason());
+    }
+}
