@@ -1464,7 +1464,12 @@ pub(crate) fn decode_head<const N: usize>(
 /// One encoded sample (`bytes.len() == sample_len::<N>()`), as postcard decodes it.
 pub(crate) fn sample_from_bytes<const N: usize>(bytes: &[u8]) -> Sample<N> {
     let f = |i: usize| {
-        let b = [bytes[4 * i], bytes[4 * i + 1], bytes[4 * i + 2], bytes[4 * i + 3]];
+        let b = [
+            bytes[4 * i],
+            bytes[4 * i + 1],
+            bytes[4 * i + 2],
+            bytes[4 * i + 3],
+        ];
         f32::from_bits(u32::from_le_bytes(b))
     };
     Sample {
@@ -1482,7 +1487,11 @@ const CRC32_TABLE: [u32; 256] = {
         let mut c = i as u32;
         let mut k = 0;
         while k < 8 {
-            c = if c & 1 != 0 { (c >> 1) ^ 0xEDB8_8320 } else { c >> 1 };
+            c = if c & 1 != 0 {
+                (c >> 1) ^ 0xEDB8_8320
+            } else {
+                c >> 1
+            };
             k += 1;
         }
         t[i] = c;

@@ -37,7 +37,8 @@ impl<const N: usize> ModelPass<N> {
     /// True if this pass ran on `model` with `speed_limit`: its verdicts are then that
     /// model's and that bound's.
     pub fn is_for(&self, model: &Model<f32, N>, speed_limit: f32) -> bool {
-        self.check.model.as_ref() == Some(model) && self.speed_limit.to_bits() == speed_limit.to_bits()
+        self.check.model.as_ref() == Some(model)
+            && self.speed_limit.to_bits() == speed_limit.to_bits()
     }
 
     /// The energy check, then the peak torque against `limits` (N·m per joint), as
@@ -218,7 +219,8 @@ impl<const N: usize> TableLoader<N> {
                 let upto = (t.samples.len() + DECODE_CHUNK).min(*count);
                 while t.samples.len() < upto {
                     let k = t.samples.len();
-                    let x = table::sample_from_bytes::<N>(&bytes[*at + k * len..*at + (k + 1) * len]);
+                    let x =
+                        table::sample_from_bytes::<N>(&bytes[*at + k * len..*at + (k + 1) * len]);
                     check.visit(&x);
                     // `count` ≤ MAX_SAMPLES (decode_head), so the push fits.
                     let _ = t.samples.push(x);

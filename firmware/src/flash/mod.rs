@@ -22,6 +22,7 @@ pub use protocol::{
     FLASH_CHUNK, FlashCommand, FlashOp, FlashRequest, FlashResponse, NO_SLOT, SlotInfo, SlotState,
     UpdateError, update_requests,
 };
-pub use store::{ActiveLoad, Loaded, 
-    Layout, READ_ATTEMPTS, RECORD_LEN, RECORD_MAGIC, RECORD_VERSION, SlotStore, StateRecord,
+pub use store::{
+    ActiveLoad, Layout, Loaded, READ_ATTEMPTS, RECORD_LEN, RECORD_MAGIC, RECORD_VERSION, SlotStore,
+    StateRecord,
 };

@@ -188,7 +188,6 @@ struct Transfer {
     crc_state: u32,
 }
 
-
 /// The A/B slot store and updater for tables of `N` links on flash `F`, with a scratch buffer `B`
 /// of at least one slot (lent by the board: a static on a target, a `Vec` in the simulator).
 #[derive(Debug)]

@@ -126,6 +126,11 @@ impl<'a> UartBoard<'a> {
         }
     }
 
+    /// Whether a non-sensor frame waits ([`UartBoard::take_held`]).
+    pub fn has_held(&self) -> bool {
+        self.held.is_some()
+    }
+
     /// The non-sensor frame read last, if any (one at a time: reading stops at it).
     pub fn take_held(&mut self) -> Option<Held> {
         self.held.take()

@@ -35,7 +35,9 @@ use core::mem::MaybeUninit;
 use cortex_m_rt::entry;
 use eigenorbit_firmware::board::{Serviced, service};
 use eigenorbit_firmware::control::{Controller, ControllerConfig, Reason};
-use eigenorbit_firmware::flash::{FlashRequest, Geometry, NO_SLOT, SlotStore, UpdateError};
+use eigenorbit_firmware::flash::{
+    ActiveLoad, FlashRequest, Geometry, Loaded, NO_SLOT, SlotStore, UpdateError,
+};
 use eigenorbit_firmware::line::{Control, PROTOCOL_VERSION, Status, Tag, TimingRun, TimingSummary};
 use eigenorbit_firmware::model::{Link, Model};
 use eigenorbit_firmware::table::OrbitTable;
@@ -260,6 +262,7 @@ fn main() -> ! {
     let grace_ns = u64::from(args.grace_ms) * 1_000_000;
     let mut board = UartBoard::new(&mut line, &clock, grace_ns);
     let mut switched: Option<u64> = None;
+    let mut load: Option<ActiveLoad<N>> = None;
     loop {
         let Ok(r) = service(&mut board, ctrl);
         if let Serviced::Stepped(_) = r {
@@ -269,6 +272,34 @@ fn main() -> ! {
             st.last_step = d as u32;
             st.max_step = st.max_step.max(d as u32);
             switched = None;
+        }
+        if store.take_committed() {
+            load = Some(store.begin_load(ctrl.config().max_speed));
+        }
+        if let Some(l) = load.as_mut() {
+            // Switch rule: the table is read and checked in bounded steps between two steps
+            // (at most half a control period of them at a time), swapped in at a step
+            // boundary; the next step counts as a table-switch tick, with this work. A frame
+            // other than a sensor frame waiting (a control message, a flash request) finishes
+            // the switch first, so what it sees is the committed table.
+            let t0 = clock.now();
+            let until = if board.has_held() {
+                u64::MAX
+            } else {
+                t0 + u64::from(clock.period() / 2)
+            };
+            let done = idle_load(l, &mut store, ctrl, incoming, &clock, until);
+            if done == Some(true) {
+                st.switches += 1;
+                if start_pending {
+                    start_pending = false;
+                    ctrl.start();
+                }
+            }
+            if done.is_some() {
+                load = None;
+            }
+            switched = Some(switched.unwrap_or(0) + clock.now() - t0);
         }
         if let Some(h) = board.take_held() {
             let bad = board.line().bad_frames;
@@ -282,19 +313,28 @@ fn main() -> ! {
             };
             handle(&h, &mut fw, board.line(), bad);
         }
-        if store.take_committed() {
-            // Switch rule: between two steps; the next step counts as a table-switch tick.
-            let t0 = clock.now();
-            if let Ok(true) = store.active_table_into(incoming)
-                && ctrl.try_swap_table(incoming).is_ok()
-            {
-                st.switches += 1;
-                if start_pending {
-                    start_pending = false;
-                    ctrl.start();
-                }
-            }
-            switched = Some(clock.now() - t0);
+    }
+}
+
+/// Steps `load` until it ends or the clock reaches `until` (at least one step): `None` while
+/// it goes on, `Some(true)` once the table is swapped into the controller, `Some(false)` if
+/// the controller refused it, no slot holds a valid table or the flash failed.
+fn idle_load(
+    load: &mut ActiveLoad<N>,
+    store: &mut Store,
+    ctrl: &mut Controller<N>,
+    incoming: &mut Option<OrbitTable<N>>,
+    clock: &Clock,
+    until: u64,
+) -> Option<bool> {
+    loop {
+        match store.load_step(load, incoming) {
+            Ok(Loaded::Pending) => {}
+            Ok(Loaded::Table(pass)) => return Some(ctrl.swap_checked_table(incoming, &pass).is_ok()),
+            Ok(Loaded::NoTable) | Err(_) => return Some(false),
+        }
+        if clock.now() >= until {
+            return None;
         }
     }
 }
@@ -401,6 +441,7 @@ fn timing_run(run: &TimingRun, fw: &mut Firmware<'_>) -> TimingSummary {
     let (mut first, mut last_k) = (None::<u64>, 0u32);
     let mut consecutive = 0u32;
     let mut done = 0u32;
+    let mut load: Option<ActiveLoad<N>> = None;
     while done < run.ticks {
         let Some(table) = fw.ctrl.table() else { break };
         let k = board.begin_tick(table);
@@ -422,23 +463,28 @@ fn timing_run(run: &TimingRun, fw: &mut Firmware<'_>) -> TimingSummary {
             fw.ctrl.stop();
             fw.ctrl.start();
         }
-        let mut switched = false;
-        if run.switch_every > 0
-            && k.is_multiple_of(run.switch_every)
-            && let Ok(true) = fw.store.active_table_into(fw.incoming)
-            && fw.ctrl.try_swap_table(fw.incoming).is_ok()
-        {
-            switched = true;
+        if run.switch_every > 0 && k.is_multiple_of(run.switch_every) && load.is_none() {
+            load = Some(fw.store.begin_load(fw.ctrl.config().max_speed));
         }
         #[cfg(feature = "test-hooks")]
         if run.slow_count > 0 && (run.slow_from..run.slow_from + run.slow_count).contains(&k) {
             cortex_m::asm::delay(run.slow_instructions / 2);
         }
         let Ok(_) = service(&mut board, fw.ctrl);
-        fw.stats.step(
-            kind_of(fw.ctrl, switched),
-            board.command_at.saturating_sub(board.ready_at),
-        );
+        let mut busy = board.command_at.saturating_sub(board.ready_at);
+        // A switch in progress: its bounded steps in this tick's idle time, up to half the
+        // period after the deadline; the swap at the step boundary (docs/architecture.md §10).
+        let switched = load.is_some();
+        if let Some(l) = load.as_mut() {
+            let until = deadline + u64::from(period / 2);
+            let t0 = fw.clock.now();
+            if let Some(swapped) = idle_load(l, fw.store, fw.ctrl, fw.incoming, fw.clock, until) {
+                load = None;
+                fw.st.switches += u32::from(swapped);
+            }
+            busy += fw.clock.now() - t0;
+        }
+        fw.stats.step(kind_of(fw.ctrl, switched), busy);
         fw.stats.latency(board.command_at.saturating_sub(deadline));
         sum.start_min = sum.start_min.min(start as u32);
         sum.start_max = sum.start_max.max(start as u32);
