@@ -1,5 +1,6 @@
 //! The table decoder on arbitrary bytes: every input decodes or yields a typed error, never a
-//! panic; a decoded table's accessors cannot fail and it re-encodes to the same bytes.
+//! panic; a decoded table's accessors cannot fail and it re-encodes to the same bytes; the
+//! incremental loader (`table_load`) gives the one-shot in-place decoder's verdict and table.
 #![no_main]
 
 mod common;
@@ -59,8 +60,28 @@ fn exercise<const N: usize>(data: &[u8]) {
     assert_eq!(OrbitTable::<N>::from_bytes(&buf[..n]).as_ref(), Ok(&t));
 }
 
+/// The incremental loader against `decode_into`: the same verdict, the same table (or `None`).
+fn incremental(data: &[u8]) {
+    use eigenorbit_firmware::table_load::{Progress, TableLoader};
+    let model = point_mass_preset::<f32>();
+    let mut one = None;
+    let r1 = OrbitTable::<2>::decode_into(&mut one, data, &model);
+    let mut inc = None;
+    let mut l = TableLoader::new(&model, 30.0);
+    let r2 = loop {
+        match l.step(data, &mut inc) {
+            Ok(Progress::Pending) => assert!(l.steps() < 10_000),
+            Ok(Progress::Done) => break Ok(()),
+            Err(e) => break Err(e),
+        }
+    };
+    assert_eq!(r1, r2);
+    assert_eq!(one, inc);
+}
+
 fuzz_target!(|data: &[u8]| {
     let data = &shape(data)[..];
+    incremental(data);
     exercise::<2>(data);
     exercise::<3>(data);
     if let Ok(t) = OrbitTable::<2>::from_bytes_for(data, &point_mass_preset::<f32>()) {

@@ -536,3 +536,34 @@ fn silent_plant_trips_the_board_watchdog_into_safe() {
     drop(b);
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// A table switch from flash runs in the idle time between ticks (issue 13 phase B): at 1 kHz
+/// on a 168 MHz-equivalent core, a 1024-sample table is read, checked, decoded and swapped in
+/// with 0 overruns and 0 skipped ticks, each tick of it (step + its share of the switch)
+/// within the period, over several ticks; deterministic.
+#[test]
+fn table_switch_in_idle_time_does_not_overrun_at_1_khz() {
+    let Some(image) = board_image("table_switch_in_idle_time_does_not_overrun_at_1_khz") else {
+        return;
+    };
+    let t = table(5.0, 1024);
+    let run = TimingRun {
+        switch_every: 1000,
+        ..run_of(1000, 3000)
+    };
+    let a = run_on_board(&image, &t, &run).expect("timing run");
+    let b = run_on_board(&image, &t, &run).expect("timing run");
+    assert_eq!(a.summary, b.summary);
+    assert_eq!(a.summary.overruns, 0, "{:?}", a.summary);
+    assert_eq!(a.summary.skipped, 0, "{:?}", a.summary);
+    let sw = a.steps_of(TickKind::Switch);
+    // Three switches (ticks 0, 1000, 2000), each spread over more than one tick.
+    assert!(sw.count() >= 6, "switch ticks {}", sw.count());
+    let period = f64::from(a.summary.period_counts);
+    assert!(
+        f64::from(sw.max()) < period,
+        "switch tick {} counts",
+        sw.max()
+    );
+    assert_eq!(a.summary.mode, Mode::Track as u32, "{:?}", a.summary);
+}
