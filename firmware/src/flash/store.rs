@@ -878,6 +878,8 @@ impl<const N: usize> ActiveLoad<N> {
     }
 }
 
+// No heap to box the checker in: a load is a few hundred bytes, made once per switch.
+#[allow(clippy::large_enum_variant)]
 #[derive(Clone, Debug)]
 enum LoadStage<const N: usize> {
     /// At the active slot's record.
