@@ -23,6 +23,9 @@
 //!   boot rule and the updater that serves the protocol) over [`flash::protocol`] (the host ↔
 //!   target requests, responses and error codes, `docs/flash.md`) and [`flash::nor`] (the NOR
 //!   device trait and its RAM implementation).
+//! - [`table_load`]: a table checked and decoded in bounded steps (CRC, head, samples, one pass
+//!   of pair and model checks giving the store's and a controller's verdicts), so a switch
+//!   runs between control ticks.
 //! - [`wire`]: the control loop's fixed-size messages (sensor frames, commands, telemetry,
 //!   `docs/sil.md`).
 //! - [`table`]: the orbit-table format that is flashed: a header with CRC and a postcard payload

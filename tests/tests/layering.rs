@@ -39,8 +39,16 @@ fn the_firmware_layers_are_the_documented_ones() {
     assert_eq!(refs("flash::protocol"), ["flash::nor", "model", "table"]);
     assert_eq!(
         refs("flash::store"),
-        ["flash::nor", "flash::protocol", "model", "table"]
+        [
+            "flash::nor",
+            "flash::protocol",
+            "model",
+            "table",
+            "table_load"
+        ]
     );
+    // The incremental table check sits on the table format and the model only.
+    assert_eq!(refs("table_load"), ["model", "table"]);
     assert_eq!(
         refs("flash"),
         ["flash::nor", "flash::protocol", "flash::store"]
