@@ -23,5 +23,6 @@ pub use protocol::{
     UpdateError, update_requests,
 };
 pub use store::{
-    Layout, READ_ATTEMPTS, RECORD_LEN, RECORD_MAGIC, RECORD_VERSION, SlotStore, StateRecord,
+    ActiveLoad, Layout, Loaded, READ_ATTEMPTS, RECORD_LEN, RECORD_MAGIC, RECORD_VERSION, SlotStore,
+    StateRecord,
 };
