@@ -164,6 +164,12 @@ impl std::fmt::Display for Wait {
     }
 }
 
+/// The shortest blocking wait [`Rx::recv_timeout`] hands to iceoryx2. Its listener waits with
+/// `SO_RCVTIMEO`, a `timeval` of whole microseconds in which zero means *no timeout*: a wait of
+/// less than 1 µs blocked the plant for good (the hang of a killed target's run, seen in gdb in
+/// `recv_timeout`). What is left below this bound is not waited for.
+pub const MIN_WAIT: Duration = Duration::from_micros(1);
+
 /// A receiving half: subscriber plus the listener of its companion event service.
 #[derive(Debug)]
 pub struct Rx<T: Copy + std::fmt::Debug + 'static>
@@ -219,8 +225,9 @@ where
             if let Some(v) = self.try_recv()? {
                 return Ok(Some(v));
             }
+            // A wait shorter than MIN_WAIT would be a zero `SO_RCVTIMEO`, which blocks forever.
             let left = match timeout.checked_sub(t0.elapsed()) {
-                Some(l) if !l.is_zero() => l,
+                Some(l) if l >= MIN_WAIT => l,
                 _ => return Ok(None),
             };
             match &self.listener {
@@ -646,6 +653,32 @@ mod tests {
             "fast".parse::<Wait>(),
             Err(TransportError::BadWait(_))
         ));
+    }
+
+    /// Every timeout returns, however short: with the remaining wait rounded down to a zero
+    /// `timeval` the listener blocked forever, so one of these calls hung (a hard timeout here).
+    #[test]
+    fn sub_microsecond_waits_return() {
+        quiet_logs();
+        let inst = Instance::unique("unit-short");
+        let (tx, rx) = std::sync::mpsc::channel();
+        let inst2 = inst.clone();
+        std::thread::spawn(move || {
+            let target = TargetEndpoint::new(&inst2, Wait::Block).unwrap();
+            for ns in (0..4000).step_by(7) {
+                let got = target
+                    .sensors
+                    .recv_timeout(Duration::from_nanos(ns))
+                    .unwrap();
+                assert!(got.is_none());
+            }
+            drop(target);
+            let _ = tx.send(());
+        });
+        let done = rx.recv_timeout(Duration::from_secs(20));
+        assert!(done.is_ok(), "a sub-microsecond recv_timeout blocked");
+        cleanup(&inst).unwrap();
+        assert!(shm_files(&inst).is_empty(), "{:?}", shm_files(&inst));
     }
 
     #[test]
