@@ -185,6 +185,7 @@ pub fn run_demo(a: &DemoOptions) -> Result<DemoReport> {
             qd0: String::new(),
             timeout_ticks: 2,
             lockstep_timeout_ms: 250,
+            stall_limit_s: 30.0,
             log: Some(log_path.clone()),
         },
         target: TargetOpts {

@@ -238,6 +238,95 @@ fn lockstep_runs_are_deterministic() {
     std::fs::remove_dir_all(&dir).unwrap();
 }
 
+/// Stops and continues a process (`kill -STOP` / `-CONT`).
+fn signal(pid: u32, sig: &str) {
+    let st = std::process::Command::new("kill")
+        .args([sig, &pid.to_string()])
+        .status()
+        .unwrap();
+    assert!(st.success(), "kill {sig} {pid}");
+}
+
+/// A lockstep run does not depend on the wall clock: the target stopped for 800 ms (more than
+/// the plant's 2 × 250 ms lockstep timeout) and then the plant stopped for 800 ms (more than the
+/// target's grace + watchdog) leave the log equal, column for column, to an undisturbed run.
+/// Before, the first made zero-torque ticks and the second sent the controller to Safe.
+#[test]
+fn lockstep_runs_do_not_depend_on_stalls_of_either_process() {
+    let dir = scratch("stalls");
+    let table = write_table(&dir);
+    let model = dir.join("plant.toml");
+    std::fs::write(&model, FRICTION_MODEL).unwrap();
+    let physics = [
+        "--seconds",
+        "20",
+        "--plant-model",
+        model.to_str().unwrap(),
+        "--q0",
+        "0.8,-0.3",
+    ];
+    let reference = dir.join("reference.csv");
+    let ri = instance("stall-ref");
+    let mut extra = physics.to_vec();
+    extra.extend(["--table", table.to_str().unwrap()]);
+    sim_run(&ri, &dir, &reference, &extra);
+    assert_nothing_left(&ri);
+
+    let inst = instance("stall");
+    let log = dir.join("stalled.csv");
+    let mut target = spawn(
+        exe(),
+        &[
+            "sim",
+            "target",
+            "--instance",
+            inst.as_str(),
+            "--table",
+            table.to_str().unwrap(),
+        ],
+    );
+    target.expect_line("READY", HARD);
+    let mut args = vec!["sim", "plant", "--instance", inst.as_str()];
+    args.extend(physics);
+    args.extend(["--log", log.to_str().unwrap()]);
+    let mut plant = spawn(exe(), &args);
+    let still_running = |p: &mut eigenorbit_tests::Proc| {
+        p.guard
+            .wait_until(std::time::Instant::now())
+            .unwrap()
+            .is_none()
+    };
+    std::thread::sleep(Duration::from_millis(300));
+    for pid in [target.guard.id(), plant.guard.id()] {
+        signal(pid, "-STOP");
+        std::thread::sleep(Duration::from_millis(800));
+        signal(pid, "-CONT");
+        std::thread::sleep(Duration::from_millis(100));
+        assert!(
+            still_running(&mut plant),
+            "the run ended before the stall: {}",
+            plant.guard.stderr_tail(10)
+        );
+    }
+    plant.expect_success(HARD);
+    target.expect_success(HARD);
+    let modes = target.rest_of_output(Duration::from_secs(5));
+    assert!(
+        !modes.iter().any(|l| l.contains("Safe")),
+        "the controller went Safe: {modes:?}"
+    );
+    let (a, b) = (without_latency(&reference), without_latency(&log));
+    assert_eq!(a.len(), 20_000);
+    assert_eq!(a.len(), b.len());
+    let first = a.iter().zip(&b).position(|(x, y)| x != y);
+    assert_eq!(
+        first, None,
+        "the stalled run differs from tick {first:?} on"
+    );
+    assert_nothing_left(&inst);
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
 #[test]
 fn frictionless_undriven_plant_conserves_energy_for_10_s() {
     let dir = scratch("energy");

@@ -9,11 +9,13 @@ use anyhow::{Context, Result, bail};
 use clap::{Args, Subcommand};
 use eigenorbit_firmware::control::ControllerConfig;
 use eigenorbit_firmware::model::Model;
+use eigenorbit_firmware::table::Header;
 
 use crate::model_file::{self, AnyModel};
 use crate::pingpong;
 use crate::plant::{Impulse, Plant, PlantConfig};
-use crate::plant_node::{Clock, PlantRunConfig, run_plant};
+use crate::plant_node::{Clock, PlantRunConfig, RESEND, run_plant};
+use crate::process;
 use crate::runner::{self, RunConfig, RunSummary};
 use crate::target::{TableSource, TargetRunConfig, make_controller, run_target_with_flash};
 use crate::transport::{self, Instance, PlantEndpoint, TargetEndpoint, Wait};
@@ -98,43 +100,42 @@ pub struct PlantOpts {
     /// Ticks without a command before zero torque.
     #[arg(long, default_value_t = 2)]
     pub timeout_ticks: u32,
-    /// Lockstep: wall time to wait for one command, ms.
+    /// Lockstep: wall time to wait for one command before checking the target is alive, ms
+    /// (a tick is missed only when it is not).
     #[arg(long, default_value_t = 250)]
     pub lockstep_timeout_ms: u64,
+    /// Lockstep: wall time to wait for one command from a live but silent target before the
+    /// run fails, s.
+    #[arg(long, default_value_t = 30.0)]
+    pub stall_limit_s: f64,
     /// Run log (CSV).
     #[arg(long)]
     pub log: Option<PathBuf>,
 }
 
 impl PlantOpts {
-    /// These options as command-line arguments (for the runner to pass on).
+    /// These options as command-line arguments (for the runner to pass on), each as
+    /// `--name=value` so a negative value is never taken for an option.
     pub fn to_args(&self) -> Vec<String> {
-        let mut a = vec![
-            "--plant-model".into(),
-            self.plant_model.clone(),
-            "--seconds".into(),
-            self.seconds.to_string(),
-            "--clock".into(),
-            self.clock.to_string(),
-            "--wait".into(),
-            self.wait.to_string(),
-            "--rate".into(),
-            self.rate.to_string(),
-            "--substeps".into(),
-            self.substeps.to_string(),
-            "--counts".into(),
-            self.counts.to_string(),
-            "--noise".into(),
-            self.noise.to_string(),
-            "--seed".into(),
-            self.seed.to_string(),
-            format!("--q0={}", self.q0),
-            format!("--qd0={}", self.qd0),
-            "--timeout-ticks".into(),
-            self.timeout_ticks.to_string(),
-            "--lockstep-timeout-ms".into(),
-            self.lockstep_timeout_ms.to_string(),
-        ];
+        let mut a: Vec<String> = [
+            ("plant-model", self.plant_model.clone()),
+            ("seconds", self.seconds.to_string()),
+            ("clock", self.clock.to_string()),
+            ("wait", self.wait.to_string()),
+            ("rate", self.rate.to_string()),
+            ("substeps", self.substeps.to_string()),
+            ("counts", self.counts.to_string()),
+            ("noise", self.noise.to_string()),
+            ("seed", self.seed.to_string()),
+            ("q0", self.q0.clone()),
+            ("qd0", self.qd0.clone()),
+            ("timeout-ticks", self.timeout_ticks.to_string()),
+            ("lockstep-timeout-ms", self.lockstep_timeout_ms.to_string()),
+            ("stall-limit-s", self.stall_limit_s.to_string()),
+        ]
+        .into_iter()
+        .map(|(k, v)| format!("--{k}={v}"))
+        .collect();
         if self.delay {
             a.push("--delay".into());
         }
@@ -142,25 +143,30 @@ impl PlantOpts {
             a.push(format!("--impulse={i}"));
         }
         if let Some(l) = &self.log {
-            a.push("--log".into());
-            a.push(l.display().to_string());
+            a.push(format!("--log={}", l.display()));
         }
         a
     }
 
-    /// Control ticks for `seconds`.
+    /// Control ticks for `seconds` (both checked: [`check_seconds`], `--rate` in
+    /// 1..=[`MAX_RATE`]).
     pub fn ticks(&self) -> Result<u64> {
-        if !(self.seconds.is_finite() && self.seconds > 0.0) || self.rate == 0 {
-            bail!("--seconds must be > 0 and --rate ≥ 1");
+        let seconds = check_seconds(self.seconds)?;
+        if !(1..=MAX_RATE).contains(&self.rate) {
+            bail!("--rate must be in 1..={MAX_RATE} Hz, got {}", self.rate);
         }
-        Ok((self.seconds * f64::from(self.rate)).round() as u64)
+        Ok((seconds * f64::from(self.rate)).round().max(1.0) as u64)
     }
 
-    fn plant_config(&self) -> Result<PlantConfig> {
+    /// The plant's physics for an `n`-link model, every option checked: `--q0`, `--qd0` and
+    /// the torques of each `--impulse` need exactly `n` values (an empty `--q0`/`--qd0` is rest);
+    /// nothing is padded with zeros.
+    pub fn plant_config(&self, n: usize) -> Result<PlantConfig> {
+        self.ticks()?;
         let impulses = self
             .impulses
             .iter()
-            .map(|s| parse_impulse(s))
+            .map(|s| parse_impulse(s, n))
             .collect::<Result<Vec<_>>>()?;
         Ok(PlantConfig {
             control_period_ns: 1_000_000_000 / u64::from(self.rate.max(1)),
@@ -170,10 +176,52 @@ impl PlantOpts {
             seed: self.seed,
             actuation_delay: self.delay,
             impulses,
-            q0: parse_list(&self.q0).context("--q0")?,
-            qd0: parse_list(&self.qd0).context("--qd0")?,
+            q0: parse_n(&self.q0, n, "--q0", true)?,
+            qd0: parse_n(&self.qd0, n, "--qd0", true)?,
         })
     }
+
+    /// How the plant process runs, every option checked.
+    pub fn run_config(&self, connect_timeout: Duration) -> Result<PlantRunConfig> {
+        if self.timeout_ticks == 0 || self.lockstep_timeout_ms == 0 {
+            bail!("--timeout-ticks and --lockstep-timeout-ms must be ≥ 1");
+        }
+        Ok(PlantRunConfig {
+            clock: self.clock,
+            wait: self.wait,
+            ticks: self.ticks()?,
+            timeout_ticks: self.timeout_ticks,
+            lockstep_timeout: Duration::from_millis(self.lockstep_timeout_ms),
+            stall_limit: secs_arg("--stall-limit-s", self.stall_limit_s)?.max(RESEND),
+            connect_timeout,
+            log: self.log.clone(),
+        })
+    }
+}
+
+/// The longest run a SIL command accepts, simulated s (one week). The run log and summary
+/// stay bounded however long a run is (`docs/sil.md`), but a duration beyond this is a typo, not
+/// a plan (`--seconds 1e9` would be 32 years of wall time in real time).
+pub const MAX_SECONDS: f64 = 7.0 * 86_400.0;
+
+/// The highest control rate, Hz.
+pub const MAX_RATE: u32 = 100_000;
+
+/// `--seconds`: finite, > 0 and at most [`MAX_SECONDS`].
+pub fn check_seconds(seconds: f64) -> Result<f64> {
+    if !(seconds.is_finite() && seconds > 0.0 && seconds <= MAX_SECONDS) {
+        bail!(
+            "--seconds must be in (0, {MAX_SECONDS}] (one week of simulated time), got {seconds}"
+        );
+    }
+    Ok(seconds)
+}
+
+/// A wall-time option in seconds as a duration: finite and ≥ 0 (`name` is the option).
+pub fn secs_arg(name: &str, seconds: f64) -> Result<Duration> {
+    Duration::try_from_secs_f64(seconds)
+        .ok()
+        .with_context(|| format!("{name} must be a finite number of seconds ≥ 0, got {seconds}"))
 }
 
 fn parse_list(s: &str) -> Result<Vec<f64>> {
@@ -187,10 +235,22 @@ fn parse_list(s: &str) -> Result<Vec<f64>> {
         .collect()
 }
 
-fn parse_impulse(s: &str) -> Result<Impulse> {
+/// A comma-separated list of exactly `n` numbers (or none, if `empty_ok`) for option `name`.
+fn parse_n(s: &str, n: usize, name: &str, empty_ok: bool) -> Result<Vec<f64>> {
+    let v = parse_list(s).with_context(|| name.to_string())?;
+    if v.len() != n && !(empty_ok && v.is_empty()) {
+        bail!(
+            "{name} needs {n} comma-separated values, one per joint of this {n}-link model, got {} (`{s}`)",
+            v.len()
+        );
+    }
+    Ok(v)
+}
+
+fn parse_impulse(s: &str, n: usize) -> Result<Impulse> {
     let parts: Vec<&str> = s.split(':').collect();
     let [start, dur, tau] = parts.as_slice() else {
-        bail!("--impulse `{s}`: expected START_S:DURATION_S:TAU1[,TAU2…]");
+        bail!("--impulse `{s}`: expected START_S:DURATION_S:TAU1,…,TAUN");
     };
     Ok(Impulse {
         start_s: start
@@ -199,7 +259,7 @@ fn parse_impulse(s: &str) -> Result<Impulse> {
         duration_s: dur
             .parse()
             .with_context(|| format!("--impulse duration `{dur}`"))?,
-        torque: parse_list(tau).context("--impulse torques")?,
+        torque: parse_n(tau, n, "--impulse torques", false)?,
     })
 }
 
@@ -369,7 +429,9 @@ pub fn run(cmd: SimCommand) -> Result<()> {
 /// `sim pingpong`.
 fn cmd_pingpong(a: &PingpongArgs) -> Result<()> {
     if let Some(p) = &a.peer {
-        return pingpong::serve_peer(&Instance::new(p)?, a.wait);
+        let _signals = process::catch_termination();
+        let inst = Instance::new(p)?;
+        return leaving_nothing(&inst, || pingpong::serve_peer(&inst, a.wait));
     }
     let exe = match &a.exe {
         Some(e) => e.clone(),
@@ -393,24 +455,33 @@ fn cmd_pingpong(a: &PingpongArgs) -> Result<()> {
     Ok(())
 }
 
+/// Runs `f` for `inst` and then, whatever it returned, removes the instance's shared memory if
+/// no node of it is alive any more: the last SIL process of an instance to exit leaves nothing
+/// in /dev/shm or the iceoryx2 root, with or without a runner (`docs/sil.md`, Faults).
+fn leaving_nothing<T>(inst: &Instance, f: impl FnOnce() -> Result<T>) -> Result<T> {
+    let r = f();
+    let _ = transport::cleanup(inst);
+    r
+}
+
 fn cmd_plant(a: &PlantArgs) -> Result<()> {
+    let _signals = process::catch_termination();
     let inst = Instance::new(&a.instance)?;
+    leaving_nothing(&inst, || plant_session(a, &inst))
+}
+
+fn plant_session(a: &PlantArgs, inst: &Instance) -> Result<()> {
     let model = model_file::load(&a.opts.plant_model)?;
-    let pc = a.opts.plant_config()?;
-    let rc = PlantRunConfig {
-        clock: a.opts.clock,
-        wait: a.opts.wait,
-        ticks: a.opts.ticks()?,
-        timeout_ticks: a.opts.timeout_ticks,
-        lockstep_timeout: Duration::from_millis(a.opts.lockstep_timeout_ms),
-        connect_timeout: Duration::from_secs_f64(a.connect_timeout_s.max(0.0)),
-        log: a.opts.log.clone(),
-    };
-    let ep = PlantEndpoint::new(&inst, a.opts.wait)?;
+    let pc = a.opts.plant_config(model.n_links())?;
+    let rc = a
+        .opts
+        .run_config(secs_arg("--connect-timeout-s", a.connect_timeout_s)?)?;
+    let ep = PlantEndpoint::new(inst, a.opts.wait)?;
     let summary = match model {
         AnyModel::N2(m) => run_plant(Plant::new(m, pc)?, &ep, inst.as_str(), &rc)?,
         AnyModel::N3(m) => run_plant(Plant::new(m, pc)?, &ep, inst.as_str(), &rc)?,
     };
+    drop(ep);
     let text = serde_json::to_string_pretty(&summary)?;
     match &a.summary {
         Some(p) => std::fs::write(p, text).with_context(|| format!("write {}", p.display()))?,
@@ -446,12 +517,13 @@ fn target_for<const N: usize>(
         None => None,
     };
     let tc = TargetRunConfig {
+        lockstep: a.clock == Clock::Lockstep,
         lockstep_grace: match a.clock {
             Clock::Lockstep => Duration::from_millis(a.opts.grace_ms),
             Clock::Realtime => Duration::ZERO,
         },
         exit_on_shutdown: !a.stay,
-        max_idle: Some(Duration::from_secs_f64(a.max_idle_s.max(0.0))),
+        max_idle: Some(secs_arg("--max-idle-s", a.max_idle_s)?),
         start: !a.opts.no_start,
         anticipate: a.clock == Clock::Realtime,
         ..TargetRunConfig::default()
@@ -463,17 +535,58 @@ fn target_for<const N: usize>(
 }
 
 fn cmd_target(a: &TargetArgs) -> Result<()> {
+    let _signals = process::catch_termination();
     let inst = Instance::new(&a.instance)?;
+    leaving_nothing(&inst, || target_session(a, &inst))
+}
+
+fn target_session(a: &TargetArgs, inst: &Instance) -> Result<()> {
     let model = model_file::load(&a.opts.model)?;
-    let ep = TargetEndpoint::new(&inst, a.wait)?;
+    let ep = TargetEndpoint::new(inst, a.wait)?;
     let s = match model {
         AnyModel::N2(m) => target_for(m, a, &ep)?,
         AnyModel::N3(m) => target_for(m, a, &ep)?,
     };
+    drop(ep);
     let text = serde_json::to_string_pretty(&s)?;
     match &a.summary {
         Some(p) => std::fs::write(p, text).with_context(|| format!("write {}", p.display()))?,
         None => println!("{text}"),
+    }
+    Ok(())
+}
+
+/// Checks everything a run's two processes will check, before either starts: the plant's
+/// options, that the plant model, the controller model and the table have the same number of
+/// links, and that the table is one the controller model may fly (fingerprint).
+pub fn check_run(a: &RunArgs) -> Result<()> {
+    let plant = model_file::load(&a.plant.plant_model).context("--plant-model")?;
+    let ctrl = model_file::load(&a.target.model).context("--model")?;
+    let n = plant.n_links();
+    a.plant.plant_config(n)?;
+    a.plant.run_config(Duration::ZERO)?;
+    if ctrl.n_links() != n {
+        bail!(
+            "the plant model `{}` has {n} links but the controller model `{}` has {}",
+            a.plant.plant_model,
+            a.target.model,
+            ctrl.n_links()
+        );
+    }
+    if let Some(t) = &a.target.table {
+        let bytes = std::fs::read(t).with_context(|| format!("--table {}", t.display()))?;
+        let h = Header::parse(&bytes)
+            .with_context(|| format!("--table {}: not an orbit table", t.display()))?;
+        if usize::from(h.n_links) != n {
+            bail!(
+                "--table {} is for {} links but the models have {n}",
+                t.display(),
+                h.n_links
+            );
+        }
+        crate::with_model!(&ctrl, m => {
+            TableSource::File(t.clone()).load(&m.cast()?)?;
+        });
     }
     Ok(())
 }
@@ -493,7 +606,7 @@ pub fn cmd_run_with(
         Some(i) => Instance::new(i)?,
         None => Instance::unique("run"),
     };
-    a.plant.ticks()?;
+    check_run(a)?;
     let exe = match &a.exe {
         Some(e) => e.clone(),
         None => std::env::current_exe().context("locate the eigenorbit executable")?,
@@ -504,20 +617,18 @@ pub fn cmd_run_with(
     if let Some(f) = &a.flash {
         target_args.extend(["--flash".into(), f.display().to_string()]);
     }
-    let timeout = a.timeout_s.unwrap_or(60.0 + 3.0 * a.plant.seconds);
-    let work_dir = a
-        .summary
-        .as_ref()
-        .and_then(|p| p.parent().map(PathBuf::from))
-        .filter(|p| !p.as_os_str().is_empty())
-        .unwrap_or_else(std::env::temp_dir);
+    let timeout = match a.timeout_s {
+        Some(t) => secs_arg("--timeout-s", t)?,
+        None => Duration::from_secs_f64(60.0 + 3.0 * a.plant.seconds),
+    };
     let cfg = RunConfig {
         exe,
         instance,
         plant_args: a.plant.to_args(),
         target_args,
-        work_dir,
-        timeout: Duration::from_secs_f64(timeout.max(1.0)),
+        // The runner makes its own private directory in there (`runner`, Faults).
+        work_dir: std::env::temp_dir(),
+        timeout: timeout.max(Duration::from_secs(1)),
     };
     let s = runner::run_with(&cfg, after_ready)?;
     if let Some(p) = &a.summary {
@@ -679,6 +790,7 @@ fn bench_round(exe: &Path, a: &BenchArgs) -> Result<serde_json::Value> {
             qd0: String::new(),
             timeout_ticks: 2,
             lockstep_timeout_ms: 250,
+            stall_limit_s: 30.0,
             log: Some(log.clone()),
         },
         target: TargetOpts {

@@ -153,6 +153,7 @@ impl IoxFlashServer {
     pub fn new(instance: &str, config: &Config) -> Result<Self, LinkError> {
         let node = NodeBuilder::new()
             .config(config)
+            .signal_handling_mode(SignalHandlingMode::Disabled)
             .create::<ipc::Service>()
             .map_err(iox("node"))?;
         let server = flash_port(&node, instance)?
@@ -200,6 +201,7 @@ impl IoxFlashClient {
     pub fn connect(instance: &str, config: &Config, timeout: Duration) -> Result<Self, LinkError> {
         let node = NodeBuilder::new()
             .config(config)
+            .signal_handling_mode(SignalHandlingMode::Disabled)
             .create::<ipc::Service>()
             .map_err(iox("node"))?;
         let port = flash_port(&node, instance)?;

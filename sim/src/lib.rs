@@ -8,6 +8,7 @@
 //! - [`runlog`]: the per-tick run log (CSV) and its reader.
 //! - [`target`]: the virtual target (controller on a simulated board).
 //! - [`runner`]: starts both processes, waits, stops, cleans up.
+//! - [`process`]: termination signals, children that die with their parent, signal exits.
 //! - [`cli`]: the `eigenorbit sim …` subcommands; [`pingpong`]: the raw transport baseline.
 //! - [`rng`]: the seeded noise generator the plant uses.
 //! - [`baselines`]: conventional time-indexed trackers, measured in the same harness as the
@@ -24,6 +25,7 @@ pub mod payload;
 pub mod pingpong;
 pub mod plant;
 pub mod plant_node;
+pub mod process;
 pub mod rng;
 pub mod runlog;
 pub mod runner;

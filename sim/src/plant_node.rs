@@ -12,6 +12,13 @@
 //! for its command until the next deadline, integrate with it; a command that is not there by
 //! then is a deadline miss and the last command is held (zero-order hold).
 //!
+//! A slow target is not a missed tick in lockstep: when no command came within
+//! `lockstep_timeout` the plant asks whether the target's node is alive, and while it is the
+//! plant keeps waiting (re-sending the frame), up to `stall_limit`, after which the run stops
+//! with [`PlantRunError::Stalled`]. So a lockstep run's physics never depends on the wall clock
+//! (a loaded machine used to turn a stall of 2 × 250 ms into zero-torque ticks); only a target
+//! that is gone makes ticks miss.
+//!
 //! # Silent target
 //! After `timeout_ticks` consecutive ticks without a command the plant applies zero torque,
 //! sets `status::COMMAND_TIMEOUT` in its frames, records an event (with the target node's
@@ -76,8 +83,12 @@ pub struct PlantRunConfig {
     pub ticks: u64,
     /// Consecutive ticks without a command before the plant applies zero torque.
     pub timeout_ticks: u32,
-    /// Lockstep: how long (wall) to wait for one command before the tick counts as missed.
+    /// Lockstep: how long (wall) to wait for one command before asking whether the target is
+    /// still alive; a tick is missed only when it is not.
     pub lockstep_timeout: Duration,
+    /// Lockstep: how long (wall) to wait for the command of one tick from a target that is
+    /// alive but silent (stopped, hung) before the run fails with [`PlantRunError::Stalled`].
+    pub stall_limit: Duration,
     /// How long to wait for a target at start.
     pub connect_timeout: Duration,
     /// Where to write the CSV run log (none: no log).
@@ -92,6 +103,7 @@ impl Default for PlantRunConfig {
             ticks: 1000,
             timeout_ticks: 2,
             lockstep_timeout: Duration::from_millis(250),
+            stall_limit: Duration::from_secs(30),
             connect_timeout: Duration::from_secs(20),
             log: None,
         }
@@ -250,6 +262,16 @@ pub enum PlantRunError {
     /// The log could not be written.
     #[error(transparent)]
     Log(#[from] crate::runlog::LogError),
+    /// Lockstep: the target's node is alive but answered no command for `stall_limit`.
+    #[error(
+        "the target is alive but sent no command for tick {tick} within {waited:?} (stopped or hung?)"
+    )]
+    Stalled {
+        /// The unanswered tick.
+        tick: u64,
+        /// How long the plant waited.
+        waited: Duration,
+    },
 }
 
 struct Waited {
@@ -499,7 +521,22 @@ pub fn run_plant<const N: usize>(
         let resend_fn = || ep.sensors.send(frame);
         let resend = (!realtime && !timed_out)
             .then_some(&resend_fn as &dyn Fn() -> Result<usize, TransportError>);
-        let w = wait_command(ep, k, deadline, resend)?;
+        let mut w = wait_command(ep, k, deadline, resend)?;
+        if !realtime && !timed_out {
+            // Lockstep: a live target is slow, not gone; wait on (module doc).
+            while w.torque.is_none() && ep.target_state() == PeerState::Alive {
+                let waited = t_send.elapsed();
+                if waited >= cfg.stall_limit {
+                    return Err(PlantRunError::Stalled { tick: k, waited });
+                }
+                let until = Instant::now() + cfg.lockstep_timeout.min(cfg.stall_limit - waited);
+                let more = wait_command(ep, k, until, resend)?;
+                w = Waited {
+                    late: w.late + more.late,
+                    ..more
+                };
+            }
+        }
         late += w.late;
         let mut latency = f64::NAN;
         match w.torque {
@@ -556,9 +593,8 @@ pub fn run_plant<const N: usize>(
             r.latency_us = latency;
             r.tau[..N].copy_from_slice(&applied.torque);
         }
-        if k % 256 == 255 {
-            ep.check_termination(Duration::ZERO)?;
-        }
+        // A termination request ends the run within one tick (an atomic load).
+        ep.check_termination(Duration::ZERO)?;
     }
     let wall = start.elapsed().as_secs_f64();
     // The target sends a tick's telemetry right after its command, so that of the last

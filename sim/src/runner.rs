@@ -9,9 +9,20 @@
 //!
 //! The executable is a parameter ([`RunConfig::exe`]), `std::env::current_exe()` by default, so
 //! tests pass the binary cargo built for them.
+//!
+//! # Faults
+//! - An instance with a live node is refused before anything starts ([`RunError::InUse`]).
+//! - Both children get `PR_SET_PDEATHSIG` ([`crate::process::die_with_parent`]): a runner
+//!   killed by SIGKILL takes them with it. A runner asked to terminate (SIGTERM, SIGINT, SIGHUP)
+//!   stops both with SIGTERM (SIGKILL after [`STOP_GRACE`]), cleans up and returns
+//!   [`RunError::Terminated`].
+//! - The runner watches both children every [`POLL`]: a target that exits before the plant
+//!   finished is a failed run at once (its plant is stopped), not a wait for the plant's end.
+//! - Summaries go to a private directory (mode 0700, unique name) under
+//!   [`RunConfig::work_dir`], removed on every path.
 
 use std::io::{BufRead, BufReader};
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::sync::mpsc;
 use std::time::{Duration, Instant};
@@ -19,8 +30,15 @@ use std::time::{Duration, Instant};
 use serde::{Deserialize, Serialize};
 
 use crate::plant_node::PlantSummary;
+use crate::process;
 use crate::target::{ModeEvent, TargetSummary};
 use crate::transport::{self, Cleanup, Instance};
+
+/// How often the runner looks at its children and at termination requests.
+pub const POLL: Duration = Duration::from_millis(10);
+
+/// How long a child asked to stop (SIGTERM) may take before it is killed (SIGKILL).
+pub const STOP_GRACE: Duration = Duration::from_secs(2);
 
 /// What to run.
 #[derive(Clone, Debug)]
@@ -33,7 +51,8 @@ pub struct RunConfig {
     pub plant_args: Vec<String>,
     /// Arguments after `sim target --instance I` (model, table, …).
     pub target_args: Vec<String>,
-    /// Directory for the processes' summary files.
+    /// Directory under which the run's private directory for the processes' summary files is
+    /// made (and removed afterwards).
     pub work_dir: PathBuf,
     /// Hard limit for the whole run (wall time).
     pub timeout: Duration,
@@ -75,9 +94,23 @@ pub enum RunError {
     /// The caller's hook between the target's READY and the plant's start failed.
     #[error("before the plant started: {0}")]
     Hook(String),
-    /// Cleanup of the instance failed.
+    /// Cleanup of the instance failed, or the instance is in use.
     #[error(transparent)]
     Transport(#[from] transport::TransportError),
+    /// The instance already has live nodes (another run, plant or target uses the name).
+    #[error(
+        "instance `{instance}` is in use ({}): pick another --instance, or stop those first",
+        .alive.iter().map(|n| format!("{} pid {}", n.name, n.pid)).collect::<Vec<_>>().join(", ")
+    )]
+    InUse {
+        /// The instance.
+        instance: String,
+        /// Its live nodes.
+        alive: Vec<transport::LiveNode>,
+    },
+    /// The runner was asked to terminate; both processes were stopped.
+    #[error("terminated by {}; plant and target stopped", process::signal_name(*.0))]
+    Terminated(i32),
 }
 
 /// The outcome of a run.
@@ -108,7 +141,9 @@ impl Guard {
         args: &[String],
         lines: mpsc::Sender<String>,
     ) -> Result<Self, RunError> {
-        let mut child = Command::new(exe)
+        let mut cmd = Command::new(exe);
+        process::die_with_parent(&mut cmd);
+        let mut child = cmd
             .args(args)
             .stdin(Stdio::null())
             .stdout(Stdio::piped())
@@ -181,6 +216,47 @@ impl Guard {
         }
     }
 
+    /// Sends `sig` to the process, if it still runs (not reaped yet).
+    pub fn signal(&self, sig: i32) -> bool {
+        self.child
+            .as_ref()
+            .is_some_and(|c| process::signal(c.id(), sig))
+    }
+
+    /// Asks the process to stop (SIGTERM), waits up to `grace`, then SIGKILLs it; reaps it.
+    /// Returns its exit status if it stopped by itself.
+    pub fn stop(&mut self, grace: Duration) -> Option<std::process::ExitStatus> {
+        self.child.as_ref()?;
+        self.signal(libc::SIGTERM);
+        match self.wait_until(Instant::now() + grace) {
+            Ok(Some(st)) => Some(st),
+            _ => {
+                self.kill();
+                None
+            }
+        }
+    }
+
+    /// Whether the process has exited (and was reaped now); its status then.
+    pub fn exited(&mut self) -> Result<Option<std::process::ExitStatus>, RunError> {
+        self.wait_until(Instant::now())
+    }
+
+    /// The stderr lines up to the end of the stream (hard `timeout`), the last `n` joined:
+    /// after the process exits, its last lines may still be on their way from the reader.
+    pub fn stderr_rest(&self, n: usize, timeout: Duration) -> String {
+        let deadline = Instant::now() + timeout;
+        let mut v = Vec::new();
+        loop {
+            let left = deadline.saturating_duration_since(Instant::now());
+            match self.stderr.recv_timeout(left) {
+                Ok(l) => v.push(l),
+                Err(_) => break,
+            }
+        }
+        v[v.len().saturating_sub(n)..].join("\n")
+    }
+
     /// The stderr lines received so far, the last `n` joined.
     pub fn stderr_tail(&self, n: usize) -> String {
         let v: Vec<String> = self.stderr.try_iter().collect();
@@ -189,8 +265,10 @@ impl Guard {
 }
 
 impl Drop for Guard {
+    /// Stops the process (SIGTERM, then SIGKILL after [`STOP_GRACE`]) so it can close its
+    /// iceoryx2 node.
     fn drop(&mut self) {
-        self.kill();
+        self.stop(STOP_GRACE);
     }
 }
 
@@ -231,6 +309,36 @@ pub fn run(cfg: &RunConfig) -> Result<RunSummary, RunError> {
     run_with(cfg, &mut |_| Ok(()))
 }
 
+/// A private directory (mode 0700, a name nobody can guess in advance) under `parent`, removed
+/// with everything in it when dropped.
+#[derive(Debug)]
+struct PrivateDir(PathBuf);
+
+impl PrivateDir {
+    fn new(parent: &Path, instance: &Instance) -> Result<Self, RunError> {
+        use std::os::unix::fs::DirBuilderExt;
+        let io = |what: String| move |source| RunError::Io { what, source };
+        std::fs::create_dir_all(parent).map_err(io(format!("create {}", parent.display())))?;
+        let unique = Instance::unique("r");
+        let dir = parent.join(format!(
+            ".eigenorbit-{}-{}",
+            instance.as_str(),
+            unique.as_str()
+        ));
+        std::fs::DirBuilder::new()
+            .mode(0o700)
+            .create(&dir)
+            .map_err(io(format!("create {}", dir.display())))?;
+        Ok(Self(dir))
+    }
+}
+
+impl Drop for PrivateDir {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_dir_all(&self.0);
+    }
+}
+
 /// [`run`], calling `after_ready(instance)` once the target is READY and before the plant is
 /// started (e.g. to flash a table over `sil:<instance>`). An error from the hook kills the
 /// target, cleans up and is returned as [`RunError::Hook`].
@@ -238,7 +346,18 @@ pub fn run_with(
     cfg: &RunConfig,
     after_ready: &mut dyn FnMut(&Instance) -> Result<(), String>,
 ) -> Result<RunSummary, RunError> {
-    let r = run_inner(cfg, after_ready);
+    let alive = transport::live_nodes(&cfg.instance)?;
+    if !alive.is_empty() {
+        return Err(RunError::InUse {
+            instance: cfg.instance.as_str().to_string(),
+            alive,
+        });
+    }
+    let r = {
+        let _signals = process::catch_termination();
+        let dir = PrivateDir::new(&cfg.work_dir, &cfg.instance)?;
+        run_inner(cfg, &dir.0, after_ready)
+    };
     let cleanup = transport::cleanup(&cfg.instance);
     let (mut summary, cleanup) = match (r, cleanup) {
         (Ok(s), Ok(c)) => (s, c),
@@ -255,17 +374,31 @@ pub fn run_with(
     Ok(summary)
 }
 
+/// Stops both children and says why the run ended.
+fn abort(plant: Option<&mut Guard>, target: &mut Guard, e: RunError) -> RunError {
+    if let Some(p) = plant {
+        p.stop(STOP_GRACE);
+    }
+    target.stop(STOP_GRACE);
+    e
+}
+
+fn failed(who: &'static str, status: String, g: &Guard) -> RunError {
+    RunError::Failed {
+        who,
+        status,
+        stderr: g.stderr_tail(20),
+    }
+}
+
 fn run_inner(
     cfg: &RunConfig,
+    dir: &Path,
     after_ready: &mut dyn FnMut(&Instance) -> Result<(), String>,
 ) -> Result<RunSummary, RunError> {
-    std::fs::create_dir_all(&cfg.work_dir).map_err(|source| RunError::Io {
-        what: format!("create {}", cfg.work_dir.display()),
-        source,
-    })?;
     let inst = cfg.instance.as_str().to_string();
-    let tsum = cfg.work_dir.join(format!("{inst}.target.json"));
-    let psum = cfg.work_dir.join(format!("{inst}.plant.json"));
+    let tsum = dir.join("target.json");
+    let psum = dir.join("plant.json");
     let deadline = Instant::now() + cfg.timeout;
     let mut targs: Vec<String> = ["sim", "target", "--instance", &inst, "--summary"]
         .map(String::from)
@@ -274,23 +407,32 @@ fn run_inner(
     targs.extend(cfg.target_args.iter().cloned());
     let (ttx, trx) = mpsc::channel();
     let mut target = Guard::spawn(&cfg.exe, &targs, ttx)?;
-    if wait_line(
-        &trx,
-        "READY",
-        deadline.min(Instant::now() + Duration::from_secs(30)),
-    )
-    .is_none()
-    {
-        target.kill();
-        return Err(RunError::Failed {
-            who: "target",
-            status: "no READY".into(),
-            stderr: target.stderr_tail(20),
-        });
+    let ready_by = deadline.min(Instant::now() + Duration::from_secs(30));
+    loop {
+        match trx.recv_timeout(POLL) {
+            Ok(l) if l.trim() == "READY" => break,
+            Ok(_) => {}
+            Err(mpsc::RecvTimeoutError::Timeout) => {}
+            Err(mpsc::RecvTimeoutError::Disconnected) => {
+                let st = target.wait_until(Instant::now() + STOP_GRACE)?;
+                let st = st.map_or("no READY".to_string(), |s| s.to_string());
+                let e = failed("target", st, &target);
+                return Err(abort(None, &mut target, e));
+            }
+        }
+        if let Some(sig) = process::termination_requested() {
+            return Err(abort(None, &mut target, RunError::Terminated(sig)));
+        }
+        if Instant::now() >= ready_by {
+            let e = failed("target", "no READY".into(), &target);
+            return Err(abort(None, &mut target, e));
+        }
     }
     if let Err(e) = after_ready(&cfg.instance) {
-        target.kill();
-        return Err(RunError::Hook(e));
+        return Err(abort(None, &mut target, RunError::Hook(e)));
+    }
+    if let Some(sig) = process::termination_requested() {
+        return Err(abort(None, &mut target, RunError::Terminated(sig)));
     }
     let mut pargs: Vec<String> = ["sim", "plant", "--instance", &inst, "--summary"]
         .map(String::from)
@@ -299,38 +441,58 @@ fn run_inner(
     pargs.extend(cfg.plant_args.iter().cloned());
     let (ptx, _prx) = mpsc::channel();
     let mut plant = Guard::spawn(&cfg.exe, &pargs, ptx)?;
-    let pst = plant.wait_until(deadline)?;
-    let Some(pst) = pst else {
-        plant.kill();
-        target.kill();
-        return Err(RunError::Timeout(cfg.timeout));
+    // Watch both until the plant is done: a dead target fails the run now, not at the end.
+    // (A target that exits with success has seen the plant's shutdown frame: the plant is
+    // writing its log and summary.)
+    let mut target_done = None;
+    let pst = loop {
+        if let Some(st) = plant.exited()? {
+            break st;
+        }
+        if target_done.is_none()
+            && let Some(st) = target.exited()?
+        {
+            if !st.success() {
+                let e = failed("target", format!("{st} while the plant ran"), &target);
+                return Err(abort(Some(&mut plant), &mut target, e));
+            }
+            target_done = Some(st);
+        }
+        if let Some(sig) = process::termination_requested() {
+            return Err(abort(
+                Some(&mut plant),
+                &mut target,
+                RunError::Terminated(sig),
+            ));
+        }
+        if Instant::now() >= deadline {
+            return Err(abort(
+                Some(&mut plant),
+                &mut target,
+                RunError::Timeout(cfg.timeout),
+            ));
+        }
+        std::thread::sleep(POLL);
     };
     if !pst.success() {
-        target.kill();
-        return Err(RunError::Failed {
-            who: "plant",
-            status: pst.to_string(),
-            stderr: plant.stderr_tail(20),
-        });
+        let e = failed("plant", pst.to_string(), &plant);
+        return Err(abort(None, &mut target, e));
     }
     // The target exits on the plant's shutdown frame.
-    let tst = target.wait_until(deadline.min(Instant::now() + Duration::from_secs(10)))?;
+    let tst = match target_done {
+        Some(st) => Some(st),
+        None => target.wait_until(deadline.min(Instant::now() + Duration::from_secs(10)))?,
+    };
     match tst {
         Some(st) if st.success() => {}
-        Some(st) => {
-            return Err(RunError::Failed {
-                who: "target",
-                status: st.to_string(),
-                stderr: target.stderr_tail(20),
-            });
-        }
+        Some(st) => return Err(failed("target", st.to_string(), &target)),
         None => {
-            target.kill();
-            return Err(RunError::Failed {
-                who: "target",
-                status: "did not exit after the plant's shutdown frame".into(),
-                stderr: target.stderr_tail(20),
-            });
+            let e = failed(
+                "target",
+                "did not exit after the plant's shutdown frame".into(),
+                &target,
+            );
+            return Err(abort(None, &mut target, e));
         }
     }
     let plant_summary: PlantSummary = read_json("plant", &psum)?;
@@ -341,8 +503,6 @@ fn run_inner(
             .filter_map(|l| serde_json::from_str::<ModeEvent>(&l).ok())
             .collect();
     }
-    let _ = std::fs::remove_file(&psum);
-    let _ = std::fs::remove_file(&tsum);
     Ok(RunSummary {
         plant: plant_summary,
         target: target_summary,

@@ -5,9 +5,13 @@
 //! # Clock and watchdog
 //! The board clock is the time of the last sensor frame plus the wall time since it arrived,
 //! less a grace period (`lockstep_grace`, zero in real time). In lockstep the plant's simulated
-//! time may pause (scheduler hiccups, a slow disk), which is not a fault; a plant silent for
-//! longer than the grace is, and the controller's own watchdog then sees its clock run past
-//! `watchdog_ns` and drops to Safe.
+//! time may pause for any length of wall time (scheduler stalls on a loaded machine, a slow
+//! disk), which is not a fault: while the plant's node is alive the board clock stands at the
+//! last frame's time, so a lockstep run never depends on the wall clock. Only a plant that is
+//! gone (its node dead or absent) lets the clock run on; past the grace the controller's own
+//! watchdog sees it pass `watchdog_ns` and drops to Safe. (Before, a stall of more than grace +
+//! watchdog under load sent an idle controller to Safe in the middle of a lockstep run, and its
+//! damping broke the undriven plant's energy test.)
 //!
 //! # Tables
 //! [`TableSource`] says where the orbit table comes from at start-up: a table file, or (in
@@ -26,7 +30,7 @@ use eigenorbit_firmware::table::{OrbitTable, TableError};
 use eigenorbit_firmware::wire::{Command, Mode, SensorFrame, Telemetry, status};
 use serde::{Deserialize, Serialize};
 
-use crate::transport::{TargetEndpoint, TransportError};
+use crate::transport::{PeerState, TargetEndpoint, TransportError};
 
 /// Where the target's orbit table comes from.
 #[derive(Clone, Debug, PartialEq, Eq)]
@@ -51,7 +55,7 @@ pub enum TargetError {
         source: std::io::Error,
     },
     /// The table failed its checks (format, CRC, closure, model fingerprint).
-    #[error("table {path} rejected: {error:?}")]
+    #[error("table {path} rejected: {error}")]
     TableRejected {
         /// The file.
         path: String,
@@ -94,6 +98,8 @@ impl TableSource {
 /// How the target process runs.
 #[derive(Clone, Debug)]
 pub struct TargetRunConfig {
+    /// Lockstep: the board clock stands while the plant's node is alive (module doc).
+    pub lockstep: bool,
     /// Grace (wall time) before plant silence counts on the board clock; zero in real time.
     pub lockstep_grace: Duration,
     /// How long one `read_sensors` waits before the watchdog is checked.
@@ -121,6 +127,7 @@ pub const ANTICIPATE_MARGIN: Duration = Duration::from_micros(200);
 impl Default for TargetRunConfig {
     fn default() -> Self {
         Self {
+            lockstep: true,
             lockstep_grace: Duration::from_millis(250),
             poll: Duration::from_millis(5),
             exit_on_shutdown: true,
@@ -135,6 +142,7 @@ impl Default for TargetRunConfig {
 #[derive(Debug)]
 pub struct VirtualBoard<'a> {
     ep: &'a TargetEndpoint,
+    lockstep: bool,
     grace: Duration,
     poll: Duration,
     anticipate: bool,
@@ -155,6 +163,7 @@ impl<'a> VirtualBoard<'a> {
     pub fn new(ep: &'a TargetEndpoint, cfg: &TargetRunConfig) -> Self {
         Self {
             ep,
+            lockstep: cfg.lockstep,
             grace: cfg.lockstep_grace,
             poll: cfg.poll,
             anticipate: cfg.anticipate,
@@ -283,6 +292,10 @@ impl Board for VirtualBoard<'_> {
         match self.last {
             None => 0,
             Some((f, at)) => {
+                if self.lockstep && self.ep.plant_state() == PeerState::Alive {
+                    // Simulated time stands while the plant lives (module doc).
+                    return f.time_ns;
+                }
                 let beyond = at.elapsed().saturating_sub(self.grace);
                 f.time_ns
                     .saturating_add(u64::try_from(beyond.as_nanos()).unwrap_or(u64::MAX))
@@ -395,15 +408,15 @@ pub fn run_target_with_flash<const N: usize>(
             break;
         }
         passes += 1;
-        if r == Serviced::Idle || passes.is_multiple_of(256) {
-            if ep.check_termination(Duration::ZERO).is_err() {
-                break;
-            }
-            if let Some(limit) = cfg.max_idle {
-                let silent = board.silence().unwrap_or_else(|| started.elapsed());
-                if silent > limit {
-                    return Err(TargetError::Idle(limit));
-                }
+        // A termination request ends the loop within one pass (an atomic load), as an error:
+        // the process leaves with the signal's status (`crate::process`).
+        ep.check_termination(Duration::ZERO)?;
+        if (r == Serviced::Idle || passes.is_multiple_of(256))
+            && let Some(limit) = cfg.max_idle
+        {
+            let silent = board.silence().unwrap_or_else(|| started.elapsed());
+            if silent > limit {
+                return Err(TargetError::Idle(limit));
             }
         }
     }

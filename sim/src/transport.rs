@@ -18,7 +18,8 @@ use std::time::{Duration, Instant};
 
 use eigenorbit_firmware::wire::{Command, SensorFrame, Telemetry};
 use iceoryx2::identifiers::UniqueNodeId;
-use iceoryx2::port::listener::Listener;
+use iceoryx2::node::NodeView;
+use iceoryx2::port::listener::{Listener, ListenerWaitError};
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
@@ -26,6 +27,7 @@ use iceoryx2::prelude::*;
 use iceoryx2::service::port_factory::publish_subscribe::PortFactory as PubSubFactory;
 
 use crate::payload::Wire;
+use crate::process;
 
 /// Errors of the transport. iceoryx2's own error types are kept as text: they differ per call.
 #[derive(Debug, thiserror::Error)]
@@ -48,8 +50,21 @@ pub enum TransportError {
     /// The peer did not show up in time.
     #[error("peer did not connect within {0:?}")]
     ConnectTimeout(Duration),
-    /// SIGTERM or SIGINT was received.
-    #[error("termination requested")]
+    /// Another live process already plays this role in the instance (a second plant or
+    /// target, or a second run on a name in use).
+    #[error(
+        "instance `{instance}` is in use: {who} is running (pid {pid}); pick another --instance"
+    )]
+    InUse {
+        /// The instance.
+        instance: String,
+        /// The live node's name (`eigenorbit-plant`, `eigenorbit-target`, …).
+        who: String,
+        /// Its process id (0 if unknown).
+        pid: u32,
+    },
+    /// SIGTERM, SIGINT or SIGHUP was received (`crate::process`).
+    #[error("terminated by {}", process::termination_requested().map_or("a signal", process::signal_name))]
     Terminated,
 }
 
@@ -231,9 +246,13 @@ where
                 _ => return Ok(None),
             };
             match &self.listener {
-                Some(l) => {
-                    l.timed_wait(|_| {}, left).map_err(ipc("listener wait"))?;
-                }
+                Some(l) => match l.timed_wait(|_| {}, left) {
+                    Ok(_) => {}
+                    // A signal (or a SIGSTOP/SIGCONT pair) cut the wait short: go on waiting
+                    // unless it asked us to terminate (`crate::process`).
+                    Err(ListenerWaitError::InterruptSignal) => terminating()?,
+                    Err(e) => return Err(ipc("listener wait")(e)),
+                },
                 None => std::thread::sleep(left.min(Duration::from_micros(200))),
             }
         }
@@ -367,13 +386,103 @@ where
     ))
 }
 
+/// A live node of an instance: its name and process id.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct LiveNode {
+    /// The node's name (`eigenorbit-plant`, `eigenorbit-target`, a flash client's, …).
+    pub name: String,
+    /// Its process id (0 if iceoryx2 cannot tell).
+    pub pid: u32,
+    /// Its unique id.
+    pub id: u128,
+    /// When it was created (from its id; zero if iceoryx2 cannot tell).
+    pub created: Duration,
+}
+
+/// The nodes of `instance` whose processes are alive.
+pub fn live_nodes(instance: &Instance) -> Result<Vec<LiveNode>> {
+    let cfg = instance.config()?;
+    let mut out = Vec::new();
+    Node::<ipc::Service>::list(&cfg, |state| {
+        if let NodeState::Alive(view) = state {
+            out.push(LiveNode {
+                name: view
+                    .details()
+                    .as_ref()
+                    .map(|d| d.name().as_str().to_string())
+                    .unwrap_or_default(),
+                pid: view
+                    .id()
+                    .pid::<ipc::Service>()
+                    .ok()
+                    .and_then(|p| u32::try_from(p.value()).ok())
+                    .unwrap_or(0),
+                id: view.id().value(),
+                created: view
+                    .id()
+                    .creation_time::<ipc::Service>()
+                    .map(|t| t.as_duration())
+                    .unwrap_or_default(),
+            });
+        }
+        CallbackProgression::Continue
+    })
+    .map_err(ipc("list nodes"))?;
+    Ok(out)
+}
+
+/// Refuses `instance` when a live node of the same `name` exists (a second plant or target
+/// would answer the first one's frames or publish frames of its own).
+pub fn ensure_free(instance: &Instance, name: &str) -> Result<()> {
+    ensure_first(instance, name, None)
+}
+
+/// [`ensure_free`] after this process created its own node `own`: refuses when another live
+/// node of that name is older (or as old with a smaller id). Two processes that start together
+/// both pass the check before their nodes exist; after, each sees the other, and only the
+/// younger steps back.
+fn ensure_first(instance: &Instance, name: &str, own: Option<&UniqueNodeId>) -> Result<()> {
+    let me = own.map(|id| {
+        let created = id
+            .creation_time::<ipc::Service>()
+            .map(|t| t.as_duration())
+            .unwrap_or_default();
+        (created, id.value())
+    });
+    let older = live_nodes(instance)?.into_iter().find(|n| {
+        n.name == name
+            && match me {
+                None => true,
+                Some((_, id)) if n.id == id => false,
+                Some(m) => (n.created, n.id) < m,
+            }
+    });
+    match older {
+        Some(n) => Err(TransportError::InUse {
+            instance: instance.as_str().to_string(),
+            who: n.name,
+            pid: n.pid,
+        }),
+        None => Ok(()),
+    }
+}
+
+/// The node name of the plant process.
+pub const PLANT_NODE: &str = "eigenorbit-plant";
+/// The node name of the target process.
+pub const TARGET_NODE: &str = "eigenorbit-target";
+
 fn make_node(instance: &Instance, name: &str) -> Result<(Config, Node<ipc::Service>)> {
+    ensure_free(instance, name)?;
     let cfg = instance.config()?;
     let node = NodeBuilder::new()
         .name(&NodeName::new(name).map_err(ipc("node name"))?)
         .config(&cfg)
+        // Signals are the process's (`crate::process`), not iceoryx2's.
+        .signal_handling_mode(SignalHandlingMode::Disabled)
         .create::<ipc::Service>()
         .map_err(ipc("create node"))?;
+    ensure_first(instance, name, Some(node.id()))?;
     Ok((cfg, node))
 }
 
@@ -430,7 +539,7 @@ pub struct PlantEndpoint {
 impl PlantEndpoint {
     /// Creates the plant's node and ports of `instance`.
     pub fn new(instance: &Instance, wait: Wait) -> Result<Self> {
-        let (cfg, node) = make_node(instance, "eigenorbit-plant")?;
+        let (cfg, node) = make_node(instance, PLANT_NODE)?;
         let (sensors, sensors_ps) = make_tx(&node, &instance.service("sensors")?, wait, true)?;
         let (command, command_ps) = make_rx(&node, &instance.service("command")?, wait, true)?;
         let (telemetry, _) = make_rx(&node, &instance.service("telemetry")?, wait, false)?;
@@ -477,15 +586,24 @@ impl PlantEndpoint {
 
     /// Sleeps `d` (may be zero) and reports SIGTERM/SIGINT as [`TransportError::Terminated`].
     pub fn check_termination(&self, d: Duration) -> Result<()> {
-        node_wait(&self.node, d)
+        node_wait(d)
     }
 }
 
-fn node_wait(node: &Node<ipc::Service>, d: Duration) -> Result<()> {
-    match node.wait(d) {
-        Ok(()) => Ok(()),
-        Err(_) => Err(TransportError::Terminated),
+/// `Err(Terminated)` once a termination signal came (`crate::process`).
+fn terminating() -> Result<()> {
+    match process::termination_requested() {
+        Some(_) => Err(TransportError::Terminated),
+        None => Ok(()),
     }
+}
+
+fn node_wait(d: Duration) -> Result<()> {
+    terminating()?;
+    if !d.is_zero() {
+        std::thread::sleep(d);
+    }
+    terminating()
 }
 
 /// The target's side: receives sensor frames, publishes commands and telemetry.
@@ -505,7 +623,7 @@ pub struct TargetEndpoint {
 impl TargetEndpoint {
     /// Creates the target's node and ports of `instance`.
     pub fn new(instance: &Instance, wait: Wait) -> Result<Self> {
-        let (cfg, node) = make_node(instance, "eigenorbit-target")?;
+        let (cfg, node) = make_node(instance, TARGET_NODE)?;
         let (sensors, sensors_ps) = make_rx(&node, &instance.service("sensors")?, wait, true)?;
         let (command, _) = make_tx(&node, &instance.service("command")?, wait, true)?;
         let (telemetry, _) = make_tx(&node, &instance.service("telemetry")?, wait, false)?;
@@ -531,7 +649,7 @@ impl TargetEndpoint {
 
     /// Sleeps `d` (may be zero) and reports SIGTERM/SIGINT as [`TransportError::Terminated`].
     pub fn check_termination(&self, d: Duration) -> Result<()> {
-        node_wait(&self.node, d)
+        node_wait(d)
     }
 }
 

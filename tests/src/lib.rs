@@ -12,8 +12,10 @@ use std::path::{Path, PathBuf};
 use std::sync::mpsc;
 use std::time::{Duration, Instant};
 
+pub use eigenorbit_sim::process::signal;
 pub use eigenorbit_sim::runner::{Guard, wait_line};
-pub use eigenorbit_sim::transport::{Instance, cleanup, root_files, shm_files};
+pub use eigenorbit_sim::transport::{Instance, cleanup, live_nodes, root_files, shm_files};
+pub use libc::{SIGCONT, SIGINT, SIGKILL, SIGSTOP, SIGTERM};
 
 /// A fresh instance for one test.
 pub fn instance(test: &str) -> Instance {
@@ -119,6 +121,57 @@ pub fn processes_mentioning(needle: &str) -> Vec<u32> {
         }
     }
     out
+}
+
+/// Waits (hard timeout) until no process mentions `needle` any more; the ones left if not.
+pub fn wait_gone(needle: &str, timeout: Duration) -> Vec<u32> {
+    let deadline = Instant::now() + timeout;
+    loop {
+        let left = processes_mentioning(needle);
+        if left.is_empty() || Instant::now() >= deadline {
+            return left;
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+/// Waits (hard timeout) until `n` processes mention `needle`; false if they did not appear.
+pub fn wait_count(needle: &str, n: usize, timeout: Duration) -> bool {
+    let deadline = Instant::now() + timeout;
+    while Instant::now() < deadline {
+        if processes_mentioning(needle).len() >= n {
+            return true;
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    false
+}
+
+/// Waits (hard timeout) until the instance has a live node of each of `names`.
+pub fn wait_live(inst: &Instance, names: &[&str], timeout: Duration) -> bool {
+    let deadline = Instant::now() + timeout;
+    while Instant::now() < deadline {
+        let live = live_nodes(inst).unwrap_or_default();
+        if names.iter().all(|n| live.iter().any(|l| l.name == *n)) {
+            return true;
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    false
+}
+
+/// Waits (hard timeout) until the instance has no files in /dev/shm or the iceoryx2 root; the
+/// ones left if not.
+pub fn wait_no_files(inst: &Instance, timeout: Duration) -> Vec<String> {
+    let deadline = Instant::now() + timeout;
+    loop {
+        let mut left = shm_files(inst);
+        left.extend(root_files(inst).iter().map(|p| p.display().to_string()));
+        if left.is_empty() || Instant::now() >= deadline {
+            return left;
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
 }
 
 /// Parses a JSON file.

@@ -10,6 +10,7 @@ use std::process::ExitCode;
 
 use anyhow::Result;
 use clap::{Parser, Subcommand};
+use eigenorbit_sim::process;
 
 pub mod args;
 pub mod demo;
@@ -77,6 +78,11 @@ pub fn main() -> ExitCode {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
             eprintln!("error: {}", error_message(&e));
+            // Stopped by SIGTERM/SIGINT/SIGHUP (a SIL process or a runner): leave with that
+            // signal's status, as a Unix tool does.
+            if let Some(sig) = process::termination_requested() {
+                process::exit_by_signal(sig);
+            }
             ExitCode::FAILURE
         }
     }

@@ -126,7 +126,7 @@ pub fn run_plot_run(a: &PlotRunArgs) -> Result<()> {
             let bytes = std::fs::read(p).with_context(|| format!("read {}", p.display()))?;
             Some(
                 OrbitTable::<2>::from_bytes(&bytes)
-                    .map_err(|e| anyhow::anyhow!("table {}: {e:?}", p.display()))?,
+                    .map_err(|e| anyhow::anyhow!("table {}: {e}", p.display()))?,
             )
         }
         None => None,
