@@ -4,8 +4,11 @@
 //!
 //! # Isolation
 //! Every run has an [`Instance`] name. It appears in the service names *and* in the iceoryx2
-//! config prefix (`eo_<instance>_`), so two runs never see each other's services, nodes or shared
-//! memory, and the files of one run can be found (and checked gone) by their prefix.
+//! config prefix (`eo_<instance>.`), so two runs never see each other's services, nodes or shared
+//! memory, and the files of one run can be found (and checked gone) by their prefix. The prefix
+//! ends in `.`, which an instance name cannot contain, so no instance's prefix is the beginning
+//! of another's: with `eo_<instance>_` the files of `x_y` began with the prefix of `x`, and
+//! `sim cleanup --instance x` removed those of a live run `x_y`.
 //!
 //! # Waiting
 //! A subscriber is not waitable, so every data service has an event service of the same name:
@@ -117,7 +120,7 @@ impl Instance {
 
     /// The iceoryx2 file prefix of this instance (in `/dev/shm` and the iceoryx2 root).
     pub fn prefix(&self) -> String {
-        format!("eo_{}_", self.0)
+        format!("eo_{}.", self.0)
     }
 
     /// The iceoryx2 configuration of this instance: compiled-in defaults (no config files are
@@ -691,6 +694,13 @@ pub fn cleanup(instance: &Instance) -> Result<Cleanup> {
         for f in root_files(instance) {
             if std::fs::remove_file(&f).is_ok() {
                 out.root_files_removed += 1;
+                // A node directory (`nodes/<id>/`) that held only this instance's tags goes too.
+                if let Some(dir) = f
+                    .parent()
+                    .filter(|d| d.parent().and_then(|p| p.file_name()) == Some("nodes".as_ref()))
+                {
+                    let _ = std::fs::remove_dir(dir);
+                }
             }
         }
     }
@@ -711,8 +721,13 @@ pub fn root_files(instance: &Instance) -> Vec<std::path::PathBuf> {
     let Some(root) = root_dir(instance) else {
         return Vec::new();
     };
+    let mut dirs = vec![root.clone(), root.join("services"), root.join("nodes")];
+    // Each node also has a directory of its own, `nodes/<id>/`, of prefixed tags.
+    if let Ok(rd) = std::fs::read_dir(root.join("nodes")) {
+        dirs.extend(rd.flatten().map(|e| e.path()).filter(|p| p.is_dir()));
+    }
     let mut out = Vec::new();
-    for dir in [root.clone(), root.join("nodes"), root.join("services")] {
+    for dir in dirs {
         if let Ok(rd) = std::fs::read_dir(&dir) {
             for e in rd.flatten() {
                 if e.file_name().to_string_lossy().starts_with(&prefix) {
@@ -797,6 +812,38 @@ mod tests {
         assert!(done.is_ok(), "a sub-microsecond recv_timeout blocked");
         cleanup(&inst).unwrap();
         assert!(shm_files(&inst).is_empty(), "{:?}", shm_files(&inst));
+    }
+
+    /// Cleaning up `x` never touches `x_y`: the prefixes `eo_x.` and `eo_x_y.` do not nest.
+    #[test]
+    fn cleanup_matches_its_instance_exactly() {
+        quiet_logs();
+        let x = Instance::unique("unit-x");
+        let xy = Instance::new(&format!("{}_y", x.as_str())).unwrap();
+        let target = TargetEndpoint::new(&xy, Wait::Block).unwrap();
+        let plant = PlantEndpoint::new(&xy, Wait::Block).unwrap();
+        plant.wait_for_target(Duration::from_secs(2)).unwrap();
+        let before = shm_files(&xy);
+        assert!(!before.is_empty());
+        assert!(shm_files(&x).is_empty(), "{:?}", shm_files(&x));
+        assert!(root_files(&x).is_empty(), "{:?}", root_files(&x));
+        let c = cleanup(&x).unwrap();
+        assert_eq!(c.alive, 0, "x has no nodes of its own");
+        assert_eq!(shm_files(&xy), before, "x_y's shared memory was touched");
+        // x_y still works.
+        let f = SensorFrame {
+            tick: 3,
+            ..SensorFrame::default()
+        };
+        assert_eq!(plant.sensors.send(f).unwrap(), 1);
+        assert_eq!(
+            target.sensors.recv_timeout(Duration::from_secs(2)).unwrap(),
+            Some(f)
+        );
+        drop((target, plant));
+        cleanup(&xy).unwrap();
+        assert!(shm_files(&xy).is_empty(), "{:?}", shm_files(&xy));
+        assert!(root_files(&xy).is_empty(), "{:?}", root_files(&xy));
     }
 
     #[test]
