@@ -18,7 +18,7 @@ use eigenorbit_firmware::table::OrbitTable;
 use eigenorbit_orbits::orbit::DEFAULT_SAMPLES;
 use eigenorbit_sim::cli::{PlantOpts, RunArgs, TargetOpts};
 use eigenorbit_sim::plant_node::Clock;
-use eigenorbit_sim::runlog::RunLog;
+use eigenorbit_sim::runlog::{LogEvery, RunLog};
 use eigenorbit_sim::runner::RunSummary;
 use eigenorbit_sim::transport::Wait;
 
@@ -187,6 +187,8 @@ pub fn run_demo(a: &DemoOptions) -> Result<DemoReport> {
             lockstep_timeout_ms: 250,
             stall_limit_s: 30.0,
             log: Some(log_path.clone()),
+            log_every: LogEvery::Auto,
+            log_full: false,
         },
         target: TargetOpts {
             model: ctrl_path.display().to_string(),

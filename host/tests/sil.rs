@@ -114,6 +114,48 @@ fn lockstep_run_exchanges_every_tick_and_leaves_nothing_behind() {
     std::fs::remove_dir_all(&dir).unwrap();
 }
 
+/// A decimated log keeps every k-th tick and the last, each row an exact sample of the full
+/// run (state and books), so the books balance on every row.
+#[test]
+fn a_decimated_log_keeps_every_kth_tick_with_exact_books() {
+    let dir = scratch("decimated");
+    let (fi, di) = (instance("full"), instance("dec"));
+    let (full, dec) = (dir.join("full.csv"), dir.join("dec.csv"));
+    let model = dir.join("plant.toml");
+    std::fs::write(&model, FRICTION_MODEL).unwrap();
+    let physics = [
+        "--seconds",
+        "3",
+        "--plant-model",
+        model.to_str().unwrap(),
+        "--q0",
+        "1.0,0.3",
+    ];
+    sim_run(&fi, &dir, &full, &physics);
+    let mut extra = physics.to_vec();
+    extra.extend(["--log-every", "10"]);
+    let s = sim_run(&di, &dir, &dec, &extra);
+    assert_eq!(s["plant"]["log_every"], 10);
+    assert_eq!(s["plant"]["log_rows"], 301);
+    let full = RunLog::read_csv(&full).unwrap().rows;
+    let dec = RunLog::read_csv(&dec).unwrap().rows;
+    let ks: Vec<usize> = (0..3000).filter(|k| k % 10 == 0 || *k == 2999).collect();
+    assert_eq!(dec.len(), ks.len());
+    for (r, &k) in dec.iter().zip(&ks) {
+        let f = &full[k];
+        assert_eq!(
+            (r.t, r.q, r.qd, r.energy),
+            (f.t, f.q, f.qd, f.energy),
+            "tick {k}"
+        );
+        let books = r.energy - dec[0].energy - r.motor_work + r.friction_dissipation;
+        assert!(books.abs() < 1e-9, "tick {k}: books off by {books}");
+    }
+    assert_nothing_left(&fi);
+    assert_nothing_left(&di);
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
 /// The log of an undriven plant must equal the in-process plant with zero torque, bit for bit.
 fn reference_rows(q0: [f64; 2], ticks: usize) -> Vec<[f64; 2]> {
     let cfg = PlantConfig {

@@ -16,6 +16,7 @@ use crate::pingpong;
 use crate::plant::{Impulse, Plant, PlantConfig};
 use crate::plant_node::{Clock, PlantRunConfig, RESEND, run_plant};
 use crate::process;
+use crate::runlog::LogEvery;
 use crate::runner::{self, RunConfig, RunSummary};
 use crate::target::{TableSource, TargetRunConfig, make_controller, run_target_with_flash};
 use crate::transport::{self, Instance, PlantEndpoint, TargetEndpoint, Wait};
@@ -111,6 +112,13 @@ pub struct PlantOpts {
     /// Run log (CSV).
     #[arg(long)]
     pub log: Option<PathBuf>,
+    /// Which ticks the log keeps: `auto` (every tick up to 200 000 ticks, else evenly
+    /// decimated to 200 000 rows), `full`, or every N-th tick.
+    #[arg(long, default_value = "auto")]
+    pub log_every: LogEvery,
+    /// Log every tick however long the run (same as `--log-every full`).
+    #[arg(long)]
+    pub log_full: bool,
 }
 
 impl PlantOpts {
@@ -145,7 +153,17 @@ impl PlantOpts {
         if let Some(l) = &self.log {
             a.push(format!("--log={}", l.display()));
         }
+        a.push(format!("--log-every={}", self.log_every()));
         a
+    }
+
+    /// `--log-every`, or every tick with `--log-full`.
+    pub fn log_every(&self) -> LogEvery {
+        if self.log_full {
+            LogEvery::Ticks(1)
+        } else {
+            self.log_every
+        }
     }
 
     /// Control ticks for `seconds` (both checked: [`check_seconds`], `--rate` in
@@ -195,6 +213,7 @@ impl PlantOpts {
             stall_limit: secs_arg("--stall-limit-s", self.stall_limit_s)?.max(RESEND),
             connect_timeout,
             log: self.log.clone(),
+            log_every: self.log_every(),
         })
     }
 }
@@ -792,6 +811,8 @@ fn bench_round(exe: &Path, a: &BenchArgs) -> Result<serde_json::Value> {
             lockstep_timeout_ms: 250,
             stall_limit_s: 30.0,
             log: Some(log.clone()),
+            log_every: LogEvery::Auto,
+            log_full: false,
         },
         target: TargetOpts {
             model: "point-mass".into(),

@@ -11,6 +11,7 @@
 //! - [`process`]: termination signals, children that die with their parent, signal exits.
 //! - [`cli`]: the `eigenorbit sim …` subcommands; [`pingpong`]: the raw transport baseline.
 //! - [`rng`]: the seeded noise generator the plant uses.
+//! - [`stats`]: bounded-memory latency statistics of long runs.
 //! - [`baselines`]: conventional time-indexed trackers, measured in the same harness as the
 //!   orbit controller.
 //! - [`flash_image`]: the target's file-backed NOR flash image, with fault injection.
@@ -29,5 +30,6 @@ pub mod process;
 pub mod rng;
 pub mod runlog;
 pub mod runner;
+pub mod stats;
 pub mod target;
 pub mod transport;

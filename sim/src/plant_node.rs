@@ -31,8 +31,10 @@ use std::time::{Duration, Instant};
 use eigenorbit_firmware::wire::{MAX_LINKS, Telemetry, status};
 use serde::{Deserialize, Serialize};
 
+use crate::stats::{Stream, f64_or_nan};
+
 use crate::plant::{Books, Plant, PlantError};
-use crate::runlog::{Row, RunLog, percentile};
+use crate::runlog::{LogEvery, LogWriter, Row};
 use crate::transport::{PeerState, PlantEndpoint, TransportError, Wait};
 
 /// Events kept in a summary.
@@ -93,6 +95,8 @@ pub struct PlantRunConfig {
     pub connect_timeout: Duration,
     /// Where to write the CSV run log (none: no log).
     pub log: Option<PathBuf>,
+    /// Which ticks the log keeps (`docs/sil.md`, Run log).
+    pub log_every: LogEvery,
 }
 
 impl Default for PlantRunConfig {
@@ -106,6 +110,7 @@ impl Default for PlantRunConfig {
             stall_limit: Duration::from_secs(30),
             connect_timeout: Duration::from_secs(20),
             log: None,
+            log_every: LogEvery::Auto,
         }
     }
 }
@@ -119,52 +124,8 @@ pub struct Event {
     pub what: String,
 }
 
-/// JSON has no NaN: serde_json writes it as `null`; read `null` back as NaN.
-fn f64_or_nan<'de, D: serde::Deserializer<'de>>(d: D) -> Result<f64, D::Error> {
-    Ok(Option::<f64>::deserialize(d)?.unwrap_or(f64::NAN))
-}
-
-/// Latency statistics, µs.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
-pub struct Latency {
-    /// Samples.
-    pub count: u64,
-    /// Median.
-    #[serde(deserialize_with = "f64_or_nan")]
-    pub p50: f64,
-    /// 99th percentile.
-    #[serde(deserialize_with = "f64_or_nan")]
-    pub p99: f64,
-    /// 99.9th percentile.
-    #[serde(deserialize_with = "f64_or_nan")]
-    pub p999: f64,
-    /// Maximum.
-    #[serde(deserialize_with = "f64_or_nan")]
-    pub max: f64,
-    /// Mean.
-    #[serde(deserialize_with = "f64_or_nan")]
-    pub mean: f64,
-}
-
-impl Latency {
-    /// Statistics of a set of samples, µs.
-    pub fn of(mut v: Vec<f64>) -> Self {
-        v.sort_by(f64::total_cmp);
-        let n = v.len();
-        Self {
-            count: n as u64,
-            p50: percentile(&v, 0.5).unwrap_or(f64::NAN),
-            p99: percentile(&v, 0.99).unwrap_or(f64::NAN),
-            p999: percentile(&v, 0.999).unwrap_or(f64::NAN),
-            max: v.last().copied().unwrap_or(f64::NAN),
-            mean: if n > 0 {
-                v.iter().sum::<f64>() / n as f64
-            } else {
-                f64::NAN
-            },
-        }
-    }
-}
+/// Latency statistics, µs (bounded memory however long the run: [`crate::stats`]).
+pub type Latency = crate::stats::Summary;
 
 /// What the plant process reports at the end of a run.
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
@@ -230,6 +191,12 @@ pub struct PlantSummary {
     pub events_dropped: u64,
     /// Run-log path, if written.
     pub log: Option<String>,
+    /// The log keeps every `log_every`-th tick (and the last one).
+    #[serde(default)]
+    pub log_every: u64,
+    /// Rows in the log.
+    #[serde(default)]
+    pub log_rows: u64,
     /// The orbit table the controller's telemetry reported (last tick with a table), so a run
     /// shows which table actually drove it (e.g. the one flashed before the plant started).
     #[serde(default)]
@@ -346,7 +313,7 @@ struct SeenTable {
 }
 
 /// Takes every telemetry sample that has arrived: its phase goes into the row of its tick
-/// (`rows[k]` is tick k when logging), the table it names into `seen`.
+/// (while the log still holds it), the table it names into `seen`.
 ///
 /// Why not read it right after the command: the target sends its telemetry after the command,
 /// and the plant takes it after sending the next frame, so neither side has the telemetry
@@ -355,22 +322,17 @@ struct SeenTable {
 /// returns), so the log is as deterministic as before.
 fn absorb_telemetry(
     ep: &PlantEndpoint,
-    rows: &mut [Row],
+    log: &mut Option<LogWriter>,
     telem: &mut Telem,
 ) -> Result<(), TransportError> {
     while let Some(tel) = ep.telemetry.try_recv()? {
-        absorb_one(&tel, rows, telem);
+        absorb_one(&tel, log, telem);
     }
     Ok(())
 }
 
-/// Whether the log has a row for tick `k` (it has none when logging is off).
-fn seen_tick(rows: &[Row], k: u64) -> bool {
-    usize::try_from(k).is_ok_and(|k| k < rows.len())
-}
-
-fn absorb_one(tel: &Telemetry, rows: &mut [Row], telem: &mut Telem) {
-    if let Some(r) = usize::try_from(tel.tick).ok().and_then(|k| rows.get_mut(k)) {
+fn absorb_one(tel: &Telemetry, log: &mut Option<LogWriter>, telem: &mut Telem) {
+    if let Some(r) = log.as_mut().and_then(|l| l.row_mut(tel.tick)) {
         r.phase = f64::from(tel.phase);
     }
     telem.last_tick = Some(telem.last_tick.map_or(tel.tick, |t| t.max(tel.tick)));
@@ -389,12 +351,6 @@ fn absorb_one(tel: &Telemetry, rows: &mut [Row], telem: &mut Telem) {
             }
         }
     }
-}
-
-fn prefault<T: Default + Clone>(v: &mut Vec<T>) {
-    let n = v.capacity();
-    v.resize(n, T::default());
-    v.clear();
 }
 
 fn push_event(events: &mut Vec<Event>, dropped: &mut u64, tick: u64, what: String) {
@@ -432,26 +388,16 @@ pub fn run_plant<const N: usize>(
     let period = Duration::from_nanos(plant.config().control_period_ns);
     let realtime = cfg.clock == Clock::Realtime;
     let base_status = if realtime { status::REAL_TIME } else { 0 };
-    let mut rows = Vec::with_capacity(if cfg.log.is_some() {
-        cfg.ticks.min(10_000_000) as usize
-    } else {
-        0
-    });
-    let mut lat = Vec::with_capacity(cfg.ticks.min(10_000_000) as usize);
-    let mut periods = Vec::with_capacity(cfg.ticks.min(10_000_000) as usize);
+    // Memory is bounded however long the run: the log streams to disk, the statistics keep
+    // a histogram past their first samples (`crate::stats`), the events are capped.
+    let mut log = match &cfg.log {
+        Some(p) => Some(LogWriter::create(p, N, cfg.ticks, cfg.log_every)?),
+        None => None,
+    };
+    let mut lat = Stream::with_expected(cfg.ticks);
+    let mut periods = Stream::with_expected(cfg.ticks);
     let mut prev_send: Option<Instant> = None;
-    let mut jitter = Vec::with_capacity(if realtime {
-        cfg.ticks.min(10_000_000) as usize
-    } else {
-        0
-    });
-    if realtime {
-        // Touch every page of the per-tick buffers now, so the tick loop takes no page faults.
-        prefault(&mut rows);
-        prefault(&mut lat);
-        prefault(&mut jitter);
-        prefault(&mut periods);
-    }
+    let mut jitter = Stream::with_expected(if realtime { cfg.ticks } else { 0 });
     let mut events = Vec::new();
     let mut dropped = 0u64;
     let mut telem = Telem::default();
@@ -487,7 +433,7 @@ pub fn run_plant<const N: usize>(
         }
         ep.sensors.send(frame)?;
         // While the target steps (the state is unchanged until the command is applied):
-        if cfg.log.is_some() {
+        if let Some(l) = log.as_mut().filter(|l| l.keeps(k)) {
             // the row of tick k, from the state the frame was sensed from; the torque, mode and
             // latency follow with the command, the phase with the target's telemetry.
             let b: Books = *plant.books();
@@ -506,11 +452,11 @@ pub fn run_plant<const N: usize>(
             };
             r.q[..N].copy_from_slice(&plant.q());
             r.qd[..N].copy_from_slice(&plant.qd());
-            rows.push(r);
+            l.push(k, r)?;
         }
         // and the telemetry that has arrived (the target sends it after its command, so it is
         // off the command's path on both sides).
-        absorb_telemetry(ep, &mut rows, &mut telem)?;
+        absorb_telemetry(ep, &mut log, &mut telem)?;
         let deadline = if realtime {
             deadline_k + period
         } else if timed_out {
@@ -588,7 +534,11 @@ pub fn run_plant<const N: usize>(
             timeout_ticks += 1;
         }
         let applied = plant.step(&hold)?;
-        if let Some(r) = rows.last_mut() {
+        if let Some(r) = log
+            .as_mut()
+            .filter(|l| l.keeps(k))
+            .and_then(LogWriter::last_mut)
+        {
             r.mode = last_mode;
             r.latency_us = latency;
             r.tau[..N].copy_from_slice(&applied.torque);
@@ -602,26 +552,24 @@ pub fn run_plant<const N: usize>(
     // NaN if it never comes), then take what is left.
     if let (Some(last_k), true) = (cfg.ticks.checked_sub(1), consec == 0) {
         let until = Instant::now() + Duration::from_millis(100);
-        while seen_tick(&rows, last_k) && telem.last_tick.is_none_or(|t| t < last_k) {
+        while log.is_some() && telem.last_tick.is_none_or(|t| t < last_k) {
             let left = until.saturating_duration_since(Instant::now());
             if left.is_zero() {
                 break;
             }
             match ep.telemetry.recv_timeout(left)? {
-                Some(tel) => absorb_one(&tel, &mut rows, &mut telem),
+                Some(tel) => absorb_one(&tel, &mut log, &mut telem),
                 None => break,
             }
         }
     }
-    absorb_telemetry(ep, &mut rows, &mut telem)?;
+    absorb_telemetry(ep, &mut log, &mut telem)?;
     let last = plant.sense(base_status | status::SHUTDOWN);
     ep.sensors.send(last)?;
     let b = *plant.books();
-    let log = match &cfg.log {
-        Some(p) => {
-            RunLog { n: N, rows }.write_csv(p)?;
-            Some(p.display().to_string())
-        }
+    let (log_every, log_rows) = log.as_ref().map_or((0, 0), |l| (l.every(), l.rows()));
+    let log = match log {
+        Some(l) => Some(l.finish()?.display().to_string()),
         None => None,
     };
     Ok(PlantSummary {
@@ -634,9 +582,9 @@ pub fn run_plant<const N: usize>(
         deadline_misses: misses,
         command_timeout_ticks: timeout_ticks,
         late_commands: late,
-        latency_us: Latency::of(lat),
-        publish_jitter_us: Latency::of(jitter),
-        tick_period_us: Latency::of(periods),
+        latency_us: lat.summary(),
+        publish_jitter_us: jitter.summary(),
+        tick_period_us: periods.summary(),
         wall_seconds: wall,
         ticks_per_second: cfg.ticks as f64 / wall.max(1e-9),
         energy_start: b.energy_start,
@@ -649,6 +597,8 @@ pub fn run_plant<const N: usize>(
         events,
         events_dropped: dropped,
         log,
+        log_every,
+        log_rows,
         telemetry_table: telem.seen.map(|s| TelemetryTable {
             fingerprint: format!("{:016x}", s.fingerprint),
             period: f64::from(s.period),

@@ -97,6 +97,199 @@ fn header(n: usize) -> String {
     h.join(",")
 }
 
+/// One row as a CSV line (shortest round-trip float formatting: reading it back gives the same
+/// numbers bit for bit).
+fn write_row(w: &mut impl Write, n: usize, r: &Row) -> std::io::Result<()> {
+    write!(w, "{}", r.t)?;
+    for v in r.q[..n].iter().chain(&r.qd[..n]).chain(&r.tau[..n]) {
+        write!(w, ",{v}")?;
+    }
+    writeln!(
+        w,
+        ",{},{},{},{},{},{},{},{},{}",
+        r.phase,
+        r.mode,
+        r.energy,
+        r.motor_work,
+        r.motor_work_abs,
+        r.friction_dissipation,
+        r.disturbance_work,
+        r.latency_us,
+        r.status
+    )
+}
+
+/// The largest number of rows a log gets by default ([`LogEvery::Auto`]): every tick of a run of
+/// up to 200 000 ticks (200 s at 1 kHz, ≈ 60 MB), every k-th tick of a longer one so it stays
+/// at this size.
+pub const AUTO_MAX_ROWS: u64 = 200_000;
+
+/// Which ticks go into the log.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum LogEvery {
+    /// Every tick up to [`AUTO_MAX_ROWS`] ticks, else the k-th tick with k = ⌈ticks / max⌉.
+    #[default]
+    Auto,
+    /// Every k-th tick (1: every tick, the full log).
+    Ticks(u64),
+}
+
+impl LogEvery {
+    /// The decimation k for a run of `ticks` ticks (≥ 1).
+    pub fn every(self, ticks: u64) -> u64 {
+        match self {
+            LogEvery::Auto => ticks.div_ceil(AUTO_MAX_ROWS).max(1),
+            LogEvery::Ticks(k) => k.max(1),
+        }
+    }
+}
+
+impl std::str::FromStr for LogEvery {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s {
+            "auto" => Ok(LogEvery::Auto),
+            "full" => Ok(LogEvery::Ticks(1)),
+            _ => match s.parse::<u64>() {
+                Ok(k) if k >= 1 => Ok(LogEvery::Ticks(k)),
+                _ => Err(format!(
+                    "log decimation must be auto, full or a tick count ≥ 1, not `{s}`"
+                )),
+            },
+        }
+    }
+}
+
+impl std::fmt::Display for LogEvery {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            LogEvery::Auto => f.write_str("auto"),
+            LogEvery::Ticks(k) => write!(f, "{k}"),
+        }
+    }
+}
+
+/// Rows stay in memory this many ticks before they are written, so telemetry (the phase) that
+/// arrives after its tick's command still finds its row.
+pub const PENDING_TICKS: u64 = 1024;
+
+/// The run log as the plant writes it during the run: rows of the ticks `k ≡ 0 (mod every)` and
+/// of the last tick, streamed to `<path>.partial` through a buffer and renamed to `path` when
+/// the run completes, so memory stays bounded however long the run, and a log under the
+/// log's name is always a whole run's (a failed run, a full disk, leave only the partial file).
+#[derive(Debug)]
+pub struct LogWriter {
+    n: usize,
+    every: u64,
+    last_tick: u64,
+    path: std::path::PathBuf,
+    partial: std::path::PathBuf,
+    out: BufWriter<std::fs::File>,
+    pending: std::collections::VecDeque<(u64, Row)>,
+    rows: u64,
+}
+
+impl LogWriter {
+    /// Creates `<path>.partial` for a run of `ticks` ticks of an `n`-link plant and writes the
+    /// header.
+    pub fn create(path: &Path, n: usize, ticks: u64, every: LogEvery) -> Result<Self, LogError> {
+        let mut partial = path.as_os_str().to_owned();
+        partial.push(".partial");
+        let partial = std::path::PathBuf::from(partial);
+        let io = |source| LogError::Io {
+            path: path.display().to_string(),
+            source,
+        };
+        let f = std::fs::File::create(&partial).map_err(io)?;
+        let mut out = BufWriter::with_capacity(1 << 16, f);
+        writeln!(out, "{}", header(n)).map_err(io)?;
+        Ok(Self {
+            n,
+            every: every.every(ticks),
+            last_tick: ticks.saturating_sub(1),
+            path: path.to_owned(),
+            partial,
+            out,
+            pending: std::collections::VecDeque::with_capacity(64),
+            rows: 0,
+        })
+    }
+
+    /// The decimation in use.
+    pub fn every(&self) -> u64 {
+        self.every
+    }
+
+    /// Rows written or pending so far.
+    pub fn rows(&self) -> u64 {
+        self.rows
+    }
+
+    /// Whether tick `k` gets a row.
+    pub fn keeps(&self, k: u64) -> bool {
+        k.is_multiple_of(self.every) || k == self.last_tick
+    }
+
+    fn io(&self) -> impl Fn(std::io::Error) -> LogError + '_ {
+        |source| LogError::Io {
+            path: self.path.display().to_string(),
+            source,
+        }
+    }
+
+    /// Adds the row of tick `k` (if [`LogWriter::keeps`] it) and writes the rows older than
+    /// [`PENDING_TICKS`].
+    pub fn push(&mut self, k: u64, row: Row) -> Result<(), LogError> {
+        if self.keeps(k) {
+            self.pending.push_back((k, row));
+            self.rows += 1;
+        }
+        while let Some(&(t, r)) = self.pending.front() {
+            if t + PENDING_TICKS > k {
+                break;
+            }
+            write_row(&mut self.out, self.n, &r).map_err(self.io())?;
+            self.pending.pop_front();
+        }
+        Ok(())
+    }
+
+    /// The row of tick `k` while it is still in memory.
+    pub fn row_mut(&mut self, k: u64) -> Option<&mut Row> {
+        // Pending ticks are increasing: the newest are at the back.
+        self.pending
+            .iter_mut()
+            .rev()
+            .find(|(t, _)| *t <= k)
+            .filter(|(t, _)| *t == k)
+            .map(|(_, r)| r)
+    }
+
+    /// The newest row.
+    pub fn last_mut(&mut self) -> Option<&mut Row> {
+        self.pending.back_mut().map(|(_, r)| r)
+    }
+
+    /// Writes what is pending, syncs the file and gives it the log's name.
+    pub fn finish(mut self) -> Result<std::path::PathBuf, LogError> {
+        while let Some((_, r)) = self.pending.pop_front() {
+            write_row(&mut self.out, self.n, &r).map_err(self.io())?;
+        }
+        self.out.flush().map_err(self.io())?;
+        self.out.get_ref().sync_all().map_err(self.io())?;
+        std::fs::rename(&self.partial, &self.path).map_err(self.io())?;
+        Ok(self.path.clone())
+    }
+}
+
+impl Drop for LogWriter {
+    /// A writer dropped before [`LogWriter::finish`] belongs to a failed run: its partial file
+    /// goes (on a full disk it is what filled it).
+    fn drop(&mut self) {
+        let _ = std::fs::remove_file(&self.partial);
+    }
+}
+
 impl RunLog {
     /// Writes the log as CSV (shortest round-trip float formatting: reading it back gives
     /// the same numbers bit for bit).
@@ -109,27 +302,7 @@ impl RunLog {
         let mut w = BufWriter::new(f);
         writeln!(w, "{}", header(self.n)).map_err(io)?;
         for r in &self.rows {
-            let mut line = format!("{}", r.t);
-            for v in r.q[..self.n]
-                .iter()
-                .chain(&r.qd[..self.n])
-                .chain(&r.tau[..self.n])
-            {
-                line += &format!(",{v}");
-            }
-            line += &format!(
-                ",{},{},{},{},{},{},{},{},{}",
-                r.phase,
-                r.mode,
-                r.energy,
-                r.motor_work,
-                r.motor_work_abs,
-                r.friction_dissipation,
-                r.disturbance_work,
-                r.latency_us,
-                r.status
-            );
-            writeln!(w, "{line}").map_err(io)?;
+            write_row(&mut w, self.n, r).map_err(io)?;
         }
         w.flush().map_err(io)
     }
@@ -216,6 +389,54 @@ pub fn percentile(sorted: &[f64], p: f64) -> Option<f64> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The streamed log keeps ticks k ≡ 0 (mod every) and the last one, takes late phases
+    /// while a row is pending, appears under its name only when finished, and a writer dropped
+    /// unfinished (a failed run) leaves no file at all.
+    #[test]
+    fn streamed_log_decimates_and_appears_only_when_finished() {
+        assert_eq!(LogEvery::Auto.every(3_000), 1);
+        assert_eq!(LogEvery::Auto.every(AUTO_MAX_ROWS), 1);
+        assert_eq!(LogEvery::Auto.every(3_600_000), 18);
+        assert_eq!("full".parse::<LogEvery>(), Ok(LogEvery::Ticks(1)));
+        assert!("0".parse::<LogEvery>().is_err());
+        let dir = std::env::temp_dir().join(format!("eo-logwriter-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let p = dir.join("run.csv");
+        let mut w = LogWriter::create(&p, 2, 5000, LogEvery::Ticks(7)).unwrap();
+        for k in 0..5000u64 {
+            let r = Row {
+                t: k as f64 * 1e-3,
+                phase: f64::NAN,
+                ..Row::default()
+            };
+            w.push(k, r).unwrap();
+            // The phase of tick k − 3 arrives now.
+            if let Some(r) = k.checked_sub(3).and_then(|j| w.row_mut(j)) {
+                r.phase = 0.5;
+            }
+        }
+        assert!(!p.exists(), "the log appeared before the run finished");
+        let expect: Vec<u64> = (0..5000).filter(|k| k % 7 == 0 || *k == 4999).collect();
+        assert_eq!(w.rows(), expect.len() as u64);
+        w.finish().unwrap();
+        let back = RunLog::read_csv(&p).unwrap();
+        let ticks: Vec<u64> = back
+            .rows
+            .iter()
+            .map(|r| (r.t * 1e3).round() as u64)
+            .collect();
+        assert_eq!(ticks, expect);
+        for (r, k) in back.rows.iter().zip(&expect) {
+            // Phases of ticks 4997.. would have come after the last tick.
+            assert_eq!(r.phase.is_nan(), *k >= 4997, "tick {k}");
+        }
+        let q = dir.join("failed.csv");
+        let w = LogWriter::create(&q, 2, 10, LogEvery::Auto).unwrap();
+        drop(w);
+        assert_eq!(std::fs::read_dir(&dir).unwrap().count(), 1, "only run.csv");
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
 
     #[test]
     fn csv_round_trip_is_exact_and_bad_files_are_errors() {

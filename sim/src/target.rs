@@ -334,7 +334,13 @@ pub struct TargetSummary {
     /// Whether the controller's start waited for a flashed table (empty image at boot).
     #[serde(default)]
     pub start_deferred: bool,
+    /// Mode changes not kept (nor printed) past [`MAX_MODE_EVENTS`].
+    #[serde(default)]
+    pub mode_events_dropped: u64,
 }
+
+/// Mode changes a target keeps and prints (memory stays bounded in a long run).
+pub const MAX_MODE_EVENTS: usize = 256;
 
 fn mode_name(m: Mode) -> String {
     format!("{m:?}")
@@ -400,9 +406,13 @@ pub fn run_target_with_flash<const N: usize>(
                 tick: board.last.map(|(f, _)| f.tick).unwrap_or(0),
                 mode: mode_name(mode),
             };
-            let _ = writeln!(out, "{}", serde_json::to_string(&ev).unwrap_or_default());
-            let _ = out.flush();
-            summary.mode_events.push(ev);
+            if summary.mode_events.len() < MAX_MODE_EVENTS {
+                let _ = writeln!(out, "{}", serde_json::to_string(&ev).unwrap_or_default());
+                let _ = out.flush();
+                summary.mode_events.push(ev);
+            } else {
+                summary.mode_events_dropped += 1;
+            }
         }
         if board.shutdown_seen() && cfg.exit_on_shutdown {
             break;
