@@ -437,7 +437,7 @@ pub fn run(cmd: SimCommand) -> Result<()> {
         }
         SimCommand::Cleanup(a) => {
             let c = transport::cleanup(&Instance::new(&a.instance)?)?;
-            println!("{}", serde_json::to_string(&c)?);
+            crate::outln!("{}", serde_json::to_string(&c)?)?;
             Ok(())
         }
         SimCommand::Pingpong(a) => cmd_pingpong(&a),
@@ -458,9 +458,9 @@ fn cmd_pingpong(a: &PingpongArgs) -> Result<()> {
     };
     let r = pingpong::measure(&exe, a.n, a.wait)?;
     if a.json {
-        println!("{}", serde_json::to_string_pretty(&r)?);
+        crate::outln!("{}", serde_json::to_string_pretty(&r)?)?;
     } else {
-        println!(
+        crate::outln!(
             "pingpong wait {}  n {}  {:.0} round trips/s  RTT µs p50 {:.1} p99 {:.1} p99.9 {:.1} max {:.1}",
             r.wait,
             r.n,
@@ -469,7 +469,7 @@ fn cmd_pingpong(a: &PingpongArgs) -> Result<()> {
             r.rtt_us.p99,
             r.rtt_us.p999,
             r.rtt_us.max
-        );
+        )?;
     }
     Ok(())
 }
@@ -504,7 +504,7 @@ fn plant_session(a: &PlantArgs, inst: &Instance) -> Result<()> {
     let text = serde_json::to_string_pretty(&summary)?;
     match &a.summary {
         Some(p) => std::fs::write(p, text).with_context(|| format!("write {}", p.display()))?,
-        None => println!("{text}"),
+        None => crate::outln!("{text}")?,
     }
     Ok(())
 }
@@ -547,7 +547,7 @@ fn target_for<const N: usize>(
         anticipate: a.clock == Clock::Realtime,
         ..TargetRunConfig::default()
     };
-    println!("READY");
+    crate::outln!("READY")?;
     let mut out = std::io::stdout();
     let r = run_target_with_flash(ep, ctrl, &tc, &mut out, flash.as_mut());
     Ok(r?)
@@ -570,7 +570,7 @@ fn target_session(a: &TargetArgs, inst: &Instance) -> Result<()> {
     let text = serde_json::to_string_pretty(&s)?;
     match &a.summary {
         Some(p) => std::fs::write(p, text).with_context(|| format!("write {}", p.display()))?,
-        None => println!("{text}"),
+        None => crate::outln!("{text}")?,
     }
     Ok(())
 }
@@ -659,15 +659,21 @@ pub fn cmd_run_with(
 
 fn print_run(s: &RunSummary, json: bool) -> Result<()> {
     if json {
-        println!("{}", serde_json::to_string_pretty(s)?);
+        crate::outln!("{}", serde_json::to_string_pretty(s)?)?;
         return Ok(());
     }
     let p = &s.plant;
-    println!(
+    crate::outln!(
         "instance {}  clock {}  wait {}  ticks {}  sim {:.3} s  wall {:.3} s  ({:.0} ticks/s)",
-        p.instance, p.clock, p.wait, p.ticks, p.sim_seconds, p.wall_seconds, p.ticks_per_second
-    );
-    println!(
+        p.instance,
+        p.clock,
+        p.wait,
+        p.ticks,
+        p.sim_seconds,
+        p.wall_seconds,
+        p.ticks_per_second
+    )?;
+    crate::outln!(
         "deadline misses {}  timeout ticks {}  late {}  latency µs p50 {:.1} p99 {:.1} p99.9 {:.1} max {:.1}",
         p.deadline_misses,
         p.command_timeout_ticks,
@@ -676,19 +682,23 @@ fn print_run(s: &RunSummary, json: bool) -> Result<()> {
         p.latency_us.p99,
         p.latency_us.p999,
         p.latency_us.max
-    );
-    println!(
+    )?;
+    crate::outln!(
         "energy {:.6} → {:.6} J  motor work {:.6} J  friction {:.6} J  residual {:.3e} J",
-        p.energy_start, p.energy_end, p.motor_work, p.friction_dissipation, p.balance_residual
-    );
-    println!(
+        p.energy_start,
+        p.energy_end,
+        p.motor_work,
+        p.friction_dissipation,
+        p.balance_residual
+    )?;
+    crate::outln!(
         "target: {} frames, final mode {}, shm left {}",
         s.target.frames,
         s.target.mode,
         s.shm_left.len()
-    );
+    )?;
     if let Some(l) = &p.log {
-        println!("log {l}");
+        crate::outln!("log {l}")?;
     }
     Ok(())
 }
@@ -760,10 +770,10 @@ fn cmd_bench(a: &BenchArgs) -> Result<()> {
             "median_pingpong_over_lockstep": med_ratio,
             "median_median_rate_ratio": med_ratio_p50,
         });
-        println!("{}", serde_json::to_string_pretty(&v)?);
+        crate::outln!("{}", serde_json::to_string_pretty(&v)?)?;
     } else {
         for r in &rounds {
-            println!(
+            crate::outln!(
                 "wait {}: pingpong {:.0} round trips/s (RTT p50 {:.1} µs), lockstep {:.0} ticks/s (latency p50 {:.1} µs, tick p50 {:.1} µs), ratio {:.2}; median rates: {:.0} vs {:.0} /s, ratio {:.2}",
                 a.wait,
                 get("pingpong_round_trips_per_second")(r),
@@ -777,12 +787,13 @@ fn cmd_bench(a: &BenchArgs) -> Result<()> {
                 get("pingpong_median_rate")(r),
                 get("lockstep_median_rate")(r),
                 get("median_rate_ratio")(r),
-            );
+            )?;
         }
-        println!(
+        crate::outln!(
             "wait {}: median of {} rounds: pingpong {med_pp:.0} round trips/s, lockstep {med_ls:.0} ticks/s, ratio {med_ratio:.2}; ratio of median rates {med_ratio_p50:.2}; in-process plant tick {plant_us:.2} µs, controller step {ctrl_us:.2} µs",
-            a.wait, a.rounds
-        );
+            a.wait,
+            a.rounds
+        )?;
     }
     Ok(())
 }

@@ -10,6 +10,7 @@
 //! - [`runner`]: starts both processes, waits, stops, cleans up.
 //! - [`process`]: termination signals, children that die with their parent, signal exits.
 //! - [`cli`]: the `eigenorbit sim …` subcommands; [`pingpong`]: the raw transport baseline.
+//! - [`console`]: stdout for every command, errors instead of panics (closed pipe, full disk).
 //! - [`rng`]: the seeded noise generator the plant uses.
 //! - [`stats`]: bounded-memory latency statistics of long runs.
 //! - [`baselines`]: conventional time-indexed trackers, measured in the same harness as the
@@ -19,6 +20,7 @@
 
 pub mod baselines;
 pub mod cli;
+pub mod console;
 pub mod flash_image;
 pub mod flash_service;
 pub mod model_file;

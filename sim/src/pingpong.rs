@@ -30,7 +30,7 @@ pub struct PingpongResult {
 /// shutdown frame (or 10 s without one). `sim pingpong --peer` runs it in the spawned process.
 pub fn serve_peer(inst: &Instance, wait: Wait) -> Result<()> {
     let ep = TargetEndpoint::new(inst, wait)?;
-    println!("READY");
+    crate::outln!("READY")?;
     loop {
         match ep.sensors.recv_timeout(Duration::from_secs(10))? {
             Some(f) if f.status & status::SHUTDOWN != 0 => return Ok(()),

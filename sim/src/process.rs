@@ -22,6 +22,9 @@ use std::os::unix::process::CommandExt;
 use std::process::Command;
 use std::sync::atomic::{AtomicI32, Ordering};
 
+/// The signal of a write to a closed pipe (the status a Unix tool leaves with then).
+pub const SIGPIPE: i32 = libc::SIGPIPE;
+
 /// The termination signals caught while a [`TerminationGuard`] lives.
 const SIGNALS: [libc::c_int; 3] = [libc::SIGTERM, libc::SIGINT, libc::SIGHUP];
 

@@ -1,6 +1,7 @@
 //! `eigenorbit demo`: the arguments of the end-to-end demo ([`crate::demo`]) and its report as
 //! text or JSON.
 
+use eigenorbit_sim::outln;
 use std::path::PathBuf;
 
 use anyhow::Result;
@@ -76,16 +77,16 @@ pub fn run(a: &DemoArgs) -> Result<()> {
         "telemetry_table": p.telemetry_table,
     });
     if a.json {
-        println!("{}", serde_json::to_string_pretty(&v)?);
+        outln!("{}", serde_json::to_string_pretty(&v)?)?;
     } else {
-        println!(
+        outln!(
             "brake orbit  E* = {:.3} J  T = {:.4} s  ({} samples) → {}",
             table.energy(),
             table.period(),
             table.len(),
             table_path.display()
-        );
-        println!(
+        )?;
+        outln!(
             "flash sil:{}  {} bytes in {} chunks, {:.3} s, slot {} verified active → {}",
             p.instance,
             fl.bytes,
@@ -93,26 +94,33 @@ pub fn run(a: &DemoArgs) -> Result<()> {
             fl.seconds,
             fl.slot,
             flash_path.display()
-        );
-        println!(
+        )?;
+        outln!(
             "SIL lockstep {} ticks in {:.2} s wall ({:.0} ticks/s), deadline misses {}",
-            p.ticks, p.wall_seconds, p.ticks_per_second, p.deadline_misses
-        );
-        println!("final controller mode {}", r.run.target.mode);
-        println!("over t ≥ {window:.1} s:");
-        println!("  transverse RMS   {:.4} rad", f.transverse_rms);
-        println!(
+            p.ticks,
+            p.wall_seconds,
+            p.ticks_per_second,
+            p.deadline_misses
+        )?;
+        outln!("final controller mode {}", r.run.target.mode)?;
+        outln!("over t ≥ {window:.1} s:")?;
+        outln!("  transverse RMS   {:.4} rad", f.transverse_rms)?;
+        outln!(
             "  energy error     {:.4} (relative RMS)",
             f.energy_error_rel
-        );
-        println!("  effort ratio     {:.4}", f.effort_ratio);
-        println!(
+        )?;
+        outln!("  effort ratio     {:.4}", f.effort_ratio)?;
+        outln!(
             "energy {:.4} → {:.4} J, motor work {:.4} J, friction {:.4} J, book residual {:.2e} J",
-            p.energy_start, p.energy_end, p.motor_work, p.friction_dissipation, p.balance_residual
-        );
-        println!("log {}", log_path.display());
+            p.energy_start,
+            p.energy_end,
+            p.motor_work,
+            p.friction_dissipation,
+            p.balance_residual
+        )?;
+        outln!("log {}", log_path.display())?;
         for pl in &r.plots {
-            println!("plot {}", pl.display());
+            outln!("plot {}", pl.display())?;
         }
     }
     Ok(())

@@ -3,6 +3,7 @@
 
 use anyhow::Result;
 use clap::Args;
+use eigenorbit_sim::outln;
 use serde_json::json;
 
 use crate::eval::{Metrics, Scenario, run_scenario, scenario};
@@ -29,10 +30,15 @@ pub fn run_eval(a: &EvalArgs) -> Result<()> {
                 Some(c) => format!("toroidal class ({}, {})", c[0], c[1]),
                 None => format!("brake orbit of mode {}", s.mode),
             };
-            println!(
+            outln!(
                 "{:<28} {orbit}  E* {} J  friction estimate {}x truth  {} counts  noise {} rad  adapt {}",
-                s.name, s.energy, s.friction_estimate, s.counts_per_rev, s.noise_std_rad, s.adapt
-            );
+                s.name,
+                s.energy,
+                s.friction_estimate,
+                s.counts_per_rev,
+                s.noise_std_rad,
+                s.adapt
+            )?;
         }
         return Ok(());
     }
@@ -42,7 +48,7 @@ pub fn run_eval(a: &EvalArgs) -> Result<()> {
     };
     let mut results: Vec<Metrics> = Vec::new();
     if !a.json {
-        println!(
+        outln!(
             "{:<28} {:<25} {:>10} {:>9} {:>8} {:>8} {:>9} {:>7} {:>8} {:>6}",
             "scenario",
             "controller",
@@ -54,14 +60,14 @@ pub fn run_eval(a: &EvalArgs) -> Result<()> {
             "lock/s",
             "recov/s",
             "s_f"
-        );
+        )?;
     }
     for s in &scenarios {
         let rows = run_scenario(s)?;
         if !a.json {
             for r in &rows {
                 let opt = |v: Option<f64>| v.map_or("-".to_string(), |x| format!("{x:.2}"));
-                println!(
+                outln!(
                     "{:<28} {:<25} {:>10.2e} {:>9.2e} {:>8.4} {:>8.4} {:>9.4} {:>7} {:>8} {:>6.3}",
                     r.scenario,
                     r.controller,
@@ -73,16 +79,16 @@ pub fn run_eval(a: &EvalArgs) -> Result<()> {
                     opt(r.lock_time_s),
                     opt(r.recovery_time_s),
                     r.friction_scale
-                );
+                )?;
             }
         }
         results.extend(rows);
     }
     if a.json {
-        println!(
+        outln!(
             "{}",
             serde_json::to_string_pretty(&json!({ "results": results }))?
-        );
+        )?;
     }
     Ok(())
 }

@@ -1,6 +1,7 @@
 //! `eigenorbit family brake|torus`: families of orbits over an energy range, printed as text or
 //! JSON and optionally written as one table per orbit plus `family.json`.
 
+use eigenorbit_sim::outln;
 use std::io::IsTerminal;
 use std::path::PathBuf;
 
@@ -151,21 +152,21 @@ pub fn run_family_brake(a: &FamilyBrakeArgs) -> Result<()> {
                 .with_context(|| format!("writing {}", dir.join("family.json").display()))?;
         }
         if a.model.json {
-            println!("{}", serde_json::to_string_pretty(&doc)?);
+            outln!("{}", serde_json::to_string_pretty(&doc)?)?;
         } else {
             for f in &fams {
-                println!("mode {} (ω = {:.6} rad/s): {} orbits, {}", f.mode, f.omega, f.orbits.len(), f.end);
-                println!("  E/J          T/s            q0/rad                              closure    drift      max|λ|      stable");
+                outln!("mode {} (ω = {:.6} rad/s): {} orbits, {}", f.mode, f.omega, f.orbits.len(), f.end)?;
+                outln!("  E/J          T/s            q0/rad                              closure    drift      max|λ|      stable")?;
                 for o in &f.orbits {
                     let q: Vec<String> = o.initial.q.iter().map(|x| format!("{x:+.6}")).collect();
-                    println!("  {:<12.6} {:<14.9} [{:<32}] {:<10.2e} {:<10.2e} {:<11.4} {}",
+                    outln!("  {:<12.6} {:<14.9} [{:<32}] {:<10.2e} {:<10.2e} {:<11.4} {}",
                         o.energy, o.period, q.join(", "), o.closure_residual, o.energy_drift,
-                        o.floquet.max_modulus, o.stable);
+                        o.floquet.max_modulus, o.stable)?;
                 }
             }
             let min = counts.iter().filter_map(|c| c["distinct"].as_u64()).min().unwrap_or(0);
             let max = counts.iter().filter_map(|c| c["distinct"].as_u64()).max().unwrap_or(0);
-            println!("distinct brake orbits per energy: {min}..={max} (Seifert: at least N = {})", m.links().len());
+            outln!("distinct brake orbits per energy: {min}..={max} (Seifert: at least N = {})", m.links().len())?;
         }
         Ok(())
     })
@@ -231,17 +232,17 @@ pub fn run_family_torus(a: &FamilyTorusArgs) -> Result<()> {
                 .with_context(|| format!("writing {}", p.display()))?;
         }
         if a.model.json {
-            println!("{}", serde_json::to_string_pretty(&doc)?);
+            outln!("{}", serde_json::to_string_pretty(&doc)?)?;
         } else {
-            println!("class {class:?}: {} orbits, {}", fam.orbits.len(), fam.end);
-            println!("  E/J          T/s            closure    drift      max|λ|       action/J·s");
+            outln!("class {class:?}: {} orbits, {}", fam.orbits.len(), fam.end)?;
+            outln!("  E/J          T/s            closure    drift      max|λ|       action/J·s")?;
             for t in &fam.orbits {
                 let o = &t.orbit;
-                println!("  {:<12.6} {:<14.9} {:<10.2e} {:<10.2e} {:<12.4e} {:.9}",
-                    o.energy, o.period, o.closure_residual, o.energy_drift, o.floquet.max_modulus, t.action);
+                outln!("  {:<12.6} {:<14.9} {:<10.2e} {:<10.2e} {:<12.4e} {:.9}",
+                    o.energy, o.period, o.closure_residual, o.energy_drift, o.floquet.max_modulus, t.action)?;
             }
             for p in &tables {
-                println!("table {}", p.display());
+                outln!("table {}", p.display())?;
             }
         }
         Ok(())

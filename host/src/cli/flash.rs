@@ -1,6 +1,7 @@
 //! `eigenorbit flash`: the arguments, a progress bar, and the result as text or JSON, over the
 //! flash client ([`crate::flash_client`]).
 
+use eigenorbit_sim::{out, outln};
 use std::path::PathBuf;
 
 use clap::Args;
@@ -72,18 +73,18 @@ pub fn run(a: &FlashArgs) -> anyhow::Result<()> {
         t => act(a, connect(t)?.as_mut(), image.as_ref())?,
     };
     if a.json {
-        println!("{}", serde_json::to_string_pretty(&status_json(&r))?);
+        outln!("{}", serde_json::to_string_pretty(&status_json(&r))?)?;
     } else {
         if let Some(i) = &image {
             let s = r.active_slot().map_or("?", slot_name);
-            println!(
+            outln!(
                 "flashed {} bytes (crc {:08x}, T = {:.6} s) into slot {s}; verified, active",
                 i.bytes.len(),
                 i.crc,
                 i.period
-            );
+            )?;
         }
-        print!("{}", format_status(&r));
+        out!("{}", format_status(&r))?;
     }
     Ok(())
 }

@@ -5,6 +5,7 @@ use anyhow::Result;
 use clap::Args;
 use eigenorbit_firmware::model::Vector;
 use eigenorbit_orbits::jacobi::geodesic::{GeodesicOptions, geodesic};
+use eigenorbit_sim::outln;
 use serde_json::json;
 
 use super::args::{ModelArgs, load_model, parse_vector};
@@ -55,16 +56,16 @@ pub fn run_geodesic(a: &GeodesicArgs) -> Result<()> {
                 "energy_error": g.energy_error,
                 "relax_iterations": g.history.len().saturating_sub(1),
             });
-            println!("{}", serde_json::to_string_pretty(&out)?);
+            outln!("{}", serde_json::to_string_pretty(&out)?)?;
         } else {
-            println!("geodesic of `{}` at E = {} J", a.model.model, g.energy);
-            println!("from      {:?} rad", v(&g.from));
-            println!("to        {:?} rad", v(&g.to));
-            println!("q̇(0)      {:?} rad/s", v(&g.velocity));
-            println!("time      {:.9} s", g.time);
-            println!("length    {:.9} J·s (Jacobi = action)", g.length);
-            println!("simulated: closest approach to q_B {:.3e} rad at t = {:.9} s, energy error {:.1e} J",
-                g.miss_distance, g.miss_time, g.energy_error);
+            outln!("geodesic of `{}` at E = {} J", a.model.model, g.energy)?;
+            outln!("from      {:?} rad", v(&g.from))?;
+            outln!("to        {:?} rad", v(&g.to))?;
+            outln!("q̇(0)      {:?} rad/s", v(&g.velocity))?;
+            outln!("time      {:.9} s", g.time)?;
+            outln!("length    {:.9} J·s (Jacobi = action)", g.length)?;
+            outln!("simulated: closest approach to q_B {:.3e} rad at t = {:.9} s, energy error {:.1e} J",
+                g.miss_distance, g.miss_time, g.energy_error)?;
         }
         Ok(())
     })

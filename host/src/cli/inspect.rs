@@ -1,6 +1,7 @@
 //! `eigenorbit inspect FILE.eorb`: the header, the checks and a summary of an orbit table,
 //! optionally against a model's fingerprint.
 
+use eigenorbit_sim::outln;
 use std::path::PathBuf;
 
 use anyhow::{Context, Result, bail};
@@ -79,51 +80,57 @@ pub fn run_inspect(a: &InspectArgs) -> Result<()> {
         "crc": format!("{:08x}", h.crc), "file_len": bytes.len(),
     });
     if a.json {
-        println!(
+        outln!(
             "{}",
             serde_json::to_string_pretty(&json!({
                 "file": a.file.display().to_string(), "header": header,
                 "checks": "ok", "table": summary,
             }))?
-        );
+        )?;
     } else {
-        println!("file          {}", a.file.display());
-        println!(
+        outln!("file          {}", a.file.display())?;
+        outln!(
             "header        EORB v{}, N = {}, payload {} bytes, CRC {:08x}",
-            h.version, h.n_links, h.payload_len, h.crc
-        );
-        println!("checks        ok (magic, version, length, CRC, values, seam closure)");
+            h.version,
+            h.n_links,
+            h.payload_len,
+            h.crc
+        )?;
+        outln!("checks        ok (magic, version, length, CRC, values, seam closure)")?;
         if let Some(fc) = summary.get("fingerprint_check").filter(|v| !v.is_null()) {
-            println!(
+            outln!(
                 "model check   {}",
                 if fc["ok"].as_bool() == Some(true) {
                     "fingerprint matches".to_string()
                 } else {
                     fc["error"].as_str().unwrap_or("").to_string()
                 }
-            );
+            )?;
         }
-        println!(
+        outln!(
             "kind          {} class {}",
             summary["kind"].as_str().unwrap_or(""),
             summary["class"]
-        );
-        println!("energy        {} J", summary["energy"]);
-        println!(
+        )?;
+        outln!("energy        {} J", summary["energy"])?;
+        outln!(
             "period        {} s ({} samples, dt = {} s)",
-            summary["period"], summary["samples"], summary["dt"]
-        );
-        println!(
+            summary["period"],
+            summary["samples"],
+            summary["dt"]
+        )?;
+        outln!(
             "fingerprint   {}",
             summary["fingerprint"].as_str().unwrap_or("")
-        );
-        println!("multipliers   {}", summary["floquet"]);
-        println!("stable        {}", summary["stable"]);
-        println!(
+        )?;
+        outln!("multipliers   {}", summary["floquet"])?;
+        outln!("stable        {}", summary["stable"])?;
+        outln!(
             "q range       {} .. {} rad",
-            summary["q_min"], summary["q_max"]
-        );
-        println!("|q̇| max       {} rad/s", summary["qdot_abs_max"]);
+            summary["q_min"],
+            summary["q_max"]
+        )?;
+        outln!("|q̇| max       {} rad/s", summary["qdot_abs_max"])?;
     }
     Ok(())
 }

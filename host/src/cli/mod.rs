@@ -10,7 +10,9 @@ use std::process::ExitCode;
 
 use anyhow::Result;
 use clap::{Parser, Subcommand};
+use eigenorbit_sim::console::{self, Leave};
 use eigenorbit_sim::process;
+use std::io::Write;
 
 pub mod args;
 pub mod demo;
@@ -71,13 +73,33 @@ pub enum Command {
 }
 
 /// Parses the command line, runs it and maps errors to a message on stderr and exit code 1
-/// (clap's own usage errors exit with 2).
+/// (clap's own usage errors exit with 2). Every command prints through
+/// [`eigenorbit_sim::console`]: a closed pipe on stdout (`eigenorbit eval | head -1`) ends the
+/// process quietly with SIGPIPE's status, as a Unix tool does; any other failed write
+/// (`> /dev/full`) is an error with status 1; nothing panics.
 pub fn main() -> ExitCode {
-    let cli = Cli::parse();
-    match run(cli) {
-        Ok(()) => ExitCode::SUCCESS,
-        Err(e) => {
-            eprintln!("error: {}", error_message(&e));
+    let cli = match Cli::try_parse() {
+        Ok(cli) => cli,
+        // `--help` and `--version` go to stdout through the same writer as every command.
+        Err(e) if !e.use_stderr() => {
+            let text = e.render().to_string();
+            return leave(console::finish(
+                eigenorbit_sim::out!("{text}").map_err(Into::into),
+            ));
+        }
+        Err(e) => e.exit(),
+    };
+    leave(console::finish(run(cli)))
+}
+
+fn leave(outcome: (Leave, Option<anyhow::Error>)) -> ExitCode {
+    match outcome {
+        (Leave::Success, _) => ExitCode::SUCCESS,
+        (Leave::ClosedPipe, _) => process::exit_by_signal(process::SIGPIPE),
+        (Leave::Failure, e) => {
+            let msg = e.as_ref().map(error_message).unwrap_or_default();
+            // stderr may be closed or full too: that is not worth a panic.
+            let _ = writeln!(std::io::stderr(), "error: {msg}");
             // Stopped by SIGTERM/SIGINT/SIGHUP (a SIL process or a runner): leave with that
             // signal's status, as a Unix tool does.
             if let Some(sig) = process::termination_requested() {

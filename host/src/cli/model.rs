@@ -4,6 +4,7 @@
 use anyhow::Result;
 use clap::{Args, Subcommand};
 use eigenorbit_orbits::modes::linear_modes;
+use eigenorbit_sim::{out, outln};
 use serde_json::json;
 
 use super::args::{ModelArgs, load_model};
@@ -32,7 +33,7 @@ pub fn run_model_show(a: &ModelShowArgs) -> Result<()> {
     let model = load_model(&a.model)?;
     with_model!(&model, m => {
         if a.toml {
-            print!("{}", model_file::to_toml(m));
+            out!("{}", model_file::to_toml(m))?;
             return Ok(());
         }
         let links: Vec<_> = m.links().iter().map(|l| json!({
@@ -50,19 +51,19 @@ pub fn run_model_show(a: &ModelShowArgs) -> Result<()> {
                 "potential_max": m.potential_max(),
                 "fingerprint": m.fingerprint().to_string(),
             });
-            println!("{}", serde_json::to_string_pretty(&v)?);
+            outln!("{}", serde_json::to_string_pretty(&v)?)?;
         } else {
-            println!("model        {}", a.model.model);
-            println!("links        {}", links.len());
-            println!("gravity      {} m/s²", m.gravity());
-            println!("U_max        {:.6} J (all links up)", m.potential_max());
-            println!("fingerprint  {}", m.fingerprint());
-            println!();
-            println!("link  mass/kg  length/m  com/m    inertia/kg·m²  viscous  coulomb  torque_limit/N·m");
+            outln!("model        {}", a.model.model)?;
+            outln!("links        {}", links.len())?;
+            outln!("gravity      {} m/s²", m.gravity())?;
+            outln!("U_max        {:.6} J (all links up)", m.potential_max())?;
+            outln!("fingerprint  {}", m.fingerprint())?;
+            outln!()?;
+            outln!("link  mass/kg  length/m  com/m    inertia/kg·m²  viscous  coulomb  torque_limit/N·m")?;
             for (i, l) in m.links().iter().enumerate() {
                 let lim = if l.torque_limit.is_finite() { format!("{}", l.torque_limit) } else { "none".into() };
-                println!("{:<5} {:<8} {:<9} {:<8} {:<14.6} {:<8} {:<8} {}",
-                    i + 1, l.mass, l.length, l.com, l.inertia, l.viscous, l.coulomb, lim);
+                outln!("{:<5} {:<8} {:<9} {:<8} {:<14.6} {:<8} {:<8} {}",
+                    i + 1, l.mass, l.length, l.com, l.inertia, l.viscous, l.coulomb, lim)?;
             }
         }
         Ok(())
@@ -74,21 +75,21 @@ pub fn run_modes(a: &ModelArgs) -> Result<()> {
     let model = load_model(a)?;
     let modes = with_model!(&model, m => linear_modes(m)?);
     if a.json {
-        println!(
+        outln!(
             "{}",
             serde_json::to_string_pretty(&json!({ "model": a.model, "modes": modes }))?
-        );
+        )?;
     } else {
-        println!(
+        outln!(
             "linear normal modes of `{}` at q = 0 (K v = ω² M(0) v)",
             a.model
-        );
-        println!(
+        )?;
+        outln!(
             "mode  ω²/(rad/s)²      ω/(rad/s)     f/Hz        T/s         shape (max component = 1)"
-        );
+        )?;
         for m in &modes {
             let shape: Vec<String> = m.shape.iter().map(|x| format!("{x:+.6}")).collect();
-            println!(
+            outln!(
                 "{:<5} {:<16.12} {:<13.9} {:<11.7} {:<11.7} [{}]",
                 m.index,
                 m.omega_squared,
@@ -96,7 +97,7 @@ pub fn run_modes(a: &ModelArgs) -> Result<()> {
                 m.frequency_hz,
                 m.period,
                 shape.join(", ")
-            );
+            )?;
         }
     }
     Ok(())

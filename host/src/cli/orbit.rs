@@ -1,6 +1,7 @@
 //! `eigenorbit orbit brake|torus`: one periodic orbit, printed as text or JSON and optionally
 //! written as a table; the JSON forms of orbits that the family commands reuse.
 
+use eigenorbit_sim::outln;
 use std::path::{Path, PathBuf};
 
 use anyhow::{Result, bail};
@@ -105,34 +106,35 @@ pub fn one_orbit<const N: usize>(
         .map_err(|first| anyhow::anyhow!("no orbit of class {class:?} found at E = {e} J: {first}"))
 }
 
-fn print_orbit_text<const N: usize>(o: &PeriodicOrbit<N>) {
+fn print_orbit_text<const N: usize>(o: &PeriodicOrbit<N>) -> Result<()> {
     let v = |x: &[f64]| {
         x.iter()
             .map(|a| format!("{a:+.9}"))
             .collect::<Vec<_>>()
             .join(", ")
     };
-    println!("brake orbit, mode {}", o.mode.unwrap_or(0));
-    println!("energy            {:.9} J", o.energy);
-    println!("period            {:.12} s", o.period);
+    outln!("brake orbit, mode {}", o.mode.unwrap_or(0))?;
+    outln!("energy            {:.9} J", o.energy)?;
+    outln!("period            {:.12} s", o.period)?;
     for (i, tp) in o.turning_points.iter().enumerate() {
-        println!("turning point {}   [{}] rad", i + 1, v(tp.as_slice()));
+        outln!("turning point {}   [{}] rad", i + 1, v(tp.as_slice()))?;
     }
-    println!("closure residual  {:.3e}", o.closure_residual);
-    println!("energy drift      {:.3e} (relative)", o.energy_drift);
+    outln!("closure residual  {:.3e}", o.closure_residual)?;
+    outln!("energy drift      {:.3e} (relative)", o.energy_drift)?;
     for z in &o.floquet.multipliers {
-        println!(
+        outln!(
             "multiplier        {:+.9} {:+.9}i  |λ| = {:.9}",
             z.re,
             z.im,
             z.norm()
-        );
+        )?;
     }
-    println!("det monodromy     {:.12}", o.floquet.determinant);
-    println!("stable            {}", o.stable);
+    outln!("det monodromy     {:.12}", o.floquet.determinant)?;
+    outln!("stable            {}", o.stable)?;
+    Ok(())
 }
 
-fn print_torus_text<const N: usize>(t: &ToroidalOrbit<N>) {
+fn print_torus_text<const N: usize>(t: &ToroidalOrbit<N>) -> Result<()> {
     let o = &t.orbit;
     let f = |x: &[f64]| {
         x.iter()
@@ -140,20 +142,22 @@ fn print_torus_text<const N: usize>(t: &ToroidalOrbit<N>) {
             .collect::<Vec<_>>()
             .join(", ")
     };
-    println!("toroidal orbit, class {:?}", o.class);
-    println!("energy            {:.9} J", o.energy);
-    println!("period            {:.12} s", o.period);
-    println!("q(0)              [{}] rad", f(o.initial.q.as_slice()));
-    println!("q̇(0)              [{}] rad/s", f(o.initial.qd.as_slice()));
-    println!("closure residual  {:.3e} (modulo 2πα)", o.closure_residual);
-    println!("energy drift      {:.3e} (relative)", o.energy_drift);
-    println!("action ∫2T dt     {:.9} J·s", t.action);
-    println!(
+    outln!("toroidal orbit, class {:?}", o.class)?;
+    outln!("energy            {:.9} J", o.energy)?;
+    outln!("period            {:.12} s", o.period)?;
+    outln!("q(0)              [{}] rad", f(o.initial.q.as_slice()))?;
+    outln!("q̇(0)              [{}] rad/s", f(o.initial.qd.as_slice()))?;
+    outln!("closure residual  {:.3e} (modulo 2πα)", o.closure_residual)?;
+    outln!("energy drift      {:.3e} (relative)", o.energy_drift)?;
+    outln!("action ∫2T dt     {:.9} J·s", t.action)?;
+    outln!(
         "Jacobi length     {:.9} J·s (path), {:.9} (string)",
-        t.path_length, t.string_length
-    );
-    println!("max |λ|           {:.6e}", o.floquet.max_modulus);
-    println!("stable            {}", o.stable);
+        t.path_length,
+        t.string_length
+    )?;
+    outln!("max |λ|           {:.6e}", o.floquet.max_modulus)?;
+    outln!("stable            {}", o.stable)?;
+    Ok(())
 }
 
 fn numbered(path: &Path, k: usize) -> PathBuf {
@@ -188,11 +192,11 @@ pub fn run_orbit_brake(a: &OrbitBrakeArgs) -> Result<()> {
             if let Some(p) = &a.out {
                 v["table"] = json!(p.display().to_string());
             }
-            println!("{}", serde_json::to_string_pretty(&v)?);
+            outln!("{}", serde_json::to_string_pretty(&v)?)?;
         } else {
-            print_orbit_text(&o);
+            print_orbit_text(&o)?;
             if let Some(p) = &a.out {
-                println!("table             {} ({samples} samples)", p.display());
+                outln!("table             {} ({samples} samples)", p.display())?;
             }
         }
         Ok(())
@@ -237,19 +241,19 @@ pub fn run_orbit_torus(a: &OrbitTorusArgs) -> Result<()> {
         }).collect();
         if a.model.json {
             let doc = if a.all { json!({ "orbits": docs }) } else { docs[0].clone() };
-            println!("{}", serde_json::to_string_pretty(&doc)?);
+            outln!("{}", serde_json::to_string_pretty(&doc)?)?;
         } else {
             if a.all {
-                println!("{} distinct orbits of class {class:?} at E = {} J", orbits.len(), a.energy);
+                outln!("{} distinct orbits of class {class:?} at E = {} J", orbits.len(), a.energy)?;
             }
             for (k, t) in orbits.iter().enumerate() {
                 if a.all {
-                    println!();
-                    println!("orbit {}", k + 1);
+                    outln!()?;
+                    outln!("orbit {}", k + 1)?;
                 }
-                print_torus_text(t);
+                print_torus_text(t)?;
                 if let Some(p) = tables.get(k) {
-                    println!("table             {} ({samples} samples)", p.display());
+                    outln!("table             {} ({samples} samples)", p.display())?;
                 }
             }
         }

@@ -1,6 +1,7 @@
 //! `eigenorbit plot orbit|family|torus|run`: figures of orbits, brake families, toroidal orbits
 //! with their string relaxation (PNG and SVG), and of SIL run logs (PNG and the run's figures).
 
+use eigenorbit_sim::outln;
 use std::path::PathBuf;
 
 use anyhow::{Context, Result, bail};
@@ -112,10 +113,11 @@ pub struct PlotTorusArgs {
     pub out: PathBuf,
 }
 
-fn print_paths(paths: &[PathBuf]) {
+fn print_paths(paths: &[PathBuf]) -> Result<()> {
     for p in paths {
-        println!("{}", p.display());
+        outln!("{}", p.display())?;
     }
+    Ok(())
 }
 
 /// Summary and plots of any run log.
@@ -154,11 +156,11 @@ pub fn run_plot_run(a: &PlotRunArgs) -> Result<()> {
                 .map(|p| p.display().to_string())
                 .collect::<Vec<_>>()
         );
-        println!("{}", serde_json::to_string_pretty(&v)?);
+        outln!("{}", serde_json::to_string_pretty(&v)?)?;
     } else {
-        println!("{}", serde_json::to_string_pretty(&f)?);
+        outln!("{}", serde_json::to_string_pretty(&f)?)?;
         for p in &plots {
-            println!("plot {}", p.display());
+            outln!("plot {}", p.display())?;
         }
     }
     Ok(())
@@ -195,7 +197,7 @@ pub fn run_plot_orbit(a: &PlotOrbitArgs) -> Result<()> {
         };
         let mut paths = plot_configuration(&a.out, &format!("{title}: configuration space"), std::slice::from_ref(&curve))?;
         paths.extend(plot_links(&a.out, &format!("{title}: the chain"), m, &curve, 8)?);
-        print_paths(&paths);
+        print_paths(&paths)?;
         Ok(())
     })
 }
@@ -218,7 +220,7 @@ pub fn run_plot_family(a: &PlotFamilyArgs) -> Result<()> {
             })
             .collect();
         let paths = plot_family(&a.out, &format!("brake families of {}", a.model), &curves)?;
-        print_paths(&paths);
+        print_paths(&paths)?;
         Ok(())
     })
 }
@@ -251,7 +253,7 @@ pub fn run_plot_torus(a: &PlotTorusArgs) -> Result<()> {
             relaxed.coarse_history.iter().map(|r| (r.iteration, r.length, r.velocity)).collect();
         paths.extend(plot_relax_history(&a.out, &format!("class {class:?}: relaxation, K = {}", opts.coarse_nodes), &hist)?);
         for p in &paths {
-            println!("{}", p.display());
+            outln!("{}", p.display())?;
         }
         Ok(())
     })

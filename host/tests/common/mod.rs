@@ -7,9 +7,14 @@ use std::time::{Duration, Instant};
 
 /// Runs the binary with a hard timeout (the child is killed and the test fails past it).
 pub fn eo(args: &[&str], timeout_s: u64) -> Output {
+    eo_to(args, Stdio::piped(), timeout_s)
+}
+
+/// [`eo`] with stdout going to `stdout` (a closed pipe, `/dev/full`, …).
+pub fn eo_to(args: &[&str], stdout: Stdio, timeout_s: u64) -> Output {
     let mut child = Command::new(env!("CARGO_BIN_EXE_eigenorbit"))
         .args(args)
-        .stdout(Stdio::piped())
+        .stdout(stdout)
         .stderr(Stdio::piped())
         .spawn()
         .unwrap();

@@ -1,0 +1,177 @@
+//! Every printing command on a closed pipe and on a full disk, through the real binary: on a
+//! closed stdout it leaves quietly with SIGPIPE's status (as `yes | head -1`), on `/dev/full` it
+//! says "writing to stdout: No space left on device" and exits 1; it never panics. One
+//! mechanism serves every command (`eigenorbit_sim::console`), and each is tried here.
+
+mod common;
+
+use std::os::unix::process::ExitStatusExt;
+use std::process::{Output, Stdio};
+
+use common::{ORBIT_KEYS, assert_has_keys, eo, eo_to, ok_json, tmp};
+
+const TIMEOUT_S: u64 = 300;
+
+fn closed_pipe() -> Stdio {
+    let (reader, writer) = std::io::pipe().unwrap();
+    // Nobody reads: the child's first write is EPIPE.
+    drop(reader);
+    Stdio::from(writer)
+}
+
+fn dev_full() -> Stdio {
+    Stdio::from(
+        std::fs::OpenOptions::new()
+            .write(true)
+            .open("/dev/full")
+            .unwrap(),
+    )
+}
+
+fn stderr(o: &Output) -> String {
+    String::from_utf8_lossy(&o.stderr).into_owned()
+}
+
+/// The commands, each with arguments that make it print.
+fn commands(dir: &std::path::Path) -> Vec<Vec<String>> {
+    let table = dir.join("t.eorb");
+    let out = eo(
+        &[
+            "orbit",
+            "brake",
+            "--energy",
+            "1",
+            "--samples",
+            "64",
+            "--out",
+            table.to_str().unwrap(),
+        ],
+        TIMEOUT_S,
+    );
+    assert!(out.status.success(), "{}", stderr(&out));
+    let log = dir.join("run.csv");
+    let rows = (0..50)
+        .map(|k| eigenorbit_sim::runlog::Row {
+            t: f64::from(k) * 1e-3,
+            phase: 0.0,
+            ..Default::default()
+        })
+        .collect();
+    eigenorbit_sim::runlog::RunLog { n: 2, rows }
+        .write_csv(&log)
+        .unwrap();
+    let image = dir.join("flash.img");
+    let (t, l, i, d) = (
+        table.display().to_string(),
+        log.display().to_string(),
+        format!("file:{}", image.display()),
+        dir.display().to_string(),
+    );
+    let p = |name: &str| dir.join(name).display().to_string();
+    let v = |a: &[&str]| a.iter().map(|s| s.to_string()).collect::<Vec<_>>();
+    vec![
+        v(&["--help"]),
+        v(&["--version"]),
+        v(&["model", "show"]),
+        v(&["model", "show", "--json"]),
+        v(&["model", "show", "--toml"]),
+        v(&["modes"]),
+        v(&["modes", "--json"]),
+        v(&["orbit", "brake", "--energy", "1"]),
+        v(&["orbit", "brake", "--energy", "1", "--json"]),
+        v(&["orbit", "torus", "--class", "0,1", "--energy", "65"]),
+        v(&[
+            "family", "brake", "--mode", "1", "--to", "2", "--steps", "2",
+        ]),
+        v(&[
+            "family", "torus", "--class", "0,1", "--from", "65", "--to", "66", "--steps", "1",
+        ]),
+        v(&[
+            "geodesic",
+            "--from",
+            "0,0",
+            "--to",
+            "0.8,0.1",
+            "--energy",
+            "20",
+            "--intervals",
+            "64",
+        ]),
+        v(&["inspect", &t]),
+        v(&["inspect", &t, "--json"]),
+        v(&["plot", "orbit", &t, "--out", &p("po")]),
+        v(&[
+            "plot",
+            "family",
+            "--mode",
+            "1",
+            "--to",
+            "2",
+            "--steps",
+            "2",
+            "--out",
+            &p("pf"),
+        ]),
+        v(&[
+            "plot",
+            "torus",
+            "--class",
+            "0,1",
+            "--energy",
+            "65",
+            "--out",
+            &p("pt"),
+        ]),
+        v(&["plot", "run", &l, "--out", &d]),
+        v(&["flash", &t, "--target", &i]),
+        v(&["flash", "--status", "--target", &i]),
+        v(&["flash", "--status", "--target", &i, "--json"]),
+        v(&["eval", "--list"]),
+        v(&["eval", "--list", "--json"]),
+        v(&["demo", "--seconds", "1", "--out", &p("demo")]),
+        v(&["sim", "run", "--seconds", "0.2"]),
+        v(&["sim", "cleanup", "--instance", "eo-cli-output-none"]),
+        v(&["sim", "pingpong", "--n", "200"]),
+    ]
+}
+
+#[test]
+fn every_printing_command_leaves_quietly_on_a_closed_pipe_and_fails_on_a_full_disk() {
+    let dir = tmp("output");
+    for args in commands(&dir) {
+        let a: Vec<&str> = args.iter().map(String::as_str).collect();
+        let o = eo_to(&a, closed_pipe(), TIMEOUT_S);
+        assert_eq!(
+            o.status.signal(),
+            Some(13),
+            "{a:?} on a closed pipe: {} {}",
+            o.status,
+            stderr(&o)
+        );
+        assert!(
+            o.stderr.is_empty(),
+            "{a:?} on a closed pipe: {}",
+            stderr(&o)
+        );
+        let o = eo_to(&a, dev_full(), TIMEOUT_S);
+        assert_eq!(
+            o.status.code(),
+            Some(1),
+            "{a:?} on /dev/full: {}",
+            stderr(&o)
+        );
+        let e = stderr(&o);
+        assert!(
+            e.contains("writing to stdout: No space left on device"),
+            "{a:?} on /dev/full: {e}"
+        );
+        assert!(!e.contains("panicked"), "{a:?}: {e}");
+    }
+    // The same writer on an ordinary pipe: the whole document arrives.
+    let v = ok_json(&eo(
+        &["orbit", "brake", "--energy", "1", "--json"],
+        TIMEOUT_S,
+    ));
+    assert_has_keys(&v, ORBIT_KEYS);
+    let _ = std::fs::remove_dir_all(&dir);
+}
