@@ -24,6 +24,28 @@ pub const DEFAULT_SAMPLES: usize = 512;
 /// Integration tolerance of the verification and table sampling (rtol = atol).
 pub const VERIFY_TOL: f64 = 1e-13;
 
+/// The largest closure residual ‖x(T) − x(0) − (2πα, 0)‖ of the independent re-integration an
+/// orbit may have and still be reported or tabulated as a periodic orbit. Well-conditioned
+/// orbits close to 1e-12..1e-9; near the end of a family, where the multipliers grow without
+/// bound, the solver's own residual stays small while the re-integration no longer closes (the
+/// point-mass mode-1 brake orbit: 1.8e-9 at 58 J, 8.5e-6 at 58.5 J, 6e-3 at 58.8 J, 15 at
+/// 58.859 J). 1e-5 is 40 f32 steps of an angle near π, below what a table can tell apart.
+pub const CLOSURE_TOL: f64 = 1e-5;
+
+/// An orbit whose independent re-integration did not close (or whose figures are not finite).
+#[derive(Clone, Copy, Debug, PartialEq, thiserror::Error)]
+#[error(
+    "the orbit at E = {energy} J does not close: its re-integration over one period misses by {residual:.3e} (tolerance {tol:.0e}); it is not a periodic orbit to this accuracy"
+)]
+pub struct NotClosed {
+    /// Energy of the orbit, J.
+    pub energy: f64,
+    /// Its closure residual.
+    pub residual: f64,
+    /// The tolerance, [`CLOSURE_TOL`].
+    pub tol: f64,
+}
+
 /// A periodic orbit of the conservative chain, with the figures that qualify it.
 #[derive(Clone, Debug, PartialEq)]
 pub struct PeriodicOrbit<const N: usize> {
@@ -192,6 +214,21 @@ impl<const N: usize> PeriodicOrbit<N> {
         })
     }
 
+    /// Whether the independent re-integration closed to [`CLOSURE_TOL`] with finite figures;
+    /// a solver's result that does not is no periodic orbit, whatever the solver's residual.
+    pub fn check_closed(&self) -> Result<(), NotClosed> {
+        let finite = self.period.is_finite() && self.energy.is_finite();
+        if finite && self.closure_residual <= CLOSURE_TOL {
+            Ok(())
+        } else {
+            Err(NotClosed {
+                energy: self.energy,
+                residual: self.closure_residual,
+                tol: CLOSURE_TOL,
+            })
+        }
+    }
+
     /// The JSON record.
     pub fn record(&self) -> OrbitRecord {
         OrbitRecord {
@@ -238,6 +275,9 @@ pub enum TabulateError {
     /// The table's own checks rejected it (e.g. it does not close).
     #[error("table rejected: {0}")]
     Table(TableError),
+    /// The orbit's own verification did not close: no table is made of it.
+    #[error(transparent)]
+    NotClosed(#[from] NotClosed),
 }
 
 impl From<TableError> for TabulateError {
@@ -249,7 +289,7 @@ impl From<TableError> for TabulateError {
 /// Samples `orbit` uniformly in time, t_k = k·T/S for k = 0..S, into an orbit table: q, q̇ from
 /// the dense output of the orbit's verification run ([`PeriodicOrbit::trajectory`]; a fresh
 /// integration at [`VERIFY_TOL`] only if the orbit carries none that matches it), q̈ from the
-/// model.
+/// model. An orbit that fails [`PeriodicOrbit::check_closed`] is refused.
 /// Angles are unwrapped (toroidal orbits keep q(T) = q(0) + 2πα).
 pub fn to_table<const N: usize>(
     model: &Model<f64, N>,
@@ -261,6 +301,8 @@ pub fn to_table<const N: usize>(
             got: samples as i64,
         });
     }
+    // The one gate to a flashed table: an orbit that did not close is never tabulated.
+    orbit.check_closed()?;
     let m = model.frictionless();
     let fresh;
     let sol: &DenseSolution<Phase<N>> = match &orbit.trajectory {
@@ -399,5 +441,18 @@ mod tests {
                 Err(TabulateError::SampleCount { .. })
             ));
         }
+        // An orbit whose re-integration did not close (or whose residual is NaN) gets no table.
+        for r in [2.0 * CLOSURE_TOL, f64::NAN] {
+            let open = PeriodicOrbit {
+                closure_residual: r,
+                ..orbit.clone()
+            };
+            assert!(open.check_closed().is_err());
+            assert!(matches!(
+                to_table(&model, &open, 64),
+                Err(TabulateError::NotClosed(NotClosed { .. }))
+            ));
+        }
+        assert!(orbit.check_closed().is_ok());
     }
 }

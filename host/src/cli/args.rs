@@ -22,9 +22,34 @@ pub struct ModelArgs {
     pub json: bool,
 }
 
-/// Loads the model named by `--model`.
+/// Loads the model named by `--model` ([`check_dynamics`] included).
 pub fn load_model(args: &ModelArgs) -> Result<AnyModel> {
-    Ok(model_file::load(&args.model)?)
+    let m = model_file::load(&args.model)?;
+    crate::with_model!(&m, mm => check_dynamics(mm, &args.model)?);
+    Ok(m)
+}
+
+/// Refuses a model whose parameters are each valid but whose dynamics overflow (a link of
+/// 1e300 m: M(q), U and the modes become inf or NaN, and every figure computed from them would
+/// be NaN with exit 0). Checked where every command's numbers start: U_max, M(q) and the
+/// gravity torque at rest and at a generic posture must be finite, and M(0) positive.
+pub fn check_dynamics<const N: usize>(m: &Model<f64, N>, name: &str) -> Result<()> {
+    let generic = Vector::<f64, N>::from_fn(|i, _| 0.7 - 0.3 * i as f64);
+    let finite = m.potential_max().is_finite()
+        && [Vector::<f64, N>::zeros(), generic].iter().all(|q| {
+            m.mass_matrix(q).iter().all(|x| x.is_finite())
+                && m.gravity_torque(q).iter().all(|x| x.is_finite())
+                && m.potential_energy(q).is_finite()
+        });
+    let positive = m.mass_matrix(&Vector::zeros()).cholesky().is_some();
+    if !(finite && positive) {
+        bail!(
+            "model `{name}`: its dynamics are not finite (U_max = {:e} J): a mass, length or \
+             inertia is too large or too small for double precision",
+            m.potential_max()
+        );
+    }
+    Ok(())
 }
 
 /// `--samples S` of a table: in the table format's range.

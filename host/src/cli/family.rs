@@ -111,6 +111,33 @@ pub fn brake_families<const N: usize>(
     Ok(out)
 }
 
+/// An orbit's JSON record with `closed`: whether it passed [`PeriodicOrbit::check_closed`].
+fn closed_json<const N: usize>(o: &PeriodicOrbit<N>) -> serde_json::Value {
+    let mut v = orbit_json(o);
+    v["closed"] = json!(o.check_closed().is_ok());
+    v
+}
+
+/// A family's result: an error naming the orbits that did not close (they are printed, flagged
+/// `closed: false`, and no table is written for them), so the command does not exit 0 with
+/// orbits that missed the tolerance.
+fn not_closed<'a, const N: usize>(
+    orbits: impl Iterator<Item = &'a PeriodicOrbit<N>>,
+) -> Result<()> {
+    let open: Vec<_> = orbits.filter_map(|o| o.check_closed().err()).collect();
+    match open.first() {
+        None => Ok(()),
+        Some(first) => bail!(
+            "{} orbit(s) of the family did not close (E = {} J); no table was written for them; first: {first}",
+            open.len(),
+            open.iter()
+                .map(|e| format!("{:.6}", e.energy))
+                .collect::<Vec<_>>()
+                .join(", ")
+        ),
+    }
+}
+
 /// `eigenorbit family brake`.
 pub fn run_family_brake(a: &FamilyBrakeArgs) -> Result<()> {
     let samples = samples_arg(a.samples)?;
@@ -121,7 +148,7 @@ pub fn run_family_brake(a: &FamilyBrakeArgs) -> Result<()> {
         if let Some(dir) = &a.out_dir {
             std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
             for f in &fams {
-                for o in &f.orbits {
+                for o in f.orbits.iter().filter(|o| o.check_closed().is_ok()) {
                     let t = to_table(m, o, samples)?;
                     write_table(&dir.join(format!("brake-m{}-{:.6}J.eorb", f.mode, o.energy)), &t)?;
                 }
@@ -145,7 +172,7 @@ pub fn run_family_brake(a: &FamilyBrakeArgs) -> Result<()> {
                 "evaluations": f.stats.evaluations,
             }))
             .collect();
-        let orbits: Vec<_> = fams.iter().flat_map(|f| f.orbits.iter().map(orbit_json)).collect();
+        let orbits: Vec<_> = fams.iter().flat_map(|f| f.orbits.iter().map(closed_json)).collect();
         let doc = json!({ "model": a.model.model, "orbits": orbits, "families": fam_json, "counts": counts });
         if let Some(dir) = &a.out_dir {
             std::fs::write(dir.join("family.json"), serde_json::to_string_pretty(&doc)?)
@@ -168,7 +195,7 @@ pub fn run_family_brake(a: &FamilyBrakeArgs) -> Result<()> {
             let max = counts.iter().filter_map(|c| c["distinct"].as_u64()).max().unwrap_or(0);
             outln!("distinct brake orbits per energy: {min}..={max} (Seifert: at least N = {})", m.links().len())?;
         }
-        Ok(())
+        not_closed(fams.iter().flat_map(|f| f.orbits.iter()))
     })
 }
 
@@ -208,13 +235,21 @@ pub fn run_family_torus(a: &FamilyTorusArgs) -> Result<()> {
         let mut tables = Vec::new();
         if let Some(dir) = &a.out_dir {
             std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
-            for t in &fam.orbits {
+            for t in fam.orbits.iter().filter(|t| t.orbit.check_closed().is_ok()) {
                 let p = dir.join(format!("torus-{tag}-{:.6}J.eorb", t.orbit.energy));
                 write_table(&p, &to_table(m, &t.orbit, samples)?)?;
                 tables.push(p);
             }
         }
-        let orbits: Vec<_> = fam.orbits.iter().map(torus_json).collect();
+        let orbits: Vec<_> = fam
+            .orbits
+            .iter()
+            .map(|t| {
+                let mut v = torus_json(t);
+                v["closed"] = json!(t.orbit.check_closed().is_ok());
+                v
+            })
+            .collect();
         let doc = json!({
             "model": a.model.model,
             "class": class.to_vec(),
@@ -245,6 +280,6 @@ pub fn run_family_torus(a: &FamilyTorusArgs) -> Result<()> {
                 outln!("table {}", p.display())?;
             }
         }
-        Ok(())
+        not_closed(fam.orbits.iter().map(|t| &t.orbit))
     })
 }

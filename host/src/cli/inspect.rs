@@ -79,12 +79,16 @@ pub fn run_inspect(a: &InspectArgs) -> Result<()> {
         "version": h.version, "n_links": h.n_links, "payload_len": h.payload_len,
         "crc": format!("{:08x}", h.crc), "file_len": bytes.len(),
     });
+    let model_ok = summary
+        .get("fingerprint_check")
+        .filter(|v| !v.is_null())
+        .is_none_or(|fc| fc["ok"].as_bool() == Some(true));
     if a.json {
         outln!(
             "{}",
             serde_json::to_string_pretty(&json!({
                 "file": a.file.display().to_string(), "header": header,
-                "checks": "ok", "table": summary,
+                "checks": if model_ok { "ok" } else { "model mismatch" }, "table": summary,
             }))?
         )?;
     } else {
@@ -131,6 +135,18 @@ pub fn run_inspect(a: &InspectArgs) -> Result<()> {
             summary["q_max"]
         )?;
         outln!("|q̇| max       {} rad/s", summary["qdot_abs_max"])?;
+    }
+    // The report is printed either way; a table that is not for the given model is a failed
+    // check, and a failed check does not exit 0.
+    if !model_ok {
+        bail!(
+            "{}: not a table for model `{}`: {}",
+            a.file.display(),
+            a.model.as_deref().unwrap_or_default(),
+            summary["fingerprint_check"]["error"]
+                .as_str()
+                .unwrap_or("fingerprint check failed")
+        );
     }
     Ok(())
 }

@@ -1,7 +1,7 @@
 //! `eigenorbit model show` and `eigenorbit modes`: a model's parameters, and its linear normal
 //! modes at the hanging rest.
 
-use anyhow::Result;
+use anyhow::{Result, bail};
 use clap::{Args, Subcommand};
 use eigenorbit_orbits::modes::linear_modes;
 use eigenorbit_sim::{out, outln};
@@ -74,6 +74,18 @@ pub fn run_model_show(a: &ModelShowArgs) -> Result<()> {
 pub fn run_modes(a: &ModelArgs) -> Result<()> {
     let model = load_model(a)?;
     let modes = with_model!(&model, m => linear_modes(m)?);
+    // Figures that are not numbers are no result (a model whose scales overflow).
+    if let Some(bad) = modes.iter().find(|k| {
+        !(k.omega_squared.is_finite() && k.omega.is_finite() && k.period.is_finite())
+            || k.shape.iter().any(|x| !x.is_finite())
+    }) {
+        bail!(
+            "the linear modes of `{}` are not finite (mode {}: ω² = {}): check its parameters",
+            a.model,
+            bad.index,
+            bad.omega_squared
+        );
+    }
     if a.json {
         outln!(
             "{}",

@@ -181,6 +181,8 @@ pub fn run_orbit_brake(a: &OrbitBrakeArgs) -> Result<()> {
     let model = load_model(&a.model)?;
     with_model!(&model, m => {
         let o = brake_orbit(m, a.mode, a.energy, &BrakeOptions::default())?;
+        // The solver converged, but an orbit is only one if it closes on its own.
+        o.check_closed()?;
         if let Some(path) = &a.out {
             let t = to_table(m, &o, samples)?;
             write_table(path, &t)?;
@@ -212,15 +214,21 @@ pub fn run_orbit_torus(a: &OrbitTorusArgs) -> Result<()> {
         check_class_energy(m, &class, a.energy)?;
         let opts = TorusOptions::default();
         let orbits = if a.all {
-            let (found, errors) = toroidal_orbits(m, a.energy, class, &default_starts(&class), &opts);
+            let (mut found, errors) = toroidal_orbits(m, a.energy, class, &default_starts(&class), &opts);
+            let open: Vec<_> = found.iter().filter_map(|t| t.orbit.check_closed().err()).collect();
+            found.retain(|t| t.orbit.check_closed().is_ok());
             if found.is_empty() {
-                let why = errors.first().map(ToString::to_string).unwrap_or_default();
+                let why = errors.first().map(ToString::to_string)
+                    .or_else(|| open.first().map(ToString::to_string))
+                    .unwrap_or_default();
                 bail!("no orbit of class {class:?} found at E = {} J from {} starting strings (first failure: {why})",
-                    a.energy, errors.len());
+                    a.energy, errors.len() + open.len());
             }
             found
         } else {
-            vec![one_orbit(m, a.energy, class, &opts)?]
+            let t = one_orbit(m, a.energy, class, &opts)?;
+            t.orbit.check_closed()?;
+            vec![t]
         };
         let mut tables = Vec::new();
         if let Some(path) = &a.out {

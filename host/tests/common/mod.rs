@@ -1,6 +1,9 @@
 //! Helpers of the tests that run the real `eigenorbit` binary: a run with a hard timeout, a
 //! scratch directory, the JSON of a successful run.
 
+// Each test file compiles its own copy and uses a part of it.
+#![allow(dead_code)]
+
 use std::path::PathBuf;
 use std::process::{Command, Output, Stdio};
 use std::time::{Duration, Instant};
