@@ -1,17 +1,34 @@
 //! Point-to-point geodesics of the Jacobi metric at fixed energy (the paper's first example):
 //! the motion of energy E from q_A that passes through q_B, found as a string with fixed ends.
 //!
-//! A straight string from q_A to q_B is relaxed (semi-implicit descent, then Newton) at K and 2K
+//! A string from q_A to q_B is relaxed (semi-implicit descent, then Newton) at K and 2K
 //! intervals; the tangent at q_A (one-sided second-order differences) and the traversal time are
 //! Richardson-extrapolated, and the tangent is scaled to the energy,
 //! q̇_A = sqrt(2(E − U(q_A))/(γ'ᵀMγ'))·γ'. The result is verified by forward simulation with the
-//! shared model's RK4 step: the closest approach to q_B is reported.
+//! shared model's RK4 step: the closest approach to q_B is reported, and a motion that misses
+//! q_B by more than [`MISS_TOL`] is an error.
+//!
+//! # Strategy (what made easy requests fail, measured on the point-mass preset)
+//! - **Start**: the straight string, or, when it leaves the allowed region U < E (the region is
+//!   not convex), the string through the hanging rest q = 0 (q_A → 0 → q_B): the region is
+//!   star-shaped about q = 0 within |q₁|, |q₁ + q₂| ≤ π, so that path stays inside.
+//! - **Coarse stage** (K = 32): descent lowers the Jacobi length, and near the boundary of the
+//!   region, where the metric vanishes, it runs off toward it instead of to the geodesic (to
+//!   (0.5, 0.2) at 5 J, 0.29 J of kinetic energy left at q_B: residual 3e14 after 2000 steps);
+//!   the geodesic is a stationary point, which Newton from the start finds in 4 steps. So descent
+//!   first, Newton from the start if descent does not converge.
+//! - **Refinement** (K = 64 … intervals, Newton): the nodal residual cannot fall below its
+//!   rounding floor ≈ 4ε·max|q|·K²/max|γ'|² (second differences of nodes known to ε·|q|,
+//!   times K²), which for short paths passes the fixed tolerance at fine K (0.3 rad at 5 J:
+//!   floor 1.8e-10 at K = 512 against 1e-10; 2000 iterations, 77 s, then an error). The
+//!   tolerance of each level is the larger of [`GeodesicOptions::tolerance`] and 8× that floor,
+//!   and Newton gets [`NEWTON_ITERATIONS`] steps (it needs 3–5).
 
 use eigenorbit_firmware::model::{Model, Vector};
 
 use crate::jacobi::metric::{JacobiError, JacobiMetric};
 use crate::jacobi::string::{
-    DiscreteString, RelaxOptions, RelaxRecord, Scheme, StringError, relax,
+    DiscreteString, RelaxOptions, RelaxRecord, RelaxReport, Scheme, StringError, relax,
 };
 
 /// Settings of [`geodesic`].
@@ -34,6 +51,15 @@ impl Default for GeodesicOptions {
         }
     }
 }
+
+/// Newton steps per refinement level (it converges in 3–5; more only ever ground at the
+/// rounding floor).
+pub const NEWTON_ITERATIONS: usize = 50;
+
+/// The largest closest-approach distance to q_B of the simulated motion, rad: the geodesic's own
+/// check (the strings converge to discretisation error ~1e-8 rad and the simulation is RK4 at
+/// 20 000 steps/s, so a real geodesic passes q_B within ~1e-7).
+pub const MISS_TOL: f64 = 1e-5;
 
 /// Why no geodesic was produced.
 #[derive(Debug, thiserror::Error)]
@@ -59,6 +85,105 @@ pub enum GeodesicError {
     /// The forward simulation failed (non-finite state).
     #[error("forward simulation failed at t = {0} s")]
     Simulation(f64),
+    /// Neither descent nor Newton from the start string reached a geodesic: the geodesics near
+    /// that path may end (fold) above this energy; a motion through q_B may still exist
+    /// elsewhere.
+    #[error(
+        "no geodesic found near the start path (descent: {descent}; Newton: {newton}); the geodesics near it may end above this energy: try a higher energy or nearer points"
+    )]
+    NotFound {
+        /// How the descent ended.
+        descent: String,
+        /// How Newton ended.
+        newton: String,
+    },
+    /// The simulated motion from q_A with the geodesic's velocity does not pass q_B.
+    #[error(
+        "the motion misses q_B by {miss:.3e} rad (tolerance {MISS_TOL:.0e}): no geodesic found"
+    )]
+    Missed {
+        /// Closest approach, rad.
+        miss: f64,
+    },
+}
+
+/// The relative rounding floor of the nodal residual of `s` (module doc): `4ε·max|q|·K²` over
+/// `max|γ'|²`, with |γ'| ≥ the chord |q_B − q_A| (a longer path only lowers the floor).
+fn residual_floor<const N: usize>(s: &DiscreteString<N>) -> f64 {
+    let nodes = s.nodes();
+    let k = s.intervals() as f64;
+    let qmax = nodes.iter().map(|q| q.amax()).fold(0.0, f64::max);
+    let chord = (nodes[nodes.len() - 1] - nodes[0]).norm_squared();
+    4.0 * f64::EPSILON * qmax.max(1e-3) * k * k / chord.max(f64::MIN_POSITIVE)
+}
+
+/// The initial string with `k` intervals: straight if it stays in the allowed region, else
+/// through the hanging rest (module doc).
+fn initial_string<const N: usize>(
+    metric: &JacobiMetric<'_, N>,
+    a: Vector<f64, N>,
+    b: Vector<f64, N>,
+    k: usize,
+) -> Result<DiscreteString<N>, StringError> {
+    let straight = DiscreteString::fixed_straight(a, b, k)?;
+    if straight
+        .nodes()
+        .iter()
+        .all(|q| metric.conformal_factor(q) > 0.0)
+    {
+        return Ok(straight);
+    }
+    let half = k / 2;
+    let nodes = (0..=k)
+        .map(|i| {
+            if i <= half {
+                a * (1.0 - i as f64 / half as f64)
+            } else {
+                b * ((i - half) as f64 / (k - half) as f64)
+            }
+        })
+        .collect();
+    DiscreteString::fixed(nodes)
+}
+
+/// The coarse stage: descent, then Newton from the same start if descent did not converge.
+fn relax_coarse<const N: usize>(
+    metric: &JacobiMetric<'_, N>,
+    start: &DiscreteString<N>,
+) -> Result<(DiscreteString<N>, RelaxReport<N>), GeodesicError> {
+    let descent = RelaxOptions {
+        tolerance: 1e-4,
+        snapshot_every: Some(2),
+        ..Default::default()
+    };
+    let outcome = |r: &Result<RelaxReport<N>, StringError>| match r {
+        Ok(r) => format!(
+            "stopped at residual {:.3e}",
+            r.history.last().map_or(f64::NAN, |h| h.residual)
+        ),
+        Err(e) => e.to_string(),
+    };
+    let mut s = start.clone();
+    let first = relax(&mut s, metric, &descent);
+    if let Ok(r) = &first
+        && r.converged
+    {
+        return Ok((s, first?));
+    }
+    let newton = RelaxOptions {
+        scheme: Scheme::Newton { dt: 1.0 },
+        max_iterations: NEWTON_ITERATIONS,
+        ..descent
+    };
+    let mut s = start.clone();
+    let second = relax(&mut s, metric, &newton);
+    match second {
+        Ok(r) if r.converged => Ok((s, r)),
+        _ => Err(GeodesicError::NotFound {
+            descent: outcome(&first),
+            newton: outcome(&second),
+        }),
+    }
 }
 
 /// A point-to-point motion at fixed energy.
@@ -122,30 +247,20 @@ pub fn geodesic<const N: usize>(
             "intervals must be a power of two ≥ 64".into(),
         ));
     }
-    let mut s = DiscreteString::fixed_straight(from, to, 32)?;
-    let coarse = RelaxOptions {
-        tolerance: 1e-4,
-        snapshot_every: Some(2),
-        ..Default::default()
-    };
-    let rep = relax(&mut s, &metric, &coarse)?;
-    if !rep.converged {
-        return Err(GeodesicError::NotConverged {
-            intervals: 32,
-            residual: rep.history.last().map_or(f64::NAN, |h| h.residual),
-        });
-    }
-    let newton = RelaxOptions {
-        scheme: Scheme::Newton { dt: 1.0 },
-        tolerance: opts.tolerance,
-        ..Default::default()
-    };
+    let start = initial_string(&metric, from, to, 32)?;
+    let (mut s, rep) = relax_coarse(&metric, &start)?;
     let mut half = s.clone();
     let mut k = 32;
     while k < opts.intervals {
         k *= 2;
         half = s;
         s = half.resampled(k)?;
+        let newton = RelaxOptions {
+            scheme: Scheme::Newton { dt: 1.0 },
+            tolerance: opts.tolerance.max(8.0 * residual_floor(&s)),
+            max_iterations: NEWTON_ITERATIONS,
+            ..Default::default()
+        };
         let r = relax(&mut s, &metric, &newton)?;
         if !r.converged {
             return Err(GeodesicError::NotConverged {
@@ -161,6 +276,11 @@ pub fn geodesic<const N: usize>(
     let length = rich(half.jacobi_length(&metric), s.jacobi_length(&metric));
     let (miss_distance, miss_time, energy_error) =
         simulate_pass(model, &from, &velocity, &to, time, opts.steps_per_second)?;
+    if !(miss_distance <= MISS_TOL) {
+        return Err(GeodesicError::Missed {
+            miss: miss_distance,
+        });
+    }
     Ok(Geodesic {
         from,
         to,
@@ -263,6 +383,46 @@ mod tests {
         for w in g.history.windows(2) {
             assert!(w[1].length <= w[0].length * (1.0 + 1e-12));
         }
+    }
+
+    /// Short and long requests over the energy range, from three start points: every one
+    /// converges and its simulated motion passes q_B. Before, the short ones failed at the
+    /// rounding floor of fine strings (0.3 rad at 5 J: residual 1.8e-10 > 1e-10 after 2000
+    /// Newton steps at K = 512) and those ending near the boundary of the allowed region
+    /// diverged in the descent (to (0.5, 0.2) at 5 J).
+    #[test]
+    fn a_grid_of_short_and_long_requests_all_pass_their_end_point() {
+        let m = point_mass_preset::<f64>();
+        let opts = GeodesicOptions::default();
+        let mut tried = 0;
+        let cases: &[(f64, [f64; 2], &[[f64; 2]])] = &[
+            (
+                5.0,
+                [0.0, 0.0],
+                &[[0.3, 0.1], [0.1, 0.0], [0.05, 0.02], [0.5, 0.2]],
+            ),
+            (5.0, [-0.4, 0.3], &[[0.05, 0.02], [0.3, 0.1], [-0.2, 0.25]]),
+            (12.0, [0.0, 0.0], &[[-1.0, 1.5], [-0.2, 0.25]]),
+            (25.0, [-0.4, 0.3], &[[0.8, 0.4], [1.6, -2.0], [0.05, 0.02]]),
+            (58.0, [0.9, -1.2], &[[1.6, -2.0], [-1.0, 1.5], [0.3, 0.1]]),
+            (70.0, [0.0, 0.0], &[[2.5, 0.5], [0.05, 0.02]]),
+        ];
+        for &(e, a, ds) in cases {
+            let a = Vector::<f64, 2>::new(a[0], a[1]);
+            for d in ds {
+                let b = a + Vector::<f64, 2>::new(d[0], d[1]);
+                let g = geodesic(&m, a, b, e, &opts)
+                    .unwrap_or_else(|err| panic!("E = {e}, {a:?} → {b:?}: {err}"));
+                assert!(
+                    g.miss_distance <= MISS_TOL,
+                    "E = {e}, {b:?}: {}",
+                    g.miss_distance
+                );
+                assert!((m.energy(&a, &g.velocity) - e).abs() < 1e-9 * e);
+                tried += 1;
+            }
+        }
+        assert_eq!(tried, 17);
     }
 
     #[test]
