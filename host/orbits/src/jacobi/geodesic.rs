@@ -276,7 +276,7 @@ pub fn geodesic<const N: usize>(
     let length = rich(half.jacobi_length(&metric), s.jacobi_length(&metric));
     let (miss_distance, miss_time, energy_error) =
         simulate_pass(model, &from, &velocity, &to, time, opts.steps_per_second)?;
-    if !(miss_distance <= MISS_TOL) {
+    if miss_distance.is_nan() || miss_distance > MISS_TOL {
         return Err(GeodesicError::Missed {
             miss: miss_distance,
         });
@@ -395,7 +395,9 @@ mod tests {
         let m = point_mass_preset::<f64>();
         let opts = GeodesicOptions::default();
         let mut tried = 0;
-        let cases: &[(f64, [f64; 2], &[[f64; 2]])] = &[
+        // (energy, start, offsets of the end points)
+        type Case<'a> = (f64, [f64; 2], &'a [[f64; 2]]);
+        let cases: &[Case<'_>] = &[
             (
                 5.0,
                 [0.0, 0.0],
