@@ -18,6 +18,7 @@ use eigenorbit_firmware::table::OrbitTable;
 use eigenorbit_orbits::orbit::DEFAULT_SAMPLES;
 use eigenorbit_sim::cli::{PlantOpts, RunArgs, TargetOpts};
 use eigenorbit_sim::plant_node::Clock;
+use eigenorbit_sim::plant_node::TelemetryTable;
 use eigenorbit_sim::runlog::{LogEvery, RunLog};
 use eigenorbit_sim::runner::RunSummary;
 use eigenorbit_sim::transport::Wait;
@@ -143,9 +144,66 @@ pub fn flash_sil(instance: &str, table: &Path) -> Result<FlashReport, FlashClien
     })
 }
 
+/// Whether the table the target's telemetry names is `table`: the fingerprint exactly, the
+/// period within f32 rounding. The telemetry carries the period as f32 and reaches the demo
+/// through the plant's JSON summary, so it is `table.period()` rounded to f32 and then maybe one
+/// f64 step off (serde_json's float parsing); comparing it exactly failed 1 in 10 integer
+/// energies ("the target's telemetry does not report the flashed table" at 2 J).
+pub fn telemetry_names(t: &TelemetryTable, table: &OrbitTable<2>) -> bool {
+    let fingerprint = u64::from_str_radix(&t.fingerprint, 16).ok();
+    let period = table.period();
+    fingerprint == Some(table.fingerprint().0)
+        && (t.period - period).abs() <= 2.0 * f64::from(f32::EPSILON) * period.abs()
+}
+
+/// The file in the output directory that two demos writing to it at once would fight over:
+/// each demo holds an exclusive lock on it for its whole run (released by the OS however the
+/// process ends).
+pub const LOCK_FILE: &str = ".eigenorbit-demo.lock";
+
+/// Checks the options before anything is written: `seconds` as every SIL run
+/// ([`eigenorbit_sim::cli::check_seconds`]), the energy strictly between 0 and the point-mass
+/// preset's U_max (a brake orbit rests where U = E).
+pub fn check_options(a: &DemoOptions) -> Result<()> {
+    eigenorbit_sim::cli::check_seconds(a.seconds)?;
+    let u_max = point_mass_preset::<f64>().potential_max();
+    if !(a.energy.is_finite() && a.energy > 0.0 && a.energy < u_max) {
+        bail!(
+            "--energy must be in (0, {u_max:.3}) J (a brake orbit of the point-mass preset rests where U = E), got {}",
+            a.energy
+        );
+    }
+    Ok(())
+}
+
+/// Creates the output directory and takes its lock ([`LOCK_FILE`]); a second demo on the same
+/// directory is refused while the first runs.
+fn lock_out_dir(out: &Path) -> Result<std::fs::File> {
+    std::fs::create_dir_all(out).with_context(|| format!("create {}", out.display()))?;
+    let path = out.join(LOCK_FILE);
+    let f = std::fs::OpenOptions::new()
+        .create(true)
+        .truncate(false)
+        .write(true)
+        .open(&path)
+        .with_context(|| format!("open {}", path.display()))?;
+    match f.try_lock() {
+        Ok(()) => Ok(f),
+        Err(std::fs::TryLockError::WouldBlock) => bail!(
+            "{} is in use by another demo (it holds {}): wait for it or use another --out",
+            out.display(),
+            LOCK_FILE
+        ),
+        Err(std::fs::TryLockError::Error(e)) => {
+            Err(e).with_context(|| format!("lock {}", path.display()))
+        }
+    }
+}
+
 /// Runs the demo.
 pub fn run_demo(a: &DemoOptions) -> Result<DemoReport> {
-    std::fs::create_dir_all(&a.out).with_context(|| format!("create {}", a.out.display()))?;
+    check_options(a)?;
+    let _lock = lock_out_dir(&a.out)?;
     let conservative: Model<f64, 2> = point_mass_preset();
     // The first (in-phase) mode family's brake orbit.
     let table = brake_orbit_table(&conservative, 1, a.energy, DEFAULT_SAMPLES)
@@ -213,11 +271,16 @@ pub fn run_demo(a: &DemoOptions) -> Result<DemoReport> {
     let fl = flashed.context("the runner did not call the flash step")?;
     // The controller must have run on the flashed table: its telemetry names it.
     match &s.plant.telemetry_table {
-        Some(t)
-            if t.fingerprint == table.fingerprint().to_string()
-                && t.period == f64::from(table.period() as f32) => {}
-        other => bail!(
-            "the target's telemetry does not report the flashed table ({} / T = {} s): {other:?}",
+        Some(t) if telemetry_names(t, &table) => {}
+        Some(t) => bail!(
+            "the target's telemetry reports table {} (T = {} s), not the flashed {} (T = {} s)",
+            t.fingerprint,
+            t.period,
+            table.fingerprint(),
+            table.period()
+        ),
+        None => bail!(
+            "the target's telemetry names no table; the flashed one is {} (T = {} s)",
             table.fingerprint(),
             table.period()
         ),
@@ -244,6 +307,77 @@ pub fn run_demo(a: &DemoOptions) -> Result<DemoReport> {
 mod tests {
     use super::*;
     use crate::model_file::AnyModel;
+    use eigenorbit_orbits::brake::{BrakeOptions, brake_family};
+    use eigenorbit_orbits::orbit::to_table;
+
+    /// The telemetry's table, as the demo receives it (f32 on the wire, then the plant's JSON
+    /// summary), is recognised at every integer energy of the family (1..=57 J), and a table
+    /// with another fingerprint or period is not.
+    #[test]
+    fn the_flashed_table_is_recognised_at_every_energy() {
+        let m = point_mass_preset::<f64>();
+        let energies: Vec<f64> = (1..=57).map(f64::from).collect();
+        let fam = brake_family(&m, 1, &energies, &BrakeOptions::default(), &mut |_, _| {}).unwrap();
+        assert_eq!(fam.orbits.len(), 57);
+        for o in fam.orbits.iter().filter(|o| o.check_closed().is_ok()) {
+            let table = to_table(&m, o, 64).unwrap();
+            let wire = TelemetryTable {
+                fingerprint: format!("{:016x}", table.fingerprint().0),
+                period: f64::from(table.period() as f32),
+                first_tick: 0,
+                ticks: 1,
+            };
+            let json = serde_json::to_string(&wire).unwrap();
+            let seen: TelemetryTable = serde_json::from_str(&json).unwrap();
+            assert!(
+                telemetry_names(&seen, &table),
+                "E = {} J: {seen:?}",
+                o.energy
+            );
+            let other = TelemetryTable {
+                period: seen.period * (1.0 + 1e-5),
+                ..seen.clone()
+            };
+            assert!(!telemetry_names(&other, &table), "E = {} J", o.energy);
+            let foreign = TelemetryTable {
+                fingerprint: format!("{:016x}", table.fingerprint().0 ^ 1),
+                ..seen
+            };
+            assert!(!telemetry_names(&foreign, &table));
+        }
+    }
+
+    /// Bad options are refused before the output directory exists.
+    #[test]
+    fn bad_options_create_nothing() {
+        let out = std::env::temp_dir().join(format!("eo-demo-opts-{}", std::process::id()));
+        for (seconds, energy) in [(1e9, 5.0), (f64::NAN, 5.0), (2.0, 100.0), (2.0, -1.0)] {
+            let o = DemoOptions {
+                seconds,
+                energy,
+                out: out.clone(),
+                wait: Wait::Block,
+            };
+            assert!(run_demo(&o).is_err(), "{seconds} s at {energy} J");
+            assert!(
+                !out.exists(),
+                "{seconds} s at {energy} J created {}",
+                out.display()
+            );
+        }
+    }
+
+    /// A second demo on a directory whose lock is held is refused.
+    #[test]
+    fn a_locked_output_directory_is_refused() {
+        let out = std::env::temp_dir().join(format!("eo-demo-lock-{}", std::process::id()));
+        let held = lock_out_dir(&out).unwrap();
+        let err = lock_out_dir(&out).unwrap_err().to_string();
+        assert!(err.contains("in use by another demo"), "{err}");
+        drop(held);
+        drop(lock_out_dir(&out).unwrap());
+        std::fs::remove_dir_all(&out).unwrap();
+    }
 
     /// The controller's model file parses and is the plant's with the Stribeck term removed:
     /// same geometry, viscous and Coulomb friction and limits.

@@ -224,3 +224,52 @@ fn giving_up_leaves_nothing_behind() {
     assert_all_gone(&inst);
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+/// The instance a running SIL child of `needle` (e.g. an output directory) belongs to, from its
+/// command line.
+fn instance_of(needle: &str) -> Option<Instance> {
+    processes_mentioning(needle).into_iter().find_map(|p| {
+        let c = std::fs::read(format!("/proc/{p}/cmdline")).ok()?;
+        let args: Vec<String> = c
+            .split(|b| *b == 0)
+            .map(|a| String::from_utf8_lossy(a).into_owned())
+            .collect();
+        let i = args.iter().position(|a| a == "--instance")?;
+        Instance::new(args.get(i + 1)?).ok()
+    })
+}
+
+/// Two demos on one output directory: the second is refused while the first runs (a lock);
+/// SIGKILL of the first takes its plant and target along, leaves no shared memory, and frees
+/// the directory for the next demo.
+#[test]
+fn a_demo_locks_its_output_and_dies_with_its_children() {
+    let dir = scratch("demo-kill");
+    let out = dir.join("out");
+    let out_s = out.to_str().unwrap();
+    let mut first = spawn(exe(), &["demo", "--seconds", "1000", "--out", out_s]);
+    // The demo, its target and its plant all mention the output directory (flash image, log).
+    assert!(
+        wait_count(out_s, 3, HARD),
+        "the demo's run did not start: {}",
+        first.guard.stderr_tail(20)
+    );
+    let inst = instance_of(out_s).expect("the demo's instance");
+    let mut second = spawn(exe(), &["demo", "--seconds", "1", "--out", out_s]);
+    let st = second
+        .guard
+        .wait_until(Instant::now() + HARD)
+        .unwrap()
+        .unwrap();
+    assert_eq!(st.code(), Some(1));
+    let err = second.guard.stderr_rest(5, HARD);
+    assert!(err.contains("in use by another demo"), "{err}");
+    assert!(first.guard.signal(SIGKILL));
+    first.guard.wait_until(Instant::now() + HARD).unwrap();
+    assert_all_gone(&inst);
+    assert!(wait_gone(out_s, HARD).is_empty());
+    // The lock went with the process: the directory takes the next demo.
+    let mut third = spawn(exe(), &["demo", "--seconds", "0.5", "--out", out_s]);
+    third.expect_success(HARD);
+    std::fs::remove_dir_all(&dir).unwrap();
+}

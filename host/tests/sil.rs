@@ -685,9 +685,12 @@ fn demo_json_has_the_figures_and_writes_plots() {
     // controller's only start was the deferred one on the commit.
     let tt = &v["telemetry_table"];
     assert_eq!(tt["fingerprint"], image.fingerprint.to_string(), "{tt}");
-    assert_eq!(
-        tt["period"].as_f64().unwrap(),
-        f64::from(image.period as f32)
+    // f32 on the wire, then JSON: equal within f32 rounding (`demo::telemetry_names`).
+    let period = tt["period"].as_f64().unwrap();
+    assert!(
+        (period - image.period).abs() <= 2.0 * f64::from(f32::EPSILON) * image.period,
+        "{period} vs {}",
+        image.period
     );
     assert_eq!(tt["first_tick"], 0, "{tt}");
     assert_eq!(tt["ticks"], 3000, "{tt}");
