@@ -22,11 +22,12 @@ pub enum TableFileError {
     },
 }
 
-/// Writes a table to a `.eorb` file.
+/// Writes a table to a `.eorb` file, whole or not at all (a temporary file, synced and renamed:
+/// a full disk or an unwritable directory is an error and leaves no truncated table).
 pub fn write_table<const N: usize>(path: &Path, t: &OrbitTable<N>) -> Result<(), TableFileError> {
     let bytes = encode_table(t)?;
-    std::fs::write(path, bytes).map_err(|source| TableFileError::Io {
+    eigenorbit_sim::files::write_atomically(path, &bytes).map_err(|e| TableFileError::Io {
         path: path.to_owned(),
-        source,
+        source: e.source,
     })
 }

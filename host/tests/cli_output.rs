@@ -175,3 +175,37 @@ fn every_printing_command_leaves_quietly_on_a_closed_pipe_and_fails_on_a_full_di
     assert_has_keys(&v, ORBIT_KEYS);
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// `eval --list --json` is JSON (it printed text), one entry per scenario of `eval --list`, and
+/// a scenario's JSON has every column of its table, `s_f` (the friction scale) included.
+#[test]
+fn eval_json_lists_the_scenarios_and_has_every_column() {
+    let text = eo(&["eval", "--list"], TIMEOUT_S);
+    let lines = String::from_utf8_lossy(&text.stdout).lines().count();
+    let v = ok_json(&eo(&["eval", "--list", "--json"], TIMEOUT_S));
+    let list = v["scenarios"].as_array().unwrap();
+    assert_eq!(list.len(), lines);
+    assert!(
+        list.iter()
+            .all(|s| s["name"].is_string() && s["energy"].is_number())
+    );
+    let name = list[0]["name"].as_str().unwrap();
+    let v = ok_json(&eo(&["eval", "--scenario", name, "--json"], TIMEOUT_S));
+    for r in v["results"].as_array().unwrap() {
+        for k in [
+            "scenario",
+            "controller",
+            "transverse_rms",
+            "energy_error_rel",
+            "effort_ratio",
+            "effort_ratio_net",
+            "torque_rms",
+            "lock_time_s",
+            "recovery_time_s",
+            "s_f",
+        ] {
+            assert!(r.get(k).is_some(), "missing {k}: {r}");
+        }
+        assert!(r["s_f"].as_f64().unwrap() > 0.0);
+    }
+}

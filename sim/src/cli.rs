@@ -503,7 +503,7 @@ fn plant_session(a: &PlantArgs, inst: &Instance) -> Result<()> {
     drop(ep);
     let text = serde_json::to_string_pretty(&summary)?;
     match &a.summary {
-        Some(p) => std::fs::write(p, text).with_context(|| format!("write {}", p.display()))?,
+        Some(p) => crate::files::write_atomically(p, text.as_bytes())?,
         None => crate::outln!("{text}")?,
     }
     Ok(())
@@ -569,7 +569,7 @@ fn target_session(a: &TargetArgs, inst: &Instance) -> Result<()> {
     drop(ep);
     let text = serde_json::to_string_pretty(&s)?;
     match &a.summary {
-        Some(p) => std::fs::write(p, text).with_context(|| format!("write {}", p.display()))?,
+        Some(p) => crate::files::write_atomically(p, text.as_bytes())?,
         None => crate::outln!("{text}")?,
     }
     Ok(())
@@ -651,8 +651,7 @@ pub fn cmd_run_with(
     };
     let s = runner::run_with(&cfg, after_ready)?;
     if let Some(p) = &a.summary {
-        std::fs::write(p, serde_json::to_string_pretty(&s)?)
-            .with_context(|| format!("write {}", p.display()))?;
+        crate::files::write_atomically(p, serde_json::to_string_pretty(&s)?.as_bytes())?;
     }
     Ok(s)
 }

@@ -70,14 +70,12 @@ impl FileFlash {
     /// Opens an image, creating an erased one (all `0xFF`) if the file does not exist.
     pub fn open_or_create(path: &Path, geometry: Geometry) -> Result<Self, ImageError> {
         if !path.exists() {
-            let io = |source| ImageError::Io {
-                path: path.to_owned(),
-                source,
-            };
-            let mut f = File::create(path).map_err(io)?;
-            f.write_all(&vec![0xFF; geometry.capacity() as usize])
-                .map_err(io)?;
-            f.sync_all().map_err(io)?;
+            // Whole or not at all: a full disk must not leave a short image under the name.
+            crate::files::write_atomically(path, &vec![0xFF; geometry.capacity() as usize])
+                .map_err(|e| ImageError::Io {
+                    path: path.to_owned(),
+                    source: e.source,
+                })?;
         }
         Self::open(path, geometry)
     }

@@ -15,12 +15,14 @@
 //! - [`stats`]: bounded-memory latency statistics of long runs.
 //! - [`baselines`]: conventional time-indexed trackers, measured in the same harness as the
 //!   orbit controller.
+//! - [`files`]: files written whole or not at all (temporary file, sync, rename).
 //! - [`flash_image`]: the target's file-backed NOR flash image, with fault injection.
 //! - [`flash_service`]: the target's flash protocol service (iceoryx2, serial) and client ends.
 
 pub mod baselines;
 pub mod cli;
 pub mod console;
+pub mod files;
 pub mod flash_image;
 pub mod flash_service;
 pub mod model_file;

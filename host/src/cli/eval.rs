@@ -24,6 +24,31 @@ pub struct EvalArgs {
 
 /// Runs `eval`.
 pub fn run_eval(a: &EvalArgs) -> Result<()> {
+    if a.list && a.json {
+        let list: Vec<_> = Scenario::matrix()
+            .iter()
+            .map(|s| {
+                json!({
+                    "name": s.name,
+                    "orbit": match s.torus_class {
+                        Some(c) => json!({ "kind": "toroidal", "class": c }),
+                        None => json!({ "kind": "brake", "mode": s.mode }),
+                    },
+                    "energy": s.energy,
+                    "friction_estimate": s.friction_estimate,
+                    "counts_per_rev": s.counts_per_rev,
+                    "noise_std_rad": s.noise_std_rad,
+                    "duration_s": s.duration_s,
+                    "adapt": s.adapt,
+                })
+            })
+            .collect();
+        outln!(
+            "{}",
+            serde_json::to_string_pretty(&json!({ "scenarios": list }))?
+        )?;
+        return Ok(());
+    }
     if a.list {
         for s in Scenario::matrix() {
             let orbit = match s.torus_class {
@@ -85,9 +110,20 @@ pub fn run_eval(a: &EvalArgs) -> Result<()> {
         results.extend(rows);
     }
     if a.json {
+        // Every column of the table: the friction scale (`s_f`) and the final mode are not
+        // serialised by `Metrics` itself.
+        let rows: Vec<serde_json::Value> = results
+            .iter()
+            .map(|r| {
+                let mut v = serde_json::to_value(r).unwrap_or_default();
+                v["s_f"] = json!(r.friction_scale);
+                v["final_mode"] = json!(r.final_mode);
+                v
+            })
+            .collect();
         outln!(
             "{}",
-            serde_json::to_string_pretty(&json!({ "results": results }))?
+            serde_json::to_string_pretty(&json!({ "results": rows }))?
         )?;
     }
     Ok(())

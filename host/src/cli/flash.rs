@@ -6,11 +6,11 @@ use std::path::PathBuf;
 
 use clap::Args;
 use eigenorbit_firmware::flash::FlashResponse;
-use eigenorbit_sim::flash_service::FlashLink;
+use eigenorbit_sim::flash_service::{FlashLink, target_geometry};
 
 use crate::flash_client::{
-    FlashClientError, Image, Target, abort_over, connect, flash_over, format_status, image_links,
-    slot_name, status_json, status_over, with_file_link,
+    FlashClientError, Image, ImageContent, Target, abort_over, connect, flash_over, format_status,
+    image_content, image_links, slot_name, status_json, status_over, with_file_link,
 };
 use crate::model_file;
 use crate::with_model;
@@ -30,7 +30,8 @@ pub struct FlashArgs {
     /// Abort an update left in progress on the target.
     #[arg(long)]
     pub abort: bool,
-    /// Abort an update left in progress before flashing.
+    /// Abort an update left in progress before flashing; for a `file:` target that holds
+    /// something else than a flash image, replace it with a fresh (erased) image.
     #[arg(long)]
     pub force: bool,
     /// For file: targets, the model the target runs (file or preset), whose fingerprint tables
@@ -52,6 +53,31 @@ pub fn run(a: &FlashArgs) -> anyhow::Result<()> {
         Target::File(path) => {
             let model = model_file::load(&a.model)?;
             let fp = with_model!(&model, m => m.fingerprint());
+            // A file that is not an image is never read as one (it would show two empty slots)
+            // nor overwritten without --force.
+            match (image_content(path)?, &image) {
+                (ImageContent::Foreign(_), Some(i)) if a.force => {
+                    let capacity = match i.n_links {
+                        2 => target_geometry::<2>().capacity(),
+                        _ => target_geometry::<3>().capacity(),
+                    };
+                    eigenorbit_sim::files::write_atomically(path, &vec![0xFF; capacity as usize])
+                        .map_err(|e| anyhow::anyhow!("--force: {e}"))?;
+                }
+                (ImageContent::Foreign(why), Some(_)) => anyhow::bail!(
+                    "{} is not a flash image of this tool: {why}; --force replaces it with a fresh image",
+                    path.display()
+                ),
+                (ImageContent::Foreign(why), None) => anyhow::bail!(
+                    "{} is not a flash image of this tool: {why}",
+                    path.display()
+                ),
+                (ImageContent::Missing, None) => anyhow::bail!(
+                    "{} does not exist (flashing a table creates it)",
+                    path.display()
+                ),
+                _ => {}
+            }
             let n = match &image {
                 Some(i) => i.n_links,
                 None => image_links(path).ok_or_else(|| {

@@ -1,0 +1,84 @@
+//! Files written whole or not at all: the bytes go to a temporary file beside the target, are
+//! synced, and the temporary file is renamed over the target. A full disk, a missing or
+//! unwritable directory, or a process killed half-way leaves either the old file or none, never
+//! a truncated one under the final name (an orbit table, a flash image, a summary).
+
+use std::io::Write;
+use std::path::{Path, PathBuf};
+
+/// Why a file could not be written.
+#[derive(Debug, thiserror::Error)]
+#[error("cannot write {}: {source}", path.display())]
+pub struct WriteError {
+    /// The file that was to be written.
+    pub path: PathBuf,
+    /// The I/O error (e.g. `No space left on device`, `Permission denied`).
+    #[source]
+    pub source: std::io::Error,
+}
+
+/// The temporary name of `path` for this process (same directory, so the rename is atomic).
+fn temp_of(path: &Path) -> PathBuf {
+    let mut name = path.file_name().unwrap_or_default().to_os_string();
+    name.push(format!(".tmp-{}", std::process::id()));
+    path.with_file_name(name)
+}
+
+/// Writes `bytes` to `path` atomically (module doc); the file is synced before the rename, and
+/// the directory after it, so the new content survives a power cut once this returns.
+pub fn write_atomically(path: &Path, bytes: &[u8]) -> Result<(), WriteError> {
+    let tmp = temp_of(path);
+    let err = |source| WriteError {
+        path: path.to_owned(),
+        source,
+    };
+    let r = (|| {
+        let mut f = std::fs::File::create(&tmp)?;
+        f.write_all(bytes)?;
+        f.sync_all()?;
+        std::fs::rename(&tmp, path)
+    })();
+    if let Err(e) = r {
+        let _ = std::fs::remove_file(&tmp);
+        return Err(err(e));
+    }
+    // The rename is durable once the directory is synced (best effort: not every file system
+    // lets a directory be opened for it).
+    if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty())
+        && let Ok(d) = std::fs::File::open(dir)
+    {
+        let _ = d.sync_all();
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_failed_write_leaves_the_old_file_and_no_temporary() {
+        let dir = std::env::temp_dir().join(format!("eo-files-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let p = dir.join("a.bin");
+        write_atomically(&p, b"old").unwrap();
+        assert_eq!(std::fs::read(&p).unwrap(), b"old");
+        // A directory in the way of the rename: the write fails, the old file stays.
+        let blocked = dir.join("b");
+        std::fs::create_dir_all(blocked.join("inner")).unwrap();
+        let e = write_atomically(&blocked, b"new").unwrap_err();
+        assert_eq!(e.path, blocked);
+        assert!(blocked.is_dir());
+        // A directory that does not exist: a clear error naming the file.
+        let missing = dir.join("no/such/dir/c.bin");
+        let e = write_atomically(&missing, b"x").unwrap_err();
+        assert!(e.to_string().starts_with("cannot write"), "{e}");
+        let names: Vec<_> = std::fs::read_dir(&dir)
+            .unwrap()
+            .flatten()
+            .map(|e| e.file_name().to_string_lossy().into_owned())
+            .collect();
+        assert!(names.iter().all(|n| !n.contains(".tmp-")), "{names:?}");
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+}
