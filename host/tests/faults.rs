@@ -273,3 +273,58 @@ fn a_demo_locks_its_output_and_dies_with_its_children() {
     third.expect_success(HARD);
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+/// Plant and target both SIGKILLed leave their shared memory; a new target and plant on the
+/// same instance start over it (the dead nodes' resources are removed), run, and the last of
+/// them to exit leaves nothing.
+#[test]
+fn a_new_run_over_a_dead_instances_files_cleans_up_and_runs() {
+    let inst = instance("dead");
+    let target_args = [
+        "sim",
+        "target",
+        "--instance",
+        inst.as_str(),
+        "--clock",
+        "realtime",
+    ];
+    let plant_args = |clock: &'static str, secs: &'static str| {
+        [
+            "sim",
+            "plant",
+            "--instance",
+            inst.as_str(),
+            "--clock",
+            clock,
+            "--seconds",
+            secs,
+            "--q0",
+            "0.4,0.0",
+        ]
+        .map(String::from)
+    };
+    let mut t1 = spawn(exe(), &target_args);
+    t1.expect_line("READY", HARD);
+    let a = plant_args("realtime", "60");
+    let mut p1 = spawn(exe(), &a.iter().map(String::as_str).collect::<Vec<_>>());
+    assert!(wait_live(
+        &inst,
+        &["eigenorbit-plant", "eigenorbit-target"],
+        HARD
+    ));
+    std::thread::sleep(Duration::from_millis(300));
+    p1.guard.kill();
+    t1.guard.kill();
+    assert!(wait_gone(inst.as_str(), HARD).is_empty());
+    assert!(
+        !eigenorbit_tests::shm_files(&inst).is_empty(),
+        "SIGKILL left nothing to clean up: the test would prove nothing"
+    );
+    let mut t2 = spawn(exe(), &target_args[..4]);
+    t2.expect_line("READY", HARD);
+    let a = plant_args("lockstep", "1");
+    let mut p2 = spawn(exe(), &a.iter().map(String::as_str).collect::<Vec<_>>());
+    p2.expect_success(HARD);
+    t2.expect_success(HARD);
+    assert_all_gone(&inst);
+}

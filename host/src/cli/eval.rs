@@ -6,7 +6,7 @@ use clap::Args;
 use eigenorbit_sim::outln;
 use serde_json::json;
 
-use crate::eval::{Metrics, Scenario, run_scenario, scenario};
+use crate::eval::{Metrics, Scenario, disturbance, run_scenario, scenario};
 
 /// Arguments of `eval`.
 #[derive(Debug, Args)]
@@ -17,13 +17,93 @@ pub struct EvalArgs {
     /// List the scenarios and exit.
     #[arg(long)]
     pub list: bool,
+    /// The disturbance sweep instead of the matrix: pushes of increasing size while tracking,
+    /// and whether the controller locks again or goes Safe and stops the pendulum
+    /// (`eval::disturbance`).
+    #[arg(long, conflicts_with_all = ["list", "scenario"])]
+    pub disturbance: bool,
     /// Print one JSON object `{ "results": [ ... ] }` instead of a table.
     #[arg(long)]
     pub json: bool,
 }
 
+/// `eval --disturbance`: the sweep as a table or JSON.
+fn run_disturbance(json_out: bool) -> Result<()> {
+    let out = disturbance::sweep(&disturbance::PUSH_TORQUES, disturbance::AFTER_S)?;
+    let best = disturbance::largest_recovered(&out);
+    if json_out {
+        outln!(
+            "{}",
+            serde_json::to_string_pretty(&json!({
+                "push_at_s": disturbance::PUSH_AT_S,
+                "push_s": disturbance::PUSH_S,
+                "energy": disturbance::ENERGY,
+                "torque_limit": disturbance::TORQUE_LIMIT,
+                "largest_recovered": best,
+                "pushes": out,
+            }))?
+        )?;
+        return Ok(());
+    }
+    outln!(
+        "pushes on joint 1 for {} s at t = {} s, tracking the mode-1 brake orbit at {} J, motors {} N·m",
+        disturbance::PUSH_S,
+        disturbance::PUSH_AT_S,
+        disturbance::ENERGY,
+        disturbance::TORQUE_LIMIT
+    )?;
+    outln!(
+        "{:>8} {:>9} {:>9} {:>8} {:>9} {:>9} {:>9} {:>5} {:>9} {:>8} {:>9} {:>10} {:>5}",
+        "tau/N·m",
+        "J/N·m·s",
+        "work/J",
+        "at push",
+        "max d/rad",
+        "relock/s",
+        "recov/s",
+        "safe",
+        "E_safe/J",
+        "rest/s",
+        "E_end/J",
+        "max|cmd|",
+        "viol"
+    )?;
+    let opt = |v: Option<f64>| v.map_or("-".to_string(), |x| format!("{x:.3}"));
+    for o in &out {
+        outln!(
+            "{:>8.1} {:>9.2} {:>9.3} {:>8} {:>9.3} {:>9} {:>9} {:>5} {:>9} {:>8} {:>9.4} {:>10.3} {:>5}",
+            o.torque,
+            o.impulse,
+            o.push_work,
+            o.mode_at_push,
+            o.max_distance,
+            opt(o.relock_s),
+            opt(o.recovery_s),
+            o.safe,
+            opt(o.safe_entry_energy),
+            opt(o.rest_s),
+            o.final_energy,
+            o.max_command,
+            o.limit_violations + o.plant_clipped
+        )?;
+    }
+    match best {
+        Some(b) => outln!(
+            "largest recovered push: {:.2} N·m·s ({} N·m), back on the orbit after {:.3} s",
+            b.impulse,
+            b.torque,
+            b.recovery_s.unwrap_or(f64::NAN)
+        )?,
+        None => outln!("no push was recovered")?,
+    }
+    Ok(())
+}
+
 /// Runs `eval`.
 pub fn run_eval(a: &EvalArgs) -> Result<()> {
+    if a.disturbance {
+        return run_disturbance(a.json);
+    }
     if a.list && a.json {
         let list: Vec<_> = Scenario::matrix()
             .iter()

@@ -24,6 +24,7 @@
 //! ([`eigenorbit_orbits::jacobi::torus`]), tabulated by [`eigenorbit_orbits::orbit::to_table`]
 //! ([`scenario::orbit_table`]).
 
+pub mod disturbance;
 pub mod error;
 pub mod metrics;
 pub mod runner;
