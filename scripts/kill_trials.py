@@ -34,34 +34,16 @@ import sys
 import tempfile
 import time
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from sil_procs import default_exe, processes  # noqa: E402
+
 HARD = 20.0  # s: no process of a trial may live longer than this past its end
 CLOCK = "lockstep"
 EXE = None
-MODES = {0: "Idle", 1: "Acquire", 2: "Track", 3: "Safe"}
-
-
-def default_exe():
-    for p in ("target/release/eigenorbit", "target/debug/eigenorbit"):
-        p = os.path.join(ROOT, p)
-        if os.access(p, os.X_OK):
-            return p
-    sys.exit("build eigenorbit first (cargo build --release -p eigenorbit-host)")
 
 
 def pids_mentioning(needle):
-    out = []
-    for d in os.listdir("/proc"):
-        if not d.isdigit() or int(d) == os.getpid():
-            continue
-        try:
-            with open(f"/proc/{d}/cmdline", "rb") as f:
-                c = f.read().replace(b"\0", b" ").decode(errors="replace")
-        except OSError:
-            continue
-        if needle in c:
-            out.append((int(d), c))
-    return out
+    return [(pid, " ".join(argv)) for pid, argv in processes(needle)]
 
 
 def files_of(inst):
@@ -81,6 +63,27 @@ def files_of(inst):
     except OSError:
         pass
     return left
+
+
+LIVE = []  # the processes of the running trial, stopped if this script is stopped
+
+
+def spawn(args, **kw):
+    p = subprocess.Popen(args, **kw)
+    LIVE.append(p)
+    return p
+
+
+def stop_all(*_):
+    for p in LIVE:
+        if p.poll() is None:
+            p.terminate()
+    for p in LIVE:
+        try:
+            p.wait(timeout=5)
+        except subprocess.TimeoutExpired:
+            p.kill()
+    sys.exit(130)
 
 
 def wait_until(pred, timeout, step=0.005):
@@ -114,13 +117,14 @@ def finish(inst, procs, result):
         left = files_of(inst)
         result["failures"].append(f"files left: {left[:3]}")
     result["ok"] = not result["failures"]
+    LIVE.clear()
     return result
 
 
 def runner_trial(k, sig, rng, table, work):
     inst = f"kt-runner-{os.getpid()}-{k}"
     r = {"kind": "runner", "signal": sig.name, "failures": []}
-    p = subprocess.Popen(
+    p = spawn(
         [EXE, "sim", "run", "--instance", inst, "--clock", CLOCK, "--seconds", "3600",
          "--table", table, "--q0", "0.2,0.1", "--log-every", "1000",
          "--log", os.path.join(work, f"{inst}.csv")],
@@ -166,8 +170,8 @@ def target_args(inst, table, stay=False):
 
 
 def start_target(inst, table, stay=False):
-    t = subprocess.Popen(target_args(inst, table, stay), stdout=subprocess.PIPE,
-                         stderr=subprocess.DEVNULL, text=True, bufsize=1)
+    t = spawn(target_args(inst, table, stay), stdout=subprocess.PIPE,
+              stderr=subprocess.DEVNULL, text=True, bufsize=1)
     line = t.stdout.readline()
     return t, line.strip() == "READY"
 
@@ -181,11 +185,14 @@ def target_trial(k, sig, rng, table, work):
     if not ready:
         r["failures"].append("target did not start")
         return finish(inst, [t1], r)
-    secs = 12 if CLOCK == "realtime" else 120
-    p = subprocess.Popen(plant_args(inst, CLOCK, secs, log, summ),
-                         stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    # Long enough that the plant surely still runs at the strike (a lockstep tick takes
+    # ~25 µs in a release build: 300 s simulated last ~8 s).
+    secs = 12 if CLOCK == "realtime" else 300
+    p = spawn(plant_args(inst, CLOCK, secs, log, summ),
+              stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
     time.sleep(rng.uniform(0.3, 1.5))
-    t_kill = time.monotonic()
+    if p.poll() is not None:
+        r["failures"].append("invalid trial: the plant finished before the strike")
     t1.send_signal(sig)
     t1.wait(timeout=HARD)
     time.sleep(rng.uniform(0.2, 1.0))
@@ -222,6 +229,9 @@ def target_trial(k, sig, rng, table, work):
             r["noticed_as"] = to[0]["what"].split("(target ")[-1].split(",")[0].rstrip(")")
         if not res:
             r["failures"].append("restarted target did not take over")
+        if r["failures"]:
+            r["events"] = ev[:6]
+            r["plant_ticks"] = s.get("ticks")
         else:
             k_res = res[0]["tick"]
             track = [row["tick"] for row in rows if row["tick"] >= k_res and row["mode"] == 2]
@@ -256,8 +266,8 @@ def plant_trial(k, sig, rng, table, work):
     if not ready:
         r["failures"].append("target did not start")
         return finish(inst, [t], r)
-    p1 = subprocess.Popen(plant_args(inst, CLOCK, 3600), stdout=subprocess.DEVNULL,
-                          stderr=subprocess.DEVNULL)
+    p1 = spawn(plant_args(inst, CLOCK, 3600), stdout=subprocess.DEVNULL,
+               stderr=subprocess.DEVNULL)
     time.sleep(rng.uniform(0.3, 2.5))
     early = drain(t)
     if any('"Safe"' in l for l in early):
@@ -334,6 +344,8 @@ def main():
     a = ap.parse_args()
     EXE = a.exe or default_exe()
     CLOCK = a.clock
+    signal.signal(signal.SIGTERM, stop_all)
+    signal.signal(signal.SIGINT, stop_all)
     rng = random.Random(a.seed)
     kinds = [runner_trial, target_trial, plant_trial]
     sigs = [signal.SIGKILL, signal.SIGTERM]

@@ -26,15 +26,9 @@ import tempfile
 import threading
 import time
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from sil_procs import default_exe, processes  # noqa: E402
 
-
-def default_exe():
-    for p in ("target/release/eigenorbit", "target/debug/eigenorbit"):
-        p = os.path.join(ROOT, p)
-        if os.access(p, os.X_OK):
-            return p
-    sys.exit("build eigenorbit first (cargo build --release -p eigenorbit-host)")
 
 
 def rss_kib(pid):
@@ -49,19 +43,8 @@ def rss_kib(pid):
 
 
 def children_of(needle):
-    out = {}
-    for d in os.listdir("/proc"):
-        if not d.isdigit():
-            continue
-        try:
-            with open(f"/proc/{d}/cmdline", "rb") as f:
-                args = f.read().split(b"\0")
-        except OSError:
-            continue
-        args = [a.decode(errors="replace") for a in args]
-        if needle in " ".join(args) and len(args) > 2 and args[1] == "sim":
-            out[args[2]] = int(d)
-    return out
+    """role (plant, target) → pid of the SIL processes whose command line holds `needle`."""
+    return {argv[2]: pid for pid, argv in processes(needle) if len(argv) > 2 and argv[1] == "sim"}
 
 
 def sampler(needle, every, samples, stop):

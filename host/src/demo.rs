@@ -17,9 +17,8 @@ use eigenorbit_firmware::model::{Model, point_mass_preset};
 use eigenorbit_firmware::table::OrbitTable;
 use eigenorbit_orbits::orbit::DEFAULT_SAMPLES;
 use eigenorbit_sim::cli::{PlantOpts, RunArgs, TargetOpts};
-use eigenorbit_sim::plant_node::Clock;
 use eigenorbit_sim::plant_node::TelemetryTable;
-use eigenorbit_sim::runlog::{LogEvery, RunLog};
+use eigenorbit_sim::runlog::RunLog;
 use eigenorbit_sim::runner::RunSummary;
 use eigenorbit_sim::transport::Wait;
 
@@ -230,31 +229,14 @@ pub fn run_demo(a: &DemoOptions) -> Result<DemoReport> {
         plant: PlantOpts {
             plant_model: plant_path.display().to_string(),
             seconds: a.seconds,
-            clock: Clock::Lockstep,
             wait: a.wait,
-            rate: 1000,
-            substeps: 10,
-            counts: 4096,
-            noise: 0.0,
-            seed: 1,
-            delay: false,
-            impulses: Vec::new(),
-            q0: String::new(),
-            qd0: String::new(),
-            timeout_ticks: 2,
-            lockstep_timeout_ms: 250,
-            stall_limit_s: 30.0,
             log: Some(log_path.clone()),
-            log_every: LogEvery::Auto,
-            log_full: false,
+            ..PlantOpts::default()
         },
         target: TargetOpts {
             model: ctrl_path.display().to_string(),
             // No table file: the table reaches the target through flash.
-            table: None,
-            no_start: false,
-            watchdog_ms: 20,
-            grace_ms: 250,
+            ..TargetOpts::default()
         },
         summary: Some(a.out.join("run.json")),
         exe: None,

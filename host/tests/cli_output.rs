@@ -8,7 +8,7 @@ mod common;
 use std::os::unix::process::ExitStatusExt;
 use std::process::{Output, Stdio};
 
-use common::{ORBIT_KEYS, assert_has_keys, eo, eo_to, ok_json, tmp};
+use common::{ORBIT_KEYS, assert_has_keys, brake_table, eo, eo_to, ok_json, tmp};
 
 const TIMEOUT_S: u64 = 300;
 
@@ -34,21 +34,7 @@ fn stderr(o: &Output) -> String {
 
 /// The commands, each with arguments that make it print.
 fn commands(dir: &std::path::Path) -> Vec<Vec<String>> {
-    let table = dir.join("t.eorb");
-    let out = eo(
-        &[
-            "orbit",
-            "brake",
-            "--energy",
-            "1",
-            "--samples",
-            "64",
-            "--out",
-            table.to_str().unwrap(),
-        ],
-        TIMEOUT_S,
-    );
-    assert!(out.status.success(), "{}", stderr(&out));
+    let table = brake_table(dir, "t.eorb", "1");
     let log = dir.join("run.csv");
     let rows = (0..50)
         .map(|k| eigenorbit_sim::runlog::Row {

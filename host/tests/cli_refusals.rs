@@ -4,7 +4,7 @@
 
 mod common;
 
-use common::{eo, tmp};
+use common::{brake_table, eo, tmp};
 
 const TIMEOUT_S: u64 = 300;
 
@@ -80,19 +80,7 @@ fn an_orbit_that_does_not_close_is_no_result_and_no_table() {
 #[test]
 fn inspect_with_a_model_the_table_is_not_for_fails() {
     let dir = tmp("refuse-inspect");
-    let t = dir.join("pm.eorb");
-    let o = eo(
-        &[
-            "orbit",
-            "brake",
-            "--energy",
-            "2",
-            "--out",
-            t.to_str().unwrap(),
-        ],
-        TIMEOUT_S,
-    );
-    assert!(o.status.success(), "{}", stderr(&o));
+    let t = brake_table(&dir, "pm.eorb", "2");
     let o = fails_with(
         &["inspect", t.to_str().unwrap(), "--model", "rods", "--json"],
         "not a table for model `rods`",
@@ -145,19 +133,7 @@ fn a_model_whose_dynamics_overflow_is_refused() {
 #[test]
 fn sim_run_refuses_inputs_that_do_not_fit() {
     let dir = tmp("refuse-sim");
-    let t = dir.join("pm.eorb");
-    let o = eo(
-        &[
-            "orbit",
-            "brake",
-            "--energy",
-            "2",
-            "--out",
-            t.to_str().unwrap(),
-        ],
-        TIMEOUT_S,
-    );
-    assert!(o.status.success(), "{}", stderr(&o));
+    let t = brake_table(&dir, "pm.eorb", "2");
     let three = dir.join("three.toml");
     let link = "[[link]]\nmass = 1.0\nlength = 1.0\ncom = 1.0\ninertia = 0.0\n";
     std::fs::write(&three, format!("gravity = 9.81\n{link}{link}{link}")).unwrap();

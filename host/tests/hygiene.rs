@@ -11,9 +11,13 @@ use std::path::Path;
 use std::process::{Command, Output};
 use std::time::Duration;
 
+mod common;
+
+use common::{brake_table, eo};
 use eigenorbit_tests::{instance, scratch, wait_gone, wait_no_files};
 
 const EXE: &str = env!("CARGO_BIN_EXE_eigenorbit");
+const TIMEOUT_S: u64 = 300;
 
 /// Runs `eigenorbit args…` with files limited to `kib` KiB (hard timeout via `timeout`).
 fn limited(kib: u64, args: &[&str]) -> Output {
@@ -25,15 +29,6 @@ fn limited(kib: u64, args: &[&str]) -> Output {
         script.push_str(&format!(" '{a}'"));
     }
     Command::new("sh").args(["-c", &script]).output().unwrap()
-}
-
-fn eigenorbit(args: &[&str]) -> Output {
-    Command::new("timeout")
-        .arg("300")
-        .arg(EXE)
-        .args(args)
-        .output()
-        .unwrap()
 }
 
 fn stderr(o: &Output) -> String {
@@ -104,15 +99,7 @@ fn a_table_or_flash_image_that_does_not_fit_leaves_no_file() {
     assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
     assert!(stderr(&o).contains("File too large"), "{}", stderr(&o));
     assert!(!t.exists());
-    let o = eigenorbit(&[
-        "orbit",
-        "brake",
-        "--energy",
-        "2",
-        "--out",
-        t.to_str().unwrap(),
-    ]);
-    assert!(o.status.success(), "{}", stderr(&o));
+    let t = brake_table(&dir, "t.eorb", "2");
     // The image (64 KiB) does not fit in 32 KiB.
     let img = dir.join("flash.img");
     let target = format!("file:{}", img.display());
@@ -125,7 +112,10 @@ fn a_table_or_flash_image_that_does_not_fit_leaves_no_file() {
         "a partial image or temporary file was left"
     );
     // With room, the same command works and the image boots the table.
-    let o = eigenorbit(&["flash", t.to_str().unwrap(), "--target", &target]);
+    let o = eo(
+        &["flash", t.to_str().unwrap(), "--target", &target],
+        TIMEOUT_S,
+    );
     assert!(o.status.success(), "{}", stderr(&o));
     std::fs::remove_dir_all(&dir).unwrap();
 }
@@ -171,7 +161,7 @@ fn an_output_directory_that_cannot_be_made_is_a_clear_error() {
             b,
         ],
     ] {
-        let o = eigenorbit(&args);
+        let o = eo(&args, TIMEOUT_S);
         assert_eq!(o.status.code(), Some(1), "{args:?}: {}", stderr(&o));
         let e = stderr(&o);
         assert!(

@@ -121,6 +121,47 @@ pub struct PlantOpts {
     pub log_full: bool,
 }
 
+impl Default for PlantOpts {
+    /// The command line's defaults (a test checks they are clap's), so code that builds a run
+    /// names only what it changes.
+    fn default() -> Self {
+        Self {
+            plant_model: "point-mass".into(),
+            seconds: 2.0,
+            clock: Clock::Lockstep,
+            wait: Wait::Block,
+            rate: 1000,
+            substeps: 10,
+            counts: 4096,
+            noise: 0.0,
+            seed: 1,
+            delay: false,
+            impulses: Vec::new(),
+            q0: String::new(),
+            qd0: String::new(),
+            timeout_ticks: 2,
+            lockstep_timeout_ms: 250,
+            stall_limit_s: 30.0,
+            log: None,
+            log_every: LogEvery::Auto,
+            log_full: false,
+        }
+    }
+}
+
+impl Default for TargetOpts {
+    /// The command line's defaults (checked against clap's in a test).
+    fn default() -> Self {
+        Self {
+            model: "point-mass".into(),
+            table: None,
+            no_start: false,
+            watchdog_ms: 20,
+            grace_ms: 250,
+        }
+    }
+}
+
 impl PlantOpts {
     /// These options as command-line arguments (for the runner to pass on), each as
     /// `--name=value` so a negative value is never taken for an option.
@@ -804,32 +845,15 @@ fn bench_round(exe: &Path, a: &BenchArgs) -> Result<serde_json::Value> {
     let run = RunArgs {
         instance: None,
         plant: PlantOpts {
-            plant_model: "point-mass".into(),
             seconds: a.ticks as f64 / 1000.0,
-            clock: Clock::Lockstep,
             wait: a.wait,
-            rate: 1000,
-            substeps: 10,
-            counts: 4096,
-            noise: 0.0,
-            seed: 1,
-            delay: false,
-            impulses: Vec::new(),
             q0: "1.0,-0.5".into(),
-            qd0: String::new(),
-            timeout_ticks: 2,
-            lockstep_timeout_ms: 250,
-            stall_limit_s: 30.0,
             log: Some(log.clone()),
-            log_every: LogEvery::Auto,
-            log_full: false,
+            ..PlantOpts::default()
         },
         target: TargetOpts {
-            model: "point-mass".into(),
-            table: None,
             no_start: true,
-            watchdog_ms: 20,
-            grace_ms: 250,
+            ..TargetOpts::default()
         },
         summary: None,
         exe: Some(exe.to_path_buf()),
@@ -854,4 +878,26 @@ fn bench_round(exe: &Path, a: &BenchArgs) -> Result<serde_json::Value> {
         "lockstep_median_rate": ls_med,
         "median_rate_ratio": pp_med / ls_med,
     }))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use clap::Parser;
+
+    #[derive(Debug, Parser)]
+    struct Both {
+        #[command(flatten)]
+        plant: PlantOpts,
+        #[command(flatten)]
+        target: TargetOpts,
+    }
+
+    /// `Default` is what the command line gives when nothing is said.
+    #[test]
+    fn defaults_are_the_command_lines() {
+        let parsed = Both::try_parse_from(["x"]).unwrap();
+        assert_eq!(parsed.plant.to_args(), PlantOpts::default().to_args());
+        assert_eq!(parsed.target.to_args(), TargetOpts::default().to_args());
+    }
 }

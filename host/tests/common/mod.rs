@@ -38,6 +38,29 @@ pub fn eo_to(args: &[&str], stdout: Stdio, timeout_s: u64) -> Output {
     }
 }
 
+/// Writes the point-mass mode-1 brake orbit at `energy` J as `dir/name` with the binary
+/// (`orbit brake --out`), failing the test if that fails; returns the path.
+pub fn brake_table(dir: &std::path::Path, name: &str, energy: &str) -> PathBuf {
+    let t = dir.join(name);
+    let out = eo(
+        &[
+            "orbit",
+            "brake",
+            "--energy",
+            energy,
+            "--out",
+            t.to_str().unwrap(),
+        ],
+        120,
+    );
+    assert!(
+        out.status.success(),
+        "orbit brake: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    t
+}
+
 /// A fresh scratch directory per test name and process.
 pub fn tmp(name: &str) -> PathBuf {
     let d = std::env::temp_dir().join(format!("eo-cli-{}-{name}", std::process::id()));
