@@ -190,6 +190,9 @@ def target_trial(k, sig, rng, table, work):
     secs = 12 if CLOCK == "realtime" else 300
     p = spawn(plant_args(inst, CLOCK, secs, log, summ),
               stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    # Strike only once the plant ticks: it opens `<log>.partial` when its run starts.
+    if wait_until(lambda: os.path.exists(log + ".partial"), 30) is None:
+        r["failures"].append("invalid trial: the plant did not start")
     time.sleep(rng.uniform(0.3, 1.5))
     if p.poll() is not None:
         r["failures"].append("invalid trial: the plant finished before the strike")
@@ -266,8 +269,11 @@ def plant_trial(k, sig, rng, table, work):
     if not ready:
         r["failures"].append("target did not start")
         return finish(inst, [t], r)
-    p1 = spawn(plant_args(inst, CLOCK, 3600), stdout=subprocess.DEVNULL,
+    log1 = os.path.join(work, f"{inst}-1.csv")
+    p1 = spawn(plant_args(inst, CLOCK, 3600, log1, every="1000"), stdout=subprocess.DEVNULL,
                stderr=subprocess.DEVNULL)
+    if wait_until(lambda: os.path.exists(log1 + ".partial"), 30) is None:
+        r["failures"].append("invalid trial: the plant did not start")
     time.sleep(rng.uniform(0.3, 2.5))
     early = drain(t)
     if any('"Safe"' in l for l in early):
@@ -341,20 +347,23 @@ def main():
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--exe", default=None)
     ap.add_argument("--json", default=None)
+    ap.add_argument("--kinds", default="runner,target,plant",
+                    help="comma-separated subset of runner,target,plant")
     a = ap.parse_args()
     EXE = a.exe or default_exe()
     CLOCK = a.clock
     signal.signal(signal.SIGTERM, stop_all)
     signal.signal(signal.SIGINT, stop_all)
     rng = random.Random(a.seed)
-    kinds = [runner_trial, target_trial, plant_trial]
+    every = {"runner": runner_trial, "target": target_trial, "plant": plant_trial}
+    kinds = [every[k] for k in a.kinds.split(",")]
     sigs = [signal.SIGKILL, signal.SIGTERM]
     results = []
     with tempfile.TemporaryDirectory(prefix="eo-kill-") as work:
         table = make_table(work)
         for k in range(a.trials):
-            kind = kinds[k % 3]
-            sig = sigs[(k // 3) % 2]
+            kind = kinds[k % len(kinds)]
+            sig = sigs[(k // len(kinds)) % 2]
             r = kind(k, sig, rng, table, work)
             results.append(r)
             mark = "ok  " if r["ok"] else "FAIL"
@@ -362,6 +371,9 @@ def main():
                                          "reacquire_ticks", "noticed_as") if x in r}
             print(f"{mark} {k:3d} {r['kind']:<6} {r['signal']:<7} {detail} {r['failures']}",
                   flush=True)
+            if not r["ok"] and "events" in r:
+                print(f"         events {r['events']}, plant ticks {r.get('plant_ticks')}",
+                      flush=True)
     summary = {"exe": EXE, "clock": CLOCK, "trials": len(results),
                "failures": sum(1 for r in results if not r["ok"])}
     for kind in ("runner", "target", "plant"):
