@@ -188,6 +188,7 @@ def target_trial(k, sig, rng, table, work):
     # Long enough that the plant surely still runs at the strike (a lockstep tick takes
     # ~25 µs in a release build: 300 s simulated last ~8 s).
     secs = 12 if CLOCK == "realtime" else 300
+    t_spawn = time.monotonic()
     p = spawn(plant_args(inst, CLOCK, secs, log, summ),
               stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
     # Strike only once the plant ticks: it opens `<log>.partial` when its run starts.
@@ -196,14 +197,21 @@ def target_trial(k, sig, rng, table, work):
     time.sleep(rng.uniform(0.3, 1.5))
     if p.poll() is not None:
         r["failures"].append("invalid trial: the plant finished before the strike")
+    r["strike_s"] = round(time.monotonic() - t_spawn, 3)
     t1.send_signal(sig)
     t1.wait(timeout=HARD)
-    time.sleep(rng.uniform(0.2, 1.0))
+    r["t1_status"] = t1.returncode
+    # Restart only after the plant can have noticed: in lockstep it asks after each of
+    # `--timeout-ticks 2` waits of 250 ms whether the target lives, so it times out ~0.5 s
+    # after the strike. A target back sooner simply answers the re-sent frame (one held
+    # command, no timeout event): a handover, not the fault this trial measures.
+    time.sleep(rng.uniform(0.8, 1.6))
     t2, ready = start_target(inst, table)
     if not ready:
         r["failures"].append("restarted target did not start over the dead one's files")
     try:
         p.wait(timeout=60)
+        r["plant_wall_s"] = round(time.monotonic() - t_spawn, 3)
     except subprocess.TimeoutExpired:
         r["failures"].append("plant hung")
     if p.returncode != 0:
@@ -223,14 +231,17 @@ def target_trial(k, sig, rng, table, work):
             r["failures"].append(f"a live target timed out: {slow[0]}")
         res = [e for e in ev if e["what"] == "commands resumed"]
         rows = read_log(log)
-        if not to:
+        if not to and s.get("deadline_misses", 0) > 0 and res == []:
+            r["failures"].append("invalid trial: the target was back before the plant's "
+                                 f"timeout ({s['deadline_misses']} held command(s), no timeout)")
+        elif not to:
             r["failures"].append("plant never noticed")
         else:
             k_to = to[0]["tick"]
             r["tick"] = k_to
             r["reaction_ticks"] = int(to[0]["what"].split("after ")[1].split(" ")[0])
             r["noticed_as"] = to[0]["what"].split("(target ")[-1].split(",")[0].rstrip(")")
-        if not res:
+        if to and not res:
             r["failures"].append("restarted target did not take over")
         if r["failures"]:
             r["events"] = ev[:6]
@@ -372,8 +383,9 @@ def main():
             print(f"{mark} {k:3d} {r['kind']:<6} {r['signal']:<7} {detail} {r['failures']}",
                   flush=True)
             if not r["ok"] and "events" in r:
-                print(f"         events {r['events']}, plant ticks {r.get('plant_ticks')}",
-                      flush=True)
+                print(f"         events {r['events']}, plant ticks {r.get('plant_ticks')}, "
+                  f"strike at {r.get('strike_s')} s (target status {r.get('t1_status')}), "
+                  f"plant done at {r.get('plant_wall_s')} s", flush=True)
     summary = {"exe": EXE, "clock": CLOCK, "trials": len(results),
                "failures": sum(1 for r in results if not r["ok"])}
     for kind in ("runner", "target", "plant"):
