@@ -44,19 +44,40 @@ pub struct SensorFrame {
 }
 
 impl SensorFrame {
-    /// Joint angle i in rad from the encoder counts.
+    /// Joint angle i in rad from the encoder counts; finite for every frame (a resolution of 0
+    /// reads as 1 count per turn, a joint past [`MAX_LINKS`] as 0).
+    ///
+    /// Every field may be hostile (a frame comes from another process or a UART): a resolution
+    /// that is no positive `i32` is split in `i64` (`i32::MIN.div_euclid(-1)` would panic);
+    /// what a frame may claim is judged by `crate::frame_check`. The common resolution stays
+    /// in `i32` (in `i64` the split cost about 15 instructions more per tick, callgrind).
     pub fn angle(&self, i: usize) -> f32 {
-        let cpr = if self.counts_per_rev == 0 {
-            1
-        } else {
-            self.counts_per_rev
-        };
-        // Split into whole turns and remainder so large multi-turn counts keep f32 precision.
         let c = self.encoder_counts.get(i).copied().unwrap_or(0);
-        let turns = c.div_euclid(cpr as i32);
-        let rem = c.rem_euclid(cpr as i32);
-        core::f32::consts::TAU * (turns as f32 + rem as f32 / cpr as f32)
+        // Split into whole turns and remainder so large multi-turn counts keep f32 precision.
+        let (turns, rem, cpr) = match i32::try_from(self.counts_per_rev) {
+            Ok(cpr) if cpr > 0 => (
+                c.div_euclid(cpr) as f32,
+                c.rem_euclid(cpr) as f32,
+                cpr as f32,
+            ),
+            _ => wide_turns(c, self.counts_per_rev),
+        };
+        core::f32::consts::TAU * (turns + rem / cpr)
     }
+}
+
+/// [`SensorFrame::angle`]'s whole turns, remainder and resolution when `counts_per_rev` is 0
+/// (read as 1) or above `i32::MAX`: in `i64`, where no `u32` resolution or `i32` count can
+/// overflow or change sign.
+#[cold]
+fn wide_turns(c: i32, counts_per_rev: u32) -> (f32, f32, f32) {
+    let cpr = i64::from(counts_per_rev.max(1));
+    let c = i64::from(c);
+    (
+        c.div_euclid(cpr) as f32,
+        c.rem_euclid(cpr) as f32,
+        cpr as f32,
+    )
 }
 
 /// The controller's mode, as reported in [`Command`] and [`Telemetry`].
@@ -133,6 +154,7 @@ pub struct Telemetry {
     pub reason: u32,
     /// Number of mode transitions so far.
     pub transitions: u32,
-    /// Reserved, zero.
-    pub reserved: u32,
+    /// Fault bits of this tick (`frame_check::faults`: the sensor-frame checks that failed,
+    /// and whether the last table offered was refused); 0 on a clean tick.
+    pub faults: u32,
 }

@@ -4,6 +4,10 @@
 //! then starts the plant (lockstep, plant friction, 4096-count encoders) with the robot at rest,
 //! and measures transverse error, energy error, effort ratio and deadline misses, with PNG plots.
 //!
+//! With [`Board::Qemu`] the controller is the target image on the emulated Cortex-M4F
+//! (processor in the loop): the target process relays the frames and the flash protocol to the
+//! board's UART (`eigenorbit_sim::pil`), and the run's summary carries the board's report.
+//!
 //! The target gets no table file: it boots the empty image Idle and starts acquisition on the
 //! committed table (start rule, `docs/sil.md`), so the run is driven by what came through flash.
 //!
@@ -16,7 +20,7 @@ use anyhow::{Context, Result, bail};
 use eigenorbit_firmware::model::{Model, point_mass_preset};
 use eigenorbit_firmware::table::OrbitTable;
 use eigenorbit_orbits::orbit::DEFAULT_SAMPLES;
-use eigenorbit_sim::cli::{PlantOpts, RunArgs, TargetOpts};
+use eigenorbit_sim::cli::{Board, PlantOpts, RunArgs, TargetOpts};
 use eigenorbit_sim::plant_node::TelemetryTable;
 use eigenorbit_sim::runlog::RunLog;
 use eigenorbit_sim::runner::RunSummary;
@@ -39,6 +43,13 @@ pub struct DemoOptions {
     pub out: PathBuf,
     /// How the plant and the target wait for each other.
     pub wait: Wait,
+    /// Where the controller runs: [`Board::Sil`] (the virtual target) or [`Board::Qemu`] (the
+    /// target image on the emulated Cortex-M4F, processor in the loop; the table is flashed
+    /// over its UART).
+    pub board: Board,
+    /// With [`Board::Qemu`]: the target image (`None`: the release build of
+    /// `firmware/target-mps2`).
+    pub image: Option<PathBuf>,
 }
 
 /// What the demo did and measured.
@@ -48,11 +59,12 @@ pub struct DemoReport {
     pub table: OrbitTable<2>,
     /// Where the table was written.
     pub table_path: PathBuf,
-    /// The flash over `sil:`.
+    /// The flash over `sil:` (with [`Board::Qemu`], relayed to the board's UART).
     pub flash: FlashReport,
     /// The target's flash image.
     pub flash_path: PathBuf,
-    /// The SIL run's summary (plant books, target modes, cleanup).
+    /// The run's summary (plant books, target modes and, with [`Board::Qemu`], the board's
+    /// report, cleanup).
     pub run: RunSummary,
     /// The run log.
     pub log_path: PathBuf,
@@ -226,6 +238,7 @@ pub fn run_demo(a: &DemoOptions) -> Result<DemoReport> {
     }
     let run = RunArgs {
         instance: None,
+        // Lockstep at 1 kHz, 10 RK4 sub-steps, 4096-count encoders, no noise (the defaults).
         plant: PlantOpts {
             plant_model: plant_path.display().to_string(),
             seconds: a.seconds,
@@ -243,6 +256,8 @@ pub fn run_demo(a: &DemoOptions) -> Result<DemoReport> {
         timeout_s: None,
         json: false,
         flash: Some(flash_path.clone()),
+        board: a.board,
+        image: a.image.clone(),
     };
     let mut flashed: Option<FlashReport> = None;
     let s = eigenorbit_sim::cli::cmd_run_with(&run, &mut |inst| {
@@ -339,6 +354,8 @@ mod tests {
                 energy,
                 out: out.clone(),
                 wait: Wait::Block,
+                board: Board::Sil,
+                image: None,
             };
             assert!(run_demo(&o).is_err(), "{seconds} s at {energy} J");
             assert!(

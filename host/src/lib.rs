@@ -5,11 +5,14 @@
 //!
 //! # Rooms, bottom to top
 //! - [`table_file`]: orbit-table files on disk.
-//! - [`flash_client`]: flashing a table to a target (`sil:`, `file:`, `serial:`) and describing
-//!   its slots.
-//! - [`plot`]: figures (orbits, families, toroidal orbits, run logs) in one style.
+//! - [`flash_client`]: flashing a table to a target (`sil:`, `file:`, `serial:`, `qemu:`) and
+//!   describing its slots.
+//! - [`plot`]: figures (orbits, families, toroidal orbits, run logs, board step times) in one
+//!   style.
 //! - [`eval`]: the closed-loop scenario matrix and the figures that judge a run.
-//! - [`demo`]: the end-to-end job, orbit → table → flash → SIL run → figures.
+//! - [`timing`]: fixed-rate timing of the control loop, on the emulated board or in the SIL.
+//! - [`demo`]: the end-to-end job, orbit → table → flash → SIL (or PIL on the emulated board)
+//!   run → figures.
 //! - [`cli`]: argument parsing and output of every subcommand, and the dispatcher.
 
 pub mod cli;
@@ -18,6 +21,7 @@ pub mod eval;
 pub mod flash_client;
 pub mod plot;
 pub mod table_file;
+pub mod timing;
 
 /// Model files and presets live in `eigenorbit-sim` (the plant and the target parse them too);
 /// re-exported so host code uses `crate::model_file`.

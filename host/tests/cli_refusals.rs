@@ -20,26 +20,42 @@ fn fails_with(args: &[&str], needle: &str) -> std::process::Output {
 }
 
 /// Near U_max the brake solver converges but the orbit does not close on re-integration
-/// (closure 15 at 58.859 J, 6e-3 at 58.8 J): exit 1 and no table; just below, it closes.
+/// (closure 15 at 58.859 J): exit 1 and no table. At 58.8 J a single shot over the period
+/// missed by 6e-3; verified by segments (issue 14) it closes, so it is a result with a table.
 #[test]
 fn an_orbit_that_does_not_close_is_no_result_and_no_table() {
     let dir = tmp("refuse-closure");
-    for e in ["58.859", "58.8"] {
-        let t = dir.join(format!("{e}.eorb"));
-        fails_with(
-            &[
-                "orbit",
-                "brake",
-                "--energy",
-                e,
-                "--out",
-                t.to_str().unwrap(),
-            ],
-            "does not close",
-        );
-        assert!(!t.exists(), "a table was written at {e} J");
-    }
-    // A family through 58.8 J: the closed orbit gets its table, the open one is flagged and
+    let t = dir.join("58.859.eorb");
+    fails_with(
+        &[
+            "orbit",
+            "brake",
+            "--energy",
+            "58.859",
+            "--out",
+            t.to_str().unwrap(),
+        ],
+        "does not close",
+    );
+    assert!(!t.exists(), "a table was written at 58.859 J");
+    let t = dir.join("58.8.eorb");
+    let o = eo(
+        &[
+            "orbit",
+            "brake",
+            "--energy",
+            "58.8",
+            "--json",
+            "--out",
+            t.to_str().unwrap(),
+        ],
+        TIMEOUT_S,
+    );
+    assert!(o.status.success(), "58.8 J: {}", stderr(&o));
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert!(v["closure_residual"].as_f64().unwrap() <= 1e-5, "{v}");
+    assert!(t.exists());
+    // A family through 58.859 J: the closed orbit gets its table, the open one is flagged and
     // makes the command fail.
     let fam = dir.join("fam");
     let o = fails_with(
@@ -49,7 +65,7 @@ fn an_orbit_that_does_not_close_is_no_result_and_no_table() {
             "--mode",
             "1",
             "--to",
-            "58.8",
+            "58.859",
             "--steps",
             "2",
             "--json",
@@ -72,7 +88,7 @@ fn an_orbit_that_does_not_close_is_no_result_and_no_table() {
         .map(|e| e.file_name().to_string_lossy().into_owned())
         .filter(|n| n.ends_with(".eorb"))
         .collect();
-    assert_eq!(tables, ["brake-m1-29.400000J.eorb"]);
+    assert_eq!(tables, ["brake-m1-29.429500J.eorb"]);
     let _ = std::fs::remove_dir_all(&dir);
 }
 

@@ -95,6 +95,7 @@ fn every_interrupted_flash_leaves_an_image() {
     let dir = scratch("cut");
     let t = std::fs::read(table_file(&dir)).unwrap();
     let fp = point_mass_preset::<f64>().fingerprint();
+    let model = point_mass_preset::<f32>();
     let g = target_geometry::<2>();
     let update = |s: &mut SlotStore<FileFlash, Vec<u8>, 2>| -> Result<(), UpdateError> {
         for req in update_requests(&t, fp, 1) {
@@ -107,7 +108,7 @@ fn every_interrupted_flash_leaves_an_image() {
         let base = dir.join(format!("base{prior}.img"));
         {
             let f = FileFlash::open_or_create(&base, g).unwrap();
-            let mut s = SlotStore::<_, _, 2>::open(f, vec![0; 32 * 1024], fp).unwrap();
+            let mut s = SlotStore::<_, _, 2>::open(f, vec![0; 32 * 1024], &model).unwrap();
             for _ in 0..prior {
                 update(&mut s).unwrap();
             }
@@ -118,7 +119,7 @@ fn every_interrupted_flash_leaves_an_image() {
             let mut s = SlotStore::<_, _, 2>::open(
                 FileFlash::open(&img, g).unwrap(),
                 vec![0; 32 * 1024],
-                fp,
+                &model,
             )
             .unwrap();
             s.flash_mut().set_faults(Faults::default());
@@ -131,7 +132,7 @@ fn every_interrupted_flash_leaves_an_image() {
                 let mut s = SlotStore::<_, _, 2>::open(
                     FileFlash::open(&img, g).unwrap(),
                     vec![0; 32 * 1024],
-                    fp,
+                    &model,
                 )
                 .unwrap();
                 s.flash_mut().set_faults(Faults {

@@ -40,6 +40,17 @@ pub fn write_line(args: fmt::Arguments<'_>) -> Result<(), StdoutError> {
         .map_err(StdoutError)
 }
 
+/// Writes each of `lines` and a newline to stdout.
+pub fn write_lines(lines: impl IntoIterator<Item = String>) -> Result<(), StdoutError> {
+    let mut o = std::io::stdout().lock();
+    for l in lines {
+        o.write_all(l.as_bytes())
+            .and_then(|()| o.write_all(b"\n"))
+            .map_err(StdoutError)?;
+    }
+    Ok(())
+}
+
 /// Flushes stdout.
 pub fn flush() -> Result<(), StdoutError> {
     std::io::stdout().flush().map_err(StdoutError)

@@ -1,7 +1,9 @@
 //! Files written whole or not at all: the bytes go to a temporary file beside the target, are
 //! synced, and the temporary file is renamed over the target. A full disk, a missing or
 //! unwritable directory, or a process killed half-way leaves either the old file or none, never
-//! a truncated one under the final name (an orbit table, a flash image, a summary).
+//! a truncated one under the final name (an orbit table, a flash image, a summary). And
+//! scratch files a process needs for a while go to a [`PrivateDir`], never to a predictable
+//! name in a shared directory.
 
 use std::io::Write;
 use std::path::{Path, PathBuf};
@@ -50,6 +52,39 @@ pub fn write_atomically(path: &Path, bytes: &[u8]) -> Result<(), WriteError> {
         let _ = d.sync_all();
     }
     Ok(())
+}
+
+/// A private directory (mode 0700, a name nobody can guess in advance) under `parent`, removed
+/// with everything in it when dropped.
+#[derive(Debug)]
+pub struct PrivateDir(PathBuf);
+
+impl PrivateDir {
+    /// Creates `parent` if needed and in it `.eigenorbit-<label>-<unique>`.
+    pub fn new(parent: &Path, label: &str) -> std::io::Result<Self> {
+        use std::os::unix::fs::DirBuilderExt;
+        std::fs::create_dir_all(parent)?;
+        let unique = crate::transport::Instance::unique("p");
+        let dir = parent.join(format!(".eigenorbit-{label}-{}", unique.as_str()));
+        std::fs::DirBuilder::new().mode(0o700).create(&dir)?;
+        Ok(Self(dir))
+    }
+
+    /// [`PrivateDir::new`] under the system's temporary directory.
+    pub fn temp(label: &str) -> std::io::Result<Self> {
+        Self::new(&std::env::temp_dir(), label)
+    }
+
+    /// The directory.
+    pub fn path(&self) -> &Path {
+        &self.0
+    }
+}
+
+impl Drop for PrivateDir {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_dir_all(&self.0);
+    }
 }
 
 #[cfg(test)]

@@ -30,6 +30,7 @@ use std::time::{Duration, Instant};
 use serde::{Deserialize, Serialize};
 
 use crate::plant_node::PlantSummary;
+use crate::files::PrivateDir;
 use crate::process;
 use crate::target::{ModeEvent, TargetSummary};
 use crate::transport::{self, Cleanup, Instance};
@@ -309,36 +310,6 @@ pub fn run(cfg: &RunConfig) -> Result<RunSummary, RunError> {
     run_with(cfg, &mut |_| Ok(()))
 }
 
-/// A private directory (mode 0700, a name nobody can guess in advance) under `parent`, removed
-/// with everything in it when dropped.
-#[derive(Debug)]
-struct PrivateDir(PathBuf);
-
-impl PrivateDir {
-    fn new(parent: &Path, instance: &Instance) -> Result<Self, RunError> {
-        use std::os::unix::fs::DirBuilderExt;
-        let io = |what: String| move |source| RunError::Io { what, source };
-        std::fs::create_dir_all(parent).map_err(io(format!("create {}", parent.display())))?;
-        let unique = Instance::unique("r");
-        let dir = parent.join(format!(
-            ".eigenorbit-{}-{}",
-            instance.as_str(),
-            unique.as_str()
-        ));
-        std::fs::DirBuilder::new()
-            .mode(0o700)
-            .create(&dir)
-            .map_err(io(format!("create {}", dir.display())))?;
-        Ok(Self(dir))
-    }
-}
-
-impl Drop for PrivateDir {
-    fn drop(&mut self) {
-        let _ = std::fs::remove_dir_all(&self.0);
-    }
-}
-
 /// [`run`], calling `after_ready(instance)` once the target is READY and before the plant is
 /// started (e.g. to flash a table over `sil:<instance>`). An error from the hook kills the
 /// target, cleans up and is returned as [`RunError::Hook`].
@@ -355,8 +326,13 @@ pub fn run_with(
     }
     let r = {
         let _signals = process::catch_termination();
-        let dir = PrivateDir::new(&cfg.work_dir, &cfg.instance)?;
-        run_inner(cfg, &dir.0, after_ready)
+        let dir = PrivateDir::new(&cfg.work_dir, cfg.instance.as_str()).map_err(|e| {
+            RunError::Io {
+                what: format!("create a private directory under {}", cfg.work_dir.display()),
+                source: e,
+            }
+        })?;
+        run_inner(cfg, dir.path(), after_ready)
     };
     let cleanup = transport::cleanup(&cfg.instance);
     let (mut summary, cleanup) = match (r, cleanup) {

@@ -87,7 +87,7 @@ impl TableSource {
                     path: path.clone(),
                     source,
                 })?;
-                OrbitTable::from_bytes_for(&bytes, model.fingerprint())
+                OrbitTable::from_bytes_for(&bytes, model)
                     .map(Some)
                     .map_err(|error| TargetError::TableRejected { path, error })
             }
@@ -337,6 +337,10 @@ pub struct TargetSummary {
     /// Mode changes not kept (nor printed) past [`MAX_MODE_EVENTS`].
     #[serde(default)]
     pub mode_events_dropped: u64,
+    /// Processor in the loop (`sim target --board qemu`): the emulated board's own report
+    /// (boot status, step times per kind of tick; `crate::pil`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub board: Option<serde_json::Value>,
 }
 
 /// Mode changes a target keeps and prints (memory stays bounded in a long run).
@@ -444,7 +448,12 @@ pub fn make_controller<const N: usize>(
     let t = table.load(&model)?;
     let mut c = Controller::new(model, config);
     if let Some(t) = t {
-        c.load_table(t);
+        let path = match table {
+            TableSource::File(p) => p.display().to_string(),
+            TableSource::None => String::new(),
+        };
+        c.try_load_table(t)
+            .map_err(|error| TargetError::TableRejected { path, error })?;
     }
     Ok(c)
 }

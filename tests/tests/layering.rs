@@ -45,7 +45,14 @@ fn the_firmware_layers_are_the_documented_ones() {
         refs("flash"),
         ["flash::nor", "flash::protocol", "flash::store"]
     );
-    assert_eq!(refs("model"), Vec::<&str>::new());
+    // The model sits on its scalar's sine and cosine only (the f32 kernel, `trig`), which
+    // imports nothing.
+    assert_eq!(refs("model"), ["trig"]);
+    assert_eq!(refs("trig"), Vec::<&str>::new());
+    // The serial line frames the loop's and the flash protocol's messages and the timing
+    // histograms' chunks.
+    assert_eq!(refs("line"), ["flash::protocol", "timing", "wire"]);
+    assert_eq!(refs("timing"), Vec::<&str>::new());
 }
 
 /// The reader finds the circles it is meant to find (so the test above can fail).

@@ -24,7 +24,7 @@ use crate::flash::protocol::{
     FLASH_CHUNK, FlashCommand, FlashRequest, FlashResponse, NO_SLOT, SlotInfo, SlotState,
     UpdateError,
 };
-use crate::model::Fingerprint;
+use crate::model::{Fingerprint, Model};
 use crate::table::{self, OrbitTable};
 
 /// Magic of a state record.
@@ -207,7 +207,8 @@ pub struct SlotStore<F: Flash, B: AsMut<[u8]>, const N: usize> {
     flash: F,
     layout: Layout,
     scratch: B,
-    target: Fingerprint,
+    /// The target's model: every slot is checked against it (`OrbitTable::check_bytes_for`).
+    model: Model<f32, N>,
     /// Newest valid record per slot.
     records: [Option<StateRecord>; 2],
     newest_seq: u32,
@@ -221,9 +222,11 @@ pub struct SlotStore<F: Flash, B: AsMut<[u8]>, const N: usize> {
 }
 
 impl<F: Flash, B: AsMut<[u8]>, const N: usize> SlotStore<F, B, N> {
-    /// Opens the store on `flash` for a target running the model with fingerprint `target`,
-    /// and boots (scans the journal, validates both slots). A blank device has no active slot.
-    pub fn open(flash: F, mut scratch: B, target: Fingerprint) -> Result<Self, UpdateError> {
+    /// Opens the store on `flash` for a target running `model`, and boots (scans the journal,
+    /// validates both slots). A blank device has no active slot. A slot is valid only if its
+    /// table passes every check against the model (`OrbitTable::check_bytes_for`: fingerprint,
+    /// energy, torque limits), at boot and at commit alike.
+    pub fn open(flash: F, mut scratch: B, model: &Model<f32, N>) -> Result<Self, UpdateError> {
         let layout = Layout::new::<N>(flash.geometry())?;
         if scratch.as_mut().len() < layout.slot_capacity() as usize {
             return Err(UpdateError::ScratchTooSmall {
@@ -234,7 +237,7 @@ impl<F: Flash, B: AsMut<[u8]>, const N: usize> SlotStore<F, B, N> {
             flash,
             layout,
             scratch,
-            target,
+            model: *model,
             records: [None; 2],
             newest_seq: 0,
             journal_page: 0,
@@ -316,11 +319,34 @@ impl<F: Flash, B: AsMut<[u8]>, const N: usize> SlotStore<F, B, N> {
         Ok(())
     }
 
-    /// Reads slot `s` against its newest record; `Ok((info, table))` where the table is decoded
-    /// only if valid. Device errors are returned; everything else is a slot state.
-    fn validate(&mut self, s: usize) -> Result<(SlotInfo, Option<OrbitTable<N>>), UpdateError> {
+    /// Reads slot `s` against its newest record into the scratch buffer and checks it
+    /// (`OrbitTable::check_bytes_for`: no table is built); `Ok((info, Some(len)))` if valid, the
+    /// image then in `scratch[..len]`. Device errors are returned; everything else is a slot
+    /// state.
+    fn validate(&mut self, s: usize) -> Result<(SlotInfo, Option<usize>), UpdateError> {
+        let (mut info, len) = match self.read_slot(s)? {
+            Ok(x) => x,
+            Err(info) => return Ok((info, None)),
+        };
+        match OrbitTable::<N>::check_bytes_for(&self.scratch.as_mut()[..len], &self.model) {
+            Ok(t) => {
+                info.describe(&t);
+                Ok((info, Some(len)))
+            }
+            Err(e) => {
+                info.reason = UpdateError::Table(e).code().0;
+                Ok((info, None))
+            }
+        }
+    }
+
+    /// Reads slot `s` against its newest record into the scratch buffer: `Ok(Ok((info, len)))`
+    /// with the image in `scratch[..len]` if its length and CRC match the record (its table is
+    /// not checked yet), `Ok(Err(info))` with the slot's invalid state otherwise. Device errors
+    /// are returned.
+    fn read_slot(&mut self, s: usize) -> Result<Result<(SlotInfo, usize), SlotInfo>, UpdateError> {
         let Some(r) = self.records[s] else {
-            return Ok((SlotInfo::default(), None));
+            return Ok(Err(SlotInfo::default()));
         };
         let mut info = r.slot_info(SlotState::Invalid);
         if r.len == 0 || r.len > self.layout.slot_capacity() {
@@ -330,55 +356,65 @@ impl<F: Flash, B: AsMut<[u8]>, const N: usize> SlotStore<F, B, N> {
             }
             .code()
             .0;
-            return Ok((info, None));
+            return Ok(Err(info));
         }
         let addr = self.layout.slot_addr(s);
         let len = r.len as usize;
-        let mut crc_ok = false;
         let mut computed = 0;
         for _ in 0..READ_ATTEMPTS {
             let buf = &mut self.scratch.as_mut()[..len];
             read_span(&mut self.flash, &self.layout, addr, buf)?;
             computed = table::CRC.checksum(buf);
             if computed == r.crc {
-                crc_ok = true;
-                break;
+                return Ok(Ok((info, len)));
             }
         }
-        if !crc_ok {
-            info.reason = UpdateError::TransferCrc {
-                expected: r.crc,
-                computed,
-            }
-            .code()
-            .0;
-            return Ok((info, None));
+        info.reason = UpdateError::TransferCrc {
+            expected: r.crc,
+            computed,
         }
-        match OrbitTable::<N>::from_bytes_for(&self.scratch.as_mut()[..len], self.target) {
-            Ok(t) => {
-                info.describe(&t);
-                Ok((info, Some(t)))
-            }
-            Err(e) => {
-                info.reason = UpdateError::Table(e).code().0;
-                Ok((info, None))
-            }
-        }
+        .code()
+        .0;
+        Ok(Err(info))
     }
 
     /// Reads and decodes the active table (the boot rule's winner); `None` if no slot is valid.
     /// A slot that stopped validating since boot (retention failure) is marked invalid and the
     /// other slot is tried.
     pub fn active_table(&mut self) -> Result<Option<OrbitTable<N>>, UpdateError> {
+        let mut place = None;
+        self.active_table_into(&mut place)?;
+        Ok(place)
+    }
+
+    /// [`SlotStore::active_table`] decoded into `place` ([`OrbitTable::decode_into`]: no
+    /// table-sized temporary, for boards that keep the table in a static). `Ok(false)`: no
+    /// valid slot (`place` is `None` if a slot's table failed its decode, untouched if no slot
+    /// got that far). The slot is read and decoded once: the decode is its check (the same
+    /// verdict as the boot rule's `OrbitTable::check_bytes_for`), so a table switch checks the
+    /// table once, not twice.
+    pub fn active_table_into(
+        &mut self,
+        place: &mut Option<OrbitTable<N>>,
+    ) -> Result<bool, UpdateError> {
         while let Some(s) = self.active {
-            let (info, t) = self.validate(s)?;
-            if t.is_some() {
-                return Ok(t);
-            }
+            let info = match self.read_slot(s)? {
+                Ok((info, len)) => {
+                    let bytes = &self.scratch.as_mut()[..len];
+                    match OrbitTable::<N>::decode_into(place, bytes, &self.model) {
+                        Ok(()) => return Ok(true),
+                        Err(e) => SlotInfo {
+                            reason: UpdateError::Table(e).code().0,
+                            ..info
+                        },
+                    }
+                }
+                Err(info) => info,
+            };
             self.slots[s] = info;
             self.active = self.pick_active();
         }
-        Ok(None)
+        Ok(false)
     }
 
     /// True once after each successful commit: the board hands the new table to the controller.
@@ -400,7 +436,12 @@ impl<F: Flash, B: AsMut<[u8]>, const N: usize> SlotStore<F, B, N> {
     }
     /// The target model's fingerprint.
     pub fn target(&self) -> Fingerprint {
-        self.target
+        self.model.fingerprint()
+    }
+
+    /// The target's model, which every table is checked against.
+    pub fn model(&self) -> &Model<f32, N> {
+        &self.model
     }
     /// The flash device.
     pub fn flash(&self) -> &F {
@@ -491,10 +532,10 @@ impl<F: Flash, B: AsMut<[u8]>, const N: usize> SlotStore<F, B, N> {
         if size > capacity {
             return Err(UpdateError::TooLarge { size, capacity });
         }
-        if fingerprint != self.target {
+        if fingerprint != self.target() {
             return Err(UpdateError::WrongModel {
                 table: fingerprint,
-                target: self.target,
+                target: self.target(),
             });
         }
         if self.newest_seq == u32::MAX {
@@ -652,13 +693,13 @@ impl<F: Flash, B: AsMut<[u8]>, const N: usize> SlotStore<F, B, N> {
         if !ok {
             return Err(UpdateError::VerifyFailed { offset: 0 });
         }
-        let table = OrbitTable::<N>::from_bytes_for(&self.scratch.as_mut()[..len], self.target)?;
+        let table = OrbitTable::<N>::check_bytes_for(&self.scratch.as_mut()[..len], &self.model)?;
         let rec = StateRecord {
             seq: self.newest_seq + 1,
             slot: t.slot as u8,
             len: t.size,
             crc: t.crc,
-            fingerprint: table.fingerprint(),
+            fingerprint: table.fingerprint,
         };
         self.append_record(&rec)?;
         let mut info = rec.slot_info(SlotState::Valid);

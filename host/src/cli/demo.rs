@@ -6,6 +6,7 @@ use std::path::PathBuf;
 
 use anyhow::Result;
 use clap::Args;
+use eigenorbit_sim::cli::Board;
 use eigenorbit_sim::transport::Wait;
 use serde_json::json;
 
@@ -29,6 +30,13 @@ pub struct DemoArgs {
     /// Print one JSON object.
     #[arg(long)]
     pub json: bool,
+    /// Where the controller runs: `sil` (the virtual target) or `qemu` (the target image on the
+    /// emulated Cortex-M4F, processor in the loop; the table is flashed over its UART).
+    #[arg(long = "target", value_enum, default_value_t = Board::Sil)]
+    pub board: Board,
+    /// `--target qemu`: the target image (default: the release build of `firmware/target-mps2`).
+    #[arg(long)]
+    pub image: Option<PathBuf>,
 }
 
 /// Runs the demo and prints its report.
@@ -38,6 +46,8 @@ pub fn run(a: &DemoArgs) -> Result<()> {
         energy: a.energy,
         out: a.out.clone(),
         wait: a.wait,
+        board: a.board,
+        image: a.image.clone(),
     })?;
     let p = &r.run.plant;
     let (f, fl, window, table) = (&r.figures, &r.flash, r.window_start, &r.table);
@@ -75,6 +85,8 @@ pub fn run(a: &DemoArgs) -> Result<()> {
             "image": flash_path.display().to_string(),
         },
         "telemetry_table": p.telemetry_table,
+        "target": if a.board == Board::Qemu { "qemu" } else { "sil" },
+        "board": r.run.target.board,
     });
     if a.json {
         outln!("{}", serde_json::to_string_pretty(&v)?)?;
@@ -86,8 +98,13 @@ pub fn run(a: &DemoArgs) -> Result<()> {
             table.len(),
             table_path.display()
         )?;
+        let via = if a.board == Board::Qemu {
+            "over the emulated board's UART, via sil:"
+        } else {
+            "sil:"
+        };
         outln!(
-            "flash sil:{}  {} bytes in {} chunks, {:.3} s, slot {} verified active → {}",
+            "flash {via}{}  {} bytes in {} chunks, {:.3} s, slot {} verified active → {}",
             p.instance,
             fl.bytes,
             fl.chunks,
@@ -96,12 +113,28 @@ pub fn run(a: &DemoArgs) -> Result<()> {
             flash_path.display()
         )?;
         outln!(
-            "SIL lockstep {} ticks in {:.2} s wall ({:.0} ticks/s), deadline misses {}",
+            "{} lockstep {} ticks in {:.2} s wall ({:.0} ticks/s), deadline misses {}",
+            if a.board == Board::Qemu {
+                "PIL (qemu mps2-an386)"
+            } else {
+                "SIL"
+            },
             p.ticks,
             p.wall_seconds,
             p.ticks_per_second,
             p.deadline_misses
         )?;
+        if let Some(b) = &r.run.target.board {
+            let t = &b["steps"]["steps"]["tracking"];
+            let instr = |q: &str| t["instructions"][q].as_f64().unwrap_or(f64::NAN);
+            outln!(
+                "board: tracking step p50 {:.0} / max {:.0} instructions ({} ticks), stack used {} B",
+                instr("p50"),
+                instr("max"),
+                t["count"],
+                b["end"]["stack_used"]
+            )?;
+        }
         outln!("final controller mode {}", r.run.target.mode)?;
         outln!("over t ≥ {window:.1} s:")?;
         outln!("  transverse RMS   {:.4} rad", f.transverse_rms)?;

@@ -13,7 +13,6 @@ use crate::flash_client::{
     image_content, image_links, slot_name, status_json, status_over, with_file_link,
 };
 use crate::model_file;
-use crate::with_model;
 
 /// Arguments of `eigenorbit flash`.
 #[derive(Debug, Args)]
@@ -21,7 +20,7 @@ pub struct FlashArgs {
     /// The table to flash (`.eorb`); not needed with --status or --abort.
     #[arg(required_unless_present_any = ["status", "abort"])]
     pub file: Option<PathBuf>,
-    /// sil:<instance> | file:<image> | serial:<device>
+    /// sil:<instance> | file:<image> | serial:<device> | qemu:<flash image>
     #[arg(long, short)]
     pub target: Target,
     /// Show both slots instead of flashing.
@@ -35,7 +34,7 @@ pub struct FlashArgs {
     #[arg(long)]
     pub force: bool,
     /// For file: targets, the model the target runs (file or preset), whose fingerprint tables
-    /// must match. sil: and serial: targets know their own model.
+    /// must match. sil:, serial: and qemu: targets know their own model.
     #[arg(long, short, default_value = "point-mass")]
     pub model: String,
     /// Print one JSON object instead of text.
@@ -52,7 +51,6 @@ pub fn run(a: &FlashArgs) -> anyhow::Result<()> {
     let r = match &a.target {
         Target::File(path) => {
             let model = model_file::load(&a.model)?;
-            let fp = with_model!(&model, m => m.fingerprint());
             // A file that is not an image is never read as one (it would show two empty slots)
             // nor overwritten without --force.
             match (image_content(path)?, &image) {
@@ -94,7 +92,7 @@ pub fn run(a: &FlashArgs) -> anyhow::Result<()> {
                     model.n_links()
                 );
             }
-            with_file_link(path, n, fp, |l| act(a, l, image.as_ref()))?
+            with_file_link(path, &model, |l| act(a, l, image.as_ref()))?
         }
         t => act(a, connect(t)?.as_mut(), image.as_ref())?,
     };

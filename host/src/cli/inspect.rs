@@ -1,11 +1,12 @@
 //! `eigenorbit inspect FILE.eorb`: the header, the checks and a summary of an orbit table,
-//! optionally against a model's fingerprint.
+//! optionally against a model (fingerprint, energy, torque limits).
 
 use eigenorbit_sim::outln;
 use std::path::PathBuf;
 
 use anyhow::{Context, Result, bail};
 use clap::Args;
+use eigenorbit_firmware::model::Model;
 use eigenorbit_firmware::table::{Header, OrbitTable};
 use eigenorbit_orbits::orbit::TableSummary;
 use serde_json::json;
@@ -18,7 +19,8 @@ use crate::with_model;
 pub struct InspectArgs {
     /// The table file.
     pub file: PathBuf,
-    /// Also check the table's fingerprint against this model (file or preset).
+    /// Also check the table against this model (file or preset): fingerprint, energy, torque
+    /// limits.
     #[arg(long)]
     pub model: Option<String>,
     /// Print one JSON object.
@@ -36,7 +38,7 @@ fn inspect_table<const N: usize>(
             if m.links().len() != N {
                 Some(json!({ "ok": false, "error": format!("model has {} links, table {N}", m.links().len()) }))
             } else {
-                Some(match t.check_fingerprint(m.fingerprint()) {
+                Some(match check_against(&t, m) {
                     Ok(()) => json!({ "ok": true }),
                     Err(e) => json!({ "ok": false, "error": e.to_string() }),
                 })
@@ -59,6 +61,18 @@ fn inspect_table<const N: usize>(
         "q_min": summary.q_min, "q_max": summary.q_max, "qdot_abs_max": summary.qdot_abs_max,
         "fingerprint_check": fp_check,
     }))
+}
+
+/// The table's checks against model `m` (`OrbitTable::check_model`: fingerprint, energy,
+/// torque limits); the caller has checked that M = N.
+fn check_against<const N: usize, const M: usize>(
+    t: &OrbitTable<N>,
+    m: &Model<f64, M>,
+) -> std::result::Result<(), String> {
+    let links: [_; N] = std::array::from_fn(|i| m.links()[i.min(M - 1)]);
+    let mut same = Model::new(m.gravity(), links).map_err(|e| e.to_string())?;
+    same.set_coulomb_smoothing(m.coulomb_smoothing());
+    t.check_model(&same).map_err(|e| e.to_string())
 }
 
 /// `eigenorbit inspect FILE.eorb`.

@@ -2,9 +2,11 @@
 //!
 //! Results go to stdout (text, or one JSON object with `--json`), errors to stderr with a
 //! non-zero exit code. Layout, bottom to top: [`args`] (shared argument types and parsers, a
-//! leaf), the command groups ([`model`], [`orbit`], [`family`], [`inspect`], [`plot`],
-//! [`geodesic`], [`flash`], [`eval`], [`demo`], [`sim`]; `family` reuses `orbit`'s JSON forms
-//! and `plot` the families of `family`), and this dispatcher, which only parses and routes.
+//! leaf) and [`out`] (stdout lines that survive a closed pipe, progress bars), the command
+//! groups ([`model`], [`orbit`], [`family`], [`inspect`], [`plot`], [`geodesic`], [`flash`],
+//! [`eval`], [`demo`], [`sim`], [`target`], [`timing`], [`disk`], [`atlas`]; `family` reuses
+//! `orbit`'s JSON forms and `disk`'s bifurcation JSON, and `plot` the families of `family`), and
+//! this dispatcher, which only parses and routes.
 
 use std::process::ExitCode;
 
@@ -15,7 +17,9 @@ use eigenorbit_sim::process;
 use std::io::Write;
 
 pub mod args;
+pub mod atlas;
 pub mod demo;
+pub mod disk;
 pub mod eval;
 pub mod family;
 pub mod flash;
@@ -24,7 +28,10 @@ pub mod inspect;
 pub mod model;
 pub mod orbit;
 pub mod plot;
+pub mod progress;
 pub mod sim;
+pub mod target;
+pub mod timing;
 
 use family::FamilyCommand;
 use model::ModelCommand;
@@ -53,9 +60,9 @@ pub enum Command {
     /// Software-in-the-loop simulator: plant, virtual target, runner.
     #[command(subcommand)]
     Sim(Box<sim::SimCommand>),
-    /// The end-to-end demo: brake orbit → table → flash over sil: → SIL run → figures and plots.
+    /// The end-to-end demo: brake orbit → table → flash → SIL (or PIL on qemu) run → figures and plots.
     Demo(demo::DemoArgs),
-    /// Flash an orbit table to a target (sil:, file:, serial:), or show its slots (--status).
+    /// Flash an orbit table to a target (sil:, file:, serial:, qemu:), or show its slots (--status).
     Flash(flash::FlashArgs),
     /// Compute one periodic orbit and optionally write its table.
     #[command(subcommand)]
@@ -70,6 +77,14 @@ pub enum Command {
     Plot(PlotCommand),
     /// The motion of energy E from q_A through q_B (a geodesic of the Jacobi metric).
     Geodesic(geodesic::GeodesicArgs),
+    /// The target image on an emulated board: `target qemu` boots it and prints its UART.
+    #[command(subcommand)]
+    Target(target::TargetCommand),
+    /// Fixed-rate timing of the control loop: deterministic on the emulated board (qemu), or
+    /// the host's real-time SIL run (sil).
+    Timing(timing::TimingArgs),
+    /// Every brake, disk and toroidal orbit over an energy grid, with families and bifurcations.
+    Atlas(atlas::AtlasArgs),
 }
 
 /// Parses the command line, runs it and maps errors to a message on stderr and exit code 1
@@ -137,6 +152,8 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::Flash(a) => flash::run(&a),
         Command::Orbit(OrbitCommand::Brake(a)) => orbit::run_orbit_brake(&a),
         Command::Orbit(OrbitCommand::Torus(a)) => orbit::run_orbit_torus(&a),
+        Command::Orbit(OrbitCommand::Disk(a)) => disk::run_orbit_disk(&a),
+        Command::Family(FamilyCommand::Disk(a)) => disk::run_family_disk(&a),
         Command::Family(FamilyCommand::Brake(a)) => family::run_family_brake(&a),
         Command::Family(FamilyCommand::Torus(a)) => family::run_family_torus(&a),
         Command::Inspect(a) => inspect::run_inspect(&a),
@@ -145,6 +162,9 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::Plot(PlotCommand::Family(a)) => plot::run_plot_family(&a),
         Command::Plot(PlotCommand::Torus(a)) => plot::run_plot_torus(&a),
         Command::Geodesic(a) => geodesic::run_geodesic(&a),
+        Command::Target(c) => target::run(&c),
+        Command::Timing(a) => timing::run(&a),
+        Command::Atlas(a) => atlas::run_atlas(&a),
     }
 }
 

@@ -8,13 +8,11 @@ use anyhow::{Result, bail};
 use clap::{Args, Subcommand};
 use eigenorbit_firmware::model::Model;
 use eigenorbit_orbits::brake::{BrakeOptions, brake_orbit};
-use eigenorbit_orbits::jacobi::torus::{
-    ToroidalOrbit, TorusOptions, default_starts, first_orbit, toroidal_orbits,
-};
+use eigenorbit_orbits::jacobi::torus::{ToroidalOrbit, TorusOptions, class_orbits, first_orbit};
 use eigenorbit_orbits::orbit::{DEFAULT_SAMPLES, PeriodicOrbit, to_table};
 use serde_json::json;
 
-use super::args::{ModelArgs, check_class_energy, load_model, parse_class, samples_arg};
+use super::args::{ModelArgs, check_class_energy, load_model, numbered, parse_class, samples_arg};
 use crate::table_file::write_table;
 use crate::with_model;
 
@@ -25,6 +23,8 @@ pub enum OrbitCommand {
     Brake(OrbitBrakeArgs),
     /// A toroidal orbit (rotating joints) of winding class α at energy E.
     Torus(OrbitTorusArgs),
+    /// A disk orbit (wraps no joint, never at rest) at energy E: search, branch switching or a seed.
+    Disk(super::disk::OrbitDiskArgs),
 }
 
 /// Arguments of `orbit brake`.
@@ -60,8 +60,10 @@ pub struct OrbitTorusArgs {
     #[arg(long, allow_negative_numbers = true)]
     pub energy: f64,
     /// Start from every default string (straight strings from each corner of {0, π}ᴺ,
-    /// unperturbed and perturbed) and list every distinct orbit as `{ "orbits": [...] }`,
-    /// lowest action first. Without it: one orbit from the straight string through q = 0.
+    /// unperturbed and perturbed), add the time-reversal-symmetric orbits of the class from
+    /// symmetric shooting (those of −α reversed), and list every distinct orbit as
+    /// `{ "orbits": [...] }`, lowest action first. Without it: one orbit from the straight
+    /// string through q = 0.
     #[arg(long)]
     pub all: bool,
     /// Samples S of the table (16..=1024).
@@ -91,6 +93,40 @@ pub fn torus_json<const N: usize>(t: &ToroidalOrbit<N>) -> serde_json::Value {
             .map(|&(k, it)| json!({ "nodes": k, "iterations": it }))
             .collect::<Vec<_>>()
     );
+    v
+}
+
+/// Writes the table of the k-th orbit (k = 1, 2, …) to [`numbered`]`(path, k)` when `path` is
+/// given; the paths written, in order.
+pub fn write_tables<'a, const N: usize>(
+    m: &Model<f64, N>,
+    path: Option<&Path>,
+    orbits: impl IntoIterator<Item = &'a PeriodicOrbit<N>>,
+    samples: usize,
+) -> Result<Vec<PathBuf>> {
+    let mut tables = Vec::new();
+    if let Some(path) = path {
+        for (k, o) in orbits.into_iter().enumerate() {
+            let p = numbered(path, k + 1);
+            write_table(&p, &to_table(m, o, samples)?)?;
+            tables.push(p);
+        }
+    }
+    Ok(tables)
+}
+
+/// A result orbit's JSON `v` with the model's name and fingerprint and its table, if written.
+pub fn stamped<const N: usize>(
+    mut v: serde_json::Value,
+    model_name: &str,
+    m: &Model<f64, N>,
+    table: Option<&PathBuf>,
+) -> serde_json::Value {
+    v["model"] = json!(model_name);
+    v["fingerprint"] = json!(m.fingerprint().to_string());
+    if let Some(p) = table {
+        v["table"] = json!(p.display().to_string());
+    }
     v
 }
 
@@ -160,21 +196,6 @@ fn print_torus_text<const N: usize>(t: &ToroidalOrbit<N>) -> Result<()> {
     Ok(())
 }
 
-fn numbered(path: &Path, k: usize) -> PathBuf {
-    if k == 1 {
-        return path.to_path_buf();
-    }
-    let stem = path
-        .file_stem()
-        .map(|s| s.to_string_lossy().to_string())
-        .unwrap_or_default();
-    let ext = path
-        .extension()
-        .map(|s| s.to_string_lossy().to_string())
-        .unwrap_or_else(|| "eorb".into());
-    path.with_file_name(format!("{stem}-{k}.{ext}"))
-}
-
 /// `eigenorbit orbit brake`.
 pub fn run_orbit_brake(a: &OrbitBrakeArgs) -> Result<()> {
     let samples = samples_arg(a.samples)?;
@@ -183,17 +204,9 @@ pub fn run_orbit_brake(a: &OrbitBrakeArgs) -> Result<()> {
         let o = brake_orbit(m, a.mode, a.energy, &BrakeOptions::default())?;
         // The solver converged, but an orbit is only one if it closes on its own.
         o.check_closed()?;
-        if let Some(path) = &a.out {
-            let t = to_table(m, &o, samples)?;
-            write_table(path, &t)?;
-        }
+        let tables = write_tables(m, a.out.as_deref(), [&o], samples)?;
         if a.model.json {
-            let mut v = orbit_json(&o);
-            v["model"] = json!(a.model.model);
-            v["fingerprint"] = json!(m.fingerprint().to_string());
-            if let Some(p) = &a.out {
-                v["table"] = json!(p.display().to_string());
-            }
+            let v = stamped(orbit_json(&o), &a.model.model, m, tables.first());
             outln!("{}", serde_json::to_string_pretty(&v)?)?;
         } else {
             print_orbit_text(&o)?;
@@ -214,7 +227,7 @@ pub fn run_orbit_torus(a: &OrbitTorusArgs) -> Result<()> {
         check_class_energy(m, &class, a.energy)?;
         let opts = TorusOptions::default();
         let orbits = if a.all {
-            let (mut found, errors) = toroidal_orbits(m, a.energy, class, &default_starts(&class), &opts);
+            let (mut found, errors) = class_orbits(m, a.energy, class, &opts);
             let open: Vec<_> = found.iter().filter_map(|t| t.orbit.check_closed().err()).collect();
             found.retain(|t| t.orbit.check_closed().is_ok());
             if found.is_empty() {
@@ -230,23 +243,12 @@ pub fn run_orbit_torus(a: &OrbitTorusArgs) -> Result<()> {
             t.orbit.check_closed()?;
             vec![t]
         };
-        let mut tables = Vec::new();
-        if let Some(path) = &a.out {
-            for (k, t) in orbits.iter().enumerate() {
-                let p = numbered(path, k + 1);
-                write_table(&p, &to_table(m, &t.orbit, samples)?)?;
-                tables.push(p);
-            }
-        }
-        let docs: Vec<serde_json::Value> = orbits.iter().enumerate().map(|(k, t)| {
-            let mut v = torus_json(t);
-            v["model"] = json!(a.model.model);
-            v["fingerprint"] = json!(m.fingerprint().to_string());
-            if let Some(p) = tables.get(k) {
-                v["table"] = json!(p.display().to_string());
-            }
-            v
-        }).collect();
+        let tables = write_tables(m, a.out.as_deref(), orbits.iter().map(|t| &t.orbit), samples)?;
+        let docs: Vec<serde_json::Value> = orbits
+            .iter()
+            .enumerate()
+            .map(|(k, t)| stamped(torus_json(t), &a.model.model, m, tables.get(k)))
+            .collect();
         if a.model.json {
             let doc = if a.all { json!({ "orbits": docs }) } else { docs[0].clone() };
             outln!("{}", serde_json::to_string_pretty(&doc)?)?;

@@ -203,7 +203,7 @@ pub fn run_plot_orbit(a: &PlotOrbitArgs) -> Result<()> {
 }
 
 fn table_for<const N: usize>(m: &Model<f64, N>, bytes: &[u8]) -> Result<OrbitTable<N>> {
-    Ok(OrbitTable::<N>::from_bytes_for(bytes, m.fingerprint())?)
+    Ok(OrbitTable::<N>::from_bytes_for(bytes, m)?)
 }
 
 /// `eigenorbit plot family`.

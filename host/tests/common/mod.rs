@@ -5,8 +5,23 @@
 #![allow(dead_code)]
 
 use std::path::PathBuf;
-use std::process::{Command, Output, Stdio};
+use std::process::{Child, Command, Output, Stdio};
 use std::time::{Duration, Instant};
+
+/// Starts the binary with `args`, stdout and stderr piped.
+pub fn spawn(args: &[&str]) -> Child {
+    spawn_to(args, Stdio::piped())
+}
+
+/// [`spawn`] with stdout going to `stdout` (a closed pipe, `/dev/full`, …).
+pub fn spawn_to(args: &[&str], stdout: Stdio) -> Child {
+    Command::new(env!("CARGO_BIN_EXE_eigenorbit"))
+        .args(args)
+        .stdout(stdout)
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap()
+}
 
 /// Runs the binary with a hard timeout (the child is killed and the test fails past it).
 pub fn eo(args: &[&str], timeout_s: u64) -> Output {
@@ -15,12 +30,7 @@ pub fn eo(args: &[&str], timeout_s: u64) -> Output {
 
 /// [`eo`] with stdout going to `stdout` (a closed pipe, `/dev/full`, …).
 pub fn eo_to(args: &[&str], stdout: Stdio, timeout_s: u64) -> Output {
-    let mut child = Command::new(env!("CARGO_BIN_EXE_eigenorbit"))
-        .args(args)
-        .stdout(stdout)
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
+    let mut child = spawn_to(args, stdout);
     let t0 = Instant::now();
     loop {
         if child.try_wait().unwrap().is_some() {
