@@ -173,10 +173,17 @@ pub fn telemetry_names(t: &TelemetryTable, table: &OrbitTable<2>) -> bool {
 pub const LOCK_FILE: &str = ".eigenorbit-demo.lock";
 
 /// Checks the options before anything is written: `seconds` as every SIL run
-/// ([`eigenorbit_sim::cli::check_seconds`]), the energy strictly between 0 and the point-mass
+/// ([`eigenorbit_sim::cli::check_seconds`]), with `--target qemu` the emulator and image, the energy strictly between 0 and the point-mass
 /// preset's U_max (a brake orbit rests where U = E).
 pub fn check_options(a: &DemoOptions) -> Result<()> {
     eigenorbit_sim::cli::check_seconds(a.seconds)?;
+    if a.board == Board::Qemu {
+        let image = a
+            .image
+            .clone()
+            .unwrap_or_else(eigenorbit_sim::qemu::default_image);
+        eigenorbit_sim::qemu::check_available(&image)?;
+    }
     let u_max = point_mass_preset::<f64>().potential_max();
     if !(a.energy.is_finite() && a.energy > 0.0 && a.energy < u_max) {
         bail!(

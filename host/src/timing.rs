@@ -23,10 +23,10 @@ use eigenorbit_firmware::model::{Fingerprint, Model, point_mass_preset};
 use eigenorbit_firmware::table::{MAX_SAMPLES, OrbitTable};
 use eigenorbit_sim::board_report::BoardTiming;
 use eigenorbit_sim::cli::{Board, PlantOpts, RunArgs, TargetOpts};
+use eigenorbit_sim::files::PrivateDir;
 use eigenorbit_sim::plant_node::Clock;
 use eigenorbit_sim::qemu::{QemuLink, QemuOptions, Serial, default_image};
 use eigenorbit_sim::runner::RunSummary;
-use eigenorbit_sim::files::PrivateDir;
 use eigenorbit_sim::transport::Wait;
 
 use crate::eval::brake_orbit_table;

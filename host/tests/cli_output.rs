@@ -55,7 +55,22 @@ fn commands(dir: &std::path::Path) -> Vec<Vec<String>> {
     );
     let p = |name: &str| dir.join(name).display().to_string();
     let v = |a: &[&str]| a.iter().map(|s| s.to_string()).collect::<Vec<_>>();
-    vec![
+    // A disk orbit's state seeds `family disk` (as `family_disk_continues_a_seeded_family`).
+    let disk = ok_json(&eo(
+        &["orbit", "disk", "--energy", "20", "--starts", "1", "--json"],
+        TIMEOUT_S,
+    ));
+    let x = &disk["initial_state"];
+    let seed = x["q"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .chain(x["qdot"].as_array().unwrap())
+        .map(|a| a.as_f64().unwrap().to_string())
+        .collect::<Vec<_>>()
+        .join(",");
+    let period = disk["period"].as_f64().unwrap().to_string();
+    let mut cmds = vec![
         v(&["--help"]),
         v(&["--version"]),
         v(&["model", "show"]),
@@ -118,7 +133,41 @@ fn commands(dir: &std::path::Path) -> Vec<Vec<String>> {
         v(&["sim", "run", "--seconds", "0.2"]),
         v(&["sim", "cleanup", "--instance", "eo-cli-output-none"]),
         v(&["sim", "pingpong", "--n", "200"]),
-    ]
+        v(&["orbit", "disk", "--energy", "20", "--starts", "1"]),
+        v(&[
+            "family", "disk", "--from", "20", "--to", "20.5", "--steps", "1", "--seed", &seed,
+            "--period", &period,
+        ]),
+        v(&[
+            "atlas",
+            "--energies",
+            "12:13:2",
+            "--classes",
+            "brake",
+            "--starts",
+            "4",
+            "--out",
+            &p("atlas"),
+        ]),
+    ];
+    // The emulated board's commands, where the emulator and the image are there (they are on
+    // the project's machines; elsewhere say so instead of failing).
+    match eigenorbit_sim::qemu::check_available(&eigenorbit_sim::qemu::default_image()) {
+        Ok(()) => cmds.extend([
+            v(&["timing", "--target", "qemu", "--seconds", "0.2"]),
+            v(&[
+                "target",
+                "qemu",
+                "--seconds",
+                "0.5",
+                "--flash",
+                &p("board.img"),
+            ]),
+            v(&["sim", "run", "--target", "qemu", "--seconds", "0.2"]),
+        ]),
+        Err(e) => eprintln!("SKIPPED the emulated board's commands: {e}"),
+    }
+    cmds
 }
 
 #[test]

@@ -178,3 +178,63 @@ fn sim_run_refuses_inputs_that_do_not_fit() {
     }
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// The emulated board's commands refuse what they cannot do before anything starts: durations
+/// that are not a finite wall time of at most a week, a flash file that is not one of this
+/// tool's images (the board would program into it) or cannot be created, and `demo --target
+/// qemu` without an image creates no output directory.
+#[test]
+fn board_commands_refuse_bad_durations_and_foreign_flash_files() {
+    let dir = tmp("refuse-board");
+    let foreign = dir.join("notes.txt");
+    std::fs::write(&foreign, "not a flash image\n").unwrap();
+    let f = foreign.to_str().unwrap();
+    for (args, needle) in [
+        (vec!["target", "qemu", "--seconds", "NaN"], "--seconds"),
+        (vec!["target", "qemu", "--seconds", "-1"], "--seconds"),
+        (vec!["target", "qemu", "--seconds", "1e12"], "at most"),
+        (
+            vec!["target", "qemu", "--flash", f, "--seconds", "1"],
+            "not a flash image of this tool",
+        ),
+        (
+            vec!["target", "qemu", "--flash", "/dev/full/x", "--seconds", "1"],
+            "/dev/full/x",
+        ),
+        (
+            vec![
+                "sim",
+                "run",
+                "--target",
+                "qemu",
+                "--flash",
+                f,
+                "--seconds",
+                "0.2",
+            ],
+            "not a flash image of this tool",
+        ),
+        (vec!["timing", "--seconds", "-1"], "--seconds"),
+        (vec!["timing", "--seconds", "NaN"], "--seconds"),
+    ] {
+        fails_with(&args, needle);
+    }
+    assert_eq!(std::fs::read(&foreign).unwrap(), b"not a flash image\n");
+    let out = dir.join("demo");
+    fails_with(
+        &[
+            "demo",
+            "--target",
+            "qemu",
+            "--image",
+            dir.join("missing.elf").to_str().unwrap(),
+            "--seconds",
+            "1",
+            "--out",
+            out.to_str().unwrap(),
+        ],
+        "not found",
+    );
+    assert!(!out.exists(), "demo created {}", out.display());
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -697,6 +697,7 @@ fn pil_target(
         .flash
         .clone()
         .unwrap_or_else(|| dir.path().join("flash.img"));
+    crate::qemu::check_board_flash(&flash)?;
     let mut q = crate::qemu::QemuOptions::new(&image, &flash);
     q.serial = crate::qemu::Serial::Socket(dir.path().join("uart.sock"));
     q.start = !a.opts.no_start;

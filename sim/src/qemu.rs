@@ -40,6 +40,29 @@ pub enum QemuError {
     /// The board did not come up.
     #[error("the board did not answer: {0}")]
     NoBoard(String),
+    /// The board's flash file is not one it may use.
+    #[error("{0}")]
+    BadFlash(String),
+}
+
+/// The board's flash file must be one of this tool's 2-link images, or not exist yet (then an
+/// erased one is made here, so a directory it cannot be written to is an error now, not a board
+/// that silently runs without flash). Anything else is refused: the board would program into it.
+pub fn check_board_flash(path: &Path) -> Result<(), QemuError> {
+    use crate::flash_image::{ImageContent, image_content};
+    let bad = |why: String| QemuError::BadFlash(format!("flash image {}: {why}", path.display()));
+    match image_content(path).map_err(|e| bad(e.to_string()))? {
+        ImageContent::Image(2) => Ok(()),
+        ImageContent::Image(n) => Err(bad(format!("made for {n} links; the board controls 2"))),
+        ImageContent::Foreign(why) => Err(bad(format!(
+            "not a flash image of this tool ({why}); the board would write into it"
+        ))),
+        ImageContent::Missing => {
+            let g = crate::flash_service::target_geometry::<2>();
+            crate::files::write_atomically(path, &vec![0xFF; g.capacity() as usize])
+                .map_err(|e| bad(format!("cannot create an erased one: {e}")))
+        }
+    }
 }
 
 /// The built image's default path: `EIGENORBIT_TARGET_IMAGE`, else the release build of

@@ -29,8 +29,8 @@ use std::time::{Duration, Instant};
 
 use serde::{Deserialize, Serialize};
 
-use crate::plant_node::PlantSummary;
 use crate::files::PrivateDir;
+use crate::plant_node::PlantSummary;
 use crate::process;
 use crate::target::{ModeEvent, TargetSummary};
 use crate::transport::{self, Cleanup, Instance};
@@ -326,12 +326,14 @@ pub fn run_with(
     }
     let r = {
         let _signals = process::catch_termination();
-        let dir = PrivateDir::new(&cfg.work_dir, cfg.instance.as_str()).map_err(|e| {
-            RunError::Io {
-                what: format!("create a private directory under {}", cfg.work_dir.display()),
+        let dir =
+            PrivateDir::new(&cfg.work_dir, cfg.instance.as_str()).map_err(|e| RunError::Io {
+                what: format!(
+                    "create a private directory under {}",
+                    cfg.work_dir.display()
+                ),
                 source: e,
-            }
-        })?;
+            })?;
         run_inner(cfg, dir.path(), after_ready)
     };
     let cleanup = transport::cleanup(&cfg.instance);

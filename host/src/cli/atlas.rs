@@ -18,9 +18,9 @@ use serde_json::json;
 
 use super::args::{ModelArgs, load_model};
 use super::progress::progress_bar;
-use eigenorbit_sim::outln;
 use crate::plot::atlas::{Diagram, DiagramPoint, Panel, plot_diagram, plot_gallery};
 use crate::with_model;
+use eigenorbit_sim::outln;
 
 /// Arguments of `atlas`.
 #[derive(Debug, Args)]
@@ -462,17 +462,17 @@ fn write_outputs<const N: usize>(
             stage.bifurcations.len(),
             a.out.display()
         )?;
-        outln!(
-            "  {tables} tables in {}",
-            a.out.join("tables").display()
-        )?;
+        outln!("  {tables} tables in {}", a.out.join("tables").display())?;
         for f in &table_failures {
             outln!("  no table: {f}")?;
         }
         for b in &stage.bifurcations {
             outln!(
                 "  {} on family {} at E = {:.6} J (T = {:.6} s)",
-                b.kind, b.family, b.energy, b.period
+                b.kind,
+                b.family,
+                b.energy,
+                b.period
             )?;
         }
         let below: Vec<usize> = slices

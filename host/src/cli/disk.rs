@@ -23,9 +23,9 @@ use serde_json::json;
 use super::args::{ModelArgs, load_model, samples_arg, steps_arg};
 use super::orbit::{stamped, write_tables};
 use super::progress::progress_bar;
-use eigenorbit_sim::outln;
 use crate::table_file::write_table;
 use crate::with_model;
+use eigenorbit_sim::outln;
 
 /// The closure every orbit printed must reach in its independent re-integration.
 pub const CLOSURE_TOL: f64 = 1e-10;

@@ -6,11 +6,12 @@
 
 use eigenorbit_sim::outln;
 use std::path::PathBuf;
-use std::time::{Duration, Instant};
+use std::time::Instant;
 
 use anyhow::{Result, bail};
 use clap::{Args, Subcommand};
-use eigenorbit_sim::qemu::{Ended, Qemu, QemuOptions, Serial, default_image};
+use eigenorbit_sim::cli::{MAX_SECONDS, secs_arg};
+use eigenorbit_sim::qemu::{Ended, Qemu, QemuOptions, Serial, check_board_flash, default_image};
 
 /// `eigenorbit target …`
 #[derive(Debug, Subcommand)]
@@ -35,8 +36,9 @@ pub struct QemuArgs {
     /// Do not start the controller at boot.
     #[arg(long)]
     pub no_start: bool,
-    /// Stop the board after this long (wall time, s; default: run until it halts or Ctrl-C).
-    #[arg(long)]
+    /// Stop the board after this long (wall time, s, at most a week; default: run until it
+    /// halts or Ctrl-C).
+    #[arg(long, allow_negative_numbers = true)]
     pub seconds: Option<f64>,
 }
 
@@ -46,6 +48,17 @@ pub fn run(cmd: &TargetCommand) -> Result<()> {
     if a.rate == 0 {
         bail!("--rate must be ≥ 1");
     }
+    let limit = match a.seconds {
+        Some(s) => {
+            let d = secs_arg("--seconds", s)?;
+            if s > MAX_SECONDS {
+                bail!("--seconds must be at most {MAX_SECONDS} (a week), got {s}");
+            }
+            Some(d)
+        }
+        None => None,
+    };
+    check_board_flash(&a.flash)?;
     let image = a.image.clone().unwrap_or_else(default_image);
     let mut opts = QemuOptions::new(&image, &a.flash);
     opts.serial = Serial::Pty;
@@ -60,10 +73,7 @@ pub fn run(cmd: &TargetCommand) -> Result<()> {
     outln!("flash     {}", a.flash.display())?;
     outln!("serial    {pty}")?;
     outln!("          eigenorbit flash TABLE.eorb --target serial:{pty}")?;
-    let until = a
-        .seconds
-        .filter(|s| s.is_finite() && *s >= 0.0)
-        .map(|s| Instant::now() + Duration::from_secs_f64(s));
+    let until = limit.map(|d| Instant::now() + d);
     match q.run_until(until) {
         Ended::Halted(st) => outln!("board halted ({st})")?,
         Ended::Stopped => outln!("board stopped after {:.1} s", a.seconds.unwrap_or(0.0))?,

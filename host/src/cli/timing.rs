@@ -26,7 +26,7 @@ pub struct TimingArgs {
     #[arg(long, default_value_t = 1000)]
     pub rate: u32,
     /// Control time to run, s.
-    #[arg(long, default_value_t = 10.0)]
+    #[arg(long, default_value_t = 10.0, allow_negative_numbers = true)]
     pub seconds: f64,
     /// qemu: the core clock a tick's instruction budget stands for, Hz.
     #[arg(long, default_value_t = 168_000_000)]
@@ -143,7 +143,15 @@ fn run_qemu(a: &TimingArgs, o: &TimingOptions) -> Result<()> {
         )?;
         outln!(
             "{:<10} {:>7} {:>10} {:>10} {:>10} {:>10} {:>9} {:>9}  {:>8}",
-            "kind", "ticks", "p50 instr", "p99", "p99.9", "max", "p50 µs", "max µs", "max/tick"
+            "kind",
+            "ticks",
+            "p50 instr",
+            "p99",
+            "p99.9",
+            "max",
+            "p50 µs",
+            "max µs",
+            "max/tick"
         )?;
         for k in TickKind::ALL {
             let d = t.dist(t.steps_of(k), core);
@@ -166,7 +174,10 @@ fn run_qemu(a: &TimingArgs, o: &TimingOptions) -> Result<()> {
         let l = t.dist(&t.latency, core);
         outln!(
             "command latency (deadline → actuator) µs: p50 {:.2} p99 {:.2} p99.9 {:.2} max {:.2}",
-            l.us.p50, l.us.p99, l.us.p999, l.us.max
+            l.us.p50,
+            l.us.p99,
+            l.us.p999,
+            l.us.max
         )?;
         if s.overrun_safe_tick != u32::MAX {
             outln!(
@@ -222,11 +233,16 @@ fn run_sil(a: &TimingArgs, o: &TimingOptions) -> Result<()> {
     } else {
         outln!(
             "SIL real time {} Hz, {} ticks: deadline misses {}",
-            a.rate, p.ticks, p.deadline_misses
+            a.rate,
+            p.ticks,
+            p.deadline_misses
         )?;
         outln!(
             "command latency µs: p50 {:.1} p99 {:.1} p99.9 {:.1} max {:.1}",
-            p.latency_us.p50, p.latency_us.p99, p.latency_us.p999, p.latency_us.max
+            p.latency_us.p50,
+            p.latency_us.p99,
+            p.latency_us.p999,
+            p.latency_us.max
         )?;
         outln!(
             "tick jitter (publish after deadline) µs: p50 {:.1} p99 {:.1} p99.9 {:.1} max {:.1}",
