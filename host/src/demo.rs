@@ -324,7 +324,7 @@ mod tests {
         let fam = brake_family(&m, 1, &energies, &BrakeOptions::default(), &mut |_, _| {}).unwrap();
         assert_eq!(fam.orbits.len(), 57);
         for o in fam.orbits.iter().filter(|o| o.check_closed().is_ok()) {
-            let table = to_table(&m, o, 64).unwrap();
+            let table = to_table(&m, o, DEFAULT_SAMPLES).unwrap();
             let wire = TelemetryTable {
                 fingerprint: format!("{:016x}", table.fingerprint().0),
                 period: f64::from(table.period() as f32),
