@@ -404,11 +404,11 @@ pub fn status_json(r: &FlashResponse) -> serde_json::Value {
     })
 }
 
-pub use eigenorbit_sim::flash_image::{ImageContent, image_links};
+pub use eigenorbit_sim::flash_service::{ImageContent, image_links};
 
 /// What `path` holds ([`eigenorbit_sim::flash_image::image_content`]).
 pub fn image_content(path: &Path) -> Result<ImageContent, FlashClientError> {
-    eigenorbit_sim::flash_image::image_content(path).map_err(|source| FlashClientError::Read {
+    eigenorbit_sim::flash_service::image_content(path).map_err(|source| FlashClientError::Read {
         path: path.to_owned(),
         source,
     })

@@ -519,3 +519,81 @@ impl<const N: usize> FlashLink for LocalLink<'_, N> {
         Ok(self.0.handle(req))
     }
 }
+
+/// What a `file:` target holds, judged from its bytes before the store opens it.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub enum ImageContent {
+    /// No file yet: flashing creates an erased image.
+    Missing,
+    /// An image of this tool for tables of this many links (erased, or with a journal).
+    Image(u8),
+    /// Something else: its size is no image size, or its journal is neither erased nor holds a
+    /// state record. The text says which.
+    Foreign(String),
+}
+
+/// Reads what `path` holds ([`ImageContent`]). An image's journal (pages 0 and 1) is written
+/// in order, record after record, so each page is some written record slots and then erased
+/// ones; a power cut can leave its last record torn. A file whose journal has no valid record
+/// and more than one written slot in a page is not an image (64 KiB of random bytes are: every
+/// slot written, none valid), and neither is one of another size.
+pub fn image_content(path: &Path) -> std::io::Result<ImageContent> {
+    let bytes = match std::fs::read(path) {
+        Ok(b) => b,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(ImageContent::Missing),
+        Err(e) => return Err(e),
+    };
+    let Some(n) = links_of_size(bytes.len() as u64) else {
+        return Ok(ImageContent::Foreign(format!(
+            "its size, {} bytes, is that of no flash image of this tool ({} bytes for 2 links, {} for 3)",
+            bytes.len(),
+            target_geometry::<2>().capacity(),
+            target_geometry::<3>().capacity()
+        )));
+    };
+    let layout = match n {
+        2 => eigenorbit_firmware::flash::Layout::new::<2>(target_geometry::<2>()),
+        _ => eigenorbit_firmware::flash::Layout::new::<3>(target_geometry::<3>()),
+    }
+    .map_err(|e| std::io::Error::other(format!("{e:?}")))?;
+    let stride = layout.record_stride as usize;
+    let mut valid = 0usize;
+    let mut crowded = false;
+    for p in 0..2u32 {
+        let mut written = 0usize;
+        for i in 0..layout.records_per_page() {
+            let at = layout.record_addr(p, i) as usize;
+            let slot = &bytes[at..at + stride];
+            if slot.iter().all(|&b| b == 0xFF) {
+                continue;
+            }
+            written += 1;
+            valid +=
+                usize::from(eigenorbit_firmware::flash::StateRecord::from_bytes(slot).is_some());
+        }
+        crowded |= written > 1;
+    }
+    if valid == 0 && crowded {
+        return Ok(ImageContent::Foreign(
+            "its journal is neither erased nor holds a state record (unknown content)".into(),
+        ));
+    }
+    Ok(ImageContent::Image(n))
+}
+
+fn links_of_size(len: u64) -> Option<u8> {
+    [2u8, 3].into_iter().find(|&n| {
+        let g = if n == 2 {
+            target_geometry::<2>()
+        } else {
+            target_geometry::<3>()
+        };
+        u64::from(g.capacity()) == len
+    })
+}
+
+/// Links of the store a `file:` image was made for, from its size (`None`: missing, or not
+/// an image of this tool).
+pub fn image_links(path: &Path) -> Option<u8> {
+    links_of_size(std::fs::metadata(path).ok()?.len())
+}

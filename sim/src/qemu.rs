@@ -49,7 +49,7 @@ pub enum QemuError {
 /// erased one is made here, so a directory it cannot be written to is an error now, not a board
 /// that silently runs without flash). Anything else is refused: the board would program into it.
 pub fn check_board_flash(path: &Path) -> Result<(), QemuError> {
-    use crate::flash_image::{ImageContent, image_content};
+    use crate::flash_service::{ImageContent, image_content};
     let bad = |why: String| QemuError::BadFlash(format!("flash image {}: {why}", path.display()));
     match image_content(path).map_err(|e| bad(e.to_string()))? {
         ImageContent::Image(2) => Ok(()),
