@@ -61,9 +61,12 @@ pub struct PrivateDir(PathBuf);
 
 impl PrivateDir {
     /// Creates `parent` if needed and in it `.eigenorbit-<label>-<unique>`.
+    /// Also removes the empty private directories under `parent` whose maker is gone (a
+    /// process killed by SIGKILL cannot remove its own).
     pub fn new(parent: &Path, label: &str) -> std::io::Result<Self> {
         use std::os::unix::fs::DirBuilderExt;
         std::fs::create_dir_all(parent)?;
+        remove_orphans(parent);
         let unique = crate::transport::Instance::unique("p");
         let dir = parent.join(format!(".eigenorbit-{label}-{}", unique.as_str()));
         std::fs::DirBuilder::new().mode(0o700).create(&dir)?;
@@ -81,6 +84,32 @@ impl PrivateDir {
     }
 }
 
+/// The pid in a private directory's name, `.eigenorbit-<label>-<stem>-<pid>-<ns>`: the one
+/// before the last dash-separated field.
+fn maker_pid(name: &str) -> Option<u32> {
+    let rest = name.strip_prefix(".eigenorbit-")?;
+    let mut fields = rest.rsplit('-');
+    fields.next()?.parse::<u64>().ok()?;
+    fields.next()?.parse().ok()
+}
+
+/// Removes (with `remove_dir`: only if empty) the private directories under `parent` whose
+/// maker's pid is not a live process. A reused pid only keeps an empty directory a while longer.
+fn remove_orphans(parent: &Path) {
+    let Ok(entries) = std::fs::read_dir(parent) else {
+        return;
+    };
+    for e in entries.flatten() {
+        let name = e.file_name();
+        let Some(pid) = name.to_str().and_then(maker_pid) else {
+            continue;
+        };
+        if !Path::new(&format!("/proc/{pid}")).exists() {
+            let _ = std::fs::remove_dir(e.path());
+        }
+    }
+}
+
 impl Drop for PrivateDir {
     fn drop(&mut self) {
         let _ = std::fs::remove_dir_all(&self.0);
@@ -90,6 +119,29 @@ impl Drop for PrivateDir {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// An empty private directory of a dead maker is removed by the next one; one of a live
+    /// maker, or one that is not empty, stays.
+    #[test]
+    fn orphaned_private_directories_are_removed() {
+        let parent = std::env::temp_dir().join(format!("eo-files-orphans-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&parent);
+        std::fs::create_dir_all(&parent).unwrap();
+        // pid 0 is never a process (no /proc/0).
+        let dead = parent.join(".eigenorbit-run-x-p-0-123");
+        let full = parent.join(".eigenorbit-run-y-p-0-124");
+        let live = parent.join(format!(".eigenorbit-run-z-p-{}-125", std::process::id()));
+        for d in [&dead, &full, &live] {
+            std::fs::create_dir(d).unwrap();
+        }
+        std::fs::write(full.join("keep"), b"x").unwrap();
+        assert_eq!(maker_pid(".eigenorbit-run-x-p-0-123"), Some(0));
+        let d = PrivateDir::new(&parent, "w").unwrap();
+        assert!(!dead.exists());
+        assert!(full.exists() && live.exists() && d.path().exists());
+        drop(d);
+        std::fs::remove_dir_all(&parent).unwrap();
+    }
 
     #[test]
     fn a_failed_write_leaves_the_old_file_and_no_temporary() {
