@@ -404,16 +404,12 @@ pub fn status_json(r: &FlashResponse) -> serde_json::Value {
     })
 }
 
-/// Links of the store a `file:` image was made for, from its size (`None`: missing, or not
-/// an image of this tool).
-pub fn image_links(path: &Path) -> Option<u8> {
-    let len = std::fs::metadata(path).ok()?.len();
-    [2u8, 3].into_iter().find(|&n| {
-        let g = if n == 2 {
-            target_geometry::<2>()
-        } else {
-            target_geometry::<3>()
-        };
-        u64::from(g.capacity()) == len
+pub use eigenorbit_sim::flash_service::{ImageContent, image_links};
+
+/// What `path` holds ([`eigenorbit_sim::flash_image::image_content`]).
+pub fn image_content(path: &Path) -> Result<ImageContent, FlashClientError> {
+    eigenorbit_sim::flash_service::image_content(path).map_err(|source| FlashClientError::Read {
+        path: path.to_owned(),
+        source,
     })
 }

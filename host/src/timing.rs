@@ -23,10 +23,11 @@ use eigenorbit_firmware::model::{Fingerprint, Model, point_mass_preset};
 use eigenorbit_firmware::table::{MAX_SAMPLES, OrbitTable};
 use eigenorbit_sim::board_report::BoardTiming;
 use eigenorbit_sim::cli::{Board, PlantOpts, RunArgs, TargetOpts};
+use eigenorbit_sim::files::PrivateDir;
 use eigenorbit_sim::plant_node::Clock;
 use eigenorbit_sim::qemu::{QemuLink, QemuOptions, Serial, default_image};
 use eigenorbit_sim::runner::RunSummary;
-use eigenorbit_sim::transport::{Instance, Wait};
+use eigenorbit_sim::transport::Wait;
 
 use crate::eval::brake_orbit_table;
 
@@ -134,12 +135,8 @@ pub fn run_and_profile(
     run: &TimingRun,
     profile: bool,
 ) -> Result<(BoardTiming, Option<Profile>)> {
-    let dir = std::env::temp_dir().join(format!(
-        "eo-timing-{}-{}",
-        std::process::id(),
-        Instance::unique("t").as_str()
-    ));
-    std::fs::create_dir_all(&dir)?;
+    let scratch = PrivateDir::temp("timing")?;
+    let dir = scratch.path();
     let r = (|| -> Result<(BoardTiming, Option<Profile>)> {
         let mut opts = QemuOptions::new(image, &dir.join("flash.img"));
         opts.serial = Serial::Socket(dir.join("uart.sock"));
@@ -168,7 +165,7 @@ pub fn run_and_profile(
         };
         Ok((t, p))
     })();
-    let _ = std::fs::remove_dir_all(&dir);
+    drop(scratch);
     r
 }
 
@@ -204,12 +201,8 @@ fn profile_parts(p: &Profile) -> Vec<(&'static str, f64)> {
 /// The host's real-time SIL run at `o.rate` for `o.seconds` on `o.table` (hybrid wait, no
 /// start grace); its summary carries the plant's deadline misses, latency and jitter.
 pub fn time_on_sil(o: &TimingOptions) -> Result<RunSummary> {
-    let dir = std::env::temp_dir().join(format!(
-        "eo-timing-sil-{}-{}",
-        std::process::id(),
-        Instance::unique("t").as_str()
-    ));
-    std::fs::create_dir_all(&dir)?;
+    let scratch = PrivateDir::temp("timing-sil")?;
+    let dir = scratch.path();
     let table_path = dir.join("orbit.eorb");
     let r = (|| -> Result<RunSummary> {
         std::fs::write(&table_path, table_bytes(o.table.as_deref())?)?;
@@ -237,6 +230,6 @@ pub fn time_on_sil(o: &TimingOptions) -> Result<RunSummary> {
         };
         eigenorbit_sim::cli::cmd_run(&run)
     })();
-    let _ = std::fs::remove_dir_all(&dir);
+    drop(scratch);
     r
 }

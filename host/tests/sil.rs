@@ -119,6 +119,48 @@ fn lockstep_run_exchanges_every_tick_and_leaves_nothing_behind() {
     std::fs::remove_dir_all(&dir).unwrap();
 }
 
+/// A decimated log keeps every k-th tick and the last, each row an exact sample of the full
+/// run (state and books), so the books balance on every row.
+#[test]
+fn a_decimated_log_keeps_every_kth_tick_with_exact_books() {
+    let dir = scratch("decimated");
+    let (fi, di) = (instance("full"), instance("dec"));
+    let (full, dec) = (dir.join("full.csv"), dir.join("dec.csv"));
+    let model = dir.join("plant.toml");
+    std::fs::write(&model, FRICTION_MODEL).unwrap();
+    let physics = [
+        "--seconds",
+        "3",
+        "--plant-model",
+        model.to_str().unwrap(),
+        "--q0",
+        "1.0,0.3",
+    ];
+    sim_run(&fi, &dir, &full, &physics);
+    let mut extra = physics.to_vec();
+    extra.extend(["--log-every", "10"]);
+    let s = sim_run(&di, &dir, &dec, &extra);
+    assert_eq!(s["plant"]["log_every"], 10);
+    assert_eq!(s["plant"]["log_rows"], 301);
+    let full = RunLog::read_csv(&full).unwrap().rows;
+    let dec = RunLog::read_csv(&dec).unwrap().rows;
+    let ks: Vec<usize> = (0..3000).filter(|k| k % 10 == 0 || *k == 2999).collect();
+    assert_eq!(dec.len(), ks.len());
+    for (r, &k) in dec.iter().zip(&ks) {
+        let f = &full[k];
+        assert_eq!(
+            (r.t, r.q, r.qd, r.energy),
+            (f.t, f.q, f.qd, f.energy),
+            "tick {k}"
+        );
+        let books = r.energy - dec[0].energy - r.motor_work + r.friction_dissipation;
+        assert!(books.abs() < 1e-9, "tick {k}: books off by {books}");
+    }
+    assert_nothing_left(&fi);
+    assert_nothing_left(&di);
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
 /// The log of an undriven plant must equal the in-process plant with zero torque, bit for bit.
 fn reference_rows(q0: [f64; 2], ticks: usize) -> Vec<[f64; 2]> {
     let cfg = PlantConfig {
@@ -240,6 +282,95 @@ fn lockstep_runs_are_deterministic() {
     }
     assert_eq!(logs[0].len(), 2000);
     assert_eq!(logs[0], logs[1]);
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+/// Stops and continues a process (`kill -STOP` / `-CONT`).
+fn signal(pid: u32, sig: &str) {
+    let st = std::process::Command::new("kill")
+        .args([sig, &pid.to_string()])
+        .status()
+        .unwrap();
+    assert!(st.success(), "kill {sig} {pid}");
+}
+
+/// A lockstep run does not depend on the wall clock: the target stopped for 800 ms (more than
+/// the plant's 2 × 250 ms lockstep timeout) and then the plant stopped for 800 ms (more than the
+/// target's grace + watchdog) leave the log equal, column for column, to an undisturbed run.
+/// Before, the first made zero-torque ticks and the second sent the controller to Safe.
+#[test]
+fn lockstep_runs_do_not_depend_on_stalls_of_either_process() {
+    let dir = scratch("stalls");
+    let table = write_table(&dir);
+    let model = dir.join("plant.toml");
+    std::fs::write(&model, FRICTION_MODEL).unwrap();
+    let physics = [
+        "--seconds",
+        "20",
+        "--plant-model",
+        model.to_str().unwrap(),
+        "--q0",
+        "0.8,-0.3",
+    ];
+    let reference = dir.join("reference.csv");
+    let ri = instance("stall-ref");
+    let mut extra = physics.to_vec();
+    extra.extend(["--table", table.to_str().unwrap()]);
+    sim_run(&ri, &dir, &reference, &extra);
+    assert_nothing_left(&ri);
+
+    let inst = instance("stall");
+    let log = dir.join("stalled.csv");
+    let mut target = spawn(
+        exe(),
+        &[
+            "sim",
+            "target",
+            "--instance",
+            inst.as_str(),
+            "--table",
+            table.to_str().unwrap(),
+        ],
+    );
+    target.expect_line("READY", HARD);
+    let mut args = vec!["sim", "plant", "--instance", inst.as_str()];
+    args.extend(physics);
+    args.extend(["--log", log.to_str().unwrap()]);
+    let mut plant = spawn(exe(), &args);
+    let still_running = |p: &mut eigenorbit_tests::Proc| {
+        p.guard
+            .wait_until(std::time::Instant::now())
+            .unwrap()
+            .is_none()
+    };
+    std::thread::sleep(Duration::from_millis(300));
+    for pid in [target.guard.id(), plant.guard.id()] {
+        signal(pid, "-STOP");
+        std::thread::sleep(Duration::from_millis(800));
+        signal(pid, "-CONT");
+        std::thread::sleep(Duration::from_millis(100));
+        assert!(
+            still_running(&mut plant),
+            "the run ended before the stall: {}",
+            plant.guard.stderr_tail(10)
+        );
+    }
+    plant.expect_success(HARD);
+    target.expect_success(HARD);
+    let modes = target.rest_of_output(Duration::from_secs(5));
+    assert!(
+        !modes.iter().any(|l| l.contains("Safe")),
+        "the controller went Safe: {modes:?}"
+    );
+    let (a, b) = (without_latency(&reference), without_latency(&log));
+    assert_eq!(a.len(), 20_000);
+    assert_eq!(a.len(), b.len());
+    let first = a.iter().zip(&b).position(|(x, y)| x != y);
+    assert_eq!(
+        first, None,
+        "the stalled run differs from tick {first:?} on"
+    );
+    assert_nothing_left(&inst);
     std::fs::remove_dir_all(&dir).unwrap();
 }
 
@@ -559,9 +690,12 @@ fn demo_json_has_the_figures_and_writes_plots() {
     // controller's only start was the deferred one on the commit.
     let tt = &v["telemetry_table"];
     assert_eq!(tt["fingerprint"], image.fingerprint.to_string(), "{tt}");
-    assert_eq!(
-        tt["period"].as_f64().unwrap(),
-        f64::from(image.period as f32)
+    // f32 on the wire, then JSON: equal within f32 rounding (`demo::telemetry_names`).
+    let period = tt["period"].as_f64().unwrap();
+    assert!(
+        (period - image.period).abs() <= 2.0 * f64::from(f32::EPSILON) * image.period,
+        "{period} vs {}",
+        image.period
     );
     assert_eq!(tt["first_tick"], 0, "{tt}");
     assert_eq!(tt["ticks"], 3000, "{tt}");

@@ -9,11 +9,14 @@ use anyhow::{Context, Result, bail};
 use clap::{Args, Subcommand};
 use eigenorbit_firmware::control::ControllerConfig;
 use eigenorbit_firmware::model::Model;
+use eigenorbit_firmware::table::Header;
 
 use crate::model_file::{self, AnyModel};
 use crate::pingpong;
 use crate::plant::{Impulse, Plant, PlantConfig};
-use crate::plant_node::{Clock, PlantRunConfig, run_plant};
+use crate::plant_node::{Clock, PlantRunConfig, RESEND, run_plant};
+use crate::process;
+use crate::runlog::LogEvery;
 use crate::runner::{self, RunConfig, RunSummary};
 use crate::target::{TableSource, TargetRunConfig, make_controller, run_target_with_flash};
 use crate::transport::{self, Instance, PlantEndpoint, TargetEndpoint, Wait};
@@ -98,18 +101,31 @@ pub struct PlantOpts {
     /// Ticks without a command before zero torque.
     #[arg(long, default_value_t = 2)]
     pub timeout_ticks: u32,
-    /// Lockstep: wall time to wait for one command, ms.
+    /// Lockstep: wall time to wait for one command before checking the target is alive, ms
+    /// (a tick is missed only when it is not).
     #[arg(long, default_value_t = 250)]
     pub lockstep_timeout_ms: u64,
+    /// Lockstep: wall time to wait for one command from a live but silent target before the
+    /// run fails, s.
+    #[arg(long, default_value_t = 30.0)]
+    pub stall_limit_s: f64,
     /// Run log (CSV).
     #[arg(long)]
     pub log: Option<PathBuf>,
+    /// Which ticks the log keeps: `auto` (every tick up to 200 000 ticks, else evenly
+    /// decimated to 200 000 rows), `full`, or every N-th tick.
+    #[arg(long, default_value = "auto")]
+    pub log_every: LogEvery,
+    /// Log every tick however long the run (same as `--log-every full`).
+    #[arg(long)]
+    pub log_full: bool,
 }
 
 impl Default for PlantOpts {
-    /// The command line's defaults.
+    /// The command line's defaults (a test checks they are clap's), so code that builds a run
+    /// names only what it changes.
     fn default() -> Self {
-        PlantOpts {
+        Self {
             plant_model: "point-mass".into(),
             seconds: 2.0,
             clock: Clock::Lockstep,
@@ -125,40 +141,50 @@ impl Default for PlantOpts {
             qd0: String::new(),
             timeout_ticks: 2,
             lockstep_timeout_ms: 250,
+            stall_limit_s: 30.0,
             log: None,
+            log_every: LogEvery::Auto,
+            log_full: false,
+        }
+    }
+}
+
+impl Default for TargetOpts {
+    /// The command line's defaults (checked against clap's in a test).
+    fn default() -> Self {
+        Self {
+            model: "point-mass".into(),
+            table: None,
+            no_start: false,
+            watchdog_ms: 20,
+            grace_ms: 250,
         }
     }
 }
 
 impl PlantOpts {
-    /// These options as command-line arguments (for the runner to pass on).
+    /// These options as command-line arguments (for the runner to pass on), each as
+    /// `--name=value` so a negative value is never taken for an option.
     pub fn to_args(&self) -> Vec<String> {
-        let mut a = vec![
-            "--plant-model".into(),
-            self.plant_model.clone(),
-            "--seconds".into(),
-            self.seconds.to_string(),
-            "--clock".into(),
-            self.clock.to_string(),
-            "--wait".into(),
-            self.wait.to_string(),
-            "--rate".into(),
-            self.rate.to_string(),
-            "--substeps".into(),
-            self.substeps.to_string(),
-            "--counts".into(),
-            self.counts.to_string(),
-            "--noise".into(),
-            self.noise.to_string(),
-            "--seed".into(),
-            self.seed.to_string(),
-            format!("--q0={}", self.q0),
-            format!("--qd0={}", self.qd0),
-            "--timeout-ticks".into(),
-            self.timeout_ticks.to_string(),
-            "--lockstep-timeout-ms".into(),
-            self.lockstep_timeout_ms.to_string(),
-        ];
+        let mut a: Vec<String> = [
+            ("plant-model", self.plant_model.clone()),
+            ("seconds", self.seconds.to_string()),
+            ("clock", self.clock.to_string()),
+            ("wait", self.wait.to_string()),
+            ("rate", self.rate.to_string()),
+            ("substeps", self.substeps.to_string()),
+            ("counts", self.counts.to_string()),
+            ("noise", self.noise.to_string()),
+            ("seed", self.seed.to_string()),
+            ("q0", self.q0.clone()),
+            ("qd0", self.qd0.clone()),
+            ("timeout-ticks", self.timeout_ticks.to_string()),
+            ("lockstep-timeout-ms", self.lockstep_timeout_ms.to_string()),
+            ("stall-limit-s", self.stall_limit_s.to_string()),
+        ]
+        .into_iter()
+        .map(|(k, v)| format!("--{k}={v}"))
+        .collect();
         if self.delay {
             a.push("--delay".into());
         }
@@ -166,25 +192,40 @@ impl PlantOpts {
             a.push(format!("--impulse={i}"));
         }
         if let Some(l) = &self.log {
-            a.push("--log".into());
-            a.push(l.display().to_string());
+            a.push(format!("--log={}", l.display()));
         }
+        a.push(format!("--log-every={}", self.log_every()));
         a
     }
 
-    /// Control ticks for `seconds`.
-    pub fn ticks(&self) -> Result<u64> {
-        if !(self.seconds.is_finite() && self.seconds > 0.0) || self.rate == 0 {
-            bail!("--seconds must be > 0 and --rate ≥ 1");
+    /// `--log-every`, or every tick with `--log-full`.
+    pub fn log_every(&self) -> LogEvery {
+        if self.log_full {
+            LogEvery::Ticks(1)
+        } else {
+            self.log_every
         }
-        Ok((self.seconds * f64::from(self.rate)).round() as u64)
     }
 
-    fn plant_config(&self) -> Result<PlantConfig> {
+    /// Control ticks for `seconds` (both checked: [`check_seconds`], `--rate` in
+    /// 1..=[`MAX_RATE`]).
+    pub fn ticks(&self) -> Result<u64> {
+        let seconds = check_seconds(self.seconds)?;
+        if !(1..=MAX_RATE).contains(&self.rate) {
+            bail!("--rate must be in 1..={MAX_RATE} Hz, got {}", self.rate);
+        }
+        Ok((seconds * f64::from(self.rate)).round().max(1.0) as u64)
+    }
+
+    /// The plant's physics for an `n`-link model, every option checked: `--q0`, `--qd0` and
+    /// the torques of each `--impulse` need exactly `n` values (an empty `--q0`/`--qd0` is rest);
+    /// nothing is padded with zeros.
+    pub fn plant_config(&self, n: usize) -> Result<PlantConfig> {
+        self.ticks()?;
         let impulses = self
             .impulses
             .iter()
-            .map(|s| parse_impulse(s))
+            .map(|s| parse_impulse(s, n))
             .collect::<Result<Vec<_>>>()?;
         Ok(PlantConfig {
             control_period_ns: 1_000_000_000 / u64::from(self.rate.max(1)),
@@ -194,10 +235,53 @@ impl PlantOpts {
             seed: self.seed,
             actuation_delay: self.delay,
             impulses,
-            q0: parse_list(&self.q0).context("--q0")?,
-            qd0: parse_list(&self.qd0).context("--qd0")?,
+            q0: parse_n(&self.q0, n, "--q0", true)?,
+            qd0: parse_n(&self.qd0, n, "--qd0", true)?,
         })
     }
+
+    /// How the plant process runs, every option checked.
+    pub fn run_config(&self, connect_timeout: Duration) -> Result<PlantRunConfig> {
+        if self.timeout_ticks == 0 || self.lockstep_timeout_ms == 0 {
+            bail!("--timeout-ticks and --lockstep-timeout-ms must be ≥ 1");
+        }
+        Ok(PlantRunConfig {
+            clock: self.clock,
+            wait: self.wait,
+            ticks: self.ticks()?,
+            timeout_ticks: self.timeout_ticks,
+            lockstep_timeout: Duration::from_millis(self.lockstep_timeout_ms),
+            stall_limit: secs_arg("--stall-limit-s", self.stall_limit_s)?.max(RESEND),
+            connect_timeout,
+            log: self.log.clone(),
+            log_every: self.log_every(),
+        })
+    }
+}
+
+/// The longest run a SIL command accepts, simulated s (one week). The run log and summary
+/// stay bounded however long a run is (`docs/sil.md`), but a duration beyond this is a typo, not
+/// a plan (`--seconds 1e9` would be 32 years of wall time in real time).
+pub const MAX_SECONDS: f64 = 7.0 * 86_400.0;
+
+/// The highest control rate, Hz.
+pub const MAX_RATE: u32 = 100_000;
+
+/// `--seconds`: finite, > 0 and at most [`MAX_SECONDS`].
+pub fn check_seconds(seconds: f64) -> Result<f64> {
+    if !(seconds.is_finite() && seconds > 0.0 && seconds <= MAX_SECONDS) {
+        bail!(
+            "--seconds must be in (0, {MAX_SECONDS}] (one week of simulated time), got {seconds}"
+        );
+    }
+    Ok(seconds)
+}
+
+/// A wall-time option in seconds as a duration: finite and ≥ 0 (`name` is the option).
+pub fn secs_arg(name: &str, seconds: f64) -> Result<Duration> {
+    Duration::try_from_secs_f64(seconds)
+        .ok()
+        .with_context(|| format!("{name} must be a finite number of seconds ≥ 0, got {seconds}"))
 }
 
 fn parse_list(s: &str) -> Result<Vec<f64>> {
@@ -211,10 +295,22 @@ fn parse_list(s: &str) -> Result<Vec<f64>> {
         .collect()
 }
 
-fn parse_impulse(s: &str) -> Result<Impulse> {
+/// A comma-separated list of exactly `n` numbers (or none, if `empty_ok`) for option `name`.
+fn parse_n(s: &str, n: usize, name: &str, empty_ok: bool) -> Result<Vec<f64>> {
+    let v = parse_list(s).with_context(|| name.to_string())?;
+    if v.len() != n && !(empty_ok && v.is_empty()) {
+        bail!(
+            "{name} needs {n} comma-separated values, one per joint of this {n}-link model, got {} (`{s}`)",
+            v.len()
+        );
+    }
+    Ok(v)
+}
+
+fn parse_impulse(s: &str, n: usize) -> Result<Impulse> {
     let parts: Vec<&str> = s.split(':').collect();
     let [start, dur, tau] = parts.as_slice() else {
-        bail!("--impulse `{s}`: expected START_S:DURATION_S:TAU1[,TAU2…]");
+        bail!("--impulse `{s}`: expected START_S:DURATION_S:TAU1,…,TAUN");
     };
     Ok(Impulse {
         start_s: start
@@ -223,7 +319,7 @@ fn parse_impulse(s: &str) -> Result<Impulse> {
         duration_s: dur
             .parse()
             .with_context(|| format!("--impulse duration `{dur}`"))?,
-        torque: parse_list(tau).context("--impulse torques")?,
+        torque: parse_n(tau, n, "--impulse torques", false)?,
     })
 }
 
@@ -261,19 +357,6 @@ pub struct TargetOpts {
     /// Lockstep: plant silence tolerated before the board clock runs on, ms (real time: 0).
     #[arg(long, default_value_t = 250)]
     pub grace_ms: u64,
-}
-
-impl Default for TargetOpts {
-    /// The command line's defaults.
-    fn default() -> Self {
-        TargetOpts {
-            model: "point-mass".into(),
-            table: None,
-            no_start: false,
-            watchdog_ms: 20,
-            grace_ms: 250,
-        }
-    }
 }
 
 impl TargetOpts {
@@ -419,7 +502,7 @@ pub fn run(cmd: SimCommand) -> Result<()> {
         }
         SimCommand::Cleanup(a) => {
             let c = transport::cleanup(&Instance::new(&a.instance)?)?;
-            println!("{}", serde_json::to_string(&c)?);
+            crate::outln!("{}", serde_json::to_string(&c)?)?;
             Ok(())
         }
         SimCommand::Pingpong(a) => cmd_pingpong(&a),
@@ -430,7 +513,9 @@ pub fn run(cmd: SimCommand) -> Result<()> {
 /// `sim pingpong`.
 fn cmd_pingpong(a: &PingpongArgs) -> Result<()> {
     if let Some(p) = &a.peer {
-        return pingpong::serve_peer(&Instance::new(p)?, a.wait);
+        let _signals = process::catch_termination();
+        let inst = Instance::new(p)?;
+        return leaving_nothing(&inst, || pingpong::serve_peer(&inst, a.wait));
     }
     let exe = match &a.exe {
         Some(e) => e.clone(),
@@ -438,9 +523,9 @@ fn cmd_pingpong(a: &PingpongArgs) -> Result<()> {
     };
     let r = pingpong::measure(&exe, a.n, a.wait)?;
     if a.json {
-        println!("{}", serde_json::to_string_pretty(&r)?);
+        crate::outln!("{}", serde_json::to_string_pretty(&r)?)?;
     } else {
-        println!(
+        crate::outln!(
             "pingpong wait {}  n {}  {:.0} round trips/s  RTT µs p50 {:.1} p99 {:.1} p99.9 {:.1} max {:.1}",
             r.wait,
             r.n,
@@ -449,33 +534,42 @@ fn cmd_pingpong(a: &PingpongArgs) -> Result<()> {
             r.rtt_us.p99,
             r.rtt_us.p999,
             r.rtt_us.max
-        );
+        )?;
     }
     Ok(())
 }
 
+/// Runs `f` for `inst` and then, whatever it returned, removes the instance's shared memory if
+/// no node of it is alive any more: the last SIL process of an instance to exit leaves nothing
+/// in /dev/shm or the iceoryx2 root, with or without a runner (`docs/sil.md`, Faults).
+fn leaving_nothing<T>(inst: &Instance, f: impl FnOnce() -> Result<T>) -> Result<T> {
+    let r = f();
+    let _ = transport::cleanup(inst);
+    r
+}
+
 fn cmd_plant(a: &PlantArgs) -> Result<()> {
+    let _signals = process::catch_termination();
     let inst = Instance::new(&a.instance)?;
+    leaving_nothing(&inst, || plant_session(a, &inst))
+}
+
+fn plant_session(a: &PlantArgs, inst: &Instance) -> Result<()> {
     let model = model_file::load(&a.opts.plant_model)?;
-    let pc = a.opts.plant_config()?;
-    let rc = PlantRunConfig {
-        clock: a.opts.clock,
-        wait: a.opts.wait,
-        ticks: a.opts.ticks()?,
-        timeout_ticks: a.opts.timeout_ticks,
-        lockstep_timeout: Duration::from_millis(a.opts.lockstep_timeout_ms),
-        connect_timeout: Duration::from_secs_f64(a.connect_timeout_s.max(0.0)),
-        log: a.opts.log.clone(),
-    };
-    let ep = PlantEndpoint::new(&inst, a.opts.wait)?;
+    let pc = a.opts.plant_config(model.n_links())?;
+    let rc = a
+        .opts
+        .run_config(secs_arg("--connect-timeout-s", a.connect_timeout_s)?)?;
+    let ep = PlantEndpoint::new(inst, a.opts.wait)?;
     let summary = match model {
         AnyModel::N2(m) => run_plant(Plant::new(m, pc)?, &ep, inst.as_str(), &rc)?,
         AnyModel::N3(m) => run_plant(Plant::new(m, pc)?, &ep, inst.as_str(), &rc)?,
     };
+    drop(ep);
     let text = serde_json::to_string_pretty(&summary)?;
     match &a.summary {
-        Some(p) => std::fs::write(p, text).with_context(|| format!("write {}", p.display()))?,
-        None => println!("{text}"),
+        Some(p) => crate::files::write_atomically(p, text.as_bytes())?,
+        None => crate::outln!("{text}")?,
     }
     Ok(())
 }
@@ -509,29 +603,35 @@ fn target_for<const N: usize>(
         None => None,
     };
     let tc = TargetRunConfig {
+        lockstep: a.clock == Clock::Lockstep,
         lockstep_grace: match a.clock {
             Clock::Lockstep => Duration::from_millis(a.opts.grace_ms),
             Clock::Realtime => Duration::ZERO,
         },
         exit_on_shutdown: !a.stay,
-        max_idle: Some(Duration::from_secs_f64(a.max_idle_s.max(0.0))),
+        max_idle: Some(secs_arg("--max-idle-s", a.max_idle_s)?),
         start: !a.opts.no_start,
         anticipate: a.clock == Clock::Realtime,
         ..TargetRunConfig::default()
     };
-    println!("READY");
+    crate::outln!("READY")?;
     let mut out = std::io::stdout();
     let r = run_target_with_flash(ep, ctrl, &tc, &mut out, flash.as_mut());
     Ok(r?)
 }
 
 fn cmd_target(a: &TargetArgs) -> Result<()> {
+    let _signals = process::catch_termination();
     let inst = Instance::new(&a.instance)?;
+    leaving_nothing(&inst, || target_session(a, &inst))
+}
+
+fn target_session(a: &TargetArgs, inst: &Instance) -> Result<()> {
     let model = model_file::load(&a.opts.model)?;
     let s = if a.board == Board::Qemu {
-        pil_target(a, &inst, &model)?
+        pil_target(a, inst, &model)?
     } else {
-        let ep = TargetEndpoint::new(&inst, a.wait)?;
+        let ep = TargetEndpoint::new(inst, a.wait)?;
         match model {
             AnyModel::N2(m) => target_for(m, a, &ep)?,
             AnyModel::N3(m) => target_for(m, a, &ep)?,
@@ -539,8 +639,43 @@ fn cmd_target(a: &TargetArgs) -> Result<()> {
     };
     let text = serde_json::to_string_pretty(&s)?;
     match &a.summary {
-        Some(p) => std::fs::write(p, text).with_context(|| format!("write {}", p.display()))?,
-        None => println!("{text}"),
+        Some(p) => crate::files::write_atomically(p, text.as_bytes())?,
+        None => crate::outln!("{text}")?,
+    }
+    Ok(())
+}
+
+/// Checks everything a run's two processes will check, before either starts: the plant's
+/// options, that the plant model, the controller model and the table have the same number of
+/// links, and that the table is one the controller model may fly (fingerprint).
+pub fn check_run(a: &RunArgs) -> Result<()> {
+    let plant = model_file::load(&a.plant.plant_model).context("--plant-model")?;
+    let ctrl = model_file::load(&a.target.model).context("--model")?;
+    let n = plant.n_links();
+    a.plant.plant_config(n)?;
+    a.plant.run_config(Duration::ZERO)?;
+    if ctrl.n_links() != n {
+        bail!(
+            "the plant model `{}` has {n} links but the controller model `{}` has {}",
+            a.plant.plant_model,
+            a.target.model,
+            ctrl.n_links()
+        );
+    }
+    if let Some(t) = &a.target.table {
+        let bytes = std::fs::read(t).with_context(|| format!("--table {}", t.display()))?;
+        let h = Header::parse(&bytes)
+            .with_context(|| format!("--table {}: not an orbit table", t.display()))?;
+        if usize::from(h.n_links) != n {
+            bail!(
+                "--table {} is for {} links but the models have {n}",
+                t.display(),
+                h.n_links
+            );
+        }
+        crate::with_model!(&ctrl, m => {
+            TableSource::File(t.clone()).load(&m.cast()?)?;
+        });
     }
     Ok(())
 }
@@ -555,17 +690,16 @@ fn pil_target(
         bail!("the target image controls a 2-link chain; the model has 3 links");
     };
     let image = a.image.clone().unwrap_or_else(crate::qemu::default_image);
-    let dir = std::env::temp_dir();
-    let (flash, scratch) = match &a.flash {
-        Some(p) => (p.clone(), None),
-        None => {
-            let p = dir.join(format!("eo-pil-{}.img", inst.as_str()));
-            let _ = std::fs::remove_file(&p);
-            (p.clone(), Some(p))
-        }
-    };
+    // The scratch flash image and the UART socket live in a private directory (removed on
+    // every way out), not under names in /tmp another user could take first.
+    let dir = crate::files::PrivateDir::temp("pil").context("create a private directory")?;
+    let flash = a
+        .flash
+        .clone()
+        .unwrap_or_else(|| dir.path().join("flash.img"));
+    crate::qemu::check_board_flash(&flash)?;
     let mut q = crate::qemu::QemuOptions::new(&image, &flash);
-    q.serial = crate::qemu::Serial::Socket(dir.join(format!("eo-pil-{}.sock", inst.as_str())));
+    q.serial = crate::qemu::Serial::Socket(dir.path().join("uart.sock"));
     q.start = !a.opts.no_start;
     q.grace_ms = match a.clock {
         Clock::Lockstep => a.opts.grace_ms,
@@ -586,9 +720,7 @@ fn pil_target(
         reply_timeout: Duration::from_secs(5),
     };
     let r = crate::pil::run_pil_target(inst, a.wait, &cfg, &mut std::io::stdout());
-    if let Some(p) = scratch {
-        let _ = std::fs::remove_file(p);
-    }
+    drop(dir);
     Ok(r?)
 }
 
@@ -607,7 +739,7 @@ pub fn cmd_run_with(
         Some(i) => Instance::new(i)?,
         None => Instance::unique("run"),
     };
-    a.plant.ticks()?;
+    check_run(a)?;
     let exe = match &a.exe {
         Some(e) => e.clone(),
         None => std::env::current_exe().context("locate the eigenorbit executable")?,
@@ -624,40 +756,43 @@ pub fn cmd_run_with(
             target_args.extend(["--image".into(), i.display().to_string()]);
         }
     }
-    let timeout = a.timeout_s.unwrap_or(60.0 + 3.0 * a.plant.seconds);
-    let work_dir = a
-        .summary
-        .as_ref()
-        .and_then(|p| p.parent().map(PathBuf::from))
-        .filter(|p| !p.as_os_str().is_empty())
-        .unwrap_or_else(std::env::temp_dir);
+    let timeout = match a.timeout_s {
+        Some(t) => secs_arg("--timeout-s", t)?,
+        None => Duration::from_secs_f64(60.0 + 3.0 * a.plant.seconds),
+    };
     let cfg = RunConfig {
         exe,
         instance,
         plant_args: a.plant.to_args(),
         target_args,
-        work_dir,
-        timeout: Duration::from_secs_f64(timeout.max(1.0)),
+        // The runner makes its own private directory in there (`runner`, Faults).
+        work_dir: std::env::temp_dir(),
+        timeout: timeout.max(Duration::from_secs(1)),
     };
     let s = runner::run_with(&cfg, after_ready)?;
     if let Some(p) = &a.summary {
-        std::fs::write(p, serde_json::to_string_pretty(&s)?)
-            .with_context(|| format!("write {}", p.display()))?;
+        crate::files::write_atomically(p, serde_json::to_string_pretty(&s)?.as_bytes())?;
     }
     Ok(s)
 }
 
 fn print_run(s: &RunSummary, json: bool) -> Result<()> {
     if json {
-        println!("{}", serde_json::to_string_pretty(s)?);
+        crate::outln!("{}", serde_json::to_string_pretty(s)?)?;
         return Ok(());
     }
     let p = &s.plant;
-    println!(
+    crate::outln!(
         "instance {}  clock {}  wait {}  ticks {}  sim {:.3} s  wall {:.3} s  ({:.0} ticks/s)",
-        p.instance, p.clock, p.wait, p.ticks, p.sim_seconds, p.wall_seconds, p.ticks_per_second
-    );
-    println!(
+        p.instance,
+        p.clock,
+        p.wait,
+        p.ticks,
+        p.sim_seconds,
+        p.wall_seconds,
+        p.ticks_per_second
+    )?;
+    crate::outln!(
         "deadline misses {}  timeout ticks {}  late {}  latency µs p50 {:.1} p99 {:.1} p99.9 {:.1} max {:.1}",
         p.deadline_misses,
         p.command_timeout_ticks,
@@ -666,19 +801,23 @@ fn print_run(s: &RunSummary, json: bool) -> Result<()> {
         p.latency_us.p99,
         p.latency_us.p999,
         p.latency_us.max
-    );
-    println!(
+    )?;
+    crate::outln!(
         "energy {:.6} → {:.6} J  motor work {:.6} J  friction {:.6} J  residual {:.3e} J",
-        p.energy_start, p.energy_end, p.motor_work, p.friction_dissipation, p.balance_residual
-    );
-    println!(
+        p.energy_start,
+        p.energy_end,
+        p.motor_work,
+        p.friction_dissipation,
+        p.balance_residual
+    )?;
+    crate::outln!(
         "target: {} frames, final mode {}, shm left {}",
         s.target.frames,
         s.target.mode,
         s.shm_left.len()
-    );
+    )?;
     if let Some(l) = &p.log {
-        println!("log {l}");
+        crate::outln!("log {l}")?;
     }
     Ok(())
 }
@@ -750,10 +889,10 @@ fn cmd_bench(a: &BenchArgs) -> Result<()> {
             "median_pingpong_over_lockstep": med_ratio,
             "median_median_rate_ratio": med_ratio_p50,
         });
-        println!("{}", serde_json::to_string_pretty(&v)?);
+        crate::outln!("{}", serde_json::to_string_pretty(&v)?)?;
     } else {
         for r in &rounds {
-            println!(
+            crate::outln!(
                 "wait {}: pingpong {:.0} round trips/s (RTT p50 {:.1} µs), lockstep {:.0} ticks/s (latency p50 {:.1} µs, tick p50 {:.1} µs), ratio {:.2}; median rates: {:.0} vs {:.0} /s, ratio {:.2}",
                 a.wait,
                 get("pingpong_round_trips_per_second")(r),
@@ -767,12 +906,13 @@ fn cmd_bench(a: &BenchArgs) -> Result<()> {
                 get("pingpong_median_rate")(r),
                 get("lockstep_median_rate")(r),
                 get("median_rate_ratio")(r),
-            );
+            )?;
         }
-        println!(
+        crate::outln!(
             "wait {}: median of {} rounds: pingpong {med_pp:.0} round trips/s, lockstep {med_ls:.0} ticks/s, ratio {med_ratio:.2}; ratio of median rates {med_ratio_p50:.2}; in-process plant tick {plant_us:.2} µs, controller step {ctrl_us:.2} µs",
-            a.wait, a.rounds
-        );
+            a.wait,
+            a.rounds
+        )?;
     }
     Ok(())
 }
@@ -819,4 +959,26 @@ fn bench_round(exe: &Path, a: &BenchArgs) -> Result<serde_json::Value> {
         "lockstep_median_rate": ls_med,
         "median_rate_ratio": pp_med / ls_med,
     }))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use clap::Parser;
+
+    #[derive(Debug, Parser)]
+    struct Both {
+        #[command(flatten)]
+        plant: PlantOpts,
+        #[command(flatten)]
+        target: TargetOpts,
+    }
+
+    /// `Default` is what the command line gives when nothing is said.
+    #[test]
+    fn defaults_are_the_command_lines() {
+        let parsed = Both::try_parse_from(["x"]).unwrap();
+        assert_eq!(parsed.plant.to_args(), PlantOpts::default().to_args());
+        assert_eq!(parsed.target.to_args(), TargetOpts::default().to_args());
+    }
 }

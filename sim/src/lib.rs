@@ -8,10 +8,14 @@
 //! - [`runlog`]: the per-tick run log (CSV) and its reader.
 //! - [`target`]: the virtual target (controller on a simulated board).
 //! - [`runner`]: starts both processes, waits, stops, cleans up.
+//! - [`process`]: termination signals, children that die with their parent, signal exits.
 //! - [`cli`]: the `eigenorbit sim …` subcommands; [`pingpong`]: the raw transport baseline.
+//! - [`console`]: stdout for every command, errors instead of panics (closed pipe, full disk).
 //! - [`rng`]: the seeded noise generator the plant uses.
+//! - [`stats`]: bounded-memory latency statistics of long runs.
 //! - [`baselines`]: conventional time-indexed trackers, measured in the same harness as the
 //!   orbit controller.
+//! - [`files`]: files written whole or not at all (temporary file, sync, rename).
 //! - [`flash_image`]: the target's file-backed NOR flash image, with fault injection.
 //! - [`flash_service`]: the target's flash protocol service (iceoryx2, serial) and its iceoryx2
 //!   and in-process client ends.
@@ -24,6 +28,8 @@
 pub mod baselines;
 pub mod board_report;
 pub mod cli;
+pub mod console;
+pub mod files;
 pub mod flash_image;
 pub mod flash_service;
 pub mod line_link;
@@ -33,9 +39,11 @@ pub mod pil;
 pub mod pingpong;
 pub mod plant;
 pub mod plant_node;
+pub mod process;
 pub mod qemu;
 pub mod rng;
 pub mod runlog;
 pub mod runner;
+pub mod stats;
 pub mod target;
 pub mod transport;

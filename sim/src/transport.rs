@@ -4,8 +4,11 @@
 //!
 //! # Isolation
 //! Every run has an [`Instance`] name. It appears in the service names *and* in the iceoryx2
-//! config prefix (`eo_<instance>_`), so two runs never see each other's services, nodes or shared
-//! memory, and the files of one run can be found (and checked gone) by their prefix.
+//! config prefix (`eo_<instance>.`), so two runs never see each other's services, nodes or shared
+//! memory, and the files of one run can be found (and checked gone) by their prefix. The prefix
+//! ends in `.`, which an instance name cannot contain, so no instance's prefix is the beginning
+//! of another's: with `eo_<instance>_` the files of `x_y` began with the prefix of `x`, and
+//! `sim cleanup --instance x` removed those of a live run `x_y`.
 //!
 //! # Waiting
 //! A subscriber is not waitable, so every data service has an event service of the same name:
@@ -18,7 +21,8 @@ use std::time::{Duration, Instant};
 
 use eigenorbit_firmware::wire::{Command, SensorFrame, Telemetry};
 use iceoryx2::identifiers::UniqueNodeId;
-use iceoryx2::port::listener::Listener;
+use iceoryx2::node::NodeView;
+use iceoryx2::port::listener::{Listener, ListenerWaitError};
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
@@ -26,6 +30,7 @@ use iceoryx2::prelude::*;
 use iceoryx2::service::port_factory::publish_subscribe::PortFactory as PubSubFactory;
 
 use crate::payload::Wire;
+use crate::process;
 
 /// Errors of the transport. iceoryx2's own error types are kept as text: they differ per call.
 #[derive(Debug, thiserror::Error)]
@@ -48,8 +53,21 @@ pub enum TransportError {
     /// The peer did not show up in time.
     #[error("peer did not connect within {0:?}")]
     ConnectTimeout(Duration),
-    /// SIGTERM or SIGINT was received.
-    #[error("termination requested")]
+    /// Another live process already plays this role in the instance (a second plant or
+    /// target, or a second run on a name in use).
+    #[error(
+        "instance `{instance}` is in use: {who} is running (pid {pid}); pick another --instance"
+    )]
+    InUse {
+        /// The instance.
+        instance: String,
+        /// The live node's name (`eigenorbit-plant`, `eigenorbit-target`, …).
+        who: String,
+        /// Its process id (0 if unknown).
+        pid: u32,
+    },
+    /// SIGTERM, SIGINT or SIGHUP was received (`crate::process`).
+    #[error("terminated by {}", process::termination_requested().map_or("a signal", process::signal_name))]
     Terminated,
 }
 
@@ -102,7 +120,7 @@ impl Instance {
 
     /// The iceoryx2 file prefix of this instance (in `/dev/shm` and the iceoryx2 root).
     pub fn prefix(&self) -> String {
-        format!("eo_{}_", self.0)
+        format!("eo_{}.", self.0)
     }
 
     /// The iceoryx2 configuration of this instance: compiled-in defaults (no config files are
@@ -164,6 +182,12 @@ impl std::fmt::Display for Wait {
     }
 }
 
+/// The shortest blocking wait [`Rx::recv_timeout`] hands to iceoryx2. Its listener waits with
+/// `SO_RCVTIMEO`, a `timeval` of whole microseconds in which zero means *no timeout*: a wait of
+/// less than 1 µs blocked the plant for good (the hang of a killed target's run, seen in gdb in
+/// `recv_timeout`). What is left below this bound is not waited for.
+pub const MIN_WAIT: Duration = Duration::from_micros(1);
+
 /// A receiving half: subscriber plus the listener of its companion event service.
 #[derive(Debug)]
 pub struct Rx<T: Copy + std::fmt::Debug + 'static>
@@ -219,14 +243,19 @@ where
             if let Some(v) = self.try_recv()? {
                 return Ok(Some(v));
             }
+            // A wait shorter than MIN_WAIT would be a zero `SO_RCVTIMEO`, which blocks forever.
             let left = match timeout.checked_sub(t0.elapsed()) {
-                Some(l) if !l.is_zero() => l,
+                Some(l) if l >= MIN_WAIT => l,
                 _ => return Ok(None),
             };
             match &self.listener {
-                Some(l) => {
-                    l.timed_wait(|_| {}, left).map_err(ipc("listener wait"))?;
-                }
+                Some(l) => match l.timed_wait(|_| {}, left) {
+                    Ok(_) => {}
+                    // A signal (or a SIGSTOP/SIGCONT pair) cut the wait short: go on waiting
+                    // unless it asked us to terminate (`crate::process`).
+                    Err(ListenerWaitError::InterruptSignal) => terminating()?,
+                    Err(e) => return Err(ipc("listener wait")(e)),
+                },
                 None => std::thread::sleep(left.min(Duration::from_micros(200))),
             }
         }
@@ -360,13 +389,103 @@ where
     ))
 }
 
+/// A live node of an instance: its name and process id.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct LiveNode {
+    /// The node's name (`eigenorbit-plant`, `eigenorbit-target`, a flash client's, …).
+    pub name: String,
+    /// Its process id (0 if iceoryx2 cannot tell).
+    pub pid: u32,
+    /// Its unique id.
+    pub id: u128,
+    /// When it was created (from its id; zero if iceoryx2 cannot tell).
+    pub created: Duration,
+}
+
+/// The nodes of `instance` whose processes are alive.
+pub fn live_nodes(instance: &Instance) -> Result<Vec<LiveNode>> {
+    let cfg = instance.config()?;
+    let mut out = Vec::new();
+    Node::<ipc::Service>::list(&cfg, |state| {
+        if let NodeState::Alive(view) = state {
+            out.push(LiveNode {
+                name: view
+                    .details()
+                    .as_ref()
+                    .map(|d| d.name().as_str().to_string())
+                    .unwrap_or_default(),
+                pid: view
+                    .id()
+                    .pid::<ipc::Service>()
+                    .ok()
+                    .and_then(|p| u32::try_from(p.value()).ok())
+                    .unwrap_or(0),
+                id: view.id().value(),
+                created: view
+                    .id()
+                    .creation_time::<ipc::Service>()
+                    .map(|t| t.as_duration())
+                    .unwrap_or_default(),
+            });
+        }
+        CallbackProgression::Continue
+    })
+    .map_err(ipc("list nodes"))?;
+    Ok(out)
+}
+
+/// Refuses `instance` when a live node of the same `name` exists (a second plant or target
+/// would answer the first one's frames or publish frames of its own).
+pub fn ensure_free(instance: &Instance, name: &str) -> Result<()> {
+    ensure_first(instance, name, None)
+}
+
+/// [`ensure_free`] after this process created its own node `own`: refuses when another live
+/// node of that name is older (or as old with a smaller id). Two processes that start together
+/// both pass the check before their nodes exist; after, each sees the other, and only the
+/// younger steps back.
+fn ensure_first(instance: &Instance, name: &str, own: Option<&UniqueNodeId>) -> Result<()> {
+    let me = own.map(|id| {
+        let created = id
+            .creation_time::<ipc::Service>()
+            .map(|t| t.as_duration())
+            .unwrap_or_default();
+        (created, id.value())
+    });
+    let older = live_nodes(instance)?.into_iter().find(|n| {
+        n.name == name
+            && match me {
+                None => true,
+                Some((_, id)) if n.id == id => false,
+                Some(m) => (n.created, n.id) < m,
+            }
+    });
+    match older {
+        Some(n) => Err(TransportError::InUse {
+            instance: instance.as_str().to_string(),
+            who: n.name,
+            pid: n.pid,
+        }),
+        None => Ok(()),
+    }
+}
+
+/// The node name of the plant process.
+pub const PLANT_NODE: &str = "eigenorbit-plant";
+/// The node name of the target process.
+pub const TARGET_NODE: &str = "eigenorbit-target";
+
 fn make_node(instance: &Instance, name: &str) -> Result<(Config, Node<ipc::Service>)> {
+    ensure_free(instance, name)?;
     let cfg = instance.config()?;
     let node = NodeBuilder::new()
         .name(&NodeName::new(name).map_err(ipc("node name"))?)
         .config(&cfg)
+        // Signals are the process's (`crate::process`), not iceoryx2's.
+        .signal_handling_mode(SignalHandlingMode::Disabled)
         .create::<ipc::Service>()
         .map_err(ipc("create node"))?;
+    ensure_first(instance, name, Some(node.id()))?;
     Ok((cfg, node))
 }
 
@@ -423,7 +542,7 @@ pub struct PlantEndpoint {
 impl PlantEndpoint {
     /// Creates the plant's node and ports of `instance`.
     pub fn new(instance: &Instance, wait: Wait) -> Result<Self> {
-        let (cfg, node) = make_node(instance, "eigenorbit-plant")?;
+        let (cfg, node) = make_node(instance, PLANT_NODE)?;
         let (sensors, sensors_ps) = make_tx(&node, &instance.service("sensors")?, wait, true)?;
         let (command, command_ps) = make_rx(&node, &instance.service("command")?, wait, true)?;
         let (telemetry, _) = make_rx(&node, &instance.service("telemetry")?, wait, false)?;
@@ -470,15 +589,24 @@ impl PlantEndpoint {
 
     /// Sleeps `d` (may be zero) and reports SIGTERM/SIGINT as [`TransportError::Terminated`].
     pub fn check_termination(&self, d: Duration) -> Result<()> {
-        node_wait(&self.node, d)
+        node_wait(d)
     }
 }
 
-fn node_wait(node: &Node<ipc::Service>, d: Duration) -> Result<()> {
-    match node.wait(d) {
-        Ok(()) => Ok(()),
-        Err(_) => Err(TransportError::Terminated),
+/// `Err(Terminated)` once a termination signal came (`crate::process`).
+fn terminating() -> Result<()> {
+    match process::termination_requested() {
+        Some(_) => Err(TransportError::Terminated),
+        None => Ok(()),
     }
+}
+
+fn node_wait(d: Duration) -> Result<()> {
+    terminating()?;
+    if !d.is_zero() {
+        std::thread::sleep(d);
+    }
+    terminating()
 }
 
 /// The target's side: receives sensor frames, publishes commands and telemetry.
@@ -498,7 +626,7 @@ pub struct TargetEndpoint {
 impl TargetEndpoint {
     /// Creates the target's node and ports of `instance`.
     pub fn new(instance: &Instance, wait: Wait) -> Result<Self> {
-        let (cfg, node) = make_node(instance, "eigenorbit-target")?;
+        let (cfg, node) = make_node(instance, TARGET_NODE)?;
         let (sensors, sensors_ps) = make_rx(&node, &instance.service("sensors")?, wait, true)?;
         let (command, _) = make_tx(&node, &instance.service("command")?, wait, true)?;
         let (telemetry, _) = make_tx(&node, &instance.service("telemetry")?, wait, false)?;
@@ -524,7 +652,7 @@ impl TargetEndpoint {
 
     /// Sleeps `d` (may be zero) and reports SIGTERM/SIGINT as [`TransportError::Terminated`].
     pub fn check_termination(&self, d: Duration) -> Result<()> {
-        node_wait(&self.node, d)
+        node_wait(d)
     }
 }
 
@@ -566,6 +694,13 @@ pub fn cleanup(instance: &Instance) -> Result<Cleanup> {
         for f in root_files(instance) {
             if std::fs::remove_file(&f).is_ok() {
                 out.root_files_removed += 1;
+                // A node directory (`nodes/<id>/`) that held only this instance's tags goes too.
+                if let Some(dir) = f
+                    .parent()
+                    .filter(|d| d.parent().and_then(|p| p.file_name()) == Some("nodes".as_ref()))
+                {
+                    let _ = std::fs::remove_dir(dir);
+                }
             }
         }
     }
@@ -586,8 +721,13 @@ pub fn root_files(instance: &Instance) -> Vec<std::path::PathBuf> {
     let Some(root) = root_dir(instance) else {
         return Vec::new();
     };
+    let mut dirs = vec![root.clone(), root.join("services"), root.join("nodes")];
+    // Each node also has a directory of its own, `nodes/<id>/`, of prefixed tags.
+    if let Ok(rd) = std::fs::read_dir(root.join("nodes")) {
+        dirs.extend(rd.flatten().map(|e| e.path()).filter(|p| p.is_dir()));
+    }
     let mut out = Vec::new();
-    for dir in [root.clone(), root.join("nodes"), root.join("services")] {
+    for dir in dirs {
         if let Ok(rd) = std::fs::read_dir(&dir) {
             for e in rd.flatten() {
                 if e.file_name().to_string_lossy().starts_with(&prefix) {
@@ -646,6 +786,64 @@ mod tests {
             "fast".parse::<Wait>(),
             Err(TransportError::BadWait(_))
         ));
+    }
+
+    /// Every timeout returns, however short: with the remaining wait rounded down to a zero
+    /// `timeval` the listener blocked forever, so one of these calls hung (a hard timeout here).
+    #[test]
+    fn sub_microsecond_waits_return() {
+        quiet_logs();
+        let inst = Instance::unique("unit-short");
+        let (tx, rx) = std::sync::mpsc::channel();
+        let inst2 = inst.clone();
+        std::thread::spawn(move || {
+            let target = TargetEndpoint::new(&inst2, Wait::Block).unwrap();
+            for ns in (0..4000).step_by(7) {
+                let got = target
+                    .sensors
+                    .recv_timeout(Duration::from_nanos(ns))
+                    .unwrap();
+                assert!(got.is_none());
+            }
+            drop(target);
+            let _ = tx.send(());
+        });
+        let done = rx.recv_timeout(Duration::from_secs(20));
+        assert!(done.is_ok(), "a sub-microsecond recv_timeout blocked");
+        cleanup(&inst).unwrap();
+        assert!(shm_files(&inst).is_empty(), "{:?}", shm_files(&inst));
+    }
+
+    /// Cleaning up `x` never touches `x_y`: the prefixes `eo_x.` and `eo_x_y.` do not nest.
+    #[test]
+    fn cleanup_matches_its_instance_exactly() {
+        quiet_logs();
+        let x = Instance::unique("unit-x");
+        let xy = Instance::new(&format!("{}_y", x.as_str())).unwrap();
+        let target = TargetEndpoint::new(&xy, Wait::Block).unwrap();
+        let plant = PlantEndpoint::new(&xy, Wait::Block).unwrap();
+        plant.wait_for_target(Duration::from_secs(2)).unwrap();
+        let before = shm_files(&xy);
+        assert!(!before.is_empty());
+        assert!(shm_files(&x).is_empty(), "{:?}", shm_files(&x));
+        assert!(root_files(&x).is_empty(), "{:?}", root_files(&x));
+        let c = cleanup(&x).unwrap();
+        assert_eq!(c.alive, 0, "x has no nodes of its own");
+        assert_eq!(shm_files(&xy), before, "x_y's shared memory was touched");
+        // x_y still works.
+        let f = SensorFrame {
+            tick: 3,
+            ..SensorFrame::default()
+        };
+        assert_eq!(plant.sensors.send(f).unwrap(), 1);
+        assert_eq!(
+            target.sensors.recv_timeout(Duration::from_secs(2)).unwrap(),
+            Some(f)
+        );
+        drop((target, plant));
+        cleanup(&xy).unwrap();
+        assert!(shm_files(&xy).is_empty(), "{:?}", shm_files(&xy));
+        assert!(root_files(&xy).is_empty(), "{:?}", root_files(&xy));
     }
 
     #[test]

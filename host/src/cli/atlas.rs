@@ -17,9 +17,10 @@ use rayon::prelude::*;
 use serde_json::json;
 
 use super::args::{ModelArgs, load_model};
-use super::out::{progress_bar, say};
+use super::progress::progress_bar;
 use crate::plot::atlas::{Diagram, DiagramPoint, Panel, plot_diagram, plot_gallery};
 use crate::with_model;
+use eigenorbit_sim::outln;
 
 /// Arguments of `atlas`.
 #[derive(Debug, Args)]
@@ -131,13 +132,10 @@ pub fn parse_classes(s: &str) -> Result<Classes> {
     Ok(c)
 }
 
-/// Writes `bytes` to `path` through a temporary file and a rename (a killed run leaves either
-/// the old file or the new one, never half of one).
+/// Writes `bytes` to `path` whole or not at all (a killed run leaves either the old file or the
+/// new one, never half of one; `eigenorbit_sim::files`).
 fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
-    let tmp = path.with_extension("tmp");
-    std::fs::write(&tmp, bytes).with_context(|| format!("writing {}", tmp.display()))?;
-    std::fs::rename(&tmp, path).with_context(|| format!("renaming to {}", path.display()))?;
-    Ok(())
+    Ok(eigenorbit_sim::files::write_atomically(path, bytes)?)
 }
 
 fn read_json<T: serde::de::DeserializeOwned>(path: &Path) -> Option<T> {
@@ -453,9 +451,9 @@ fn write_outputs<const N: usize>(
             "table_failures": table_failures,
             "figures": figures.iter().map(|p| p.display().to_string()).collect::<Vec<_>>(),
         });
-        say(&serde_json::to_string_pretty(&summary)?)?;
+        outln!("{}", serde_json::to_string_pretty(&summary)?)?;
     } else {
-        say(&format!(
+        outln!(
             "atlas of {} over {} energies: {} orbits, {} families, {} bifurcations → {}",
             a.model.model,
             slices.len(),
@@ -463,19 +461,19 @@ fn write_outputs<const N: usize>(
             stage.families.len(),
             stage.bifurcations.len(),
             a.out.display()
-        ))?;
-        say(&format!(
-            "  {tables} tables in {}",
-            a.out.join("tables").display()
-        ))?;
+        )?;
+        outln!("  {tables} tables in {}", a.out.join("tables").display())?;
         for f in &table_failures {
-            say(&format!("  no table: {f}"))?;
+            outln!("  no table: {f}")?;
         }
         for b in &stage.bifurcations {
-            say(&format!(
+            outln!(
                 "  {} on family {} at E = {:.6} J (T = {:.6} s)",
-                b.kind, b.family, b.energy, b.period
-            ))?;
+                b.kind,
+                b.family,
+                b.energy,
+                b.period
+            )?;
         }
         let below: Vec<usize> = slices
             .iter()
@@ -483,10 +481,10 @@ fn write_outputs<const N: usize>(
             .map(Slice::brake_count)
             .collect();
         if let (Some(lo), Some(hi)) = (below.iter().min(), below.iter().max()) {
-            say(&format!(
+            outln!(
                 "  Seifert: {lo}..={hi} distinct brake orbits per energy below the first critical energy {first_critical:.6} J (at least N = {N}: {})",
                 if *lo >= N { "holds" } else { "NOT met" }
-            ))?;
+            )?;
         }
         for s in slices.iter().step_by((slices.len() / 10).max(1)) {
             let count = |k: &str| {
@@ -495,13 +493,13 @@ fn write_outputs<const N: usize>(
                     .filter(|o| o.orbit.kind == k && o.verified)
                     .count()
             };
-            say(&format!(
+            outln!(
                 "  E = {:<9.4} brake {:<3} disk {:<3} toroidal {:<3}",
                 s.energy,
                 count("brake"),
                 count("disk"),
                 count("toroidal")
-            ))?;
+            )?;
         }
     }
     Ok(())

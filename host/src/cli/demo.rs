@@ -1,6 +1,7 @@
 //! `eigenorbit demo`: the arguments of the end-to-end demo ([`crate::demo`]) and its report as
 //! text or JSON.
 
+use eigenorbit_sim::outln;
 use std::path::PathBuf;
 
 use anyhow::Result;
@@ -91,21 +92,21 @@ pub fn run(a: &DemoArgs) -> Result<()> {
         "board": r.run.target.board,
     });
     if a.json {
-        println!("{}", serde_json::to_string_pretty(&v)?);
+        outln!("{}", serde_json::to_string_pretty(&v)?)?;
     } else {
-        println!(
+        outln!(
             "brake orbit  E* = {:.3} J  T = {:.4} s  ({} samples) → {}",
             table.energy(),
             table.period(),
             table.len(),
             table_path.display()
-        );
+        )?;
         let via = if a.board == Board::Qemu {
             "over the emulated board's UART, via sil:"
         } else {
             "sil:"
         };
-        println!(
+        outln!(
             "flash {via}{}  {} bytes in {} chunks, {:.3} s, slot {} verified active → {}",
             p.instance,
             fl.bytes,
@@ -113,8 +114,8 @@ pub fn run(a: &DemoArgs) -> Result<()> {
             fl.seconds,
             fl.slot,
             flash_path.display()
-        );
-        println!(
+        )?;
+        outln!(
             "{} lockstep {} ticks in {:.2} s wall ({:.0} ticks/s), deadline misses {}",
             if a.board == Board::Qemu {
                 "PIL (qemu mps2-an386)"
@@ -125,46 +126,52 @@ pub fn run(a: &DemoArgs) -> Result<()> {
             p.wall_seconds,
             p.ticks_per_second,
             p.deadline_misses
-        );
+        )?;
         if let Some(b) = &r.run.target.board {
             let t = &b["steps"]["steps"]["tracking"];
             let instr = |q: &str| t["instructions"][q].as_f64().unwrap_or(f64::NAN);
-            println!(
+            outln!(
                 "board: tracking step p50 {:.0} / max {:.0} instructions ({} ticks), stack used {} B",
                 instr("p50"),
                 instr("max"),
                 t["count"],
                 b["end"]["stack_used"]
-            );
+            )?;
         }
-        println!("final controller mode {}", r.run.target.mode);
+        outln!("final controller mode {}", r.run.target.mode)?;
         match f.lock_time_s {
-            Some(l) => println!(
+            Some(l) => outln!(
                 "locked {l:.2} s after the start from rest; over t ≥ {window:.1} s (lock + {} s):",
                 crate::demo::SETTLE_S
-            ),
-            None => println!("no lock within the run; over t ≥ {window:.1} s (the second half):"),
+            )?,
+            None => outln!("no lock within the run; over t ≥ {window:.1} s (the second half):")?,
         }
-        println!("  transverse RMS   {:.4} rad", f.transverse_rms);
-        println!(
+        outln!("  transverse RMS   {:.4} rad", f.transverse_rms)?;
+        outln!(
             "  energy error     {:.4} (relative RMS)",
             f.energy_error_rel
-        );
-        println!(
+        )?;
+        outln!(
             "  effort ratio     {:.4}  (per joint {:.4})",
-            f.effort_ratio, f.effort_ratio_joint
-        );
-        println!(
+            f.effort_ratio,
+            f.effort_ratio_joint
+        )?;
+        outln!(
             "  RMS torque       {:.4} N·m  (∫‖τ‖² dt {:.4} N²m²s)",
-            f.torque_rms, f.torque_sq_integral
-        );
-        println!(
+            f.torque_rms,
+            f.torque_sq_integral
+        )?;
+        outln!(
             "energy {:.4} → {:.4} J, motor work {:.4} J, friction {:.4} J, book residual {:.2e} J",
-            p.energy_start, p.energy_end, p.motor_work, p.friction_dissipation, p.balance_residual
-        );
-        println!("log {}", log_path.display());
+            p.energy_start,
+            p.energy_end,
+            p.motor_work,
+            p.friction_dissipation,
+            p.balance_residual
+        )?;
+        outln!("log {}", log_path.display())?;
         for pl in &r.plots {
-            println!("plot {}", pl.display());
+            outln!("plot {}", pl.display())?;
         }
     }
     Ok(())

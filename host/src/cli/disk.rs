@@ -22,9 +22,10 @@ use serde_json::json;
 
 use super::args::{ModelArgs, load_model, samples_arg, steps_arg};
 use super::orbit::{stamped, write_tables};
-use super::out::{progress_bar, say, say_all};
+use super::progress::progress_bar;
 use crate::table_file::write_table;
 use crate::with_model;
+use eigenorbit_sim::outln;
 
 /// The closure every orbit printed must reach in its independent re-integration.
 pub const CLOSURE_TOL: f64 = 1e-10;
@@ -243,7 +244,7 @@ pub fn run_orbit_disk(a: &OrbitDiskArgs) -> Result<()> {
             .collect();
         if a.model.json {
             let doc = if a.all { json!({ "orbits": docs }) } else { docs[0].clone() };
-            return say(&serde_json::to_string_pretty(&doc)?);
+            return Ok(outln!("{}", serde_json::to_string_pretty(&doc)?)?);
         }
         let mut lines = Vec::new();
         if a.all {
@@ -266,7 +267,7 @@ pub fn run_orbit_disk(a: &OrbitDiskArgs) -> Result<()> {
                 lines.push(format!("table             {} ({samples} samples)", p.display()));
             }
         }
-        say_all(lines)
+        Ok(eigenorbit_sim::console::write_lines(lines)?)
     })
 }
 
@@ -380,10 +381,10 @@ pub fn run_family_disk(a: &FamilyDiskArgs) -> Result<()> {
         });
         if let Some(dir) = &a.out_dir {
             let p = dir.join("family.json");
-            std::fs::write(&p, serde_json::to_string_pretty(&doc)?).with_context(|| format!("writing {}", p.display()))?;
+            eigenorbit_sim::files::write_atomically(&p, serde_json::to_string_pretty(&doc)?.as_bytes())?;
         }
         if a.model.json {
-            return say(&serde_json::to_string_pretty(&doc)?);
+            return Ok(outln!("{}", serde_json::to_string_pretty(&doc)?)?);
         }
         let mut lines = Vec::new();
         for (k, f) in fams.iter().enumerate() {
@@ -402,6 +403,6 @@ pub fn run_family_disk(a: &FamilyDiskArgs) -> Result<()> {
                 }
             }
         }
-        say_all(lines)
+        Ok(eigenorbit_sim::console::write_lines(lines)?)
     })
 }

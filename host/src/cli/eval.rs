@@ -3,9 +3,10 @@
 
 use anyhow::{Result, bail};
 use clap::Args;
+use eigenorbit_sim::outln;
 use serde_json::json;
 
-use crate::eval::{Metrics, Scenario, run_matrix, scenario, verdict};
+use crate::eval::{Metrics, Scenario, disturbance, run_matrix, scenario, verdict};
 
 /// Arguments of `eval`.
 #[derive(Debug, Args)]
@@ -17,6 +18,11 @@ pub struct EvalArgs {
     /// List the scenarios and exit.
     #[arg(long)]
     pub list: bool,
+    /// The disturbance sweep instead of the matrix: pushes of increasing size while tracking,
+    /// and whether the controller locks again or goes Safe and stops the pendulum
+    /// (`eval::disturbance`).
+    #[arg(long, conflicts_with_all = ["list", "scenario"])]
+    pub disturbance: bool,
     /// Print one JSON object `{ "results": [ ... ], "misses": [ ... ] }` instead of a table.
     #[arg(long)]
     pub json: bool,
@@ -84,8 +90,8 @@ fn opt(v: Option<f64>) -> String {
     v.map_or("-".to_string(), |x| format!("{x:.2}"))
 }
 
-fn print_row(r: &Metrics) {
-    println!(
+fn print_row(r: &Metrics) -> Result<()> {
+    outln!(
         "{:<34} {:<24} {:>6} {:>11} {:>9.2e} {:>8.2e} {:>7.4} {:>7.4} {:>7.4} {:>7.4} {:>8.3} {:>6} {:>5.2} {}",
         r.scenario,
         r.controller,
@@ -101,9 +107,9 @@ fn print_row(r: &Metrics) {
         opt(r.recovery_time_s),
         r.friction_scale,
         if r.refused { "refused" } else { "" }
-    );
+    )?;
     if let Some(sw) = &r.switch {
-        println!(
+        outln!(
             "{:<34} {:<24}   switch: lock {} s, peak torque {:.2} N·m, energy injected {:.3} J, Σ|τ_i q̇_i| {:.3} J",
             "",
             "",
@@ -111,16 +117,117 @@ fn print_row(r: &Metrics) {
             sw.peak_torque,
             sw.energy_injected,
             sw.work_joint_abs
-        );
+        )?;
     }
+    Ok(())
+}
+
+/// `eval --disturbance`: the sweep as a table or JSON.
+fn run_disturbance(json_out: bool) -> Result<()> {
+    let out = disturbance::sweep(&disturbance::PUSH_TORQUES, disturbance::AFTER_S)?;
+    let best = disturbance::largest_recovered(&out);
+    if json_out {
+        outln!(
+            "{}",
+            serde_json::to_string_pretty(&json!({
+                "push_at_s": disturbance::PUSH_AT_S,
+                "push_s": disturbance::PUSH_S,
+                "energy": disturbance::ENERGY,
+                "torque_limit": disturbance::TORQUE_LIMIT,
+                "largest_recovered": best,
+                "pushes": out,
+            }))?
+        )?;
+        return Ok(());
+    }
+    outln!(
+        "pushes on joint 1 for {} s at t = {} s, tracking the mode-1 brake orbit at {} J, motors {} N·m",
+        disturbance::PUSH_S,
+        disturbance::PUSH_AT_S,
+        disturbance::ENERGY,
+        disturbance::TORQUE_LIMIT
+    )?;
+    outln!(
+        "{:>8} {:>9} {:>9} {:>8} {:>9} {:>9} {:>9} {:>5} {:>9} {:>8} {:>9} {:>10} {:>5}",
+        "tau/N·m",
+        "J/N·m·s",
+        "work/J",
+        "at push",
+        "max d/rad",
+        "relock/s",
+        "recov/s",
+        "safe",
+        "E_safe/J",
+        "rest/s",
+        "E_end/J",
+        "max|cmd|",
+        "viol"
+    )?;
+    let opt = |v: Option<f64>| v.map_or("-".to_string(), |x| format!("{x:.3}"));
+    for o in &out {
+        outln!(
+            "{:>8.1} {:>9.2} {:>9.3} {:>8} {:>9.3} {:>9} {:>9} {:>5} {:>9} {:>8} {:>9.4} {:>10.3} {:>5}",
+            o.torque,
+            o.impulse,
+            o.push_work,
+            o.mode_at_push,
+            o.max_distance,
+            opt(o.relock_s),
+            opt(o.recovery_s),
+            o.safe,
+            opt(o.safe_entry_energy),
+            opt(o.rest_s),
+            o.final_energy,
+            o.max_command,
+            o.limit_violations + o.plant_clipped
+        )?;
+    }
+    match best {
+        Some(b) => outln!(
+            "largest recovered push: {:.2} N·m·s ({} N·m), back on the orbit after {:.3} s",
+            b.impulse,
+            b.torque,
+            b.recovery_s.unwrap_or(f64::NAN)
+        )?,
+        None => outln!("no push was recovered")?,
+    }
+    Ok(())
 }
 
 /// Runs `eval`.
 pub fn run_eval(a: &EvalArgs) -> Result<()> {
+    if a.disturbance {
+        return run_disturbance(a.json);
+    }
     let scenarios = selected(&a.scenario)?;
+    if a.list && a.json {
+        let list: Vec<_> = scenarios
+            .iter()
+            .map(|s| {
+                json!({
+                    "name": s.name,
+                    "preset": s.preset.name(),
+                    "orbit": s.orbit.describe(),
+                    "energy": s.orbit.energy(),
+                    "friction_estimate": s.friction_estimate,
+                    "torque_limit": s.torque_limit,
+                    "counts_per_rev": s.counts_per_rev,
+                    "noise_std_rad": s.noise_std_rad,
+                    "duration_s": s.duration_s,
+                    "adapt": s.adapt,
+                    "description": describe(s),
+                })
+            })
+            .collect();
+        outln!(
+            "{}",
+            serde_json::to_string_pretty(&json!({ "scenarios": list }))?
+        )?;
+        return Ok(());
+    }
     if a.list {
         for s in &scenarios {
-            println!("{:<34} {}", s.name, describe(s));
+            outln!("{:<34} {}", s.name, describe(s))?;
         }
         return Ok(());
     }
@@ -128,7 +235,7 @@ pub fn run_eval(a: &EvalArgs) -> Result<()> {
         std::thread::available_parallelism().map_or(1, std::num::NonZeroUsize::get)
     });
     if !a.json {
-        println!(
+        outln!(
             "{:<34} {:<24} {:>6} {:>11} {:>9} {:>8} {:>7} {:>7} {:>7} {:>7} {:>8} {:>6} {:>5}",
             "scenario",
             "controller",
@@ -143,7 +250,7 @@ pub fn run_eval(a: &EvalArgs) -> Result<()> {
             "∫τ²dt",
             "recov",
             "s_f"
-        );
+        )?;
     }
     let mut results: Vec<Metrics> = Vec::new();
     let mut misses: Vec<String> = Vec::new();
@@ -152,26 +259,35 @@ pub fn run_eval(a: &EvalArgs) -> Result<()> {
         let miss = verdict(s, &rows);
         if !a.json {
             for r in &rows {
-                print_row(r);
+                print_row(r)?;
             }
             for m in &miss {
-                println!("{:<34} miss: {m}", s.name);
+                outln!("{:<34} miss: {m}", s.name)?;
             }
         }
         misses.extend(miss.into_iter().map(|m| format!("{}: {m}", s.name)));
         results.extend(rows);
     }
     if a.json {
-        println!(
+        // The table's column `s_f` (the friction scale) under its table name too.
+        let rows: Vec<serde_json::Value> = results
+            .iter()
+            .map(|r| {
+                let mut v = serde_json::to_value(r).unwrap_or_default();
+                v["s_f"] = json!(r.friction_scale);
+                v
+            })
+            .collect();
+        outln!(
             "{}",
-            serde_json::to_string_pretty(&json!({ "results": results, "misses": misses }))?
-        );
+            serde_json::to_string_pretty(&json!({ "results": rows, "misses": misses }))?
+        )?;
     } else {
-        println!(
+        outln!(
             "{} scenarios, {} misses of the orbit controller's targets",
             scenarios.len(),
             misses.len()
-        );
+        )?;
     }
     if a.check && !misses.is_empty() {
         bail!(

@@ -1,6 +1,7 @@
 //! `eigenorbit family brake|torus`: families of orbits over an energy range, printed as text or
 //! JSON and optionally written as one table per orbit plus `family.json`.
 
+use eigenorbit_sim::outln;
 use std::path::PathBuf;
 
 use anyhow::{Context, Result, bail};
@@ -20,7 +21,7 @@ use super::args::{
 };
 use super::disk::bifurcation_json;
 use super::orbit::{one_orbit, orbit_json, torus_json};
-use super::out::progress_bar;
+use super::progress::progress_bar;
 use crate::table_file::write_table;
 use crate::with_model;
 
@@ -104,6 +105,33 @@ pub fn brake_families<const N: usize>(
     Ok(out)
 }
 
+/// An orbit's JSON record with `closed`: whether it passed [`PeriodicOrbit::check_closed`].
+fn closed_json<const N: usize>(o: &PeriodicOrbit<N>) -> serde_json::Value {
+    let mut v = orbit_json(o);
+    v["closed"] = json!(o.check_closed().is_ok());
+    v
+}
+
+/// A family's result: an error naming the orbits that did not close (they are printed, flagged
+/// `closed: false`, and no table is written for them), so the command does not exit 0 with
+/// orbits that missed the tolerance.
+fn not_closed<'a, const N: usize>(
+    orbits: impl Iterator<Item = &'a PeriodicOrbit<N>>,
+) -> Result<()> {
+    let open: Vec<_> = orbits.filter_map(|o| o.check_closed().err()).collect();
+    match open.first() {
+        None => Ok(()),
+        Some(first) => bail!(
+            "{} orbit(s) of the family did not close (E = {} J); no table was written for them; first: {first}",
+            open.len(),
+            open.iter()
+                .map(|e| format!("{:.6}", e.energy))
+                .collect::<Vec<_>>()
+                .join(", ")
+        ),
+    }
+}
+
 /// `eigenorbit family brake`.
 pub fn run_family_brake(a: &FamilyBrakeArgs) -> Result<()> {
     let samples = samples_arg(a.samples)?;
@@ -114,7 +142,7 @@ pub fn run_family_brake(a: &FamilyBrakeArgs) -> Result<()> {
         if let Some(dir) = &a.out_dir {
             std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
             for f in &fams {
-                for o in &f.orbits {
+                for o in f.orbits.iter().filter(|o| o.check_closed().is_ok()) {
                     let t = to_table(m, o, samples)?;
                     write_table(&dir.join(format!("brake-m{}-{:.6}J.eorb", f.mode, o.energy)), &t)?;
                 }
@@ -138,35 +166,34 @@ pub fn run_family_brake(a: &FamilyBrakeArgs) -> Result<()> {
                 "evaluations": f.stats.evaluations,
             }))
             .collect();
-        let orbits: Vec<_> = fams.iter().flat_map(|f| f.orbits.iter().map(orbit_json)).collect();
+        let orbits: Vec<_> = fams.iter().flat_map(|f| f.orbits.iter().map(closed_json)).collect();
         let e_top = energies.iter().copied().fold(0.0, f64::max);
         let bifurcations = brake_bifurcations(m, &a.grid.modes(m.links().len()), e_top)?;
         let doc = json!({ "model": a.model.model, "orbits": orbits, "families": fam_json, "counts": counts, "bifurcations": bifurcations });
         if let Some(dir) = &a.out_dir {
-            std::fs::write(dir.join("family.json"), serde_json::to_string_pretty(&doc)?)
-                .with_context(|| format!("writing {}", dir.join("family.json").display()))?;
+            eigenorbit_sim::files::write_atomically(&dir.join("family.json"), serde_json::to_string_pretty(&doc)?.as_bytes())?;
         }
         if a.model.json {
-            println!("{}", serde_json::to_string_pretty(&doc)?);
+            outln!("{}", serde_json::to_string_pretty(&doc)?)?;
         } else {
             for f in &fams {
-                println!("mode {} (ω = {:.6} rad/s): {} orbits, {}", f.mode, f.omega, f.orbits.len(), f.end);
-                println!("  E/J          T/s            q0/rad                              closure    drift      max|λ|      stable");
+                outln!("mode {} (ω = {:.6} rad/s): {} orbits, {}", f.mode, f.omega, f.orbits.len(), f.end)?;
+                outln!("  E/J          T/s            q0/rad                              closure    drift      max|λ|      stable")?;
                 for o in &f.orbits {
                     let q: Vec<String> = o.initial.q.iter().map(|x| format!("{x:+.6}")).collect();
-                    println!("  {:<12.6} {:<14.9} [{:<32}] {:<10.2e} {:<10.2e} {:<11.4} {}",
+                    outln!("  {:<12.6} {:<14.9} [{:<32}] {:<10.2e} {:<10.2e} {:<11.4} {}",
                         o.energy, o.period, q.join(", "), o.closure_residual, o.energy_drift,
-                        o.floquet.max_modulus, o.stable);
+                        o.floquet.max_modulus, o.stable)?;
                 }
             }
             for b in &bifurcations {
-                println!("bifurcation of mode {}: {} at E = {:.6} J, T = {:.6} s", b["mode"], b["kind"], b["energy"].as_f64().unwrap_or(f64::NAN), b["period"].as_f64().unwrap_or(f64::NAN));
+                outln!("bifurcation of mode {}: {} at E = {:.6} J, T = {:.6} s", b["mode"], b["kind"], b["energy"].as_f64().unwrap_or(f64::NAN), b["period"].as_f64().unwrap_or(f64::NAN))?;
             }
             let min = counts.iter().filter_map(|c| c["distinct"].as_u64()).min().unwrap_or(0);
             let max = counts.iter().filter_map(|c| c["distinct"].as_u64()).max().unwrap_or(0);
-            println!("distinct brake orbits per energy: {min}..={max} (Seifert: at least N = {})", m.links().len());
+            outln!("distinct brake orbits per energy: {min}..={max} (Seifert: at least N = {})", m.links().len())?;
         }
-        Ok(())
+        not_closed(fams.iter().flat_map(|f| f.orbits.iter()))
     })
 }
 
@@ -237,13 +264,21 @@ pub fn run_family_torus(a: &FamilyTorusArgs) -> Result<()> {
         let mut tables = Vec::new();
         if let Some(dir) = &a.out_dir {
             std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
-            for t in &fam.orbits {
+            for t in fam.orbits.iter().filter(|t| t.orbit.check_closed().is_ok()) {
                 let p = dir.join(format!("torus-{tag}-{:.6}J.eorb", t.orbit.energy));
                 write_table(&p, &to_table(m, &t.orbit, samples)?)?;
                 tables.push(p);
             }
         }
-        let orbits: Vec<_> = fam.orbits.iter().map(torus_json).collect();
+        let orbits: Vec<_> = fam
+            .orbits
+            .iter()
+            .map(|t| {
+                let mut v = torus_json(t);
+                v["closed"] = json!(t.orbit.check_closed().is_ok());
+                v
+            })
+            .collect();
         let doc = json!({
             "model": a.model.model,
             "class": class.to_vec(),
@@ -258,26 +293,25 @@ pub fn run_family_torus(a: &FamilyTorusArgs) -> Result<()> {
         });
         if let Some(dir) = &a.out_dir {
             let p = dir.join("family.json");
-            std::fs::write(&p, serde_json::to_string_pretty(&doc)?)
-                .with_context(|| format!("writing {}", p.display()))?;
+            eigenorbit_sim::files::write_atomically(&p, serde_json::to_string_pretty(&doc)?.as_bytes())?;
         }
         if a.model.json {
-            println!("{}", serde_json::to_string_pretty(&doc)?);
+            outln!("{}", serde_json::to_string_pretty(&doc)?)?;
         } else {
-            println!("class {class:?}: {} orbits, {}", fam.orbits.len(), fam.end);
-            println!("  E/J          T/s            closure    drift      max|λ|       action/J·s");
+            outln!("class {class:?}: {} orbits, {}", fam.orbits.len(), fam.end)?;
+            outln!("  E/J          T/s            closure    drift      max|λ|       action/J·s")?;
             for t in &fam.orbits {
                 let o = &t.orbit;
-                println!("  {:<12.6} {:<14.9} {:<10.2e} {:<10.2e} {:<12.4e} {:.9}",
-                    o.energy, o.period, o.closure_residual, o.energy_drift, o.floquet.max_modulus, t.action);
+                outln!("  {:<12.6} {:<14.9} {:<10.2e} {:<10.2e} {:<12.4e} {:.9}",
+                    o.energy, o.period, o.closure_residual, o.energy_drift, o.floquet.max_modulus, t.action)?;
             }
             for b in &fam.bifurcations {
-                println!("  {} at E = {:.6} J, T = {:.6} s", b.kind, b.energy(), b.period());
+                outln!("  {} at E = {:.6} J, T = {:.6} s", b.kind, b.energy(), b.period())?;
             }
             for p in &tables {
-                println!("table {}", p.display());
+                outln!("table {}", p.display())?;
             }
         }
-        Ok(())
+        not_closed(fam.orbits.iter().map(|t| &t.orbit))
     })
 }

@@ -1,6 +1,7 @@
 //! `eigenorbit inspect FILE.eorb`: the header, the checks and a summary of an orbit table,
 //! optionally against a model (fingerprint, energy, torque limits).
 
+use eigenorbit_sim::outln;
 use std::path::PathBuf;
 
 use anyhow::{Context, Result, bail};
@@ -92,52 +93,74 @@ pub fn run_inspect(a: &InspectArgs) -> Result<()> {
         "version": h.version, "n_links": h.n_links, "payload_len": h.payload_len,
         "crc": format!("{:08x}", h.crc), "file_len": bytes.len(),
     });
+    let model_ok = summary
+        .get("fingerprint_check")
+        .filter(|v| !v.is_null())
+        .is_none_or(|fc| fc["ok"].as_bool() == Some(true));
     if a.json {
-        println!(
+        outln!(
             "{}",
             serde_json::to_string_pretty(&json!({
                 "file": a.file.display().to_string(), "header": header,
-                "checks": "ok", "table": summary,
+                "checks": if model_ok { "ok" } else { "model mismatch" }, "table": summary,
             }))?
-        );
+        )?;
     } else {
-        println!("file          {}", a.file.display());
-        println!(
+        outln!("file          {}", a.file.display())?;
+        outln!(
             "header        EORB v{}, N = {}, payload {} bytes, CRC {:08x}",
-            h.version, h.n_links, h.payload_len, h.crc
-        );
-        println!("checks        ok (magic, version, length, CRC, values, seam closure)");
+            h.version,
+            h.n_links,
+            h.payload_len,
+            h.crc
+        )?;
+        outln!("checks        ok (magic, version, length, CRC, values, seam closure)")?;
         if let Some(fc) = summary.get("fingerprint_check").filter(|v| !v.is_null()) {
-            println!(
+            outln!(
                 "model check   {}",
                 if fc["ok"].as_bool() == Some(true) {
                     "fingerprint matches".to_string()
                 } else {
                     fc["error"].as_str().unwrap_or("").to_string()
                 }
-            );
+            )?;
         }
-        println!(
+        outln!(
             "kind          {} class {}",
             summary["kind"].as_str().unwrap_or(""),
             summary["class"]
-        );
-        println!("energy        {} J", summary["energy"]);
-        println!(
+        )?;
+        outln!("energy        {} J", summary["energy"])?;
+        outln!(
             "period        {} s ({} samples, dt = {} s)",
-            summary["period"], summary["samples"], summary["dt"]
-        );
-        println!(
+            summary["period"],
+            summary["samples"],
+            summary["dt"]
+        )?;
+        outln!(
             "fingerprint   {}",
             summary["fingerprint"].as_str().unwrap_or("")
-        );
-        println!("multipliers   {}", summary["floquet"]);
-        println!("stable        {}", summary["stable"]);
-        println!(
+        )?;
+        outln!("multipliers   {}", summary["floquet"])?;
+        outln!("stable        {}", summary["stable"])?;
+        outln!(
             "q range       {} .. {} rad",
-            summary["q_min"], summary["q_max"]
+            summary["q_min"],
+            summary["q_max"]
+        )?;
+        outln!("|q̇| max       {} rad/s", summary["qdot_abs_max"])?;
+    }
+    // The report is printed either way; a table that is not for the given model is a failed
+    // check, and a failed check does not exit 0.
+    if !model_ok {
+        bail!(
+            "{}: not a table for model `{}`: {}",
+            a.file.display(),
+            a.model.as_deref().unwrap_or_default(),
+            summary["fingerprint_check"]["error"]
+                .as_str()
+                .unwrap_or("fingerprint check failed")
         );
-        println!("|q̇| max       {} rad/s", summary["qdot_abs_max"]);
     }
     Ok(())
 }

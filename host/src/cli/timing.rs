@@ -4,6 +4,7 @@
 //! A run with deadline overruns (or SIL deadline misses) exits non-zero unless
 //! `--allow-overruns`.
 
+use eigenorbit_sim::outln;
 use std::path::PathBuf;
 
 use anyhow::{Context, Result, bail};
@@ -25,7 +26,7 @@ pub struct TimingArgs {
     #[arg(long, default_value_t = 1000)]
     pub rate: u32,
     /// Control time to run, s.
-    #[arg(long, default_value_t = 10.0)]
+    #[arg(long, default_value_t = 10.0, allow_negative_numbers = true)]
     pub seconds: f64,
     /// qemu: the core clock a tick's instruction budget stands for, Hz.
     #[arg(long, default_value_t = 168_000_000)]
@@ -120,17 +121,17 @@ fn run_qemu(a: &TimingArgs, o: &TimingOptions) -> Result<()> {
     }
     let s = &t.summary;
     if a.json {
-        println!("{}", serde_json::to_string_pretty(&v)?);
+        outln!("{}", serde_json::to_string_pretty(&v)?)?;
     } else {
         let ipc = t.instructions_per_count();
         let tick_instr = f64::from(s.period_counts) * ipc;
-        println!(
+        outln!(
             "qemu mps2-an386, -icount shift=0: 1 SysTick count = {ipc:.3} instructions (boot calibration); {} Hz on a {:.0} MHz-equivalent core = {} counts = {tick_instr:.0} instructions per tick",
             s.rate_hz,
             core / 1e6,
             s.period_counts
-        );
-        println!(
+        )?;
+        outln!(
             "{} ticks: overruns {}, skipped {}, tick start after deadline {}..{} counts (jitter {}), drift over the run {} counts",
             s.ticks,
             s.overruns,
@@ -139,17 +140,25 @@ fn run_qemu(a: &TimingArgs, o: &TimingOptions) -> Result<()> {
             s.start_max,
             s.start_max.saturating_sub(s.start_min),
             s.drift_counts
-        );
-        println!(
+        )?;
+        outln!(
             "{:<10} {:>7} {:>10} {:>10} {:>10} {:>10} {:>9} {:>9}  {:>8}",
-            "kind", "ticks", "p50 instr", "p99", "p99.9", "max", "p50 µs", "max µs", "max/tick"
-        );
+            "kind",
+            "ticks",
+            "p50 instr",
+            "p99",
+            "p99.9",
+            "max",
+            "p50 µs",
+            "max µs",
+            "max/tick"
+        )?;
         for k in TickKind::ALL {
             let d = t.dist(t.steps_of(k), core);
             if d.count == 0 {
                 continue;
             }
-            println!(
+            outln!(
                 "{:<10} {:>7} {:>10.0} {:>10.0} {:>10.0} {:>10.0} {:>9.2} {:>9.2}  {:>7.1}%",
                 k.name(),
                 d.count,
@@ -160,29 +169,32 @@ fn run_qemu(a: &TimingArgs, o: &TimingOptions) -> Result<()> {
                 d.us.p50,
                 d.us.max,
                 100.0 * d.instructions.max / tick_instr
-            );
+            )?;
         }
         let l = t.dist(&t.latency, core);
-        println!(
+        outln!(
             "command latency (deadline → actuator) µs: p50 {:.2} p99 {:.2} p99.9 {:.2} max {:.2}",
-            l.us.p50, l.us.p99, l.us.p999, l.us.max
-        );
+            l.us.p50,
+            l.us.p99,
+            l.us.p999,
+            l.us.max
+        )?;
         if s.overrun_safe_tick != u32::MAX {
-            println!(
+            outln!(
                 "overruns put the controller in Safe at tick {}",
                 s.overrun_safe_tick
-            );
+            )?;
         }
         if !parts.is_empty() {
             let list: Vec<String> = parts.iter().map(|(k, i)| format!("{k} {i:.0}")).collect();
-            println!(
+            outln!(
                 "parts of a step, instructions per call: {}",
                 list.join(", ")
-            );
+            )?;
         }
-        println!("stack used {} bytes", s.stack_used);
+        outln!("stack used {} bytes", s.stack_used)?;
         if let Some(p) = &a.plot {
-            println!("plot {}", p.display());
+            outln!("plot {}", p.display())?;
         }
     }
     if s.overruns > 0 && !a.allow_overruns {
@@ -217,23 +229,28 @@ fn run_sil(a: &TimingArgs, o: &TimingOptions) -> Result<()> {
         "mlockall": false,
     });
     if a.json {
-        println!("{}", serde_json::to_string_pretty(&v)?);
+        outln!("{}", serde_json::to_string_pretty(&v)?)?;
     } else {
-        println!(
+        outln!(
             "SIL real time {} Hz, {} ticks: deadline misses {}",
-            a.rate, p.ticks, p.deadline_misses
-        );
-        println!(
+            a.rate,
+            p.ticks,
+            p.deadline_misses
+        )?;
+        outln!(
             "command latency µs: p50 {:.1} p99 {:.1} p99.9 {:.1} max {:.1}",
-            p.latency_us.p50, p.latency_us.p99, p.latency_us.p999, p.latency_us.max
-        );
-        println!(
+            p.latency_us.p50,
+            p.latency_us.p99,
+            p.latency_us.p999,
+            p.latency_us.max
+        )?;
+        outln!(
             "tick jitter (publish after deadline) µs: p50 {:.1} p99 {:.1} p99.9 {:.1} max {:.1}",
             p.publish_jitter_us.p50,
             p.publish_jitter_us.p99,
             p.publish_jitter_us.p999,
             p.publish_jitter_us.max
-        );
+        )?;
     }
     if a.plot.is_some() {
         eprintln!("note: --plot draws the emulated board's step histogram (--target qemu) only");

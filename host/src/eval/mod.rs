@@ -34,6 +34,7 @@
 //! ([`eigenorbit_orbits::jacobi::torus`]), tabulated by [`eigenorbit_orbits::orbit::to_table`]
 //! on the controllers' model ([`scenario::Scenario::table`]).
 
+pub mod disturbance;
 pub mod error;
 pub mod metrics;
 pub mod runner;

@@ -1,15 +1,23 @@
 //! Helpers of the tests that run the real `eigenorbit` binary: a run with a hard timeout, a
 //! scratch directory, the JSON of a successful run.
 
+// Each test file compiles its own copy and uses a part of it.
+#![allow(dead_code)]
+
 use std::path::PathBuf;
 use std::process::{Child, Command, Output, Stdio};
 use std::time::{Duration, Instant};
 
 /// Starts the binary with `args`, stdout and stderr piped.
 pub fn spawn(args: &[&str]) -> Child {
+    spawn_to(args, Stdio::piped())
+}
+
+/// [`spawn`] with stdout going to `stdout` (a closed pipe, `/dev/full`, …).
+pub fn spawn_to(args: &[&str], stdout: Stdio) -> Child {
     Command::new(env!("CARGO_BIN_EXE_eigenorbit"))
         .args(args)
-        .stdout(Stdio::piped())
+        .stdout(stdout)
         .stderr(Stdio::piped())
         .spawn()
         .unwrap()
@@ -17,7 +25,12 @@ pub fn spawn(args: &[&str]) -> Child {
 
 /// Runs the binary with a hard timeout (the child is killed and the test fails past it).
 pub fn eo(args: &[&str], timeout_s: u64) -> Output {
-    let mut child = spawn(args);
+    eo_to(args, Stdio::piped(), timeout_s)
+}
+
+/// [`eo`] with stdout going to `stdout` (a closed pipe, `/dev/full`, …).
+pub fn eo_to(args: &[&str], stdout: Stdio, timeout_s: u64) -> Output {
+    let mut child = spawn_to(args, stdout);
     let t0 = Instant::now();
     loop {
         if child.try_wait().unwrap().is_some() {
@@ -33,6 +46,29 @@ pub fn eo(args: &[&str], timeout_s: u64) -> Output {
         }
         std::thread::sleep(Duration::from_millis(20));
     }
+}
+
+/// Writes the point-mass mode-1 brake orbit at `energy` J as `dir/name` with the binary
+/// (`orbit brake --out`), failing the test if that fails; returns the path.
+pub fn brake_table(dir: &std::path::Path, name: &str, energy: &str) -> PathBuf {
+    let t = dir.join(name);
+    let out = eo(
+        &[
+            "orbit",
+            "brake",
+            "--energy",
+            energy,
+            "--out",
+            t.to_str().unwrap(),
+        ],
+        120,
+    );
+    assert!(
+        out.status.success(),
+        "orbit brake: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    t
 }
 
 /// A fresh scratch directory per test name and process.
