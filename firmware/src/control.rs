@@ -1463,6 +1463,11 @@ impl<const N: usize> ControllerParams<N> {
         }
         if k < 1.0 {
             tau *= k;
+            // `lim / a · τ_i` can round one ulp above the limit: clamp what rounding left.
+            for i in 0..N {
+                let lim = self.limit(i);
+                tau[i] = tau[i].clamp(-lim, lim);
+            }
             flags |= flags::SATURATED;
         }
 

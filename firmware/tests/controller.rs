@@ -400,7 +400,7 @@ fn torque_is_saturated() {
 
 /// Saturation keeps the torque's direction: in Safe the law is damping −c q̇̂, and with a
 /// bound far below it the command is that torque scaled down (one joint at the bound, the two
-/// joints in the same ratio), reported in telemetry.
+/// joints in the same ratio, none above it by rounding), reported in telemetry.
 #[test]
 fn saturation_scales_the_torque_and_keeps_its_direction() {
     let m = model();
@@ -422,6 +422,8 @@ fn saturation_scales_the_torque_and_keeps_its_direction() {
         if want.amax() > 0.05 {
             assert!(tel.flags & flags::SATURATED != 0, "tick {k}");
             assert!((tau.amax() - 0.05).abs() < 1e-6, "tick {k}: {tau:?}");
+            // Never above the bound, not even by the scaling's rounding.
+            assert!(tau.amax() <= 0.05, "tick {k}: {tau:?} above the bound");
             let cross = tau[0] * want[1] - tau[1] * want[0];
             assert!(
                 cross.abs() <= 1e-5 * tau.norm() * want.norm() && tau.dot(&want) > 0.0,
