@@ -299,8 +299,14 @@ pub struct ControllerConfig {
     /// torque scale ‖G(q_h)‖ (the chain held horizontal: 31 N·m on the point masses, 8.1 N·m on
     /// the rods), so a light arm is not pumped with a heavy arm's torque.
     pub pump_torque: f32,
-    /// Bound on the norm of the capture pull while acquiring, as the same fraction.
+    /// Bound on the norm of the capture pull while acquiring a brake orbit, as the same
+    /// fraction.
     pub capture_torque: f32,
+    /// The same bound on toroidal and disk orbits, which never come to rest: holding the state
+    /// on such an orbit's path takes its gravity and Coriolis feedforward at speed, more than
+    /// a brake orbit's capture (the rods' (0,1) torus turns joint 2 at 18–28 rad/s; at 0.3 the
+    /// pull saturated and the torus was never acquired, measured).
+    pub moving_capture_torque: f32,
     /// Neither the pump nor the capture pull gets more than this fraction of the smallest
     /// joint torque limit.
     pub acquire_share: f32,
@@ -395,6 +401,7 @@ impl Default for ControllerConfig {
             pump_band: 0.2,
             pump_torque: 0.25,
             capture_torque: 0.3,
+            moving_capture_torque: 1.0,
             acquire_share: 1.0,
             pump_backward: 0.85,
             path_from: 0.0,
@@ -873,7 +880,11 @@ impl<const N: usize> ControllerParams<N> {
         let cfg = &self.config;
         let lim = (0..N).map(|i| self.limit(i)).fold(f32::INFINITY, f32::min);
         self.pump_bound = (cfg.pump_torque * self.torque_scale).min(cfg.acquire_share * lim);
-        self.capture_bound = (cfg.capture_torque * self.torque_scale).min(cfg.acquire_share * lim);
+        let capture = match self.table.as_ref().map(OrbitTable::kind) {
+            Some(OrbitKind::Toroidal | OrbitKind::Disk) => cfg.moving_capture_torque,
+            _ => cfg.capture_torque,
+        };
+        self.capture_bound = (capture * self.torque_scale).min(cfg.acquire_share * lim);
         self.speed_limit = Vector::repeat(cfg.max_speed);
         if let Some(t) = self.table.as_ref() {
             for p in t.samples() {

@@ -232,6 +232,42 @@ fn locks_onto_the_strongly_unstable_toroidal_orbit_from_rest_and_holds_it() {
     );
 }
 
+/// The orbits that never come to rest (the rods' fast (0,1) torus, joint 2 at 18–28 rad/s, and
+/// their disk orbit at 10 J, |μ| ≈ 1.6e3) are acquired from rest: their capture pull may use the
+/// robot's whole gravity torque scale. With a brake orbit's bound (0.3 of it) neither was
+/// acquired (the pull saturated on the feedforward at speed): the same runs must then miss.
+#[test]
+fn the_orbits_that_never_come_to_rest_are_acquired_from_rest() {
+    for name in ["rods-torus01-nominal", "rods-disk-10J-nominal"] {
+        let s = short(scenario(name).unwrap(), 12.0, 3.0, 4.0);
+        let tables = Tables::of(&s).unwrap();
+        let cfg = orbit_controller_config(&s);
+        let (c, _, m) = run_orbit_controller(&s, &tables, cfg);
+        assert_eq!(c.mode(), Mode::Track, "{name}");
+        let lock = m.lock_time_s.expect("locks from rest");
+        assert!(lock <= 3.0, "{name}: lock {lock} s");
+        assert!(
+            m.transverse_rms <= 2e-3,
+            "{name}: transverse {}",
+            m.transverse_rms
+        );
+        assert!(
+            m.energy_error_rel <= 1e-3,
+            "{name}: energy {}",
+            m.energy_error_rel
+        );
+        let brake_bound = ControllerConfig {
+            moving_capture_torque: cfg.capture_torque,
+            ..cfg
+        };
+        let (_, _, m) = run_orbit_controller(&s, &tables, brake_bound);
+        assert!(
+            m.lock_time_s.is_none(),
+            "{name} with the brake orbits' bound: {m:?}"
+        );
+    }
+}
+
 /// A torque limit that binds during acquisition (2 N·m on the rods' unstable 10 J mode-2 orbit,
 /// which the acquisition would pump with more): the torque stays within it, saturation is
 /// reported, nothing winds up (the energy never overshoots E* by more than 5 % after the lock,
