@@ -56,7 +56,12 @@
 //! orbit with its own gain schedule (ω_a = max(2Ω, 5 rad/s, ln|μ_max|/T), K_p = ω_a², K_d = 2ζω_a),
 //! its torques bounded relative to the robot's gravity torque scale ‖G(q_h)‖ (the chain held
 //! horizontal: 31 N·m on the point masses, 8.1 N·m on the rods; `pump_torque`,
-//! `capture_torque`), so a light arm is not pumped with a heavy arm's torque:
+//! `capture_torque`), so a light arm is not pumped with a heavy arm's torque. The capture pull
+//! on a toroidal or disk orbit, which never comes to rest, may use the whole scale
+//! (`moving_capture_torque` 1.0 against a brake orbit's 0.3): holding the state on such a path
+//! takes its gravity and Coriolis feedforward at speed. At 0.3 (2.4 N·m on the rods) the pull
+//! saturated on it, and the rods' (0,1) torus (joint 2 at 18–28 rad/s) and their 10 J disk orbit
+//! were never acquired from rest; at 1.0 both lock in 1.6 s (measured, BENCHMARKS.md):
 //! - **Brake and disk orbits** ([`ControllerParams::law`] → scaled capture): a pump of norm
 //!   `pump_torque`·‖G‖ along the momentum M q̇̂ (in the linear regime no force on the other
 //!   modes, which are M-orthogonal; along M d at rest, d the orbit's fastest direction) until the
@@ -79,7 +84,11 @@
 //! the torque is `b·τ_acq + (1 − b)·τ_track` with b falling from 1 to 0 over `blend_s`, so the
 //! hand-over has no torque step ([`flags::BLENDING`] meanwhile). Measured lock from rest
 //! (BENCHMARKS.md): 1.9 s on the point masses' mode-1 orbit at 5 J (was 7.2 s with the old
-//! acquisition), 0.25 s on mode 2, 2.4–4 s on the toroidal orbits.
+//! acquisition), 0.26 s on mode 2, 2.6 s on the rods' mode 1; 1.6–3.8 s on the toroidal orbits
+//! (over 3 s on the point masses' four and the rods' (1,−1): the pump, 0.25‖G‖, raises the
+//! energy over a swing or two, and the first forward swing falls back from below the path's
+//! top, e.g. 28 J of 39 J on the (1,0) torus; a stronger pump or other gains moved single lock
+//! times by ±1 s either way without a consistent gain, measured with the trace example).
 //!
 //! The torque is saturated as a vector: scaled down until every joint is within
 //! `min(max_torque, torque_limit)`, keeping its direction ([`flags::SATURATED`]); clipping one

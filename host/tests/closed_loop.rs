@@ -44,6 +44,20 @@ fn short(mut s: Scenario, duration: f64, settle: f64, window: f64) -> Scenario {
     s
 }
 
+/// The tracking targets over the figures' window: transverse ≤ 2 mrad, energy ≤ 0.1 %.
+fn assert_holds_the_orbit(name: &str, m: &Metrics) {
+    assert!(
+        m.transverse_rms <= 2e-3,
+        "{name}: transverse {}",
+        m.transverse_rms
+    );
+    assert!(
+        m.energy_error_rel <= 1e-3,
+        "{name}: energy {}",
+        m.energy_error_rel
+    );
+}
+
 /// Ticks of a trace whose controller mode is `mode`.
 fn ticks_in(tr: &Trace, mode: Mode) -> usize {
     tr.mode.iter().filter(|&&m| m == mode as u32).count()
@@ -143,16 +157,7 @@ fn friction_adaptation_converges_from_half_and_twice_the_true_coefficients() {
             (mean / expect - 1.0).abs() < 0.05,
             "{name}: friction scale {mean} over the last 10 s"
         );
-        assert!(
-            m.energy_error_rel <= 1e-3,
-            "{name}: energy {}",
-            m.energy_error_rel
-        );
-        assert!(
-            m.transverse_rms <= 2e-3,
-            "{name}: transverse {}",
-            m.transverse_rms
-        );
+        assert_holds_the_orbit(name, &m);
     }
 }
 
@@ -246,16 +251,7 @@ fn the_orbits_that_never_come_to_rest_are_acquired_from_rest() {
         assert_eq!(c.mode(), Mode::Track, "{name}");
         let lock = m.lock_time_s.expect("locks from rest");
         assert!(lock <= 3.0, "{name}: lock {lock} s");
-        assert!(
-            m.transverse_rms <= 2e-3,
-            "{name}: transverse {}",
-            m.transverse_rms
-        );
-        assert!(
-            m.energy_error_rel <= 1e-3,
-            "{name}: energy {}",
-            m.energy_error_rel
-        );
+        assert_holds_the_orbit(name, &m);
         let brake_bound = ControllerConfig {
             moving_capture_torque: cfg.capture_torque,
             ..cfg
