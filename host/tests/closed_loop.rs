@@ -44,6 +44,20 @@ fn short(mut s: Scenario, duration: f64, settle: f64, window: f64) -> Scenario {
     s
 }
 
+/// The tracking targets over the figures' window: transverse ≤ 2 mrad, energy ≤ 0.1 %.
+fn assert_holds_the_orbit(name: &str, m: &Metrics) {
+    assert!(
+        m.transverse_rms <= 2e-3,
+        "{name}: transverse {}",
+        m.transverse_rms
+    );
+    assert!(
+        m.energy_error_rel <= 1e-3,
+        "{name}: energy {}",
+        m.energy_error_rel
+    );
+}
+
 /// Ticks of a trace whose controller mode is `mode`.
 fn ticks_in(tr: &Trace, mode: Mode) -> usize {
     tr.mode.iter().filter(|&&m| m == mode as u32).count()
@@ -143,16 +157,7 @@ fn friction_adaptation_converges_from_half_and_twice_the_true_coefficients() {
             (mean / expect - 1.0).abs() < 0.05,
             "{name}: friction scale {mean} over the last 10 s"
         );
-        assert!(
-            m.energy_error_rel <= 1e-3,
-            "{name}: energy {}",
-            m.energy_error_rel
-        );
-        assert!(
-            m.transverse_rms <= 2e-3,
-            "{name}: transverse {}",
-            m.transverse_rms
-        );
+        assert_holds_the_orbit(name, &m);
     }
 }
 
@@ -230,6 +235,33 @@ fn locks_onto_the_strongly_unstable_toroidal_orbit_from_rest_and_holds_it() {
         m.effort_ratio_net,
         m.effort_ratio_joint
     );
+}
+
+/// The orbits that never come to rest (the rods' fast (0,1) torus, joint 2 at 18–28 rad/s, and
+/// their disk orbit at 10 J, |μ| ≈ 1.6e3) are acquired from rest: their capture pull may use the
+/// robot's whole gravity torque scale. With a brake orbit's bound (0.3 of it) neither was
+/// acquired (the pull saturated on the feedforward at speed): the same runs must then miss.
+#[test]
+fn the_orbits_that_never_come_to_rest_are_acquired_from_rest() {
+    for name in ["rods-torus01-nominal", "rods-disk-10J-nominal"] {
+        let s = short(scenario(name).unwrap(), 12.0, 3.0, 4.0);
+        let tables = Tables::of(&s).unwrap();
+        let cfg = orbit_controller_config(&s);
+        let (c, _, m) = run_orbit_controller(&s, &tables, cfg);
+        assert_eq!(c.mode(), Mode::Track, "{name}");
+        let lock = m.lock_time_s.expect("locks from rest");
+        assert!(lock <= 3.0, "{name}: lock {lock} s");
+        assert_holds_the_orbit(name, &m);
+        let brake_bound = ControllerConfig {
+            moving_capture_torque: cfg.capture_torque,
+            ..cfg
+        };
+        let (_, _, m) = run_orbit_controller(&s, &tables, brake_bound);
+        assert!(
+            m.lock_time_s.is_none(),
+            "{name} with the brake orbits' bound: {m:?}"
+        );
+    }
 }
 
 /// A torque limit that binds during acquisition (2 N·m on the rods' unstable 10 J mode-2 orbit,
