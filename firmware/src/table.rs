@@ -143,6 +143,10 @@ pub struct OrbitTable<const N: usize> {
     class: [i16; N],
     energy: f64,
     period: f64,
+    /// `period` as `f32`, converted once where the period is set: the tracking tick's phase
+    /// advance and metric read it, and f64 → f32 is software on a Cortex-M4F (not encoded).
+    #[serde(skip)]
+    period_f32: f32,
     fingerprint: u64,
     floquet: heapless::Vec<[f32; 2], MAX_MULTIPLIERS>,
     pub(crate) samples: heapless::Vec<Sample<N>, MAX_SAMPLES>,
@@ -169,6 +173,7 @@ impl<const N: usize> Unchecked<N> {
             class: self.class,
             energy: self.energy,
             period: self.period,
+            period_f32: self.period as f32,
             fingerprint: self.fingerprint,
             floquet: self.floquet,
             samples: self.samples,
@@ -760,6 +765,7 @@ impl<const N: usize> OrbitTable<N> {
             class: [0; N],
             energy: 0.0,
             period: 0.0,
+            period_f32: 0.0,
             fingerprint: 0,
             floquet: heapless::Vec::new(),
             samples: heapless::Vec::new(),
@@ -774,6 +780,7 @@ impl<const N: usize> OrbitTable<N> {
         self.class = head.class;
         self.energy = head.energy;
         self.period = head.period;
+        self.period_f32 = head.period as f32;
         self.fingerprint = head.fingerprint;
         self.floquet = head.floquet;
     }
@@ -832,6 +839,10 @@ impl<const N: usize> OrbitTable<N> {
     /// Period T, s.
     pub fn period(&self) -> f64 {
         self.period
+    }
+    /// Period T as `f32`, s (converted once, where the table was built or decoded).
+    pub fn period_f32(&self) -> f32 {
+        self.period_f32
     }
     /// Fingerprint of the model the orbit was computed for.
     pub fn fingerprint(&self) -> Fingerprint {

@@ -130,7 +130,7 @@ impl Tracker {
         if self.config.velocity_scale > 0.0 {
             self.config.velocity_scale
         } else {
-            table.period() as f32 / core::f32::consts::TAU
+            table.period_f32() / core::f32::consts::TAU
         }
     }
 
@@ -180,9 +180,16 @@ impl Tracker {
         let mut global = !state.valid;
         let mut best = (0usize, f32::INFINITY);
         if state.valid {
-            let pred = state.position + rate * dt * s as f32 / table.period() as f32;
-            let centre = libm::floorf(pred + 0.5) as i64;
-            best = search(table, q, qd, c2, centre, i64::from(self.config.window), 1);
+            let pred = state.position + rate * dt * s as f32 / table.period_f32();
+            best = search(
+                table,
+                q,
+                qd,
+                c2,
+                round_index(pred),
+                i32::from(self.config.window),
+                1,
+            );
             let limit = self.config.reacquire_distance * self.config.reacquire_distance;
             if best.1.is_nan() || best.1 > limit {
                 global = true;
@@ -191,7 +198,7 @@ impl Tracker {
         if global {
             let stride = s.div_ceil(GLOBAL_POINTS).max(1);
             let coarse = search(table, q, qd, c2, 0, 0, stride);
-            let fine = search(table, q, qd, c2, coarse.0 as i64, stride as i64, 1);
+            let fine = search(table, q, qd, c2, coarse.0 as i32, stride as i32, 1);
             if fine.1 < best.1 {
                 best = fine;
             }
@@ -212,7 +219,7 @@ impl Tracker {
         let c = self.velocity_scale(table);
         let stride = table.len().div_ceil(GLOBAL_POINTS).max(1);
         let coarse = search(table, q, qd, c * c, 0, 0, stride);
-        let fine = search(table, q, qd, c * c, coarse.0 as i64, stride as i64, 1);
+        let fine = search(table, q, qd, c * c, coarse.0 as i32, stride as i32, 1);
         refine(table, q, qd, c * c, fine.0, true)
     }
 }
@@ -229,10 +236,25 @@ fn dist2<const N: usize>(p: &Sample<N>, q: &Vector<f32, N>, qd: &Vector<f32, N>,
     d
 }
 
-/// `k mod s` for `s > 0`: a compare or two for the window starts a tick produces (within a
-/// table length of [0, S)), the 64-bit division (software on a Cortex-M) only beyond.
+/// The nearest integer to `x` (halves up), as `floor(x + 0.5)` in `i32` (saturating; NaN
+/// gives 0): a float-to-int conversion and a compare, where `libm::floorf` and an `i64` are
+/// software on a Cortex-M4F. Any centre beyond ±2³¹ samples is reduced mod S all the same.
 #[inline(always)]
-fn wrap_index(k: i64, s: i64) -> usize {
+fn round_index(x: f32) -> i32 {
+    let y = x + 0.5;
+    let t = y as i32;
+    // Truncation rounds a negative non-integer up: one down from there is the floor.
+    if (t as f32) > y {
+        t.saturating_sub(1)
+    } else {
+        t
+    }
+}
+
+/// `k mod s` for `s > 0`: a compare or two for the window starts a tick produces (within a
+/// table length of [0, S)), the division only beyond.
+#[inline(always)]
+fn wrap_index(k: i32, s: i32) -> usize {
     if (0..s).contains(&k) {
         k as usize
     } else if (-s..0).contains(&k) {
@@ -252,12 +274,12 @@ fn search<const N: usize>(
     q: &Vector<f32, N>,
     qd: &Vector<f32, N>,
     c2: f32,
-    centre: i64,
-    half: i64,
+    centre: i32,
+    half: i32,
     step: usize,
 ) -> (usize, f32) {
     let samples = table.samples();
-    let s = samples.len() as i64;
+    let s = samples.len() as i32;
     let mut best = (0usize, f32::INFINITY);
     if half == 0 {
         let mut k = 0usize;
@@ -270,7 +292,7 @@ fn search<const N: usize>(
         }
     } else {
         let half = half.min(s / 2);
-        let start = wrap_index(centre - half, s);
+        let start = wrap_index(centre.saturating_sub(half), s);
         let len = (2 * half + 1) as usize;
         let (tail, head) = samples.split_at(start);
         let first = &head[..len.min(head.len())];
@@ -416,14 +438,14 @@ mod tests {
         q: &Vector<f32, 2>,
         qd: &Vector<f32, 2>,
         c2: f32,
-        centre: i64,
-        half: i64,
+        centre: i32,
+        half: i32,
     ) -> (usize, f32) {
-        let s = t.len() as i64;
+        let s = t.len() as i32;
         let half = half.min(s / 2);
         let mut best = (0usize, f32::INFINITY);
         for j in -half..=half {
-            let k = (centre + j).rem_euclid(s) as usize;
+            let k = (i64::from(centre) + i64::from(j)).rem_euclid(i64::from(s)) as usize;
             let d = dist2(&t.samples()[k], q, qd, c2);
             if d < best.1 {
                 best = (k, d);
@@ -436,13 +458,13 @@ mod tests {
     fn window_search_is_the_wrapped_reference_for_every_centre() {
         for s in [64usize, 65, 101, 256] {
             let t = table(s);
-            let si = s as i64;
+            let si = s as i32;
             for probe in 0..12 {
                 let x = t.sample(probe * 5 + 1);
                 let q = Vector::<f32, 2>::new(x.q[0] + 0.01 * probe as f32, x.q[1] - 0.02);
                 let qd = Vector::<f32, 2>::new(x.qd[0], x.qd[1] + 0.05);
-                for half in [1i64, 2, 3, 7, 100] {
-                    for centre in (-3 * si..4 * si).chain([i64::MIN / 2, i64::MAX / 2]) {
+                for half in [1i32, 2, 3, 7, 100] {
+                    for centre in (-3 * si..4 * si).chain([i32::MIN / 2, i32::MAX / 2, i32::MAX]) {
                         let got = search(&t, &q, &qd, 0.3, centre, half, 1);
                         let want = reference(&t, &q, &qd, 0.3, centre, half);
                         assert_eq!(got.0, want.0, "S {s} centre {centre} half {half}");
@@ -455,10 +477,25 @@ mod tests {
 
     #[test]
     fn wrap_index_is_rem_euclid() {
-        for s in [1i64, 16, 1024] {
-            for k in (-3 * s..3 * s).chain([i64::MIN, i64::MAX, i64::MIN + 1]) {
+        for s in [1i32, 16, 1024] {
+            for k in (-3 * s..3 * s).chain([i32::MIN, i32::MAX, i32::MIN + 1]) {
                 assert_eq!(wrap_index(k, s), k.rem_euclid(s) as usize, "{k} mod {s}");
             }
         }
+    }
+
+    #[test]
+    fn round_index_is_floor_of_x_plus_a_half() {
+        let xs = [
+            0.0f32, 0.49, 0.5, 0.51, 1.5, 2.5, 1023.4, 1023.5, -0.0, -0.49, -0.5, -0.51, -1.5,
+            -2.5, -1e-7, 1e-7, 3e9, -3e9,
+        ];
+        for x in xs.into_iter().chain((-4000..4000).map(|k| k as f32 * 0.37)) {
+            let want = libm::floorf(x + 0.5) as i32;
+            assert_eq!(round_index(x), want, "{x}");
+        }
+        assert_eq!(round_index(f32::NAN), 0);
+        assert_eq!(round_index(f32::INFINITY), i32::MAX);
+        assert_eq!(round_index(f32::NEG_INFINITY), i32::MIN);
     }
 }
