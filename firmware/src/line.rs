@@ -404,6 +404,15 @@ pub struct TimingSummary {
     pub overrun_safe_tick: u32,
     /// Stack bytes ever used.
     pub stack_used: u32,
+    /// Tables switched in during the run.
+    pub switches: u32,
+    /// The controller's table at the end of the run: its period (s, exactly as flashed),
+    /// energy (J) and sample count, so a test can tell the switched-in table is the flashed one.
+    pub table_period: f64,
+    /// See `table_period`.
+    pub table_energy: f64,
+    /// See `table_period`.
+    pub table_samples: u32,
 }
 
 /// [`SensorFrame`] on the line: its fields in order.

@@ -349,12 +349,13 @@ fn step_stays_within_its_instruction_budget_and_runs_are_deterministic() {
     let ipc = a.instructions_per_count();
     assert!((39.0..=41.0).contains(&ipc), "calibration {ipc}");
     let max_instr = |k| f64::from(a.steps_of(k).max()) * ipc;
-    // The budget: what phase B reached (BENCHMARKS.md: tracking max 2,680 instructions in the
-    // 10 s run) plus one SysTick count, so a regression fails; issue 13's target is 2,000
-    // (the rest is in control.rs, BENCHMARKS.md) and 20,000 for re-acquisition.
+    // The budget: what part 3 of phase B reached (BENCHMARKS.md: tracking p50 / max 1,960 /
+    // 2,520 instructions in the 10 s run; issue 13's target of 2,000 is met at the p50, the max
+    // is the blend's ticks) plus one SysTick count, so a regression fails; 20,000 for
+    // re-acquisition.
     assert!(a.steps_of(TickKind::Tracking).count() > 2000);
     assert!(
-        max_instr(TickKind::Tracking) <= 2_720.0,
+        max_instr(TickKind::Tracking) <= 2_560.0,
         "tracking {}",
         max_instr(TickKind::Tracking)
     );
@@ -557,7 +558,8 @@ fn table_switch_in_idle_time_does_not_overrun_at_1_khz() {
     assert_eq!(a.summary.overruns, 0, "{:?}", a.summary);
     assert_eq!(a.summary.skipped, 0, "{:?}", a.summary);
     let sw = a.steps_of(TickKind::Switch);
-    // Three switches (ticks 0, 1000, 2000), each spread over more than one tick.
+    // Switches begun at ticks 1000, 2000 and 3000 (the first tick is 1), each spread over more
+    // than one tick; the last begins in the run's last tick and is left unfinished.
     assert!(sw.count() >= 6, "switch ticks {}", sw.count());
     let period = f64::from(a.summary.period_counts);
     assert!(
@@ -566,4 +568,12 @@ fn table_switch_in_idle_time_does_not_overrun_at_1_khz() {
         sw.max()
     );
     assert_eq!(a.summary.mode, Mode::Track as u32, "{:?}", a.summary);
+    // The switched-in table is the one flashed: both switches with time to finish swapped a
+    // table in (a refused one does not count), and the controller's table has the flashed
+    // table's period and energy (bit for bit) and sample count.
+    assert_eq!(a.summary.switches, 2, "{:?}", a.summary);
+    let flashed = OrbitTable::<2>::from_bytes(&t).expect("the flashed table decodes");
+    assert_eq!(a.summary.table_period.to_bits(), flashed.period().to_bits());
+    assert_eq!(a.summary.table_energy.to_bits(), flashed.energy().to_bits());
+    assert_eq!(a.summary.table_samples as usize, flashed.len());
 }

@@ -481,6 +481,7 @@ fn timing_run(run: &TimingRun, fw: &mut Firmware<'_>) -> TimingSummary {
             if let Some(swapped) = idle_load(l, fw.store, fw.ctrl, fw.incoming, fw.clock, until) {
                 load = None;
                 fw.st.switches += u32::from(swapped);
+                sum.switches += u32::from(swapped);
             }
             busy += fw.clock.now() - t0;
         }
@@ -510,5 +511,10 @@ fn timing_run(run: &TimingRun, fw: &mut Firmware<'_>) -> TimingSummary {
     sum.mode = fw.ctrl.mode() as u32;
     sum.reason = fw.ctrl.reason() as u32;
     sum.stack_used = hw::stack_used() as u32;
+    if let Some(t) = fw.ctrl.table() {
+        sum.table_period = t.period();
+        sum.table_energy = t.energy();
+        sum.table_samples = t.len() as u32;
+    }
     sum
 }
