@@ -330,7 +330,9 @@ fn idle_load(
     loop {
         match store.load_step(load, incoming) {
             Ok(Loaded::Pending) => {}
-            Ok(Loaded::Table(pass)) => return Some(ctrl.swap_checked_table(incoming, &pass).is_ok()),
+            Ok(Loaded::Table(pass)) => {
+                return Some(ctrl.swap_checked_table(incoming, &pass).is_ok());
+            }
             Ok(Loaded::NoTable) | Err(_) => return Some(false),
         }
         if clock.now() >= until {
