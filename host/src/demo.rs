@@ -271,6 +271,7 @@ pub fn run_demo(a: &DemoOptions) -> Result<DemoReport> {
         flash: Some(flash_path.clone()),
         board: a.board,
         image: a.image.clone(),
+        realtime: false,
     };
     let mut flashed: Option<FlashReport> = None;
     let s = eigenorbit_sim::cli::cmd_run_with(&run, &mut |inst| {

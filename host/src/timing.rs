@@ -67,6 +67,9 @@ pub struct TimingOptions {
     pub image: Option<PathBuf>,
     /// qemu: slowed steps (images built with `test-hooks`).
     pub slow: Option<SlowSteps>,
+    /// sil: each process on a CPU of its own, SCHED_FIFO and locked memory where permitted
+    /// (`eigenorbit_sim::realtime`; what was refused is in the summaries).
+    pub realtime: bool,
 }
 
 /// A timing run on the emulated board.
@@ -227,6 +230,7 @@ pub fn time_on_sil(o: &TimingOptions) -> Result<RunSummary> {
             flash: None,
             board: Board::Sil,
             image: None,
+            realtime: o.realtime,
         };
         eigenorbit_sim::cli::cmd_run(&run)
     })();

@@ -119,6 +119,50 @@ fn lockstep_run_exchanges_every_tick_and_leaves_nothing_behind() {
     std::fs::remove_dir_all(&dir).unwrap();
 }
 
+/// `sim run --realtime` asks for a CPU each, SCHED_FIFO and locked memory; each process's
+/// summary says what it got, a refusal comes with the OS's reason, and a lockstep run is the
+/// same run with or without it (every tick answered, nothing left behind).
+#[test]
+fn realtime_run_reports_what_each_process_was_granted() {
+    let dir = scratch("realtime");
+    let inst = instance("rt");
+    let log = dir.join("run.csv");
+    let s = sim_run(
+        &inst,
+        &dir,
+        &log,
+        &["--seconds", "0.5", "--q0", "0.5,0.2", "--realtime"],
+    );
+    assert_eq!(s["plant"]["ticks"], 500);
+    assert_eq!(s["target"]["frames"], 500);
+    let (pc, tc) = eigenorbit_sim::realtime::run_cpus().unwrap();
+    for (who, cpu) in [("plant", pc), ("target", tc)] {
+        let g: eigenorbit_sim::realtime::Granted =
+            serde_json::from_value(s[who]["realtime"].clone()).unwrap();
+        // Pinning to an allowed CPU is always permitted; the rest is granted or refused.
+        assert_eq!(g.cpu, Some(cpu), "{who}: {g:?}");
+        assert!(g.fifo.is_none() || g.fifo == Some(50), "{who}: {g:?}");
+        assert_eq!(
+            g.refused.len(),
+            usize::from(g.fifo.is_none()) + usize::from(!g.memory_locked),
+            "{who}: a refusal for each thing not granted: {g:?}"
+        );
+    }
+    // Without the flag nothing is asked for and nothing refused.
+    let inst2 = instance("nrt");
+    let s = sim_run(&inst2, &dir, &log, &["--seconds", "0.1", "--q0", "0.5,0.2"]);
+    for who in ["plant", "target"] {
+        assert_eq!(
+            s[who]["realtime"],
+            serde_json::json!({ "cpu": null, "fifo": null, "memory_locked": false, "refused": [] }),
+            "{who}"
+        );
+    }
+    assert_nothing_left(&inst);
+    assert_nothing_left(&inst2);
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
 /// A decimated log keeps every k-th tick and the last, each row an exact sample of the full
 /// run (state and books), so the books balance on every row.
 #[test]

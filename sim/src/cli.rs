@@ -323,6 +323,36 @@ fn parse_impulse(s: &str, n: usize) -> Result<Impulse> {
     })
 }
 
+/// Real-time scheduling of one SIL process (`crate::realtime`): each granted where the OS
+/// permits it, a refusal named in the process's summary and on its stderr.
+#[derive(Debug, Clone, Default, Args)]
+pub struct RealtimeArgs {
+    /// Pin this process to CPU N.
+    #[arg(long, value_name = "N")]
+    pub cpu: Option<usize>,
+    /// Run SCHED_FIFO at this priority (1–99).
+    #[arg(long, value_name = "PRIO", value_parser = clap::value_parser!(i32).range(1..=99))]
+    pub fifo: Option<i32>,
+    /// Lock the process's memory (mlockall).
+    #[arg(long)]
+    pub mlockall: bool,
+}
+
+impl RealtimeArgs {
+    /// Applies the request to this process; `who` names it in the warnings.
+    pub fn apply(&self, who: &str) -> crate::realtime::Granted {
+        let g = crate::realtime::apply(&crate::realtime::Request {
+            cpu: self.cpu,
+            fifo: self.fifo,
+            lock_memory: self.mlockall,
+        });
+        for r in &g.refused {
+            eprintln!("warning: {who}: {r}; running without it");
+        }
+        g
+    }
+}
+
 /// `sim plant`
 #[derive(Debug, Args)]
 pub struct PlantArgs {
@@ -331,6 +361,8 @@ pub struct PlantArgs {
     pub instance: String,
     #[command(flatten)]
     pub opts: PlantOpts,
+    #[command(flatten)]
+    pub rt: RealtimeArgs,
     /// Write the plant's JSON summary here (else stdout).
     #[arg(long)]
     pub summary: Option<PathBuf>,
@@ -389,6 +421,8 @@ pub struct TargetArgs {
     pub instance: String,
     #[command(flatten)]
     pub opts: TargetOpts,
+    #[command(flatten)]
+    pub rt: RealtimeArgs,
     /// `lockstep` or `realtime` (sets the watchdog grace).
     #[arg(long, default_value = "lockstep")]
     pub clock: Clock,
@@ -460,6 +494,11 @@ pub struct RunArgs {
     /// `--target qemu`: the target image (default: the release build of `firmware/target-mps2`).
     #[arg(long)]
     pub image: Option<PathBuf>,
+    /// Real-time scheduling where permitted: the plant pinned to the first allowed CPU and the
+    /// target to the second, both SCHED_FIFO at priority 50 with their memory locked; what
+    /// was refused is in the summary (`realtime`) and printed as a warning.
+    #[arg(long)]
+    pub realtime: bool,
 }
 
 /// `sim cleanup`
@@ -555,16 +594,18 @@ fn cmd_plant(a: &PlantArgs) -> Result<()> {
 }
 
 fn plant_session(a: &PlantArgs, inst: &Instance) -> Result<()> {
+    let granted = a.rt.apply("plant");
     let model = model_file::load(&a.opts.plant_model)?;
     let pc = a.opts.plant_config(model.n_links())?;
     let rc = a
         .opts
         .run_config(secs_arg("--connect-timeout-s", a.connect_timeout_s)?)?;
     let ep = PlantEndpoint::new(inst, a.opts.wait)?;
-    let summary = match model {
+    let mut summary = match model {
         AnyModel::N2(m) => run_plant(Plant::new(m, pc)?, &ep, inst.as_str(), &rc)?,
         AnyModel::N3(m) => run_plant(Plant::new(m, pc)?, &ep, inst.as_str(), &rc)?,
     };
+    summary.realtime = granted;
     drop(ep);
     let text = serde_json::to_string_pretty(&summary)?;
     match &a.summary {
@@ -627,8 +668,9 @@ fn cmd_target(a: &TargetArgs) -> Result<()> {
 }
 
 fn target_session(a: &TargetArgs, inst: &Instance) -> Result<()> {
+    let granted = a.rt.apply("target");
     let model = model_file::load(&a.opts.model)?;
-    let s = if a.board == Board::Qemu {
+    let mut s = if a.board == Board::Qemu {
         pil_target(a, inst, &model)?
     } else {
         let ep = TargetEndpoint::new(inst, a.wait)?;
@@ -637,6 +679,7 @@ fn target_session(a: &TargetArgs, inst: &Instance) -> Result<()> {
             AnyModel::N3(m) => target_for(m, a, &ep)?,
         }
     };
+    s.realtime = granted;
     let text = serde_json::to_string_pretty(&s)?;
     match &a.summary {
         Some(p) => crate::files::write_atomically(p, text.as_bytes())?,
@@ -756,6 +799,17 @@ pub fn cmd_run_with(
             target_args.extend(["--image".into(), i.display().to_string()]);
         }
     }
+    let mut plant_args = a.plant.to_args();
+    if a.realtime {
+        let (pc, tc) = crate::realtime::run_cpus().unwrap_or((0, 0));
+        for (args, cpu) in [(&mut plant_args, pc), (&mut target_args, tc)] {
+            args.extend([
+                format!("--cpu={cpu}"),
+                "--fifo=50".into(),
+                "--mlockall".into(),
+            ]);
+        }
+    }
     let timeout = match a.timeout_s {
         Some(t) => secs_arg("--timeout-s", t)?,
         None => Duration::from_secs_f64(60.0 + 3.0 * a.plant.seconds),
@@ -763,7 +817,7 @@ pub fn cmd_run_with(
     let cfg = RunConfig {
         exe,
         instance,
-        plant_args: a.plant.to_args(),
+        plant_args,
         target_args,
         // The runner makes its own private directory in there (`runner`, Faults).
         work_dir: std::env::temp_dir(),
@@ -941,6 +995,7 @@ fn bench_round(exe: &Path, a: &BenchArgs) -> Result<serde_json::Value> {
         json: false,
         board: Board::Sil,
         image: None,
+        realtime: false,
     };
     let s = cmd_run(&run)?;
     let _ = std::fs::remove_file(&log);

@@ -24,6 +24,7 @@
 //! - [`board_report`]: the target image's timing reports rebuilt on the host.
 //! - [`qemu`]: the emulated Cortex-M4F board (QEMU `mps2-an386`) running the target image.
 //! - [`pil`]: processor in the loop: the plant's frames relayed to the emulated board.
+//! - [`realtime`]: CPU pinning, SCHED_FIFO and locked memory for a SIL process, where permitted.
 
 pub mod baselines;
 pub mod board_report;
@@ -41,6 +42,7 @@ pub mod plant;
 pub mod plant_node;
 pub mod process;
 pub mod qemu;
+pub mod realtime;
 pub mod rng;
 pub mod runlog;
 pub mod runner;

@@ -204,6 +204,9 @@ pub struct PlantSummary {
     /// shows which table actually drove it (e.g. the one flashed before the plant started).
     #[serde(default)]
     pub telemetry_table: Option<TelemetryTable>,
+    /// The real-time scheduling this process asked for and got (`crate::realtime`).
+    #[serde(default)]
+    pub realtime: crate::realtime::Granted,
 }
 
 /// The active table as the target's telemetry names it.
@@ -577,6 +580,7 @@ pub fn run_plant<const N: usize>(
         None => None,
     };
     Ok(PlantSummary {
+        realtime: crate::realtime::Granted::default(),
         instance: instance.to_string(),
         clock: cfg.clock,
         wait: cfg.wait.to_string(),

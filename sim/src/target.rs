@@ -341,6 +341,9 @@ pub struct TargetSummary {
     /// (boot status, step times per kind of tick; `crate::pil`).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub board: Option<serde_json::Value>,
+    /// The real-time scheduling this process asked for and got (`crate::realtime`).
+    #[serde(default)]
+    pub realtime: crate::realtime::Granted,
 }
 
 /// Mode changes a target keeps and prints (memory stays bounded in a long run).

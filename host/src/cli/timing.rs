@@ -56,6 +56,10 @@ pub struct TimingArgs {
     /// Step-time histogram figure (PNG).
     #[arg(long)]
     pub plot: Option<PathBuf>,
+    /// sil: run at normal priority, unpinned (default: each process on a CPU of its own,
+    /// SCHED_FIFO and locked memory where the OS permits it, a warning naming what it did not).
+    #[arg(long)]
+    pub no_realtime: bool,
     /// Test hook (images built with `test-hooks`): slow these steps, `FROM:COUNT:INSTRUCTIONS`.
     #[arg(long, hide = true, value_parser = parse_slow)]
     pub slow: Option<SlowSteps>,
@@ -90,6 +94,7 @@ pub fn run(a: &TimingArgs) -> Result<()> {
         safe_from: a.safe_from,
         image: a.image.clone(),
         slow: a.slow,
+        realtime: !a.no_realtime,
     };
     match a.target {
         Board::Qemu => run_qemu(a, &o),
@@ -210,11 +215,22 @@ fn run_qemu(a: &TimingArgs, o: &TimingOptions) -> Result<()> {
 }
 
 fn run_sil(a: &TimingArgs, o: &TimingOptions) -> Result<()> {
-    eprintln!(
-        "warning: `timing --target sil` does not pin CPUs, use SCHED_FIFO or mlockall; its figures include the host's scheduling stalls (scripts/realtime.sh PIN=1 runs pinned)"
-    );
     let s = time_on_sil(o)?;
     let p = &s.plant;
+    let procs = [("plant", &p.realtime), ("target", &s.target.realtime)];
+    if o.realtime {
+        for (who, g) in procs {
+            for r in &g.refused {
+                eprintln!("warning: {who}: {r}; its figures include the host's scheduling stalls");
+            }
+        }
+    } else {
+        eprintln!(
+            "warning: --no-realtime: unpinned, normal priority; the figures include the host's scheduling stalls"
+        );
+    }
+    let granted =
+        |f: fn(&eigenorbit_sim::realtime::Granted) -> bool| procs.iter().all(|(_, g)| f(g));
     let v = json!({
         "target": "sil",
         "rate_hz": a.rate,
@@ -224,9 +240,10 @@ fn run_sil(a: &TimingArgs, o: &TimingOptions) -> Result<()> {
         "publish_jitter_us": p.publish_jitter_us,
         "tick_period_us": p.tick_period_us,
         "wall_seconds": p.wall_seconds,
-        "pinned": false,
-        "sched_fifo": false,
-        "mlockall": false,
+        "pinned": granted(|g| g.cpu.is_some()),
+        "sched_fifo": granted(|g| g.fifo.is_some()),
+        "mlockall": granted(|g| g.memory_locked),
+        "realtime": { "plant": p.realtime, "target": s.target.realtime },
     });
     if a.json {
         outln!("{}", serde_json::to_string_pretty(&v)?)?;
@@ -237,6 +254,19 @@ fn run_sil(a: &TimingArgs, o: &TimingOptions) -> Result<()> {
             p.ticks,
             p.deadline_misses
         )?;
+        for (who, g) in procs {
+            outln!(
+                "{who}: CPU {}, {}, memory {}",
+                g.cpu.map_or("not pinned".to_string(), |c| c.to_string()),
+                g.fifo
+                    .map_or("normal priority".to_string(), |f| format!("SCHED_FIFO {f}")),
+                if g.memory_locked {
+                    "locked"
+                } else {
+                    "not locked"
+                }
+            )?;
+        }
         outln!(
             "command latency µs: p50 {:.1} p99 {:.1} p99.9 {:.1} max {:.1}",
             p.latency_us.p50,
