@@ -71,12 +71,37 @@ pub fn brake_table(dir: &std::path::Path, name: &str, energy: &str) -> PathBuf {
     t
 }
 
-/// A fresh scratch directory per test name and process.
-pub fn tmp(name: &str) -> PathBuf {
+/// A fresh scratch directory per test name and process, removed when the test passes (kept
+/// for inspection when it fails).
+pub fn tmp(name: &str) -> Scratch {
     let d = std::env::temp_dir().join(format!("eo-cli-{}-{name}", std::process::id()));
     let _ = std::fs::remove_dir_all(&d);
     std::fs::create_dir_all(&d).unwrap();
-    d
+    Scratch(d)
+}
+
+/// A scratch directory that removes itself unless the test is failing.
+pub struct Scratch(PathBuf);
+
+impl std::ops::Deref for Scratch {
+    type Target = PathBuf;
+    fn deref(&self) -> &PathBuf {
+        &self.0
+    }
+}
+
+impl AsRef<std::path::Path> for Scratch {
+    fn as_ref(&self) -> &std::path::Path {
+        &self.0
+    }
+}
+
+impl Drop for Scratch {
+    fn drop(&mut self) {
+        if !std::thread::panicking() {
+            let _ = std::fs::remove_dir_all(&self.0);
+        }
+    }
 }
 
 /// The stdout JSON of a run that must have succeeded (its stderr otherwise).
