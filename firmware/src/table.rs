@@ -1304,6 +1304,32 @@ impl<const N: usize> SampleSink<N> for CheckOnly {
     }
 }
 
+/// A payload short of field `i` of the seven.
+fn missing_field<E: de::Error>(i: usize) -> E {
+    de::Error::invalid_length(i, &"7 fields")
+}
+
+/// The six fields before the samples, in the derived serde order of [`OrbitTable`] (shared by
+/// [`decode_fields`] and [`decode_head`], so the two read a payload's head alike).
+fn head_fields<'de, A: SeqAccess<'de>, const N: usize>(seq: &mut A) -> Result<Head<N>, A::Error> {
+    #[derive(Deserialize)]
+    struct Class<const N: usize>(#[serde(with = "fixed_array")] [i16; N]);
+    let kind = seq.next_element()?.ok_or_else(|| missing_field(0))?;
+    let Class(class) = seq.next_element()?.ok_or_else(|| missing_field(1))?;
+    let energy = seq.next_element()?.ok_or_else(|| missing_field(2))?;
+    let period = seq.next_element()?.ok_or_else(|| missing_field(3))?;
+    let fingerprint = seq.next_element()?.ok_or_else(|| missing_field(4))?;
+    let floquet = seq.next_element()?.ok_or_else(|| missing_field(5))?;
+    Ok(Head {
+        kind,
+        class,
+        energy,
+        period,
+        fingerprint,
+        floquet,
+    })
+}
+
 /// Decodes a payload (its layout is the derived serde order of [`OrbitTable`]'s fields,
 /// `docs/orbit-table.md`) with the samples going to `sink` and through `check`; returns the
 /// other fields. A payload with bytes left over is malformed, as for `from_bytes`.
@@ -1324,8 +1350,6 @@ fn decode_fields<const N: usize, S: SampleSink<N>, C: Visit<N>>(
         check: &'s mut C,
         n: PhantomData<Sample<N>>,
     }
-    #[derive(Deserialize)]
-    struct Class<const N: usize>(#[serde(with = "fixed_array")] [i16; N]);
 
     impl<'de, S: SampleSink<N>, C: Visit<N>, const N: usize> Visitor<'de> for Samples<'_, S, C, N> {
         type Value = ();
@@ -1356,27 +1380,14 @@ fn decode_fields<const N: usize, S: SampleSink<N>, C: Visit<N>>(
             f.write_str("an orbit table")
         }
         fn visit_seq<A: SeqAccess<'de>>(self, mut seq: A) -> Result<Head<N>, A::Error> {
-            let missing = |i: usize| de::Error::invalid_length(i, &"7 fields");
-            let kind = seq.next_element()?.ok_or_else(|| missing(0))?;
-            let Class(class) = seq.next_element()?.ok_or_else(|| missing(1))?;
-            let energy = seq.next_element()?.ok_or_else(|| missing(2))?;
-            let period = seq.next_element()?.ok_or_else(|| missing(3))?;
-            let fingerprint = seq.next_element()?.ok_or_else(|| missing(4))?;
-            let floquet = seq.next_element()?.ok_or_else(|| missing(5))?;
+            let head = head_fields(&mut seq)?;
             seq.next_element_seed(Samples {
                 sink: self.sink,
                 check: self.check,
                 n: PhantomData,
             })?
-            .ok_or_else(|| missing(6))?;
-            Ok(Head {
-                kind,
-                class,
-                energy,
-                period,
-                fingerprint,
-                floquet,
-            })
+            .ok_or_else(|| missing_field(6))?;
+            Ok(head)
         }
     }
 
@@ -1414,8 +1425,6 @@ pub(crate) fn decode_head<const N: usize>(
 
     struct Fields<const N: usize>;
     struct Count;
-    #[derive(Deserialize)]
-    struct Class<const N: usize>(#[serde(with = "fixed_array")] [i16; N]);
 
     impl<'de> Visitor<'de> for Count {
         type Value = Option<usize>;
@@ -1439,22 +1448,10 @@ pub(crate) fn decode_head<const N: usize>(
             f.write_str("an orbit table")
         }
         fn visit_seq<A: SeqAccess<'de>>(self, mut seq: A) -> Result<Self::Value, A::Error> {
-            let missing = |i: usize| de::Error::invalid_length(i, &"7 fields");
-            let kind = seq.next_element()?.ok_or_else(|| missing(0))?;
-            let Class(class) = seq.next_element()?.ok_or_else(|| missing(1))?;
-            let energy = seq.next_element()?.ok_or_else(|| missing(2))?;
-            let period = seq.next_element()?.ok_or_else(|| missing(3))?;
-            let fingerprint = seq.next_element()?.ok_or_else(|| missing(4))?;
-            let floquet = seq.next_element()?.ok_or_else(|| missing(5))?;
-            let count = seq.next_element_seed(Count)?.ok_or_else(|| missing(6))?;
-            let head = Head {
-                kind,
-                class,
-                energy,
-                period,
-                fingerprint,
-                floquet,
-            };
+            let head = head_fields(&mut seq)?;
+            let count = seq
+                .next_element_seed(Count)?
+                .ok_or_else(|| missing_field(6))?;
             Ok((head, count))
         }
     }
