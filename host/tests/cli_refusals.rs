@@ -143,6 +143,22 @@ fn a_model_whose_dynamics_overflow_is_refused() {
     let _ = std::fs::remove_dir_all(&dir);
 }
 
+/// An energy far outside any orbit is refused in a line a user can read: the number as typed
+/// (`1e300`), not its 301 decimal digits.
+#[test]
+fn an_absurd_energy_is_refused_in_one_short_line() {
+    for cmd in [
+        &["orbit", "disk", "--energy", "1e300"][..],
+        &["orbit", "disk", "--energy", "-1e300"][..],
+    ] {
+        let o = eo(cmd, TIMEOUT_S);
+        assert_eq!(o.status.code(), Some(1), "{cmd:?}: {}", stderr(&o));
+        let e = stderr(&o);
+        assert!(e.contains("1e300"), "{cmd:?}: {e}");
+        assert!(e.len() < 200, "{cmd:?}: {} bytes: {e}", e.len());
+    }
+}
+
 /// `sim run` checks what its processes would only find out later: link counts of the plant
 /// model, the controller model and the table, the table's model, and one value per joint in
 /// `--q0`, `--qd0` and `--impulse`.

@@ -20,7 +20,9 @@
 //! that is gone makes ticks miss.
 //!
 //! # Silent target
-//! After `timeout_ticks` consecutive ticks without a command the plant applies zero torque,
+//! After `timeout_ticks` consecutive ticks without a command (in real time each tick waits at
+//! least half a period after its frame was sent, so a plant that runs late does not time out
+//! an answering target) the plant applies zero torque,
 //! sets `status::COMMAND_TIMEOUT` in its frames, records an event (with the target node's
 //! liveness), removes a dead target's stale resources so it can be restarted, and from then on
 //! ticks at the control period in wall time until commands return.
@@ -465,7 +467,10 @@ pub fn run_plant<const N: usize>(
         // off the command's path on both sides).
         absorb_telemetry(ep, &mut log, &mut telem)?;
         let deadline = if realtime {
-            deadline_k + period
+            // A plant that runs behind its schedule (a loaded machine) still gives the target
+            // half a period from the send: otherwise its catch-up ticks would each find their
+            // deadline past and count a live, answering target as silent.
+            (deadline_k + period).max(t_send + period / 2)
         } else if timed_out {
             t_send + period
         } else {

@@ -211,7 +211,7 @@ pub fn disk_orbits_at<const N: usize>(
 pub fn run_orbit_disk(a: &OrbitDiskArgs) -> Result<()> {
     let samples = samples_arg(a.samples)?;
     if !(a.energy.is_finite() && a.energy > 0.0) {
-        bail!("--energy must be a finite number > 0 J, got {}", a.energy);
+        bail!("--energy must be a finite number > 0 J, got {:?}", a.energy);
     }
     if !(1..=100_000).contains(&a.starts) {
         bail!("--starts must be in 1..=100000, got {}", a.starts);
@@ -230,7 +230,7 @@ pub fn run_orbit_disk(a: &OrbitDiskArgs) -> Result<()> {
             None => disk_orbits_at(m, a.energy, a.starts as usize, a.model.json)?,
         };
         if orbits.is_empty() {
-            bail!("no disk orbit found at E = {} J ({} starts and the brake families' branch points)", a.energy, a.starts);
+            bail!("no disk orbit found at E = {:?} J ({} starts and the brake families' branch points)", a.energy, a.starts);
         }
         if let Some((o, _)) = orbits.iter().find(|(o, _)| o.closure_residual > CLOSURE_TOL) {
             bail!("the orbit did not close to {CLOSURE_TOL:e}: closure {:.3e}", o.closure_residual);
@@ -352,7 +352,7 @@ pub fn run_family_disk(a: &FamilyDiskArgs) -> Result<()> {
             .filter(|(_, f)| f.kind() == OrbitKind::Disk && !matches!(f.origin, Origin::Brake { .. }))
             .collect();
         if disk.is_empty() {
-            bail!("no disk family is born on the brake families below {} J", a.to);
+            bail!("no disk family is born on the brake families below {:?} J", a.to);
         }
         let in_range = |f: &Tagged<_>| f.family.orbits.iter().any(|o| o.energy >= a.from && o.closure_residual <= CLOSURE_TOL);
         if !disk.iter().any(|(_, f)| in_range(f)) {

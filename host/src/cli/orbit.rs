@@ -234,7 +234,7 @@ pub fn run_orbit_torus(a: &OrbitTorusArgs) -> Result<()> {
                 let why = errors.first().map(ToString::to_string)
                     .or_else(|| open.first().map(ToString::to_string))
                     .unwrap_or_default();
-                bail!("no orbit of class {class:?} found at E = {} J from {} starting strings (first failure: {why})",
+                bail!("no orbit of class {class:?} found at E = {:?} J from {} starting strings (first failure: {why})",
                     a.energy, errors.len() + open.len());
             }
             found

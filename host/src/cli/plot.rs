@@ -231,7 +231,7 @@ pub fn run_plot_torus(a: &PlotTorusArgs) -> Result<()> {
         let class = parse_class(&a.class)?;
         check_class_energy(m, &class, a.energy)?;
         let opts = TorusOptions::default();
-        let flat = |e: TorusError| anyhow::anyhow!("class {class:?} at E = {} J: {e}", a.energy);
+        let flat = |e: TorusError| anyhow::anyhow!("class {class:?} at E = {:?} J: {e}", a.energy);
         let relaxed = relax_class(m, a.energy, class, &StringStart::default_for(&class), &opts).map_err(flat)?;
         let guess = guess_from_strings(m, a.energy, &relaxed).map_err(flat)?;
         let t = refine(m, a.energy, class, guess, &opts).map_err(flat)?;
