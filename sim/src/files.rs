@@ -61,8 +61,8 @@ pub struct PrivateDir(PathBuf);
 
 impl PrivateDir {
     /// Creates `parent` if needed and in it `.eigenorbit-<label>-<unique>`.
-    /// Also removes the empty private directories under `parent` whose maker is gone (a
-    /// process killed by SIGKILL cannot remove its own).
+    /// Also removes the private directories under `parent` whose maker is gone (a process
+    /// killed by SIGKILL cannot remove its own), with what is in them: scratch by construction.
     pub fn new(parent: &Path, label: &str) -> std::io::Result<Self> {
         use std::os::unix::fs::DirBuilderExt;
         std::fs::create_dir_all(parent)?;
@@ -93,10 +93,16 @@ fn maker_pid(name: &str) -> Option<u32> {
     fields.next()?.parse().ok()
 }
 
-/// Removes (with `remove_dir`: only if empty) the private directories under `parent` whose
-/// maker's pid is not a live process. A reused pid only keeps an empty directory a while longer.
+/// Removes the private directories under `parent` whose maker's pid is not a live process,
+/// contents and all: only real directories (not links) owned by this user. A reused pid only
+/// keeps a directory a while longer.
 fn remove_orphans(parent: &Path) {
+    use std::os::unix::fs::MetadataExt;
     let Ok(entries) = std::fs::read_dir(parent) else {
+        return;
+    };
+    // `/proc/self` belongs to this process's effective user.
+    let Ok(me) = std::fs::metadata("/proc/self").map(|m| m.uid()) else {
         return;
     };
     for e in entries.flatten() {
@@ -104,8 +110,10 @@ fn remove_orphans(parent: &Path) {
         let Some(pid) = name.to_str().and_then(maker_pid) else {
             continue;
         };
-        if !Path::new(&format!("/proc/{pid}")).exists() {
-            let _ = std::fs::remove_dir(e.path());
+        let ours = std::fs::symlink_metadata(e.path())
+            .is_ok_and(|m| m.file_type().is_dir() && m.uid() == me);
+        if ours && !Path::new(&format!("/proc/{pid}")).exists() {
+            let _ = std::fs::remove_dir_all(e.path());
         }
     }
 }
@@ -120,8 +128,9 @@ impl Drop for PrivateDir {
 mod tests {
     use super::*;
 
-    /// An empty private directory of a dead maker is removed by the next one; one of a live
-    /// maker, or one that is not empty, stays.
+    /// A private directory of a dead maker is removed by the next one, with its files (a killed
+    /// PIL run leaves its flash image and socket); one of a live maker stays, and so does a link
+    /// named like one.
     #[test]
     fn orphaned_private_directories_are_removed() {
         let parent = std::env::temp_dir().join(format!("eo-files-orphans-{}", std::process::id()));
@@ -134,11 +143,18 @@ mod tests {
         for d in [&dead, &full, &live] {
             std::fs::create_dir(d).unwrap();
         }
-        std::fs::write(full.join("keep"), b"x").unwrap();
+        std::fs::write(full.join("flash.img"), b"x").unwrap();
+        std::fs::write(live.join("flash.img"), b"x").unwrap();
+        let link = parent.join(".eigenorbit-run-l-p-0-126");
+        std::os::unix::fs::symlink(&live, &link).unwrap();
         assert_eq!(maker_pid(".eigenorbit-run-x-p-0-123"), Some(0));
         let d = PrivateDir::new(&parent, "w").unwrap();
-        assert!(!dead.exists());
-        assert!(full.exists() && live.exists() && d.path().exists());
+        assert!(!dead.exists() && !full.exists());
+        assert!(live.join("flash.img").exists() && d.path().exists());
+        assert!(
+            link.symlink_metadata().is_ok(),
+            "a link was followed or removed"
+        );
         drop(d);
         std::fs::remove_dir_all(&parent).unwrap();
     }
