@@ -413,6 +413,12 @@ pub struct TimingSummary {
     pub table_energy: f64,
     /// See `table_period`.
     pub table_samples: u32,
+    /// Self-timed runs over the line (real-time processor in the loop): ticks that found no
+    /// sensor frame newer than the one stepped last (the controller did not step).
+    pub stale_ticks: u32,
+    /// Self-timed runs over the line: sensor frames a newer one replaced before a tick took
+    /// them (never stepped on).
+    pub dropped_frames: u32,
 }
 
 /// [`SensorFrame`] on the line: its fields in order.

@@ -84,7 +84,7 @@ pub const SETTLE_S: f64 = 3.0;
 
 /// The plant's "true" robot in the demo: the point-mass preset with joint friction
 /// (viscous, Coulomb, Stribeck) and 5 N·m motors.
-const PLANT_MODEL: &str = "gravity = 9.81
+pub const PLANT_MODEL: &str = "gravity = 9.81
 [[link]]
 mass = 1.0
 length = 1.0
@@ -110,7 +110,7 @@ torque_limit = 5.0
 
 /// The controller's estimate: the plant's model file without its Stribeck lines — same
 /// geometry, nominal friction (no Stribeck term), same limits.
-fn controller_model() -> String {
+pub fn controller_model() -> String {
     PLANT_MODEL
         .lines()
         .filter(|l| !l.starts_with("stribeck"))
@@ -271,7 +271,8 @@ pub fn run_demo(a: &DemoOptions) -> Result<DemoReport> {
         flash: Some(flash_path.clone()),
         board: a.board,
         image: a.image.clone(),
-        realtime: false,
+        icount: None,
+            realtime: false,
     };
     let mut flashed: Option<FlashReport> = None;
     let s = eigenorbit_sim::cli::cmd_run_with(&run, &mut |inst| {

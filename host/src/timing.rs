@@ -9,6 +9,11 @@
 //!   in SysTick counts, instructions (= cycles at one instruction per cycle) and µs at
 //!   `core_hz`; deadline overruns, skipped ticks, command latency, tick-start jitter and the
 //!   drift of tick starts on a second timer; then the board's profile of the controller's parts.
+//! - Real-time processor in the loop ([`time_on_pil_rt`], `--target qemu-rt`): the demo's plant
+//!   paced on the wall clock at the control rate against the emulated board self-timed on its
+//!   SysTick, its virtual clock the host's (`sim run --target qemu --clock realtime`): deadline
+//!   misses on both sides, command latency, stale and dropped frames, the board's step times,
+//!   and the run's control figures from the lock on.
 //! - In the host's real-time SIL ([`time_on_sil`]): plant and virtual target processes, hybrid
 //!   wait, with their deadline misses, command latency and publish jitter. It does not pin
 //!   CPUs, raise the scheduling class or lock memory; `scripts/realtime.sh PIN=1` does the pinned
@@ -23,13 +28,15 @@ use eigenorbit_firmware::model::{Fingerprint, Model, point_mass_preset};
 use eigenorbit_firmware::table::{MAX_SAMPLES, OrbitTable};
 use eigenorbit_sim::board_report::BoardTiming;
 use eigenorbit_sim::cli::{Board, PlantOpts, RunArgs, TargetOpts};
+use eigenorbit_sim::runlog::RunLog;
+use eigenorbit_sim::target::TableSource;
 use eigenorbit_sim::files::PrivateDir;
 use eigenorbit_sim::plant_node::Clock;
 use eigenorbit_sim::qemu::{QemuLink, QemuOptions, Serial, default_image};
 use eigenorbit_sim::runner::RunSummary;
 use eigenorbit_sim::transport::Wait;
 
-use crate::eval::brake_orbit_table;
+use crate::eval::{RunFigures, brake_orbit_table, figures_after_lock};
 
 /// Test hook of images built with `test-hooks`: steps `from..from + count` are slowed by
 /// `instructions` each.
@@ -43,12 +50,24 @@ pub struct SlowSteps {
     pub instructions: u32,
 }
 
+/// Where to time the control loop.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, clap::ValueEnum)]
+pub enum TimingTarget {
+    /// The emulated board, self-timed on replayed frames (deterministic).
+    #[default]
+    Qemu,
+    /// The emulated board self-timed against the plant on the wall clock (real-time processor
+    /// in the loop).
+    QemuRt,
+    /// The host's real-time SIL.
+    Sil,
+}
+
 /// What to time.
 #[derive(Clone, Debug, PartialEq)]
 pub struct TimingOptions {
-    /// [`Board::Qemu`] (the emulated board, deterministic) or [`Board::Sil`] (the host's
-    /// real-time run).
-    pub target: Board,
+    /// Where ([`TimingTarget`]).
+    pub target: TimingTarget,
     /// Control rate, Hz.
     pub rate: u32,
     /// Control time to run, s.
@@ -67,9 +86,11 @@ pub struct TimingOptions {
     pub image: Option<PathBuf>,
     /// qemu: slowed steps (images built with `test-hooks`).
     pub slow: Option<SlowSteps>,
-    /// sil: each process on a CPU of its own, SCHED_FIFO and locked memory where permitted
-    /// (`eigenorbit_sim::realtime`; what was refused is in the summaries).
+    /// sil, qemu-rt: each process on a CPU of its own, SCHED_FIFO and locked memory where
+    /// permitted (`eigenorbit_sim::realtime`; what was refused is in the summaries).
     pub realtime: bool,
+    /// qemu-rt: `-icount shift=SHIFT,sleep=on` instead of the host's clock (`None`).
+    pub icount: Option<u8>,
 }
 
 /// A timing run on the emulated board.
@@ -230,9 +251,91 @@ pub fn time_on_sil(o: &TimingOptions) -> Result<RunSummary> {
             flash: None,
             board: Board::Sil,
             image: None,
+            icount: None,
             realtime: o.realtime,
         };
         eigenorbit_sim::cli::cmd_run(&run)
+    })();
+    drop(scratch);
+    r
+}
+
+/// A real-time processor-in-the-loop run ([`time_on_pil_rt`]).
+#[derive(Debug)]
+pub struct PilRealtime {
+    /// The run's summary: the plant's (deadline misses, latency, jitter, how the commands met
+    /// the ticks) and the target's, with the board's report.
+    pub run: RunSummary,
+    /// The control figures of the run log, judged from the lock plus [`crate::demo::SETTLE_S`]
+    /// or a third of the run, whichever is shorter (the run starts on the orbit).
+    pub figures: RunFigures,
+    /// The table the board flew.
+    pub table: OrbitTable<2>,
+}
+
+/// The real-time processor in the loop at `o.rate` for `o.seconds`: the demo's plant (friction,
+/// 5 N·m motors, 4096-count encoders) paced on the wall clock, the board self-timed with the
+/// table flashed over its UART before the run, the plant started on the table's first sample
+/// so the run is tracking within its first second. Blocking waits (QEMU needs a core of its
+/// own more than the relay and the plant need to spin).
+pub fn time_on_pil_rt(o: &TimingOptions) -> Result<PilRealtime> {
+    let scratch = PrivateDir::temp("timing-pil")?;
+    let dir = scratch.path();
+    let r = (|| -> Result<PilRealtime> {
+        let table_path = dir.join("orbit.eorb");
+        std::fs::write(&table_path, table_bytes(o.table.as_deref())?)?;
+        let plant_path = dir.join("plant.toml");
+        let ctrl_path = dir.join("controller.toml");
+        std::fs::write(&plant_path, crate::demo::PLANT_MODEL)?;
+        std::fs::write(&ctrl_path, crate::demo::controller_model())?;
+        let ctrl: Model<f64, 2> = match crate::model_file::load(&ctrl_path.display().to_string())? {
+            crate::model_file::AnyModel::N2(m) => m,
+            _ => bail!("the controller model has to have 2 links"),
+        };
+        let table = TableSource::File(table_path.clone())
+            .load(&ctrl.cast::<f32>()?)?
+            .context("no table")?;
+        let s0 = table.sample(0);
+        let list = |v: &[f32; 2]| format!("{},{}", v[0], v[1]);
+        let log_path = dir.join("run.csv");
+        let run = RunArgs {
+            instance: None,
+            plant: PlantOpts {
+                plant_model: plant_path.display().to_string(),
+                seconds: o.seconds,
+                clock: Clock::Realtime,
+                wait: Wait::Block,
+                rate: o.rate,
+                q0: list(&s0.q),
+                qd0: list(&s0.qd),
+                log: Some(log_path.clone()),
+                ..PlantOpts::default()
+            },
+            target: TargetOpts {
+                model: ctrl_path.display().to_string(),
+                table: Some(table_path.clone()),
+                grace_ms: 0,
+                ..TargetOpts::default()
+            },
+            summary: None,
+            exe: None,
+            timeout_s: None,
+            json: false,
+            flash: None,
+            board: Board::Qemu,
+            image: o.image.clone(),
+            icount: o.icount,
+            realtime: o.realtime,
+        };
+        let run = eigenorbit_sim::cli::cmd_run(&run)?;
+        let log = RunLog::read_csv(&log_path)?;
+        let settle = crate::demo::SETTLE_S.min(o.seconds / 3.0);
+        let figures = figures_after_lock(&log, &table, settle);
+        Ok(PilRealtime {
+            run,
+            figures,
+            table,
+        })
     })();
     drop(scratch);
     r

@@ -1,7 +1,9 @@
 //! The target image on the emulated Cortex-M4F (QEMU mps2-an386): flashing over its UART and
 //! NOR persistence across emulator restarts, power cuts during a flash, deterministic
 //! fixed-rate timing (step budget, slowed steps and the mode machine, no drift over 10⁵ ticks),
-//! and a processor-in-the-loop lockstep run.
+//! a processor-in-the-loop lockstep run, and the real-time processor in the loop (the board
+//! self-timed against the plant on the wall clock: its counts, the orbit held, a board that
+//! stops answering).
 //!
 //! Needs `qemu-system-arm` and the `thumbv7em-none-eabihf` target (`rustup target add
 //! thumbv7em-none-eabihf`); the tests build the image themselves ([`build_image`]). Without them every test here prints
@@ -576,4 +578,153 @@ fn table_switch_in_idle_time_does_not_overrun_at_1_khz() {
     assert_eq!(a.summary.table_period.to_bits(), flashed.period().to_bits());
     assert_eq!(a.summary.table_energy.to_bits(), flashed.energy().to_bits());
     assert_eq!(a.summary.table_samples as usize, flashed.len());
+}
+
+/// A copy of the image under a name unique to `test`, so the emulator running it can be found
+/// by its command line (and checked gone).
+fn unique_image(dir: &Path, image: &Path) -> PathBuf {
+    let p = dir.join(format!("image-{}.elf", rand_tag()));
+    std::fs::copy(image, &p).expect("copy the image");
+    p
+}
+
+#[test]
+fn realtime_pil_run_holds_the_orbit_and_its_counts_add_up() {
+    let test = "realtime_pil_run_holds_the_orbit_and_its_counts_add_up";
+    let Some(image) = board_image(test) else {
+        return;
+    };
+    let dir = scratch("qemu-pil-rt");
+    let image = unique_image(&dir, &image);
+    let out = std::process::Command::new(EXE)
+        .args([
+            "timing",
+            "--target",
+            "qemu-rt",
+            "--rate",
+            "1000",
+            "--seconds",
+            "3",
+            "--json",
+            "--allow-overruns",
+            "--no-realtime",
+            "--image",
+            image.to_str().unwrap(),
+        ])
+        .stdin(std::process::Stdio::null())
+        .output();
+    // A hard bound comes from the run's own timeout (60 s + 3 × seconds, then killed).
+    let out = out.expect("run eigenorbit timing");
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).expect("JSON");
+    let ticks = v["ticks"].as_u64().unwrap();
+    assert_eq!(ticks, 3000);
+    let p = &v["plant"];
+    let c = &p["commands"];
+    // Every plant tick applied a new command (by the age of its frame) or held the last one.
+    let ages: u64 = (0..4).map(|i| c["age_ticks"][i].as_u64().unwrap()).sum();
+    let held = c["held_ticks"].as_u64().unwrap();
+    assert_eq!(ages + held, ticks, "{c}");
+    assert_eq!(p["deadline_misses"].as_u64().unwrap(), held);
+    // Each command received was applied, replaced within its tick, or came out of order.
+    let commands = c["commands"].as_u64().unwrap();
+    let superseded = c["superseded"].as_u64().unwrap();
+    let ooo = c["out_of_order"].as_u64().unwrap();
+    assert_eq!(commands, ages + superseded + ooo, "{c}");
+    assert!(commands > ticks / 2, "{c}");
+    let lat = &p["latency_us"];
+    assert!(lat["p50"].as_f64().unwrap() > 0.0, "{lat}");
+    assert!(lat["p50"].as_f64().unwrap() <= lat["p99"].as_f64().unwrap());
+    assert!(lat["p99"].as_f64().unwrap() <= lat["max"].as_f64().unwrap());
+    // The board: each of its ticks in the run stepped, found no new frame, or was skipped.
+    let b = &v["board"];
+    let n = |k: &str| b[k].as_u64().unwrap_or_else(|| panic!("board.{k}: {b}"));
+    assert_eq!(
+        n("steps"),
+        n("ticks") - n("stale_ticks") - n("skipped"),
+        "{b}"
+    );
+    // What the relay forwarded is what the board stepped (one command per step).
+    assert_eq!(v["relay"]["commands"].as_u64().unwrap(), n("steps"));
+    assert!(commands <= n("steps"));
+    assert!(n("steps") > ticks / 2, "{b}");
+    let steps: u64 = TickKind::ALL
+        .iter()
+        .map(|k| b["step"][k.name()]["count"].as_u64().unwrap())
+        .sum();
+    assert_eq!(steps, n("steps"));
+    assert!(b["latency"]["counts"]["p50"].as_f64().unwrap() > 0.0);
+    // Holds the orbit: started on it, judged from the lock on.
+    assert!(v["lock_time_s"].as_f64().is_some(), "never locked: {v}");
+    let tr = v["transverse_rms"].as_f64().unwrap();
+    assert!(tr < 0.01, "transverse RMS {tr} rad");
+    assert_eq!(v["shm_left"].as_array().map(Vec::len), Some(0));
+    let left = eigenorbit_tests::wait_gone(image.to_str().unwrap(), Duration::from_secs(5));
+    assert!(left.is_empty(), "emulator left running: {left:?}");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn realtime_pil_board_that_stops_answering_is_a_typed_error_and_nothing_is_left() {
+    let test = "realtime_pil_board_that_stops_answering_is_a_typed_error_and_nothing_is_left";
+    let Some(image) = board_image(test) else {
+        return;
+    };
+    let dir = scratch("qemu-pil-rt-stop");
+    let image = unique_image(&dir, &image);
+    let tpath = dir.join("t.eorb");
+    std::fs::write(&tpath, table(5.0, 512)).unwrap();
+    let inst = eigenorbit_tests::instance("pilrt");
+    let mut p = eigenorbit_tests::spawn(
+        Path::new(EXE),
+        &[
+            "sim",
+            "run",
+            "--target",
+            "qemu",
+            "--clock",
+            "realtime",
+            "--instance",
+            inst.as_str(),
+            "--table",
+            tpath.to_str().unwrap(),
+            "--image",
+            image.to_str().unwrap(),
+            "--seconds",
+            "30",
+            "--timeout-s",
+            "60",
+        ],
+    );
+    // Wait until the run is under way (the plant is up), then freeze the emulator.
+    assert!(
+        eigenorbit_tests::wait_live(
+            &inst,
+            &["eigenorbit-plant", "eigenorbit-target"],
+            Duration::from_secs(60)
+        ),
+        "the run did not start: {}",
+        p.guard.stderr_tail(20)
+    );
+    std::thread::sleep(Duration::from_millis(500));
+    let qemu = eigenorbit_tests::processes_mentioning(image.to_str().unwrap());
+    assert_eq!(qemu.len(), 1, "{qemu:?}");
+    assert!(eigenorbit_tests::signal(qemu[0], eigenorbit_tests::SIGSTOP));
+    let st = p
+        .guard
+        .wait_until(Instant::now() + Duration::from_secs(30))
+        .expect("wait");
+    let err = p.guard.stderr_rest(40, Duration::from_secs(2));
+    assert!(matches!(st, Some(s) if !s.success()), "{st:?}: {err}");
+    assert!(err.contains("sent no command"), "{err}");
+    let left = eigenorbit_tests::wait_gone(image.to_str().unwrap(), Duration::from_secs(5));
+    assert!(left.is_empty(), "emulator left running: {left:?}");
+    assert!(eigenorbit_tests::wait_gone(inst.as_str(), Duration::from_secs(5)).is_empty());
+    let files = eigenorbit_tests::wait_no_files(&inst, Duration::from_secs(5));
+    assert!(files.is_empty(), "{files:?}");
+    let _ = std::fs::remove_dir_all(&dir);
 }

@@ -128,6 +128,8 @@ impl BoardTiming {
             "start_min_counts": if s.ticks > 0 { s.start_min } else { 0 },
             "start_max_counts": s.start_max,
             "drift_counts": s.drift_counts,
+            "stale_ticks": s.stale_ticks,
+            "dropped_frames": s.dropped_frames,
             "steps": kinds,
             "latency": self.dist(&self.latency, core_hz),
             "final_mode": s.mode,

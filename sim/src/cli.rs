@@ -119,6 +119,10 @@ pub struct PlantOpts {
     /// Log every tick however long the run (same as `--log-every full`).
     #[arg(long)]
     pub log_full: bool,
+    /// Real time: apply the newest command received, whatever frame it answers (a self-timed
+    /// target; `sim run --target qemu --clock realtime` sets it).
+    #[arg(long)]
+    pub newest_command: bool,
 }
 
 impl Default for PlantOpts {
@@ -145,6 +149,7 @@ impl Default for PlantOpts {
             log: None,
             log_every: LogEvery::Auto,
             log_full: false,
+            newest_command: false,
         }
     }
 }
@@ -187,6 +192,9 @@ impl PlantOpts {
         .collect();
         if self.delay {
             a.push("--delay".into());
+        }
+        if self.newest_command {
+            a.push("--newest-command".into());
         }
         for i in &self.impulses {
             a.push(format!("--impulse={i}"));
@@ -255,6 +263,7 @@ impl PlantOpts {
             connect_timeout,
             log: self.log.clone(),
             log_every: self.log_every(),
+            newest_command: self.newest_command,
         })
     }
 }
@@ -449,6 +458,11 @@ pub struct TargetArgs {
     /// `--board qemu`: the target image (default: the release build of `firmware/target-mps2`).
     #[arg(long)]
     pub image: Option<PathBuf>,
+    /// `--board qemu --clock realtime`: run the emulator with `-icount shift=SHIFT,sleep=on`
+    /// (virtual time tied to executed instructions, idle time to real time) instead of on the
+    /// host's clock.
+    #[arg(long, value_name = "SHIFT", value_parser = clap::value_parser!(u8).range(0..=10))]
+    pub icount: Option<u8>,
 }
 
 /// Which board runs the controller.
@@ -488,12 +502,17 @@ pub struct RunArgs {
     #[arg(long)]
     pub flash: Option<PathBuf>,
     /// The board that runs the controller: `sil` or `qemu` (processor in the loop on the
-    /// emulated Cortex-M4F; lockstep over its UART).
+    /// emulated Cortex-M4F over its UART: lockstep, or with `--clock realtime` the board
+    /// self-timed on its SysTick against the plant on the wall clock).
     #[arg(long = "target", value_enum, default_value_t = Board::Sil)]
     pub board: Board,
     /// `--target qemu`: the target image (default: the release build of `firmware/target-mps2`).
     #[arg(long)]
     pub image: Option<PathBuf>,
+    /// `--target qemu --clock realtime`: the emulator's virtual clock tied to executed
+    /// instructions (`-icount shift=SHIFT,sleep=on`) instead of the host's clock (the default).
+    #[arg(long, value_name = "SHIFT", value_parser = clap::value_parser!(u8).range(0..=10))]
+    pub icount: Option<u8>,
     /// Real-time scheduling where permitted: the plant pinned to the first allowed CPU and the
     /// target to the second, both SCHED_FIFO at priority 50 with their memory locked; what
     /// was refused is in the summary (`realtime`) and printed as a warning.
@@ -748,6 +767,16 @@ fn pil_target(
         Clock::Lockstep => a.opts.grace_ms,
         Clock::Realtime => 0,
     };
+    // Real time: the board is self-timed, its virtual clock the host's (`crate::pil`,
+    // docs/architecture.md §10); `--icount SHIFT` ties it to executed instructions instead.
+    let self_timed = a.clock == Clock::Realtime;
+    if self_timed {
+        q.self_timed = true;
+        q.icount = a.icount;
+        q.sleep = true;
+        // Below the relay's own priority, so the relay always gets to drain the board's line.
+        q.fifo = a.rt.fifo.map(|p| (p - 10).max(1));
+    }
     let table = match &a.opts.table {
         Some(p) => Some((
             std::fs::read(p).with_context(|| format!("read {}", p.display()))?,
@@ -760,7 +789,12 @@ fn pil_target(
         table,
         exit_on_shutdown: !a.stay,
         max_idle: Duration::from_secs_f64(a.max_idle_s.max(0.0)),
-        reply_timeout: Duration::from_secs(5),
+        reply_timeout: if self_timed {
+            Duration::from_secs(1)
+        } else {
+            Duration::from_secs(5)
+        },
+        self_timed,
     };
     let r = crate::pil::run_pil_target(inst, a.wait, &cfg, &mut std::io::stdout());
     drop(dir);
@@ -793,13 +827,19 @@ pub fn cmd_run_with(
     if let Some(f) = &a.flash {
         target_args.extend(["--flash".into(), f.display().to_string()]);
     }
+    let mut plant = a.plant.clone();
     if a.board == Board::Qemu {
         target_args.extend(["--board".into(), "qemu".into()]);
         if let Some(i) = &a.image {
             target_args.extend(["--image".into(), i.display().to_string()]);
         }
+        if let Some(s) = a.icount {
+            target_args.push(format!("--icount={s}"));
+        }
+        // Real time: the board is self-timed, so its commands answer whichever frame it took.
+        plant.newest_command |= plant.clock == Clock::Realtime;
     }
-    let mut plant_args = a.plant.to_args();
+    let mut plant_args = plant.to_args();
     if a.realtime {
         let (pc, tc) = crate::realtime::run_cpus().unwrap_or((0, 0));
         for (args, cpu) in [(&mut plant_args, pc), (&mut target_args, tc)] {
@@ -995,7 +1035,8 @@ fn bench_round(exe: &Path, a: &BenchArgs) -> Result<serde_json::Value> {
         json: false,
         board: Board::Sil,
         image: None,
-        realtime: false,
+        icount: None,
+            realtime: false,
     };
     let s = cmd_run(&run)?;
     let _ = std::fs::remove_file(&log);

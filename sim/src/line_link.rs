@@ -20,11 +20,18 @@ use crate::flash_service::{FlashLink, LinkError};
 pub trait Stream: Read + Write + Send {
     /// Sets the read timeout (`None`: block).
     fn set_read_timeout(&mut self, t: Option<Duration>) -> std::io::Result<()>;
+    /// The descriptor to wait on for reading (`None`: not waitable).
+    fn fd(&self) -> Option<std::os::fd::BorrowedFd<'_>> {
+        None
+    }
 }
 
 impl Stream for std::os::unix::net::UnixStream {
     fn set_read_timeout(&mut self, t: Option<Duration>) -> std::io::Result<()> {
         std::os::unix::net::UnixStream::set_read_timeout(self, t)
+    }
+    fn fd(&self) -> Option<std::os::fd::BorrowedFd<'_>> {
+        Some(std::os::fd::AsFd::as_fd(self))
     }
 }
 
@@ -124,38 +131,64 @@ impl LineLink {
             if left.is_zero() {
                 return Ok(None);
             }
-            self.stream
-                .set_read_timeout(Some(left))
-                .map_err(io_err(&self.name))?;
-            let mut buf = [0u8; 1024];
-            let n = match self.stream.read(&mut buf) {
+            if !self.read_some(left)? {
+                return Ok(None);
+            }
+        }
+    }
+
+    /// The descriptor to wait on for what the board sends (`None`: the stream has none).
+    pub fn fd(&self) -> Option<std::os::fd::BorrowedFd<'_>> {
+        self.stream.fd()
+    }
+
+    /// Reads what has arrived (at most one read, waiting at most 1 µs: call it when
+    /// [`LineLink::fd`] is readable) and queues the frames it completes; then the oldest
+    /// queued frame, if any.
+    pub fn poll_frame(&mut self) -> Result<Option<OwnedFrame>, LinkError> {
+        if self.queue.is_empty() {
+            self.read_some(Duration::from_micros(1))?;
+        }
+        Ok(self.queue.pop_front())
+    }
+
+    /// One read of at most `wait`, its bytes fed to the deframer and complete frames queued;
+    /// `false`: nothing arrived.
+    fn read_some(&mut self, wait: Duration) -> Result<bool, LinkError> {
+        self.stream
+            .set_read_timeout(Some(wait.max(Duration::from_micros(1))))
+            .map_err(io_err(&self.name))?;
+        let mut buf = [0u8; 1024];
+        let n = loop {
+            match self.stream.read(&mut buf) {
                 Ok(0) => {
                     return Err(LinkError::Serial(
                         self.name.clone(),
                         "the board closed the line".into(),
                     ));
                 }
-                Ok(n) => n,
+                Ok(n) => break n,
                 Err(e) if matches!(e.kind(), ErrorKind::TimedOut | ErrorKind::WouldBlock) => {
-                    return Ok(None);
+                    return Ok(false);
                 }
                 Err(e) if e.kind() == ErrorKind::Interrupted => continue,
                 Err(e) => return Err(io_err(&self.name)(e)),
-            };
-            for &b in &buf[..n] {
-                match self.deframer.feed(b) {
-                    None => {}
-                    Some(Err(_)) => self.bad_frames += 1,
-                    Some(Ok(raw)) => match Frame::decode(raw) {
-                        Ok(f) => self.queue.push_back(OwnedFrame {
-                            tag: f.tag,
-                            payload: f.payload.to_vec(),
-                        }),
-                        Err(_) => self.bad_frames += 1,
-                    },
-                }
+            }
+        };
+        for &b in &buf[..n] {
+            match self.deframer.feed(b) {
+                None => {}
+                Some(Err(_)) => self.bad_frames += 1,
+                Some(Ok(raw)) => match Frame::decode(raw) {
+                    Ok(f) => self.queue.push_back(OwnedFrame {
+                        tag: f.tag,
+                        payload: f.payload.to_vec(),
+                    }),
+                    Err(_) => self.bad_frames += 1,
+                },
             }
         }
+        Ok(true)
     }
 
     /// Waits (until `deadline`) for a frame of `tag`; frames of other tags are passed to

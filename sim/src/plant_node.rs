@@ -12,6 +12,12 @@
 //! for its command until the next deadline, integrate with it; a command that is not there by
 //! then is a deadline miss and the last command is held (zero-order hold).
 //!
+//! With a self-timed target (the emulated board in a real-time processor-in-the-loop run,
+//! [`PlantRunConfig::newest_command`]) a command answers whichever frame the target took at its
+//! own tick, so the plant applies the newest command it has received, whatever frame it
+//! answers (zero-order hold), and books how old that frame is ([`NewestCounts`]): the window of
+//! tick k ends early only when the command answering frame k itself arrives.
+//!
 //! A slow target is not a missed tick in lockstep: when no command came within
 //! `lockstep_timeout` the plant asks whether the target's node is alive, and while it is the
 //! plant keeps waiting (re-sending the frame), up to `stall_limit`, after which the run stops
@@ -97,6 +103,9 @@ pub struct PlantRunConfig {
     pub log: Option<PathBuf>,
     /// Which ticks the log keeps (`docs/sil.md`, Run log).
     pub log_every: LogEvery,
+    /// Real time: apply the newest command received, whatever frame it answers (a self-timed
+    /// target); off: only the command answering the tick's own frame.
+    pub newest_command: bool,
 }
 
 impl Default for PlantRunConfig {
@@ -111,6 +120,7 @@ impl Default for PlantRunConfig {
             connect_timeout: Duration::from_secs(20),
             log: None,
             log_every: LogEvery::Auto,
+            newest_command: false,
         }
     }
 }
@@ -207,7 +217,34 @@ pub struct PlantSummary {
     /// The real-time scheduling this process asked for and got (`crate::realtime`).
     #[serde(default)]
     pub realtime: crate::realtime::Granted,
+    /// Real time with the newest command applied: how the commands met the ticks.
+    #[serde(default)]
+    pub newest: Option<NewestCounts>,
 }
+
+/// Real time with the newest command applied ([`PlantRunConfig::newest_command`]): how the
+/// commands met the ticks. `age_ticks[a]` counts the ticks that applied a command answering the
+/// frame of `a` ticks before (the last entry: that many or more); with `held_ticks` they add up
+/// to the ticks run.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct NewestCounts {
+    /// Commands received.
+    pub commands: u64,
+    /// Ticks that applied a new command, by the age of the frame it answers (0, 1, 2, ≥ 3).
+    pub age_ticks: [u64; 4],
+    /// Ticks that received no new command (the last one held, or zero after a timeout).
+    pub held_ticks: u64,
+    /// Commands a newer one replaced within the same tick (never applied).
+    pub superseded: u64,
+    /// Commands for a frame no newer than the one applied already (duplicates, out of order).
+    pub out_of_order: u64,
+    /// Commands whose frame's send time was no longer known (older than [`SENT_KEPT`] ticks):
+    /// no latency sample.
+    pub unmatched: u64,
+}
+
+/// Send times kept for the latency of a self-timed target's commands, ticks.
+pub const SENT_KEPT: usize = 256;
 
 /// The active table as the target's telemetry names it.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -296,6 +333,70 @@ fn wait_command(
                     next_resend = Instant::now() + RESEND;
                 }
             }
+        }
+    }
+}
+
+/// The newest command received, for which tick.
+#[derive(Clone, Copy, Debug)]
+struct Newest {
+    tick: u64,
+    torque: [f32; MAX_LINKS],
+    mode: u32,
+    /// From its frame's send to its arrival, µs (NaN: not known).
+    latency_us: f64,
+}
+
+/// Newest-command mode: receives commands until `deadline`, or until the one answering `tick`
+/// itself arrives; keeps the newest in `held` (returns whether a new one came) and books each
+/// command's latency from its frame's send time (`sent`, by tick modulo [`SENT_KEPT`]).
+fn wait_newest(
+    ep: &PlantEndpoint,
+    tick: u64,
+    deadline: Instant,
+    held: &mut Option<Newest>,
+    sent: &[(u64, Option<Instant>); SENT_KEPT],
+    counts: &mut NewestCounts,
+    lat: &mut Stream,
+) -> Result<bool, TransportError> {
+    let mut fresh = false;
+    loop {
+        let now = Instant::now();
+        if now >= deadline {
+            return Ok(fresh);
+        }
+        let Some(c) = ep.command.recv_timeout(deadline - now)? else {
+            continue;
+        };
+        let at = Instant::now();
+        counts.commands += 1;
+        let latency_us = match sent[(c.tick % SENT_KEPT as u64) as usize] {
+            (t, Some(s)) if t == c.tick => {
+                let l = at.saturating_duration_since(s).as_secs_f64() * 1e6;
+                lat.push(l);
+                l
+            }
+            _ => {
+                counts.unmatched += 1;
+                f64::NAN
+            }
+        };
+        if held.is_some_and(|h| c.tick <= h.tick) || c.tick > tick {
+            counts.out_of_order += 1;
+            continue;
+        }
+        if fresh {
+            counts.superseded += 1;
+        }
+        fresh = true;
+        *held = Some(Newest {
+            tick: c.tick,
+            torque: c.torque,
+            mode: c.mode,
+            latency_us,
+        });
+        if c.tick == tick {
+            return Ok(true);
         }
     }
 }
@@ -411,6 +512,10 @@ pub fn run_plant<const N: usize>(
     let mut last_mode = u32::MAX;
     let (mut misses, mut consec, mut timeout_ticks, mut late) = (0u64, 0u32, 0u64, 0u64);
     let mut timed_out = false;
+    let newest_mode = realtime && cfg.newest_command;
+    let mut sent = [(u64::MAX, None::<Instant>); SENT_KEPT];
+    let mut held_cmd: Option<Newest> = None;
+    let mut counts = NewestCounts::default();
     let start = Instant::now()
         + if realtime {
             Duration::from_millis(5)
@@ -436,6 +541,9 @@ pub fn run_plant<const N: usize>(
         }
         if realtime {
             jitter.push(t_send.saturating_duration_since(deadline_k).as_secs_f64() * 1e6);
+        }
+        if newest_mode {
+            sent[(k % SENT_KEPT as u64) as usize] = (k, Some(t_send));
         }
         ep.sensors.send(frame)?;
         // While the target steps (the state is unchanged until the command is applied):
@@ -474,7 +582,33 @@ pub fn run_plant<const N: usize>(
         let resend_fn = || ep.sensors.send(frame);
         let resend = (!realtime && !timed_out)
             .then_some(&resend_fn as &dyn Fn() -> Result<usize, TransportError>);
-        let mut w = wait_command(ep, k, deadline, resend)?;
+        let mut applied_latency = None;
+        let mut w = if newest_mode {
+            let fresh = wait_newest(
+                ep,
+                k,
+                deadline,
+                &mut held_cmd,
+                &sent,
+                &mut counts,
+                &mut lat,
+            )?;
+            let h = held_cmd.filter(|_| fresh);
+            match h {
+                Some(h) => {
+                    counts.age_ticks[(k - h.tick).min(3) as usize] += 1;
+                    applied_latency = Some(h.latency_us);
+                }
+                None => counts.held_ticks += 1,
+            }
+            Waited {
+                torque: h.map(|h| h.torque),
+                mode: h.map(|h| h.mode),
+                late: 0,
+            }
+        } else {
+            wait_command(ep, k, deadline, resend)?
+        };
         if !realtime && !timed_out {
             // Lockstep: a live target is slow, not gone; wait on (module doc).
             while w.torque.is_none() && ep.target_state() == PeerState::Alive {
@@ -494,8 +628,15 @@ pub fn run_plant<const N: usize>(
         let mut latency = f64::NAN;
         match w.torque {
             Some(t) => {
-                latency = t_send.elapsed().as_secs_f64() * 1e6;
-                lat.push(latency);
+                // Newest-command mode books every command's latency as it arrives.
+                latency = match applied_latency {
+                    Some(l) => l,
+                    None => {
+                        let l = t_send.elapsed().as_secs_f64() * 1e6;
+                        lat.push(l);
+                        l
+                    }
+                };
                 for (h, v) in hold.iter_mut().zip(t) {
                     *h = f64::from(v);
                 }
@@ -581,6 +722,7 @@ pub fn run_plant<const N: usize>(
     };
     Ok(PlantSummary {
         realtime: crate::realtime::Granted::default(),
+        newest: newest_mode.then_some(counts),
         instance: instance.to_string(),
         clock: cfg.clock,
         wait: cfg.wait.to_string(),

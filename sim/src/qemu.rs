@@ -120,8 +120,18 @@ pub struct QemuOptions {
     pub start: bool,
     /// Plant silence tolerated before the watchdog clock runs on, ms.
     pub grace_ms: u64,
-    /// `-icount shift`: 2^shift ns of virtual time per instruction.
-    pub icount_shift: u8,
+    /// `-icount shift`: 2^shift ns of virtual time per instruction. `None`: no `-icount`, the
+    /// virtual clock is the host's (QEMU runs the code as fast as it can translate it), so
+    /// SysTick keeps real time however long the code takes to emulate (`docs/architecture.md`
+    /// §10: the real-time processor in the loop).
+    pub icount: Option<u8>,
+    /// Self-timed board (the image's `pace=rt`): it steps at each SysTick tick on the newest
+    /// sensor frame, instead of on every frame as it arrives.
+    pub self_timed: bool,
+    /// Run the emulator SCHED_FIFO at this priority where permitted (`None`: normal priority);
+    /// either way on every CPU, never with the pinning or class of the process that starts it
+    /// (`crate::realtime::for_child`).
+    pub fifo: Option<i32>,
     /// The UART's host end.
     pub serial: Serial,
     /// The emulator's stdout/stderr (semihosting console) go to this file.
@@ -134,8 +144,8 @@ pub struct QemuOptions {
 }
 
 impl QemuOptions {
-    /// Defaults for `image` and `flash`: 1 kHz, start, 250 ms grace, `shift=0`, a socket next
-    /// to the flash file.
+    /// Defaults for `image` and `flash`: 1 kHz, start, 250 ms grace, `shift=0`, lockstep, a
+    /// socket next to the flash file.
     pub fn new(image: &Path, flash: &Path) -> Self {
         let sock = flash.with_extension(format!("{}.sock", std::process::id()));
         QemuOptions {
@@ -144,7 +154,9 @@ impl QemuOptions {
             rate_hz: 1000,
             start: true,
             grace_ms: 250,
-            icount_shift: 0,
+            icount: Some(0),
+            self_timed: false,
+            fifo: None,
             serial: Serial::Socket(sock),
             log: None,
             sleep: true,
@@ -186,18 +198,20 @@ impl QemuOptions {
         }
         a.push("-semihosting-config".into());
         a.push(format!(
-            "enable=on,target=native,arg=eigenorbit,arg=flash={},arg=rate={},arg=start={},arg=grace_ms={}",
+            "enable=on,target=native,arg=eigenorbit,arg=flash={},arg=rate={},arg=start={},arg=grace_ms={},arg=pace={}",
             abs(&self.flash)?,
             self.rate_hz,
             u8::from(self.start),
-            self.grace_ms
+            self.grace_ms,
+            if self.self_timed { "rt" } else { "lockstep" }
         ));
-        a.push("-icount".into());
-        a.push(format!(
-            "shift={},sleep={}",
-            self.icount_shift,
-            if self.sleep { "on" } else { "off" }
-        ));
+        if let Some(shift) = self.icount {
+            a.push("-icount".into());
+            a.push(format!(
+                "shift={shift},sleep={}",
+                if self.sleep { "on" } else { "off" }
+            ));
+        }
         a.push("-kernel".into());
         a.push(abs(&self.image)?);
         Ok(a)
@@ -227,6 +241,7 @@ impl Qemu {
         cmd.args(&args).stdin(Stdio::null());
         // The emulator dies with this process however it ends (SIGKILL included: no drop).
         crate::process::die_with_parent(&mut cmd);
+        crate::realtime::for_child(&mut cmd, opts.fifo);
         match (&opts.log, &opts.serial) {
             (_, Serial::Pty) => {
                 // QEMU names the terminal on stdout or stderr, depending on its version.

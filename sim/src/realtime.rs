@@ -144,6 +144,40 @@ fn last_os_error() -> String {
     std::io::Error::last_os_error().to_string()
 }
 
+/// Sets the scheduling a child of `cmd` starts with, whatever this process runs at: SCHED_FIFO
+/// at `fifo` (best effort: unchanged where refused) or else the normal policy, and every online
+/// CPU (best effort), so a child never inherits this process's real-time class or its pinning
+/// by accident (an emulator pinned at this process's FIFO priority on its CPU could spin there
+/// and starve it).
+#[allow(unsafe_code)]
+pub fn for_child(cmd: &mut std::process::Command, fifo: Option<i32>) -> &mut std::process::Command {
+    use std::os::unix::process::CommandExt;
+    // SAFETY: sysconf takes a name and touches no memory of ours.
+    let online = unsafe { libc::sysconf(libc::_SC_NPROCESSORS_ONLN) }.max(1) as usize;
+    let mut set = empty_set();
+    for cpu in 0..online.min(libc::CPU_SETSIZE as usize) {
+        // SAFETY: `cpu` is below CPU_SETSIZE, the set's capacity.
+        unsafe { libc::CPU_SET(cpu, &mut set) };
+    }
+    let (policy, prio) = match fifo {
+        Some(p) if (1..=99).contains(&p) => (libc::SCHED_FIFO, p),
+        _ => (libc::SCHED_OTHER, 0),
+    };
+    // SAFETY: the closure runs in the forked child before exec and calls only
+    // `sched_setscheduler` and `sched_setaffinity` (system calls, async-signal-safe) on values
+    // made before the fork; it allocates nothing.
+    unsafe {
+        cmd.pre_exec(move || {
+            let p = libc::sched_param {
+                sched_priority: prio,
+            };
+            let _ = libc::sched_setscheduler(0, policy, &p);
+            let _ = libc::sched_setaffinity(0, core::mem::size_of::<libc::cpu_set_t>(), &set);
+            Ok(())
+        })
+    }
+}
+
 /// The CPUs of a two-process run: the plant on the first allowed CPU, the target on the
 /// second (the same one on a single-CPU machine).
 pub fn run_cpus() -> Option<(usize, usize)> {

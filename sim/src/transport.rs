@@ -217,6 +217,37 @@ where
         Ok(last)
     }
 
+    /// Waits up to `timeout` for a sample or for `other` (a file descriptor, e.g. a socket) to
+    /// become readable, whichever comes first, in one `ppoll` on both: the receiver's listener
+    /// and `other`. Returns whether `other` is readable; samples are taken with
+    /// [`Rx::try_recv`]. Without a listener ([`Wait::Spin`]) it polls `other` alone for at most
+    /// 100 µs at a time, so samples are seen at least that often.
+    pub fn wait_or_readable(
+        &self,
+        other: std::os::fd::BorrowedFd<'_>,
+        timeout: Duration,
+    ) -> Result<bool> {
+        use std::os::fd::AsRawFd;
+        if self.sub.has_samples().map_err(ipc("has samples"))? {
+            return Ok(poll_fds(&mut [(other.as_raw_fd(), false)], Duration::ZERO)?[0]);
+        }
+        let Some(l) = &self.listener else {
+            let t = timeout.min(Duration::from_micros(100));
+            return Ok(poll_fds(&mut [(other.as_raw_fd(), false)], t)?[0]);
+        };
+        // SAFETY: the listener's descriptor is valid while the listener lives (it does, borrowed
+        // here); it is only polled, never closed or read through this number.
+        #[allow(unsafe_code)]
+        let lfd = unsafe { l.file_descriptor().native_handle() };
+        let mut fds = [(lfd, false), (other.as_raw_fd(), false)];
+        let r = poll_fds(&mut fds, timeout)?;
+        if r[0] {
+            // Consume the wake-ups, so the listener is not readable again for the same samples.
+            l.try_wait(|_| {}).map_err(ipc("listener try_wait"))?;
+        }
+        Ok(r[1])
+    }
+
     /// Waits up to `timeout` for a sample (check first, then wait, so stale or merged
     /// wake-ups only cost one more loop).
     pub fn recv_timeout(&self, timeout: Duration) -> Result<Option<T>> {
@@ -260,6 +291,40 @@ where
             }
         }
     }
+}
+
+/// `ppoll(2)` on `fds` for reading, up to `timeout`; which of them are readable (an
+/// interrupted wait: none).
+fn poll_fds<const K: usize>(
+    fds: &mut [(std::os::fd::RawFd, bool); K],
+    timeout: Duration,
+) -> Result<[bool; K]> {
+    let mut p = fds.map(|(fd, _)| libc::pollfd {
+        fd,
+        events: libc::POLLIN,
+        revents: 0,
+    });
+    let ts = libc::timespec {
+        tv_sec: timeout.as_secs() as libc::time_t,
+        tv_nsec: libc::c_long::from(timeout.subsec_nanos() as i32),
+    };
+    // SAFETY: `p` is a valid array of K pollfd structs and `ts` a valid timespec, both live for
+    // the call; no signal mask is passed.
+    #[allow(unsafe_code)]
+    let rc = unsafe { libc::ppoll(p.as_mut_ptr(), K as libc::nfds_t, &ts, std::ptr::null()) };
+    if rc < 0 {
+        let e = std::io::Error::last_os_error();
+        if e.kind() == std::io::ErrorKind::Interrupted {
+            terminating()?;
+            return Ok([false; K]);
+        }
+        return Err(TransportError::Ipc {
+            what: "ppoll",
+            message: e.to_string(),
+        });
+    }
+    let ready = |r: i16| r & (libc::POLLIN | libc::POLLHUP | libc::POLLERR) != 0;
+    Ok(p.map(|x| ready(x.revents)))
 }
 
 /// A sending half: publisher plus (optionally) the notifier of its companion event service.

@@ -19,7 +19,9 @@
 //! Emulator command line (`-semihosting-config enable=on,target=native,arg=…`): `flash=PATH`
 //! (the NOR image, created erased if missing; default `eigenorbit-flash.img`), `rate=HZ`
 //! (control rate, default 1000 or the build's `EIGENORBIT_RATE_HZ`), `start=0|1` (start the
-//! controller, default 1), `grace_ms=MS` (default 250).
+//! controller, default 1), `grace_ms=MS` (default 250), `pace=lockstep|rt` (step on every
+//! frame as it arrives, or self-timed: at each SysTick tick on the newest frame that arrived,
+//! `line_io::Pace`; default lockstep).
 #![no_std]
 #![no_main]
 
@@ -44,7 +46,7 @@ use eigenorbit_firmware::table::OrbitTable;
 use eigenorbit_firmware::wire::Mode;
 
 use crate::hw::{Clock, SYSTICK_HZ};
-use crate::line_io::{Held, Line, UartBoard};
+use crate::line_io::{Held, Line, Pace, SelfTimed, UartBoard};
 use crate::nor::HostNor;
 use crate::replay::ReplayBoard;
 use crate::stats::{Stats, kind_of};
@@ -99,6 +101,7 @@ struct Args {
     rate_hz: u32,
     start: bool,
     grace_ms: u32,
+    pace: Pace,
 }
 
 fn parse_args() -> Args {
@@ -108,6 +111,7 @@ fn parse_args() -> Args {
         rate_hz: DEFAULT_RATE_HZ,
         start: true,
         grace_ms: 250,
+        pace: Pace::Lockstep,
     };
     let default = b"eigenorbit-flash.img";
     a.flash[..default.len()].copy_from_slice(default);
@@ -132,6 +136,8 @@ fn parse_args() -> Args {
             b"rate" => a.rate_hz = num().filter(|&r| r >= 1).unwrap_or(a.rate_hz),
             b"start" => a.start = v != b"0",
             b"grace_ms" => a.grace_ms = num().unwrap_or(a.grace_ms),
+            b"pace" if v == b"rt" => a.pace = Pace::SelfTimed,
+            b"pace" if v == b"lockstep" => a.pace = Pace::Lockstep,
             _ => {}
         }
     }
@@ -260,7 +266,7 @@ fn main() -> ! {
     line.send(Tag::Status, &status(&st, ctrl, &store, 0));
 
     let grace_ns = u64::from(args.grace_ms) * 1_000_000;
-    let mut board = UartBoard::new(&mut line, &clock, grace_ns);
+    let mut board = UartBoard::new(&mut line, &clock, grace_ns, args.pace);
     let mut switched: Option<u64> = None;
     let mut load: Option<ActiveLoad<N>> = None;
     loop {
@@ -271,6 +277,9 @@ fn main() -> ! {
             stats.step(kind_of(ctrl, switched.is_some()), d);
             st.last_step = d as u32;
             st.max_step = st.max_step.max(d as u32);
+            if board.pace() == Pace::SelfTimed {
+                stats.latency(board.command_at.saturating_sub(board.tick_at));
+            }
             switched = None;
         }
         if store.take_committed() {
@@ -303,7 +312,9 @@ fn main() -> ! {
         }
         if let Some(h) = board.take_held() {
             let bad = board.line().bad_frames;
+            let timed = (board.pace() == Pace::SelfTimed).then_some(board.timed);
             let mut fw = Firmware {
+                timed,
                 st: &mut st,
                 ctrl,
                 store: &mut store,
@@ -343,6 +354,8 @@ fn idle_load(
 
 /// The board's state that serving a frame or a timing run works on.
 struct Firmware<'a> {
+    /// A self-timed run's counts (`None`: lockstep).
+    timed: Option<SelfTimed>,
     st: &'a mut State,
     ctrl: &'a mut Controller<N>,
     store: &'a mut Store,
@@ -378,7 +391,7 @@ fn control(h: &Held, fw: &mut Firmware<'_>, line: &mut Line) {
         Some(Control::Stop) => fw.ctrl.stop(),
         Some(Control::Halt(code)) => hw::exit(code == 0),
         Some(Control::Report) => {
-            let s = TimingSummary {
+            let mut s = TimingSummary {
                 rate_hz: fw.st.rate_hz,
                 core_hz: 0,
                 period_counts: fw.clock.period(),
@@ -391,6 +404,16 @@ fn control(h: &Held, fw: &mut Firmware<'_>, line: &mut Line) {
                 stack_used: hw::stack_used() as u32,
                 ..TimingSummary::default()
             };
+            if let Some(t) = fw.timed {
+                // Self-timed: ticks of the run (stepped, stale or skipped), not steps.
+                s.ticks = t.ticks();
+                s.overruns = t.overruns;
+                s.skipped = t.skipped;
+                s.stale_ticks = t.stale();
+                s.dropped_frames = t.dropped;
+                s.start_min = t.start_min;
+                s.start_max = t.start_max;
+            }
             fw.stats.send(&s, line);
         }
         Some(Control::Profile) => {

@@ -1,8 +1,8 @@
 //! `eigenorbit timing`: the arguments of the control loop's fixed-rate timing
 //! ([`crate::timing`]) and its report as text, JSON or a step-time histogram figure.
 //!
-//! A run with deadline overruns (or SIL deadline misses) exits non-zero unless
-//! `--allow-overruns`.
+//! A run with deadline overruns (or SIL deadline misses, or real-time PIL misses on either
+//! side) exits non-zero unless `--allow-overruns`.
 
 use eigenorbit_sim::outln;
 use std::path::PathBuf;
@@ -10,18 +10,22 @@ use std::path::PathBuf;
 use anyhow::{Context, Result, bail};
 use clap::Args;
 use eigenorbit_firmware::line::TickKind;
-use eigenorbit_sim::cli::Board;
 use serde_json::json;
 
 use crate::plot::plot_steps;
-use crate::timing::{QemuTiming, SlowSteps, TimingOptions, time_on_qemu, time_on_sil};
+use eigenorbit_sim::runner::RunSummary;
+use crate::timing::{
+    QemuTiming, SlowSteps, TimingOptions, TimingTarget, time_on_pil_rt, time_on_qemu, time_on_sil,
+};
 
 /// `eigenorbit timing`
 #[derive(Debug, Args)]
 pub struct TimingArgs {
-    /// `qemu` (the emulated board, deterministic) or `sil` (the host's real-time run).
-    #[arg(long, value_enum, default_value_t = Board::Qemu)]
-    pub target: Board,
+    /// `qemu` (the emulated board on replayed frames, deterministic), `qemu-rt` (the emulated
+    /// board self-timed against the plant on the wall clock: real-time processor in the loop)
+    /// or `sil` (the host's real-time run).
+    #[arg(long, value_enum, default_value_t = TimingTarget::Qemu)]
+    pub target: TimingTarget,
     /// Control rate, Hz.
     #[arg(long, default_value_t = 1000)]
     pub rate: u32,
@@ -56,10 +60,15 @@ pub struct TimingArgs {
     /// Step-time histogram figure (PNG).
     #[arg(long)]
     pub plot: Option<PathBuf>,
-    /// sil: run at normal priority, unpinned (default: each process on a CPU of its own,
-    /// SCHED_FIFO and locked memory where the OS permits it, a warning naming what it did not).
+    /// sil, qemu-rt: run at normal priority, unpinned (default: each process on a CPU of its
+    /// own, SCHED_FIFO and locked memory where the OS permits it, a warning naming what it did
+    /// not).
     #[arg(long)]
     pub no_realtime: bool,
+    /// qemu-rt: the emulator's virtual clock tied to executed instructions
+    /// (`-icount shift=SHIFT,sleep=on`) instead of the host's clock (the default).
+    #[arg(long, value_name = "SHIFT", value_parser = clap::value_parser!(u8).range(0..=10))]
+    pub icount: Option<u8>,
     /// Test hook (images built with `test-hooks`): slow these steps, `FROM:COUNT:INSTRUCTIONS`.
     #[arg(long, hide = true, value_parser = parse_slow)]
     pub slow: Option<SlowSteps>,
@@ -95,10 +104,12 @@ pub fn run(a: &TimingArgs) -> Result<()> {
         image: a.image.clone(),
         slow: a.slow,
         realtime: !a.no_realtime,
+        icount: a.icount,
     };
     match a.target {
-        Board::Qemu => run_qemu(a, &o),
-        Board::Sil => run_sil(a, &o),
+        TimingTarget::Qemu => run_qemu(a, &o),
+        TimingTarget::QemuRt => run_pil_rt(a, &o),
+        TimingTarget::Sil => run_sil(a, &o),
     }
 }
 
@@ -214,11 +225,11 @@ fn run_qemu(a: &TimingArgs, o: &TimingOptions) -> Result<()> {
     Ok(())
 }
 
-fn run_sil(a: &TimingArgs, o: &TimingOptions) -> Result<()> {
-    let s = time_on_sil(o)?;
-    let p = &s.plant;
-    let procs = [("plant", &p.realtime), ("target", &s.target.realtime)];
-    if o.realtime {
+/// Warns about the real-time scheduling a run did not get; whether all of it was granted, as
+/// JSON (`pinned`, `sched_fifo`, `mlockall`).
+fn scheduling(s: &RunSummary, realtime: bool) -> serde_json::Value {
+    let procs = [("plant", &s.plant.realtime), ("target", &s.target.realtime)];
+    if realtime {
         for (who, g) in procs {
             for r in &g.refused {
                 eprintln!("warning: {who}: {r}; its figures include the host's scheduling stalls");
@@ -231,6 +242,150 @@ fn run_sil(a: &TimingArgs, o: &TimingOptions) -> Result<()> {
     }
     let granted =
         |f: fn(&eigenorbit_sim::realtime::Granted) -> bool| procs.iter().all(|(_, g)| f(g));
+    json!({
+        "pinned": granted(|g| g.cpu.is_some()),
+        "sched_fifo": granted(|g| g.fifo.is_some()),
+        "mlockall": granted(|g| g.memory_locked),
+    })
+}
+
+/// Prints what each process got.
+fn print_scheduling(s: &RunSummary) -> Result<()> {
+    for (who, g) in [("plant", &s.plant.realtime), ("target", &s.target.realtime)] {
+        outln!(
+            "{who}: CPU {}, {}, memory {}",
+            g.cpu.map_or("not pinned".to_string(), |c| c.to_string()),
+            g.fifo
+                .map_or("normal priority".to_string(), |f| format!("SCHED_FIFO {f}")),
+            if g.memory_locked {
+                "locked"
+            } else {
+                "not locked"
+            }
+        )?;
+    }
+    Ok(())
+}
+
+fn run_pil_rt(a: &TimingArgs, o: &TimingOptions) -> Result<()> {
+    let r = time_on_pil_rt(o)?;
+    let s = &r.run;
+    let p = &s.plant;
+    let sched = scheduling(s, o.realtime);
+    let board = s.target.board.clone().unwrap_or_default();
+    let steps = &board["steps"];
+    let newest = p.newest.clone().unwrap_or_default();
+    let f = &r.figures;
+    let board_misses = steps["overruns"].as_u64().unwrap_or(0) + steps["skipped"].as_u64().unwrap_or(0);
+    let v = json!({
+        "target": "qemu-rt",
+        "rate_hz": a.rate,
+        "clock": match o.icount {
+            Some(s) => format!("-icount shift={s},sleep=on"),
+            None => "host (no -icount)".to_string(),
+        },
+        "ticks": p.ticks,
+        "wall_seconds": p.wall_seconds,
+        "plant": {
+            "deadline_misses": p.deadline_misses,
+            "command_timeout_ticks": p.command_timeout_ticks,
+            "commands": newest,
+            "latency_us": p.latency_us,
+            "publish_jitter_us": p.publish_jitter_us,
+        },
+        "board": {
+            "ticks": steps["ticks"],
+            "steps": board["end"]["frames"],
+            "stale_ticks": steps["stale_ticks"],
+            "dropped_frames": steps["dropped_frames"],
+            "overruns": steps["overruns"],
+            "skipped": steps["skipped"],
+            "start_jitter_counts": steps["start_jitter_counts"],
+            "step": steps["steps"],
+            "latency": steps["latency"],
+            "instructions_per_count": steps["instructions_per_count"],
+            "final_mode": board["end"]["mode"],
+        },
+        "relay": { "commands": s.target.frames, "mode_events": s.target.mode_events },
+        "transverse_rms": f.transverse_rms,
+        "energy_error_rel": f.energy_error_rel,
+        "effort_ratio": f.effort_ratio,
+        "torque_rms": f.torque_rms,
+        "lock_time_s": f.lock_time_s,
+        "window_start": f.window_start,
+        "balance_residual": p.balance_residual,
+        "scheduling": sched,
+        "realtime": { "plant": p.realtime, "target": s.target.realtime },
+        "shm_left": s.shm_left,
+    });
+    if a.json {
+        outln!("{}", serde_json::to_string_pretty(&v)?)?;
+    } else {
+        let b = &v["board"];
+        outln!(
+            "real-time PIL {} Hz, {} ticks in {:.3} s wall; emulator clock: {}",
+            a.rate,
+            p.ticks,
+            p.wall_seconds,
+            v["clock"].as_str().unwrap_or("")
+        )?;
+        print_scheduling(s)?;
+        outln!(
+            "plant: deadline misses (no new command in a tick) {}, zero-torque ticks {}; applied command answering the frame 0/1/2/≥3 ticks back: {:?}; superseded {}, out of order {}",
+            p.deadline_misses,
+            p.command_timeout_ticks,
+            newest.age_ticks,
+            newest.superseded,
+            newest.out_of_order
+        )?;
+        outln!(
+            "command latency (plant send → command received) µs: p50 {:.1} p99 {:.1} p99.9 {:.1} max {:.1}; publish jitter p99 {:.1} max {:.1}",
+            p.latency_us.p50,
+            p.latency_us.p99,
+            p.latency_us.p999,
+            p.latency_us.max,
+            p.publish_jitter_us.p99,
+            p.publish_jitter_us.max
+        )?;
+        outln!(
+            "board: {} ticks, {} steps, stale ticks {}, dropped frames {}, overruns {}, skipped {}, step start jitter {} counts",
+            b["ticks"], b["steps"], b["stale_ticks"], b["dropped_frames"], b["overruns"], b["skipped"], b["start_jitter_counts"]
+        )?;
+        for k in TickKind::ALL {
+            let d = &b["step"][k.name()];
+            if d["count"].as_u64().unwrap_or(0) == 0 {
+                continue;
+            }
+            outln!(
+                "  {:<10} {:>7} steps, p50 {:.0} max {:.0} counts",
+                k.name(),
+                d["count"],
+                d["counts"]["p50"].as_f64().unwrap_or(0.0),
+                d["counts"]["max"].as_f64().unwrap_or(0.0)
+            )?;
+        }
+        outln!(
+            "control: transverse RMS {:.6} rad, energy error {:.4e}, ρ {:.6}, lock {:?} s",
+            f.transverse_rms,
+            f.energy_error_rel,
+            f.effort_ratio,
+            f.lock_time_s
+        )?;
+    }
+    if (p.deadline_misses > 0 || board_misses > 0) && !a.allow_overruns {
+        bail!(
+            "{} of {} plant ticks got no new command, the board overran or skipped {board_misses} ticks",
+            p.deadline_misses,
+            p.ticks
+        );
+    }
+    Ok(())
+}
+
+fn run_sil(a: &TimingArgs, o: &TimingOptions) -> Result<()> {
+    let s = time_on_sil(o)?;
+    let p = &s.plant;
+    let sched = scheduling(&s, o.realtime);
     let v = json!({
         "target": "sil",
         "rate_hz": a.rate,
@@ -240,9 +395,9 @@ fn run_sil(a: &TimingArgs, o: &TimingOptions) -> Result<()> {
         "publish_jitter_us": p.publish_jitter_us,
         "tick_period_us": p.tick_period_us,
         "wall_seconds": p.wall_seconds,
-        "pinned": granted(|g| g.cpu.is_some()),
-        "sched_fifo": granted(|g| g.fifo.is_some()),
-        "mlockall": granted(|g| g.memory_locked),
+        "pinned": sched["pinned"],
+        "sched_fifo": sched["sched_fifo"],
+        "mlockall": sched["mlockall"],
         "realtime": { "plant": p.realtime, "target": s.target.realtime },
     });
     if a.json {
@@ -254,19 +409,7 @@ fn run_sil(a: &TimingArgs, o: &TimingOptions) -> Result<()> {
             p.ticks,
             p.deadline_misses
         )?;
-        for (who, g) in procs {
-            outln!(
-                "{who}: CPU {}, {}, memory {}",
-                g.cpu.map_or("not pinned".to_string(), |c| c.to_string()),
-                g.fifo
-                    .map_or("normal priority".to_string(), |f| format!("SCHED_FIFO {f}")),
-                if g.memory_locked {
-                    "locked"
-                } else {
-                    "not locked"
-                }
-            )?;
-        }
+        print_scheduling(&s)?;
         outln!(
             "command latency µs: p50 {:.1} p99 {:.1} p99.9 {:.1} max {:.1}",
             p.latency_us.p50,
