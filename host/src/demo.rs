@@ -272,7 +272,7 @@ pub fn run_demo(a: &DemoOptions) -> Result<DemoReport> {
         board: a.board,
         image: a.image.clone(),
         icount: None,
-            realtime: false,
+        realtime: false,
     };
     let mut flashed: Option<FlashReport> = None;
     let s = eigenorbit_sim::cli::cmd_run_with(&run, &mut |inst| {

@@ -28,12 +28,12 @@ use eigenorbit_firmware::model::{Fingerprint, Model, point_mass_preset};
 use eigenorbit_firmware::table::{MAX_SAMPLES, OrbitTable};
 use eigenorbit_sim::board_report::BoardTiming;
 use eigenorbit_sim::cli::{Board, PlantOpts, RunArgs, TargetOpts};
-use eigenorbit_sim::runlog::RunLog;
-use eigenorbit_sim::target::TableSource;
 use eigenorbit_sim::files::PrivateDir;
 use eigenorbit_sim::plant_node::Clock;
 use eigenorbit_sim::qemu::{QemuLink, QemuOptions, Serial, default_image};
+use eigenorbit_sim::runlog::RunLog;
 use eigenorbit_sim::runner::RunSummary;
+use eigenorbit_sim::target::TableSource;
 use eigenorbit_sim::transport::Wait;
 
 use crate::eval::{RunFigures, brake_orbit_table, figures_after_lock};
@@ -231,7 +231,6 @@ pub fn time_on_sil(o: &TimingOptions) -> Result<RunSummary> {
     let r = (|| -> Result<RunSummary> {
         std::fs::write(&table_path, table_bytes(o.table.as_deref())?)?;
         let run = RunArgs {
-            instance: None,
             plant: PlantOpts {
                 seconds: o.seconds,
                 clock: Clock::Realtime,
@@ -244,15 +243,8 @@ pub fn time_on_sil(o: &TimingOptions) -> Result<RunSummary> {
                 grace_ms: 0,
                 ..TargetOpts::default()
             },
-            summary: None,
-            exe: None,
-            timeout_s: None,
-            json: false,
-            flash: None,
-            board: Board::Sil,
-            image: None,
-            icount: None,
             realtime: o.realtime,
+            ..RunArgs::default()
         };
         eigenorbit_sim::cli::cmd_run(&run)
     })();
@@ -299,7 +291,6 @@ pub fn time_on_pil_rt(o: &TimingOptions) -> Result<PilRealtime> {
         let list = |v: &[f32; 2]| format!("{},{}", v[0], v[1]);
         let log_path = dir.join("run.csv");
         let run = RunArgs {
-            instance: None,
             plant: PlantOpts {
                 plant_model: plant_path.display().to_string(),
                 seconds: o.seconds,
@@ -317,15 +308,11 @@ pub fn time_on_pil_rt(o: &TimingOptions) -> Result<PilRealtime> {
                 grace_ms: 0,
                 ..TargetOpts::default()
             },
-            summary: None,
-            exe: None,
-            timeout_s: None,
-            json: false,
-            flash: None,
             board: Board::Qemu,
             image: o.image.clone(),
             icount: o.icount,
             realtime: o.realtime,
+            ..RunArgs::default()
         };
         let run = eigenorbit_sim::cli::cmd_run(&run)?;
         let log = RunLog::read_csv(&log_path)?;

@@ -154,6 +154,26 @@ impl Default for PlantOpts {
     }
 }
 
+impl Default for RunArgs {
+    /// The command line's defaults (a fresh instance, the SIL target, no summary file).
+    fn default() -> Self {
+        Self {
+            instance: None,
+            plant: PlantOpts::default(),
+            target: TargetOpts::default(),
+            summary: None,
+            exe: None,
+            timeout_s: None,
+            json: false,
+            flash: None,
+            board: Board::Sil,
+            image: None,
+            icount: None,
+            realtime: false,
+        }
+    }
+}
+
 impl Default for TargetOpts {
     /// The command line's defaults (checked against clap's in a test).
     fn default() -> Self {
@@ -1036,7 +1056,7 @@ fn bench_round(exe: &Path, a: &BenchArgs) -> Result<serde_json::Value> {
         board: Board::Sil,
         image: None,
         icount: None,
-            realtime: false,
+        realtime: false,
     };
     let s = cmd_run(&run)?;
     let _ = std::fs::remove_file(&log);

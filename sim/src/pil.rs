@@ -11,8 +11,11 @@
 //!   the virtual target does, so the board steps once per tick.
 //! - real time: the board is self-timed (the image's `pace=rt`: it steps at each of its SysTick
 //!   ticks on the newest frame that has arrived), so the relay only forwards, both ways, as
-//!   soon as something arrives: one `ppoll` on the sensor listener and the UART socket. A board
-//!   that stops answering while frames go to it is an error ([`PilError::NoAnswer`]).
+//!   soon as something arrives: one `ppoll` on the sensor listener and the UART socket. At most
+//!   [`IN_FLIGHT`] frames newer than the board's last command are on the line; a newer one
+//!   waits in the relay in place of the one before (that one is dropped, counted), so a board
+//!   the emulator cannot keep at pace reads the newest frame, never a backlog in the socket. A
+//!   board that stops answering while frames go to it is an error ([`PilError::NoAnswer`]).
 
 use std::io::Write;
 use std::time::{Duration, Instant};
@@ -20,7 +23,7 @@ use std::time::{Duration, Instant};
 use eigenorbit_firmware::flash::{FlashError, FlashResponse, UpdateError, update_requests};
 use eigenorbit_firmware::line::{Cmd, Control, Sensor, Status, Tag, Tele};
 use eigenorbit_firmware::model::Fingerprint;
-use eigenorbit_firmware::wire::{Command, Mode, Telemetry, status};
+use eigenorbit_firmware::wire::{Command, Mode, SensorFrame, Telemetry, status};
 
 use crate::board_report::BoardTiming;
 use crate::flash_service::{FlashLink, IoxFlashServer, LinkError};
@@ -55,6 +58,9 @@ pub enum PilError {
     #[error("the real-time relay needs the board's UART on a socket")]
     NotWaitable,
 }
+
+/// Real time: frames on the line newer than the board's last command, at most.
+pub const IN_FLIGHT: u64 = 2;
 
 /// How the PIL target end runs.
 #[derive(Clone, Debug)]
@@ -187,7 +193,11 @@ impl Relay<'_> {
                 tick,
                 mode: mode_name(self.mode),
             };
-            let _ = writeln!(self.out, "{}", serde_json::to_string(&ev).unwrap_or_default());
+            let _ = writeln!(
+                self.out,
+                "{}",
+                serde_json::to_string(&ev).unwrap_or_default()
+            );
             let _ = self.out.flush();
             self.summary.mode_events.push(ev);
         }
@@ -206,9 +216,12 @@ impl Relay<'_> {
     fn realtime(&mut self) -> Result<(), PilError> {
         let ep = self.ep;
         let mut last_frame = Instant::now();
-        // The oldest frame sent since the board's last command (none: all answered).
+        // Since when frames on the line wait for a command (none: all answered).
         let mut unanswered_since: Option<Instant> = None;
         let mut passes = 0u64;
+        // The newest frame the board answered, the newest sent, and one waiting to be sent.
+        let (mut answered, mut sent): (Option<u64>, Option<u64>) = (None, None);
+        let mut waiting: Option<SensorFrame> = None;
         loop {
             passes += 1;
             // Flashing is for before the run (the plant's first frame), as in lockstep between
@@ -218,8 +231,7 @@ impl Relay<'_> {
             }
             let readable = {
                 let fd = self.link.fd().ok_or(PilError::NotWaitable)?;
-                ep.sensors
-                    .wait_or_readable(fd, Duration::from_millis(5))?
+                ep.sensors.wait_or_readable(fd, Duration::from_millis(5))?
             };
             let mut shutdown = false;
             while let Some(f) = ep.sensors.try_recv()? {
@@ -228,8 +240,9 @@ impl Relay<'_> {
                     shutdown = self.cfg.exit_on_shutdown;
                     continue;
                 }
-                self.link.send(Tag::Sensor, &Sensor(f))?;
-                unanswered_since.get_or_insert(last_frame);
+                if waiting.replace(f).is_some() {
+                    self.summary.relay_dropped += 1;
+                }
             }
             if readable {
                 while let Some(fr) = self.link.poll_frame()? {
@@ -238,7 +251,10 @@ impl Relay<'_> {
                             let c: Cmd = fr.message(Tag::Command).map_err(|_| LinkError::Frame)?;
                             ep.command.send(c.0)?;
                             self.summary.frames += 1;
-                            unanswered_since = None;
+                            let a = answered.map_or(c.0.tick, |a| a.max(c.0.tick));
+                            answered = Some(a);
+                            // Frames still in flight: the board's silence counts from now.
+                            unanswered_since = sent.is_some_and(|s| s > a).then(Instant::now);
                             self.command_seen(c.0.tick, &c.0);
                         }
                         Tag::Telemetry => {
@@ -250,6 +266,18 @@ impl Relay<'_> {
                         _ => {}
                     }
                 }
+            }
+            let in_flight = match (sent, answered) {
+                (Some(s), Some(a)) => s.saturating_sub(a),
+                (Some(s), None) => s + 1,
+                (None, _) => 0,
+            };
+            if in_flight < IN_FLIGHT
+                && let Some(f) = waiting.take()
+            {
+                self.link.send(Tag::Sensor, &Sensor(f))?;
+                sent = Some(f.tick);
+                unanswered_since.get_or_insert_with(Instant::now);
             }
             if shutdown {
                 return Ok(());

@@ -584,15 +584,7 @@ pub fn run_plant<const N: usize>(
             .then_some(&resend_fn as &dyn Fn() -> Result<usize, TransportError>);
         let mut applied_latency = None;
         let mut w = if newest_mode {
-            let fresh = wait_newest(
-                ep,
-                k,
-                deadline,
-                &mut held_cmd,
-                &sent,
-                &mut counts,
-                &mut lat,
-            )?;
+            let fresh = wait_newest(ep, k, deadline, &mut held_cmd, &sent, &mut counts, &mut lat)?;
             let h = held_cmd.filter(|_| fresh);
             match h {
                 Some(h) => {

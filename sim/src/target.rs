@@ -322,6 +322,10 @@ pub struct TargetSummary {
     pub frames: u64,
     /// Repeated frames answered from the cache.
     pub repeats: u64,
+    /// Real-time processor in the loop: frames the relay replaced by a newer one before the
+    /// board could take them (`crate::pil::IN_FLIGHT`).
+    #[serde(default)]
+    pub relay_dropped: u64,
     /// Final controller mode.
     pub mode: String,
     /// Mode changes seen.

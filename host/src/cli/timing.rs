@@ -13,10 +13,10 @@ use eigenorbit_firmware::line::TickKind;
 use serde_json::json;
 
 use crate::plot::plot_steps;
-use eigenorbit_sim::runner::RunSummary;
 use crate::timing::{
     QemuTiming, SlowSteps, TimingOptions, TimingTarget, time_on_pil_rt, time_on_qemu, time_on_sil,
 };
+use eigenorbit_sim::runner::RunSummary;
 
 /// `eigenorbit timing`
 #[derive(Debug, Args)]
@@ -276,7 +276,8 @@ fn run_pil_rt(a: &TimingArgs, o: &TimingOptions) -> Result<()> {
     let steps = &board["steps"];
     let newest = p.newest.clone().unwrap_or_default();
     let f = &r.figures;
-    let board_misses = steps["overruns"].as_u64().unwrap_or(0) + steps["skipped"].as_u64().unwrap_or(0);
+    let board_misses =
+        steps["overruns"].as_u64().unwrap_or(0) + steps["skipped"].as_u64().unwrap_or(0);
     let v = json!({
         "target": "qemu-rt",
         "rate_hz": a.rate,
@@ -306,7 +307,11 @@ fn run_pil_rt(a: &TimingArgs, o: &TimingOptions) -> Result<()> {
             "instructions_per_count": steps["instructions_per_count"],
             "final_mode": board["end"]["mode"],
         },
-        "relay": { "commands": s.target.frames, "mode_events": s.target.mode_events },
+        "relay": {
+            "commands": s.target.frames,
+            "dropped": s.target.relay_dropped,
+            "mode_events": s.target.mode_events,
+        },
         "transverse_rms": f.transverse_rms,
         "energy_error_rel": f.energy_error_rel,
         "effort_ratio": f.effort_ratio,
@@ -348,8 +353,15 @@ fn run_pil_rt(a: &TimingArgs, o: &TimingOptions) -> Result<()> {
             p.publish_jitter_us.max
         )?;
         outln!(
-            "board: {} ticks, {} steps, stale ticks {}, dropped frames {}, overruns {}, skipped {}, step start jitter {} counts",
-            b["ticks"], b["steps"], b["stale_ticks"], b["dropped_frames"], b["overruns"], b["skipped"], b["start_jitter_counts"]
+            "board: {} ticks, {} steps, stale ticks {}, dropped frames {} (and {} in the relay), overruns {}, skipped {}, step start jitter {} counts",
+            b["ticks"],
+            b["steps"],
+            b["stale_ticks"],
+            b["dropped_frames"],
+            s.target.relay_dropped,
+            b["overruns"],
+            b["skipped"],
+            b["start_jitter_counts"]
         )?;
         for k in TickKind::ALL {
             let d = &b["step"][k.name()];
