@@ -160,7 +160,7 @@ use crate::frame_check::{
 use crate::model::{Matrix, Model, Vector};
 use crate::observer::{Observer, ObserverConfig, ObserverState};
 use crate::table::{OrbitKind, OrbitTable, TableError};
-use crate::table_load::ModelPass;
+use crate::table_load::{ModelPass, SampleSpeeds};
 use crate::tracker::{PhaseEstimate, Tracker, TrackerConfig, TrackerState};
 use crate::wire::{Command, MAX_LINKS, Mode, SensorFrame, Telemetry, flags};
 
@@ -583,11 +583,46 @@ struct AdaptWindow {
     disturbed: bool,
 }
 
+/// What the controller derives from a table with its configuration, besides the table itself:
+/// computed for an incoming table before its flip ([`Controller::stage_checked_table`]) and
+/// copied in at the flip, so the flip does no pass over the samples.
+#[derive(Clone, Copy, Debug)]
+struct OnTable<const N: usize> {
+    seed_dir: Vector<f32, N>,
+    path_top: f32,
+    pump_bound: f32,
+    capture_bound: f32,
+    gains: Gains,
+    speed_limit: Vector<f32, N>,
+}
+
+/// Why a step of a table switch on the controller's two slots did nothing
+/// ([`Controller::incoming_table`], [`Controller::stage_checked_table`],
+/// [`Controller::flip_table`]). The active table is untouched by every one of them.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum SwitchError {
+    /// A staged table waits in the inactive slot for its flip: the slot is not handed out to
+    /// a second load until it is flipped in ([`Controller::flip_table`]) or dropped
+    /// ([`Controller::drop_incoming`]).
+    Pending,
+    /// The inactive slot holds no table to stage (a failed load leaves it empty).
+    Empty,
+    /// No staged table to flip in.
+    NotStaged,
+    /// The controller cannot fly the incoming table (the verdict of
+    /// [`Controller::try_load_table`]); the active table stays.
+    Refused(TableError),
+}
+
 /// The controller's parameters: the configuration, the controller's model (and its frictionless
-/// copy, the observer's predictor), the active table, and what is derived from them once per
-/// change (observer gains, tracker configuration, law gains, seed direction). A tick only reads
-/// them; they change on [`Controller::set_config`], [`Controller::load_table`] and
-/// [`Controller::clear_table`].
+/// copy, the observer's predictor), two table slots (the active table and the incoming one),
+/// and what is derived from them once per change (observer gains, tracker configuration, law
+/// gains, seed direction). A tick only reads them; they change on [`Controller::set_config`],
+/// [`Controller::load_table`], [`Controller::flip_table`] and [`Controller::clear_table`].
+///
+/// A switch fills the inactive slot in place (a loader's bounded steps in idle time,
+/// [`Controller::incoming_table`]), stages it (the verdict and every derived quantity, from the
+/// loader's pass) and flips the active index at a step boundary: no table is copied or swapped.
 #[derive(Clone, Debug)]
 pub struct ControllerParams<const N: usize> {
     config: ControllerConfig,
@@ -598,7 +633,16 @@ pub struct ControllerParams<const N: usize> {
     frames: FrameCheck,
     observer: Observer,
     tracker: Tracker,
-    table: Option<OrbitTable<N>>,
+    /// The two table slots; `tables[active]` is the active table, the other the incoming one.
+    tables: [Option<OrbitTable<N>>; 2],
+    /// The active slot (0 or 1).
+    active: usize,
+    /// Per slot: its table's sample speeds and path top, J (what the derived quantities come
+    /// from, kept so a configuration change re-derives them without a pass).
+    speeds: [SampleSpeeds<N>; 2],
+    tops: [f32; 2],
+    /// The incoming slot's derived quantities once it is staged (checked, waiting for its flip).
+    staged: Option<OnTable<N>>,
     /// Unit direction of the orbit's fastest velocity (acquisition seed).
     seed_dir: Vector<f32, N>,
     /// The highest potential on the active orbit's path, J (U_top of the path capture).
@@ -794,7 +838,11 @@ impl<const N: usize> ControllerParams<N> {
             frames: frame_check(&config),
             observer: Observer::new(config.observer, period_s(&config)),
             tracker: Tracker::new(config.tracker),
-            table: None,
+            tables: [None, None],
+            active: 0,
+            speeds: [SampleSpeeds::new(); 2],
+            tops: [0.0; 2],
+            staged: None,
             seed_dir: Vector::zeros(),
             path_top: 0.0,
             pump_bound: 0.0,
@@ -821,7 +869,7 @@ impl<const N: usize> ControllerParams<N> {
 
     /// The active table, if any.
     pub fn table(&self) -> Option<&OrbitTable<N>> {
-        self.table.as_ref()
+        self.tables[self.active & 1].as_ref()
     }
 
     /// The observer's parameters.
@@ -844,32 +892,32 @@ impl<const N: usize> ControllerParams<N> {
         self.update_gains();
     }
 
-    /// Swaps `table` with the active one (the old table, if any, comes back in `table`) and
-    /// derives the new one's gains and seed direction; `None` drops the active table. `top`:
-    /// the path's top U if already known (from a model pass on this model,
-    /// [`ModelPass::path_top`]), so the swap does not evaluate the model per sample again.
-    fn swap_table_topped(&mut self, table: &mut Option<OrbitTable<N>>, top: Option<f32>) {
-        core::mem::swap(&mut self.table, table);
-        let Some(table) = self.table.as_ref() else {
-            self.clear_table();
-            return;
-        };
-        // Fastest point of the orbit: the seed direction that starts a swing from rest.
-        let mut best = (0usize, -1.0f32);
-        for (k, p) in table.samples().iter().enumerate() {
-            let v2: f32 = p.qd.iter().map(|v| v * v).sum();
-            if v2 > best.1 {
-                best = (k, v2);
-            }
+    /// The inactive slot, for a load to fill in place (`Err(Pending)` while a staged table
+    /// waits there for its flip).
+    fn incoming_mut(&mut self) -> Result<&mut Option<OrbitTable<N>>, SwitchError> {
+        if self.staged.is_some() {
+            return Err(SwitchError::Pending);
         }
-        let p = table.sample(best.0);
-        let norm = libm::sqrtf(best.1.max(0.0));
-        self.seed_dir = Vector::from_fn(|i, _| if norm > 0.0 { p.qd[i] / norm } else { 0.0 });
+        Ok(&mut self.tables[(self.active + 1) & 1])
+    }
+
+    /// Stages the incoming table: its sample speeds and path top recorded, every derived
+    /// quantity computed for it (`OnTable`), so [`Self::flip`] only copies them in.
+    fn stage(&mut self, speeds: SampleSpeeds<N>, top: f32) {
+        let slot = (self.active + 1) & 1;
+        self.speeds[slot] = speeds;
+        self.tops[slot] = top;
+        self.staged = Some(self.derive(slot));
+    }
+
+    /// The incoming table's sample speeds and path top by passes over its samples (the path
+    /// top from `top` if a model pass on this model already gave it, [`ModelPass::path_top`]).
+    fn facts_of(&self, table: &OrbitTable<N>, top: Option<f32>) -> (SampleSpeeds<N>, f32) {
         // U through `state_terms`' f32 sine and cosine: `potential_energy`'s cosine goes through
         // libm (f64 in software on the M4F), which made a table switch on the target image
         // 3,846,104 instructions instead of 1.5 M (`eigenorbit timing --target qemu`).
         let zero = Vector::zeros();
-        self.path_top = top.unwrap_or_else(|| {
+        let top = top.unwrap_or_else(|| {
             table
                 .samples()
                 .iter()
@@ -880,46 +928,77 @@ impl<const N: usize> ControllerParams<N> {
                 })
                 .fold(0.0f32, f32::max)
         });
-        self.update_gains();
+        (SampleSpeeds::of(table), top)
+    }
+
+    /// Flips the staged incoming table in: the active index changes and its derived
+    /// quantities are copied in; false (nothing changed) without a staged table.
+    fn flip(&mut self) -> bool {
+        let Some(on) = self.staged.take() else {
+            return false;
+        };
+        self.active = (self.active + 1) & 1;
+        self.apply(&on);
+        true
     }
 
     fn clear_table(&mut self) {
-        self.table = None;
+        self.tables[self.active & 1] = None;
         self.update_gains();
     }
 
-    /// Recomputes the gains on the active table from the configuration (one pass over the
-    /// table for ⟨|q̇*|²⟩; only on a table or configuration change).
+    /// Recomputes the derived quantities of the active table (and of a staged one) from the
+    /// configuration, from the slots' recorded sample speeds (no pass over the samples).
     fn update_gains(&mut self) {
+        let on = self.derive(self.active & 1);
+        self.apply(&on);
+        if self.staged.is_some() {
+            self.staged = Some(self.derive((self.active + 1) & 1));
+        }
+    }
+
+    fn apply(&mut self, on: &OnTable<N>) {
+        self.seed_dir = on.seed_dir;
+        self.path_top = on.path_top;
+        self.pump_bound = on.pump_bound;
+        self.capture_bound = on.capture_bound;
+        self.gains = on.gains;
+        self.speed_limit = on.speed_limit;
+    }
+
+    /// The gains, torque and speed bounds, seed direction and path top on the table in `slot`
+    /// with the configuration (none but the bounds without a table).
+    fn derive(&self, slot: usize) -> OnTable<N> {
         let cfg = &self.config;
+        let table = self.tables[slot].as_ref();
+        let speeds = &self.speeds[slot];
         let lim = (0..N).map(|i| self.limit(i)).fold(f32::INFINITY, f32::min);
-        self.pump_bound = (cfg.pump_torque * self.torque_scale).min(cfg.acquire_share * lim);
-        let capture = match self.table.as_ref().map(OrbitTable::kind) {
+        let pump_bound = (cfg.pump_torque * self.torque_scale).min(cfg.acquire_share * lim);
+        let capture = match table.map(OrbitTable::kind) {
             Some(OrbitKind::Toroidal | OrbitKind::Disk) => cfg.moving_capture_torque,
             _ => cfg.capture_torque,
         };
-        self.capture_bound = (capture * self.torque_scale).min(cfg.acquire_share * lim);
-        self.speed_limit = Vector::repeat(cfg.max_speed);
-        if let Some(t) = self.table.as_ref() {
-            for p in t.samples() {
-                for i in 0..N {
-                    let v = cfg.speed_margin * libm::fabsf(p.qd[i]);
-                    if v > self.speed_limit[i] {
-                        self.speed_limit[i] = v;
-                    }
+        let capture_bound = (capture * self.torque_scale).min(cfg.acquire_share * lim);
+        let mut speed_limit = Vector::repeat(cfg.max_speed);
+        // Fastest point of the orbit: the seed direction that starts a swing from rest.
+        let mut seed_dir = Vector::zeros();
+        if let Some(t) = table {
+            for i in 0..N {
+                let v = cfg.speed_margin * speeds.max_abs[i];
+                if v > speed_limit[i] {
+                    speed_limit[i] = v;
                 }
             }
+            let (k, v2) = speeds.fastest;
+            let p = t.sample(k);
+            let norm = libm::sqrtf(v2.max(0.0));
+            seed_dir = Vector::from_fn(|i, _| if norm > 0.0 { p.qd[i] / norm } else { 0.0 });
         }
-        self.gains = match self.table.as_ref() {
+        let gains = match table {
             Some(t) => {
                 let period = t.period() as f32;
                 let omega = core::f32::consts::TAU / period;
-                let sum: f32 = t
-                    .samples()
-                    .iter()
-                    .map(|p| p.qd.iter().map(|v| v * v).sum::<f32>())
-                    .sum();
-                let mean_speed2 = sum / t.len().max(1) as f32;
+                let mean_speed2 = speeds.sum_speed2 / t.len().max(1) as f32;
                 let per_speed2 = |k: f32| {
                     if mean_speed2 > 0.0 {
                         k * omega / mean_speed2
@@ -964,6 +1043,14 @@ impl<const N: usize> ControllerParams<N> {
                 ..Gains::default()
             },
         };
+        OnTable {
+            seed_dir,
+            path_top: self.tops[slot],
+            pump_bound,
+            capture_bound,
+            gains,
+            speed_limit,
+        }
     }
 
     /// The transverse gains (K_p 1/s², K_d 1/s) on the active table: the configured k_p, k_d
@@ -1076,7 +1163,7 @@ impl<const N: usize> ControllerParams<N> {
     ) -> LawTerms<N> {
         let cfg = &self.config;
         let qd = &x.qd;
-        let e_star = if self.table.is_some() {
+        let e_star = if self.table().is_some() {
             self.gains.e_star
         } else {
             x.energy
@@ -1101,7 +1188,7 @@ impl<const N: usize> ControllerParams<N> {
             qd * (ke * de)
         };
         let mut transverse = Vector::zeros();
-        if let (Some(p), Some(t)) = (phase, self.table.as_ref()) {
+        if let (Some(p), Some(t)) = (phase, self.table()) {
             let c = self.tracker.velocity_scale(t);
             let (eq, ev, fq, fv) = transverse_error(p, scale, c * c);
             let (kp, kd) = (self.gains.kp, self.gains.kd);
@@ -1131,7 +1218,7 @@ impl<const N: usize> ControllerParams<N> {
         phase: Option<&PhaseEstimate<N>>,
         scale: f32,
     ) -> LawTerms<N> {
-        let (energy, transverse) = match (self.table.as_ref(), phase) {
+        let (energy, transverse) = match (self.table(), phase) {
             (Some(t), Some(p)) if t.kind() == OrbitKind::Toroidal => self.path_capture(x, p),
             (Some(t), _) => self.scaled_capture(t, x, phase, scale),
             (None, _) => (Vector::zeros(), Vector::zeros()),
@@ -1339,7 +1426,7 @@ impl<const N: usize> ControllerParams<N> {
         let terms = self.model_free.state_terms(&q, &qd);
         let mass = terms.mass;
         let energy = if finite { terms.energy(&qd) } else { 0.0 };
-        let e_star = self.table.as_ref().map(|_| self.gains.e_star);
+        let e_star = self.table().map(|_| self.gains.e_star);
 
         // Energy books of the adaptation window (the last torque acted over Δq̂).
         if finite && st.active() {
@@ -1351,7 +1438,7 @@ impl<const N: usize> ControllerParams<N> {
         st.last_q = q;
         st.last_energy = energy;
 
-        if st.active() && self.table.is_none() {
+        if st.active() && self.table().is_none() {
             st.transition(Mode::Safe, Reason::NoTable);
         }
         if st.active() {
@@ -1369,7 +1456,7 @@ impl<const N: usize> ControllerParams<N> {
         let mut flags = 0u32;
         let mut fric_nominal = Vector::zeros();
         let mut fric_done = !finite;
-        if let (true, Some(table)) = (st.active(), self.table.as_ref()) {
+        if let (true, Some(table)) = (st.active(), self.table()) {
             let e_star = self.gains.e_star;
             if st.mode == Mode::Acquire {
                 st.blend = 1.0;
@@ -1566,7 +1653,7 @@ impl<const N: usize> ControllerParams<N> {
             flags: st.flags,
             ..Telemetry::default()
         };
-        if let Some(t) = &self.table {
+        if let Some(t) = self.table() {
             tel.table_fingerprint = t.fingerprint().0;
             tel.period = self.gains.period;
             tel.energy_target = self.gains.e_star;
@@ -1628,7 +1715,7 @@ impl<const N: usize> ControllerParams<N> {
     /// per tick: the division and rounding per tick, with the register spills around them, cost
     /// the tracking tick 57 instructions, callgrind).
     fn close_adapt_window(&self, st: &mut ControllerState<N>, energy: f32) {
-        if self.table.is_none() || st.adapt.ticks < self.gains.window_ticks {
+        if self.table().is_none() || st.adapt.ticks < self.gains.window_ticks {
             return;
         }
         let w = st.adapt;
@@ -1740,7 +1827,7 @@ impl<const N: usize> Controller<N> {
 
     /// The active table, if any.
     pub fn table(&self) -> Option<&OrbitTable<N>> {
-        self.params.table.as_ref()
+        self.params.table()
     }
 
     /// Current friction scale ŝ (1 = the model's coefficients).
@@ -1776,35 +1863,18 @@ impl<const N: usize> Controller<N> {
         self.state.phase()
     }
 
-    /// Installs a checked table (the caller checked it against this model's fingerprint).
-    /// While acquiring or tracking, the controller re-acquires on the new table.
+    /// Installs a checked table (the caller checked it against this model's fingerprint): it
+    /// is written into the inactive slot (dropping a staged table there), staged and flipped
+    /// in. While acquiring or tracking, the controller re-acquires on the new table.
     pub fn load_table(&mut self, table: OrbitTable<N>) {
-        let mut t = Some(table);
-        self.swap_table(&mut t);
-    }
-
-    /// [`Controller::load_table`] without moving a table through the stack: the controller's
-    /// table and `table` are swapped (the old table, if any, comes back in `table`). A board
-    /// that keeps tables in statics installs one this way. `None` drops the active table as
-    /// [`Controller::clear_table`] does.
-    pub fn swap_table(&mut self, table: &mut Option<OrbitTable<N>>) {
-        self.swap_table_topped(table, None);
-    }
-
-    /// [`Controller::swap_table`] with the path's top known (see `ControllerParams::swap_table_topped`).
-    fn swap_table_topped(&mut self, table: &mut Option<OrbitTable<N>>, top: Option<f32>) {
-        self.params.swap_table_topped(table, top);
-        if self.params.table.is_none() {
-            self.clear_table();
-            return;
+        self.params.staged = None;
+        let slot = (self.params.active + 1) & 1;
+        self.params.tables[slot] = Some(table);
+        if let Some(t) = self.params.tables[slot].as_ref() {
+            let (speeds, top) = self.params.facts_of(t, None);
+            self.params.stage(speeds, top);
         }
-        let st = &mut self.state;
-        st.tracker.reset();
-        st.reset_windows();
-        if matches!(st.mode, Mode::Acquire | Mode::Track) {
-            st.mode = Mode::Idle; // force a reported transition into Acquire
-            st.transition(Mode::Acquire, Reason::TableSwitched);
-        }
+        let _ = self.flip_table();
     }
 
     /// [`Controller::load_table`] after the checks that decide whether this controller can fly
@@ -1813,64 +1883,116 @@ impl<const N: usize> Controller<N> {
     /// `faults::TABLE_REFUSED` until a table is accepted, and a controller left without any
     /// table goes to Safe with [`Reason::TableRefused`] (from any mode but Safe).
     pub fn try_load_table(&mut self, table: OrbitTable<N>) -> Result<(), TableError> {
-        let mut t = Some(table);
-        self.try_swap_table(&mut t)
+        self.params.staged = None;
+        let slot = (self.params.active + 1) & 1;
+        self.params.tables[slot] = Some(table);
+        match self.stage_table() {
+            Ok(()) => {
+                let _ = self.flip_table();
+                Ok(())
+            }
+            Err(SwitchError::Refused(e)) => Err(e),
+            // The slot was just filled and nothing was staged: staging has no other answer.
+            Err(_) => Ok(()),
+        }
     }
 
-    /// [`Controller::swap_table`] after the checks of [`Controller::try_load_table`], with its
-    /// answer to a refused table: refused, `table` keeps it and the controller its own. `None`
-    /// is no table to check: the active one is dropped, as [`Controller::swap_table`] does.
-    pub fn try_swap_table(&mut self, table: &mut Option<OrbitTable<N>>) -> Result<(), TableError> {
-        let checked = table
-            .as_ref()
-            .map_or(Ok(()), |t| self.params.check_table(t));
-        self.answer_table(table, checked, None)
+    /// The inactive table slot, for a load to fill in place (`SlotStore::load_step`,
+    /// `SlotStore::active_table_into`, `OrbitTable::decode_into`: no table on the stack) while
+    /// the active table flies on. [`SwitchError::Pending`] while a staged table waits there
+    /// for its flip: a second load does not overwrite it.
+    pub fn incoming_table(&mut self) -> Result<&mut Option<OrbitTable<N>>, SwitchError> {
+        self.params.incoming_mut()
     }
 
-    /// [`Controller::try_swap_table`] for a table already checked and decoded with a model
-    /// pass (`firmware::table_load`, `SlotStore::load_step`): the same verdict from `pass`
-    /// (fingerprint, energy, the peak torque against this controller's limits, the speeds
-    /// against `max_speed`) and the same answer, without evaluating the model over the samples
-    /// again. A pass made on another model or speed bound is not trusted: the table is then
-    /// checked as `try_swap_table` does.
-    pub fn swap_checked_table(
-        &mut self,
-        table: &mut Option<OrbitTable<N>>,
-        pass: &ModelPass<N>,
-    ) -> Result<(), TableError> {
+    /// True while a staged table waits in the inactive slot for [`Controller::flip_table`].
+    pub fn switch_pending(&self) -> bool {
+        self.params.staged.is_some()
+    }
+
+    /// Un-stages a staged incoming table (it stays in the inactive slot, unused), so the slot
+    /// can be filled again; the active table is untouched.
+    pub fn cancel_switch(&mut self) {
+        self.params.staged = None;
+    }
+
+    /// Stages the table in the inactive slot after the checks of [`Controller::try_load_table`]
+    /// (one model pass over its samples) and derives what the controller flies it with (gains,
+    /// speed bounds, seed direction, path top); [`Controller::flip_table`] then switches to it.
+    /// Refused ([`SwitchError::Refused`]), the answer of `try_load_table` to a refused table;
+    /// [`SwitchError::Empty`] without a table there, [`SwitchError::Pending`] if one is staged.
+    pub fn stage_table(&mut self) -> Result<(), SwitchError> {
+        self.offer(None)
+    }
+
+    /// [`Controller::stage_table`] for a table decoded with a model pass (`firmware::table_load`,
+    /// `SlotStore::load_step`): the same verdict from `pass` (fingerprint, energy, the peak
+    /// torque against this controller's limits, the speeds against `max_speed`) and the derived
+    /// quantities from its sample speeds and path top, so nothing evaluates the samples again:
+    /// staging and the flip are each a few hundred instructions. A pass made on another model
+    /// or speed bound is not trusted: the table is then checked as `stage_table` does.
+    pub fn stage_checked_table(&mut self, pass: &ModelPass<N>) -> Result<(), SwitchError> {
+        self.offer(Some(pass))
+    }
+
+    /// The verdict on the inactive slot's table (from `pass` if it is for this model and speed
+    /// bound, else a full check) and the answer to it: accepted, staged; refused, the standing
+    /// fault and, with no active table, Safe.
+    fn offer(&mut self, pass: Option<&ModelPass<N>>) -> Result<(), SwitchError> {
+        if self.params.staged.is_some() {
+            return Err(SwitchError::Pending);
+        }
         let p = &self.params;
-        if !pass.is_for(&p.model, p.config.max_speed) {
-            return self.try_swap_table(table);
+        let Some(t) = p.tables[(p.active + 1) & 1].as_ref() else {
+            return Err(SwitchError::Empty);
+        };
+        let trusted = pass.filter(|q| q.is_for(&p.model, p.config.max_speed));
+        let checked = match trusted {
+            Some(q) => {
+                let limits: [f32; N] = core::array::from_fn(|i| p.limit(i));
+                t.check_fingerprint(p.model.fingerprint())
+                    .and_then(|()| q.check_within(&limits))
+                    .and_then(|()| q.check_speed())
+            }
+            None => p.check_table(t),
+        };
+        match checked {
+            Ok(()) => {
+                let (speeds, top) = match trusted {
+                    Some(q) => (*q.speeds(), q.path_top()),
+                    None => p.facts_of(t, None),
+                };
+                self.params.stage(speeds, top);
+                self.state.standing_faults = 0;
+                Ok(())
+            }
+            Err(e) => {
+                self.state.standing_faults = faults::TABLE_REFUSED;
+                if self.params.table().is_none() && self.state.mode != Mode::Safe {
+                    self.state.transition(Mode::Safe, Reason::TableRefused);
+                }
+                Err(SwitchError::Refused(e))
+            }
         }
-        let limits: [f32; N] = core::array::from_fn(|i| p.limit(i));
-        let checked = table.as_ref().map_or(Ok(()), |t| {
-            t.check_fingerprint(p.model.fingerprint())?;
-            pass.check_within(&limits)?;
-            pass.check_speed()
-        });
-        self.answer_table(table, checked, Some(pass.path_top()))
     }
 
-    /// The controller's answer to a table offered with the verdict `checked`: accepted, it is
-    /// swapped in (`top`: its path top, if known); refused, the standing fault and, without
-    /// any table, Safe.
-    fn answer_table(
-        &mut self,
-        table: &mut Option<OrbitTable<N>>,
-        checked: Result<(), TableError>,
-        top: Option<f32>,
-    ) -> Result<(), TableError> {
-        self.state.standing_faults = if checked.is_err() {
-            faults::TABLE_REFUSED
-        } else {
-            0
-        };
-        if checked.is_ok() {
-            self.swap_table_topped(table, top);
-        } else if self.params.table.is_none() && self.state.mode != Mode::Safe {
-            self.state.transition(Mode::Safe, Reason::TableRefused);
+    /// Switches to the staged table at a step boundary: the active slot's index flips and the
+    /// staged derived quantities are copied in (no table is copied or swapped, no pass over its
+    /// samples); the old table stays in the now inactive slot. While acquiring or tracking, the
+    /// controller re-acquires on the new table (`Reason::TableSwitched`).
+    /// [`SwitchError::NotStaged`] (nothing changes) without a staged table.
+    pub fn flip_table(&mut self) -> Result<(), SwitchError> {
+        if !self.params.flip() {
+            return Err(SwitchError::NotStaged);
         }
-        checked
+        let st = &mut self.state;
+        st.tracker.reset();
+        st.reset_windows();
+        if matches!(st.mode, Mode::Acquire | Mode::Track) {
+            st.mode = Mode::Idle; // force a reported transition into Acquire
+            st.transition(Mode::Acquire, Reason::TableSwitched);
+        }
+        Ok(())
     }
 
     /// Drops the active table (e.g. it failed validation); a running controller goes to Safe.
@@ -1884,7 +2006,7 @@ impl<const N: usize> Controller<N> {
     /// Starts orbit acquisition (from Idle or Safe). Without a table it goes to Safe.
     pub fn start(&mut self) {
         let st = &mut self.state;
-        if self.params.table.is_some() {
+        if self.params.table().is_some() {
             if matches!(st.mode, Mode::Idle | Mode::Safe) {
                 st.tracker.reset();
                 st.reset_windows();

@@ -11,8 +11,8 @@
 
 use crate::model::Model;
 use crate::table::{
-    self, CRC32_INIT, Head, ModelCheck, OrbitTable, PairCheck, SampleCheck, TableError, Visit,
-    crc32_update, sample_len,
+    self, CRC32_INIT, Head, ModelCheck, OrbitTable, PairCheck, Sample, SampleCheck, TableError,
+    Visit, crc32_update, sample_len,
 };
 
 /// Bytes of CRC per step.
@@ -23,7 +23,8 @@ pub const DECODE_CHUNK: usize = 64;
 pub const MODEL_CHUNK: usize = 16;
 
 /// What the one model pass found, beyond the store's verdict: enough for a controller to give
-/// its own verdict on the same table without a second pass (`Controller::swap_checked_table`).
+/// its own verdict on the same table and derive what it flies it with, without a second pass
+/// (`Controller::stage_checked_table`).
 #[derive(Clone, Debug)]
 pub struct ModelPass<const N: usize> {
     check: ModelCheck<N>,
@@ -31,6 +32,8 @@ pub struct ModelPass<const N: usize> {
     speed_limit: f32,
     /// The first (sample, joint, |q̇|) beyond `speed_limit` (or NaN).
     speed_over: Option<(usize, usize, f32)>,
+    /// The samples' speeds, for the controller's per-table quantities.
+    speeds: SampleSpeeds<N>,
 }
 
 impl<const N: usize> ModelPass<N> {
@@ -68,6 +71,70 @@ impl<const N: usize> ModelPass<N> {
     /// The largest |τ_i| per joint with its sample ([`OrbitTable::peak_torque`]).
     pub fn peak_torque(&self) -> [(usize, f32); N] {
         self.check.peak
+    }
+
+    /// The samples' speeds ([`SampleSpeeds::of`] the table, bit for bit).
+    pub fn speeds(&self) -> &SampleSpeeds<N> {
+        &self.speeds
+    }
+}
+
+/// The samples' speeds that a controller derives its per-table quantities from (the seed
+/// direction, the per-joint speed bounds, the energy gain's ⟨|q̇*|²⟩), accumulated one sample
+/// at a time in table order: the loader's model pass and [`SampleSpeeds::of`] give the same
+/// bits, so a table switched in from the loader's pass flies exactly as one loaded at once.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct SampleSpeeds<const N: usize> {
+    /// The first fastest sample (largest |q̇|²) and its |q̇|², rad²/s²; `(0, −1)` before any.
+    pub fastest: (usize, f32),
+    /// The largest |q̇_i| per joint, rad/s (0 before any sample; a NaN is never the largest).
+    pub max_abs: [f32; N],
+    /// Σ |q̇|² over the samples, rad²/s².
+    pub sum_speed2: f32,
+    /// Samples visited.
+    pub count: usize,
+}
+
+impl<const N: usize> Default for SampleSpeeds<N> {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+impl<const N: usize> SampleSpeeds<N> {
+    /// Nothing visited yet.
+    pub const fn new() -> Self {
+        SampleSpeeds {
+            fastest: (0, -1.0),
+            max_abs: [0.0; N],
+            sum_speed2: -0.0,
+            count: 0,
+        }
+    }
+
+    /// The next sample in table order.
+    pub fn visit(&mut self, x: &Sample<N>) {
+        let v2: f32 = x.qd.iter().map(|v| v * v).sum();
+        if v2 > self.fastest.1 {
+            self.fastest = (self.count, v2);
+        }
+        for (m, &v) in self.max_abs.iter_mut().zip(x.qd.iter()) {
+            let a = libm::fabsf(v);
+            if a > *m {
+                *m = a;
+            }
+        }
+        self.sum_speed2 += v2;
+        self.count += 1;
+    }
+
+    /// All of `table`'s samples, in order.
+    pub fn of(table: &OrbitTable<N>) -> Self {
+        let mut s = Self::new();
+        for x in table.samples() {
+            s.visit(x);
+        }
+        s
     }
 }
 
@@ -231,6 +298,7 @@ impl<const N: usize> TableLoader<N> {
                         check: ModelCheck::new(model, head.energy),
                         speed_limit: self.speed_limit,
                         speed_over: None,
+                        speeds: SampleSpeeds::new(),
                     };
                     self.stage = Stage::Model {
                         head: head.clone(),
@@ -253,6 +321,7 @@ impl<const N: usize> TableLoader<N> {
                 for (k, x) in t.samples[*next..end].iter().enumerate() {
                     pairs.visit(x);
                     pass.check.visit(x);
+                    pass.speeds.visit(x);
                     if pass.speed_over.is_none() {
                         for (joint, &v) in x.qd.iter().enumerate() {
                             let speed = libm::fabsf(v);

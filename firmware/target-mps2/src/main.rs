@@ -203,10 +203,6 @@ fn main() -> ! {
     static mut SCRATCH: [u8; SLOT_BYTES] = [0; SLOT_BYTES];
     static mut CONTROLLER: MaybeUninit<Controller<N>> = MaybeUninit::uninit();
     static mut STATS: Stats = Stats::new();
-    // The table being switched in is decoded here (in place) and swapped into the controller;
-    // the old one comes back here. No table ever travels through the stack.
-    // (MaybeUninit: a `None` static would be 25 KB of initialised data.)
-    static mut INCOMING: MaybeUninit<Option<OrbitTable<N>>> = MaybeUninit::uninit();
 
     hw::paint_stack();
     let Some(cp) = cortex_m::Peripherals::take() else {
@@ -230,12 +226,16 @@ fn main() -> ! {
         period_ns: 1_000_000_000 / u64::from(args.rate_hz),
         ..ControllerConfig::default()
     };
+    // The controller holds both table slots: a table is decoded in place into its inactive
+    // slot and flipped in; no table ever travels through the stack.
     let ctrl: &mut Controller<N> = CONTROLLER.write(Controller::new(model, config));
-    let incoming: &'static mut Option<OrbitTable<N>> = INCOMING.write(None);
-    if let Ok(true) = store.active_table_into(incoming) {
+    if let Ok(slot) = ctrl.incoming_table()
+        && let Ok(true) = store.active_table_into(slot)
+        && ctrl.stage_table().is_ok()
+    {
         // Refused (this controller cannot fly it): Safe with `Reason::TableRefused` and
         // `faults::TABLE_REFUSED` in telemetry; a later flash can bring one it flies.
-        let _ = ctrl.try_swap_table(incoming);
+        let _ = ctrl.flip_table();
     }
     // Start rule (docs/sil.md): with a table, acquisition now; without one, Idle until the
     // first committed table.
@@ -288,7 +288,7 @@ fn main() -> ! {
             } else {
                 t0 + u64::from(clock.period() / 2)
             };
-            let done = idle_load(l, &mut store, ctrl, incoming, &clock, until);
+            let done = idle_load(l, &mut store, ctrl, &clock, until);
             if done == Some(true) {
                 st.switches += 1;
                 if start_pending {
@@ -307,7 +307,6 @@ fn main() -> ! {
                 st: &mut st,
                 ctrl,
                 store: &mut store,
-                incoming,
                 stats,
                 clock: &clock,
             };
@@ -316,22 +315,30 @@ fn main() -> ! {
     }
 }
 
-/// Steps `load` until it ends or the clock reaches `until` (at least one step): `None` while
-/// it goes on, `Some(true)` once the table is swapped into the controller, `Some(false)` if
-/// the controller refused it, no slot holds a valid table or the flash failed.
+/// Steps `load` into the controller's inactive table slot until it ends or the clock reaches
+/// `until` (at least one step): `None` while it goes on, `Some(true)` once the table is staged
+/// and flipped in, `Some(false)` if the controller refused it, no slot holds a valid table or
+/// the flash failed (the active table flies on).
 fn idle_load(
     load: &mut ActiveLoad<N>,
     store: &mut Store,
     ctrl: &mut Controller<N>,
-    incoming: &mut Option<OrbitTable<N>>,
     clock: &Clock,
     until: u64,
 ) -> Option<bool> {
     loop {
-        match store.load_step(load, incoming) {
+        let Ok(slot) = ctrl.incoming_table() else {
+            // A table staged and not flipped (not left by this loop, which flips what it
+            // stages): flip it in before filling the slot again.
+            return Some(ctrl.flip_table().is_ok());
+        };
+        match store.load_step(load, slot) {
             Ok(Loaded::Pending) => {}
             Ok(Loaded::Table(pass)) => {
-                return Some(ctrl.swap_checked_table(incoming, &pass).is_ok());
+                // Staging derives everything the tick reads of the new table from the pass;
+                // the flip copies it in and changes the active slot's index.
+                let staged = ctrl.stage_checked_table(&pass);
+                return Some(staged.and_then(|()| ctrl.flip_table()).is_ok());
             }
             Ok(Loaded::NoTable) | Err(_) => return Some(false),
         }
@@ -346,7 +353,6 @@ struct Firmware<'a> {
     st: &'a mut State,
     ctrl: &'a mut Controller<N>,
     store: &'a mut Store,
-    incoming: &'a mut Option<OrbitTable<N>>,
     stats: &'a mut Stats,
     clock: &'a Clock,
 }
@@ -480,7 +486,7 @@ fn timing_run(run: &TimingRun, fw: &mut Firmware<'_>) -> TimingSummary {
         if let Some(l) = load.as_mut() {
             let until = deadline + u64::from(period / 2);
             let t0 = fw.clock.now();
-            if let Some(swapped) = idle_load(l, fw.store, fw.ctrl, fw.incoming, fw.clock, until) {
+            if let Some(swapped) = idle_load(l, fw.store, fw.ctrl, fw.clock, until) {
                 load = None;
                 fw.st.switches += u32::from(swapped);
                 sum.switches += u32::from(swapped);
