@@ -16,11 +16,11 @@ use crate::table::{
 };
 
 /// Bytes of CRC per step.
-pub const CRC_CHUNK: usize = 1024;
+pub const CRC_CHUNK: usize = 512;
 /// Samples decoded (first pass of the checks) per step.
-pub const DECODE_CHUNK: usize = 64;
+pub const DECODE_CHUNK: usize = 32;
 /// Samples through the pair check and the model per step.
-pub const MODEL_CHUNK: usize = 16;
+pub const MODEL_CHUNK: usize = 8;
 
 /// What the one model pass found, beyond the store's verdict: enough for a controller to give
 /// its own verdict on the same table and derive what it flies it with, without a second pass
