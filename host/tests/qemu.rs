@@ -577,3 +577,46 @@ fn table_switch_in_idle_time_does_not_overrun_at_1_khz() {
     assert_eq!(a.summary.table_energy.to_bits(), flashed.energy().to_bits());
     assert_eq!(a.summary.table_samples as usize, flashed.len());
 }
+
+/// A table switch at 10 kHz on a 168 MHz-equivalent core (16,800 instructions a tick): the
+/// table is loaded into the controller's inactive slot in bounded steps in idle time, staged
+/// from the loader's pass and flipped in by an index (no 25 KB swap, no pass over the samples
+/// in the flip), with 0 overruns and 0 skipped ticks; every switch tick (the step plus its
+/// share of the switch) within the period, so no tick starts late; the switched-in table is
+/// the flashed one; deterministic.
+#[test]
+fn table_switch_at_10_khz_has_no_overrun_and_no_late_tick() {
+    let Some(image) = board_image("table_switch_at_10_khz_has_no_overrun_and_no_late_tick")
+    else {
+        return;
+    };
+    let t = table(5.0, 1024);
+    let run = TimingRun {
+        switch_every: 5000,
+        ..run_of(10_000, 12_000)
+    };
+    let a = run_on_board(&image, &t, &run).expect("timing run");
+    let b = run_on_board(&image, &t, &run).expect("timing run");
+    assert_eq!(a.summary, b.summary);
+    assert_eq!(a.steps, b.steps);
+    let s = a.summary;
+    assert_eq!(s.ticks, 12_000);
+    assert_eq!(s.overruns, 0, "{s:?}");
+    assert_eq!(s.skipped, 0, "{s:?}");
+    assert_eq!(s.switches, 2, "{s:?}");
+    // The budget: every switch tick within the period (measured max 14,918 of 16,798
+    // instructions, BENCHMARKS.md), and no tick starts late because of one.
+    let sw = a.steps_of(TickKind::Switch);
+    assert!(sw.count() >= 20, "switch ticks {}", sw.count());
+    assert!(
+        sw.max() < s.period_counts,
+        "switch tick {} of {} counts",
+        sw.max(),
+        s.period_counts
+    );
+    assert!(s.start_max < s.period_counts / 10, "{s:?}");
+    assert_eq!(s.mode, Mode::Track as u32, "{s:?}");
+    let flashed = OrbitTable::<2>::from_bytes(&t).expect("the flashed table decodes");
+    assert_eq!(s.table_period.to_bits(), flashed.period().to_bits());
+    assert_eq!(s.table_samples as usize, flashed.len());
+}
