@@ -138,7 +138,10 @@
 //! last torque, friction scale, adaptation and mismatch windows), as
 //! `params.step(&mut state, frame)`; a [`Controller`] holds one of each. So gains can be
 //! reloaded ([`Controller::set_config`]) without touching the state, and a state reset without
-//! touching the parameters. The observer and the tracker are split the same way.
+//! touching the parameters. The parameters hold two table slots: a new table is loaded into the
+//! inactive one while the active one flies ([`Controller::incoming_table`]), staged with
+//! everything derived from it ([`Controller::stage_checked_table`]) and switched in by flipping
+//! the active index at a step boundary ([`Controller::flip_table`]): no table is copied. The observer and the tracker are split the same way.
 //!
 //! Work per tick is bounded: one set of absolute-angle sin/cos ([`Model::state_terms`]) shared
 //! by the energy, the law and the observer's next prediction (q̈ at this tick's estimate under
