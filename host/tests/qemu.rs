@@ -586,8 +586,7 @@ fn table_switch_in_idle_time_does_not_overrun_at_1_khz() {
 /// the flashed one; deterministic.
 #[test]
 fn table_switch_at_10_khz_has_no_overrun_and_no_late_tick() {
-    let Some(image) = board_image("table_switch_at_10_khz_has_no_overrun_and_no_late_tick")
-    else {
+    let Some(image) = board_image("table_switch_at_10_khz_has_no_overrun_and_no_late_tick") else {
         return;
     };
     let t = table(5.0, 1024);
