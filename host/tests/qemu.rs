@@ -753,6 +753,8 @@ fn realtime_pil_board_that_stops_answering_is_a_typed_error_and_nothing_is_left(
     let files = eigenorbit_tests::wait_no_files(&inst, Duration::from_secs(5));
     assert!(files.is_empty(), "{files:?}");
     let _ = std::fs::remove_dir_all(&dir);
+}
+
 /// A table switch at 10 kHz on a 168 MHz-equivalent core (16,800 instructions a tick): the
 /// table is loaded into the controller's inactive slot in bounded steps in idle time, staged
 /// from the loader's pass and flipped in by an index (no 25 KB swap, no pass over the samples
