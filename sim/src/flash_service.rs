@@ -106,6 +106,9 @@ pub enum LinkError {
     /// A frame did not decode.
     #[error("serial frame does not decode")]
     Frame,
+    /// A termination signal (SIGTERM, SIGINT, SIGHUP) came while waiting on the line.
+    #[error("terminated by {} while waiting for the board", crate::process::signal_name(*.0))]
+    Terminated(i32),
 }
 
 fn iox<E: Debug>(what: &str) -> impl Fn(E) -> LinkError + '_ {

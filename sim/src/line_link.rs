@@ -168,10 +168,21 @@ impl LineLink {
                     ));
                 }
                 Ok(n) => break n,
+                // A termination signal (caught by `process::catch_termination`) interrupts
+                // the read or is seen at the next timeout: the wait ends with a typed error,
+                // so the caller's guards stop the emulator and remove their files.
                 Err(e) if matches!(e.kind(), ErrorKind::TimedOut | ErrorKind::WouldBlock) => {
+                    if let Some(sig) = crate::process::termination_requested() {
+                        return Err(LinkError::Terminated(sig));
+                    }
                     return Ok(false);
                 }
-                Err(e) if e.kind() == ErrorKind::Interrupted => continue,
+                Err(e) if e.kind() == ErrorKind::Interrupted => {
+                    if let Some(sig) = crate::process::termination_requested() {
+                        return Err(LinkError::Terminated(sig));
+                    }
+                    continue;
+                }
                 Err(e) => return Err(io_err(&self.name)(e)),
             }
         };

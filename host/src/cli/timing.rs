@@ -92,6 +92,9 @@ fn parse_slow(s: &str) -> Result<SlowSteps> {
 
 /// Runs `eigenorbit timing`.
 pub fn run(a: &TimingArgs) -> Result<()> {
+    // SIGTERM/SIGINT/SIGHUP end a wait on the board's line with an error, so the emulator is
+    // stopped and the private directory removed (the default action left both behind).
+    let _signals = eigenorbit_sim::process::catch_termination();
     let o = TimingOptions {
         target: a.target,
         rate: a.rate,
