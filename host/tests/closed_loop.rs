@@ -316,6 +316,29 @@ fn a_binding_torque_limit_slows_the_lock_without_wind_up() {
     );
 }
 
+/// Under 2 N·m, 6 % of the point masses' gravity torque scale, the 20 J mode-1 orbit is pumped
+/// up slowly (the limit caps the energy put in per swing) but the lock happens and the orbit is
+/// then held within the targets, below clock-indexed computed torque's RMS torque (0.1921 N·m
+/// in the eval): the eval's 60 s run of this scenario judges it after the lock (its 40 s run had
+/// no lock before the push at 32 s, whatever the law did after).
+#[test]
+fn a_two_newton_metre_limit_on_the_point_masses_high_orbit_still_locks() {
+    let s = short(scenario("pm-mode1-20J-limit-2Nm").unwrap(), 48.0, 5.0, 8.0);
+    let tables = Tables::of(&s).unwrap();
+    let (c, tr, m) = run_orbit_controller(&s, &tables, orbit_controller_config(&s));
+    assert_eq!(c.mode(), Mode::Track);
+    let lock = m.lock_time_s.expect("locks under the limit");
+    assert!(lock <= 40.0, "lock {lock} s");
+    assert!(
+        tr.torque_sq
+            .iter()
+            .all(|&t| t.sqrt() <= 2.0 * 2f64.sqrt() + 1e-6),
+        "torque beyond the limit"
+    );
+    assert_holds_the_orbit("pm-mode1-20J-limit-2Nm", &m);
+    assert!(m.torque_rms < 0.1921, "τ_rms {}", m.torque_rms);
+}
+
 /// With the controller's model 5 % off (link 2's mass), the flashed orbit is not the robot's
 /// own: the controller keeps tracking but reports it (MODEL_MISMATCH in telemetry), and its
 /// friction estimate stays unbiased (a conservative error does no work over a closed orbit).

@@ -437,8 +437,15 @@ impl Scenario {
                 v.push(s);
             }
             if preset == Preset::PointMass {
+                // 2 N·m is 6 % of the point masses' gravity torque scale: the energy the limit
+                // lets a pump put in per swing makes the lock physically slow (clock-indexed
+                // computed torque, all of its torque in phase with the clock, 10.2 s). The issue
+                // asks that the lock happen, not by when: this run is 60 s, the push at 52 s, so
+                // a lock up to ~45 s leaves a judged window before the push.
                 let mut s = named(&brake(1, high), "limit-2Nm");
                 s.torque_limit = Some(2.0);
+                s.duration_s = 60.0;
+                s.push.start_s = 52.0;
                 v.push(s);
             }
             if preset == Preset::PointMass {
