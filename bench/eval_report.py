@@ -64,6 +64,11 @@ def main(path):
     for m in d["misses"]:
         print(f"- {m}")
     print()
+    ab = d.get("ablations", [])
+    print(f"Ablations (a part of the controller switched off; expected, not misses) ({len(ab)}):")
+    for m in ab:
+        print(f"- {m}")
+    print()
     # Where each baseline wins: a lower RMS torque or ρ_joint with the transverse target met.
     print("Baselines beating the orbit controller (transverse ≤ 2 mrad and lower τ_rms):")
     for sc, by in rows.items():

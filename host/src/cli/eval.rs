@@ -6,7 +6,9 @@ use clap::Args;
 use eigenorbit_sim::outln;
 use serde_json::json;
 
-use crate::eval::{Metrics, Scenario, disturbance, run_matrix, scenario, verdict};
+use crate::eval::{
+    Metrics, Scenario, ablation_shortfalls, disturbance, run_matrix, scenario, verdict,
+};
 
 /// Arguments of `eval`.
 #[derive(Debug, Args)]
@@ -23,7 +25,9 @@ pub struct EvalArgs {
     /// (`eval::disturbance`).
     #[arg(long, conflicts_with_all = ["list", "scenario"])]
     pub disturbance: bool,
-    /// Print one JSON object `{ "results": [ ... ], "misses": [ ... ] }` instead of a table.
+    /// Print one JSON object `{ "results": [ ... ], "misses": [ ... ], "ablations": [ ... ] }`
+    /// instead of a table (`ablations`: the expected shortfalls of scenarios that switch a part
+    /// of the controller off).
     #[arg(long)]
     pub json: bool,
     /// Worker threads (default: the machine's cores).
@@ -254,9 +258,11 @@ pub fn run_eval(a: &EvalArgs) -> Result<()> {
     }
     let mut results: Vec<Metrics> = Vec::new();
     let mut misses: Vec<String> = Vec::new();
+    let mut ablations: Vec<String> = Vec::new();
     for (s, rows) in scenarios.iter().zip(run_matrix(&scenarios, threads)) {
         let rows = rows.map_err(|e| anyhow::anyhow!("scenario {}: {e}", s.name))?;
         let miss = verdict(s, &rows);
+        let short = ablation_shortfalls(s, &rows);
         if !a.json {
             for r in &rows {
                 print_row(r)?;
@@ -264,8 +270,12 @@ pub fn run_eval(a: &EvalArgs) -> Result<()> {
             for m in &miss {
                 outln!("{:<34} miss: {m}", s.name)?;
             }
+            for m in &short {
+                outln!("{:<34} ablation (expected, not a miss): {m}", s.name)?;
+            }
         }
         misses.extend(miss.into_iter().map(|m| format!("{}: {m}", s.name)));
+        ablations.extend(short.into_iter().map(|m| format!("{}: {m}", s.name)));
         results.extend(rows);
     }
     if a.json {
@@ -280,13 +290,17 @@ pub fn run_eval(a: &EvalArgs) -> Result<()> {
             .collect();
         outln!(
             "{}",
-            serde_json::to_string_pretty(&json!({ "results": rows, "misses": misses }))?
+            serde_json::to_string_pretty(
+                &json!({ "results": rows, "misses": misses, "ablations": ablations })
+            )?
         )?;
     } else {
         outln!(
-            "{} scenarios, {} misses of the orbit controller's targets",
+            "{} scenarios, {} misses of the orbit controller's targets ({} shortfalls of \
+             ablations, a part of the controller switched off: expected, not misses)",
             scenarios.len(),
-            misses.len()
+            misses.len(),
+            ablations.len()
         )?;
     }
     if a.check && !misses.is_empty() {
