@@ -1269,7 +1269,8 @@ impl<const N: usize> ControllerParams<N> {
             n_links: frame.n_links,
             counts_per_rev: frame.counts_per_rev,
         };
-        self.step_checked(state, frame.tick, frame.time_ns, &q, Some(claims))
+        // The centred angle is known to within half a count (the observer's interval).
+        self.step_checked(state, frame.tick, frame.time_ns, &q, Some(claims), half)
     }
 
     /// [`ControllerParams::step`] from joint angles (rad) instead of encoder counts: for boards
@@ -1281,12 +1282,14 @@ impl<const N: usize> ControllerParams<N> {
         time_ns: u64,
         q_meas: &Vector<f32, N>,
     ) -> (Command, Telemetry) {
-        self.step_checked(state, tick, time_ns, q_meas, None)
+        self.step_checked(state, tick, time_ns, q_meas, None, 0.0)
     }
 
     /// The step behind [`ControllerParams::step`] and [`ControllerParams::step_angles`]: the
     /// frame checks first (`crate::frame_check`; `claims` are an encoder frame's header
-    /// fields), then the law on a frame they let through.
+    /// fields), then the law on a frame they let through. `half_count` (rad): the angles are
+    /// known to within ± it (half an encoder count when they are centred on their counts, 0 for
+    /// angles that are points), the observer's measurement interval.
     fn step_checked(
         &self,
         state: &mut ControllerState<N>,
@@ -1294,6 +1297,7 @@ impl<const N: usize> ControllerParams<N> {
         time_ns: u64,
         q_meas: &Vector<f32, N>,
         claims: Option<Claims>,
+        half_count: f32,
     ) -> (Command, Telemetry) {
         let st = state;
         let qd_before = st.observer.estimate().qd;
@@ -1327,7 +1331,21 @@ impl<const N: usize> ControllerParams<N> {
         // tick minus the friction we believe in (computed at the end of the last tick).
         let ok = self
             .observer
-            .update_with_acceleration(&mut st.observer, &self.model_free, q_meas, &st.last_qdd, dt)
+            .update_quantised(
+                &mut st.observer,
+                &self.model_free,
+                q_meas,
+                &st.last_qdd,
+                dt,
+                // The counts as intervals only in Track: while acquiring, the prediction is
+                // not yet good to a fraction of a count (measured: with intervals from the start
+                // the 1024-count encoders' lock took 1.97 → 3.15 s).
+                if st.mode == Mode::Track {
+                    half_count
+                } else {
+                    0.0
+                },
+            )
             .is_ok();
         let est = *st.observer.estimate();
         let (q, qd) = (est.q, est.qd);

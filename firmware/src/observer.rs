@@ -20,12 +20,28 @@
 //! q̂ ← q_pred + α r,    q̇̂ ← q̇_pred + (β / Δt) r
 //! ```
 //!
+//! (with `r` first reduced to its part beyond the measurement's interval, below).
+//!
 //! The gains place both poles of the (per-joint, double-integrator) error dynamics at
 //! `p = exp(−ω_o Δt)`: `α = 1 − p²`, `β = (1 − p)²` (characteristic polynomial
 //! `z² − (2 − α − β) z + (1 − α)`). The bandwidth `ω_o` (rad/s, default 40) trades quantisation
 //! noise (∝ ω_o^{3/2}) against the reaction to unmodelled forces (a push, a friction error), which
 //! the prediction does not contain and which the correction absorbs within ≈ 4/ω_o. Because the
 //! prediction follows the real motion, the estimate has no lag along the orbit.
+//!
+//! # An encoder count is an interval
+//! A count says the angle lies in an interval of one count, not at its centre. The correction
+//! uses only the part of the innovation beyond a fraction κ (`interval`, default 0.5) of the
+//! interval's half-width w ([`interval_innovation`]): `r ← r − clamp(r, −κw, κw)`. A prediction
+//! near the count's centre is left alone, so between count edges the estimate follows the model;
+//! the point correction (κ = 0) pulled it toward the centre every tick, which at a turning point
+//! (a joint inside one count for many ticks) is an angle error of up to half a count, and at
+//! speed a sawtooth in the velocity. κ = 1 (the whole count) removed more of it on the slow
+//! orbits but, on the rods' fast tori (31 counts a tick), let the estimate ride the count's edge
+//! and raised their transverse error 0.3 → 2.0–2.7 mrad; 0.5 helps on both (measured,
+//! BENCHMARKS.md, "Steady-state pass"). The controller passes half a count as w in Track, where
+//! the model's prediction is good to a fraction of a count, and 0 (points) while acquiring
+//! ([`crate::control`]) and for angles without counts.
 //!
 //! The prediction model is frictionless; friction enters through the input torque, so the
 //! observer always uses the controller's current (adapted) friction estimate and the prediction
@@ -45,6 +61,11 @@ pub struct ObserverConfig {
     /// An innovation larger than this (rad, any joint) means the estimate lost the measurement
     /// (a sensor jump, a restart): the observer re-initialises at the measured angles.
     pub reset_innovation: f32,
+    /// How much of a quantised measurement's interval counts as agreement, as a fraction κ of
+    /// its half-width w (an encoder count is an interval, not a point): the correction uses only
+    /// the part of the innovation beyond κw ([`interval_innovation`]). 0: the measurement is a
+    /// point (plain α–β correction); 1: the whole count.
+    pub interval: f32,
 }
 
 impl Default for ObserverConfig {
@@ -52,6 +73,7 @@ impl Default for ObserverConfig {
         Self {
             bandwidth: 40.0,
             reset_innovation: 0.5,
+            interval: 0.5,
         }
     }
 }
@@ -103,6 +125,12 @@ impl Gains {
             beta_over_dt: beta / dt,
         }
     }
+}
+
+/// The part of the innovation `r` beyond `±w` (rad): zero when the prediction lies within the
+/// measurement's interval, its distance to the interval's nearer edge otherwise.
+pub fn interval_innovation(r: f32, w: f32) -> f32 {
+    r - r.clamp(-w, w)
 }
 
 /// (α, β) that put both poles at `exp(−ω_o Δt)`.
@@ -228,6 +256,24 @@ impl Observer {
         qdd: &Vector<f32, N>,
         dt: f32,
     ) -> Result<&'s Estimate<N>, ObserverError> {
+        self.update_quantised(state, model, q_meas, qdd, dt, 0.0)
+    }
+
+    /// [`Observer::update_with_acceleration`] for angles known to within `±half_width` (rad):
+    /// the centre of an encoder count and half its width. With `interval` κ > 0 in the
+    /// configuration the correction uses only the innovation beyond κ·`half_width` on each
+    /// joint ([`interval_innovation`]): a prediction inside the count is not pulled to its
+    /// centre, so between count edges the estimate follows the model alone and at an edge the
+    /// measurement corrects it. `half_width` 0 (or κ 0) is the point correction.
+    pub fn update_quantised<'s, const N: usize>(
+        &self,
+        state: &'s mut ObserverState<N>,
+        model: &Model<f32, N>,
+        q_meas: &Vector<f32, N>,
+        qdd: &Vector<f32, N>,
+        dt: f32,
+        half_width: f32,
+    ) -> Result<&'s Estimate<N>, ObserverError> {
         if q_meas.iter().any(|v| !v.is_finite()) {
             state.reset();
             return Err(ObserverError::NonFinite);
@@ -271,6 +317,12 @@ impl Observer {
             }
             return Ok(&state.est);
         }
+        let w = self.config.interval * half_width;
+        let r = if w > 0.0 {
+            r.map(|v| interval_innovation(v, w))
+        } else {
+            r
+        };
         state.est.q = qp + r * gains.alpha;
         state.est.qd = vp + r * gains.beta_over_dt;
         Ok(&state.est)
@@ -315,6 +367,68 @@ mod tests {
         }
         // Finite differences would be off by a full count per tick (1.5 rad/s).
         assert!(worst < 0.05, "velocity error {worst} rad/s");
+    }
+
+    #[test]
+    fn the_interval_innovation_is_the_distance_beyond_the_count() {
+        assert_eq!(interval_innovation(0.5e-3, 1e-3), 0.0);
+        assert_eq!(interval_innovation(-1e-3, 1e-3), 0.0);
+        assert!((interval_innovation(2.5e-3, 1e-3) - 1.5e-3).abs() < 1e-9);
+        assert!((interval_innovation(-4e-3, 1e-3) + 3e-3).abs() < 1e-9);
+        assert_eq!(interval_innovation(2e-3, 0.0), 2e-3);
+    }
+
+    /// RMS velocity error (rad/s) over a free swing of the frictionless model, measured by a
+    /// `counts`-count floor-quantising encoder centred on its count (as the controller does),
+    /// with the observer's `interval` κ.
+    fn swing_velocity_error(counts: u32, interval: f32) -> f32 {
+        let m = point_mass_preset::<f32>();
+        let cfg = ObserverConfig {
+            interval,
+            ..ObserverConfig::default()
+        };
+        let o = Observer::new(cfg, 1e-3);
+        let mut st = ObserverState::<2>::new();
+        let (mut q, mut qd) = (Vector::<f32, 2>::new(0.4, 0.3), Vector::<f32, 2>::zeros());
+        let quant = core::f32::consts::TAU / counts as f32;
+        let zero = Vector::<f32, 2>::zeros();
+        let (mut e2, mut n) = (0.0f32, 0);
+        for k in 0..4000 {
+            let qm = q.map(|v| (libm::floorf(v / quant) + 0.5) * quant);
+            let qdd = m.forward_dynamics(&st.estimate().q, &st.estimate().qd, &zero);
+            let qdd = if st.is_initialised() {
+                qdd.unwrap()
+            } else {
+                zero
+            };
+            o.update_quantised(&mut st, &m, &qm, &qdd, 1e-3, 0.5 * quant)
+                .unwrap();
+            if k > 500 {
+                e2 += (st.estimate().qd - qd).norm_squared();
+                n += 1;
+            }
+            let (a, b) = m.rk4_step(&q, &qd, &zero, 1e-3).unwrap();
+            q = a;
+            qd = b;
+        }
+        libm::sqrtf(e2 / n as f32)
+    }
+
+    #[test]
+    fn an_encoder_count_is_an_interval_not_a_point() {
+        // Inside its count the prediction is not pulled to the count's centre: between edges
+        // the estimate follows the model, at an edge the measurement corrects it.
+        let kappa = ObserverConfig::default().interval;
+        assert!(kappa > 0.0);
+        for counts in [1024, 4096] {
+            let point = swing_velocity_error(counts, 0.0);
+            let interval = swing_velocity_error(counts, kappa);
+            let whole = swing_velocity_error(counts, 1.0);
+            assert!(
+                interval < 0.7 * point && whole < interval,
+                "{counts} counts: κ {kappa} {interval} rad/s, κ 1 {whole} rad/s, point {point} rad/s"
+            );
+        }
     }
 
     #[test]

@@ -453,3 +453,50 @@ fn energy_only_holds_a_stable_orbit_and_loses_an_unstable_one() {
     let unstable = run("pm-torus11-nominal");
     assert!(unstable.transverse_rms > 0.1, "{unstable:?}");
 }
+
+/// The observer takes an encoder count as an interval in Track (`observer.interval` κ): the 1024-count
+/// encoders meet the tracking targets on the point masses' 5 J mode-1 orbit, and their unstable
+/// (0,1) torus (|μ| ≈ 34) is held at ρ_joint ≤ 1.005. With the count's centre as a point
+/// (κ = 0) both miss: the estimate's quantisation noise drove the energy loop (1024 counts:
+/// energy error 1.7e-3) and the instability-scaled pull, whose power has opposite signs at the
+/// two joints (torus: ρ_joint 1.020; BENCHMARKS.md, "Steady-state pass").
+#[test]
+fn encoder_counts_as_intervals_keep_the_estimates_noise_out_of_the_law() {
+    let point = |s: &Scenario| {
+        let mut cfg = orbit_controller_config(s);
+        cfg.observer.interval = 0.0;
+        cfg
+    };
+    let s = short(scenario("pm-mode1-5J-quant-1024").unwrap(), 16.0, 4.0, 10.0);
+    let tables = Tables::of(&s).unwrap();
+    let (_, _, m) = run_orbit_controller(&s, &tables, orbit_controller_config(&s));
+    assert_holds_the_orbit("1024 counts", &m);
+    assert!(
+        m.effort_ratio_joint <= 1.005,
+        "rho_joint {}",
+        m.effort_ratio_joint
+    );
+    let (_, _, m0) = run_orbit_controller(&s, &tables, point(&s));
+    assert!(
+        m0.energy_error_rel > 1e-3,
+        "the point correction misses: energy {}",
+        m0.energy_error_rel
+    );
+
+    let s = short(scenario("pm-torus01-nominal").unwrap(), 16.0, 4.0, 8.0);
+    let tables = Tables::of(&s).unwrap();
+    let (c, _, m) = run_orbit_controller(&s, &tables, orbit_controller_config(&s));
+    assert_eq!(c.mode(), Mode::Track);
+    assert_holds_the_orbit("torus (0,1)", &m);
+    assert!(
+        m.effort_ratio_joint <= 1.005,
+        "rho_joint {}",
+        m.effort_ratio_joint
+    );
+    let (_, _, m0) = run_orbit_controller(&s, &tables, point(&s));
+    assert!(
+        m0.effort_ratio_joint > 1.005,
+        "the point correction misses: rho_joint {}",
+        m0.effort_ratio_joint
+    );
+}

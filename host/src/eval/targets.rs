@@ -162,6 +162,9 @@ mod tests {
         // The lock target still judges the ablation.
         let mut late = rows.clone();
         late[0].lock_time_s = Some(2.5);
-        assert_eq!(verdict(&ablation, &late), vec!["lock 2.50 s > 2 s".to_string()]);
+        assert_eq!(
+            verdict(&ablation, &late),
+            vec!["lock 2.50 s > 2 s".to_string()]
+        );
     }
 }
