@@ -467,7 +467,8 @@ fn encoder_counts_as_intervals_keep_the_estimates_noise_out_of_the_law() {
         cfg.observer.interval = 0.0;
         cfg
     };
-    let s = short(scenario("pm-mode1-5J-quant-1024").unwrap(), 16.0, 4.0, 10.0);
+    // The eval's settling and window: the energy error settles over the first seconds.
+    let s = short(scenario("pm-mode1-5J-quant-1024").unwrap(), 27.0, 5.0, 20.0);
     let tables = Tables::of(&s).unwrap();
     let (_, _, m) = run_orbit_controller(&s, &tables, orbit_controller_config(&s));
     assert_holds_the_orbit("1024 counts", &m);
