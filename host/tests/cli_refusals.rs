@@ -6,7 +6,9 @@ mod common;
 
 use common::{brake_table, eo, tmp};
 
-const TIMEOUT_S: u64 = 300;
+// A hard bound, not a timed assertion: the debug build's family near U_max took 388 s on the
+// 2-core VM (300 s was too tight).
+const TIMEOUT_S: u64 = 900;
 
 fn stderr(o: &std::process::Output) -> String {
     String::from_utf8_lossy(&o.stderr).into_owned()
