@@ -410,10 +410,17 @@ fn lockstep_runs_do_not_depend_on_stalls_of_either_process() {
     assert_eq!(a.len(), 20_000);
     assert_eq!(a.len(), b.len());
     let first = a.iter().zip(&b).position(|(x, y)| x != y);
-    assert_eq!(
-        first, None,
-        "the stalled run differs from tick {first:?} on"
-    );
+    if let Some(k) = first {
+        let head = std::fs::read_to_string(&log).unwrap();
+        let head = head.lines().next().unwrap_or_default().to_string();
+        panic!(
+            "the stalled run differs from tick {k} on (columns without latency_us: {head})\n  \
+             reference: {}\n  stalled:   {}\n  plant: {}",
+            a[k],
+            b[k],
+            plant.guard.stderr_tail(10)
+        );
+    }
     assert_nothing_left(&inst);
     std::fs::remove_dir_all(&dir).unwrap();
 }

@@ -608,7 +608,7 @@ pub fn run_plant<const N: usize>(
         };
         if !realtime && !timed_out {
             // Lockstep: a live target is slow, not gone; wait on (module doc).
-            while w.torque.is_none() && ep.target_state() == PeerState::Alive {
+            while w.torque.is_none() && ep.target_state().may_be_alive() {
                 let waited = t_send.elapsed();
                 if waited >= cfg.stall_limit {
                     return Err(PlantRunError::Stalled { tick: k, waited });

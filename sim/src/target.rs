@@ -30,7 +30,7 @@ use eigenorbit_firmware::table::{OrbitTable, TableError};
 use eigenorbit_firmware::wire::{Command, Mode, SensorFrame, Telemetry, status};
 use serde::{Deserialize, Serialize};
 
-use crate::transport::{PeerState, TargetEndpoint, TransportError};
+use crate::transport::{TargetEndpoint, TransportError};
 
 /// Where the target's orbit table comes from.
 #[derive(Clone, Debug, PartialEq, Eq)]
@@ -292,7 +292,7 @@ impl Board for VirtualBoard<'_> {
         match self.last {
             None => 0,
             Some((f, at)) => {
-                if self.lockstep && self.ep.plant_state() == PeerState::Alive {
+                if self.lockstep && self.ep.plant_state().may_be_alive() {
                     // Simulated time stands while the plant lives (module doc).
                     return f.time_ns;
                 }

@@ -22,7 +22,7 @@ use std::time::{Duration, Instant};
 use eigenorbit_firmware::wire::{Command, SensorFrame, Telemetry};
 use iceoryx2::identifiers::UniqueNodeId;
 use iceoryx2::node::NodeView;
-use iceoryx2::port::listener::{Listener, ListenerWaitError};
+use iceoryx2::port::listener::Listener;
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
@@ -182,12 +182,6 @@ impl std::fmt::Display for Wait {
     }
 }
 
-/// The shortest blocking wait [`Rx::recv_timeout`] hands to iceoryx2. Its listener waits with
-/// `SO_RCVTIMEO`, a `timeval` of whole microseconds in which zero means *no timeout*: a wait of
-/// less than 1 µs blocked the plant for good (the hang of a killed target's run, seen in gdb in
-/// `recv_timeout`). What is left below this bound is not waited for.
-pub const MIN_WAIT: Duration = Duration::from_micros(1);
-
 /// A receiving half: subscriber plus the listener of its companion event service.
 #[derive(Debug)]
 pub struct Rx<T: Copy + std::fmt::Debug + 'static>
@@ -235,11 +229,7 @@ where
             let t = timeout.min(Duration::from_micros(100));
             return Ok(poll_fds(&mut [(other.as_raw_fd(), false)], t)?[0]);
         };
-        // SAFETY: the listener's descriptor is valid while the listener lives (it does, borrowed
-        // here); it is only polled, never closed or read through this number.
-        #[allow(unsafe_code)]
-        let lfd = unsafe { l.file_descriptor().native_handle() };
-        let mut fds = [(lfd, false), (other.as_raw_fd(), false)];
+        let mut fds = [(listener_fd(l), false), (other.as_raw_fd(), false)];
         let r = poll_fds(&mut fds, timeout)?;
         if r[0] {
             // Consume the wake-ups, so the listener is not readable again for the same samples.
@@ -274,22 +264,42 @@ where
             if let Some(v) = self.try_recv()? {
                 return Ok(Some(v));
             }
-            // A wait shorter than MIN_WAIT would be a zero `SO_RCVTIMEO`, which blocks forever.
-            let left = match timeout.checked_sub(t0.elapsed()) {
-                Some(l) if l >= MIN_WAIT => l,
-                _ => return Ok(None),
-            };
+            let left = timeout.saturating_sub(t0.elapsed());
+            if left.is_zero() {
+                return Ok(None);
+            }
             match &self.listener {
-                Some(l) => match l.timed_wait(|_| {}, left) {
-                    Ok(_) => {}
-                    // A signal (or a SIGSTOP/SIGCONT pair) cut the wait short: go on waiting
-                    // unless it asked us to terminate (`crate::process`).
-                    Err(ListenerWaitError::InterruptSignal) => terminating()?,
-                    Err(e) => return Err(ipc("listener wait")(e)),
-                },
+                Some(l) => listener_wait(l, left)?,
                 None => std::thread::sleep(left.min(Duration::from_micros(200))),
             }
         }
+    }
+}
+
+/// Waits up to `timeout` for a wake-up of `l`, in `ppoll(2)` on its descriptor, and consumes
+/// the wake-ups that came.
+///
+/// Not iceoryx2's `timed_wait`: that one waits with `SO_RCVTIMEO`, which the kernel counts in
+/// scheduler ticks (4 ms here), so a wait of 200 µs took 8 ms (median of 50; `ppoll` 0.1 ms
+/// above the asked time). In a real-time run each tick whose command came after its window
+/// cost two of them: the plant of a real-time PIL run ticked every 2–5 ms at a 1 kHz rate and
+/// fell behind by 23 s in 20 s. A zero `SO_RCVTIMEO` besides meant no timeout at all (a wait
+/// below 1 µs blocked a plant for good); a zero `ppoll` returns at once. A signal that cuts the
+/// wait short ends it (the caller loops), unless it asked to terminate (`crate::process`).
+fn listener_wait(l: &Listener<ipc::Service>, timeout: Duration) -> Result<()> {
+    if poll_fds(&mut [(listener_fd(l), false)], timeout)?[0] {
+        l.try_wait(|_| {}).map_err(ipc("listener try_wait"))?;
+    }
+    Ok(())
+}
+
+/// The descriptor a listener's wake-ups arrive on, to be polled.
+fn listener_fd(l: &Listener<ipc::Service>) -> std::os::fd::RawFd {
+    // SAFETY: the listener's descriptor is valid while the listener lives (the callers borrow
+    // it for the poll); it is only polled, never closed or read through this number.
+    #[allow(unsafe_code)]
+    unsafe {
+        l.file_descriptor().native_handle()
     }
 }
 
@@ -563,6 +573,20 @@ pub enum PeerState {
     Dead,
     /// No publisher at all.
     Absent,
+    /// A publisher exists but its node's state could not be read this time (iceoryx2 reports an
+    /// interrupted or failed look-up of the node's monitor files as an error or as an
+    /// undefined or inaccessible node).
+    Unknown,
+}
+
+impl PeerState {
+    /// Whether the peer may still be there: alive, or not known to be gone. Waiting on a slow
+    /// peer (lockstep) goes on while this holds; only `Dead` or `Absent` ends it, so a failed
+    /// look-up can never turn a stall into a missed tick (the lockstep stall test failed in one
+    /// CI run in this way, the run differing from its reference from the tick of the stall).
+    pub fn may_be_alive(self) -> bool {
+        matches!(self, PeerState::Alive | PeerState::Unknown)
+    }
 }
 
 fn peer_state<T: Copy + std::fmt::Debug + 'static>(
@@ -578,15 +602,23 @@ where
         ids.push(p.node_id);
         CallbackProgression::Continue
     });
-    let mut state = PeerState::Absent;
+    let (mut dead, mut unknown) = (false, false);
     for id in ids.into_iter().filter(|id| id != own) {
         match Node::<ipc::Service>::state_of(cfg, id) {
             Ok(Some(NodeState::Alive(_))) => return PeerState::Alive,
-            Ok(Some(NodeState::Dead(_))) => state = PeerState::Dead,
-            _ => {}
+            Ok(Some(NodeState::Dead(_))) => dead = true,
+            // Gone between the listing of the publishers and the look-up.
+            Ok(None) => {}
+            Ok(Some(NodeState::Inaccessible(_) | NodeState::Undefined(_))) | Err(_) => {
+                unknown = true
+            }
         }
     }
-    state
+    match (unknown, dead) {
+        (true, _) => PeerState::Unknown,
+        (false, true) => PeerState::Dead,
+        (false, false) => PeerState::Absent,
+    }
 }
 
 /// The plant's side: publishes sensor frames, receives commands and telemetry.
