@@ -150,6 +150,13 @@ fn serial_over_a_pty_flashes_the_same_bytes_as_file() {
     );
 }
 
+/// The instance's iceoryx2 configuration (its own prefix), as the sim's processes use: a node
+/// made with the default configuration leaves iceoryx2's global `iox2_…global_mgmt` segment in
+/// /dev/shm for good (it did, one per suite run, until these tests used this).
+fn instance_config(instance: &str) -> iceoryx2::prelude::Config {
+    Instance::new(instance).unwrap().config().unwrap()
+}
+
 /// A minimal stand-in for the virtual target's loop: flash service polled between control steps
 /// of a controller fed synthetic sensor frames; the last telemetry is shared.
 fn run_target(
@@ -160,7 +167,7 @@ fn run_target(
 ) -> std::thread::JoinHandle<u32> {
     std::thread::spawn(move || {
         let mut svc = FlashService::<2>::open(&img, &point_mass_preset()).unwrap();
-        svc.serve_iox(&instance, &iceoryx2::prelude::Config::default())
+        svc.serve_iox(&instance, &instance_config(&instance))
             .unwrap();
         let mut ctl = Controller::new(point_mass_preset::<f32>(), ControllerConfig::default());
         if let Some(t) = svc.boot_table().unwrap() {
@@ -225,7 +232,7 @@ fn sil_round_trip_switches_the_running_controller_to_the_new_table() {
 
     let mut link = IoxFlashClient::connect(
         &instance,
-        &iceoryx2::prelude::Config::default(),
+        &instance_config(&instance),
         Duration::from_secs(10),
     )
     .unwrap();
@@ -402,7 +409,7 @@ fn bench_flash_transports() {
     let h = run_target(instance.clone(), img, stop.clone(), tel.clone());
     let mut link = IoxFlashClient::connect(
         &instance,
-        &iceoryx2::prelude::Config::default(),
+        &instance_config(&instance),
         Duration::from_secs(10),
     )
     .unwrap();
