@@ -9,7 +9,7 @@ use eigenorbit_firmware::table::{
 
 mod common;
 use common::physical::linear_mode;
-use common::spec_table::{Parts, ellipse, spec_payload, with_header};
+use common::spec_table::{Parts, ellipse, linear_mode_table, spec_payload, with_header};
 
 fn example() -> Parts {
     Parts {
@@ -706,24 +706,5 @@ fn incremental_loader_agrees_with_decode_into() {
 }
 
 fn physical_table_of(samples: usize) -> Vec<u8> {
-    let mut s = vec![
-        Sample {
-            q: [0.0; 2],
-            qd: [0.0; 2],
-            qdd: [0.0; 2],
-        };
-        samples
-    ];
-    let energy = 2e-3;
-    let period = linear_mode(&point_mass_preset(), 0, energy, &mut s);
-    with_header(
-        &spec_payload(&Parts {
-            energy,
-            period,
-            floquet: vec![],
-            samples: s,
-            ..example()
-        }),
-        2,
-    )
+    linear_mode_table(0, 2e-3, samples, vec![])
 }

@@ -9,32 +9,11 @@ use eigenorbit_firmware::table_load::{Progress, SampleSpeeds, TableLoader};
 use eigenorbit_firmware::wire::{Mode, SensorFrame};
 
 mod common;
-use common::physical::linear_mode;
-use common::spec_table::{Parts, spec_payload, with_header};
+use common::spec_table::linear_mode_table;
 
 /// The encoded table of the point masses' mode-`mode` linear orbit at `energy`, `samples` long.
 fn physical_table(mode: usize, energy: f64, samples: usize) -> Vec<u8> {
-    let mut s = vec![
-        Sample {
-            q: [0.0; 2],
-            qd: [0.0; 2],
-            qdd: [0.0; 2],
-        };
-        samples
-    ];
-    let period = linear_mode(&point_mass_preset(), mode, energy, &mut s);
-    with_header(
-        &spec_payload(&Parts {
-            kind: 0,
-            class: [0, 0],
-            energy,
-            period,
-            fingerprint: point_mass_preset::<f64>().fingerprint().0,
-            floquet: vec![[0.5, 0.75], [0.5, -0.75]],
-            samples: s,
-        }),
-        2,
-    )
+    linear_mode_table(mode, energy, samples, vec![[0.5, 0.75], [0.5, -0.75]])
 }
 
 fn model() -> Model<f32, 2> {

@@ -1,7 +1,10 @@
 //! An orbit-table encoder written from docs/orbit-table.md, independent of serde and postcard,
 //! and the example orbit the tests build tables from.
 
+use eigenorbit_firmware::model::point_mass_preset;
 use eigenorbit_firmware::table::{CRC, Sample};
+
+use super::physical::linear_mode;
 
 /// A closed linear-mode ellipse with period `period` s, S samples (a valid table for any model).
 pub fn ellipse(s: usize, amp: [f32; 2], period: f64) -> Vec<Sample<2>> {
@@ -77,4 +80,34 @@ pub fn with_header(payload: &[u8], n_links: u8) -> Vec<u8> {
     out.extend(CRC.checksum(payload).to_le_bytes());
     out.extend(payload);
     out
+}
+
+/// The encoded table of the point masses' linear mode `mode` (0 or 1) at `energy` J, `samples`
+/// long, with the Floquet multipliers `floquet`: a table that passes every check against the
+/// preset (`physical::linear_mode`).
+pub fn linear_mode_table(
+    mode: usize,
+    energy: f64,
+    samples: usize,
+    floquet: Vec<[f32; 2]>,
+) -> Vec<u8> {
+    let zero = Sample {
+        q: [0.0; 2],
+        qd: [0.0; 2],
+        qdd: [0.0; 2],
+    };
+    let mut s = vec![zero; samples];
+    let period = linear_mode(&point_mass_preset(), mode, energy, &mut s);
+    with_header(
+        &spec_payload(&Parts {
+            kind: 0,
+            class: [0, 0],
+            energy,
+            period,
+            fingerprint: point_mass_preset::<f64>().fingerprint().0,
+            floquet,
+            samples: s,
+        }),
+        2,
+    )
 }
