@@ -100,7 +100,17 @@
 //! mirrored every half period) it books the work of its own torque `W = Σ τᵀ Δq̂`, the work the
 //! nominal friction model would dissipate `D = Σ τ̂_f(v_f)ᵀ Δq̂` and the energy change ΔE. Energy
 //! balance `ΔE = W − s·D` gives the measured scale `s_m = (W − ΔE)/D`; the estimate moves a
-//! fraction `adapt_rate` toward it, bounded to `[scale_min, scale_max]`. It runs in Acquire too
+//! fraction `adapt_rate` toward it, bounded to `[scale_min, scale_max]`. In Track (`adapt_fit`)
+//! the measurement is that balance over one window's length averaged over every start tick of
+//! the last two windows, `s_m = Σ_k (W − ΔE)(k−n, k) / Σ_k D(k−n, k)` (two running sums per
+//! window): the energy estimate's noise at the two edge ticks alone was the measurement's. With
+//! 1 mrad of sensor noise the edges made the scale wander ±20 % (0.66–1.28) and the row missed
+//! the energy, transverse and ρ_joint targets (BENCHMARKS.md, "Noise and ties"). Each term spans
+//! exactly one window, as the edges do, so a conservative model error still drops out (a
+//! least-squares slope over the window did not: it was biased by the model error's variation of
+//! the energy estimate along the orbit, scales 0.45–2.47). Acquiring, and in the first window
+//! after a lock or a discarded window, the edges.
+//! It runs in Acquire too
 //! (the balance holds anywhere: on the light rods an unadapted 2× friction error kept the capture
 //! from converging); in Track a window with a tick beyond `adapt_distance` from the orbit or on
 //! the blend is discarded (one 5 N·m × 0.1 s push moved the scale from 1.00 to 1.57, measured).
@@ -367,6 +377,11 @@ pub struct ControllerConfig {
     pub max_energy_ratio: f32,
     /// Friction adaptation rate per period, in [0, 1] (0: off).
     pub adapt_rate: f32,
+    /// In Track, measure the friction scale of a window as the energy balance over one
+    /// window's length averaged over every start tick in the last two windows, instead of from
+    /// the window's two edges alone, whose energy estimates' noise was the measurement's
+    /// (false: the edges always).
+    pub adapt_fit: bool,
     /// Lower bound of the friction scale.
     pub scale_min: f32,
     /// Upper bound of the friction scale.
@@ -436,6 +451,7 @@ impl Default for ControllerConfig {
             speed_margin: 2.0,
             max_energy_ratio: 2.5,
             adapt_rate: 0.5,
+            adapt_fit: true,
             scale_min: 0.2,
             scale_max: 5.0,
             adapt_distance: 0.05,
@@ -581,6 +597,15 @@ struct AdaptWindow {
     work: f32,
     friction_work: f32,
     energy_start: f32,
+    /// Sums over the window's ticks (`adapt_fit`, Track) of `d_k`, the nominal friction work
+    /// since the window's start, and of `y_k = E_k − E_0 − W_k`.
+    sd: f32,
+    sy: f32,
+    /// The previous window's sums, re-based to this window's start (`y_j − y_end`,
+    /// `d_j − d_end`), if it was a whole undisturbed tracking window: each tick k of this window
+    /// and the tick k − n of that one span exactly one window, so the difference of the sums is
+    /// the edge measurement averaged over n start ticks.
+    prev: Option<(f32, f32)>,
     /// The window saw a tick off the orbit (beyond `adapt_distance`) or on the blend: its
     /// books say nothing about friction alone.
     disturbed: bool,
@@ -1455,6 +1480,13 @@ impl<const N: usize> ControllerParams<N> {
             st.adapt.work += st.last_tau.dot(&dq);
             st.adapt.friction_work += st.last_fric_nominal.dot(&dq);
             st.adapt.ticks += 1;
+            if self.config.adapt_fit && st.mode == Mode::Track {
+                // Tracking only: a mode change starts a new window, so a window closed in Track
+                // has its sums from all its ticks.
+                let a = &mut st.adapt;
+                a.sd += a.friction_work;
+                a.sy += energy - a.energy_start - a.work;
+            }
         }
         st.last_q = q;
         st.last_energy = energy;
@@ -1740,8 +1772,13 @@ impl<const N: usize> ControllerParams<N> {
             return;
         }
         let w = st.adapt;
+        let fit = self.config.adapt_fit && st.mode == Mode::Track;
+        let n = w.ticks as f32;
+        // This window's sums re-based to its end, the next window's start.
+        let (y_end, d_end) = (energy - w.energy_start - w.work, w.friction_work);
         st.adapt = AdaptWindow {
             energy_start: energy,
+            prev: (fit && !w.disturbed).then(|| (w.sy - n * y_end, w.sd - n * d_end)),
             ..AdaptWindow::default()
         };
         let rate = self.config.adapt_rate;
@@ -1753,7 +1790,12 @@ impl<const N: usize> ControllerParams<N> {
         {
             return;
         }
-        let measured = (w.work - (energy - w.energy_start)) / w.friction_work;
+        let measured = match w.prev {
+            // Σ_k (W − ΔE)(k − n, k) / Σ_k D(k − n, k) over the window's ticks k: the edge
+            // measurement from n start ticks, whose energy estimates' noise averages out.
+            Some((py, pd)) if fit && w.sd - pd > 1e-6 => -(w.sy - py) / (w.sd - pd),
+            _ => (w.work - (energy - w.energy_start)) / w.friction_work,
+        };
         if !(measured >= self.config.scale_min && measured <= self.config.scale_max) {
             return;
         }
