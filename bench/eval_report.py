@@ -69,6 +69,11 @@ def main(path):
     for m in ab:
         print(f"- {m}")
     print()
+    ties = d.get("ties", [])
+    print(f"RMS-torque comparisons neither met nor missed (ties at the physical limit, baselines off the orbit) ({len(ties)}):")
+    for m in ties:
+        print(f"- {m}")
+    print()
     # Where each baseline wins: a lower RMS torque or ρ_joint with the transverse target met.
     print("Baselines beating the orbit controller (transverse ≤ 2 mrad and lower τ_rms):")
     for sc, by in rows.items():

@@ -9,6 +9,7 @@
 //! `CFG='{"transverse_stiffness": 0.5, "tracker": {"window": 3}}'`.
 
 use eigenorbit_firmware::control::{Controller, ControllerConfig, Reason};
+use eigenorbit_firmware::model::Vector;
 use eigenorbit_firmware::wire::Mode;
 use eigenorbit_host::eval::{
     ControllerKind, Tables, controller, metrics, orbit_controller_config, run_trace, scenario,
@@ -77,10 +78,13 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let mut d = OrbitDistance::new(table);
     c.start();
     let ticks = (s.duration_s * 1e3).round() as usize;
-    // EVERY_S = 0: no time series, only the figures.
-    let ticks = if every > 0.0 { ticks } else { 0 };
+    // EVERY_S = 0: no time series, only the figures (and the estimate's energy books).
     let stride = ((every * 1e3).round() as usize).max(1);
     let mut peak = 0.0f64;
+    // Per tick: time, true energy, the controller's energy estimate, and the kinetic energy of
+    // the estimate's velocity error ½ δq̇ᵀ M(q) δq̇ (δq̇ = q̇̂ − q̇): where the estimate's energy
+    // bias comes from.
+    let mut books: Vec<[f64; 4]> = Vec::with_capacity(ticks);
     for k in 0..ticks {
         if let (Some(sw), Some(t)) = (s.switch, tables.switch.as_ref())
             && k == (sw.at_s * 1e3).round() as usize
@@ -91,7 +95,18 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         let (cmd, tel) = c.step(&plant.sense(0));
         let ap = plant.step(&[f64::from(cmd.torque[0]), f64::from(cmd.torque[1])])?;
         peak = peak.max(ap.torque[0].hypot(ap.torque[1]));
-        if k % stride == 0 {
+        let (q, qd) = (plant.q(), plant.qd());
+        let dv = Vector::<f64, 2>::from_fn(|i, _| f64::from(tel.qd[i]) - qd[i]);
+        let m = plant
+            .model()
+            .mass_matrix(&Vector::<f64, 2>::from_fn(|i, _| q[i]));
+        books.push([
+            plant.time_ns() as f64 * 1e-9,
+            plant.books().energy,
+            f64::from(tel.energy),
+            0.5 * dv.dot(&(m * dv)),
+        ]);
+        if every > 0.0 && k % stride == 0 {
             println!(
                 "t {:6.2}  {:<7} {:<14} fl {:x}  E {:8.3}  dist {:8.2e} ctl {:8.2e}  τ ({:7.3}, {:7.3})  peak {:6.2}  s_f {:.3}  q̇ ({:6.2} {:6.2}) q̇̂ ({:6.2} {:6.2})",
                 plant.time_ns() as f64 * 1e-9,
@@ -121,6 +136,27 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     println!(
         "friction dissipation over the window: {:.5} W",
         (at(m.window.1) - at(m.window.0)) / (m.window.1 - m.window.0)
+    );
+    let win: Vec<&[f64; 4]> = books
+        .iter()
+        .filter(|b| b[0] >= m.window.0 && b[0] < m.window.1)
+        .collect();
+    if !win.is_empty() {
+        let e_star = table.energy();
+        let n = win.len() as f64;
+        let mean = |f: &dyn Fn(&[f64; 4]) -> f64| win.iter().map(|b| f(b)).sum::<f64>() / n;
+        println!(
+            "energy over the window: true − E* {:+.3e} J, estimate − E* {:+.3e} J, estimate − true {:+.3e} J, ½δq̇ᵀMδq̇ {:.3e} J",
+            mean(&|b| b[1] - e_star),
+            mean(&|b| b[2] - e_star),
+            mean(&|b| b[2] - b[1]),
+            mean(&|b| b[3]),
+        );
+    }
+    println!(
+        "friction RMS along the flown path {:.5} N·m (τ_rms − it {:+.2e})",
+        m.friction_rms,
+        m.torque_rms - m.friction_rms
     );
     println!(
         "{} {}: lock {:?} window {:.1}-{:.1} transverse {:.2e} dE {:.2e} rho {:.4} rho_joint {:.4} tau_rms {:.4} peak {:.2} recovery {:?} refused {} switch {:?}",

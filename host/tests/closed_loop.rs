@@ -524,3 +524,49 @@ fn encoder_counts_as_intervals_keep_the_estimates_noise_out_of_the_law() {
         m0.effort_ratio_joint
     );
 }
+
+/// Largest minus smallest friction scale the controller reported over the figures' window.
+fn scale_wander(tr: &Trace, m: &Metrics) -> f64 {
+    let w =
+        tr.t.iter()
+            .zip(&tr.friction_scale)
+            .filter(|(t, _)| **t >= m.window.0 && **t < m.window.1)
+            .map(|(_, s)| *s);
+    let (lo, hi) = w.fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), s| {
+        (a.min(s), b.max(s))
+    });
+    hi - lo
+}
+
+/// With 1 mrad of angle noise (0.65 count) the friction scale of each adaptation window in
+/// Track is a least-squares fit of the energy balance over all its ticks (`adapt_fit`): the
+/// point masses' 5 J mode-1 orbit then meets the tracking targets and ρ_joint ≤ 1.005. From the
+/// window's two edges alone, the energy estimate's noise at those two ticks made the scale
+/// wander ±20 % and the row missed all three (BENCHMARKS.md, "Noise and ties").
+#[test]
+fn with_sensor_noise_the_friction_scale_is_fitted_over_the_window() {
+    // The eval's settling and window.
+    let s = short(scenario("pm-mode1-5J-noise").unwrap(), 27.0, 5.0, 20.0);
+    let tables = Tables::of(&s).unwrap();
+    let (_, tr, m) = run_orbit_controller(&s, &tables, orbit_controller_config(&s));
+    assert_holds_the_orbit("1 mrad noise", &m);
+    assert!(
+        m.effort_ratio_joint <= 1.005,
+        "rho_joint {}",
+        m.effort_ratio_joint
+    );
+    let mut edges = orbit_controller_config(&s);
+    edges.adapt_fit = false;
+    let (_, tr0, m0) = run_orbit_controller(&s, &tables, edges);
+    assert!(
+        m0.energy_error_rel > 1e-3 && m0.effort_ratio_joint > 1.005,
+        "the edges miss: energy {}, rho_joint {}",
+        m0.energy_error_rel,
+        m0.effort_ratio_joint
+    );
+    let (fit, edge) = (scale_wander(&tr, &m), scale_wander(&tr0, &m0));
+    assert!(
+        fit < 0.5 * edge,
+        "friction scale wander: fit {fit}, edges {edge}"
+    );
+}

@@ -7,7 +7,8 @@ use eigenorbit_sim::outln;
 use serde_json::json;
 
 use crate::eval::{
-    Metrics, Scenario, ablation_shortfalls, disturbance, run_matrix, scenario, verdict,
+    Metrics, Scenario, ablation_shortfalls, disturbance, run_matrix, scenario, torque_notes,
+    verdict,
 };
 
 /// Arguments of `eval`.
@@ -25,9 +26,11 @@ pub struct EvalArgs {
     /// (`eval::disturbance`).
     #[arg(long, conflicts_with_all = ["list", "scenario"])]
     pub disturbance: bool,
-    /// Print one JSON object `{ "results": [ ... ], "misses": [ ... ], "ablations": [ ... ] }`
-    /// instead of a table (`ablations`: the expected shortfalls of scenarios that switch a part
-    /// of the controller off).
+    /// Print one JSON object `{ "results": [ ... ], "misses": [ ... ], "ablations": [ ... ],
+    /// "ties": [ ... ] }` instead of a table (`ablations`: the expected shortfalls of scenarios
+    /// that switch a part of the controller off; `ties`: RMS-torque comparisons that are ties at
+    /// the physical limit or against a baseline that did not fly the orbit, neither met nor
+    /// missed, `eval::targets::TorqueComparison`).
     #[arg(long)]
     pub json: bool,
     /// Worker threads (default: the machine's cores).
@@ -96,7 +99,7 @@ fn opt(v: Option<f64>) -> String {
 
 fn print_row(r: &Metrics) -> Result<()> {
     outln!(
-        "{:<34} {:<24} {:>6} {:>11} {:>9.2e} {:>8.2e} {:>7.4} {:>7.4} {:>7.4} {:>7.4} {:>8.3} {:>6} {:>5.2} {}",
+        "{:<34} {:<24} {:>6} {:>11} {:>9.2e} {:>8.2e} {:>7.4} {:>7.4} {:>7.4} {:>7.4} {:>7.4} {:>8.3} {:>6} {:>5.2} {}",
         r.scenario,
         r.controller,
         opt(r.lock_time_s),
@@ -107,6 +110,7 @@ fn print_row(r: &Metrics) -> Result<()> {
         r.effort_ratio_joint,
         r.effort_ratio_net,
         r.torque_rms,
+        r.friction_rms,
         r.torque_sq_integral,
         opt(r.recovery_time_s),
         r.friction_scale,
@@ -240,7 +244,7 @@ pub fn run_eval(a: &EvalArgs) -> Result<()> {
     });
     if !a.json {
         outln!(
-            "{:<34} {:<24} {:>6} {:>11} {:>9} {:>8} {:>7} {:>7} {:>7} {:>7} {:>8} {:>6} {:>5}",
+            "{:<34} {:<24} {:>6} {:>11} {:>9} {:>8} {:>7} {:>7} {:>7} {:>7} {:>7} {:>8} {:>6} {:>5}",
             "scenario",
             "controller",
             "lock/s",
@@ -251,6 +255,7 @@ pub fn run_eval(a: &EvalArgs) -> Result<()> {
             "rho_j",
             "rho_net",
             "tau_rms",
+            "tau_f",
             "∫τ²dt",
             "recov",
             "s_f"
@@ -259,10 +264,12 @@ pub fn run_eval(a: &EvalArgs) -> Result<()> {
     let mut results: Vec<Metrics> = Vec::new();
     let mut misses: Vec<String> = Vec::new();
     let mut ablations: Vec<String> = Vec::new();
+    let mut ties: Vec<String> = Vec::new();
     for (s, rows) in scenarios.iter().zip(run_matrix(&scenarios, threads)) {
         let rows = rows.map_err(|e| anyhow::anyhow!("scenario {}: {e}", s.name))?;
         let miss = verdict(s, &rows);
         let short = ablation_shortfalls(s, &rows);
+        let notes = torque_notes(s, &rows);
         if !a.json {
             for r in &rows {
                 print_row(r)?;
@@ -273,9 +280,13 @@ pub fn run_eval(a: &EvalArgs) -> Result<()> {
             for m in &short {
                 outln!("{:<34} ablation (expected, not a miss): {m}", s.name)?;
             }
+            for m in &notes {
+                outln!("{:<34} neither met nor missed: {m}", s.name)?;
+            }
         }
         misses.extend(miss.into_iter().map(|m| format!("{}: {m}", s.name)));
         ablations.extend(short.into_iter().map(|m| format!("{}: {m}", s.name)));
+        ties.extend(notes.into_iter().map(|m| format!("{}: {m}", s.name)));
         results.extend(rows);
     }
     if a.json {
@@ -290,17 +301,23 @@ pub fn run_eval(a: &EvalArgs) -> Result<()> {
             .collect();
         outln!(
             "{}",
-            serde_json::to_string_pretty(
-                &json!({ "results": rows, "misses": misses, "ablations": ablations })
-            )?
+            serde_json::to_string_pretty(&json!({
+                "results": rows,
+                "misses": misses,
+                "ablations": ablations,
+                "ties": ties,
+            }))?
         )?;
     } else {
         outln!(
             "{} scenarios, {} misses of the orbit controller's targets ({} shortfalls of \
-             ablations, a part of the controller switched off: expected, not misses)",
+             ablations, a part of the controller switched off: expected, not misses; {} RMS-torque \
+             comparisons neither met nor missed: ties at the physical limit or a baseline off the \
+             orbit)",
             scenarios.len(),
             misses.len(),
-            ablations.len()
+            ablations.len(),
+            ties.len()
         )?;
     }
     if a.check && !misses.is_empty() {

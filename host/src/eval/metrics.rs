@@ -32,6 +32,9 @@ pub struct Trace {
     pub energy: Vec<f64>,
     /// ‖τ‖² applied over the tick, N²·m².
     pub torque_sq: Vec<f64>,
+    /// ‖τ_f‖² of the plant's true friction at the tick's mid velocity (the mean of its start
+    /// and end velocities), N²·m²: the torque a controller at the physical limit holds over it.
+    pub friction_sq: Vec<f64>,
     /// Controller mode.
     pub mode: Vec<u32>,
     /// Controller telemetry flags ([`flags`]).
@@ -59,6 +62,7 @@ impl Trace {
             transverse: v(),
             energy: v(),
             torque_sq: v(),
+            friction_sq: v(),
             mode: Vec::with_capacity(ticks),
             flags: Vec::with_capacity(ticks),
             friction_scale: v(),
@@ -112,6 +116,11 @@ pub struct Metrics {
     pub effort_ratio_net: f64,
     /// RMS of ‖τ‖ over the window, N·m.
     pub torque_rms: f64,
+    /// RMS of ‖τ_f‖ over the window, τ_f the plant's true friction along the path this
+    /// controller flew (at each tick's mid velocity), N·m: what holding that path costs at the
+    /// physical limit (a controller that holds an orbit of the free dynamics applies exactly
+    /// its friction), so `torque_rms − friction_rms` is the torque spent beyond it.
+    pub friction_rms: f64,
     /// ∫‖τ‖² dt over the window, N²·m²·s (copper losses ∝ it).
     pub torque_sq_integral: f64,
     /// Largest ‖τ‖ of the whole run, N·m.
@@ -286,6 +295,7 @@ pub fn metrics(
         effort_ratio_joint: ratio(dj, dd),
         effort_ratio_net: ratio(dw, dd + de),
         torque_rms: rms(&|i| tr.torque_sq[i].sqrt()),
+        friction_rms: rms(&|i| tr.friction_sq.get(i).map_or(f64::NAN, |f| f.sqrt())),
         torque_sq_integral: idx.clone().map(|i| tr.torque_sq[i]).sum::<f64>() * tick,
         torque_peak: tr.torque_sq.iter().fold(0.0f64, |a, &b| a.max(b)).sqrt(),
         recovery_time_s: recovery,
@@ -502,6 +512,7 @@ mod tests {
             tr.transverse.push(if t <= lock_at { 0.5 } else { 1e-3 });
             tr.energy.push(e);
             tr.torque_sq.push(0.01);
+            tr.friction_sq.push(0.0081);
             tr.mode.push(Mode::Track as u32);
             tr.flags.push(0);
             tr.friction_scale.push(1.0);
@@ -547,6 +558,7 @@ mod tests {
             m.torque_sq_integral
         );
         assert!((m.torque_rms - 0.1).abs() < 1e-12);
+        assert!((m.friction_rms - 0.09).abs() < 1e-12);
         // Never within the bounds: no lock, and the window is the last 20 s before the push,
         // or the second half when that is longer.
         let m = metrics(&s, "x", &truth, &tables, &trace(30.0, 1e9, e));

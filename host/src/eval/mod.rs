@@ -53,4 +53,4 @@ pub use scenario::{
     ControllerKind, LinkParam, ModelError, OrbitSpec, Preset, Scenario, Switch, TRUE_COULOMB,
     TRUE_VISCOUS, Tables, brake_orbit_table, disk_orbit_table, scenario, toroidal_orbit_table,
 };
-pub use targets::{ablation_shortfalls, verdict};
+pub use targets::{TorqueComparison, ablation_shortfalls, compare_torque, torque_notes, verdict};

@@ -6,6 +6,7 @@ use std::sync::Mutex;
 use std::sync::atomic::{AtomicUsize, Ordering};
 
 use eigenorbit_firmware::control::{Controller, ControllerConfig};
+use eigenorbit_firmware::model::Vector;
 use eigenorbit_firmware::table::OrbitTable;
 use eigenorbit_orbits::distance::OrbitDistance;
 use eigenorbit_sim::baselines::{
@@ -120,6 +121,7 @@ pub fn run_trace(
             distance = OrbitDistance::new(table);
             tr.switched_at = Some(k);
         }
+        let qd_start = plant.qd();
         let frame = plant.sense(0);
         let (cmd, tel) = controller.step(&frame);
         let tau = [f64::from(cmd.torque[0]), f64::from(cmd.torque[1])];
@@ -131,6 +133,10 @@ pub fn run_trace(
             .push(distance.distance(&plant.q(), &plant.qd()));
         tr.energy.push(b.energy);
         tr.torque_sq.push(tau2);
+        let qd_end = plant.qd();
+        let mid = Vector::<f64, 2>::from_fn(|i, _| 0.5 * (qd_start[i] + qd_end[i]));
+        tr.friction_sq
+            .push(plant.model().friction_torque(&mid).norm_squared());
         tr.mode.push(tel.mode);
         tr.flags.push(tel.flags);
         tr.friction_scale.push(f64::from(tel.friction_scale));
