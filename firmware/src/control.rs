@@ -1778,7 +1778,7 @@ impl<const N: usize> ControllerParams<N> {
         let (y_end, d_end) = (energy - w.energy_start - w.work, w.friction_work);
         st.adapt = AdaptWindow {
             energy_start: energy,
-            prev: (fit && !w.disturbed).then(|| (w.sy - n * y_end, w.sd - n * d_end)),
+            prev: (fit && !w.disturbed).then_some((w.sy - n * y_end, w.sd - n * d_end)),
             ..AdaptWindow::default()
         };
         let rate = self.config.adapt_rate;
