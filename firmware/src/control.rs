@@ -162,6 +162,7 @@ use crate::frame_check::{
 };
 use crate::model::{Matrix, Model, Vector};
 use crate::observer::{Observer, ObserverConfig, ObserverState};
+use crate::sqrt::{root_above, root_below, sqrt, sqrt_clamped};
 use crate::table::{OrbitKind, OrbitTable, TableError};
 use crate::table_load::{ModelPass, SampleSpeeds};
 use crate::tracker::{PhaseEstimate, Tracker, TrackerConfig, TrackerState};
@@ -525,9 +526,26 @@ fn transverse_error<const N: usize>(
     (eq - fq * lambda, ev - fv * lambda, fq, fv)
 }
 
-/// `v` scaled down to norm `max` if it is longer (NaN `max`: unchanged).
+/// The tick's deviation from the (scaled) orbit point in the tracker's metric: its velocity
+/// scale `c` (s) and [`transverse_error`]'s `(e_q⊥, e_q̇⊥, a q̇*, a q̈*)`. Computed once a tick
+/// and shared by the two laws on a blend tick.
+#[derive(Clone, Copy, Debug)]
+struct Deviation<const N: usize> {
+    c: f32,
+    eq: Vector<f32, N>,
+    ev: Vector<f32, N>,
+    fq: Vector<f32, N>,
+    fv: Vector<f32, N>,
+}
+
+/// `v` scaled down to norm `max` if it is longer (NaN `max`: unchanged). Well inside the
+/// bound the squares decide and no root is taken ([`root_below`]; the same result).
 fn bound<const N: usize>(v: Vector<f32, N>, max: f32) -> Vector<f32, N> {
-    let n = v.norm();
+    let n2 = v.norm_squared();
+    if root_below(n2, max) {
+        return v;
+    }
+    let n = sqrt(n2);
     if n > max && n > 0.0 { v * (max / n) } else { v }
 }
 
@@ -663,6 +681,9 @@ pub struct ControllerParams<const N: usize> {
     gains: Gains,
     /// Per-joint speed bound on the active table, rad/s.
     speed_limit: Vector<f32, N>,
+    /// Half the control period, s: the mid-tick friction's Δt/2, converted from the `u64`
+    /// period once with the configuration (a `u64 → f32` conversion is software on the M4F).
+    half_tick_s: f32,
 }
 
 /// The controller's state: the mode machine, the observer's estimate, the tracker's position,
@@ -857,6 +878,7 @@ impl<const N: usize> ControllerParams<N> {
             },
             gains: Gains::default(),
             speed_limit: Vector::repeat(config.max_speed),
+            half_tick_s: 0.5 * period_s(&config),
         }
     }
 
@@ -892,6 +914,7 @@ impl<const N: usize> ControllerParams<N> {
         self.frames = frame_check(&config);
         self.observer = Observer::new(config.observer, period_s(&config));
         self.tracker = Tracker::new(config.tracker);
+        self.half_tick_s = 0.5 * period_s(&config);
         self.update_gains();
     }
 
@@ -1140,13 +1163,23 @@ impl<const N: usize> ControllerParams<N> {
         }
         friction *= friction_scale;
         if blend <= 0.0 {
-            return self.tracking_law(friction, x, phase, scale);
+            return self.tracking_law(friction, x, self.deviation(phase, scale).as_ref());
         }
-        let acq = self.acquisition_law(friction, x, phase, scale);
+        // One deviation for both laws; the acquisition law alone on a toroidal orbit uses the
+        // phase estimate directly.
+        let toroidal = self
+            .table()
+            .is_some_and(|t| t.kind() == OrbitKind::Toroidal);
+        let dev = if blend < 1.0 || !toroidal {
+            self.deviation(phase, scale)
+        } else {
+            None
+        };
+        let acq = self.acquisition_law(friction, x, phase, dev.as_ref());
         if blend >= 1.0 {
             return acq;
         }
-        let tr = self.tracking_law(friction, x, phase, scale);
+        let tr = self.tracking_law(friction, x, dev.as_ref());
         let (b, c) = (blend, 1.0 - blend);
         LawTerms {
             friction: acq.friction * b + tr.friction * c,
@@ -1155,14 +1188,26 @@ impl<const N: usize> ControllerParams<N> {
         }
     }
 
+    /// The deviation of the tick from `phase` with the amplitude scale `scale` (none without a
+    /// phase estimate or a table).
+    #[inline(always)]
+    fn deviation(&self, phase: Option<&PhaseEstimate<N>>, scale: f32) -> Option<Deviation<N>> {
+        let (p, t) = (phase?, self.table()?);
+        let c = self.tracker.velocity_scale(t);
+        let (eq, ev, fq, fv) = transverse_error(p, scale, c * c);
+        Some(Deviation { c, eq, ev, fq, fv })
+    }
+
     /// The tracking law: friction compensation (coasting above E*), energy regulation and the
     /// weak path-free transverse pull with the dynamics' residual along the reference.
+    /// Inline: out of line, passing the shared deviation through memory cost the tracking
+    /// tick as much as sharing it saved (measured on the emulated board).
+    #[inline(always)]
     fn tracking_law(
         &self,
         mut friction: Vector<f32, N>,
         x: &LawInput<N>,
-        phase: Option<&PhaseEstimate<N>>,
-        scale: f32,
+        dev: Option<&Deviation<N>>,
     ) -> LawTerms<N> {
         let cfg = &self.config;
         let qd = &x.qd;
@@ -1191,16 +1236,14 @@ impl<const N: usize> ControllerParams<N> {
             qd * (ke * de)
         };
         let mut transverse = Vector::zeros();
-        if let (Some(p), Some(t)) = (phase, self.table()) {
-            let c = self.tracker.velocity_scale(t);
-            let (eq, ev, fq, fv) = transverse_error(p, scale, c * c);
+        if let Some(d) = dev {
             let (kp, kd) = (self.gains.kp, self.gains.kd);
-            transverse = -(x.mass * (eq * kp + ev * kd));
+            transverse = -(x.mass * (d.eq * kp + d.ev * kd));
             if cfg.feedforward != 0.0 {
-                transverse += (x.mass * fv + x.bias) * cfg.feedforward;
+                transverse += (x.mass * d.fv + x.bias) * cfg.feedforward;
             }
             if cfg.path_free_transverse {
-                transverse = remove_path_component(transverse, &x.mass, &fq, &fv, c);
+                transverse = remove_path_component(transverse, &x.mass, &d.fq, &d.fv, d.c);
             }
         }
         LawTerms {
@@ -1219,11 +1262,11 @@ impl<const N: usize> ControllerParams<N> {
         friction: Vector<f32, N>,
         x: &LawInput<N>,
         phase: Option<&PhaseEstimate<N>>,
-        scale: f32,
+        dev: Option<&Deviation<N>>,
     ) -> LawTerms<N> {
         let (energy, transverse) = match (self.table(), phase) {
             (Some(t), Some(p)) if t.kind() == OrbitKind::Toroidal => self.path_capture(x, p),
-            (Some(t), _) => self.scaled_capture(t, x, phase, scale),
+            (Some(_), _) => self.scaled_capture(x, dev),
             (None, _) => (Vector::zeros(), Vector::zeros()),
         };
         LawTerms {
@@ -1250,13 +1293,12 @@ impl<const N: usize> ControllerParams<N> {
     /// by a = √(E/E*) (near rest an orbit shrinks like a linear mode): `(pump, pull)`.
     fn scaled_capture(
         &self,
-        t: &OrbitTable<N>,
         x: &LawInput<N>,
-        phase: Option<&PhaseEstimate<N>>,
-        scale: f32,
+        dev: Option<&Deviation<N>>,
     ) -> (Vector<f32, N>, Vector<f32, N>) {
         let cfg = &self.config;
-        let along = if x.qd.norm() >= cfg.seed_speed {
+        let qd2 = x.qd.norm_squared();
+        let along = if root_above(qd2, cfg.seed_speed) || sqrt(qd2) >= cfg.seed_speed {
             x.qd
         } else {
             let s = x.qd.dot(&self.seed_dir);
@@ -1264,11 +1306,9 @@ impl<const N: usize> ControllerParams<N> {
         };
         let u = self.pump_factor(self.gains.e_star, x.energy);
         let pump = bound(x.mass * along * 1e9, self.pump_bound) * u;
-        let Some(p) = phase else {
+        let Some(&Deviation { eq, ev, fv, .. }) = dev else {
             return (pump, Vector::zeros());
         };
-        let c = self.tracker.velocity_scale(t);
-        let (eq, ev, _, fv) = transverse_error(p, scale, c * c);
         let (kp, kd) = (self.gains.kp_acq, self.gains.kd_acq);
         let pull = (x.mass * fv + x.bias) * cfg.capture_feedforward - x.mass * (eq * kp + ev * kd);
         (pump, bound(pull, self.capture_bound))
@@ -1483,8 +1523,12 @@ impl<const N: usize> ControllerParams<N> {
                 st.blend = 1.0;
             }
             if st.blend > 0.0 && table.kind() != OrbitKind::Toroidal && e_star > 0.0 {
-                scale = libm::sqrtf((energy / e_star).max(0.0))
-                    .clamp(self.config.acquire_min_scale, 1.0);
+                // At or above E* the root of E/E* ≥ 1 would be clamped to 1: not taken.
+                scale = if energy >= e_star {
+                    1.0
+                } else {
+                    sqrt_clamped(energy / e_star).clamp(self.config.acquire_min_scale, 1.0)
+                };
             }
             let toroidal_acquire = st.mode == Mode::Acquire && table.kind() == OrbitKind::Toroidal;
             let p = if toroidal_acquire {
@@ -1498,7 +1542,7 @@ impl<const N: usize> ControllerParams<N> {
             let distance = if toroidal_acquire {
                 // The lock is judged in the state metric all the same.
                 let c = self.tracker.velocity_scale(table);
-                libm::sqrtf(p.e_q.norm_squared() + c * c * p.e_qd.norm_squared())
+                sqrt(p.e_q.norm_squared() + c * c * p.e_qd.norm_squared())
             } else {
                 p.distance * scale
             };
@@ -1513,7 +1557,7 @@ impl<const N: usize> ControllerParams<N> {
                 // mid-tick, as below.
                 fric_nominal = self
                     .model
-                    .friction_torque(&(p.qd_ref + p.qdd_ref * (0.5 * period_s(&self.config))));
+                    .friction_torque(&(p.qd_ref + p.qdd_ref * self.half_tick_s));
                 fric_done = true;
             }
             phase = Some(p);
@@ -1566,7 +1610,9 @@ impl<const N: usize> ControllerParams<N> {
                     .total();
                 if st.mode == Mode::Track && st.blend > 0.0 {
                     flags |= flags::BLENDING;
-                    st.blend = (st.blend - self.gains.blend_step).max(0.0);
+                    // Not `f32::max`: a library call on the M4F. NaN and below 0 give 0 alike.
+                    let b = st.blend - self.gains.blend_step;
+                    st.blend = if b > 0.0 { b } else { 0.0 };
                 }
             }
         }
@@ -1728,8 +1774,7 @@ impl<const N: usize> ControllerParams<N> {
     /// cost 2.3 mrad of transverse error on the rods' mode-1 orbit at 5 J with viscous friction
     /// (0.57 mrad at 4 kHz, 0.23 mrad at 10 kHz: ∝ Δt; measured).
     fn mid_tick_friction(&self, qd: &Vector<f32, N>, qdd: &Vector<f32, N>) -> Vector<f32, N> {
-        self.model
-            .friction_torque(&(qd + qdd * (0.5 * period_s(&self.config))))
+        self.model.friction_torque(&(qd + qdd * self.half_tick_s))
     }
 
     /// Closes the adaptation window once it spans `window_ticks` (derived with the gains, not

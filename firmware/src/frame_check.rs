@@ -536,13 +536,22 @@ impl FrameCheck {
 
 /// `dt_ns` (below 2⁶³ here) in seconds. A period below 4.3 s converts from `u32`, one
 /// instruction on a Cortex-M4F (from 64 bits it is a software conversion, ≈ 35 instructions a
-/// tick, measured on the emulated board); the same value either way.
+/// tick, measured on the emulated board); the same value either way. The 64-bit case is a call
+/// out of line: inline, the compiler evaluated both conversions and selected one, so every
+/// tick paid the software one (37 instructions, `scripts/qemu_profile.sh`).
 #[inline(always)]
 fn seconds(dt_ns: u64) -> f32 {
     match u32::try_from(dt_ns) {
         Ok(d) => d as f32 * 1e-9,
-        Err(_) => dt_ns as i64 as f32 * 1e-9,
+        Err(_) => seconds_wide(dt_ns),
     }
+}
+
+/// [`seconds`] of a `dt_ns` beyond `u32` (software conversion on the M4F).
+#[cold]
+#[inline(never)]
+fn seconds_wide(dt_ns: u64) -> f32 {
+    dt_ns as i64 as f32 * 1e-9
 }
 
 /// `x ≤ bound`: false for a NaN `x`, in one comparison (`x.is_nan() || x > bound` takes

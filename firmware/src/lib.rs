@@ -36,6 +36,8 @@
 //!   and the `f64` plant share one definition.
 //! - [`angle`]: angles modulo a full turn ([`angle::wrap_angle`]), for every crate.
 //! - [`trig`]: sine and cosine of the model's scalar (a hard-float `f32` kernel on the target).
+//! - [`sqrt`]: the `f32` square root, correctly rounded, in hard-float steps on the target, and
+//!   a norm's comparison with a bound on the squares.
 //!
 //! Each module imports only modules listed below it (the flash rooms: store → protocol → nor),
 //! so there is no import circle. The host tool and the simulator build on these.
@@ -51,6 +53,7 @@ pub mod frame_check;
 pub mod line;
 pub mod model;
 pub mod observer;
+pub mod sqrt;
 pub mod table;
 pub mod table_load;
 pub mod timing;

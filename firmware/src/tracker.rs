@@ -369,7 +369,7 @@ fn refine<const N: usize>(
         position: 0.0,
         phase: 0.0,
         // Rounding can leave the expanded form a hair below zero on the orbit.
-        distance: libm::sqrtf(d2.max(0.0)),
+        distance: crate::sqrt::sqrt_clamped(d2),
         q_ref: Vector::zeros(),
         qd_ref: Vector::zeros(),
         qdd_ref: Vector::zeros(),
