@@ -25,6 +25,10 @@ exec "$real" -d in_asm,exec,nochain -D "$work/exec.log" "\$@"
 SHIM
 chmod +x "$work/qemu-system-arm"
 secs="$(python3 -c "print($ticks / 1000)")"
+# Block logging slows the emulator by orders of magnitude (and more on a loaded machine): the
+# board did not boot within the host's default 5 s answer timeout. EIGENORBIT_PROFILE_TIMEOUT
+# (seconds, default 600) is the wait for each answer of the board instead.
 PATH="$work:$PATH" "$exe" timing --target qemu --rate 1000 --seconds "$secs" --switch-every 0 \
-    --reacquire-every 0 --safe-from 0 --allow-overruns | grep -E '^(kind|tracking)'
+    --reacquire-every 0 --safe-from 0 --allow-overruns \
+    --answer-timeout "${EIGENORBIT_PROFILE_TIMEOUT:-600}" | grep -E '^(kind|tracking)'
 python3 scripts/qemu_profile.py "$work/exec.log" "$image" --ticks "$ticks" "$@"

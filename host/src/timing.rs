@@ -91,7 +91,16 @@ pub struct TimingOptions {
     pub realtime: bool,
     /// qemu-rt: `-icount shift=SHIFT,sleep=on` instead of the host's clock (`None`).
     pub icount: Option<u8>,
+    /// qemu: how long the host waits for each answer of the board (its boot status, each
+    /// flash request), [`ANSWER_TIMEOUT`] by default; the timing report's own wait is this
+    /// longer too. An emulator slowed by instrumentation (`scripts/qemu_profile.sh`'s block
+    /// logging) needs more.
+    pub answer_timeout: Duration,
 }
+
+/// The host's default wait for each answer of the emulated board (boot status, flash
+/// requests).
+pub const ANSWER_TIMEOUT: Duration = Duration::from_secs(5);
 
 /// A timing run on the emulated board.
 #[derive(Clone, Debug)]
@@ -149,15 +158,17 @@ pub fn timing_run(o: &TimingOptions) -> Result<TimingRun> {
 
 /// Runs `run` on a fresh emulated board with `table` flashed over its UART; the report.
 pub fn run_on_board(image: &Path, table: &[u8], run: &TimingRun) -> Result<BoardTiming> {
-    Ok(run_and_profile(image, table, run, false)?.0)
+    Ok(run_and_profile(image, table, run, false, ANSWER_TIMEOUT)?.0)
 }
 
-/// [`run_on_board`], then (with `profile`) the board's profile of the controller's parts.
+/// [`run_on_board`], then (with `profile`) the board's profile of the controller's parts;
+/// `answer_timeout` is the wait for each answer of the board ([`TimingOptions::answer_timeout`]).
 pub fn run_and_profile(
     image: &Path,
     table: &[u8],
     run: &TimingRun,
     profile: bool,
+    answer_timeout: Duration,
 ) -> Result<(BoardTiming, Option<Profile>)> {
     let scratch = PrivateDir::temp("timing")?;
     let dir = scratch.path();
@@ -167,11 +178,13 @@ pub fn run_and_profile(
         opts.start = false;
         opts.sleep = false;
         opts.rate_hz = run.rate_hz;
-        let mut q = QemuLink::start_with(&opts, Duration::from_secs(5))?;
+        let mut q = QemuLink::start_with(&opts, answer_timeout)?;
         let fp = Fingerprint(q.boot.model_fingerprint);
         eigenorbit_sim::pil::flash_over_line(&mut q.link, table, fp)?;
         // Generous: the emulation runs far faster than the control time it simulates.
-        let limit = Duration::from_secs(60) + Duration::from_secs(u64::from(run.ticks) / 200);
+        let limit = Duration::from_secs(60)
+            + Duration::from_secs(u64::from(run.ticks) / 200)
+            + answer_timeout;
         let (chunks, _) = q.link.report(&Control::Timing(*run), limit)?;
         let t = BoardTiming::from_chunks(&chunks).context("the board sent no timing summary")?;
         if t.summary.ticks == 0 {
@@ -198,7 +211,7 @@ pub fn time_on_qemu(o: &TimingOptions) -> Result<QemuTiming> {
     let run = timing_run(o)?;
     let table = table_bytes(o.table.as_deref())?;
     let image = o.image.clone().unwrap_or_else(default_image);
-    let (timing, profile) = run_and_profile(&image, &table, &run, true)?;
+    let (timing, profile) = run_and_profile(&image, &table, &run, true, o.answer_timeout)?;
     Ok(QemuTiming {
         image,
         core_hz: f64::from(o.core_hz),

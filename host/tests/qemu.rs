@@ -351,13 +351,14 @@ fn step_stays_within_its_instruction_budget_and_runs_are_deterministic() {
     let ipc = a.instructions_per_count();
     assert!((39.0..=41.0).contains(&ipc), "calibration {ipc}");
     let max_instr = |k| f64::from(a.steps_of(k).max()) * ipc;
-    // The budget: what part 3 of phase B reached (BENCHMARKS.md: tracking p50 / max 1,960 /
-    // 2,520 instructions in the 10 s run; issue 13's target of 2,000 is met at the p50, the max
-    // is the blend's ticks) plus one SysTick count, so a regression fails; 20,000 for
+    // The budget: what "The tracking tick ≤ 2,000 on every tick" reached (BENCHMARKS.md:
+    // this run's tracking max 2,280 instructions, its ticks nearly all acquisition and blend,
+    // which evaluate both laws; issue 13's 2,000 is met at the p50 of the 10 s run, not yet at
+    // the blend's max) plus one SysTick count, so a regression fails; 20,000 for
     // re-acquisition.
     assert!(a.steps_of(TickKind::Tracking).count() > 2000);
     assert!(
-        max_instr(TickKind::Tracking) <= 2_560.0,
+        max_instr(TickKind::Tracking) <= 2_320.0,
         "tracking {}",
         max_instr(TickKind::Tracking)
     );

@@ -474,8 +474,10 @@ fn timing_run(run: &TimingRun, fw: &mut Firmware<'_>) -> TimingSummary {
     let mut done = 0u32;
     let mut load: Option<ActiveLoad<N>> = None;
     while done < run.ticks {
-        let Some(table) = fw.ctrl.table() else { break };
-        let k = board.begin_tick(table);
+        if fw.ctrl.table().is_none() {
+            break;
+        }
+        let k = board.begin_tick();
         let deadline = u64::from(k) * u64::from(period);
         let start = board.started_at.saturating_sub(deadline);
         if first.is_none() {
@@ -497,6 +499,10 @@ fn timing_run(run: &TimingRun, fw: &mut Firmware<'_>) -> TimingSummary {
         if run.switch_every > 0 && k.is_multiple_of(run.switch_every) && load.is_none() {
             load = Some(fw.store.begin_load(fw.ctrl.config().max_speed));
         }
+        // The frame last: the step is timed from its readiness, after the run's decisions.
+        let Some(table) = fw.ctrl.table() else { break };
+        board.sample(table);
+        // A slowed step (test hook): inside the step's window.
         #[cfg(feature = "test-hooks")]
         if run.slow_count > 0 && (run.slow_from..run.slow_from + run.slow_count).contains(&k) {
             cortex_m::asm::delay(run.slow_instructions / 2);

@@ -67,9 +67,9 @@ impl<'a> ReplayBoard<'a> {
         }
     }
 
-    /// Waits for the next tick boundary (sleeping), records its start, and prepares its sensor
-    /// frame from `table`. Returns the tick index.
-    pub fn begin_tick<const N: usize>(&mut self, table: &OrbitTable<N>) -> u32 {
+    /// Waits for the next tick boundary (sleeping) and records its start. Returns the tick
+    /// index; [`Self::sample`] then prepares its sensor frame.
+    pub fn begin_tick(&mut self) -> u32 {
         let last = self.tick;
         loop {
             let t = self.clock.ticks();
@@ -81,6 +81,14 @@ impl<'a> ReplayBoard<'a> {
         self.started_at = self.clock.now();
         let k = self.clock.ticks();
         self.tick = k;
+        k
+    }
+
+    /// Prepares the sensor frame of the tick [`Self::begin_tick`] started, from `table`, and
+    /// records when it is ready: the step is timed from here, so the run's own work of the
+    /// tick (its restart and switch decisions) is done before.
+    pub fn sample<const N: usize>(&mut self, table: &OrbitTable<N>) {
+        let k = self.tick;
         let pos = u64::from(k).wrapping_mul(self.step_q32);
         let (i, frac) = (
             (pos >> 32) as i64,
@@ -102,7 +110,6 @@ impl<'a> ReplayBoard<'a> {
             reserved: 0,
         });
         self.ready_at = self.clock.now();
-        k
     }
 }
 

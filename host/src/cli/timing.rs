@@ -6,6 +6,7 @@
 
 use eigenorbit_sim::outln;
 use std::path::PathBuf;
+use std::time::Duration;
 
 use anyhow::{Context, Result, bail};
 use clap::Args;
@@ -69,9 +70,25 @@ pub struct TimingArgs {
     /// (`-icount shift=SHIFT,sleep=on`) instead of the host's clock (the default).
     #[arg(long, value_name = "SHIFT", value_parser = clap::value_parser!(u8).range(0..=10))]
     pub icount: Option<u8>,
+    /// qemu: seconds the host waits for each answer of the board (boot status, flash
+    /// requests; the report waits this longer too). Raise it for an emulator slowed by
+    /// instrumentation (`scripts/qemu_profile.sh` passes 600).
+    #[arg(long, value_name = "SECS", default_value_t = 5.0, value_parser = parse_seconds)]
+    pub answer_timeout: f64,
     /// Test hook (images built with `test-hooks`): slow these steps, `FROM:COUNT:INSTRUCTIONS`.
     #[arg(long, hide = true, value_parser = parse_slow)]
     pub slow: Option<SlowSteps>,
+}
+
+/// A positive, finite number of seconds (at most a day).
+fn parse_seconds(s: &str) -> Result<f64> {
+    let v: f64 = s
+        .parse()
+        .with_context(|| format!("`{s}` is not a number of seconds"))?;
+    if !(v > 0.0 && v <= 86_400.0) {
+        bail!("`{s}`: expected seconds in (0, 86400]");
+    }
+    Ok(v)
 }
 
 /// `FROM:COUNT:INSTRUCTIONS`.
@@ -108,6 +125,7 @@ pub fn run(a: &TimingArgs) -> Result<()> {
         slow: a.slow,
         realtime: !a.no_realtime,
         icount: a.icount,
+        answer_timeout: Duration::from_secs_f64(a.answer_timeout),
     };
     match a.target {
         TimingTarget::Qemu => run_qemu(a, &o),
