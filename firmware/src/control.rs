@@ -103,7 +103,8 @@
 //! fraction `adapt_rate` toward it, bounded to `[scale_min, scale_max]`. It runs in Acquire too
 //! (the balance holds anywhere: on the light rods an unadapted 2× friction error kept the capture
 //! from converging); in Track a window with a tick beyond `adapt_distance` from the orbit or on
-//! the blend is discarded (one 5 N·m × 0.1 s push moved the scale from 1.00 to 1.57, measured).
+//! the blend is discarded (one 5 N·m × 0.1 s push moved the scale from 1.00 to 1.57, measured;
+//! `adapt_on_blend` keeps the blend's windows, off by default: BENCHMARKS.md "Fourth pass").
 //! One scale multiplies viscous and Coulomb terms alike: along one periodic orbit every period
 //! sees the same velocity profile, so their separate contributions are collinear and only their
 //! combination along the orbit is observable. `adapt_rate = 0` turns adaptation off.
@@ -391,6 +392,13 @@ pub struct ControllerConfig {
     pub mismatch_distance: f32,
     /// See `mismatch_distance`.
     pub mismatch_periods: u32,
+    /// The friction adaptation's windows on the blend count, unless a tick of theirs is beyond
+    /// `adapt_distance` (false, the default: every window that touches the blend is discarded).
+    /// On: the (1,1) tori with a friction error lock 0.8–1.8 s sooner and the rods' 10 J mode-1
+    /// orbit is held instead of refused, but that row then ties computed torque's RMS torque
+    /// (+0.07 %), a verdict lost, and the tracking figures move by up to ±30 % at the 0.1 mrad
+    /// level (measured, BENCHMARKS.md "Fourth pass"): off until that is settled.
+    pub adapt_on_blend: bool,
 }
 
 impl Default for ControllerConfig {
@@ -445,6 +453,7 @@ impl Default for ControllerConfig {
             coast_band: 0.02,
             mismatch_distance: 0.008,
             mismatch_periods: 3,
+            adapt_on_blend: false,
         }
     }
 }
@@ -1543,7 +1552,9 @@ impl<const N: usize> ControllerParams<N> {
                         st.mismatch.d2 += distance * distance;
                         st.mismatch.ticks += 1;
                     }
-                    if st.blend > 0.0 || distance > self.config.adapt_distance {
+                    if (st.blend > 0.0 && !self.config.adapt_on_blend)
+                        || distance > self.config.adapt_distance
+                    {
                         st.adapt.disturbed = true;
                     }
                 }

@@ -161,6 +161,60 @@ fn friction_adaptation_converges_from_half_and_twice_the_true_coefficients() {
     }
 }
 
+/// With `adapt_on_blend` the friction adaptation keeps its windows on the blend (unless a tick
+/// is off the orbit; off by default, BENCHMARKS.md "Fourth pass" says why): with
+/// the estimate at twice the true friction on the rods' (1,1) torus the first window after the
+/// controller's lock, which spans the 0.5 s blend, moves the scale, and the eval's lock comes
+/// sooner than when that window is discarded (the scale then stays where the acquisition left
+/// it for another window; eval 4.97 → 4.22 s, BENCHMARKS.md "Fourth pass").
+#[test]
+fn the_friction_adaptation_runs_on_the_blend() {
+    let s = short(
+        scenario("rods-torus11-friction-2x").unwrap(),
+        12.0,
+        2.0,
+        4.0,
+    );
+    let tables = Tables::of(&s).unwrap();
+    let cfg = ControllerConfig {
+        adapt_on_blend: true,
+        ..orbit_controller_config(&s)
+    };
+    // The spread of the friction scale over the 1.2 s from the controller's lock (one window is
+    // a period, 0.757 s: the first one spans the blend, the second closes after 1.51 s).
+    let spread = |tr: &Trace| {
+        let lock = tr
+            .mode
+            .iter()
+            .position(|&m| m == Mode::Track as u32)
+            .expect("the controller locks");
+        let after = &tr.friction_scale[lock..(lock + 1200).min(tr.friction_scale.len())];
+        let hi = after.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+        let lo = after.iter().copied().fold(f64::INFINITY, f64::min);
+        hi - lo
+    };
+    let (c, tr, m) = run_orbit_controller(&s, &tables, cfg);
+    assert_eq!(c.mode(), Mode::Track);
+    let lock = m.lock_time_s.expect("locks from rest");
+    assert!(
+        spread(&tr) > 0.01,
+        "the window over the blend moved the scale: {}",
+        spread(&tr)
+    );
+    assert_holds_the_orbit("rods-torus11-friction-2x", &m);
+    let discard = ControllerConfig {
+        adapt_on_blend: false,
+        ..cfg
+    };
+    let (_, tr_d, m_d) = run_orbit_controller(&s, &tables, discard);
+    let lock_d = m_d.lock_time_s.expect("locks from rest");
+    assert_eq!(spread(&tr_d), 0.0, "the window over the blend discarded");
+    assert!(
+        lock + 0.5 <= lock_d,
+        "lock {lock} s, with the blend's windows discarded {lock_d} s"
+    );
+}
+
 /// Started on the orbit with the exact friction estimate, the controller's torque is the
 /// friction compensation: ρ = 1 and the deviation stays at the encoder's level.
 #[test]
