@@ -354,11 +354,12 @@ fn step_stays_within_its_instruction_budget_and_runs_are_deterministic() {
     // The budget: what "The tracking tick ≤ 2,000 on every tick" reached (BENCHMARKS.md:
     // this run's tracking max 2,280 instructions, its ticks nearly all acquisition and blend,
     // which evaluate both laws; issue 13's 2,000 is met at the p50 of the 10 s run, not yet at
-    // the blend's max) plus one SysTick count, so a regression fails; 20,000 for
-    // re-acquisition.
+    // the blend's max), plus the friction fit's two running sums merged after it (`steady2`:
+    // the 10 s runs' max 2,280 → 2,320), plus one SysTick count, so a regression fails;
+    // 20,000 for re-acquisition.
     assert!(a.steps_of(TickKind::Tracking).count() > 2000);
     assert!(
-        max_instr(TickKind::Tracking) <= 2_320.0,
+        max_instr(TickKind::Tracking) <= 2_360.0,
         "tracking {}",
         max_instr(TickKind::Tracking)
     );
