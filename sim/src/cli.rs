@@ -483,6 +483,11 @@ pub struct TargetArgs {
     /// host's clock.
     #[arg(long, value_name = "SHIFT", value_parser = clap::value_parser!(u8).range(0..=10))]
     pub icount: Option<u8>,
+    /// `--board qemu`: the board's control rate, Hz (the image's SysTick; `sim run` passes the
+    /// plant's `--rate`).
+    #[arg(long = "board-rate", value_name = "HZ", default_value_t = 1000,
+          value_parser = clap::value_parser!(u32).range(1..=100_000))]
+    pub board_rate: u32,
 }
 
 /// Which board runs the controller.
@@ -783,6 +788,7 @@ fn pil_target(
     let mut q = crate::qemu::QemuOptions::new(&image, &flash);
     q.serial = crate::qemu::Serial::Socket(dir.path().join("uart.sock"));
     q.start = !a.opts.no_start;
+    q.rate_hz = a.board_rate;
     q.grace_ms = match a.clock {
         Clock::Lockstep => a.opts.grace_ms,
         Clock::Realtime => 0,
@@ -850,6 +856,9 @@ pub fn cmd_run_with(
     let mut plant = a.plant.clone();
     if a.board == Board::Qemu {
         target_args.extend(["--board".into(), "qemu".into()]);
+        // The board ticks at the plant's rate (before, it stayed at the image's default 1 kHz:
+        // a 2 or 5 kHz real-time PIL run stepped a 1 kHz board).
+        target_args.push(format!("--board-rate={}", a.plant.rate));
         if let Some(i) = &a.image {
             target_args.extend(["--image".into(), i.display().to_string()]);
         }
