@@ -590,23 +590,19 @@ fn unique_image(dir: &Path, image: &Path) -> PathBuf {
     p
 }
 
-#[test]
-fn realtime_pil_run_holds_the_orbit_and_its_counts_add_up() {
-    let test = "realtime_pil_run_holds_the_orbit_and_its_counts_add_up";
-    let Some(image) = board_image(test) else {
-        return;
-    };
-    let dir = scratch("qemu-pil-rt");
-    let image = unique_image(&dir, &image);
+/// `eigenorbit timing --target qemu-rt --rate RATE --seconds SECONDS --json` at normal
+/// priority on `image`: the run's JSON (it must exit 0).
+fn realtime_pil_timing(image: &Path, rate: u32, seconds: u32) -> serde_json::Value {
+    let (rate, seconds) = (rate.to_string(), seconds.to_string());
     let out = std::process::Command::new(EXE)
         .args([
             "timing",
             "--target",
             "qemu-rt",
             "--rate",
-            "1000",
+            &rate,
             "--seconds",
-            "3",
+            &seconds,
             "--json",
             "--allow-overruns",
             "--no-realtime",
@@ -622,7 +618,40 @@ fn realtime_pil_run_holds_the_orbit_and_its_counts_add_up() {
         "{}",
         String::from_utf8_lossy(&out.stderr)
     );
-    let v: serde_json::Value = serde_json::from_slice(&out.stdout).expect("JSON");
+    serde_json::from_slice(&out.stdout).expect("JSON")
+}
+
+/// The board of a real-time run ticks at the plant's rate, not at the image's default 1 kHz
+/// (`sim run` passes `--rate` on as `sim target --board-rate`): its own report says so, and
+/// its SysTick period is the core clock over that rate.
+#[test]
+fn realtime_pil_board_ticks_at_the_plants_rate() {
+    let test = "realtime_pil_board_ticks_at_the_plants_rate";
+    let Some(image) = board_image(test) else {
+        return;
+    };
+    let dir = scratch("qemu-pil-rt-rate");
+    let image = unique_image(&dir, &image);
+    let v = realtime_pil_timing(&image, 500, 1);
+    assert_eq!(v["ticks"].as_u64(), Some(500));
+    let b = &v["board"];
+    assert_eq!(b["rate_hz"].as_u64(), Some(500), "{b}");
+    // SysTick runs on the mps2-an386's 25 MHz core clock.
+    assert_eq!(b["period_counts"].as_u64(), Some(25_000_000 / 500), "{b}");
+    let left = eigenorbit_tests::wait_gone(image.to_str().unwrap(), Duration::from_secs(5));
+    assert!(left.is_empty(), "emulator left running: {left:?}");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn realtime_pil_run_holds_the_orbit_and_its_counts_add_up() {
+    let test = "realtime_pil_run_holds_the_orbit_and_its_counts_add_up";
+    let Some(image) = board_image(test) else {
+        return;
+    };
+    let dir = scratch("qemu-pil-rt");
+    let image = unique_image(&dir, &image);
+    let v = realtime_pil_timing(&image, 1000, 3);
     let ticks = v["ticks"].as_u64().unwrap();
     assert_eq!(ticks, 3000);
     let p = &v["plant"];

@@ -316,6 +316,8 @@ fn run_pil_rt(a: &TimingArgs, o: &TimingOptions) -> Result<()> {
             "publish_jitter_us": p.publish_jitter_us,
         },
         "board": {
+            "rate_hz": steps["rate_hz"],
+            "period_counts": steps["period_counts"],
             "ticks": steps["ticks"],
             "steps": board["end"]["frames"],
             "stale_ticks": steps["stale_ticks"],
