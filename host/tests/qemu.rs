@@ -590,10 +590,13 @@ fn unique_image(dir: &Path, image: &Path) -> PathBuf {
     p
 }
 
-/// `eigenorbit timing --target qemu-rt --rate RATE --seconds SECONDS --json` at normal
-/// priority on `image`: the run's JSON (it must exit 0).
-fn realtime_pil_timing(image: &Path, rate: u32, seconds: u32) -> serde_json::Value {
+/// `eigenorbit timing --target qemu-rt --rate RATE --seconds SECONDS --json` on `image`, at
+/// normal priority or (`realtime`) pinned at SCHED_FIFO where permitted: the run's JSON (it
+/// must exit 0).
+fn realtime_pil_timing(image: &Path, rate: u32, seconds: u32, realtime: bool) -> serde_json::Value {
     let (rate, seconds) = (rate.to_string(), seconds.to_string());
+    // Real-time scheduling is `timing`'s default.
+    let scheduling = (!realtime).then_some("--no-realtime");
     let out = std::process::Command::new(EXE)
         .args([
             "timing",
@@ -605,10 +608,10 @@ fn realtime_pil_timing(image: &Path, rate: u32, seconds: u32) -> serde_json::Val
             &seconds,
             "--json",
             "--allow-overruns",
-            "--no-realtime",
             "--image",
             image.to_str().unwrap(),
         ])
+        .args(scheduling)
         .stdin(std::process::Stdio::null())
         .output();
     // A hard bound comes from the run's own timeout (60 s + 3 × seconds, then killed).
@@ -632,7 +635,7 @@ fn realtime_pil_board_ticks_at_the_plants_rate() {
     };
     let dir = scratch("qemu-pil-rt-rate");
     let image = unique_image(&dir, &image);
-    let v = realtime_pil_timing(&image, 500, 1);
+    let v = realtime_pil_timing(&image, 500, 1, false);
     assert_eq!(v["ticks"].as_u64(), Some(500));
     let b = &v["board"];
     assert_eq!(b["rate_hz"].as_u64(), Some(500), "{b}");
@@ -651,7 +654,11 @@ fn realtime_pil_run_holds_the_orbit_and_its_counts_add_up() {
     };
     let dir = scratch("qemu-pil-rt");
     let image = unique_image(&dir, &image);
-    let v = realtime_pil_timing(&image, 1000, 3);
+    // Asked for (`EIGENORBIT_RT_TESTS=1`, a quiet machine), the run is the one whose orbit is
+    // asserted below, with the scheduling it needs: real-time (BENCHMARKS.md: at 1 kHz the
+    // board keeps ≈ 380 frames/s pinned at SCHED_FIFO, ≈ 150 at normal priority).
+    let opted_in = std::env::var_os("EIGENORBIT_RT_TESTS").is_some();
+    let v = realtime_pil_timing(&image, 1000, 3, opted_in);
     let ticks = v["ticks"].as_u64().unwrap();
     assert_eq!(ticks, 3000);
     let p = &v["plant"];
@@ -699,7 +706,7 @@ fn realtime_pil_run_holds_the_orbit_and_its_counts_add_up() {
     // run, so whether the board keeps up depends on the machine's load (at load 11 the
     // emulator answered a few % of the ticks): asserted only when asked for
     // (`EIGENORBIT_RT_TESTS=1`, quiet machine); `scripts/pil_realtime.sh` measures it.
-    if std::env::var_os("EIGENORBIT_RT_TESTS").is_some() {
+    if opted_in {
         assert!(v["lock_time_s"].as_f64().is_some(), "never locked: {v}");
         let tr = v["transverse_rms"].as_f64().unwrap();
         assert!(tr < 0.01, "transverse RMS {tr} rad");
