@@ -415,6 +415,26 @@ pub struct ControllerConfig {
     /// (+0.07 %), a verdict lost, and the tracking figures move by up to ±30 % at the 0.1 mrad
     /// level (measured, BENCHMARKS.md "Fourth pass"): off until that is settled.
     pub adapt_on_blend: bool,
+    /// While acquiring and on the blend, identify the friction scale tick by tick from the
+    /// energy balance, which holds on any path, not only on the orbit: `Y_k = E_k − W_k` (W the
+    /// motors' work since the start) is `E_0 − s·D_k` (D the nominal friction's work), so `−s`
+    /// is the slope of Y against D, fitted by least squares with the forgetting
+    /// exp(−Δt/`identify_s`), s (0: off, the acquisition's half-period windows from their edges
+    /// as before). Every tick's energy estimate enters the fit. Measured (BENCHMARKS.md, branch
+    /// `adapt3`): with the estimate at twice the true friction the point masses' mode-1 orbit
+    /// locks in 1.91 s (3.16 s with the windows: at the controller's lock the scale was still
+    /// 0.88, truth 0.5), the rods' (1,1) torus with 0.5×/2× in 2.88/2.84 s (5.07/4.97 s); at
+    /// 1 s the first lock was 2.02 s, at 3 s the brake → torus switch was not acquired. It runs
+    /// until the first tracking window measured the scale, not on a re-acquisition: after the
+    /// eval's push (work the books do not see) it fitted 1.08 on the rods' 10 J mode-2 orbit
+    /// under 2 N·m, and the row was refused.
+    pub identify_s: f32,
+    /// The identified scale is used once the nominal friction work's spread over the forgetting
+    /// time (its weighted standard deviation) exceeds this, J: near rest the slope is the energy
+    /// estimate's noise.
+    pub identify_work: f32,
+    /// ... and only while the fit explains at least this share of Y's variance (its R²).
+    pub identify_fit: f32,
 }
 
 impl Default for ControllerConfig {
@@ -471,6 +491,9 @@ impl Default for ControllerConfig {
             mismatch_distance: 0.008,
             mismatch_periods: 3,
             adapt_on_blend: false,
+            identify_s: 2.0,
+            identify_work: 0.01,
+            identify_fit: 0.9,
         }
     }
 }
@@ -617,6 +640,20 @@ struct Gains {
     /// of one of a brake or disk orbit, which retraces its path mirrored every half period.
     window_ticks: u32,
 }
+
+/// The friction identification's books (`identify_s`): the motors' and the nominal friction's
+/// work since the start, J, and the forgotten means and (co)variances of `D` and `Y = E − W`.
+#[derive(Clone, Copy, Debug, Default)]
+struct Identify {
+    work: f32,
+    friction_work: f32,
+    mean_d: f32,
+    mean_y: f32,
+    var_d: f32,
+    var_y: f32,
+    cov_dy: f32,
+}
+
 /// Energy books of the running adaptation window.
 #[derive(Clone, Copy, Debug, Default)]
 struct AdaptWindow {
@@ -718,6 +755,8 @@ pub struct ControllerParams<const N: usize> {
     /// Half the control period, s: the mid-tick friction's Δt/2, converted from the `u64`
     /// period once with the configuration (a `u64 → f32` conversion is software on the M4F).
     half_tick_s: f32,
+    /// The friction identification's weight of a new tick, 1 − exp(−Δt/`identify_s`) (0: off).
+    identify_decay: f32,
 }
 
 /// The controller's state: the mode machine, the observer's estimate, the tracker's position,
@@ -745,6 +784,14 @@ pub struct ControllerState<const N: usize> {
     last_qdd: Vector<f32, N>,
     friction_scale: f32,
     adapt: AdaptWindow,
+    /// The friction identification (`identify_s`).
+    identify: Identify,
+    /// Ticks since the start (the identification skips the observer's first
+    /// `IDENTIFY_SETTLE` ticks and the start's jump of the books).
+    identify_ticks: u32,
+    /// A tracking window measured the friction scale: the identification is over (also across
+    /// a table switch, the friction being the robot's).
+    identify_done: bool,
     lock_count: u32,
     lost_count: u32,
     last_phase: Option<PhaseEstimate<N>>,
@@ -801,6 +848,9 @@ impl<const N: usize> ControllerState<N> {
             last_qdd: Vector::zeros(),
             friction_scale: 1.0,
             adapt: AdaptWindow::default(),
+            identify: Identify::default(),
+            identify_ticks: 0,
+            identify_done: false,
             lock_count: 0,
             lost_count: 0,
             last_phase: None,
@@ -853,6 +903,8 @@ impl<const N: usize> ControllerState<N> {
     }
 
     fn reset_windows(&mut self) {
+        self.identify = Identify::default();
+        self.identify_ticks = 0;
         self.adapt = AdaptWindow {
             energy_start: self.last_energy,
             ..AdaptWindow::default()
@@ -877,6 +929,11 @@ impl<const N: usize> ControllerState<N> {
                 energy_start: self.last_energy,
                 ..AdaptWindow::default()
             };
+            if mode == Mode::Acquire {
+                // The identification's books skipped the tracking ticks: they start over.
+                self.identify = Identify::default();
+                self.identify_ticks = 0;
+            }
         }
     }
 
@@ -913,6 +970,7 @@ impl<const N: usize> ControllerParams<N> {
             gains: Gains::default(),
             speed_limit: Vector::repeat(config.max_speed),
             half_tick_s: 0.5 * period_s(&config),
+            identify_decay: identify_decay(&config),
         }
     }
 
@@ -949,6 +1007,7 @@ impl<const N: usize> ControllerParams<N> {
         self.observer = Observer::new(config.observer, period_s(&config));
         self.tracker = Tracker::new(config.tracker);
         self.half_tick_s = 0.5 * period_s(&config);
+        self.identify_decay = identify_decay(&config);
         self.update_gains();
     }
 
@@ -1529,6 +1588,9 @@ impl<const N: usize> ControllerParams<N> {
             st.adapt.work += st.last_tau.dot(&dq);
             st.adapt.friction_work += st.last_fric_nominal.dot(&dq);
             st.adapt.ticks += 1;
+            if self.identifying(st) {
+                self.identify(st, &dq, energy);
+            }
             if self.config.adapt_fit && st.mode == Mode::Track {
                 // Tracking only: a mode change starts a new window, so a window closed in Track
                 // has its sums from all its ticks.
@@ -1838,7 +1900,9 @@ impl<const N: usize> ControllerParams<N> {
             ..AdaptWindow::default()
         };
         let rate = self.config.adapt_rate;
+        // While the identification runs (acquiring, on the blend) it is the estimate.
         if w.disturbed
+            || self.identifying(st)
             || rate.is_nan()
             || rate <= 0.0
             || w.friction_work.is_nan()
@@ -1857,6 +1921,53 @@ impl<const N: usize> ControllerParams<N> {
         }
         let s = st.friction_scale + rate.min(1.0) * (measured - st.friction_scale);
         st.friction_scale = s.clamp(self.config.scale_min, self.config.scale_max);
+        if st.mode == Mode::Track {
+            st.identify_done = true;
+        }
+    }
+
+    /// Does the friction identification run on this tick (acquiring or on the blend, until a
+    /// tracking window measured the scale)?
+    fn identifying(&self, st: &ControllerState<N>) -> bool {
+        self.identify_decay > 0.0
+            && !st.identify_done
+            && (st.mode == Mode::Acquire || st.blend > 0.0)
+    }
+
+    /// One tick of the friction identification (`identify_s`): the books of W and D over Δq̂,
+    /// `Y = E − W` against `D` by least squares forgotten over `identify_s` (the exponentially
+    /// weighted mean and covariance updates, stable in f32), and the scale −slope where the fit
+    /// is trusted.
+    fn identify(&self, st: &mut ControllerState<N>, dq: &Vector<f32, N>, energy: f32) {
+        let id = &mut st.identify;
+        id.work += st.last_tau.dot(dq);
+        id.friction_work += st.last_fric_nominal.dot(dq);
+        let (d, y) = (id.friction_work, energy - id.work);
+        if st.identify_ticks < IDENTIFY_SETTLE {
+            st.identify_ticks += 1;
+            *id = Identify {
+                mean_d: d,
+                mean_y: y,
+                ..*id
+            };
+            return;
+        }
+        let a = self.identify_decay;
+        let (dd, dy) = (d - id.mean_d, y - id.mean_y);
+        id.mean_d += a * dd;
+        id.mean_y += a * dy;
+        id.var_d = (1.0 - a) * (id.var_d + a * dd * dd);
+        id.var_y = (1.0 - a) * (id.var_y + a * dy * dy);
+        id.cov_dy = (1.0 - a) * (id.cov_dy + a * dd * dy);
+        let cfg = &self.config;
+        let w = cfg.identify_work;
+        // Spread enough in D, and R² = C_dy²/(C_dd C_yy) at least `identify_fit`.
+        if id.var_d > w * w && id.cov_dy * id.cov_dy >= cfg.identify_fit * id.var_d * id.var_y {
+            let s = -id.cov_dy / id.var_d;
+            if s >= cfg.scale_min && s <= cfg.scale_max {
+                st.friction_scale = s;
+            }
+        }
     }
 }
 
@@ -1876,6 +1987,19 @@ fn frame_check(config: &ControllerConfig) -> FrameCheck {
 /// The control period of `config`, s.
 fn period_s(config: &ControllerConfig) -> f32 {
     config.period_ns as f32 * 1e-9
+}
+
+/// Ticks after a start before the friction identification books (the observer's estimate and
+/// the books' first difference settle).
+const IDENTIFY_SETTLE: u32 = 20;
+
+/// 1 − exp(−Δt/`identify_s`) of `config` (0: the identification off).
+fn identify_decay(config: &ControllerConfig) -> f32 {
+    if config.identify_s > 0.0 && config.adapt_rate > 0.0 {
+        1.0 - libm::expf(-period_s(config) / config.identify_s)
+    } else {
+        0.0
+    }
 }
 
 /// The blend's decrement per nominal tick: `period / blend_s` (all at once without a blend).

@@ -161,6 +161,85 @@ fn friction_adaptation_converges_from_half_and_twice_the_true_coefficients() {
     }
 }
 
+/// The friction identification while acquiring (`identify_s`, on by default): the energy
+/// balance holds on any path, so the scale is fitted tick by tick during the acquisition and
+/// the lock starts from it. With the estimate at twice (half) the true friction the scale at the
+/// controller's lock is within 15 % of 0.5 (2), and the eval's lock is within 2 s on the point
+/// masses' mode-1 orbit and within 3 s on the rods' (1,1) torus (measured 1.997 s; 2.84 / 2.88
+/// s); with the acquisition's half-period windows alone the scale is still 0.88 at the lock
+/// and the eval's lock 3.16 s (rods: 4.97 / 5.07 s), all misses.
+#[test]
+fn the_friction_scale_is_identified_while_acquiring() {
+    for (name, expect, lock_target) in [
+        ("pm-mode1-5J-friction-2x", 0.5, 2.0),
+        ("rods-torus11-friction-0.5x", 2.0, 3.0),
+        ("rods-torus11-friction-2x", 0.5, 3.0),
+    ] {
+        let s = short(scenario(name).unwrap(), 12.0, 2.0, 4.0);
+        let tables = Tables::of(&s).unwrap();
+        let at_lock = |cfg: ControllerConfig| {
+            let (c, tr, m) = run_orbit_controller(&s, &tables, cfg);
+            assert_eq!(c.mode(), Mode::Track, "{name}");
+            let lock = tr
+                .mode
+                .iter()
+                .position(|&m| m == Mode::Track as u32)
+                .expect("the controller locks");
+            (tr.friction_scale[lock], m)
+        };
+        let on = orbit_controller_config(&s);
+        assert!(on.identify_s > 0.0, "on by default");
+        let (scale, m) = at_lock(on);
+        assert!(
+            (scale / expect - 1.0).abs() < 0.15,
+            "{name}: friction scale {scale} at the lock (truth {expect})"
+        );
+        let lock = m.lock_time_s.expect("locks from rest");
+        assert!(lock <= lock_target, "{name}: lock {lock} s");
+        assert_holds_the_orbit(name, &m);
+        let (scale_off, m_off) = at_lock(ControllerConfig {
+            identify_s: 0.0,
+            ..on
+        });
+        assert!(
+            (scale_off / expect - 1.0).abs() > (scale / expect - 1.0).abs(),
+            "{name}: without the identification {scale_off} at the lock, with it {scale}"
+        );
+        assert!(
+            m_off.lock_time_s.is_none_or(|l| l > lock_target),
+            "{name}: without the identification lock {:?}",
+            m_off.lock_time_s
+        );
+    }
+}
+
+/// The identification runs until the first tracking window measured the scale, not on a
+/// re-acquisition: a push (5 N·m × 0.1 s on joint 1, as the eval's, work the books do not see)
+/// on the rods' 10 J mode-2 orbit under 2 N·m loses the lock, and re-identified from the
+/// acquisition after it the scale went to 1.08 (truth 1; the eval's row was then refused,
+/// measured). Kept from the tracking windows, it stays within 2 % of 1 after the push.
+#[test]
+fn the_friction_scale_is_not_identified_again_after_a_push() {
+    let mut s = scenario("rods-mode2-10J-limit-2Nm").unwrap();
+    s.duration_s = 16.0;
+    s.settle_s = 2.0;
+    s.window_s = 2.0;
+    s.push.start_s = 10.0;
+    let tables = Tables::of(&s).unwrap();
+    let (c, tr, _) = run_orbit_controller(&s, &tables, orbit_controller_config(&s));
+    assert_eq!(c.mode(), Mode::Track);
+    assert!(
+        tr.mode[10_000..].contains(&(Mode::Acquire as u32)),
+        "the push lost the lock"
+    );
+    let worst = tr.friction_scale[10_000..]
+        .iter()
+        .map(|s| (s - 1.0).abs())
+        .fold(0.0, f64::max);
+    println!("largest |s − 1| after the push: {worst}");
+    assert!(worst < 0.02, "friction scale {worst} off 1 after the push");
+}
+
 /// With `adapt_on_blend` the friction adaptation keeps its windows on the blend (unless a tick
 /// is off the orbit; off by default, BENCHMARKS.md "Fourth pass" says why): with
 /// the estimate at twice the true friction on the rods' (1,1) torus the first window after the
@@ -176,8 +255,10 @@ fn the_friction_adaptation_runs_on_the_blend() {
         4.0,
     );
     let tables = Tables::of(&s).unwrap();
+    // Without the identification, which sets the scale before the lock.
     let cfg = ControllerConfig {
         adapt_on_blend: true,
+        identify_s: 0.0,
         ..orbit_controller_config(&s)
     };
     // The spread of the friction scale over the 1.2 s from the controller's lock (one window is
