@@ -435,6 +435,13 @@ pub struct ControllerConfig {
     pub identify_work: f32,
     /// ... and only while the fit explains at least this share of Y's variance (its R²).
     pub identify_fit: f32,
+    /// The identified scale is used only within [1/k, k] of the model's friction (0: within
+    /// `scale_min`..`scale_max`). Under a model error the energy on the controller's model is
+    /// not conserved along the path and the fit can be biased with a good R²: 4.4 with link 2
+    /// 5 % short on the point masses' mode-1 orbit, where the tracking windows then never ran
+    /// (the state beyond `adapt_distance`) and the scale stayed at 3.8 for 30 s; within 2.5 it
+    /// stays at 1 until the windows take it (1.09 → 1.00), and no other row moves (measured).
+    pub identify_range: f32,
 }
 
 impl Default for ControllerConfig {
@@ -494,6 +501,7 @@ impl Default for ControllerConfig {
             identify_s: 2.0,
             identify_work: 0.01,
             identify_fit: 0.9,
+            identify_range: 2.5,
         }
     }
 }
@@ -1964,7 +1972,13 @@ impl<const N: usize> ControllerParams<N> {
         // Spread enough in D, and R² = C_dy²/(C_dd C_yy) at least `identify_fit`.
         if id.var_d > w * w && id.cov_dy * id.cov_dy >= cfg.identify_fit * id.var_d * id.var_y {
             let s = -id.cov_dy / id.var_d;
-            if s >= cfg.scale_min && s <= cfg.scale_max {
+            let k = cfg.identify_range;
+            let (lo, hi) = if k > 1.0 {
+                (1.0 / k, k)
+            } else {
+                (cfg.scale_min, cfg.scale_max)
+            };
+            if s >= lo && s <= hi {
                 st.friction_scale = s;
             }
         }

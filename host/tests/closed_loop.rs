@@ -213,6 +213,40 @@ fn the_friction_scale_is_identified_while_acquiring() {
     }
 }
 
+/// Under a model error (link 2 of the point masses 5 % short) the energy on the controller's
+/// model is not conserved along the path and the identification's fit is biased with a good
+/// R²: it fitted 4.4, the tracking windows then never ran (the state beyond `adapt_distance`)
+/// and the scale stayed at 3.8. Used only within [1/2.5, 2.5] (`identify_range`), the scale
+/// stays near 1 and the tracking windows bring it to within 2 % of it.
+#[test]
+fn a_model_error_does_not_trap_the_identified_friction_scale() {
+    let mut s = short(scenario("pm-mode1-5J-l2-5%").unwrap(), 16.0, 2.0, 4.0);
+    s.settle_s = 2.0;
+    let tables = Tables::of(&s).unwrap();
+    let worst = |cfg: ControllerConfig| {
+        let (c, tr, _) = run_orbit_controller(&s, &tables, cfg);
+        let w = tr.friction_scale[2_000..]
+            .iter()
+            .map(|x| (x - 1.0).abs())
+            .fold(0.0, f64::max);
+        (w, c.friction_scale())
+    };
+    let on = orbit_controller_config(&s);
+    let (w, end) = worst(on);
+    println!("largest |s − 1| from 2 s: {w}, at the end {end}");
+    assert!(w < 0.2, "friction scale {w} off 1");
+    assert!((end - 1.0).abs() < 0.02, "friction scale {end} at the end");
+    let (w_off, end_off) = worst(ControllerConfig {
+        identify_range: 0.0,
+        ..on
+    });
+    println!("without the range: {w_off}, at the end {end_off}");
+    assert!(
+        w_off > 1.0 && (end_off - 1.0).abs() > 1.0,
+        "{w_off} {end_off}"
+    );
+}
+
 /// The identification runs until the first tracking window measured the scale, not on a
 /// re-acquisition: a push (5 N·m × 0.1 s on joint 1, as the eval's, work the books do not see)
 /// on the rods' 10 J mode-2 orbit under 2 N·m loses the lock, and re-identified from the
