@@ -563,6 +563,19 @@ struct Deviation<const N: usize> {
     fv: Vector<f32, N>,
 }
 
+/// Whether every component of `a` and `b` is finite: `x − x` is +0 for a finite `x` and NaN
+/// for ±∞ and NaN, and a NaN carries through the sum. Four subtractions, three additions and
+/// one compare on the target, where `f32::is_finite` per component (an absolute value and a
+/// compare with ∞ each) and the chained iterator took 42 instructions a tick.
+#[inline(always)]
+fn all_finite<const N: usize>(a: &Vector<f32, N>, b: &Vector<f32, N>) -> bool {
+    let mut z = 0.0f32;
+    for i in 0..N {
+        z += (a[i] - a[i]) + (b[i] - b[i]);
+    }
+    z == 0.0
+}
+
 /// `v` scaled down to norm `max` if it is longer (NaN `max`: unchanged). Well inside the
 /// bound the squares decide and no root is taken ([`root_below`]; the same result).
 fn bound<const N: usize>(v: Vector<f32, N>, max: f32) -> Vector<f32, N> {
@@ -1186,6 +1199,20 @@ impl<const N: usize> ControllerParams<N> {
         scale: f32,
         blend: f32,
     ) -> LawTerms<N> {
+        self.law_on(self.table(), friction_scale, x, phase, scale, blend)
+    }
+
+    /// [`Self::law`] on `table`, the active table (the step looks it up once a tick: each
+    /// look-up is the slot's index and its `Option`'s tag, a few instructions on the target).
+    fn law_on(
+        &self,
+        table: Option<&OrbitTable<N>>,
+        friction_scale: f32,
+        x: &LawInput<N>,
+        phase: Option<&PhaseEstimate<N>>,
+        scale: f32,
+        blend: f32,
+    ) -> LawTerms<N> {
         let cfg = &self.config;
         let mut friction = x.friction_nominal;
         if cfg.friction_fade_speed > 0.0 {
@@ -1197,23 +1224,22 @@ impl<const N: usize> ControllerParams<N> {
         }
         friction *= friction_scale;
         if blend <= 0.0 {
-            return self.tracking_law(friction, x, self.deviation(phase, scale).as_ref());
+            let dev = self.deviation(table, phase, scale);
+            return self.tracking_law(table.is_some(), friction, x, dev.as_ref());
         }
         // One deviation for both laws; the acquisition law alone on a toroidal orbit uses the
         // phase estimate directly.
-        let toroidal = self
-            .table()
-            .is_some_and(|t| t.kind() == OrbitKind::Toroidal);
+        let toroidal = table.is_some_and(|t| t.kind() == OrbitKind::Toroidal);
         let dev = if blend < 1.0 || !toroidal {
-            self.deviation(phase, scale)
+            self.deviation(table, phase, scale)
         } else {
             None
         };
-        let acq = self.acquisition_law(friction, x, phase, dev.as_ref());
+        let acq = self.acquisition_law(table, friction, x, phase, dev.as_ref());
         if blend >= 1.0 {
             return acq;
         }
-        let tr = self.tracking_law(friction, x, dev.as_ref());
+        let tr = self.tracking_law(table.is_some(), friction, x, dev.as_ref());
         let (b, c) = (blend, 1.0 - blend);
         LawTerms {
             friction: acq.friction * b + tr.friction * c,
@@ -1225,8 +1251,13 @@ impl<const N: usize> ControllerParams<N> {
     /// The deviation of the tick from `phase` with the amplitude scale `scale` (none without a
     /// phase estimate or a table).
     #[inline(always)]
-    fn deviation(&self, phase: Option<&PhaseEstimate<N>>, scale: f32) -> Option<Deviation<N>> {
-        let (p, t) = (phase?, self.table()?);
+    fn deviation(
+        &self,
+        table: Option<&OrbitTable<N>>,
+        phase: Option<&PhaseEstimate<N>>,
+        scale: f32,
+    ) -> Option<Deviation<N>> {
+        let (p, t) = (phase?, table?);
         let c = self.tracker.velocity_scale(t);
         let (eq, ev, fq, fv) = transverse_error(p, scale, c * c);
         Some(Deviation { c, eq, ev, fq, fv })
@@ -1239,13 +1270,14 @@ impl<const N: usize> ControllerParams<N> {
     #[inline(always)]
     fn tracking_law(
         &self,
+        has_table: bool,
         mut friction: Vector<f32, N>,
         x: &LawInput<N>,
         dev: Option<&Deviation<N>>,
     ) -> LawTerms<N> {
         let cfg = &self.config;
         let qd = &x.qd;
-        let e_star = if self.table().is_some() {
+        let e_star = if has_table {
             self.gains.e_star
         } else {
             x.energy
@@ -1293,12 +1325,13 @@ impl<const N: usize> ControllerParams<N> {
     /// rest, is captured on its path ([`Self::path_capture`]).
     fn acquisition_law(
         &self,
+        table: Option<&OrbitTable<N>>,
         friction: Vector<f32, N>,
         x: &LawInput<N>,
         phase: Option<&PhaseEstimate<N>>,
         dev: Option<&Deviation<N>>,
     ) -> LawTerms<N> {
-        let (energy, transverse) = match (self.table(), phase) {
+        let (energy, transverse) = match (table, phase) {
             (Some(t), Some(p)) if t.kind() == OrbitKind::Toroidal => self.path_capture(x, p),
             (Some(_), _) => self.scaled_capture(x, dev),
             (None, _) => (Vector::zeros(), Vector::zeros()),
@@ -1332,7 +1365,10 @@ impl<const N: usize> ControllerParams<N> {
     ) -> (Vector<f32, N>, Vector<f32, N>) {
         let cfg = &self.config;
         let qd2 = x.qd.norm_squared();
-        let along = if root_above(qd2, cfg.seed_speed) || sqrt(qd2) >= cfg.seed_speed {
+        // The squares decide far from the seed speed either way (at a turning point too).
+        let fast = root_above(qd2, cfg.seed_speed)
+            || (!root_below(qd2, cfg.seed_speed) && sqrt(qd2) >= cfg.seed_speed);
+        let along = if fast {
             x.qd
         } else {
             let s = x.qd.dot(&self.seed_dir);
@@ -1464,6 +1500,9 @@ impl<const N: usize> ControllerParams<N> {
         half_count: f32,
     ) -> (Command, Telemetry) {
         let st = state;
+        // The active table, looked up once: each look-up is the slot's index and its
+        // `Option`'s tag, and the tick made six.
+        let table = self.table();
         let qd_before = st.observer.estimate().qd;
         let verdict = self
             .frames
@@ -1513,7 +1552,7 @@ impl<const N: usize> ControllerParams<N> {
             .is_ok();
         let est = *st.observer.estimate();
         let (q, qd) = (est.q, est.qd);
-        let finite = ok && q.iter().chain(qd.iter()).all(|v| v.is_finite());
+        let finite = ok && all_finite(&q, &qd);
         if !finite {
             st.transition(Mode::Safe, Reason::NonFinite);
         }
@@ -1521,7 +1560,7 @@ impl<const N: usize> ControllerParams<N> {
         let terms = self.model_free.state_terms(&q, &qd);
         let mass = terms.mass;
         let energy = if finite { terms.energy(&qd) } else { 0.0 };
-        let e_star = self.table().map(|_| self.gains.e_star);
+        let e_star = table.map(|_| self.gains.e_star);
 
         // Energy books of the adaptation window (the last torque acted over Δq̂).
         if finite && st.active() {
@@ -1540,7 +1579,7 @@ impl<const N: usize> ControllerParams<N> {
         st.last_q = q;
         st.last_energy = energy;
 
-        if st.active() && self.table().is_none() {
+        if st.active() && table.is_none() {
             st.transition(Mode::Safe, Reason::NoTable);
         }
         if st.active() {
@@ -1558,7 +1597,7 @@ impl<const N: usize> ControllerParams<N> {
         let mut flags = 0u32;
         let mut fric_nominal = Vector::zeros();
         let mut fric_done = !finite;
-        if let (true, Some(table)) = (st.active(), self.table()) {
+        if let (true, Some(table)) = (st.active(), table) {
             let e_star = self.gains.e_star;
             if st.mode == Mode::Acquire {
                 st.blend = 1.0;
@@ -1649,7 +1688,14 @@ impl<const N: usize> ControllerParams<N> {
                     friction_nominal: fric_nominal,
                 };
                 tau = self
-                    .law(st.friction_scale, &input, phase.as_ref(), scale, st.blend)
+                    .law_on(
+                        Some(table),
+                        st.friction_scale,
+                        &input,
+                        phase.as_ref(),
+                        scale,
+                        st.blend,
+                    )
                     .total();
                 if st.mode == Mode::Track && st.blend > 0.0 {
                     flags |= flags::BLENDING;
@@ -1690,7 +1736,7 @@ impl<const N: usize> ControllerParams<N> {
 
         // Close the adaptation and mismatch windows once per period.
         if st.active() {
-            self.close_adapt_window(st, energy);
+            self.close_adapt_window(st, table.is_some(), energy);
         }
         if st.mode == Mode::Track {
             self.close_mismatch_window(st);
@@ -1711,7 +1757,7 @@ impl<const N: usize> ControllerParams<N> {
         st.last_phase = phase;
         st.last_scale = scale;
         st.flags = flags;
-        self.report(st, tick, verdict.faults)
+        self.report(table, st, tick, verdict.faults)
     }
 
     /// The answer to a frame the checks dropped: the last command again (`safe`: the safe
@@ -1740,12 +1786,20 @@ impl<const N: usize> ControllerParams<N> {
             }
             st.last_tau = tau;
         }
-        self.report(st, tick, faults)
+        self.report(self.table(), st, tick, faults)
     }
 
     /// Command and telemetry of `tick` from the state the tick left: the last torque, the
-    /// estimate, energy and phase.
-    fn report(&self, st: &ControllerState<N>, tick: u64, faults: u32) -> (Command, Telemetry) {
+    /// estimate, energy and phase. Inline: out of line, the 140 bytes it returns were built on
+    /// its stack and copied into the step's (27 instructions a tick on the emulated board).
+    #[inline(always)]
+    fn report(
+        &self,
+        table: Option<&OrbitTable<N>>,
+        st: &ControllerState<N>,
+        tick: u64,
+        faults: u32,
+    ) -> (Command, Telemetry) {
         let est = st.observer.estimate();
         let mut cmd = Command {
             tick,
@@ -1763,7 +1817,7 @@ impl<const N: usize> ControllerParams<N> {
             flags: st.flags,
             ..Telemetry::default()
         };
-        if let Some(t) = self.table() {
+        if let Some(t) = table {
             tel.table_fingerprint = t.fingerprint().0;
             tel.period = self.gains.period;
             tel.energy_target = self.gains.e_star;
@@ -1823,8 +1877,8 @@ impl<const N: usize> ControllerParams<N> {
     /// Closes the adaptation window once it spans `window_ticks` (derived with the gains, not
     /// per tick: the division and rounding per tick, with the register spills around them, cost
     /// the tracking tick 57 instructions, callgrind).
-    fn close_adapt_window(&self, st: &mut ControllerState<N>, energy: f32) {
-        if self.table().is_none() || st.adapt.ticks < self.gains.window_ticks {
+    fn close_adapt_window(&self, st: &mut ControllerState<N>, has_table: bool, energy: f32) {
+        if !has_table || st.adapt.ticks < self.gains.window_ticks {
             return;
         }
         let w = st.adapt;

@@ -746,7 +746,13 @@ impl<T: RealField + Copy, const N: usize> Model<T, N> {
     /// Joint friction torques (they oppose motion): viscous, plus Coulomb and Stribeck
     /// smoothed through zero speed by `tanh(q̇ / coulomb_smoothing)`.
     pub fn friction_torque(&self, qd: &Vector<T, N>) -> Vector<T, N> {
-        Vector::<T, N>::from_fn(|i, _| self.friction_one(i, qd[i]).0)
+        // A loop, not `Vector::from_fn`: nalgebra's `from_fn_generic` stayed out of line on the
+        // target (a call and its frame every control tick).
+        let mut f = Vector::<T, N>::zeros();
+        for i in 0..N {
+            f[i] = self.friction_one(i, qd[i]).0;
+        }
+        f
     }
 
     /// Friction of joint i and its derivative by the joint speed.
@@ -1012,8 +1018,17 @@ impl<T: RealField + Copy, const N: usize> Model<T, N> {
 /// about a third of the plant's time. This form costs one `exp` (or none) and one division. In
 /// f64 it is within 1.3 ulp of the exact value (measured against 120-bit mpmath over 2·10⁵
 /// points in ±25; glibc's `tanh`: 2.1 ulp); the tests bound it against `f64::tanh`.
+///
+/// On the target (`target_arch = "arm"`) an `f32` goes to [`tanh_f32`]: the same bits, with the
+/// exponential inlined.
 #[inline]
 pub fn tanh<T: RealField + Copy>(x: T) -> T {
+    if cfg!(target_arch = "arm")
+        && let Some(&v) = (&x as &dyn core::any::Any).downcast_ref::<f32>()
+        && let Some(&t) = (&tanh_f32(v) as &dyn core::any::Any).downcast_ref::<T>()
+    {
+        return t;
+    }
     let c = |v: f64| -> T { nalgebra::convert(v) };
     let ax = x.abs();
     if ax >= c(22.0) {
@@ -1027,6 +1042,69 @@ pub fn tanh<T: RealField + Copy>(x: T) -> T {
     let p = (c(-0.9643991794250523) * z + c(-99.28772310019185)) * z + c(-1614.6876844170845);
     let q = ((z + c(112.81167849163293)) * z + c(2235.4883906010045)) * z + c(4844.063053251255);
     x + x * z * p / q
+}
+
+/// [`tanh`]'s rational form in `f32`: its `f64` coefficients rounded to `f32`, as
+/// `nalgebra::convert` rounds them.
+const TANH_P: [f32; 3] = [
+    -0.9643991794250523f64 as f32,
+    -99.28772310019185f64 as f32,
+    -1614.6876844170845f64 as f32,
+];
+/// See [`TANH_P`].
+const TANH_Q: [f32; 3] = [
+    112.81167849163293f64 as f32,
+    2235.4883906010045f64 as f32,
+    4844.063053251255f64 as f32,
+];
+
+/// [`tanh`] of an `f32`, the same form and the same bits as [`tanh`] where the `f32`
+/// exponential is `libm::expf` (the target's: `num-traits`' libm path), with `libm::expf`
+/// inlined for the only arguments the form gives it, `2|x|` in (1.25, 44) ([`expf_mid`]).
+///
+/// Why: the smooth Coulomb friction evaluates tanh once per joint and tick; near a turning
+/// point of the orbit (|q̇| below 0.22 rad/s at the default smoothing) it takes the exponential,
+/// and `libm::expf` there cost ≈ 55 instructions a call on the Cortex-M4F (the call, its
+/// special-case tests and `scalbnf`'s general path; `scripts/qemu_profile.sh`), both joints at
+/// once on a brake orbit, whose joints turn together. Tested bit for bit against the form with
+/// `libm::expf` over every `f32` of (0.625, 22) (`firmware/tests/fast_paths.rs`).
+#[inline]
+pub fn tanh_f32(x: f32) -> f32 {
+    let ax = libm::fabsf(x);
+    if ax >= 22.0 {
+        return if x > 0.0 { 1.0 } else { -1.0 };
+    }
+    if ax > 0.625 {
+        let t = 1.0 - 2.0 / (expf_mid(ax + ax) + 1.0);
+        return if x < 0.0 { -t } else { t };
+    }
+    let z = x * x;
+    let p = (TANH_P[0] * z + TANH_P[1]) * z + TANH_P[2];
+    let q = ((z + TANH_Q[0]) * z + TANH_Q[1]) * z + TANH_Q[2];
+    x + x * z * p / q
+}
+
+/// `libm::expf(y)` (libm 0.2.16, FreeBSD's `e_expf.c`) for `1.5 ln 2 < y < 87.33`, bit for bit:
+/// no special case applies there, the reduction `k = round(y/ln 2)` is its `k ≥ 2` branch
+/// as written, and its final `scalbnf(r, k)` is one exact multiplication by 2^k (r ≈ 1 and
+/// 2 ≤ k ≤ 126, the result normal). Public for the test against `libm::expf`.
+#[inline]
+pub fn expf_mid(y: f32) -> f32 {
+    // libm's constants, by their bits.
+    const LN2_HI: f32 = f32::from_bits(0x3f31_7200);
+    const LN2_LO: f32 = f32::from_bits(0x35bf_be8e);
+    const INV_LN2: f32 = f32::from_bits(0x3fb8_aa3b);
+    const P1: f32 = f32::from_bits(0x3e2a_aa8f);
+    const P2: f32 = f32::from_bits(0xbb35_5215);
+    let k = (INV_LN2 * y + 0.5) as i32;
+    let kf = k as f32;
+    let hi = y - kf * LN2_HI;
+    let lo = kf * LN2_LO;
+    let x = hi - lo;
+    let xx = x * x;
+    let c = x - xx * (P1 + xx * P2);
+    let r = 1.0 + (x * c / (2.0 - c) - lo + hi);
+    r * f32::from_bits(((0x7f + k) as u32) << 23)
 }
 
 fn to_f64<T: RealField + Copy>(x: T) -> f64 {

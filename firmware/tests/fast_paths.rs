@@ -3,7 +3,9 @@
 //! N × N (LDLᵀ) solves, and the RK4 step whose stage trigonometry is rotated rather than
 //! re-evaluated. They must agree to rounding.
 
-use eigenorbit_firmware::model::{Link, Model, Vector, point_mass_preset, rods_preset, tanh};
+use eigenorbit_firmware::model::{
+    Link, Model, Vector, expf_mid, point_mass_preset, rods_preset, tanh, tanh_f32,
+};
 
 mod common;
 use common::Rng;
@@ -53,6 +55,64 @@ fn tanh_matches_libm_to_a_few_ulp() {
         ));
     }
     assert!(worst32 <= 2.0, "f32 worst {worst32} ulp");
+}
+
+/// [`tanh`]'s form in `f32` with `libm::expf`: what the target computed before `tanh_f32`
+/// (its `f32` exponential is libm's).
+fn tanh_libm(x: f32) -> f32 {
+    let c = |v: f64| v as f32;
+    let ax = x.abs();
+    if ax >= 22.0 {
+        return if x > 0.0 { 1.0 } else { -1.0 };
+    }
+    if ax > 0.625 {
+        let t = 1.0 - 2.0 / (libm::expf(ax + ax) + 1.0);
+        return if x < 0.0 { -t } else { t };
+    }
+    let z = x * x;
+    let p = (c(-0.9643991794250523) * z + c(-99.28772310019185)) * z + c(-1614.6876844170845);
+    let q = ((z + c(112.81167849163293)) * z + c(2235.4883906010045)) * z + c(4844.063053251255);
+    x + x * z * p / q
+}
+
+#[test]
+fn f32_tanh_is_the_libm_form_bit_for_bit() {
+    // Every f32 of the exponential's range (0.625, 22) and its negatives; around it a sweep.
+    let (lo, hi) = (0.625f32.to_bits(), 22.0f32.to_bits());
+    for b in lo..=hi {
+        let x = f32::from_bits(b);
+        assert_eq!(tanh_f32(x).to_bits(), tanh_libm(x).to_bits(), "{x}");
+        assert_eq!(tanh_f32(-x).to_bits(), tanh_libm(-x).to_bits(), "{}", -x);
+    }
+    for b in (0..u32::MAX).step_by(997) {
+        let x = f32::from_bits(b);
+        let (t, r) = (tanh_f32(x), tanh_libm(x));
+        assert!(
+            t.to_bits() == r.to_bits() || (t.is_nan() && r.is_nan()),
+            "{x}"
+        );
+    }
+    for x in [
+        0.0f32,
+        -0.0,
+        22.0,
+        -22.0,
+        f32::INFINITY,
+        f32::NEG_INFINITY,
+        1e-40,
+    ] {
+        assert_eq!(tanh_f32(x).to_bits(), tanh_libm(x).to_bits(), "{x}");
+    }
+    assert!(tanh_f32(f32::NAN).is_nan());
+    // The inlined exponential over the whole range it is exact for, sampled.
+    let (lo, hi) = (
+        (1.5 * core::f32::consts::LN_2).to_bits() + 1,
+        87.3f32.to_bits(),
+    );
+    for b in (lo..=hi).step_by(13) {
+        let y = f32::from_bits(b);
+        assert_eq!(expf_mid(y).to_bits(), libm::expf(y).to_bits(), "{y}");
+    }
 }
 
 /// q̈ the long way: separate M, C q̇, G, friction and nalgebra's Cholesky, trig per term.
