@@ -173,7 +173,7 @@ use crate::frame_check::{
 };
 use crate::model::{Matrix, Model, Vector};
 use crate::observer::{Observer, ObserverConfig, ObserverState};
-use crate::sqrt::{root_above, root_below, sqrt, sqrt_clamped};
+use crate::sqrt::{inv_sqrt, root_above, root_below, sqrt, sqrt_clamped};
 use crate::table::{OrbitKind, OrbitTable, TableError};
 use crate::table_load::{ModelPass, SampleSpeeds};
 use crate::tracker::{PhaseEstimate, Tracker, TrackerConfig, TrackerState};
@@ -415,6 +415,12 @@ pub struct ControllerConfig {
     /// (+0.07 %), a verdict lost, and the tracking figures move by up to ±30 % at the 0.1 mrad
     /// level (measured, BENCHMARKS.md "Fourth pass"): off until that is settled.
     pub adapt_on_blend: bool,
+    /// The blend's ticks evaluate one of the two laws each, in turn, and mix it with the other's
+    /// terms from the tick before (the lock tick's acquisition terms first): `τ_k = b·A + (1 −
+    /// b)·T` with one of A, T a tick old. Mixing both fresh cost 2,120–2,200 instructions a
+    /// blend tick on the emulated Cortex-M4F against 1,840 tracking and ≤ 2,000 acquiring
+    /// (issue 13's budget is 2,000 on every tick; BENCHMARKS.md). False: both laws every tick.
+    pub blend_interleave: bool,
 }
 
 impl Default for ControllerConfig {
@@ -471,6 +477,7 @@ impl Default for ControllerConfig {
             mismatch_distance: 0.008,
             mismatch_periods: 3,
             adapt_on_blend: false,
+            blend_interleave: true,
         }
     }
 }
@@ -487,6 +494,17 @@ pub struct LawTerms<const N: usize> {
 }
 
 impl<const N: usize> LawTerms<N> {
+    /// `b·self + (1 − b)·other`, term by term: the blend of the acquisition law (`self`) with
+    /// the tracking law.
+    fn mix(&self, other: &Self, b: f32) -> Self {
+        let c = 1.0 - b;
+        LawTerms {
+            friction: self.friction * b + other.friction * c,
+            energy: self.energy * b + other.energy * c,
+            transverse: self.transverse * b + other.transverse * c,
+        }
+    }
+
     /// The sum of the terms.
     pub fn total(&self) -> Vector<f32, N> {
         self.friction + self.energy + self.transverse
@@ -731,6 +749,9 @@ pub struct ControllerParams<const N: usize> {
     /// Half the control period, s: the mid-tick friction's Δt/2, converted from the `u64`
     /// period once with the configuration (a `u64 → f32` conversion is software on the M4F).
     half_tick_s: f32,
+    /// Per-joint torque bound, N·m (`min(torque_limit, max_torque)`): derived once with the
+    /// configuration, not per joint and tick.
+    torque_limits: Vector<f32, N>,
 }
 
 /// The controller's state: the mode machine, the observer's estimate, the tracker's position,
@@ -768,6 +789,9 @@ pub struct ControllerState<const N: usize> {
     last_energy: f32,
     /// Weight of the acquisition law: 1 while acquiring, then down to 0 over `blend_s`.
     blend: f32,
+    /// `blend_interleave`: the torque of the law the last blend tick (or the lock tick)
+    /// evaluated, and whether it was the acquisition law.
+    blend_held: Option<(Vector<f32, N>, bool)>,
     mismatch: MismatchWindow,
 }
 
@@ -821,6 +845,7 @@ impl<const N: usize> ControllerState<N> {
             flags: 0,
             last_energy: 0.0,
             blend: 1.0,
+            blend_held: None,
             mismatch: MismatchWindow::default(),
         }
     }
@@ -873,6 +898,7 @@ impl<const N: usize> ControllerState<N> {
         self.lock_count = 0;
         self.lost_count = 0;
         self.blend = 1.0;
+        self.blend_held = None;
         self.mismatch = MismatchWindow::default();
     }
 
@@ -884,6 +910,7 @@ impl<const N: usize> ControllerState<N> {
             self.lock_count = 0;
             self.lost_count = 0;
             self.blend = 1.0;
+            self.blend_held = None;
             self.mismatch.d2 = 0.0;
             self.mismatch.ticks = 0;
             self.adapt = AdaptWindow {
@@ -926,6 +953,7 @@ impl<const N: usize> ControllerParams<N> {
             gains: Gains::default(),
             speed_limit: Vector::repeat(config.max_speed),
             half_tick_s: 0.5 * period_s(&config),
+            torque_limits: torque_limits(&model, &config),
         }
     }
 
@@ -962,6 +990,7 @@ impl<const N: usize> ControllerParams<N> {
         self.observer = Observer::new(config.observer, period_s(&config));
         self.tracker = Tracker::new(config.tracker);
         self.half_tick_s = 0.5 * period_s(&config);
+        self.torque_limits = torque_limits(&self.model, &config);
         self.update_gains();
     }
 
@@ -1182,9 +1211,7 @@ impl<const N: usize> ControllerParams<N> {
 
     /// Per-joint torque bound, N·m.
     fn limit(&self, i: usize) -> f32 {
-        let l = self.model.links()[i].torque_limit;
-        let m = self.config.max_torque;
-        if l < m { l } else { m }
+        self.torque_limits[i]
     }
 
     /// The law's three terms at an estimated state, with friction scale `friction_scale`:
@@ -1213,16 +1240,7 @@ impl<const N: usize> ControllerParams<N> {
         scale: f32,
         blend: f32,
     ) -> LawTerms<N> {
-        let cfg = &self.config;
-        let mut friction = x.friction_nominal;
-        if cfg.friction_fade_speed > 0.0 {
-            let vf2 = cfg.friction_fade_speed * cfg.friction_fade_speed;
-            for i in 0..N {
-                let v2 = x.qd[i] * x.qd[i];
-                friction[i] *= v2 / (v2 + vf2);
-            }
-        }
-        friction *= friction_scale;
+        let friction = self.law_friction(x, friction_scale);
         if blend <= 0.0 {
             let dev = self.deviation(table, phase, scale);
             return self.tracking_law(table.is_some(), friction, x, dev.as_ref());
@@ -1240,11 +1258,43 @@ impl<const N: usize> ControllerParams<N> {
             return acq;
         }
         let tr = self.tracking_law(table.is_some(), friction, x, dev.as_ref());
-        let (b, c) = (blend, 1.0 - blend);
-        LawTerms {
-            friction: acq.friction * b + tr.friction * c,
-            energy: acq.energy * b + tr.energy * c,
-            transverse: acq.transverse * b + tr.transverse * c,
+        acq.mix(&tr, blend)
+    }
+
+    /// The friction compensation both laws start from: the nominal friction at the tick,
+    /// faded near zero speed if configured, times the friction scale.
+    #[inline(always)]
+    fn law_friction(&self, x: &LawInput<N>, friction_scale: f32) -> Vector<f32, N> {
+        let cfg = &self.config;
+        let mut friction = x.friction_nominal;
+        if cfg.friction_fade_speed > 0.0 {
+            let vf2 = cfg.friction_fade_speed * cfg.friction_fade_speed;
+            for i in 0..N {
+                let v2 = x.qd[i] * x.qd[i];
+                friction[i] *= v2 / (v2 + vf2);
+            }
+        }
+        friction * friction_scale
+    }
+
+    /// One of the blend's two laws alone (`blend_interleave`): the acquisition law's terms
+    /// (`acquisition`) or the tracking law's, from the same deviation [`Self::law_on`] shares
+    /// between them.
+    fn blend_part(
+        &self,
+        table: &OrbitTable<N>,
+        friction_scale: f32,
+        x: &LawInput<N>,
+        phase: Option<&PhaseEstimate<N>>,
+        scale: f32,
+        acquisition: bool,
+    ) -> LawTerms<N> {
+        let friction = self.law_friction(x, friction_scale);
+        let dev = self.deviation(Some(table), phase, scale);
+        if acquisition {
+            self.acquisition_law(Some(table), friction, x, phase, dev.as_ref())
+        } else {
+            self.tracking_law(true, friction, x, dev.as_ref())
         }
     }
 
@@ -1375,7 +1425,10 @@ impl<const N: usize> ControllerParams<N> {
             self.seed_dir * if s < 0.0 { -1.0 } else { 1.0 }
         };
         let u = self.pump_factor(self.gains.e_star, x.energy);
-        let pump = bound(x.mass * along * 1e9, self.pump_bound) * u;
+        // Along M·d at norm `pump_bound`: a direction, so the reciprocal root to 5e-6 (no
+        // division, no correctly rounded root; zero for no direction).
+        let m = x.mass * along;
+        let pump = m * (self.pump_bound * u * inv_sqrt(m.norm_squared()));
         let Some(&Deviation { eq, ev, fv, .. }) = dev else {
             return (pump, Vector::zeros());
         };
@@ -1607,7 +1660,16 @@ impl<const N: usize> ControllerParams<N> {
                 scale = if energy >= e_star {
                     1.0
                 } else {
-                    sqrt_clamped(energy / e_star).clamp(self.config.acquire_min_scale, 1.0)
+                    // Not `f32::clamp`: its check of the bounds' order stays in the tick.
+                    let a = sqrt_clamped(energy / e_star);
+                    let lo = self.config.acquire_min_scale;
+                    if a < lo {
+                        lo
+                    } else if a > 1.0 {
+                        1.0
+                    } else {
+                        a
+                    }
                 };
             }
             let toroidal_acquire = st.mode == Mode::Acquire && table.kind() == OrbitKind::Toroidal;
@@ -1687,16 +1749,46 @@ impl<const N: usize> ControllerParams<N> {
                     energy,
                     friction_nominal: fric_nominal,
                 };
-                tau = self
-                    .law_on(
-                        Some(table),
-                        st.friction_scale,
-                        &input,
-                        phase.as_ref(),
-                        scale,
-                        st.blend,
-                    )
-                    .total();
+                let interleave = self.config.blend_interleave && st.mode == Mode::Track;
+                tau = match st.blend_held {
+                    // A blend tick after the lock's: one law fresh, the other's torque held.
+                    Some((held, held_acq)) if interleave && st.blend > 0.0 && st.blend < 1.0 => {
+                        let fresh = self
+                            .blend_part(
+                                table,
+                                st.friction_scale,
+                                &input,
+                                phase.as_ref(),
+                                scale,
+                                !held_acq,
+                            )
+                            .total();
+                        st.blend_held = Some((fresh, !held_acq));
+                        let (acq, tr) = if held_acq {
+                            (held, fresh)
+                        } else {
+                            (fresh, held)
+                        };
+                        acq * st.blend + tr * (1.0 - st.blend)
+                    }
+                    _ => {
+                        let tau = self
+                            .law_on(
+                                Some(table),
+                                st.friction_scale,
+                                &input,
+                                phase.as_ref(),
+                                scale,
+                                st.blend,
+                            )
+                            .total();
+                        if interleave && st.blend >= 1.0 {
+                            // The lock tick: the acquisition law alone.
+                            st.blend_held = Some((tau, true));
+                        }
+                        tau
+                    }
+                };
                 if st.mode == Mode::Track && st.blend > 0.0 {
                     flags |= flags::BLENDING;
                     // Not `f32::max`: a library call on the M4F. NaN and below 0 give 0 alike.
@@ -1930,6 +2022,18 @@ fn frame_check(config: &ControllerConfig) -> FrameCheck {
 /// The control period of `config`, s.
 fn period_s(config: &ControllerConfig) -> f32 {
     config.period_ns as f32 * 1e-9
+}
+
+/// Per-joint torque bounds of `model` under `config`: `min(torque_limit, max_torque)`.
+fn torque_limits<const N: usize>(
+    model: &Model<f32, N>,
+    config: &ControllerConfig,
+) -> Vector<f32, N> {
+    let m = config.max_torque;
+    Vector::from_fn(|i, _| {
+        let l = model.links()[i].torque_limit;
+        if l < m { l } else { m }
+    })
 }
 
 /// The blend's decrement per nominal tick: `period / blend_s` (all at once without a blend).
@@ -2226,6 +2330,11 @@ impl<const N: usize> Controller<N> {
     /// over `blend_s` after the lock, 0 when tracking on the tracking law alone.
     pub fn blend(&self) -> f32 {
         self.state.blend
+    }
+
+    /// The status bits of the last command (`wire::flags`).
+    pub fn flags(&self) -> u32 {
+        self.state.flags
     }
 
     /// One control tick: sensor frame in, torque command and telemetry out. Bounded work,

@@ -312,13 +312,13 @@ pub struct Status {
 }
 
 /// Version of the board protocol above (tags, [`Control`], [`Status`], [`TimingChunk`]).
-pub const PROTOCOL_VERSION: u32 = 1;
+pub const PROTOCOL_VERSION: u32 = 2;
 
 /// Kinds of control ticks a timing report separates.
 #[repr(u8)]
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
 pub enum TickKind {
-    /// Acquire or Track with the tracker's window search.
+    /// Track on the tracking law alone, with the tracker's window search.
     Tracking = 0,
     /// A step whose tracker ran the global search.
     Reacquire = 1,
@@ -326,14 +326,22 @@ pub enum TickKind {
     Safe = 2,
     /// A table read from flash, checked and switched in before the step; the sum is counted.
     Switch = 3,
+    /// Acquire: the acquisition law (pump and capture pull) on the window search or the path.
+    Acquire = 4,
+    /// The hand-over after a lock (`wire::flags::BLENDING`): the acquisition law blended into
+    /// the tracking law.
+    Blend = 5,
 }
 
 /// Number of [`TickKind`]s.
-pub const TICK_KINDS: usize = 4;
+pub const TICK_KINDS: usize = 6;
 
 impl TickKind {
-    /// All kinds, in code order.
+    /// All kinds, in the order a run meets them (reports list them so; the codes keep the
+    /// order they were added in).
     pub const ALL: [TickKind; TICK_KINDS] = [
+        TickKind::Acquire,
+        TickKind::Blend,
         TickKind::Tracking,
         TickKind::Reacquire,
         TickKind::Safe,
@@ -346,6 +354,8 @@ impl TickKind {
             TickKind::Reacquire => "reacquire",
             TickKind::Safe => "safe",
             TickKind::Switch => "switch",
+            TickKind::Acquire => "acquire",
+            TickKind::Blend => "blend",
         }
     }
 }

@@ -62,6 +62,27 @@ pub fn sqrt_newton(x: f32) -> f32 {
     f32::from_bits(base + r - 0x0080_0000)
 }
 
+/// 1/√x for a positive normal `x`, to within 5e-6 relative (4.7e-6 measured over every
+/// exponent, `firmware/tests/sqrt.rs`), in hard-float multiplications alone: the
+/// exponent-halving guess (within 3.5 %) and two Newton steps `y ← y(3/2 − x y²/2)`, each of
+/// which takes the error ε to 1.5ε² (3.4e-2, 1.8e-3, 4.7e-6). For
+/// directions, where a unit vector needs no correctly rounded length: the acquisition pump's
+/// `v/‖v‖` took a correctly rounded root (≈ 35 instructions on the target), a division and the
+/// bound's tests. Zero, subnormals, negative numbers, ∞ and NaN give 0 (no direction).
+#[inline]
+pub fn inv_sqrt(x: f32) -> f32 {
+    let ix = x.to_bits();
+    // Positive normal numbers only: biased exponent 1..=254 and the sign clear.
+    if ix.wrapping_sub(0x0080_0000) >= 0x7f00_0000 {
+        return 0.0;
+    }
+    let mut y = f32::from_bits(0x5f37_5a86 - (ix >> 1));
+    let h = 0.5 * x;
+    y *= 1.5 - h * y * y;
+    y *= 1.5 - h * y * y;
+    y
+}
+
 /// √max(x, 0), correctly rounded ([`sqrt`]): 0 for x ≤ 0 and for NaN, as `sqrt(x.max(0.0))`
 /// (up to the sign of a zero) without `f32::max`, which is a library call (`fmaxf`) on the
 /// Cortex-M4F. For a sum of squares that rounding can leave a hair below zero.

@@ -2,7 +2,9 @@
 //! same bits over [1, 4) exhaustively, on a sweep of every exponent and on the special values;
 //! the clamped root; and the squares' verdicts on a root against a bound.
 
-use eigenorbit_firmware::sqrt::{root_above, root_below, sqrt, sqrt_clamped, sqrt_newton};
+use eigenorbit_firmware::sqrt::{
+    inv_sqrt, root_above, root_below, sqrt, sqrt_clamped, sqrt_newton,
+};
 
 mod common;
 use common::Rng;
@@ -135,5 +137,31 @@ fn squares_decide_only_where_the_root_agrees() {
     ] {
         assert!(!root_below(n2, b), "below: {n2:e} against {b:e}");
         assert!(!root_above(n2, b), "above: {n2:e} against {b:e}");
+    }
+}
+
+#[test]
+fn inverse_root_is_within_its_stated_error_on_every_exponent() {
+    // Every 61st bit pattern of the positive normal numbers, against the f64 value.
+    let mut worst = 0.0f64;
+    for b in (0x0080_0000u32..0x7f80_0000).step_by(61) {
+        let x = f32::from_bits(b);
+        let want = 1.0 / f64::from(x).sqrt();
+        let err = (f64::from(inv_sqrt(x)) / want - 1.0).abs();
+        worst = worst.max(err);
+    }
+    assert!(worst <= 5e-6, "worst relative error {worst:e}");
+    // The stated bound, not a loose one: a third step would take it to rounding (≈ 1e-7).
+    assert!(worst > 1e-6, "{worst:e}");
+    for x in [
+        0.0f32,
+        -0.0,
+        -1.0,
+        1e-40,
+        f32::INFINITY,
+        f32::NEG_INFINITY,
+        f32::NAN,
+    ] {
+        assert_eq!(inv_sqrt(x), 0.0, "{x}");
     }
 }

@@ -338,8 +338,10 @@ fn step_stays_within_its_instruction_budget_and_runs_are_deterministic() {
         return;
     };
     let t = table(5.0, 1024);
+    // Three starts (ticks 0, 1000, 2000): each a global search, 100 acquisition ticks, the
+    // 500 ticks of the blend and 400 of tracking; Safe from 2700.
     let run = TimingRun {
-        reacquire_every: 500,
+        reacquire_every: 1000,
         safe_from: 2700,
         ..run_of(1000, 3000)
     };
@@ -351,19 +353,24 @@ fn step_stays_within_its_instruction_budget_and_runs_are_deterministic() {
     let ipc = a.instructions_per_count();
     assert!((39.0..=41.0).contains(&ipc), "calibration {ipc}");
     let max_instr = |k| f64::from(a.steps_of(k).max()) * ipc;
-    // The budget: what "The tracking tick ≤ 2,000 on every tick" reached (BENCHMARKS.md:
-    // this run's tracking max 2,280 instructions, its ticks nearly all acquisition and blend,
-    // which evaluate both laws; issue 13's 2,000 is met at the p50 of the 10 s run, not yet at
-    // the blend's max), plus the friction fit's two running sums merged after it (`steady2`:
-    // the 10 s runs' max 2,280 → 2,320), plus one SysTick count, so a regression fails;
+    // The budgets (issue 13; BENCHMARKS.md "The tracking tick ≤ 2,000 on every tick"): 2,000
+    // for a tracking tick and for an acquisition tick; the blend's hand-over ticks, which
+    // evaluate the two laws in turn, measured at 2,040 at most in the 10 s run (at a turning
+    // point, where the friction's tanh takes its exponential), get one count more than that;
     // 20,000 for re-acquisition.
-    assert!(a.steps_of(TickKind::Tracking).count() > 2000);
-    assert!(
-        max_instr(TickKind::Tracking) <= 2_360.0,
-        "tracking {}",
-        max_instr(TickKind::Tracking)
-    );
-    assert!(a.steps_of(TickKind::Reacquire).count() >= 5);
+    for (kind, count, budget) in [
+        (TickKind::Tracking, 300, 2_000.0),
+        (TickKind::Acquire, 250, 2_000.0),
+        (TickKind::Blend, 1_000, 2_080.0),
+    ] {
+        assert!(
+            a.steps_of(kind).count() >= count,
+            "{kind:?} ticks {}",
+            a.steps_of(kind).count()
+        );
+        assert!(max_instr(kind) <= budget, "{kind:?} {}", max_instr(kind));
+    }
+    assert!(a.steps_of(TickKind::Reacquire).count() >= 3);
     assert!(
         max_instr(TickKind::Reacquire) <= 20_000.0,
         "re-acquisition {}",

@@ -110,6 +110,7 @@ pub fn run_pil_target(
     let mut qemu = Qemu::spawn(&cfg.qemu)?;
     let mut link = qemu.connect(Duration::from_secs(10), Duration::from_secs(5))?;
     let boot: Status = link.expect(Tag::Status)?;
+    crate::qemu::check_protocol(&boot)?;
     let mut flashed = false;
     if let Some((image, fp)) = &cfg.table {
         flash_over_line(&mut link, image, *fp)?;

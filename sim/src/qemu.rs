@@ -43,6 +43,30 @@ pub enum QemuError {
     /// The board's flash file is not one it may use.
     #[error("{0}")]
     BadFlash(String),
+    /// The image speaks another version of the board protocol than this tool (an image built
+    /// from another tree).
+    #[error(
+        "the target image speaks board protocol {board}, this tool {host}: rebuild it with `cd firmware/target-mps2 && cargo build --release`"
+    )]
+    Protocol {
+        /// The image's version.
+        board: u32,
+        /// This tool's.
+        host: u32,
+    },
+}
+
+/// The boot status of a board, refused if the image speaks another protocol version.
+pub fn check_protocol(boot: &eigenorbit_firmware::line::Status) -> Result<(), QemuError> {
+    let host = eigenorbit_firmware::line::PROTOCOL_VERSION;
+    if boot.protocol == host {
+        Ok(())
+    } else {
+        Err(QemuError::Protocol {
+            board: boot.protocol,
+            host,
+        })
+    }
 }
 
 /// The board's flash file must be one of this tool's 2-link images, or not exist yet (then an
@@ -438,6 +462,7 @@ impl QemuLink {
         let boot = link
             .expect(eigenorbit_firmware::line::Tag::Status)
             .map_err(|e| QemuError::NoBoard(e.to_string()))?;
+        check_protocol(&boot)?;
         Ok(QemuLink { link, boot, qemu })
     }
 
@@ -463,5 +488,28 @@ impl Drop for QemuLink {
             self.qemu.wait(Duration::from_secs(1));
         }
         self.qemu.kill();
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use eigenorbit_firmware::line::{PROTOCOL_VERSION, Status};
+
+    #[test]
+    fn a_board_of_another_protocol_version_is_refused_with_both_versions() {
+        let ours = Status {
+            protocol: PROTOCOL_VERSION,
+            ..Status::default()
+        };
+        assert!(check_protocol(&ours).is_ok());
+        let old = Status {
+            protocol: PROTOCOL_VERSION - 1,
+            ..ours
+        };
+        let e = check_protocol(&old).unwrap_err();
+        assert!(matches!(e, QemuError::Protocol { board, host } if board + 1 == host));
+        let msg = e.to_string();
+        assert!(msg.contains("rebuild"), "{msg}");
     }
 }

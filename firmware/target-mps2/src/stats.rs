@@ -4,7 +4,7 @@
 use eigenorbit_firmware::control::Controller;
 use eigenorbit_firmware::line::{TICK_KINDS, Tag, TickKind, TimingChunk, TimingSummary};
 use eigenorbit_firmware::timing::Histogram;
-use eigenorbit_firmware::wire::Mode;
+use eigenorbit_firmware::wire::{Mode, flags};
 
 use crate::line_io::Line;
 
@@ -77,6 +77,10 @@ pub fn kind_of<const N: usize>(ctrl: &Controller<N>, switched: bool) -> TickKind
         TickKind::Safe
     } else if ctrl.phase().is_some_and(|p| p.global) {
         TickKind::Reacquire
+    } else if ctrl.mode() == Mode::Acquire {
+        TickKind::Acquire
+    } else if ctrl.flags() & flags::BLENDING != 0 {
+        TickKind::Blend
     } else {
         TickKind::Tracking
     }

@@ -47,7 +47,10 @@ impl Figure for StepHistograms<'_> {
             (1u32..ymax * 2).log_scale(),
         )?;
         axes(&mut ch, "instructions per step (cycles at 1 IPC)", "ticks")?;
-        for ((k, pts), c) in series.into_iter().zip([BLUE, RED, BLACK, GREEN]) {
+        for ((k, pts), c) in series
+            .into_iter()
+            .zip([BLUE, RED, BLACK, GREEN, MAGENTA, CYAN])
+        {
             if pts.is_empty() {
                 continue;
             }
