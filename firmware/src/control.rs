@@ -82,7 +82,10 @@
 //!
 //! The lock (`lock_ticks` ticks within `lock_distance` and `lock_energy`) starts the blend:
 //! the torque is `b·τ_acq + (1 − b)·τ_track` with b falling from 1 to 0 over `blend_s`, so the
-//! hand-over has no torque step ([`flags::BLENDING`] meanwhile). Measured lock from rest
+//! hand-over has no torque step ([`flags::BLENDING`] meanwhile). Each blend tick evaluates one
+//! of the two laws, in turn, and takes the other's torque from the tick before
+//! (`blend_interleave`): a tick that evaluates both cost the M4F 2,120–2,200 instructions, one
+//! 1,880–2,040, and the eval's figures stay within their noise (BENCHMARKS.md). Measured lock from rest
 //! (BENCHMARKS.md): 1.9 s on the point masses' mode-1 orbit at 5 J (was 7.2 s with the old
 //! acquisition), 0.26 s on mode 2, 2.6 s on the rods' mode 1; 1.6–3.8 s on the toroidal orbits
 //! (over 3 s on the point masses' four and the rods' (1,−1): the pump, 0.25‖G‖, raises the
