@@ -415,6 +415,31 @@ pub struct ControllerConfig {
     /// (+0.07 %), a verdict lost, and the tracking figures move by up to ±30 % at the 0.1 mrad
     /// level (measured, BENCHMARKS.md "Fourth pass"): off until that is settled.
     pub adapt_on_blend: bool,
+    /// Acquiring a toroidal orbit, the pump takes the headroom the joint limits leave after
+    /// friction and the path pull, per joint, up to this fraction of ‖G(q_h)‖ (never less than
+    /// `pump_torque`; 0: the pump is `pump_torque`·‖G‖ alone). The fixed share was scaled down
+    /// with the pull by the vector saturation (point masses: ‖G‖ = 31 N·m against 10 N·m per
+    /// joint) and took two to three swings; with 1.0 (and the two options below) the point
+    /// masses' tori lock in 2.01–2.93 s (were 3.30–3.84), the rods' (1,−1) in 0.83 s (3.21):
+    /// BENCHMARKS.md "branch `lock3`".
+    pub pump_headroom: f32,
+    /// Acquiring a toroidal orbit, below this speed along the path (fraction of the orbit's
+    /// own) on a slope gravity pulls down by more than 0.1‖G‖, the pump goes with gravity
+    /// rather than the motion (0: always with the motion). Measured: the point masses' (1,−1)
+    /// torus 3.32 → 2.01 s, (1,1) 2.71 → 2.03 s; 0.2 and 0.5 lose the (0,1) torus (26.7 / 8.2 s).
+    pub pump_turn_speed: f32,
+    /// Acquiring a toroidal orbit, lock only once an acquisition window's friction measurement
+    /// was within this fraction of the estimate it updated (the friction scale settled; 0: no
+    /// such condition). With the headroom pump a torus is reached within a period or two,
+    /// before the adaptation has found a 2× friction error, and the tracking law then held the
+    /// state off the orbit (the rods' (1,1) with friction 0.5× / 2× refused). Brake and disk
+    /// orbits do not wait (measured: waiting there lost the 1 mrad noise row's ρ_joint).
+    pub lock_scale_settled: f32,
+    /// The headroom pump's norm at most this multiple of the smallest joint limit (0: no such
+    /// cap). Without it the rods' (1,1) torus under 2 N·m was never acquired (2.4 rad off at E*:
+    /// the pump filled the box before the path was caught); 2.5 loses it too, 1.5 leaves the
+    /// point masses' (0,1) at 3.34 s.
+    pub pump_headroom_limit: f32,
 }
 
 impl Default for ControllerConfig {
@@ -471,6 +496,10 @@ impl Default for ControllerConfig {
             mismatch_distance: 0.008,
             mismatch_periods: 3,
             adapt_on_blend: false,
+            pump_headroom: 1.0,
+            pump_turn_speed: 0.3,
+            lock_scale_settled: 0.2,
+            pump_headroom_limit: 2.0,
         }
     }
 }
@@ -562,6 +591,10 @@ struct Deviation<const N: usize> {
     fq: Vector<f32, N>,
     fv: Vector<f32, N>,
 }
+
+/// The share of a joint's limit the headroom pump fills (`ControllerConfig::pump_headroom`):
+/// below 1 so that rounding leaves the vector saturation nothing to do.
+const HEADROOM_MARGIN: f32 = 0.999;
 
 /// `v` scaled down to norm `max` if it is longer (NaN `max`: unchanged). Well inside the
 /// bound the squares decide and no root is taken ([`root_below`]; the same result).
@@ -747,6 +780,9 @@ pub struct ControllerState<const N: usize> {
     adapt: AdaptWindow,
     lock_count: u32,
     lost_count: u32,
+    /// In this acquisition a friction window measured a scale within `lock_scale_settled` of
+    /// the estimate (`ControllerConfig::lock_scale_settled`).
+    scale_settled: bool,
     last_phase: Option<PhaseEstimate<N>>,
     /// The acquisition amplitude scale a of the last tick (1 in Track).
     last_scale: f32,
@@ -803,6 +839,7 @@ impl<const N: usize> ControllerState<N> {
             adapt: AdaptWindow::default(),
             lock_count: 0,
             lost_count: 0,
+            scale_settled: false,
             last_phase: None,
             last_scale: 1.0,
             flags: 0,
@@ -859,6 +896,7 @@ impl<const N: usize> ControllerState<N> {
         };
         self.lock_count = 0;
         self.lost_count = 0;
+        self.scale_settled = false;
         self.blend = 1.0;
         self.mismatch = MismatchWindow::default();
     }
@@ -1299,7 +1337,9 @@ impl<const N: usize> ControllerParams<N> {
         dev: Option<&Deviation<N>>,
     ) -> LawTerms<N> {
         let (energy, transverse) = match (self.table(), phase) {
-            (Some(t), Some(p)) if t.kind() == OrbitKind::Toroidal => self.path_capture(x, p),
+            (Some(t), Some(p)) if t.kind() == OrbitKind::Toroidal => {
+                self.path_capture(x, p, &friction)
+            }
             (Some(_), _) => self.scaled_capture(x, dev),
             (None, _) => (Vector::zeros(), Vector::zeros()),
         };
@@ -1358,10 +1398,19 @@ impl<const N: usize> ControllerParams<N> {
     /// orbit (the speed along the path is then the orbit's). Backward it pumps only up to
     /// `pump_backward`·U_top (U_top the path's highest potential), so the state goes over the top
     /// forward, in the orbit's direction.
+    ///
+    /// With `pump_headroom` the pump's norm is not `pump_bound` but what the joint limits leave
+    /// after friction and the pull (at least `pump_bound`, at most `pump_headroom`·‖G‖ and
+    /// `pump_headroom_limit` times the smallest limit): per joint, the largest λ with
+    /// `|f_i + c_i + λ d_i| ≤ L_i`, d the pump's direction and c the pull. The chain as a bead on
+    /// the path with the whole torque in the box reaches E* on the first forward swing from rest
+    /// on every torus (point masses 0.89–1.97 s, rods 0.07–0.27 s: example `yardstick`), where a
+    /// pump of 0.25‖G‖ took two to three swings (3.30–3.84 s; now 2.01–2.93 s).
     fn path_capture(
         &self,
         x: &LawInput<N>,
         p: &PhaseEstimate<N>,
+        friction: &Vector<f32, N>,
     ) -> (Vector<f32, N>, Vector<f32, N>) {
         let cfg = &self.config;
         let tan = p.qd_ref;
@@ -1379,7 +1428,21 @@ impl<const N: usize> ControllerParams<N> {
                 - x.mass * (p.e_q * kp + e_v * kd),
         );
         let u = self.pump_factor(self.gains.e_star, x.energy);
-        let u = if sigma >= 0.0 {
+        // Slower than `pump_turn_speed` of the orbit's speed on a slope that gravity pulls
+        // back down (by more than a tenth of ‖G‖ along the unit tangent), the swing cannot
+        // climb on: go with gravity, so it swings back and the pump works along the motion,
+        // instead of creeping up the slope at a standstill.
+        let tb = tan.dot(&x.bias);
+        let turn = cfg.pump_turn_speed;
+        let forward = if turn > 0.0
+            && libm::fabsf(sigma) < turn
+            && tb * tb > 0.01 * self.torque_scale * self.torque_scale * tan.dot(&tan)
+        {
+            tb < 0.0
+        } else {
+            sigma >= 0.0
+        };
+        let u = if forward {
             u
         } else if x.energy < cfg.pump_backward * self.path_top {
             -u
@@ -1406,8 +1469,39 @@ impl<const N: usize> ControllerParams<N> {
         };
         let own_u = self.pump_factor(e_star, x.energy);
         let path_dir = mt / libm::sqrtf(mt.dot(&mt));
-        let pump = (path_dir * (u * g) + own_dir * (own_u * (1.0 - g))) * self.pump_bound;
-        (pump, bound(pull * g, self.capture_bound))
+        let dir = path_dir * (u * g) + own_dir * (own_u * (1.0 - g));
+        let pull = bound(pull * g, self.capture_bound);
+        if cfg.pump_headroom <= 0.0 {
+            return (dir * self.pump_bound, pull);
+        }
+        // The largest λ ≥ 0 with every joint inside its limit, |f_i + c_i + λ d_i| ≤ L_i.
+        let mut lambda = cfg.pump_headroom * self.torque_scale;
+        if cfg.pump_headroom_limit > 0.0 {
+            let lim = (0..N).map(|i| self.limit(i)).fold(f32::INFINITY, f32::min);
+            lambda = lambda.min(cfg.pump_headroom_limit * lim);
+        }
+        for i in 0..N {
+            let c = friction[i] + pull[i];
+            let lim = self.limit(i) * HEADROOM_MARGIN;
+            let d = dir[i];
+            let room = if d > 0.0 {
+                (lim - c) / d
+            } else if d < 0.0 {
+                (lim + c) / -d
+            } else {
+                continue;
+            };
+            if room < lambda {
+                lambda = room;
+            }
+        }
+        // Where the pull alone does not fit, the old share (the saturation scales it all).
+        let lambda = if lambda > self.pump_bound {
+            lambda
+        } else {
+            self.pump_bound
+        };
+        (dir * lambda, pull)
     }
 
     /// One control tick of `state`: sensor frame in, torque command and telemetry out. Bounded
@@ -1604,7 +1698,14 @@ impl<const N: usize> ControllerParams<N> {
             phase = Some(p);
             match st.mode {
                 Mode::Acquire => {
-                    if distance < self.config.lock_distance && rel_e < self.config.lock_energy {
+                    let settled = st.scale_settled
+                        || table.kind() != OrbitKind::Toroidal
+                        || self.config.lock_scale_settled <= 0.0
+                        || self.config.adapt_rate <= 0.0;
+                    if distance < self.config.lock_distance
+                        && rel_e < self.config.lock_energy
+                        && settled
+                    {
                         st.lock_count += 1;
                         if st.lock_count >= self.config.lock_ticks {
                             st.transition(Mode::Track, Reason::Locked);
@@ -1838,6 +1939,10 @@ impl<const N: usize> ControllerParams<N> {
             ..AdaptWindow::default()
         };
         let rate = self.config.adapt_rate;
+        if st.mode == Mode::Acquire && (w.friction_work.is_nan() || w.friction_work <= 1e-6) {
+            // No friction work to measure it by: nothing to wait for.
+            st.scale_settled = true;
+        }
         if w.disturbed
             || rate.is_nan()
             || rate <= 0.0
@@ -1854,6 +1959,10 @@ impl<const N: usize> ControllerParams<N> {
         };
         if !(measured >= self.config.scale_min && measured <= self.config.scale_max) {
             return;
+        }
+        if st.mode == Mode::Acquire {
+            let off = libm::fabsf(measured - st.friction_scale);
+            st.scale_settled |= off <= self.config.lock_scale_settled * st.friction_scale;
         }
         let s = st.friction_scale + rate.min(1.0) * (measured - st.friction_scale);
         st.friction_scale = s.clamp(self.config.scale_min, self.config.scale_max);

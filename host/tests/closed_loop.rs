@@ -318,6 +318,38 @@ fn the_orbits_that_never_come_to_rest_are_acquired_from_rest() {
     }
 }
 
+/// The point masses' four tori (‖G‖ = 31 N·m against 10 N·m per joint) lock from rest within
+/// 3 s with the headroom pump (the pump takes what the joint limits leave after friction and
+/// the path pull, `pump_headroom`, at most `pump_headroom_limit` limits) and the turn with
+/// gravity when stalled on a slope (`pump_turn_speed`); with the fixed 0.25‖G‖ pump they took
+/// 3.30–3.84 s (measured, BENCHMARKS.md "branch `lock3`").
+#[test]
+fn the_headroom_pump_locks_the_point_masses_tori_within_three_seconds() {
+    for name in [
+        "pm-torus10-nominal",
+        "pm-torus01-nominal",
+        "pm-torus11-nominal",
+        "pm-torus1-1-nominal",
+    ] {
+        let s = short(scenario(name).unwrap(), 12.0, 3.0, 4.0);
+        let tables = Tables::of(&s).unwrap();
+        let cfg = orbit_controller_config(&s);
+        let (c, _, m) = run_orbit_controller(&s, &tables, cfg);
+        assert_eq!(c.mode(), Mode::Track, "{name}");
+        let lock = m.lock_time_s.expect("locks from rest");
+        assert!(lock <= 3.0, "{name}: lock {lock} s");
+        assert_holds_the_orbit(name, &m);
+        let fixed = ControllerConfig {
+            pump_headroom: 0.0,
+            pump_turn_speed: 0.0,
+            ..cfg
+        };
+        let (_, _, m) = run_orbit_controller(&s, &tables, fixed);
+        let lock = m.lock_time_s.unwrap_or(f64::INFINITY);
+        assert!(lock > 3.0, "{name} with the fixed pump: lock {lock} s");
+    }
+}
+
 /// A torque limit that binds during acquisition (2 N·m on the rods' unstable 10 J mode-2 orbit,
 /// which the acquisition would pump with more): the torque stays within it, saturation is
 /// reported, nothing winds up (the energy never overshoots E* by more than 5 % after the lock,
