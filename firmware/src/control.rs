@@ -440,6 +440,11 @@ pub struct ControllerConfig {
     /// the pump filled the box before the path was caught); 2.5 loses it too, 1.5 leaves the
     /// point masses' (0,1) at 3.34 s.
     pub pump_headroom_limit: f32,
+    /// The friction adaptation's rate while acquiring a toroidal orbit (0: `adapt_rate`; no
+    /// effect when `adapt_rate` is 0). A torus is reached within a period or two and the lock
+    /// waits on the scale (`lock_scale_settled`): at 0.5 a 2× error took four periods of
+    /// the (1,1) torus (1.8 s each) to settle.
+    pub torus_acquire_adapt_rate: f32,
 }
 
 impl Default for ControllerConfig {
@@ -500,6 +505,7 @@ impl Default for ControllerConfig {
             pump_turn_speed: 0.3,
             lock_scale_settled: 0.2,
             pump_headroom_limit: 2.0,
+            torus_acquire_adapt_rate: 0.8,
         }
     }
 }
@@ -1938,7 +1944,17 @@ impl<const N: usize> ControllerParams<N> {
             prev: (fit && !w.disturbed).then_some((w.sy - n * y_end, w.sd - n * d_end)),
             ..AdaptWindow::default()
         };
-        let rate = self.config.adapt_rate;
+        let mut rate = self.config.adapt_rate;
+        let torus_rate = self.config.torus_acquire_adapt_rate;
+        if st.mode == Mode::Acquire
+            && rate > 0.0
+            && torus_rate > 0.0
+            && self
+                .table()
+                .is_some_and(|t| t.kind() == OrbitKind::Toroidal)
+        {
+            rate = torus_rate;
+        }
         if st.mode == Mode::Acquire && (w.friction_work.is_nan() || w.friction_work <= 1e-6) {
             // No friction work to measure it by: nothing to wait for.
             st.scale_settled = true;

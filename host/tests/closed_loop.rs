@@ -176,8 +176,14 @@ fn the_friction_adaptation_runs_on_the_blend() {
         4.0,
     );
     let tables = Tables::of(&s).unwrap();
+    // The toroidal acquisition before `lock3` (fixed pump share, no wait on the friction scale):
+    // with the wait the scale is already right at the lock and the blend has nothing to move.
     let cfg = ControllerConfig {
         adapt_on_blend: true,
+        pump_headroom: 0.0,
+        pump_turn_speed: 0.0,
+        lock_scale_settled: 0.0,
+        torus_acquire_adapt_rate: 0.0,
         ..orbit_controller_config(&s)
     };
     // The spread of the friction scale over the 1.2 s from the controller's lock (one window is
@@ -347,6 +353,47 @@ fn the_headroom_pump_locks_the_point_masses_tori_within_three_seconds() {
         let (_, _, m) = run_orbit_controller(&s, &tables, fixed);
         let lock = m.lock_time_s.unwrap_or(f64::INFINITY);
         assert!(lock > 3.0, "{name} with the fixed pump: lock {lock} s");
+    }
+}
+
+/// With a friction error on the (1,1) tori (estimate 0.5× / 2× the truth) the headroom pump
+/// reaches the torus before the adaptation has found the error: the lock waits until an
+/// acquisition window's measurement is within `lock_scale_settled` of the estimate, and the
+/// adaptation runs at `torus_acquire_adapt_rate` meanwhile. Without the wait the tracking law
+/// takes over with the wrong scale and the state is held 60–111 mrad off (refused); at the
+/// tracking rate 0.5 the wait lasts 3.8–5.1 s (measured, BENCHMARKS.md "branch `lock3`").
+#[test]
+fn a_friction_error_on_a_torus_is_settled_before_the_lock() {
+    for name in [
+        "pm-torus11-friction-2x",
+        "rods-torus11-friction-0.5x",
+        "rods-torus11-friction-2x",
+    ] {
+        let s = short(scenario(name).unwrap(), 14.0, 5.0, 4.0);
+        let tables = Tables::of(&s).unwrap();
+        let cfg = orbit_controller_config(&s);
+        let (c, _, m) = run_orbit_controller(&s, &tables, cfg);
+        assert_eq!(c.mode(), Mode::Track, "{name}");
+        let lock = m.lock_time_s.expect("locks from rest");
+        assert!(lock <= 3.0, "{name}: lock {lock} s");
+        assert_holds_the_orbit(name, &m);
+        let no_wait = ControllerConfig {
+            lock_scale_settled: 0.0,
+            ..cfg
+        };
+        let (_, _, m) = run_orbit_controller(&s, &tables, no_wait);
+        assert!(
+            m.transverse_rms > 0.02,
+            "{name} without the wait: {} rad",
+            m.transverse_rms
+        );
+        let slow = ControllerConfig {
+            torus_acquire_adapt_rate: 0.0,
+            ..cfg
+        };
+        let (_, _, m) = run_orbit_controller(&s, &tables, slow);
+        let lock = m.lock_time_s.unwrap_or(f64::INFINITY);
+        assert!(lock > 3.0, "{name} at the tracking rate: lock {lock} s");
     }
 }
 
