@@ -176,7 +176,7 @@ use crate::frame_check::{
 };
 use crate::model::{Matrix, Model, Vector};
 use crate::observer::{Observer, ObserverConfig, ObserverState};
-use crate::sqrt::{inv_sqrt, root_above, root_below, sqrt};
+use crate::sqrt::{inv_sqrt, root_above, root_below, sqrt, sqrt_clamped};
 use crate::table::{OrbitKind, OrbitTable, TableError};
 use crate::table_load::{ModelPass, SampleSpeeds};
 use crate::tracker::{PhaseEstimate, Tracker, TrackerConfig, TrackerState};
@@ -1762,11 +1762,11 @@ impl<const N: usize> ControllerParams<N> {
                 scale = if energy >= e_star {
                     1.0
                 } else {
-                    // To 5e-6 (an amplitude, not a rounding-exact root: `inv_sqrt`, without
-                    // the correctly rounded root's ≈ 35 instructions on the target); not
-                    // `f32::clamp`, whose check of the bounds' order stays in the tick.
-                    let r = energy / e_star;
-                    let a = r * inv_sqrt(r);
+                    // Correctly rounded: `inv_sqrt` here (−40 instructions a blend tick on the
+                    // target) moved the 1024-count row's lock 1.98 → 3.11 s and the noise row's
+                    // ρ_joint 1.0008 → 1.0057 (BENCHMARKS.md). Not `f32::clamp`, whose check of
+                    // the bounds' order stays in the tick.
+                    let a = sqrt_clamped(energy / e_star);
                     let lo = self.config.acquire_min_scale;
                     if a < lo {
                         lo
