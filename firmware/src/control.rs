@@ -624,6 +624,7 @@ struct Deviation<const N: usize> {
 /// one compare on the target, where `f32::is_finite` per component (an absolute value and a
 /// compare with ∞ each) and the chained iterator took 42 instructions a tick.
 #[inline(always)]
+#[allow(clippy::eq_op)] // `x − x` is the test, on purpose.
 fn all_finite<const N: usize>(a: &Vector<f32, N>, b: &Vector<f32, N>) -> bool {
     let mut z = 0.0f32;
     for i in 0..N {
