@@ -82,7 +82,10 @@
 //!
 //! The lock (`lock_ticks` ticks within `lock_distance` and `lock_energy`) starts the blend:
 //! the torque is `b·τ_acq + (1 − b)·τ_track` with b falling from 1 to 0 over `blend_s`, so the
-//! hand-over has no torque step ([`flags::BLENDING`] meanwhile). Measured lock from rest
+//! hand-over has no torque step ([`flags::BLENDING`] meanwhile). Each blend tick evaluates one
+//! of the two laws, in turn, and takes the other's torque from the tick before
+//! (`blend_interleave`): a tick that evaluates both cost the M4F 2,120–2,200 instructions, one
+//! 1,880–2,040, and the eval's figures stay within their noise (BENCHMARKS.md). Measured lock from rest
 //! (BENCHMARKS.md): 1.9 s on the point masses' mode-1 orbit at 5 J (was 7.2 s with the old
 //! acquisition), 0.26 s on mode 2, 2.6 s on the rods' mode 1; 1.6–3.8 s on the toroidal orbits
 //! (over 3 s on the point masses' four and the rods' (1,−1): the pump, 0.25‖G‖, raises the
@@ -173,7 +176,7 @@ use crate::frame_check::{
 };
 use crate::model::{Matrix, Model, Vector};
 use crate::observer::{Observer, ObserverConfig, ObserverState};
-use crate::sqrt::{root_above, root_below, sqrt, sqrt_clamped};
+use crate::sqrt::{inv_sqrt, root_above, root_below, sqrt, sqrt_clamped};
 use crate::table::{OrbitKind, OrbitTable, TableError};
 use crate::table_load::{ModelPass, SampleSpeeds};
 use crate::tracker::{PhaseEstimate, Tracker, TrackerConfig, TrackerState};
@@ -415,6 +418,42 @@ pub struct ControllerConfig {
     /// (+0.07 %), a verdict lost, and the tracking figures move by up to ±30 % at the 0.1 mrad
     /// level (measured, BENCHMARKS.md "Fourth pass"): off until that is settled.
     pub adapt_on_blend: bool,
+    /// The blend's ticks evaluate one of the two laws each, in turn, and mix it with the other's
+    /// terms from the tick before (the lock tick's acquisition terms first): `τ_k = b·A + (1 −
+    /// b)·T` with one of A, T a tick old. Mixing both fresh cost 2,120–2,200 instructions a
+    /// blend tick on the emulated Cortex-M4F against 1,840 tracking and ≤ 2,000 acquiring
+    /// (issue 13's budget is 2,000 on every tick; BENCHMARKS.md). False: both laws every tick.
+    pub blend_interleave: bool,
+    /// Acquiring a toroidal orbit, the pump takes the headroom the joint limits leave after
+    /// friction and the path pull, per joint, up to this fraction of ‖G(q_h)‖ (never less than
+    /// `pump_torque`; 0: the pump is `pump_torque`·‖G‖ alone). The fixed share was scaled down
+    /// with the pull by the vector saturation (point masses: ‖G‖ = 31 N·m against 10 N·m per
+    /// joint) and took two to three swings; with 1.0 (and the two options below) the point
+    /// masses' tori lock in 2.01–2.93 s (were 3.30–3.84), the rods' (1,−1) in 0.83 s (3.21):
+    /// BENCHMARKS.md "branch `lock3`".
+    pub pump_headroom: f32,
+    /// Acquiring a toroidal orbit, below this speed along the path (fraction of the orbit's
+    /// own) on a slope gravity pulls down by more than 0.1‖G‖, the pump goes with gravity
+    /// rather than the motion (0: always with the motion). Measured: the point masses' (1,−1)
+    /// torus 3.32 → 2.01 s, (1,1) 2.71 → 2.03 s; 0.2 and 0.5 lose the (0,1) torus (26.7 / 8.2 s).
+    pub pump_turn_speed: f32,
+    /// Acquiring a toroidal orbit, lock only once an acquisition window's friction measurement
+    /// was within this fraction of the estimate it updated (the friction scale settled; 0: no
+    /// such condition). With the headroom pump a torus is reached within a period or two,
+    /// before the adaptation has found a 2× friction error, and the tracking law then held the
+    /// state off the orbit (the rods' (1,1) with friction 0.5× / 2× refused). Brake and disk
+    /// orbits do not wait (measured: waiting there lost the 1 mrad noise row's ρ_joint).
+    pub lock_scale_settled: f32,
+    /// The headroom pump's norm at most this multiple of the smallest joint limit (0: no such
+    /// cap). Without it the rods' (1,1) torus under 2 N·m was never acquired (2.4 rad off at E*:
+    /// the pump filled the box before the path was caught); 2.5 loses it too, 1.5 leaves the
+    /// point masses' (0,1) at 3.34 s.
+    pub pump_headroom_limit: f32,
+    /// The friction adaptation's rate while acquiring a toroidal orbit (0: `adapt_rate`; no
+    /// effect when `adapt_rate` is 0). A torus is reached within a period or two and the lock
+    /// waits on the scale (`lock_scale_settled`): at 0.5 a 2× error took four periods of
+    /// the (1,1) torus (1.8 s each) to settle.
+    pub torus_acquire_adapt_rate: f32,
     /// While acquiring and on the blend, identify the friction scale tick by tick from the
     /// energy balance, which holds on any path, not only on the orbit: `Y_k = E_k − W_k` (W the
     /// motors' work since the start) is `E_0 − s·D_k` (D the nominal friction's work), so `−s`
@@ -498,6 +537,12 @@ impl Default for ControllerConfig {
             mismatch_distance: 0.008,
             mismatch_periods: 3,
             adapt_on_blend: false,
+            blend_interleave: true,
+            pump_headroom: 1.0,
+            pump_turn_speed: 0.3,
+            lock_scale_settled: 0.2,
+            pump_headroom_limit: 2.0,
+            torus_acquire_adapt_rate: 0.8,
             identify_s: 2.0,
             identify_work: 0.01,
             identify_fit: 0.9,
@@ -518,6 +563,17 @@ pub struct LawTerms<const N: usize> {
 }
 
 impl<const N: usize> LawTerms<N> {
+    /// `b·self + (1 − b)·other`, term by term: the blend of the acquisition law (`self`) with
+    /// the tracking law.
+    fn mix(&self, other: &Self, b: f32) -> Self {
+        let c = 1.0 - b;
+        LawTerms {
+            friction: self.friction * b + other.friction * c,
+            energy: self.energy * b + other.energy * c,
+            transverse: self.transverse * b + other.transverse * c,
+        }
+    }
+
     /// The sum of the terms.
     pub fn total(&self) -> Vector<f32, N> {
         self.friction + self.energy + self.transverse
@@ -593,6 +649,23 @@ struct Deviation<const N: usize> {
     fq: Vector<f32, N>,
     fv: Vector<f32, N>,
 }
+
+/// Whether every component of `a` and `b` is finite: `x − x` is +0 for a finite `x` and NaN
+/// for ±∞ and NaN, and a NaN carries through the sum. Four subtractions, three additions and
+/// one compare on the target, where `f32::is_finite` per component (an absolute value and a
+/// compare with ∞ each) and the chained iterator took 42 instructions a tick.
+#[inline(always)]
+#[allow(clippy::eq_op)] // `x − x` is the test, on purpose.
+fn all_finite<const N: usize>(a: &Vector<f32, N>, b: &Vector<f32, N>) -> bool {
+    let mut z = 0.0f32;
+    for i in 0..N {
+        z += (a[i] - a[i]) + (b[i] - b[i]);
+    }
+    z == 0.0
+}
+/// The share of a joint's limit the headroom pump fills (`ControllerConfig::pump_headroom`):
+/// below 1 so that rounding leaves the vector saturation nothing to do.
+const HEADROOM_MARGIN: f32 = 0.999;
 
 /// `v` scaled down to norm `max` if it is longer (NaN `max`: unchanged). Well inside the
 /// bound the squares decide and no root is taken ([`root_below`]; the same result).
@@ -763,6 +836,9 @@ pub struct ControllerParams<const N: usize> {
     /// Half the control period, s: the mid-tick friction's Δt/2, converted from the `u64`
     /// period once with the configuration (a `u64 → f32` conversion is software on the M4F).
     half_tick_s: f32,
+    /// Per-joint torque bound, N·m (`min(torque_limit, max_torque)`): derived once with the
+    /// configuration, not per joint and tick.
+    torque_limits: Vector<f32, N>,
     /// The friction identification's weight of a new tick, 1 − exp(−Δt/`identify_s`) (0: off).
     identify_decay: f32,
 }
@@ -802,6 +878,9 @@ pub struct ControllerState<const N: usize> {
     identify_done: bool,
     lock_count: u32,
     lost_count: u32,
+    /// In this acquisition a friction window measured a scale within `lock_scale_settled` of
+    /// the estimate (`ControllerConfig::lock_scale_settled`).
+    scale_settled: bool,
     last_phase: Option<PhaseEstimate<N>>,
     /// The acquisition amplitude scale a of the last tick (1 in Track).
     last_scale: f32,
@@ -810,6 +889,9 @@ pub struct ControllerState<const N: usize> {
     last_energy: f32,
     /// Weight of the acquisition law: 1 while acquiring, then down to 0 over `blend_s`.
     blend: f32,
+    /// `blend_interleave`: the torque of the law the last blend tick (or the lock tick)
+    /// evaluated, and whether it was the acquisition law.
+    blend_held: Option<(Vector<f32, N>, bool)>,
     mismatch: MismatchWindow,
 }
 
@@ -861,11 +943,13 @@ impl<const N: usize> ControllerState<N> {
             identify_done: false,
             lock_count: 0,
             lost_count: 0,
+            scale_settled: false,
             last_phase: None,
             last_scale: 1.0,
             flags: 0,
             last_energy: 0.0,
             blend: 1.0,
+            blend_held: None,
             mismatch: MismatchWindow::default(),
         }
     }
@@ -919,7 +1003,9 @@ impl<const N: usize> ControllerState<N> {
         };
         self.lock_count = 0;
         self.lost_count = 0;
+        self.scale_settled = false;
         self.blend = 1.0;
+        self.blend_held = None;
         self.mismatch = MismatchWindow::default();
     }
 
@@ -931,6 +1017,7 @@ impl<const N: usize> ControllerState<N> {
             self.lock_count = 0;
             self.lost_count = 0;
             self.blend = 1.0;
+            self.blend_held = None;
             self.mismatch.d2 = 0.0;
             self.mismatch.ticks = 0;
             self.adapt = AdaptWindow {
@@ -978,6 +1065,7 @@ impl<const N: usize> ControllerParams<N> {
             gains: Gains::default(),
             speed_limit: Vector::repeat(config.max_speed),
             half_tick_s: 0.5 * period_s(&config),
+            torque_limits: torque_limits(&model, &config),
             identify_decay: identify_decay(&config),
         }
     }
@@ -1015,6 +1103,7 @@ impl<const N: usize> ControllerParams<N> {
         self.observer = Observer::new(config.observer, period_s(&config));
         self.tracker = Tracker::new(config.tracker);
         self.half_tick_s = 0.5 * period_s(&config);
+        self.torque_limits = torque_limits(&self.model, &config);
         self.identify_decay = identify_decay(&config);
         self.update_gains();
     }
@@ -1236,9 +1325,7 @@ impl<const N: usize> ControllerParams<N> {
 
     /// Per-joint torque bound, N·m.
     fn limit(&self, i: usize) -> f32 {
-        let l = self.model.links()[i].torque_limit;
-        let m = self.config.max_torque;
-        if l < m { l } else { m }
+        self.torque_limits[i]
     }
 
     /// The law's three terms at an estimated state, with friction scale `friction_scale`:
@@ -1253,6 +1340,45 @@ impl<const N: usize> ControllerParams<N> {
         scale: f32,
         blend: f32,
     ) -> LawTerms<N> {
+        self.law_on(self.table(), friction_scale, x, phase, scale, blend)
+    }
+
+    /// [`Self::law`] on `table`, the active table (the step looks it up once a tick: each
+    /// look-up is the slot's index and its `Option`'s tag, a few instructions on the target).
+    fn law_on(
+        &self,
+        table: Option<&OrbitTable<N>>,
+        friction_scale: f32,
+        x: &LawInput<N>,
+        phase: Option<&PhaseEstimate<N>>,
+        scale: f32,
+        blend: f32,
+    ) -> LawTerms<N> {
+        let friction = self.law_friction(x, friction_scale);
+        if blend <= 0.0 {
+            let dev = self.deviation(table, phase, scale);
+            return self.tracking_law(table.is_some(), friction, x, dev.as_ref());
+        }
+        // One deviation for both laws; the acquisition law alone on a toroidal orbit uses the
+        // phase estimate directly.
+        let toroidal = table.is_some_and(|t| t.kind() == OrbitKind::Toroidal);
+        let dev = if blend < 1.0 || !toroidal {
+            self.deviation(table, phase, scale)
+        } else {
+            None
+        };
+        let acq = self.acquisition_law(table, friction, x, phase, dev.as_ref());
+        if blend >= 1.0 {
+            return acq;
+        }
+        let tr = self.tracking_law(table.is_some(), friction, x, dev.as_ref());
+        acq.mix(&tr, blend)
+    }
+
+    /// The friction compensation both laws start from: the nominal friction at the tick,
+    /// faded near zero speed if configured, times the friction scale.
+    #[inline(always)]
+    fn law_friction(&self, x: &LawInput<N>, friction_scale: f32) -> Vector<f32, N> {
         let cfg = &self.config;
         let mut friction = x.friction_nominal;
         if cfg.friction_fade_speed > 0.0 {
@@ -1262,38 +1388,40 @@ impl<const N: usize> ControllerParams<N> {
                 friction[i] *= v2 / (v2 + vf2);
             }
         }
-        friction *= friction_scale;
-        if blend <= 0.0 {
-            return self.tracking_law(friction, x, self.deviation(phase, scale).as_ref());
-        }
-        // One deviation for both laws; the acquisition law alone on a toroidal orbit uses the
-        // phase estimate directly.
-        let toroidal = self
-            .table()
-            .is_some_and(|t| t.kind() == OrbitKind::Toroidal);
-        let dev = if blend < 1.0 || !toroidal {
-            self.deviation(phase, scale)
+        friction * friction_scale
+    }
+
+    /// One of the blend's two laws alone (`blend_interleave`): the acquisition law's terms
+    /// (`acquisition`) or the tracking law's, from the same deviation [`Self::law_on`] shares
+    /// between them.
+    fn blend_part(
+        &self,
+        table: &OrbitTable<N>,
+        friction_scale: f32,
+        x: &LawInput<N>,
+        phase: Option<&PhaseEstimate<N>>,
+        scale: f32,
+        acquisition: bool,
+    ) -> LawTerms<N> {
+        let friction = self.law_friction(x, friction_scale);
+        let dev = self.deviation(Some(table), phase, scale);
+        if acquisition {
+            self.acquisition_law(Some(table), friction, x, phase, dev.as_ref())
         } else {
-            None
-        };
-        let acq = self.acquisition_law(friction, x, phase, dev.as_ref());
-        if blend >= 1.0 {
-            return acq;
-        }
-        let tr = self.tracking_law(friction, x, dev.as_ref());
-        let (b, c) = (blend, 1.0 - blend);
-        LawTerms {
-            friction: acq.friction * b + tr.friction * c,
-            energy: acq.energy * b + tr.energy * c,
-            transverse: acq.transverse * b + tr.transverse * c,
+            self.tracking_law(true, friction, x, dev.as_ref())
         }
     }
 
     /// The deviation of the tick from `phase` with the amplitude scale `scale` (none without a
     /// phase estimate or a table).
     #[inline(always)]
-    fn deviation(&self, phase: Option<&PhaseEstimate<N>>, scale: f32) -> Option<Deviation<N>> {
-        let (p, t) = (phase?, self.table()?);
+    fn deviation(
+        &self,
+        table: Option<&OrbitTable<N>>,
+        phase: Option<&PhaseEstimate<N>>,
+        scale: f32,
+    ) -> Option<Deviation<N>> {
+        let (p, t) = (phase?, table?);
         let c = self.tracker.velocity_scale(t);
         let (eq, ev, fq, fv) = transverse_error(p, scale, c * c);
         Some(Deviation { c, eq, ev, fq, fv })
@@ -1306,13 +1434,14 @@ impl<const N: usize> ControllerParams<N> {
     #[inline(always)]
     fn tracking_law(
         &self,
+        has_table: bool,
         mut friction: Vector<f32, N>,
         x: &LawInput<N>,
         dev: Option<&Deviation<N>>,
     ) -> LawTerms<N> {
         let cfg = &self.config;
         let qd = &x.qd;
-        let e_star = if self.table().is_some() {
+        let e_star = if has_table {
             self.gains.e_star
         } else {
             x.energy
@@ -1360,13 +1489,16 @@ impl<const N: usize> ControllerParams<N> {
     /// rest, is captured on its path ([`Self::path_capture`]).
     fn acquisition_law(
         &self,
+        table: Option<&OrbitTable<N>>,
         friction: Vector<f32, N>,
         x: &LawInput<N>,
         phase: Option<&PhaseEstimate<N>>,
         dev: Option<&Deviation<N>>,
     ) -> LawTerms<N> {
-        let (energy, transverse) = match (self.table(), phase) {
-            (Some(t), Some(p)) if t.kind() == OrbitKind::Toroidal => self.path_capture(x, p),
+        let (energy, transverse) = match (table, phase) {
+            (Some(t), Some(p)) if t.kind() == OrbitKind::Toroidal => {
+                self.path_capture(x, p, &friction)
+            }
             (Some(_), _) => self.scaled_capture(x, dev),
             (None, _) => (Vector::zeros(), Vector::zeros()),
         };
@@ -1399,14 +1531,20 @@ impl<const N: usize> ControllerParams<N> {
     ) -> (Vector<f32, N>, Vector<f32, N>) {
         let cfg = &self.config;
         let qd2 = x.qd.norm_squared();
-        let along = if root_above(qd2, cfg.seed_speed) || sqrt(qd2) >= cfg.seed_speed {
+        // The squares decide far from the seed speed either way (at a turning point too).
+        let fast = root_above(qd2, cfg.seed_speed)
+            || (!root_below(qd2, cfg.seed_speed) && sqrt(qd2) >= cfg.seed_speed);
+        let along = if fast {
             x.qd
         } else {
             let s = x.qd.dot(&self.seed_dir);
             self.seed_dir * if s < 0.0 { -1.0 } else { 1.0 }
         };
         let u = self.pump_factor(self.gains.e_star, x.energy);
-        let pump = bound(x.mass * along * 1e9, self.pump_bound) * u;
+        // Along M·d at norm `pump_bound`: a direction, so the reciprocal root to 5e-6 (no
+        // division, no correctly rounded root; zero for no direction).
+        let m = x.mass * along;
+        let pump = m * (self.pump_bound * u * inv_sqrt(m.norm_squared()));
         let Some(&Deviation { eq, ev, fv, .. }) = dev else {
             return (pump, Vector::zeros());
         };
@@ -1425,10 +1563,19 @@ impl<const N: usize> ControllerParams<N> {
     /// orbit (the speed along the path is then the orbit's). Backward it pumps only up to
     /// `pump_backward`·U_top (U_top the path's highest potential), so the state goes over the top
     /// forward, in the orbit's direction.
+    ///
+    /// With `pump_headroom` the pump's norm is not `pump_bound` but what the joint limits leave
+    /// after friction and the pull (at least `pump_bound`, at most `pump_headroom`·‖G‖ and
+    /// `pump_headroom_limit` times the smallest limit): per joint, the largest λ with
+    /// `|f_i + c_i + λ d_i| ≤ L_i`, d the pump's direction and c the pull. The chain as a bead on
+    /// the path with the whole torque in the box reaches E* on the first forward swing from rest
+    /// on every torus (point masses 0.89–1.97 s, rods 0.07–0.27 s: example `yardstick`), where a
+    /// pump of 0.25‖G‖ took two to three swings (3.30–3.84 s; now 2.01–2.93 s).
     fn path_capture(
         &self,
         x: &LawInput<N>,
         p: &PhaseEstimate<N>,
+        friction: &Vector<f32, N>,
     ) -> (Vector<f32, N>, Vector<f32, N>) {
         let cfg = &self.config;
         let tan = p.qd_ref;
@@ -1446,7 +1593,21 @@ impl<const N: usize> ControllerParams<N> {
                 - x.mass * (p.e_q * kp + e_v * kd),
         );
         let u = self.pump_factor(self.gains.e_star, x.energy);
-        let u = if sigma >= 0.0 {
+        // Slower than `pump_turn_speed` of the orbit's speed on a slope that gravity pulls
+        // back down (by more than a tenth of ‖G‖ along the unit tangent), the swing cannot
+        // climb on: go with gravity, so it swings back and the pump works along the motion,
+        // instead of creeping up the slope at a standstill.
+        let tb = tan.dot(&x.bias);
+        let turn = cfg.pump_turn_speed;
+        let forward = if turn > 0.0
+            && libm::fabsf(sigma) < turn
+            && tb * tb > 0.01 * self.torque_scale * self.torque_scale * tan.dot(&tan)
+        {
+            tb < 0.0
+        } else {
+            sigma >= 0.0
+        };
+        let u = if forward {
             u
         } else if x.energy < cfg.pump_backward * self.path_top {
             -u
@@ -1473,8 +1634,39 @@ impl<const N: usize> ControllerParams<N> {
         };
         let own_u = self.pump_factor(e_star, x.energy);
         let path_dir = mt / libm::sqrtf(mt.dot(&mt));
-        let pump = (path_dir * (u * g) + own_dir * (own_u * (1.0 - g))) * self.pump_bound;
-        (pump, bound(pull * g, self.capture_bound))
+        let dir = path_dir * (u * g) + own_dir * (own_u * (1.0 - g));
+        let pull = bound(pull * g, self.capture_bound);
+        if cfg.pump_headroom <= 0.0 {
+            return (dir * self.pump_bound, pull);
+        }
+        // The largest λ ≥ 0 with every joint inside its limit, |f_i + c_i + λ d_i| ≤ L_i.
+        let mut lambda = cfg.pump_headroom * self.torque_scale;
+        if cfg.pump_headroom_limit > 0.0 {
+            let lim = (0..N).map(|i| self.limit(i)).fold(f32::INFINITY, f32::min);
+            lambda = lambda.min(cfg.pump_headroom_limit * lim);
+        }
+        for i in 0..N {
+            let c = friction[i] + pull[i];
+            let lim = self.limit(i) * HEADROOM_MARGIN;
+            let d = dir[i];
+            let room = if d > 0.0 {
+                (lim - c) / d
+            } else if d < 0.0 {
+                (lim + c) / -d
+            } else {
+                continue;
+            };
+            if room < lambda {
+                lambda = room;
+            }
+        }
+        // Where the pull alone does not fit, the old share (the saturation scales it all).
+        let lambda = if lambda > self.pump_bound {
+            lambda
+        } else {
+            self.pump_bound
+        };
+        (dir * lambda, pull)
     }
 
     /// One control tick of `state`: sensor frame in, torque command and telemetry out. Bounded
@@ -1531,6 +1723,9 @@ impl<const N: usize> ControllerParams<N> {
         half_count: f32,
     ) -> (Command, Telemetry) {
         let st = state;
+        // The active table, looked up once: each look-up is the slot's index and its
+        // `Option`'s tag, and the tick made six.
+        let table = self.table();
         let qd_before = st.observer.estimate().qd;
         let verdict = self
             .frames
@@ -1580,7 +1775,7 @@ impl<const N: usize> ControllerParams<N> {
             .is_ok();
         let est = *st.observer.estimate();
         let (q, qd) = (est.q, est.qd);
-        let finite = ok && q.iter().chain(qd.iter()).all(|v| v.is_finite());
+        let finite = ok && all_finite(&q, &qd);
         if !finite {
             st.transition(Mode::Safe, Reason::NonFinite);
         }
@@ -1588,7 +1783,7 @@ impl<const N: usize> ControllerParams<N> {
         let terms = self.model_free.state_terms(&q, &qd);
         let mass = terms.mass;
         let energy = if finite { terms.energy(&qd) } else { 0.0 };
-        let e_star = self.table().map(|_| self.gains.e_star);
+        let e_star = table.map(|_| self.gains.e_star);
 
         // Energy books of the adaptation window (the last torque acted over Δq̂).
         if finite && st.active() {
@@ -1610,7 +1805,7 @@ impl<const N: usize> ControllerParams<N> {
         st.last_q = q;
         st.last_energy = energy;
 
-        if st.active() && self.table().is_none() {
+        if st.active() && table.is_none() {
             st.transition(Mode::Safe, Reason::NoTable);
         }
         if st.active() {
@@ -1628,7 +1823,7 @@ impl<const N: usize> ControllerParams<N> {
         let mut flags = 0u32;
         let mut fric_nominal = Vector::zeros();
         let mut fric_done = !finite;
-        if let (true, Some(table)) = (st.active(), self.table()) {
+        if let (true, Some(table)) = (st.active(), table) {
             let e_star = self.gains.e_star;
             if st.mode == Mode::Acquire {
                 st.blend = 1.0;
@@ -1638,7 +1833,19 @@ impl<const N: usize> ControllerParams<N> {
                 scale = if energy >= e_star {
                     1.0
                 } else {
-                    sqrt_clamped(energy / e_star).clamp(self.config.acquire_min_scale, 1.0)
+                    // Correctly rounded: `inv_sqrt` here (−40 instructions a blend tick on the
+                    // target) moved the 1024-count row's lock 1.98 → 3.11 s and the noise row's
+                    // ρ_joint 1.0008 → 1.0057 (BENCHMARKS.md). Not `f32::clamp`, whose check of
+                    // the bounds' order stays in the tick.
+                    let a = sqrt_clamped(energy / e_star);
+                    let lo = self.config.acquire_min_scale;
+                    if a < lo {
+                        lo
+                    } else if a > 1.0 {
+                        1.0
+                    } else {
+                        a
+                    }
                 };
             }
             let toroidal_acquire = st.mode == Mode::Acquire && table.kind() == OrbitKind::Toroidal;
@@ -1674,7 +1881,14 @@ impl<const N: usize> ControllerParams<N> {
             phase = Some(p);
             match st.mode {
                 Mode::Acquire => {
-                    if distance < self.config.lock_distance && rel_e < self.config.lock_energy {
+                    let settled = st.scale_settled
+                        || table.kind() != OrbitKind::Toroidal
+                        || self.config.lock_scale_settled <= 0.0
+                        || self.config.adapt_rate <= 0.0;
+                    if distance < self.config.lock_distance
+                        && rel_e < self.config.lock_energy
+                        && settled
+                    {
                         st.lock_count += 1;
                         if st.lock_count >= self.config.lock_ticks {
                             st.transition(Mode::Track, Reason::Locked);
@@ -1718,9 +1932,46 @@ impl<const N: usize> ControllerParams<N> {
                     energy,
                     friction_nominal: fric_nominal,
                 };
-                tau = self
-                    .law(st.friction_scale, &input, phase.as_ref(), scale, st.blend)
-                    .total();
+                let interleave = self.config.blend_interleave && st.mode == Mode::Track;
+                tau = match st.blend_held {
+                    // A blend tick after the lock's: one law fresh, the other's torque held.
+                    Some((held, held_acq)) if interleave && st.blend > 0.0 && st.blend < 1.0 => {
+                        let fresh = self
+                            .blend_part(
+                                table,
+                                st.friction_scale,
+                                &input,
+                                phase.as_ref(),
+                                scale,
+                                !held_acq,
+                            )
+                            .total();
+                        st.blend_held = Some((fresh, !held_acq));
+                        let (acq, tr) = if held_acq {
+                            (held, fresh)
+                        } else {
+                            (fresh, held)
+                        };
+                        acq * st.blend + tr * (1.0 - st.blend)
+                    }
+                    _ => {
+                        let tau = self
+                            .law_on(
+                                Some(table),
+                                st.friction_scale,
+                                &input,
+                                phase.as_ref(),
+                                scale,
+                                st.blend,
+                            )
+                            .total();
+                        if interleave && st.blend >= 1.0 {
+                            // The lock tick: the acquisition law alone.
+                            st.blend_held = Some((tau, true));
+                        }
+                        tau
+                    }
+                };
                 if st.mode == Mode::Track && st.blend > 0.0 {
                     flags |= flags::BLENDING;
                     // Not `f32::max`: a library call on the M4F. NaN and below 0 give 0 alike.
@@ -1760,7 +2011,7 @@ impl<const N: usize> ControllerParams<N> {
 
         // Close the adaptation and mismatch windows once per period.
         if st.active() {
-            self.close_adapt_window(st, energy);
+            self.close_adapt_window(st, table.is_some(), energy);
         }
         if st.mode == Mode::Track {
             self.close_mismatch_window(st);
@@ -1781,7 +2032,7 @@ impl<const N: usize> ControllerParams<N> {
         st.last_phase = phase;
         st.last_scale = scale;
         st.flags = flags;
-        self.report(st, tick, verdict.faults)
+        self.report(table, st, tick, verdict.faults)
     }
 
     /// The answer to a frame the checks dropped: the last command again (`safe`: the safe
@@ -1810,12 +2061,20 @@ impl<const N: usize> ControllerParams<N> {
             }
             st.last_tau = tau;
         }
-        self.report(st, tick, faults)
+        self.report(self.table(), st, tick, faults)
     }
 
     /// Command and telemetry of `tick` from the state the tick left: the last torque, the
-    /// estimate, energy and phase.
-    fn report(&self, st: &ControllerState<N>, tick: u64, faults: u32) -> (Command, Telemetry) {
+    /// estimate, energy and phase. Inline: out of line, the 140 bytes it returns were built on
+    /// its stack and copied into the step's (27 instructions a tick on the emulated board).
+    #[inline(always)]
+    fn report(
+        &self,
+        table: Option<&OrbitTable<N>>,
+        st: &ControllerState<N>,
+        tick: u64,
+        faults: u32,
+    ) -> (Command, Telemetry) {
         let est = st.observer.estimate();
         let mut cmd = Command {
             tick,
@@ -1833,7 +2092,7 @@ impl<const N: usize> ControllerParams<N> {
             flags: st.flags,
             ..Telemetry::default()
         };
-        if let Some(t) = self.table() {
+        if let Some(t) = table {
             tel.table_fingerprint = t.fingerprint().0;
             tel.period = self.gains.period;
             tel.energy_target = self.gains.e_star;
@@ -1893,8 +2152,8 @@ impl<const N: usize> ControllerParams<N> {
     /// Closes the adaptation window once it spans `window_ticks` (derived with the gains, not
     /// per tick: the division and rounding per tick, with the register spills around them, cost
     /// the tracking tick 57 instructions, callgrind).
-    fn close_adapt_window(&self, st: &mut ControllerState<N>, energy: f32) {
-        if self.table().is_none() || st.adapt.ticks < self.gains.window_ticks {
+    fn close_adapt_window(&self, st: &mut ControllerState<N>, has_table: bool, energy: f32) {
+        if !has_table || st.adapt.ticks < self.gains.window_ticks {
             return;
         }
         let w = st.adapt;
@@ -1907,10 +2166,26 @@ impl<const N: usize> ControllerParams<N> {
             prev: (fit && !w.disturbed).then_some((w.sy - n * y_end, w.sd - n * d_end)),
             ..AdaptWindow::default()
         };
-        let rate = self.config.adapt_rate;
-        // While the identification runs (acquiring, on the blend) it is the estimate.
+        let mut rate = self.config.adapt_rate;
+        let torus_rate = self.config.torus_acquire_adapt_rate;
+        if st.mode == Mode::Acquire
+            && rate > 0.0
+            && torus_rate > 0.0
+            && self
+                .table()
+                .is_some_and(|t| t.kind() == OrbitKind::Toroidal)
+        {
+            rate = torus_rate;
+        }
+        if st.mode == Mode::Acquire && (w.friction_work.is_nan() || w.friction_work <= 1e-6) {
+            // No friction work to measure it by: nothing to wait for.
+            st.scale_settled = true;
+        }
+        // While the identification runs (acquiring, on the blend) it is the estimate: the
+        // window then only judges whether it has settled (`lock_scale_settled`), it does not
+        // move it.
+        let identifying = self.identifying(st);
         if w.disturbed
-            || self.identifying(st)
             || rate.is_nan()
             || rate <= 0.0
             || w.friction_work.is_nan()
@@ -1925,6 +2200,13 @@ impl<const N: usize> ControllerParams<N> {
             _ => (w.work - (energy - w.energy_start)) / w.friction_work,
         };
         if !(measured >= self.config.scale_min && measured <= self.config.scale_max) {
+            return;
+        }
+        if st.mode == Mode::Acquire {
+            let off = libm::fabsf(measured - st.friction_scale);
+            st.scale_settled |= off <= self.config.lock_scale_settled * st.friction_scale;
+        }
+        if identifying {
             return;
         }
         let s = st.friction_scale + rate.min(1.0) * (measured - st.friction_scale);
@@ -2001,6 +2283,18 @@ fn frame_check(config: &ControllerConfig) -> FrameCheck {
 /// The control period of `config`, s.
 fn period_s(config: &ControllerConfig) -> f32 {
     config.period_ns as f32 * 1e-9
+}
+
+/// Per-joint torque bounds of `model` under `config`: `min(torque_limit, max_torque)`.
+fn torque_limits<const N: usize>(
+    model: &Model<f32, N>,
+    config: &ControllerConfig,
+) -> Vector<f32, N> {
+    let m = config.max_torque;
+    Vector::from_fn(|i, _| {
+        let l = model.links()[i].torque_limit;
+        if l < m { l } else { m }
+    })
 }
 
 /// Ticks after a start before the friction identification books (the observer's estimate and
@@ -2310,6 +2604,11 @@ impl<const N: usize> Controller<N> {
     /// over `blend_s` after the lock, 0 when tracking on the tracking law alone.
     pub fn blend(&self) -> f32 {
         self.state.blend
+    }
+
+    /// The status bits of the last command (`wire::flags`).
+    pub fn flags(&self) -> u32 {
+        self.state.flags
     }
 
     /// One control tick: sensor frame in, torque command and telemetry out. Bounded work,

@@ -164,16 +164,17 @@ fn friction_adaptation_converges_from_half_and_twice_the_true_coefficients() {
 /// The friction identification while acquiring (`identify_s`, on by default): the energy
 /// balance holds on any path, so the scale is fitted tick by tick during the acquisition and
 /// the lock starts from it. With the estimate at twice (half) the true friction the scale at the
-/// controller's lock is within 15 % of 0.5 (2), and the eval's lock is within 2 s on the point
-/// masses' mode-1 orbit and within 3 s on the rods' (1,1) torus (measured 1.997 s; 2.84 / 2.88
-/// s); with the acquisition's half-period windows alone the scale is still 0.88 at the lock
-/// and the eval's lock 3.16 s (rods: 4.97 / 5.07 s), all misses.
+/// controller's lock is within 15 % of 0.5 (2), and the lock is within 2 s on the point masses'
+/// mode-1 orbit and within 3 s on the rods' (eval: 1.99 s; 2.56 / 2.64 s); with the
+/// acquisition's half-period windows alone the scale is still 0.88 at the lock and the eval's
+/// lock 3.16 s (rods: 7.41 / 6.97 s). On the tori `lock3`'s wait on a settled scale (which the
+/// identification's windows judge) does the same.
 #[test]
 fn the_friction_scale_is_identified_while_acquiring() {
     for (name, expect, lock_target) in [
         ("pm-mode1-5J-friction-2x", 0.5, 2.0),
-        ("rods-torus11-friction-0.5x", 2.0, 3.0),
-        ("rods-torus11-friction-2x", 0.5, 3.0),
+        ("rods-mode1-5J-friction-0.5x", 2.0, 3.0),
+        ("rods-mode1-5J-friction-2x", 0.5, 3.0),
     ] {
         let s = short(scenario(name).unwrap(), 12.0, 2.0, 4.0);
         let tables = Tables::of(&s).unwrap();
@@ -289,9 +290,15 @@ fn the_friction_adaptation_runs_on_the_blend() {
         4.0,
     );
     let tables = Tables::of(&s).unwrap();
-    // Without the identification, which sets the scale before the lock.
+    // The toroidal acquisition before `lock3` (fixed pump share, no wait on the friction scale)
+    // and without the identification (`adapt3`): with either the scale is already right at the
+    // lock and the blend has nothing to move.
     let cfg = ControllerConfig {
         adapt_on_blend: true,
+        pump_headroom: 0.0,
+        pump_turn_speed: 0.0,
+        lock_scale_settled: 0.0,
+        torus_acquire_adapt_rate: 0.0,
         identify_s: 0.0,
         ..orbit_controller_config(&s)
     };
@@ -430,6 +437,86 @@ fn the_orbits_that_never_come_to_rest_are_acquired_from_rest() {
             m.lock_time_s.is_none(),
             "{name} with the brake orbits' bound: {m:?}"
         );
+    }
+}
+
+/// The point masses' four tori (‖G‖ = 31 N·m against 10 N·m per joint) lock from rest within
+/// 3 s with the headroom pump (the pump takes what the joint limits leave after friction and
+/// the path pull, `pump_headroom`, at most `pump_headroom_limit` limits) and the turn with
+/// gravity when stalled on a slope (`pump_turn_speed`); with the fixed 0.25‖G‖ pump they took
+/// 3.30–3.84 s (measured, BENCHMARKS.md "branch `lock3`").
+#[test]
+fn the_headroom_pump_locks_the_point_masses_tori_within_three_seconds() {
+    for name in [
+        "pm-torus10-nominal",
+        "pm-torus01-nominal",
+        "pm-torus11-nominal",
+        "pm-torus1-1-nominal",
+    ] {
+        let s = short(scenario(name).unwrap(), 12.0, 3.0, 4.0);
+        let tables = Tables::of(&s).unwrap();
+        let cfg = orbit_controller_config(&s);
+        let (c, _, m) = run_orbit_controller(&s, &tables, cfg);
+        assert_eq!(c.mode(), Mode::Track, "{name}");
+        let lock = m.lock_time_s.expect("locks from rest");
+        assert!(lock <= 3.0, "{name}: lock {lock} s");
+        assert_holds_the_orbit(name, &m);
+        let fixed = ControllerConfig {
+            pump_headroom: 0.0,
+            pump_turn_speed: 0.0,
+            ..cfg
+        };
+        let (_, _, m) = run_orbit_controller(&s, &tables, fixed);
+        let lock = m.lock_time_s.unwrap_or(f64::INFINITY);
+        assert!(lock > 3.0, "{name} with the fixed pump: lock {lock} s");
+    }
+}
+
+/// With a friction error on the (1,1) tori (estimate 0.5× / 2× the truth) the headroom pump
+/// reaches the torus before the adaptation has found the error: the lock waits until an
+/// acquisition window's measurement is within `lock_scale_settled` of the estimate, and the
+/// adaptation runs at `torus_acquire_adapt_rate` meanwhile. Without the wait the tracking law
+/// takes over with the wrong scale and the state is held 60–111 mrad off (refused); at the
+/// tracking rate 0.5 the wait lasts 3.8–5.1 s (measured, BENCHMARKS.md "branch `lock3`"; both
+/// without the identification while acquiring, which with the wait also gets there).
+#[test]
+fn a_friction_error_on_a_torus_is_settled_before_the_lock() {
+    for name in [
+        "pm-torus11-friction-2x",
+        "rods-torus11-friction-0.5x",
+        "rods-torus11-friction-2x",
+    ] {
+        let s = short(scenario(name).unwrap(), 14.0, 5.0, 4.0);
+        let tables = Tables::of(&s).unwrap();
+        let cfg = orbit_controller_config(&s);
+        let (c, _, m) = run_orbit_controller(&s, &tables, cfg);
+        assert_eq!(c.mode(), Mode::Track, "{name}");
+        let lock = m.lock_time_s.expect("locks from rest");
+        assert!(lock <= 3.0, "{name}: lock {lock} s");
+        assert_holds_the_orbit(name, &m);
+        // The wait's and the fast rate's part alone: without the identification while
+        // acquiring (`identify_s`), which on its own gets the scale near right by the lock.
+        let cfg = ControllerConfig {
+            identify_s: 0.0,
+            ..cfg
+        };
+        let no_wait = ControllerConfig {
+            lock_scale_settled: 0.0,
+            ..cfg
+        };
+        let (_, _, m) = run_orbit_controller(&s, &tables, no_wait);
+        assert!(
+            m.transverse_rms > 0.02,
+            "{name} without the wait: {} rad",
+            m.transverse_rms
+        );
+        let slow = ControllerConfig {
+            torus_acquire_adapt_rate: 0.0,
+            ..cfg
+        };
+        let (_, _, m) = run_orbit_controller(&s, &tables, slow);
+        let lock = m.lock_time_s.unwrap_or(f64::INFINITY);
+        assert!(lock > 3.0, "{name} at the tracking rate: lock {lock} s");
     }
 }
 
@@ -649,9 +736,10 @@ fn energy_only_holds_a_stable_orbit_and_loses_an_unstable_one() {
 /// The observer takes an encoder count as an interval in Track (`observer.interval` κ): the 1024-count
 /// encoders meet the tracking targets on the point masses' 5 J mode-1 orbit, and their unstable
 /// (0,1) torus (|μ| ≈ 34) is held at ρ_joint ≤ 1.005. With the count's centre as a point
-/// (κ = 0) both miss: the estimate's quantisation noise drove the energy loop (1024 counts:
-/// energy error 1.7e-3) and the instability-scaled pull, whose power has opposite signs at the
-/// two joints (torus: ρ_joint 1.020; BENCHMARKS.md, "Steady-state pass").
+/// (κ = 0) both are worse: the estimate's quantisation noise drove the energy loop (1024 counts:
+/// energy error 9.9e-4 against 4.7e-4; 1.7e-3 before the friction identification) and the
+/// instability-scaled pull, whose power has opposite signs at the two joints (torus: ρ_joint
+/// 1.020, a miss; BENCHMARKS.md, "Steady-state pass").
 #[test]
 fn encoder_counts_as_intervals_keep_the_estimates_noise_out_of_the_law() {
     let point = |s: &Scenario| {
@@ -670,10 +758,18 @@ fn encoder_counts_as_intervals_keep_the_estimates_noise_out_of_the_law() {
         m.effort_ratio_joint
     );
     let (_, _, m0) = run_orbit_controller(&s, &tables, point(&s));
+    println!(
+        "1024 counts: energy error {} with intervals, {} with points",
+        m.energy_error_rel, m0.energy_error_rel
+    );
+    // With the count's centre as a point the energy error is twice the intervals' (9.9e-4
+    // against 4.7e-4, measured; 1.7e-3, beyond the 1e-3 target, before the friction
+    // identification while acquiring took the scale error out of the acquisition).
     assert!(
-        m0.energy_error_rel > 1e-3,
-        "the point correction misses: energy {}",
-        m0.energy_error_rel
+        m0.energy_error_rel > 1.5 * m.energy_error_rel,
+        "the point correction: energy {} against {} with intervals",
+        m0.energy_error_rel,
+        m.energy_error_rel
     );
 
     let s = short(scenario("pm-torus01-nominal").unwrap(), 16.0, 4.0, 8.0);
