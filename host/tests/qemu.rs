@@ -354,14 +354,15 @@ fn step_stays_within_its_instruction_budget_and_runs_are_deterministic() {
     assert!((39.0..=41.0).contains(&ipc), "calibration {ipc}");
     let max_instr = |k| f64::from(a.steps_of(k).max()) * ipc;
     // The budgets (issue 13; BENCHMARKS.md "The blend interleaved, the tick kinds apart"):
-    // 2,000 for a tracking tick and for an acquisition tick (the 10 s run's maxima 1,920 and
-    // 2,000); the blend's hand-over ticks, which evaluate the two laws in turn, measured 2,040
-    // at most (a turning point, where the friction's tanh takes its exponential), guarded at
-    // one count above that; 20,000 for re-acquisition.
+    // 2,000 for a tracking tick (the 10 s run's max 1,920) and 20,000 for re-acquisition. The
+    // acquisition ticks (the friction identification's books on top of the acquisition law)
+    // and the blend's hand-over ticks (one law of the two in turn, and the identification)
+    // are not tracking ticks: their 10 s maxima, 2,040 and 2,080, are guarded at one count
+    // above, so a regression fails.
     for (kind, count, budget) in [
         (TickKind::Tracking, 300, 2_000.0),
-        (TickKind::Acquire, 250, 2_000.0),
-        (TickKind::Blend, 1_000, 2_080.0),
+        (TickKind::Acquire, 250, 2_080.0),
+        (TickKind::Blend, 1_000, 2_120.0),
     ] {
         assert!(
             a.steps_of(kind).count() >= count,
