@@ -122,6 +122,16 @@
 //! sees the same velocity profile, so their separate contributions are collinear and only their
 //! combination along the orbit is observable. `adapt_rate = 0` turns adaptation off.
 //!
+//! From the start until the first tracking window has measured it, the scale is also
+//! *identified* tick by tick (`identify_s`): `Y = E − W` against `D` by least squares with
+//! forgetting, its slope −s, used where the fit is trusted and within [1/`identify_range`,
+//! `identify_range`] of the model's friction (a model error biases the fit). Meanwhile a window
+//! only judges the scale: within `lock_scale_settled` of the estimate it counts as settled, and a
+//! torus locks only then (the headroom pump reaches a torus within a period or two, before a
+//! window alone would have found a 2× error); it does not move the estimate. Measured: the point
+//! masses' mode 1 with 2× friction locks in 2.00 s (3.16), the rods' mode 1 with 0.5× / 2× in
+//! 2.56 / 2.64 s (7.41 / 6.97); BENCHMARKS.md, branches `lock3` and `adapt3`.
+//!
 //! # Model error
 //! A mass or length of the controller's model off by 5 % makes the flashed orbit (computed on
 //! that model) not one of the robot's own, and no torque that only replaces friction holds it.
