@@ -1403,7 +1403,8 @@ impl<const N: usize> ControllerParams<N> {
 
     /// One of the blend's two laws alone (`blend_interleave`): the acquisition law's terms
     /// (`acquisition`) or the tracking law's, from the same deviation [`Self::law_on`] shares
-    /// between them.
+    /// between them. Not `law_on` at blend 0 or 1: with the blend a run-time value there the
+    /// M4F's blend tick took 40 instructions more (2,120, measured).
     fn blend_part(
         &self,
         table: &OrbitTable<N>,
@@ -2021,7 +2022,7 @@ impl<const N: usize> ControllerParams<N> {
 
         // Close the adaptation and mismatch windows once per period.
         if st.active() {
-            self.close_adapt_window(st, table.is_some(), energy);
+            self.close_adapt_window(st, table, energy);
         }
         if st.mode == Mode::Track {
             self.close_mismatch_window(st);
@@ -2162,8 +2163,14 @@ impl<const N: usize> ControllerParams<N> {
     /// Closes the adaptation window once it spans `window_ticks` (derived with the gains, not
     /// per tick: the division and rounding per tick, with the register spills around them, cost
     /// the tracking tick 57 instructions, callgrind).
-    fn close_adapt_window(&self, st: &mut ControllerState<N>, has_table: bool, energy: f32) {
-        if !has_table || st.adapt.ticks < self.gains.window_ticks {
+    fn close_adapt_window(
+        &self,
+        st: &mut ControllerState<N>,
+        table: Option<&OrbitTable<N>>,
+        energy: f32,
+    ) {
+        let Some(table) = table else { return };
+        if st.adapt.ticks < self.gains.window_ticks {
             return;
         }
         let w = st.adapt;
@@ -2181,9 +2188,7 @@ impl<const N: usize> ControllerParams<N> {
         if st.mode == Mode::Acquire
             && rate > 0.0
             && torus_rate > 0.0
-            && self
-                .table()
-                .is_some_and(|t| t.kind() == OrbitKind::Toroidal)
+            && table.kind() == OrbitKind::Toroidal
         {
             rate = torus_rate;
         }

@@ -58,6 +58,22 @@ fn assert_holds_the_orbit(name: &str, m: &Metrics) {
     );
 }
 
+/// Runs `s` with `cfg` and asserts the controller ends in Track, locked from rest within
+/// `lock_max` s, and holds the orbit: the common first half of the lock tests.
+fn assert_locks_within(
+    name: &str,
+    s: &Scenario,
+    tables: &Tables,
+    cfg: ControllerConfig,
+    lock_max: f64,
+) {
+    let (c, _, m) = run_orbit_controller(s, tables, cfg);
+    assert_eq!(c.mode(), Mode::Track, "{name}");
+    let lock = m.lock_time_s.expect("locks from rest");
+    assert!(lock <= lock_max, "{name}: lock {lock} s");
+    assert_holds_the_orbit(name, &m);
+}
+
 /// Ticks of a trace whose controller mode is `mode`.
 fn ticks_in(tr: &Trace, mode: Mode) -> usize {
     tr.mode.iter().filter(|&&m| m == mode as u32).count()
@@ -423,11 +439,7 @@ fn the_orbits_that_never_come_to_rest_are_acquired_from_rest() {
         let s = short(scenario(name).unwrap(), 12.0, 3.0, 4.0);
         let tables = Tables::of(&s).unwrap();
         let cfg = orbit_controller_config(&s);
-        let (c, _, m) = run_orbit_controller(&s, &tables, cfg);
-        assert_eq!(c.mode(), Mode::Track, "{name}");
-        let lock = m.lock_time_s.expect("locks from rest");
-        assert!(lock <= 3.0, "{name}: lock {lock} s");
-        assert_holds_the_orbit(name, &m);
+        assert_locks_within(name, &s, &tables, cfg, 3.0);
         let brake_bound = ControllerConfig {
             moving_capture_torque: cfg.capture_torque,
             ..cfg
@@ -456,11 +468,7 @@ fn the_headroom_pump_locks_the_point_masses_tori_within_three_seconds() {
         let s = short(scenario(name).unwrap(), 12.0, 3.0, 4.0);
         let tables = Tables::of(&s).unwrap();
         let cfg = orbit_controller_config(&s);
-        let (c, _, m) = run_orbit_controller(&s, &tables, cfg);
-        assert_eq!(c.mode(), Mode::Track, "{name}");
-        let lock = m.lock_time_s.expect("locks from rest");
-        assert!(lock <= 3.0, "{name}: lock {lock} s");
-        assert_holds_the_orbit(name, &m);
+        assert_locks_within(name, &s, &tables, cfg, 3.0);
         let fixed = ControllerConfig {
             pump_headroom: 0.0,
             pump_turn_speed: 0.0,
@@ -489,11 +497,7 @@ fn a_friction_error_on_a_torus_is_settled_before_the_lock() {
         let s = short(scenario(name).unwrap(), 14.0, 5.0, 4.0);
         let tables = Tables::of(&s).unwrap();
         let cfg = orbit_controller_config(&s);
-        let (c, _, m) = run_orbit_controller(&s, &tables, cfg);
-        assert_eq!(c.mode(), Mode::Track, "{name}");
-        let lock = m.lock_time_s.expect("locks from rest");
-        assert!(lock <= 3.0, "{name}: lock {lock} s");
-        assert_holds_the_orbit(name, &m);
+        assert_locks_within(name, &s, &tables, cfg, 3.0);
         // The wait's and the fast rate's part alone: without the identification while
         // acquiring (`identify_s`), which on its own gets the scale near right by the lock.
         let cfg = ControllerConfig {
