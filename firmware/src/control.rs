@@ -67,7 +67,13 @@
 //!   modes, which are M-orthogonal; along M d at rest, d the orbit's fastest direction) until the
 //!   energy is within `pump_band`·E*, in proportion inside it; and a computed-torque pull
 //!   `M (a q̈* − K_p e − K_d ė) + C q̇̂ + G` toward the nearest point of the orbit scaled by
-//!   a = √(E/E*) (near rest an orbit shrinks like a linear mode).
+//!   a = √(E/E*) (near rest an orbit shrinks like a linear mode), at least
+//!   `acquire_min_scale_headroom` (0.8) where the joint limits hold the pump and the pull at
+//!   full: the pull then drags the state to nearly the orbit's amplitude from the first swing
+//!   (the rods' 5 J mode-1 orbit locks in 1.39 s, was 2.64 s). Where they do not (the point
+//!   masses, any 2 N·m limit) the floor is `acquire_min_scale` (0.1): a saturated pull toward a
+//!   large reference fights the pump (the rods' 10 J mode-2 orbit under 2 N·m went into a
+//!   rotation of joint 2 and was never acquired).
 //! - **Toroidal orbits** (path capture): they do not shrink toward rest, so the state is held on
 //!   the orbit's *path* like a bead on a wire while the pump raises the energy along it. The
 //!   path's nearest point is found in configuration alone ([`Tracker::update_path`]); with the
@@ -360,8 +366,20 @@ pub struct ControllerConfig {
     pub capture_feedforward: f32,
     /// Seed speed that starts the swing from rest, rad/s.
     pub seed_speed: f32,
-    /// Smallest amplitude scale a of the acquisition reference (dimensionless).
+    /// Smallest amplitude scale a of the acquisition reference (dimensionless) of a brake or
+    /// disk orbit, where the joint limits do not hold the pump and the capture pull together
+    /// at full (see `acquire_min_scale_headroom`).
     pub acquire_min_scale: f32,
+    /// The smallest scale where they do (`pump_torque` plus the capture bound within the
+    /// smallest joint limit; no effect below `acquire_min_scale`). The pull then drags the
+    /// state toward a reference near the orbit's own amplitude from the first swing, instead
+    /// of a reference grown with √(E/E*) that the state reaches only at E*: the rods' 5 J
+    /// mode-1 orbit locks in 1.39 s (was 2.64 s; friction 0.5×/2×: 1.83/1.51 s, were 2.55/2.63
+    /// s). Where the box is tight the pull saturates against a large reference and fights the
+    /// pump: under 2 N·m it threw the rods' unstable 10 J mode-2 orbit into a rotation of
+    /// joint 2, never acquired; the point masses (‖G‖ = 31 N·m against 10 N·m a joint) keep
+    /// `acquire_min_scale` (BENCHMARKS.md, "Brake-orbit acquisition from a large reference").
+    pub acquire_min_scale_headroom: f32,
     /// Bandwidth of the capture pull while acquiring, relative to Ω = 2π/T ...
     pub acquire_bandwidth: f32,
     /// ... and at least this, rad/s ...
@@ -522,6 +540,7 @@ impl Default for ControllerConfig {
             capture_feedforward: 1.0,
             seed_speed: 0.3,
             acquire_min_scale: 0.1,
+            acquire_min_scale_headroom: 0.8,
             acquire_bandwidth: 2.0,
             acquire_bandwidth_min: 5.0,
             acquire_damping: 1.0,
@@ -719,6 +738,10 @@ struct Gains {
     kd_acq: f32,
     /// Blend step per nominal tick (1 / blend ticks).
     blend_step: f32,
+    /// Acquisition of a brake or disk orbit: the reference's smallest amplitude scale
+    /// (`acquire_min_scale`, or `acquire_min_scale_headroom` where the box holds the pump and
+    /// the pull).
+    min_scale: f32,
     /// The table's E* and T in `f32` (0 without a table): converted once here, not per tick
     /// (an `f64 → f32` conversion is software on the M4F; issue 13 measured −160 instructions a
     /// tracking tick on the image for the five of them).
@@ -1205,6 +1228,11 @@ impl<const N: usize> ControllerParams<N> {
             _ => cfg.capture_torque,
         };
         let capture_bound = (capture * self.torque_scale).min(cfg.acquire_share * lim);
+        let min_scale = if pump_bound + capture_bound <= lim {
+            cfg.acquire_min_scale.max(cfg.acquire_min_scale_headroom)
+        } else {
+            cfg.acquire_min_scale
+        };
         let mut speed_limit = Vector::repeat(cfg.max_speed);
         // Fastest point of the orbit: the seed direction that starts a swing from rest.
         let mut seed_dir = Vector::zeros();
@@ -1262,6 +1290,7 @@ impl<const N: usize> ControllerParams<N> {
                     kp_acq: w_a * w_a,
                     kd_acq: 2.0 * cfg.acquire_damping * w_a,
                     blend_step: blend_step(cfg),
+                    min_scale,
                 }
             }
             None => Gains {
@@ -1849,7 +1878,7 @@ impl<const N: usize> ControllerParams<N> {
                     // ρ_joint 1.0008 → 1.0057 (BENCHMARKS.md). Not `f32::clamp`, whose check of
                     // the bounds' order stays in the tick.
                     let a = sqrt_clamped(energy / e_star);
-                    let lo = self.config.acquire_min_scale;
+                    let lo = self.gains.min_scale;
                     if a < lo {
                         lo
                     } else if a > 1.0 {

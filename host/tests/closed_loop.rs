@@ -480,6 +480,34 @@ fn the_headroom_pump_locks_the_point_masses_tori_within_three_seconds() {
     }
 }
 
+/// The rods (‖G‖ = 8.1 N·m, 10 N·m a joint: the box holds the pump and the capture pull at
+/// full) lock their 5 J mode-1 orbit from rest within 2 s with and without a friction error:
+/// the acquisition reference starts at `acquire_min_scale_headroom` of the orbit's amplitude.
+/// Grown with √(E/E*) from `acquire_min_scale` instead it took 2.55–2.64 s (measured,
+/// BENCHMARKS.md "Brake-orbit acquisition from a large reference"). Under a 2 N·m limit the box
+/// does not hold them and the reference grows as before: the rods' unstable 10 J mode-2 orbit
+/// still locks (`a_binding_torque_limit_slows_the_lock_without_wind_up`).
+#[test]
+fn a_large_acquisition_reference_locks_the_rods_brake_orbit_within_two_seconds() {
+    for name in [
+        "rods-mode1-5J-nominal",
+        "rods-mode1-5J-friction-0.5x",
+        "rods-mode1-5J-friction-2x",
+    ] {
+        let s = short(scenario(name).unwrap(), 12.0, 3.0, 4.0);
+        let tables = Tables::of(&s).unwrap();
+        let cfg = orbit_controller_config(&s);
+        assert_locks_within(name, &s, &tables, cfg, 2.0);
+        let grown = ControllerConfig {
+            acquire_min_scale_headroom: 0.0,
+            ..cfg
+        };
+        let (_, _, m) = run_orbit_controller(&s, &tables, grown);
+        let lock = m.lock_time_s.unwrap_or(f64::INFINITY);
+        assert!(lock > 2.0, "{name} with the grown reference: lock {lock} s");
+    }
+}
+
 /// With a friction error on the (1,1) tori (estimate 0.5× / 2× the truth) the headroom pump
 /// reaches the torus before the adaptation has found the error: the lock waits until an
 /// acquisition window's measurement is within `lock_scale_settled` of the estimate, and the

@@ -1,8 +1,9 @@
 //! `eigenorbit eval`: the arguments and the table or JSON of the closed-loop evaluation
 //! ([`crate::eval`]), with the orbit controller's verdict against the targets.
 
-use anyhow::{Result, bail};
+use anyhow::{Context, Result, bail};
 use clap::Args;
+use eigenorbit_firmware::control::ControllerConfig;
 use eigenorbit_sim::outln;
 use serde_json::json;
 
@@ -40,6 +41,58 @@ pub struct EvalArgs {
     /// reported refusal under model error is not a miss).
     #[arg(long)]
     pub check: bool,
+    /// The orbit controller's configuration for every scenario: a JSON object of
+    /// `ControllerConfig` fields (firmware `control` module), any subset, the rest at their
+    /// defaults, e.g. `{"pump_torque": 0.3, "tracker": {"window": 3}}`. An unknown field is an
+    /// error. The baselines are not affected.
+    #[arg(long, value_name = "FILE", conflicts_with_all = ["list", "disturbance"])]
+    pub config: Option<std::path::PathBuf>,
+}
+
+/// The controller configuration in `path`: its fields over the defaults (see
+/// [`EvalArgs::config`]).
+pub fn load_controller_config(path: &std::path::Path) -> Result<ControllerConfig> {
+    let text = std::fs::read_to_string(path).with_context(|| {
+        format!(
+            "cannot read the controller configuration {}",
+            path.display()
+        )
+    })?;
+    let over: serde_json::Value =
+        serde_json::from_str(&text).with_context(|| format!("{} is not JSON", path.display()))?;
+    let mut base = serde_json::to_value(ControllerConfig::default())?;
+    overlay(&mut base, &over, "")
+        .with_context(|| format!("in the controller configuration {}", path.display()))?;
+    serde_json::from_value(base)
+        .with_context(|| format!("in the controller configuration {}", path.display()))
+}
+
+/// Puts `over`'s fields onto `base` (objects field by field), refusing a field `base` does not
+/// have (`at`: the path so far, for the error).
+fn overlay(base: &mut serde_json::Value, over: &serde_json::Value, at: &str) -> Result<()> {
+    use serde_json::Value::Object;
+    match (base, over) {
+        (Object(b), Object(o)) => {
+            for (k, v) in o {
+                let path = if at.is_empty() {
+                    k.clone()
+                } else {
+                    format!("{at}.{k}")
+                };
+                let Some(slot) = b.get_mut(k) else {
+                    let known: Vec<&str> = b.keys().map(String::as_str).collect();
+                    bail!("unknown field `{path}` (known here: {})", known.join(", "));
+                };
+                overlay(slot, v, &path)?;
+            }
+            Ok(())
+        }
+        (b @ Object(_), o) => bail!("`{at}` is a group of fields, got {o} (was {b})"),
+        (b, o) => {
+            *b = o.clone();
+            Ok(())
+        }
+    }
 }
 
 fn selected(pattern: &Option<String>) -> Result<Vec<Scenario>> {
@@ -207,7 +260,13 @@ pub fn run_eval(a: &EvalArgs) -> Result<()> {
     if a.disturbance {
         return run_disturbance(a.json);
     }
-    let scenarios = selected(&a.scenario)?;
+    let mut scenarios = selected(&a.scenario)?;
+    if let Some(path) = &a.config {
+        let config = load_controller_config(path)?;
+        for s in &mut scenarios {
+            s.config = config;
+        }
+    }
     if a.list && a.json {
         let list: Vec<_> = scenarios
             .iter()
@@ -328,4 +387,75 @@ pub fn run_eval(a: &EvalArgs) -> Result<()> {
         );
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::eval::orbit_controller_config;
+
+    fn file(name: &str, text: &str) -> std::path::PathBuf {
+        let p = std::env::temp_dir().join(format!("eo-eval-config-{}-{name}", std::process::id()));
+        std::fs::write(&p, text).unwrap();
+        p
+    }
+
+    /// A configuration file sets the fields it names, nested ones too, and leaves the rest at
+    /// their defaults; a scenario run with it takes it, with the adaptation still off where
+    /// the scenario says so.
+    #[test]
+    fn a_configuration_file_overrides_the_fields_it_names() {
+        let p = file("ok", r#"{"pump_torque": 0.3, "tracker": {"window": 3}}"#);
+        let c = load_controller_config(&p).unwrap();
+        let _ = std::fs::remove_file(&p);
+        let d = ControllerConfig::default();
+        assert_eq!(c.pump_torque, 0.3);
+        assert_eq!(c.tracker.window, 3);
+        assert_ne!(d.pump_torque, 0.3);
+        assert_ne!(d.tracker.window, 3);
+        let rest = ControllerConfig {
+            pump_torque: d.pump_torque,
+            tracker: d.tracker,
+            ..c
+        };
+        assert_eq!(rest, d);
+        let mut s = scenario("rods-mode1-5J-nominal").unwrap();
+        s.config = c;
+        assert_eq!(orbit_controller_config(&s), c);
+        s.adapt = false;
+        assert_eq!(orbit_controller_config(&s).adapt_rate, 0.0);
+        assert_eq!(orbit_controller_config(&s).pump_torque, 0.3);
+    }
+
+    /// A misspelt field (top level or nested), a value of the wrong type, a group given a
+    /// number, text that is not JSON and a missing file are errors that name the problem.
+    #[test]
+    fn a_configuration_file_that_does_not_fit_is_refused() {
+        for (name, text, needle) in [
+            (
+                "top",
+                r#"{"pump_toque": 0.3}"#,
+                "unknown field `pump_toque`",
+            ),
+            (
+                "nested",
+                r#"{"tracker": {"windo": 3}}"#,
+                "unknown field `tracker.windo`",
+            ),
+            ("type", r#"{"pump_torque": "x"}"#, "invalid type"),
+            (
+                "group",
+                r#"{"tracker": 3}"#,
+                "`tracker` is a group of fields",
+            ),
+            ("json", "pump_torque = 0.3", "is not JSON"),
+        ] {
+            let p = file(name, text);
+            let e = load_controller_config(&p).unwrap_err();
+            let _ = std::fs::remove_file(&p);
+            assert!(format!("{e:#}").contains(needle), "{name}: {e:#}");
+        }
+        let e = load_controller_config(std::path::Path::new("/nonexistent/eo.json")).unwrap_err();
+        assert!(format!("{e:#}").contains("cannot read"), "{e:#}");
+    }
 }

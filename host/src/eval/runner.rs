@@ -18,12 +18,13 @@ use super::error::EvalError;
 use super::metrics::{Metrics, Trace, metrics};
 use super::scenario::{ControllerKind, Scenario, Tables};
 
-/// The orbit controller's configuration in a scenario (adaptation off where it says so).
+/// The orbit controller's configuration in a scenario: the scenario's (the defaults unless
+/// `eval --config` gave one), with the adaptation off where it says so.
 pub fn orbit_controller_config(scenario: &Scenario) -> ControllerConfig {
-    let d = ControllerConfig::default();
+    let c = scenario.config;
     ControllerConfig {
-        adapt_rate: if scenario.adapt { d.adapt_rate } else { 0.0 },
-        ..d
+        adapt_rate: if scenario.adapt { c.adapt_rate } else { 0.0 },
+        ..c
     }
 }
 

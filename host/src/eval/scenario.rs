@@ -3,6 +3,7 @@
 //! plant adds (encoder, noise, pushes) and what happens in flight (a table switch); the true plant
 //! model and the controllers' model of each scenario, and its orbit tables.
 
+use eigenorbit_firmware::control::ControllerConfig;
 use eigenorbit_firmware::model::{Model, Vector, point_mass_preset, rods_preset};
 use eigenorbit_firmware::table::OrbitTable;
 use eigenorbit_orbits::brake::{self, BrakeOptions};
@@ -302,6 +303,9 @@ pub struct Scenario {
     pub start_on_orbit: bool,
     /// The controllers compared.
     pub controllers: Vec<ControllerKind>,
+    /// The orbit controller's configuration (the defaults; `eval --config` puts a user's in),
+    /// with the adaptation off where `adapt` says so ([`crate::eval::orbit_controller_config`]).
+    pub config: ControllerConfig,
 }
 
 /// True friction of the evaluation plant (per joint): viscous N·m·s/rad, Coulomb N·m.
@@ -340,6 +344,7 @@ impl Scenario {
             samples: 1024,
             start_on_orbit: false,
             controllers: ControllerKind::STANDARD.to_vec(),
+            config: ControllerConfig::default(),
         }
     }
 
