@@ -511,6 +511,55 @@ pub struct ControllerConfig {
     pub identify_range: f32,
 }
 
+/// A [`ControllerConfig`] the controller cannot run ([`ControllerConfig::check`]): the field
+/// and the rule it breaks.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct ConfigError {
+    /// The field's name, as in the configuration's serde form.
+    pub field: &'static str,
+    /// What it must be.
+    pub rule: &'static str,
+}
+
+impl core::fmt::Display for ConfigError {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        write!(f, "`{}` {}", self.field, self.rule)
+    }
+}
+
+impl ControllerConfig {
+    /// The bounds the controller's arithmetic relies on (a NaN breaks every one): a positive
+    /// period and watchdog, a positive torque bound (the command is clamped to ±it), a friction
+    /// scale range `0 < scale_min ≤ scale_max` (the estimate is clamped to it) and adaptation
+    /// rates within [0, 1]. The defaults pass; a configuration from outside (`eigenorbit eval
+    /// --config`) is checked before it runs.
+    pub fn check(&self) -> Result<(), ConfigError> {
+        let unit = |r: f32| (0.0..=1.0).contains(&r);
+        let rules = [
+            ("period_ns", self.period_ns > 0, "must be positive"),
+            ("watchdog_ns", self.watchdog_ns > 0, "must be positive"),
+            ("max_torque", self.max_torque > 0.0, "must be positive"),
+            ("scale_min", self.scale_min > 0.0, "must be positive"),
+            (
+                "scale_max",
+                self.scale_max >= self.scale_min,
+                "must be at least scale_min",
+            ),
+            ("adapt_rate", unit(self.adapt_rate), "must be within [0, 1]"),
+            (
+                "torus_acquire_adapt_rate",
+                unit(self.torus_acquire_adapt_rate),
+                "must be within [0, 1]",
+            ),
+            ("blend_s", self.blend_s >= 0.0, "must not be negative"),
+        ];
+        match rules.iter().find(|r| !r.1) {
+            Some(&(field, _, rule)) => Err(ConfigError { field, rule }),
+            None => Ok(()),
+        }
+    }
+}
+
 impl Default for ControllerConfig {
     fn default() -> Self {
         Self {

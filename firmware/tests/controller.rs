@@ -699,3 +699,74 @@ fn params_step_a_state_like_the_controller() {
     let (cmd, _) = params.step(&mut fresh, &frame(k + 10, ellipse_at(0.0).q));
     assert_eq!((fresh.mode(), cmd.torque), (Mode::Idle, [0.0; 4]));
 }
+
+/// The defaults pass `ControllerConfig::check`; each bound the arithmetic relies on is refused
+/// by name when broken, NaN included.
+#[test]
+fn a_configuration_outside_the_controllers_bounds_is_refused_by_field() {
+    use eigenorbit_firmware::control::ConfigError;
+    let d = ControllerConfig::default();
+    assert_eq!(d.check(), Ok(()));
+    let field = |c: ControllerConfig| c.check().map_err(|e: ConfigError| e.field);
+    assert_eq!(
+        field(ControllerConfig { period_ns: 0, ..d }),
+        Err("period_ns")
+    );
+    assert_eq!(
+        field(ControllerConfig {
+            watchdog_ns: 0,
+            ..d
+        }),
+        Err("watchdog_ns")
+    );
+    for bad in [0.0, -1.0, f32::NAN] {
+        assert_eq!(
+            field(ControllerConfig {
+                max_torque: bad,
+                ..d
+            }),
+            Err("max_torque")
+        );
+        assert_eq!(
+            field(ControllerConfig {
+                scale_min: bad,
+                ..d
+            }),
+            Err("scale_min")
+        );
+    }
+    let crossed = ControllerConfig {
+        scale_min: 2.0,
+        scale_max: 1.0,
+        ..d
+    };
+    assert_eq!(field(crossed), Err("scale_max"));
+    for bad in [-0.1, 1.1, f32::NAN] {
+        assert_eq!(
+            field(ControllerConfig {
+                adapt_rate: bad,
+                ..d
+            }),
+            Err("adapt_rate")
+        );
+        assert_eq!(
+            field(ControllerConfig {
+                torus_acquire_adapt_rate: bad,
+                ..d
+            }),
+            Err("torus_acquire_adapt_rate")
+        );
+    }
+    assert_eq!(
+        field(ControllerConfig { blend_s: -1.0, ..d }),
+        Err("blend_s")
+    );
+    assert_eq!(field(ControllerConfig { blend_s: 0.0, ..d }), Ok(()));
+    let e = ControllerConfig {
+        max_torque: -1.0,
+        ..d
+    }
+    .check()
+    .unwrap_err();
+    assert_eq!(e.to_string(), "`max_torque` must be positive");
+}

@@ -63,8 +63,44 @@ pub fn load_controller_config(path: &std::path::Path) -> Result<ControllerConfig
     let mut base = serde_json::to_value(ControllerConfig::default())?;
     overlay(&mut base, &over, "")
         .with_context(|| format!("in the controller configuration {}", path.display()))?;
-    serde_json::from_value(base)
-        .with_context(|| format!("in the controller configuration {}", path.display()))
+    let config: ControllerConfig = serde_json::from_value(base)
+        .with_context(|| format!("in the controller configuration {}", path.display()))?;
+    // A number beyond f32's range parses as ±∞, which serialises as null.
+    if let Some(field) = first_null(&serde_json::to_value(config)?, "") {
+        bail!(
+            "in the controller configuration {}: `{field}` is beyond the range of f32",
+            path.display()
+        );
+    }
+    config
+        .check()
+        .map_err(|e| anyhow::anyhow!("in the controller configuration {}: {e}", path.display()))?;
+    let period = eigenorbit_sim::plant::PlantConfig::default().control_period_ns;
+    if config.period_ns != period {
+        bail!(
+            "in the controller configuration {}: `period_ns` {} is not the eval plant's control \
+             period, {period} ns",
+            path.display(),
+            config.period_ns
+        );
+    }
+    Ok(config)
+}
+
+/// The path of the first null in `v` (objects field by field).
+fn first_null(v: &serde_json::Value, at: &str) -> Option<String> {
+    match v {
+        serde_json::Value::Null => Some(at.to_string()),
+        serde_json::Value::Object(o) => o.iter().find_map(|(k, x)| {
+            let path = if at.is_empty() {
+                k.clone()
+            } else {
+                format!("{at}.{k}")
+            };
+            first_null(x, &path)
+        }),
+        _ => None,
+    }
 }
 
 /// Puts `over`'s fields onto `base` (objects field by field), refusing a field `base` does not
@@ -428,7 +464,10 @@ mod tests {
     }
 
     /// A misspelt field (top level or nested), a value of the wrong type, a group given a
-    /// number, text that is not JSON and a missing file are errors that name the problem.
+    /// number, text that is not JSON, a number beyond f32 (it would run as ∞), a value the
+    /// controller cannot run (`ControllerConfig::check`: a negative torque bound panicked in the
+    /// clamp), another control period than the plant's and a missing file are errors that name
+    /// the problem.
     #[test]
     fn a_configuration_file_that_does_not_fit_is_refused() {
         for (name, text, needle) in [
@@ -449,6 +488,31 @@ mod tests {
                 "`tracker` is a group of fields",
             ),
             ("json", "pump_torque = 0.3", "is not JSON"),
+            (
+                "range",
+                r#"{"energy_gain": 1e39}"#,
+                "`energy_gain` is beyond the range of f32",
+            ),
+            (
+                "nested range",
+                r#"{"tracker": {"velocity_scale": -1e39}}"#,
+                "`tracker.velocity_scale`",
+            ),
+            (
+                "torque",
+                r#"{"max_torque": -1}"#,
+                "`max_torque` must be positive",
+            ),
+            (
+                "scales",
+                r#"{"scale_min": 2, "scale_max": 1}"#,
+                "`scale_max` must be at least",
+            ),
+            (
+                "period",
+                r#"{"period_ns": 500000}"#,
+                "not the eval plant's control period",
+            ),
         ] {
             let p = file(name, text);
             let e = load_controller_config(&p).unwrap_err();
