@@ -432,7 +432,9 @@ fn locks_onto_the_strongly_unstable_toroidal_orbit_from_rest_and_holds_it() {
 /// The orbits that never come to rest (the rods' fast (0,1) torus, joint 2 at 18–28 rad/s, and
 /// their disk orbit at 10 J, |μ| ≈ 1.6e3) are acquired from rest: their capture pull may use the
 /// robot's whole gravity torque scale. With a brake orbit's bound (0.3 of it) neither was
-/// acquired (the pull saturated on the feedforward at speed): the same runs must then miss.
+/// acquired (the pull saturated on the feedforward at speed); since the disk orbit's reference
+/// starts at `acquire_min_scale_headroom` of its amplitude it is, but after 4.7 s (1.6 s with
+/// the whole scale): the same runs must then miss the 3 s.
 #[test]
 fn the_orbits_that_never_come_to_rest_are_acquired_from_rest() {
     for name in ["rods-torus01-nominal", "rods-disk-10J-nominal"] {
@@ -446,7 +448,7 @@ fn the_orbits_that_never_come_to_rest_are_acquired_from_rest() {
         };
         let (_, _, m) = run_orbit_controller(&s, &tables, brake_bound);
         assert!(
-            m.lock_time_s.is_none(),
+            m.lock_time_s.is_none_or(|t| t > 3.0),
             "{name} with the brake orbits' bound: {m:?}"
         );
     }
