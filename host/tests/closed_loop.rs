@@ -74,6 +74,20 @@ fn assert_locks_within(
     assert_holds_the_orbit(name, &m);
 }
 
+/// Runs `s` with `cfg` (a part of the controller switched off) and asserts the lock from rest
+/// comes after `lock_min` s or not at all: the counterfactual half of the lock tests.
+fn assert_locks_later_than(
+    what: &str,
+    s: &Scenario,
+    tables: &Tables,
+    cfg: ControllerConfig,
+    lock_min: f64,
+) {
+    let (_, _, m) = run_orbit_controller(s, tables, cfg);
+    let lock = m.lock_time_s.unwrap_or(f64::INFINITY);
+    assert!(lock > lock_min, "{what}: lock {lock} s");
+}
+
 /// Ticks of a trace whose controller mode is `mode`.
 fn ticks_in(tr: &Trace, mode: Mode) -> usize {
     tr.mode.iter().filter(|&&m| m == mode as u32).count()
@@ -446,10 +460,12 @@ fn the_orbits_that_never_come_to_rest_are_acquired_from_rest() {
             moving_capture_torque: cfg.capture_torque,
             ..cfg
         };
-        let (_, _, m) = run_orbit_controller(&s, &tables, brake_bound);
-        assert!(
-            m.lock_time_s.is_none_or(|t| t > 3.0),
-            "{name} with the brake orbits' bound: {m:?}"
+        assert_locks_later_than(
+            &format!("{name} with the brake orbits' bound"),
+            &s,
+            &tables,
+            brake_bound,
+            3.0,
         );
     }
 }
@@ -476,9 +492,13 @@ fn the_headroom_pump_locks_the_point_masses_tori_within_three_seconds() {
             pump_turn_speed: 0.0,
             ..cfg
         };
-        let (_, _, m) = run_orbit_controller(&s, &tables, fixed);
-        let lock = m.lock_time_s.unwrap_or(f64::INFINITY);
-        assert!(lock > 3.0, "{name} with the fixed pump: lock {lock} s");
+        assert_locks_later_than(
+            &format!("{name} with the fixed pump"),
+            &s,
+            &tables,
+            fixed,
+            3.0,
+        );
     }
 }
 
@@ -504,9 +524,13 @@ fn a_large_acquisition_reference_locks_the_rods_brake_orbit_within_two_seconds()
             acquire_min_scale_headroom: 0.0,
             ..cfg
         };
-        let (_, _, m) = run_orbit_controller(&s, &tables, grown);
-        let lock = m.lock_time_s.unwrap_or(f64::INFINITY);
-        assert!(lock > 2.0, "{name} with the grown reference: lock {lock} s");
+        assert_locks_later_than(
+            &format!("{name} with the grown reference"),
+            &s,
+            &tables,
+            grown,
+            2.0,
+        );
     }
 }
 
@@ -548,9 +572,13 @@ fn a_friction_error_on_a_torus_is_settled_before_the_lock() {
             torus_acquire_adapt_rate: 0.0,
             ..cfg
         };
-        let (_, _, m) = run_orbit_controller(&s, &tables, slow);
-        let lock = m.lock_time_s.unwrap_or(f64::INFINITY);
-        assert!(lock > 3.0, "{name} at the tracking rate: lock {lock} s");
+        assert_locks_later_than(
+            &format!("{name} at the tracking rate"),
+            &s,
+            &tables,
+            slow,
+            3.0,
+        );
     }
 }
 
