@@ -35,10 +35,19 @@
 //! orbit at 5 J stronger gains cost 8 % RMS torque and 2 % ρ_joint), an unstable one gets the
 //! stiffness it needs: the toroidal orbit of class (1, 1) at U_max + 5 J (|μ| = 6.8e3) is held at
 //! 0.3 mrad, the rods' mode-1 orbit at 10 J (|μ| = 17) was lost with the weak gains alone
-//! (measured, BENCHMARKS.md). β (`feedforward`, default 0) adds the dynamics' residual along the
-//! reference, which cancels the orbit's own transverse instability; with the instability-scaled
-//! gains it was not needed and cost transverse error on the stable orbits (1.05 against 0.47
-//! mrad on the point masses' mode-1 orbit).
+//! (measured, BENCHMARKS.md). On a toroidal orbit the gains come from the rate a deviation
+//! grows, λ = ln|μ_max|/T, instead (`torus_growth_bandwidth`): ω_t = max(√k_p Ω, 2.25 λ),
+//! K_p = ω_t², K_d = 2·0.5·ω_t. A torus turns at a steady rate and Ω is its fastest joint's:
+//! on the rods' (0,1) torus (Ω 20.5 rad/s, λ 4.9 /s) the period's gains (K_p 758, K_d 35)
+//! held the orbit no tighter than 126 and 11 do (0.11–0.19 mrad either way) and turned the
+//! encoder's quantisation into 0.02 N·m RMS of pull (+2.5e-4 N·m beyond the path's friction
+//! against phase-indexed computed torque's +5.8e-5; +4.5e-5 now, measured). Brake and disk
+//! orbits keep the period's gains: the rods' 10 J mode-1 orbit needs K_d ≥ 2.3 Ω (5 λ).
+//!
+//! β (`feedforward`, default 0) adds the dynamics' residual along the reference, which cancels
+//! the orbit's own transverse instability; with the instability-scaled gains it was not needed
+//! and cost transverse error on the stable orbits (1.05 against 0.47 mrad on the point masses'
+//! mode-1 orbit).
 //!
 //! Above E* (in Track, `coast_above_energy`) the law does not brake: it lowers the friction
 //! compensation by the braking rate the energy term asks for, `ŝτ̂_f ← γ ŝτ̂_f` with
@@ -330,6 +339,21 @@ pub struct ControllerConfig {
     pub instability_stiffness: f32,
     /// Transverse damping added per unit of instability: k_d grows by k_μd ln|μ_max|.
     pub instability_damping: f32,
+    /// On a toroidal orbit the pull's gains come from the rate at which a deviation grows,
+    /// λ = ln|μ_max| / T, not from the orbit's period: its natural frequency is
+    /// ω_t = max(√k_p Ω, this·λ), K_p = ω_t², K_d = 2ζ ω_t (ζ `torus_damping_ratio`; 0: the
+    /// period's gains as on the other orbits). A torus turns at a steady rate, and Ω is the
+    /// rate of its fastest joint: on the rods' (0,1) torus (the light outer link spinning at
+    /// 18–28 rad/s, Ω = 20.5 rad/s, λ = 4.9 /s) the period's gains were K_p 758 /s² and
+    /// K_d 35 /s, 31 λ² and 7 λ, and what they bought was the encoder's noise turned into
+    /// torque: the pull 0.02 N·m RMS through the heavy inner joint, half of it the estimate's
+    /// error, the transverse error the same 0.11–0.19 mrad at a sixth of the gains, and the RMS
+    /// torque 2.5e-4 N·m beyond the path's friction against phase-indexed computed torque's
+    /// 5.8e-5 (BENCHMARKS.md, branch `rms4`). Brake and disk orbits keep the period's gains: the
+    /// rods' 10 J mode-1 orbit (λ = 1.5 /s) is lost with K_d below 2.3 Ω (3.4 λ), measured.
+    pub torus_growth_bandwidth: f32,
+    /// See `torus_growth_bandwidth`.
+    pub torus_damping_ratio: f32,
     /// While acquiring, the energy pump's torque is `acquire_torque` until the energy is
     /// within this fraction of E*, and in proportion within it.
     pub pump_band: f32,
@@ -511,6 +535,8 @@ impl Default for ControllerConfig {
             feedforward: 0.0,
             instability_stiffness: 1.0,
             instability_damping: 0.6,
+            torus_growth_bandwidth: 2.25,
+            torus_damping_ratio: 0.5,
             pump_band: 0.2,
             pump_torque: 0.25,
             capture_torque: 0.3,
@@ -707,9 +733,10 @@ pub struct LawInput<const N: usize> {
 /// The law's gains on the active table (zero without one).
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 struct Gains {
-    /// Tracking: K_p = (k_p + k_μp ln|μ_max|) Ω², 1/s².
+    /// Tracking: K_p = (k_p + k_μp ln|μ_max|) Ω², 1/s² (on a torus ω_t², see
+    /// `ControllerConfig::torus_growth_bandwidth`).
     kp: f32,
-    /// Tracking: K_d = (k_d + k_μd ln|μ_max|) Ω, 1/s.
+    /// Tracking: K_d = (k_d + k_μd ln|μ_max|) Ω, 1/s (on a torus 2ζ ω_t).
     kd: f32,
     /// Tracking: k_E = κ_E Ω / ⟨|q̇*|²⟩, s/rad².
     ke: f32,
@@ -1243,13 +1270,25 @@ impl<const N: usize> ControllerParams<N> {
                 let w_a = (cfg.acquire_bandwidth * omega)
                     .max(cfg.acquire_bandwidth_min)
                     .max(rate);
-                let kp = cfg.transverse_stiffness + cfg.instability_stiffness * log_mu;
-                let kd = cfg.transverse_damping + cfg.instability_damping * log_mu;
+                let (kp, kd) =
+                    if t.kind() == OrbitKind::Toroidal && cfg.torus_growth_bandwidth > 0.0 {
+                        // A torus: the pull's bandwidth from the deviation's growth, not the spin.
+                        let w_t = (libm::sqrtf(cfg.transverse_stiffness.max(0.0)) * omega)
+                            .max(cfg.torus_growth_bandwidth * rate);
+                        (w_t * w_t, 2.0 * cfg.torus_damping_ratio * w_t)
+                    } else {
+                        (
+                            (cfg.transverse_stiffness + cfg.instability_stiffness * log_mu)
+                                * omega
+                                * omega,
+                            (cfg.transverse_damping + cfg.instability_damping * log_mu) * omega,
+                        )
+                    };
                 let tick_s = cfg.period_ns as f32 * 1e-9;
                 let period_ticks = libm::roundf(period / tick_s).max(1.0) as u32;
                 Gains {
-                    kp: kp * omega * omega,
-                    kd: kd * omega,
+                    kp,
+                    kd,
                     ke: per_speed2(cfg.energy_gain),
                     e_star: t.energy() as f32,
                     period,
@@ -1280,7 +1319,8 @@ impl<const N: usize> ControllerParams<N> {
     }
 
     /// The transverse gains (K_p 1/s², K_d 1/s) on the active table: the configured k_p, k_d
-    /// times Ω², Ω with Ω = 2π/T (zero without a table).
+    /// times Ω², Ω with Ω = 2π/T, on a torus from its growth rate
+    /// (`ControllerConfig::torus_growth_bandwidth`; zero without a table).
     pub fn transverse_gains(&self) -> (f32, f32) {
         (self.gains.kp, self.gains.kd)
     }

@@ -480,6 +480,75 @@ fn tracking_gains_grow_with_the_largest_floquet_multiplier() {
     }
 }
 
+/// On a toroidal table the tracking gains come from the deviation's growth rate λ = ln|μ|/T,
+/// not the period: ω_t = max(√k_p Ω, c λ) (c `torus_growth_bandwidth`), K_p = ω_t², K_d =
+/// 2ζ ω_t; the same table as a brake orbit keeps the period's gains, and so does a torus with
+/// `torus_growth_bandwidth` 0.
+#[test]
+fn a_torus_takes_its_tracking_gains_from_its_growth_rate() {
+    let m = model();
+    let cfg = ControllerConfig::default();
+    let omega = TAU / PERIOD as f32;
+    let t = table(&m);
+    // The outer joint turning at a steady rate: a path of class (0, 1).
+    let n = 256;
+    let spin = TAU / PERIOD as f32;
+    let turn: Vec<_> = (0..n)
+        .map(|k| Sample {
+            q: [0.0, TAU * k as f32 / n as f32],
+            qd: [0.0, spin],
+            qdd: [0.0, 0.0],
+        })
+        .collect();
+    let on = |kind, log_mu: f32, cfg: ControllerConfig| {
+        let mu = libm::expf(log_mu);
+        let (class, samples) = match kind {
+            OrbitKind::Toroidal => ([0, 1], &turn[..]),
+            _ => ([0, 0], t.samples()),
+        };
+        let tab = OrbitTable::new(
+            kind,
+            class,
+            t.energy(),
+            t.period(),
+            t.fingerprint(),
+            &[[mu, 0.0], [1.0 / mu, 0.0]],
+            samples,
+        )
+        .unwrap();
+        let mut c = Controller::new(m, cfg);
+        c.load_table(tab);
+        c.transverse_gains()
+    };
+    let close = |a: f32, b: f32| (a - b).abs() <= 1e-4 * b;
+    // Weakly unstable: the weak pull's bandwidth √k_p Ω is the larger; strongly: c λ.
+    for log_mu in [0.5f32, 8.0] {
+        let rate = log_mu / PERIOD as f32;
+        let w = (cfg.transverse_stiffness.sqrt() * omega).max(cfg.torus_growth_bandwidth * rate);
+        let (kp, kd) = on(OrbitKind::Toroidal, log_mu, cfg);
+        assert!(close(kp, w * w), "ln μ {log_mu}: K_p {kp} vs {}", w * w);
+        assert!(
+            close(kd, 2.0 * cfg.torus_damping_ratio * w),
+            "ln μ {log_mu}: K_d {kd}"
+        );
+        let period_kp =
+            (cfg.transverse_stiffness + cfg.instability_stiffness * log_mu) * omega * omega;
+        let period_kd = (cfg.transverse_damping + cfg.instability_damping * log_mu) * omega;
+        let (bkp, bkd) = on(OrbitKind::Brake, log_mu, cfg);
+        assert!(close(bkp, period_kp) && close(bkd, period_kd), "brake");
+        let off = ControllerConfig {
+            torus_growth_bandwidth: 0.0,
+            ..cfg
+        };
+        let (okp, okd) = on(OrbitKind::Toroidal, log_mu, off);
+        assert!(close(okp, period_kp) && close(okd, period_kd), "off");
+        assert!(
+            kp < period_kp && kd < period_kd,
+            "ln μ {log_mu}: below the period's"
+        );
+    }
+}
+
 /// The path capture of a toroidal orbit (acquisition law, blend 1) pulls only across the
 /// orbit's path: its pull has no component along the path tangent q̇*(s) in the mass metric,
 /// so gravity and the pump alone move the state along the path; and the pump pushes along M t.

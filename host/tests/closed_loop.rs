@@ -5,8 +5,8 @@
 use eigenorbit_firmware::control::{Controller, ControllerConfig, Reason};
 use eigenorbit_firmware::wire::{Mode, flags};
 use eigenorbit_host::eval::{
-    ControllerKind, LinkParam, Metrics, ModelError, Scenario, Tables, Trace, controller, metrics,
-    orbit_controller_config, run_trace, scenario,
+    ControllerKind, LinkParam, Metrics, ModelError, Scenario, Tables, TorqueComparison, Trace,
+    compare_torque, controller, metrics, orbit_controller_config, run_trace, scenario,
 };
 use eigenorbit_sim::plant::Impulse;
 
@@ -718,6 +718,44 @@ fn pushes_cost_less_than_computed_torque_on_the_same_orbit() {
     }
 }
 
+/// On a torus the pull's gains come from the deviation's growth rate, not the spin
+/// (`torus_growth_bandwidth`): on the rods' (0,1) torus (the light outer link at 18–28 rad/s,
+/// Ω = 20.5 rad/s, λ = 4.9 /s) the RMS torque beyond the friction of the path flown is at most
+/// phase-indexed computed torque's (+4.5e-5 against +5.8e-5 N·m, measured: a tie at the
+/// physical limit, not a miss), the orbit held as tightly. With the period's gains (K_p 758 /s²,
+/// K_d 35 /s against 126 and 11) the pull turned the encoder's quantisation into 0.02 N·m RMS
+/// through the heavy inner joint: +2.5e-4 N·m beyond the path's friction, a miss.
+#[test]
+fn on_a_fast_torus_the_pull_spends_no_more_than_computed_torque_beyond_friction() {
+    let s = scenario("rods-torus01-nominal").unwrap();
+    let tables = Tables::of(&s).unwrap();
+    let mut ct = controller(ControllerKind::ComputedTorquePhase, &s, &tables.first).unwrap();
+    let tr = run_trace(&s, &tables, ct.as_mut(), s.duration_s).unwrap();
+    let b = metrics(&s, ct.name(), &s.truth_model(), &tables, &tr);
+    let excess = |m: &Metrics| m.torque_rms - m.friction_rms;
+    let (c, _, m) = run_orbit_controller(&s, &tables, orbit_controller_config(&s));
+    assert_eq!(c.mode(), Mode::Track);
+    assert_holds_the_orbit("rods (0,1)", &m);
+    assert!(m.transverse_rms <= 2e-4, "transverse {}", m.transverse_rms);
+    println!(
+        "beyond the path's friction: {:+.2e} against computed-torque-phase {:+.2e} N·m",
+        excess(&m),
+        excess(&b)
+    );
+    assert_ne!(compare_torque(&m, &b), TorqueComparison::Above);
+    assert!(excess(&m) <= excess(&b), "{} > {}", excess(&m), excess(&b));
+    let mut period = orbit_controller_config(&s);
+    period.torus_growth_bandwidth = 0.0;
+    let (_, _, m0) = run_orbit_controller(&s, &tables, period);
+    assert_eq!(compare_torque(&m0, &b), TorqueComparison::Above);
+    assert!(
+        excess(&m0) > 3.0 * excess(&b),
+        "the period's gains: {} against {}",
+        excess(&m0),
+        excess(&b)
+    );
+}
+
 /// The energy-only baseline holds a stable brake orbit it starts on at the friction's price,
 /// and loses an unstable one: the comparison the baselines are there for.
 #[test]
@@ -740,7 +778,8 @@ fn energy_only_holds_a_stable_orbit_and_loses_an_unstable_one() {
 /// The observer takes an encoder count as an interval in Track (`observer.interval` κ): the 1024-count
 /// encoders meet the tracking targets on the point masses' 5 J mode-1 orbit, and their unstable
 /// (0,1) torus (|μ| ≈ 34) is held at ρ_joint ≤ 1.005. With the count's centre as a point
-/// (κ = 0) both are worse: the estimate's quantisation noise drove the energy loop (1024 counts:
+/// (κ = 0) both are worse (the torus a miss with the period's gains, `torus_growth_bandwidth`
+/// 0): the estimate's quantisation noise drove the energy loop (1024 counts:
 /// energy error 9.9e-4 against 4.7e-4; 1.7e-3 before the friction identification) and the
 /// instability-scaled pull, whose power has opposite signs at the two joints (torus: ρ_joint
 /// 1.020, a miss; BENCHMARKS.md, "Steady-state pass").
@@ -787,10 +826,22 @@ fn encoder_counts_as_intervals_keep_the_estimates_noise_out_of_the_law() {
         m.effort_ratio_joint
     );
     let (_, _, m0) = run_orbit_controller(&s, &tables, point(&s));
+    // With the torus's gains from its growth rate (`torus_growth_bandwidth`: K_p 53 /s², K_d
+    // 7 /s against the period's 130 and 17) the point correction costs less (ρ_joint 1.0030
+    // against 1.0000, measured); with the period's gains it was a miss (1.020).
     assert!(
-        m0.effort_ratio_joint > 1.005,
-        "the point correction misses: rho_joint {}",
-        m0.effort_ratio_joint
+        m0.effort_ratio_joint > m.effort_ratio_joint + 0.002,
+        "the point correction: rho_joint {} against {} with intervals",
+        m0.effort_ratio_joint,
+        m.effort_ratio_joint
+    );
+    let mut period_point = point(&s);
+    period_point.torus_growth_bandwidth = 0.0;
+    let (_, _, m1) = run_orbit_controller(&s, &tables, period_point);
+    assert!(
+        m1.effort_ratio_joint > 1.005,
+        "the point correction with the period's gains misses: rho_joint {}",
+        m1.effort_ratio_joint
     );
 }
 
