@@ -77,8 +77,10 @@
 //!   on the path the motion is the orbit. Backward the pump adds energy only up to
 //!   `pump_backward` of the path's highest potential, so the state goes over the top forward;
 //!   below `path_full`·E* the constraint ramps in and the pump works along q̇̂ (the most power
-//!   for the torque). Pumping along the state's momentum instead spun the rods' light outer
-//!   link up to the speed bound (measured).
+//!   for the torque); after a table switch, from a state moving on the old orbit, the path is
+//!   on in full from the switch (`switch_path_full`: the point masses' 5 J mode 1 → (0,1) torus
+//!   locks 2.53 s after the switch, was 7.24 s). Pumping along the state's momentum instead
+//!   spun the rods' light outer link up to the speed bound (measured).
 //!
 //! The lock (`lock_ticks` ticks within `lock_distance` and `lock_energy`) starts the blend:
 //! the torque is `b·τ_acq + (1 − b)·τ_track` with b falling from 1 to 0 over `blend_s`, so the
@@ -491,6 +493,14 @@ pub struct ControllerConfig {
     /// (the state beyond `adapt_distance`) and the scale stayed at 3.8 for 30 s; within 2.5 it
     /// stays at 1 until the windows take it (1.09 → 1.00), and no other row moves (measured).
     pub identify_range: f32,
+    /// After a table switch onto a toroidal orbit, the path constraint and the path pump act
+    /// in full from the switch (the ramp of `path_from`..`path_full` is for a start from rest):
+    /// the state moves on the old orbit, and its momentum is that orbit's, not a seed of this
+    /// one. Pumping along it amplified whatever way the old swing moved (the point masses'
+    /// 5 J mode-1 orbit → (0,1) torus: joint 2 turned backward and sat at
+    /// `pump_backward`·U_top for 4 s; switch lock 7.24 s, over switch times 8.0–10.4 s
+    /// 2.85 s to never; with this 2.53 s, 2.53–10.6 s, measured, BENCHMARKS.md).
+    pub switch_path_full: bool,
 }
 
 impl Default for ControllerConfig {
@@ -557,6 +567,7 @@ impl Default for ControllerConfig {
             identify_work: 0.01,
             identify_fit: 0.9,
             identify_range: 2.5,
+            switch_path_full: true,
         }
     }
 }
@@ -1350,11 +1361,23 @@ impl<const N: usize> ControllerParams<N> {
         scale: f32,
         blend: f32,
     ) -> LawTerms<N> {
-        self.law_on(self.table(), friction_scale, x, phase, scale, blend)
+        self.law_on(
+            self.table(),
+            friction_scale,
+            x,
+            phase,
+            scale,
+            blend,
+            Reason::None,
+        )
     }
 
     /// [`Self::law`] on `table`, the active table (the step looks it up once a tick: each
     /// look-up is the slot's index and its `Option`'s tag, a few instructions on the target).
+    /// `reason` is the last transition's: after a table switch the toroidal acquisition takes
+    /// the path in full (`switch_path_full`; [`Self::law`] passes `Reason::None`). An argument,
+    /// not a [`LawInput`] field: the field cost the tracking tick 2 instructions (measured).
+    #[allow(clippy::too_many_arguments)]
     fn law_on(
         &self,
         table: Option<&OrbitTable<N>>,
@@ -1363,6 +1386,7 @@ impl<const N: usize> ControllerParams<N> {
         phase: Option<&PhaseEstimate<N>>,
         scale: f32,
         blend: f32,
+        reason: Reason,
     ) -> LawTerms<N> {
         let friction = self.law_friction(x, friction_scale);
         if blend <= 0.0 {
@@ -1377,7 +1401,8 @@ impl<const N: usize> ControllerParams<N> {
         } else {
             None
         };
-        let acq = self.acquisition_law(table, friction, x, phase, dev.as_ref());
+        let after_switch = reason == Reason::TableSwitched;
+        let acq = self.acquisition_law(table, friction, x, phase, dev.as_ref(), after_switch);
         if blend >= 1.0 {
             return acq;
         }
@@ -1417,7 +1442,8 @@ impl<const N: usize> ControllerParams<N> {
         let friction = self.law_friction(x, friction_scale);
         let dev = self.deviation(Some(table), phase, scale);
         if acquisition {
-            self.acquisition_law(Some(table), friction, x, phase, dev.as_ref())
+            // A blend runs after a lock (not after a switch).
+            self.acquisition_law(Some(table), friction, x, phase, dev.as_ref(), false)
         } else {
             self.tracking_law(true, friction, x, dev.as_ref())
         }
@@ -1505,10 +1531,11 @@ impl<const N: usize> ControllerParams<N> {
         x: &LawInput<N>,
         phase: Option<&PhaseEstimate<N>>,
         dev: Option<&Deviation<N>>,
+        after_switch: bool,
     ) -> LawTerms<N> {
         let (energy, transverse) = match (table, phase) {
             (Some(t), Some(p)) if t.kind() == OrbitKind::Toroidal => {
-                self.path_capture(x, p, &friction)
+                self.path_capture(x, p, &friction, after_switch)
             }
             (Some(_), _) => self.scaled_capture(x, dev),
             (None, _) => (Vector::zeros(), Vector::zeros()),
@@ -1587,6 +1614,7 @@ impl<const N: usize> ControllerParams<N> {
         x: &LawInput<N>,
         p: &PhaseEstimate<N>,
         friction: &Vector<f32, N>,
+        after_switch: bool,
     ) -> (Vector<f32, N>, Vector<f32, N>) {
         let cfg = &self.config;
         let tan = p.qd_ref;
@@ -1628,9 +1656,12 @@ impl<const N: usize> ControllerParams<N> {
             libm::fabsf(u)
         };
         // Far below E* the path is out of reach (it runs over the top): the constraint comes in
-        // with the energy, and until then the pump works along the state's own momentum.
+        // with the energy, and until then the pump works along the state's own momentum. Not
+        // after a table switch (`switch_path_full`): that momentum is the old orbit's.
         let e_star = self.gains.e_star;
-        let g = if e_star > 0.0 {
+        let g = if after_switch && cfg.switch_path_full {
+            1.0
+        } else if e_star > 0.0 {
             let span = cfg.path_full - cfg.path_from;
             ((x.energy / e_star - cfg.path_from) / span.max(1e-6)).clamp(0.0, 1.0)
         } else {
@@ -1974,6 +2005,7 @@ impl<const N: usize> ControllerParams<N> {
                                 phase.as_ref(),
                                 scale,
                                 st.blend,
+                                st.reason,
                             )
                             .total();
                         if interleave && st.blend >= 1.0 {

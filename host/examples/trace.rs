@@ -36,6 +36,13 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     if let Some(c) = std::env::var("COUNTS").ok().and_then(|v| v.parse().ok()) {
         s.counts_per_rev = c;
     }
+    // `SWITCH_AT` moves a scenario's table switch in flight (s): the switch from another
+    // phase of the first orbit.
+    if let Some(at) = std::env::var("SWITCH_AT").ok().and_then(|v| v.parse().ok())
+        && let Some(sw) = s.switch.as_mut()
+    {
+        sw.at_s = at;
+    }
     let which = args.get(1).map_or("eigenorbit", String::as_str);
     let every: f64 = args.get(2).map_or(Ok(0.5), |v| v.parse())?;
     let tables = Tables::of(&s)?;

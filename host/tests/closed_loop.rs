@@ -678,6 +678,63 @@ fn a_table_switch_in_flight_locks_on_the_new_orbit_within_three_seconds() {
     );
 }
 
+/// The switch lock of the orbit controller with `cfg` on `s` with its table switch moved to
+/// `at` s (`None`: no lock on the new orbit within the run), and the peak torque after it.
+fn switch_lock_at(
+    s: &Scenario,
+    tables: &Tables,
+    cfg: ControllerConfig,
+    at: f64,
+) -> (Option<f64>, f64) {
+    let mut s = s.clone();
+    s.switch.as_mut().expect("a switch scenario").at_s = at;
+    let (_, _, m) = run_orbit_controller(&s, tables, cfg);
+    let sw = m.switch.expect("the run switched");
+    (sw.lock_time_s, sw.peak_torque)
+}
+
+/// A switch in flight from the 5 J mode-1 brake orbit onto the (0,1) torus (63.86 J), the
+/// state moving: with `switch_path_full` the path pump and constraint act from the switch and
+/// the eval's row locks within 3 s (2.53 s); from ten phases of the swing (switch at 8.0–10.4 s)
+/// every switch locks, the latest 10.6 s after it. Without it (the ramp of a start from rest,
+/// the pump along the old swing's momentum) the row locks 7.24 s after the switch and two of
+/// the ten phases never lock within the run (measured, BENCHMARKS.md, branch `switch4`).
+#[test]
+fn a_switch_onto_a_torus_from_a_moving_state_pumps_along_the_path() {
+    let s = scenario("pm-mode1-5J-switch-torus01").unwrap();
+    let tables = Tables::of(&s).unwrap();
+    let on = orbit_controller_config(&s);
+    assert!(on.switch_path_full);
+    let off = ControllerConfig {
+        switch_path_full: false,
+        ..on
+    };
+    let (lock, peak) = switch_lock_at(&s, &tables, on, 10.0);
+    let lock = lock.expect("locks on the torus");
+    assert!(lock <= 3.0, "switch lock {lock} s");
+    assert!(peak <= 10.0 * 2f64.sqrt() + 1e-6, "peak {peak}");
+    let (lock_off, _) = switch_lock_at(&s, &tables, off, 10.0);
+    assert!(
+        lock_off.is_none_or(|l| l > 3.0),
+        "without switch_path_full: {lock_off:?}"
+    );
+    // Over the swing's phases: every switch locks, within 11 s; without the option some never.
+    let ats = [8.0, 8.3, 8.6, 8.9, 9.2, 9.5, 9.8, 10.0, 10.1, 10.4];
+    let worst = |cfg: ControllerConfig| {
+        ats.iter()
+            .map(|&at| {
+                switch_lock_at(&s, &tables, cfg, at)
+                    .0
+                    .unwrap_or(f64::INFINITY)
+            })
+            .fold(0.0f64, f64::max)
+    };
+    let (w_on, w_off) = (worst(on), worst(off));
+    println!("worst switch lock over the phases: {w_on} s (without: {w_off} s)");
+    assert!(w_on <= 11.0, "worst switch lock {w_on} s");
+    assert!(w_off > 11.0, "without switch_path_full: worst {w_off} s");
+}
+
 /// Eight pushes inside the window: the orbit controller stays on the orbit and spends less
 /// than both computed-torque trackers on the same orbit, in ρ and in RMS torque.
 #[test]
