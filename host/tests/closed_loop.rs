@@ -737,7 +737,9 @@ fn a_table_switch_in_flight_locks_on_the_new_orbit_within_three_seconds() {
 }
 
 /// The switch lock of the orbit controller with `cfg` on `s` with its table switch moved to
-/// `at` s (`None`: no lock on the new orbit within the run), and the peak torque after it.
+/// `at` s (`None`: no lock on the new orbit within 11 s of it), and the peak torque after it.
+/// The run ends 13.5 s after the switch: a lock 11 s after it is still seen with its 2 s hold
+/// (the eval's 40 s run costs the debug build's test twice the time for nothing more).
 fn switch_lock_at(
     s: &Scenario,
     tables: &Tables,
@@ -746,6 +748,7 @@ fn switch_lock_at(
 ) -> (Option<f64>, f64) {
     let mut s = s.clone();
     s.switch.as_mut().expect("a switch scenario").at_s = at;
+    s.duration_s = s.duration_s.min(at + 13.5);
     let (_, _, m) = run_orbit_controller(&s, tables, cfg);
     let sw = m.switch.expect("the run switched");
     (sw.lock_time_s, sw.peak_torque)
@@ -776,9 +779,10 @@ fn a_switch_onto_a_torus_from_a_moving_state_pumps_along_the_path() {
         lock_off.is_none_or(|l| l > 3.0),
         "without switch_path_full: {lock_off:?}"
     );
-    // Over the swing's phases: every switch locks, within 11 s; without the option some never.
-    let ats = [8.0, 8.3, 8.6, 8.9, 9.2, 9.5, 9.8, 10.0, 10.1, 10.4];
-    let worst = |cfg: ControllerConfig| {
+    // Over the swing's phases: every switch locks, within 11 s; without the option the two
+    // phases that never locked on main (9.2 s, 9.5 s) do not lock within 11 s (the other eight
+    // are not run again without it: they cost the debug build's test 33 s more).
+    let worst = |cfg: ControllerConfig, ats: &[f64]| {
         ats.iter()
             .map(|&at| {
                 switch_lock_at(&s, &tables, cfg, at)
@@ -787,7 +791,8 @@ fn a_switch_onto_a_torus_from_a_moving_state_pumps_along_the_path() {
             })
             .fold(0.0f64, f64::max)
     };
-    let (w_on, w_off) = (worst(on), worst(off));
+    let w_on = worst(on, &[8.0, 8.3, 8.6, 8.9, 9.2, 9.5, 9.8, 10.0, 10.1, 10.4]);
+    let w_off = worst(off, &[9.2, 9.5]);
     println!("worst switch lock over the phases: {w_on} s (without: {w_off} s)");
     assert!(w_on <= 11.0, "worst switch lock {w_on} s");
     assert!(w_off > 11.0, "without switch_path_full: worst {w_off} s");
