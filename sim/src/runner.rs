@@ -258,6 +258,19 @@ impl Guard {
         v[v.len().saturating_sub(n)..].join("\n")
     }
 
+    /// The last `n` stderr lines for an error: once the process has exited (been reaped), up to
+    /// the end of the stream ([`Self::stderr_rest`], at most 2 s), else those received so far.
+    /// Read at once after the exit, the tail missed the process's own last words: "target
+    /// failed (exit status: 1 while the plant ran): " with nothing after it, where the target
+    /// had said that the board sent no command (seen once in `.ci/run`, under load).
+    pub fn stderr_of_failure(&self, n: usize) -> String {
+        if self.child.is_none() {
+            self.stderr_rest(n, Duration::from_secs(2))
+        } else {
+            self.stderr_tail(n)
+        }
+    }
+
     /// The stderr lines received so far, the last `n` joined.
     pub fn stderr_tail(&self, n: usize) -> String {
         let v: Vec<String> = self.stderr.try_iter().collect();
@@ -365,7 +378,7 @@ fn failed(who: &'static str, status: String, g: &Guard) -> RunError {
     RunError::Failed {
         who,
         status,
-        stderr: g.stderr_tail(20),
+        stderr: g.stderr_of_failure(20),
     }
 }
 
@@ -487,4 +500,32 @@ fn run_inner(
         cleanup: Cleanup::default(),
         shm_left: Vec::new(),
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A process that says why it fails and exits at once: its error carries its last line,
+    /// however late the reader thread delivers it (the tail read at the exit did not).
+    #[test]
+    fn a_failed_process_error_has_its_last_words() {
+        for _ in 0..2 {
+            // The reason arrives 0.2 s after the exit (a child of the shell holds its stderr):
+            // late words, as a loaded machine's reader thread delivers them.
+            let script = "(sleep 0.2; echo last words >&2) & exit 1";
+            let args = ["-c", script].map(String::from);
+            let (tx, _rx) = mpsc::channel();
+            let mut g = Guard::spawn(Path::new("/bin/sh"), &args, tx).unwrap();
+            let st = g
+                .wait_until(Instant::now() + Duration::from_secs(10))
+                .unwrap()
+                .expect("exits");
+            assert!(!st.success());
+            let RunError::Failed { stderr, .. } = failed("sh", format!("{st}"), &g) else {
+                panic!("not a failure");
+            };
+            assert!(stderr.ends_with("last words"), "{stderr:?}");
+        }
+    }
 }
