@@ -7,23 +7,13 @@
 //!
 //! `target/release/examples/law_terms SCENARIO [WINDOW_FROM_S WINDOW_TO_S]`; `CFG` as in `trace`.
 
-use eigenorbit_firmware::control::{Controller, ControllerConfig, LawInput};
+use eigenorbit_firmware::control::{Controller, LawInput};
 use eigenorbit_firmware::model::{Matrix, Vector};
 use eigenorbit_firmware::wire::Mode;
+use eigenorbit_host::cli::eval::overlay_controller_config;
 use eigenorbit_host::eval::{Tables, orbit_controller_config, scenario, scenario_plant};
 
 type V = Vector<f32, 2>;
-
-fn merge(base: &mut serde_json::Value, over: &serde_json::Value) {
-    match (base, over) {
-        (serde_json::Value::Object(b), serde_json::Value::Object(o)) => {
-            for (k, v) in o {
-                merge(b.entry(k.clone()).or_insert(serde_json::Value::Null), v);
-            }
-        }
-        (b, o) => *b = o.clone(),
-    }
-}
 
 /// `τ − M t (tᵀτ)/(tᵀ M t)` (the firmware's `remove_path_component` with t = q̇*).
 fn path_free(tau: V, m: &Matrix<f32, 2>, t: &V) -> V {
@@ -80,9 +70,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let table = &tables.first;
     let mut cfg = orbit_controller_config(&s);
     if let Ok(over) = std::env::var("CFG") {
-        let mut v = serde_json::to_value(cfg)?;
-        merge(&mut v, &serde_json::from_str(&over)?);
-        cfg = serde_json::from_value::<ControllerConfig>(v)?;
+        cfg = overlay_controller_config(cfg, &over).map_err(|e| format!("CFG: {e:#}"))?;
     }
     let model = s.estimate_model()?;
     let mut c = Controller::new(model, cfg);

@@ -8,26 +8,16 @@
 //! of the orbit controller's configuration with a JSON object, e.g.
 //! `CFG='{"transverse_stiffness": 0.5, "tracker": {"window": 3}}'`.
 
-use eigenorbit_firmware::control::{Controller, ControllerConfig, Reason};
+use eigenorbit_firmware::control::{Controller, Reason};
 use eigenorbit_firmware::model::Vector;
 use eigenorbit_firmware::wire::Mode;
+use eigenorbit_host::cli::eval::overlay_controller_config;
 use eigenorbit_host::eval::{
     ControllerKind, Tables, controller, metrics, orbit_controller_config, run_trace, scenario,
     scenario_plant,
 };
 use eigenorbit_orbits::distance::OrbitDistance;
 use eigenorbit_sim::baselines::LoopController;
-
-fn merge(base: &mut serde_json::Value, over: &serde_json::Value) {
-    match (base, over) {
-        (serde_json::Value::Object(b), serde_json::Value::Object(o)) => {
-            for (k, v) in o {
-                merge(b.entry(k.clone()).or_insert(serde_json::Value::Null), v);
-            }
-        }
-        (b, o) => *b = o.clone(),
-    }
-}
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let args: Vec<String> = std::env::args().skip(1).collect();
@@ -56,9 +46,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     );
     let mut cfg = orbit_controller_config(&s);
     if let Ok(over) = std::env::var("CFG") {
-        let mut v = serde_json::to_value(cfg)?;
-        merge(&mut v, &serde_json::from_str(&over)?);
-        cfg = serde_json::from_value::<ControllerConfig>(v)?;
+        cfg = overlay_controller_config(cfg, &over).map_err(|e| format!("CFG: {e:#}"))?;
     }
     let make = || -> Result<Box<dyn LoopController<2> + Send>, Box<dyn std::error::Error>> {
         if which == "eigenorbit" {

@@ -50,7 +50,7 @@ pub struct EvalArgs {
 }
 
 /// The controller configuration in `path`: its fields over the defaults (see
-/// [`EvalArgs::config`]).
+/// [`EvalArgs::config`]), at the eval plant's control period.
 pub fn load_controller_config(path: &std::path::Path) -> Result<ControllerConfig> {
     let text = std::fs::read_to_string(path).with_context(|| {
         format!(
@@ -58,23 +58,8 @@ pub fn load_controller_config(path: &std::path::Path) -> Result<ControllerConfig
             path.display()
         )
     })?;
-    let over: serde_json::Value =
-        serde_json::from_str(&text).with_context(|| format!("{} is not JSON", path.display()))?;
-    let mut base = serde_json::to_value(ControllerConfig::default())?;
-    overlay(&mut base, &over, "")
+    let config = overlay_controller_config(ControllerConfig::default(), &text)
         .with_context(|| format!("in the controller configuration {}", path.display()))?;
-    let config: ControllerConfig = serde_json::from_value(base)
-        .with_context(|| format!("in the controller configuration {}", path.display()))?;
-    // A number beyond f32's range parses as ±∞, which serialises as null.
-    if let Some(field) = first_null(&serde_json::to_value(config)?, "") {
-        bail!(
-            "in the controller configuration {}: `{field}` is beyond the range of f32",
-            path.display()
-        );
-    }
-    config
-        .check()
-        .map_err(|e| anyhow::anyhow!("in the controller configuration {}: {e}", path.display()))?;
     let period = eigenorbit_sim::plant::PlantConfig::default().control_period_ns;
     if config.period_ns != period {
         bail!(
@@ -84,6 +69,23 @@ pub fn load_controller_config(path: &std::path::Path) -> Result<ControllerConfig
             config.period_ns
         );
     }
+    Ok(config)
+}
+
+/// `json`'s fields (a JSON object of `ControllerConfig` fields, any subset) over `base`: an
+/// unknown field, a wrong type, a number beyond f32 or a configuration
+/// [`ControllerConfig::check`] refuses is an error that names it. `eval --config` and the
+/// examples' `CFG` both take this.
+pub fn overlay_controller_config(base: ControllerConfig, json: &str) -> Result<ControllerConfig> {
+    let over: serde_json::Value = serde_json::from_str(json).context("not JSON")?;
+    let mut value = serde_json::to_value(base)?;
+    overlay(&mut value, &over, "")?;
+    let config: ControllerConfig = serde_json::from_value(value)?;
+    // A number beyond f32's range parses as ±∞, which serialises as null.
+    if let Some(field) = first_null(&serde_json::to_value(config)?, "") {
+        bail!("`{field}` is beyond the range of f32");
+    }
+    config.check().map_err(|e| anyhow::anyhow!("{e}"))?;
     Ok(config)
 }
 
@@ -487,7 +489,7 @@ mod tests {
                 r#"{"tracker": 3}"#,
                 "`tracker` is a group of fields",
             ),
-            ("json", "pump_torque = 0.3", "is not JSON"),
+            ("json", "pump_torque = 0.3", "not JSON"),
             (
                 "range",
                 r#"{"energy_gain": 1e39}"#,
